@@ -1,0 +1,12 @@
+//! drnet-wgpu: StereoDRNet stereo depth on any GPU through wgpu and hand-written WGSL.
+
+pub mod device;
+pub mod error;
+pub mod kernel;
+pub mod ops;
+pub mod reference;
+pub mod tensor;
+
+pub use device::{AdapterChoice, Gpu, GpuOptions};
+pub use error::{Error, Result};
+pub use tensor::{Shape, Tensor, View};

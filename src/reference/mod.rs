@@ -1,0 +1,4 @@
+//! CPU references: plain, obviously-correct loops (f32 in, f64 accumulation) for every op.
+//! Used by the tests (and the CPU graph for tracing differences), never on the fast path.
+
+pub mod conv;

@@ -1,0 +1,307 @@
+//! Activation storage.
+//!
+//! Every activation, 2D or 3D, is a `rgba32float` 3D texture: one texel holds four channels,
+//! and a tensor of shape (C, D, H, W) is a texture of W x H x (ceil(C/4) * D) texels, where
+//! channel group `g` and depth `d` live in layer `g * D + d`. A 2D map is the case D = 1.
+//!
+//! Why textures and not storage buffers: on lavapipe a texel fetch costs about an eighth of a
+//! storage-buffer load of the same data (see the project's kernel notes), and textures are not
+//! bound through the `max_storage_buffer_binding_size` window (128 MiB there), so the 400 MB
+//! cost volume at 960x540 is a single tensor with no splitting. The limit that matters is
+//! `max_texture_dimension_3d` (4096 on lavapipe, 2048 or more on GPUs), checked at creation.
+//!
+//! Channel groups are contiguous layer ranges, so a channel slice that starts at a multiple
+//! of four is addressed by a layer offset: producers write straight into their slice of a
+//! concatenation, and consumers read a slice, with no copy. Channels past C in the last group
+//! are kept at zero by every kernel.
+
+use crate::device::Gpu;
+use crate::error::{Error, Result};
+
+pub const FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
+const TEXEL_BYTES: u32 = 16;
+
+/// Logical shape (C, D, H, W) of a tensor. 2D maps have `d == 1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub struct Shape {
+    pub c: u32,
+    pub d: u32,
+    pub h: u32,
+    pub w: u32,
+}
+
+impl Shape {
+    pub const fn new(c: u32, d: u32, h: u32, w: u32) -> Shape {
+        Shape { c, d, h, w }
+    }
+    /// A 2D map of `c` channels.
+    pub const fn map(c: u32, h: u32, w: u32) -> Shape {
+        Shape { c, d: 1, h, w }
+    }
+    /// Channel groups of four.
+    pub const fn c4(&self) -> u32 {
+        self.c.div_ceil(4)
+    }
+    /// Texture layers.
+    pub const fn layers(&self) -> u32 {
+        self.c4() * self.d
+    }
+    pub const fn numel(&self) -> usize {
+        self.c as usize * self.d as usize * self.h as usize * self.w as usize
+    }
+    /// Device memory of the texture in bytes.
+    pub const fn bytes(&self) -> u64 {
+        self.layers() as u64 * self.h as u64 * self.w as u64 * TEXEL_BYTES as u64
+    }
+    pub fn with_c(self, c: u32) -> Shape {
+        Shape { c, ..self }
+    }
+}
+
+impl std::fmt::Display for Shape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.d == 1 {
+            write!(f, "{}x{}x{}", self.c, self.h, self.w)
+        } else {
+            write!(f, "{}x{}x{}x{}", self.c, self.d, self.h, self.w)
+        }
+    }
+}
+
+/// A tensor on the device.
+pub struct Tensor {
+    pub shape: Shape,
+    pub texture: wgpu::Texture,
+    pub view: wgpu::TextureView,
+    pub label: String,
+}
+
+impl Tensor {
+    /// Creates an uninitialised tensor. Fails with [`Error::TensorTooLarge`] when the texture
+    /// would exceed the device's 3D texture limit.
+    pub fn new(gpu: &Gpu, shape: Shape, label: &str) -> Result<Tensor> {
+        let limit = gpu.limits.max_texture_dimension_3d;
+        if shape.numel() == 0 {
+            return Err(Error::InvalidArgument(format!("tensor '{label}' has an empty shape {shape}")));
+        }
+        if shape.w > limit || shape.h > limit || shape.layers() > limit {
+            return Err(Error::TensorTooLarge {
+                label: label.to_string(),
+                shape: shape.to_string(),
+                w: shape.w,
+                h: shape.h,
+                layers: shape.layers(),
+                limit,
+            });
+        }
+        let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size: extent(shape),
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D3,
+            format: FORMAT,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING
+                | wgpu::TextureUsages::STORAGE_BINDING
+                | wgpu::TextureUsages::COPY_SRC
+                | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        Ok(Tensor { shape, texture, view, label: label.to_string() })
+    }
+
+    /// Creates a tensor holding `data` (C, D, H, W order, row-major).
+    pub fn from_data(gpu: &Gpu, shape: Shape, data: &[f32], label: &str) -> Result<Tensor> {
+        let t = Tensor::new(gpu, shape, label)?;
+        t.write(gpu, data)?;
+        Ok(t)
+    }
+
+    /// Uploads `data` in (C, D, H, W) order.
+    pub fn write(&self, gpu: &Gpu, data: &[f32]) -> Result<()> {
+        let s = self.shape;
+        if data.len() != s.numel() {
+            return Err(Error::shape(
+                "Tensor::write",
+                format!("{} values for a tensor of shape {s} ({} values)", data.len(), s.numel()),
+            ));
+        }
+        let texels = to_texels(s, data);
+        self.write_texels(gpu, &texels);
+        Ok(())
+    }
+
+    fn write_texels(&self, gpu: &Gpu, texels: &[[f32; 4]]) {
+        let s = self.shape;
+        gpu.queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: &self.texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            bytemuck::cast_slice(texels),
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(s.w * TEXEL_BYTES),
+                rows_per_image: Some(s.h),
+            },
+            extent(s),
+        );
+    }
+
+    /// Fills every texel, padding channels included, with NaN, so that tests catch any
+    /// element a kernel fails to write.
+    pub fn poison(&self, gpu: &Gpu) {
+        let n = self.shape.layers() as usize * self.shape.h as usize * self.shape.w as usize;
+        self.write_texels(gpu, &vec![[f32::NAN; 4]; n]);
+    }
+
+    /// Reads the tensor back in (C, D, H, W) order. Blocks.
+    pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        let texels = self.read_texels(gpu)?;
+        Ok(from_texels(self.shape, &texels))
+    }
+
+    /// Reads every texel back, padding channels included, in layer/row/column order.
+    pub fn read_texels(&self, gpu: &Gpu) -> Result<Vec<[f32; 4]>> {
+        let s = self.shape;
+        let row = s.w * TEXEL_BYTES;
+        let padded_row = row.next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
+        let layer_bytes = padded_row as u64 * s.h as u64;
+        // Read in slabs of layers to bound the staging buffer.
+        let per_slab = ((64u64 << 20) / layer_bytes).max(1) as u32;
+        let mut out = Vec::with_capacity(s.layers() as usize * (s.h * s.w) as usize);
+        let mut z = 0;
+        while z < s.layers() {
+            let n = per_slab.min(s.layers() - z);
+            let size = layer_bytes * n as u64;
+            let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("readback"),
+                size,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            });
+            let mut enc = gpu.device.create_command_encoder(&Default::default());
+            enc.copy_texture_to_buffer(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &self.texture,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d { x: 0, y: 0, z },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &staging,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(padded_row),
+                        rows_per_image: Some(s.h),
+                    },
+                },
+                wgpu::Extent3d { width: s.w, height: s.h, depth_or_array_layers: n },
+            );
+            gpu.queue.submit([enc.finish()]);
+            let bytes = map_read(gpu, &staging)?;
+            for l in 0..n as usize {
+                for y in 0..s.h as usize {
+                    let start = l * layer_bytes as usize + y * padded_row as usize;
+                    let r: &[[f32; 4]] = bytemuck::cast_slice(&bytes[start..start + row as usize]);
+                    out.extend_from_slice(r);
+                }
+            }
+            z += n;
+        }
+        Ok(out)
+    }
+}
+
+/// A channel slice of a tensor: `c` channels starting at channel `4 * group`. Kernels read
+/// and write slices in place, which is how concatenation costs nothing.
+#[derive(Clone, Copy)]
+pub struct View<'a> {
+    pub tensor: &'a Tensor,
+    pub group: u32,
+    pub c: u32,
+}
+
+impl<'a> View<'a> {
+    /// The slice's logical shape.
+    pub fn shape(&self) -> Shape {
+        self.tensor.shape.with_c(self.c)
+    }
+}
+
+impl<'a> From<&'a Tensor> for View<'a> {
+    fn from(t: &'a Tensor) -> View<'a> {
+        View { tensor: t, group: 0, c: t.shape.c }
+    }
+}
+
+impl Tensor {
+    /// Channels `begin .. begin + c`; `begin` must be a multiple of four.
+    pub fn slice(&self, begin: u32, c: u32) -> Result<View<'_>> {
+        if begin % 4 != 0 || begin + c > self.shape.c || c == 0 {
+            return Err(Error::shape(
+                "Tensor::slice",
+                format!("channels {begin}..{} of '{}' ({})", begin + c, self.label, self.shape),
+            ));
+        }
+        Ok(View { tensor: self, group: begin / 4, c })
+    }
+}
+
+/// Maps a MAP_READ buffer and returns its bytes. Blocks.
+pub fn map_read(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
+    let slice = buffer.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    gpu.wait()?;
+    rx.recv()
+        .map_err(|_| Error::Gpu("buffer mapping was never answered".into()))?
+        .map_err(|e| Error::Gpu(format!("mapping a readback buffer: {e}")))?;
+    let bytes = slice
+        .get_mapped_range()
+        .map_err(|e| Error::Gpu(format!("reading a mapped buffer: {e}")))?
+        .to_vec();
+    buffer.unmap();
+    Ok(bytes)
+}
+
+fn extent(s: Shape) -> wgpu::Extent3d {
+    wgpu::Extent3d { width: s.w, height: s.h, depth_or_array_layers: s.layers() }
+}
+
+/// (C, D, H, W) values -> texels in layer order (layer = group * D + d), padding with zeros.
+pub fn to_texels(s: Shape, data: &[f32]) -> Vec<[f32; 4]> {
+    let (d, hw) = (s.d as usize, (s.h * s.w) as usize);
+    let mut t = vec![[0.0f32; 4]; s.layers() as usize * hw];
+    for c in 0..s.c as usize {
+        for z in 0..d {
+            let src = &data[(c * d + z) * hw..][..hw];
+            let dst = &mut t[((c / 4) * d + z) * hw..][..hw];
+            for (texel, v) in dst.iter_mut().zip(src) {
+                texel[c % 4] = *v;
+            }
+        }
+    }
+    t
+}
+
+/// Texels in layer order -> (C, D, H, W) values, dropping the padding channels.
+pub fn from_texels(s: Shape, t: &[[f32; 4]]) -> Vec<f32> {
+    let (d, hw) = (s.d as usize, (s.h * s.w) as usize);
+    let mut out = vec![0.0f32; s.numel()];
+    for c in 0..s.c as usize {
+        for z in 0..d {
+            let src = &t[((c / 4) * d + z) * hw..][..hw];
+            let dst = &mut out[(c * d + z) * hw..][..hw];
+            for (v, texel) in dst.iter_mut().zip(src) {
+                *v = texel[c % 4];
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,60 @@
+//! Shared test helpers: one device for the whole test binary, seeded data, error norms.
+#![allow(dead_code)]
+
+use std::sync::OnceLock;
+
+use drnet_wgpu::{Gpu, Shape, Tensor};
+use rand::{rngs::SmallRng, Rng, SeedableRng};
+
+/// The device every test in a binary shares (`DRNET_ADAPTER` picks it; lavapipe in CI).
+pub fn gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| match Gpu::from_env() {
+        Ok(g) => g,
+        Err(e) => panic!("tests need a wgpu adapter: {e}"),
+    })
+}
+
+pub fn rng(seed: u64) -> SmallRng {
+    SmallRng::seed_from_u64(seed)
+}
+
+/// `n` uniform values in [-1, 1).
+pub fn uniform(rng: &mut SmallRng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.gen_range(-1.0f32..1.0)).collect()
+}
+
+/// ||a - b|| / ||b||; any NaN or infinity in `a` (an unwritten, poisoned element) fails.
+pub fn rel_l2(got: &[f32], want: &[f32]) -> f64 {
+    assert_eq!(got.len(), want.len(), "length mismatch");
+    if let Some(i) = got.iter().position(|v| !v.is_finite()) {
+        panic!("element {i} of {} is {} (unwritten or overflowed)", got.len(), got[i]);
+    }
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for (g, w) in got.iter().zip(want) {
+        num += (*g as f64 - *w as f64).powi(2);
+        den += (*w as f64).powi(2);
+    }
+    if den == 0.0 {
+        num.sqrt()
+    } else {
+        (num / den).sqrt()
+    }
+}
+
+pub fn assert_close(what: &str, got: &[f32], want: &[f32], tol: f64) {
+    let e = rel_l2(got, want);
+    assert!(e < tol, "{what}: relative L2 error {e:.3e} >= {tol:.1e}");
+    assert!(want.iter().any(|v| *v != 0.0), "{what}: reference is all zeros, the test proves nothing");
+}
+
+/// A tensor filled with NaN, so unwritten outputs are caught.
+pub fn poisoned(shape: Shape, label: &str) -> Tensor {
+    let t = Tensor::new(gpu(), shape, label).unwrap();
+    t.poison(gpu());
+    t
+}
+
+pub fn upload(shape: Shape, data: &[f32], label: &str) -> Tensor {
+    Tensor::from_data(gpu(), shape, data, label).unwrap()
+}
