@@ -1,0 +1,151 @@
+"""Tests of the trainer (weights-tools/train.py) and the dataset readers."""
+import os
+import sys
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, ".."))
+
+stereodrnet = pytest.importorskip("stereodrnet")
+import datasets  # noqa: E402
+import train  # noqa: E402
+
+TINY = dict(maxdisp=16, refinement=True, feature_blocks=[1, 1, 1])
+
+
+def _tiny_batch(n=2):
+    stream = train.SynthStream((32, 64), n, 16, scene_hw=(48, 96))
+    return stream.get(0)
+
+
+def test_losses_and_metrics_on_perfect_prediction():
+    b = _tiny_batch(1)
+    gt2 = torch.cat([b["disp_left"], b["disp_right"]], 1)
+    out = {"disp1": gt2, "disp2": gt2, "disp3": gt2, "disp_refined": b["disp_left"],
+           "occlusion_logit": (b["occ_left"] * 2 - 1) * 50}
+    total, terms = train.compute_losses(out, b, 16)
+    assert terms["disp1"] == pytest.approx(0.0, abs=1e-6)
+    assert terms["refined"] == pytest.approx(0.0, abs=1e-6)
+    assert terms["occlusion"] < 1e-6
+    met = train.disparity_metrics(b["disp_left"] + 2.0, b["disp_left"], 16)
+    assert met["epe"] == pytest.approx(2.0, abs=1e-5)
+    assert met["bad1"] == pytest.approx(100.0) and met["bad3"] == pytest.approx(0.0)
+
+
+def test_loss_masks_invalid_ground_truth():
+    b = _tiny_batch(1)
+    b["disp_left"][..., :10] = float("inf")
+    b["disp_right"][..., :10] = 100.0  # beyond maxdisp
+    out = {"disp3": torch.cat([b["disp_left"], b["disp_right"]], 1).nan_to_num(posinf=0.0)}
+    total, terms = train.compute_losses(out, b, 16)
+    assert np.isfinite(terms["disp3"])
+
+
+def test_few_steps_reduce_loss_on_fixed_batch():
+    torch.manual_seed(0)
+    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+    cfg = stereodrnet.StereoDRNetConfig(**TINY)
+    model = stereodrnet.StereoDRNet(cfg)
+    model.train()
+    opt = torch.optim.Adam(model.parameters(), lr=2e-3, betas=(0.9, 0.999))
+    b = _tiny_batch(2)
+    norm = stereodrnet.normalize
+    losses = []
+    for _ in range(12):
+        out = model(norm(b["left"]), norm(b["right"]))
+        loss, _ = train.compute_losses(out, b, cfg.maxdisp)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3]), losses
+
+
+def test_train_main_resumes(tmp_path):
+    args = ["--ckpt-dir", str(tmp_path), "--maxdisp", "16", "--feature-blocks", "1", "1", "1",
+            "--crop", "32", "64", "--batch", "1", "--steps", "2", "--log-every", "1",
+            "--val-every", "2", "--val-count", "1", "--threads", "1", "--warmup", "0"]
+    assert train.main(args) == 2
+    assert (tmp_path / "ckpt_latest.pt").exists()
+    assert (tmp_path / "train_log.csv").read_text().count("\n") == 3  # header + 2 rows
+    assert (tmp_path / "val_log.csv").exists()
+    args[args.index("--steps") + 1] = "3"
+    assert train.main(args) == 3
+    ck = torch.load(tmp_path / "ckpt_latest.pt", weights_only=False)
+    assert ck["step"] == 3 and ck["config"]["maxdisp"] == 16
+
+
+def test_init_weights_from_safetensors(tmp_path):
+    from safetensors.torch import save_file
+
+    cfg = stereodrnet.StereoDRNetConfig(**TINY)
+    m = stereodrnet.StereoDRNet(cfg)
+    sd = {k: v.half().contiguous() if v.is_floating_point() else v.contiguous()
+          for k, v in m.state_dict().items() if not k.endswith("num_batches_tracked")}
+    p = tmp_path / "w.safetensors"
+    save_file(sd, str(p))
+    m2 = stereodrnet.StereoDRNet(cfg)
+    missing, unexpected = train.load_weights_file(m2, str(p))
+    assert not missing and not unexpected
+    k = next(iter(sd))
+    assert torch.allclose(m2.state_dict()[k].float(), sd[k].float())
+
+
+def test_pfm_and_kitti_png_roundtrip(tmp_path):
+    rng = np.random.default_rng(0)
+    d = rng.uniform(0, 100, (7, 11)).astype(np.float32)
+    d[0, 0] = np.inf
+    datasets.write_pfm(str(tmp_path / "d.pfm"), d)
+    back = datasets.read_pfm(str(tmp_path / "d.pfm"))
+    assert np.array_equal(back, d)
+    img = rng.random((5, 6, 3)).astype(np.float32)
+    datasets.write_pfm(str(tmp_path / "c.pfm"), img)
+    assert np.array_equal(datasets.read_pfm(str(tmp_path / "c.pfm")), img)
+    kd = d.copy()
+    kd[1, 1] = 0.0  # zero = invalid in KITTI files
+    datasets.write_kitti_disp(str(tmp_path / "k.png"), kd)
+    kb = datasets.read_kitti_disp(str(tmp_path / "k.png"))
+    assert np.isinf(kb[0, 0]) and np.isinf(kb[1, 1])
+    fin = np.isfinite(kb)
+    assert np.abs(kb[fin] - kd[fin]).max() <= 1 / 512 + 1e-6
+
+
+def test_middlebury_layout(tmp_path):
+    import cv2
+
+    scene = tmp_path / "Motorcycle-perfect"
+    scene.mkdir()
+    rng = np.random.default_rng(1)
+    im = (rng.random((40, 64, 3)) * 255).astype(np.uint8)
+    cv2.imwrite(str(scene / "im0.png"), im)
+    cv2.imwrite(str(scene / "im1.png"), im)
+    d = np.full((40, 64), 8.0, np.float32)
+    d[:5] = np.inf
+    datasets.write_pfm(str(scene / "disp0GT.pfm"), d)
+    ds = datasets.Middlebury(str(tmp_path), crop_hw=(16, 32), scale=0.5)
+    item = ds[0]
+    assert item["left"].shape == (3, 16, 32)
+    v = item["disp_left"][torch.isfinite(item["disp_left"])]
+    assert torch.allclose(v, torch.full_like(v, 4.0))
+
+
+def test_export_from_checkpoint(tmp_path):
+    pytest.importorskip("export")
+    args = ["--ckpt-dir", str(tmp_path), "--maxdisp", "16", "--feature-blocks", "1", "1", "1",
+            "--crop", "32", "64", "--steps", "1", "--val-count", "0", "--threads", "1",
+            "--export", str(tmp_path / "w.safetensors"), "--half"]
+    train.main(args)
+    import export
+
+    cfg, model = export.load_safetensors(str(tmp_path / "w.safetensors"))
+    assert cfg.maxdisp == 16
+    # and a new run can start from it
+    run2 = tmp_path / "run2"
+    train.main(["--ckpt-dir", str(run2), "--init-weights", str(tmp_path / "w.safetensors"), "--crop", "32", "64",
+                "--steps", "1", "--val-count", "0", "--threads", "1"])
+    ck = torch.load(run2 / "ckpt_latest.pt", weights_only=False)
+    assert ck["config"]["maxdisp"] == 16
