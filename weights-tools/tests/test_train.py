@@ -149,3 +149,17 @@ def test_export_from_checkpoint(tmp_path):
                 "--steps", "1", "--val-count", "0", "--threads", "1"])
     ck = torch.load(run2 / "ckpt_latest.pt", weights_only=False)
     assert ck["config"]["maxdisp"] == 16
+
+
+def test_evaluate_metrics_and_hole_filling():
+    import evaluate
+
+    gt = np.array([[10.0, 20.0, np.inf, 40.0]])
+    pred = np.array([[10.5, 23.5, 0.0, 40.0]])
+    m = evaluate.metrics(pred, gt)
+    assert m["n"] == 3 and m["epe"] == pytest.approx(4.0 / 3)
+    assert m["bad1"] == pytest.approx(100 / 3) and m["bad3"] == pytest.approx(100 / 3)
+    assert m["d1"] == pytest.approx(100 / 3)  # 3.5 px > 3 and > 5 % of 20
+    d = np.array([[5.0, -1.0, -1.0, 9.0, -1.0]], np.float32)
+    f = evaluate.fill_holes(d, d >= 0)
+    assert f.tolist() == [[5.0, 5.0, 5.0, 9.0, 9.0]]

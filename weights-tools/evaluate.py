@@ -1,0 +1,225 @@
+"""Accuracy of StereoDRNet weights (and of OpenCV StereoSGBM) for the model card.
+
+Test sets:
+* ``synth``: held-out synthetic scenes from synth.py, seeds TEST_SEED_BASE.. (disjoint from
+  the training seeds and from the validation seeds used during training);
+  metrics on All (every pixel with 0 <= gt < maxdisp) and Noc (also not occluded).
+* ``motorcycle``: the Middlebury 2014 "Motorcycle" pair shipped with scikit-image
+  (``skimage.data.stereo_motorcycle()``, 741x500, GT +inf = unknown; every pixel with a
+  finite GT counts). Never used for training.
+
+Metrics: EPE (mean |d - gt|, px), bad-1/2/3 (% of pixels with error > 1/2/3 px),
+D1 (% with error > 3 px and > 5 % of gt, as KITTI).
+
+Methods:
+* a weight file (``--weights W.safetensors``, as export.py writes) or a training checkpoint
+  (``--ckpt ckpt_latest.pt``): refined left disparity (d3's left channel when the config has
+  no refinement); inputs padded bottom/right to a multiple of 32 (edge replicate) and the
+  output cropped back;
+* ``--sgbm``: cv2.StereoSGBM (parameters in ``sgbm()``: block 5, P1/P2 = 8/32 x 3 x 5^2,
+  3-way mode, disparity range = the synthetic set's maxdisp, 64 on Motorcycle); pixels SGBM leaves invalid are
+  filled row-wise with the smaller (farther) of the nearest valid disparities to the left
+  and right ("holes filled"); the density before filling is reported too.
+
+Example:
+    python weights-tools/evaluate.py --sgbm --weights weights/stereodrnet.safetensors \
+        --synth-count 50 --threads 1 --markdown
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+TEST_SEED_BASE = 1_000_000  # same as train.TEST_SEED_BASE
+
+
+def metrics(pred, gt, mask=None, maxdisp=None):
+    """EPE, bad-1/2/3 and D1 (numpy) over finite gt (and mask, and gt < maxdisp)."""
+    pred = np.asarray(pred, np.float64)
+    gt = np.asarray(gt, np.float64)
+    m = np.isfinite(gt) & (gt >= 0)
+    if maxdisp is not None:
+        m &= gt < maxdisp
+    if mask is not None:
+        m &= mask
+    e = np.abs(pred[m] - gt[m])
+    g = gt[m]
+    if e.size == 0:
+        return {k: float("nan") for k in ("epe", "bad1", "bad2", "bad3", "d1")} | {"n": 0}
+    return {"epe": float(e.mean()), "bad1": float((e > 1).mean() * 100), "bad2": float((e > 2).mean() * 100),
+            "bad3": float((e > 3).mean() * 100), "d1": float(((e > 3) & (e > 0.05 * g)).mean() * 100),
+            "n": int(m.sum())}
+
+
+# ----------------------------------------------------------------------------- SGBM
+
+def fill_holes(disp, valid):
+    """Row-wise fill of invalid pixels with min(nearest valid to the left, to the right)."""
+    H, W = disp.shape
+    idx = np.where(valid, np.arange(W)[None, :], -1)
+    left_idx = np.maximum.accumulate(idx, axis=1)
+    idx_r = np.where(valid, np.arange(W)[None, :], W)
+    right_idx = np.minimum.accumulate(idx_r[:, ::-1], axis=1)[:, ::-1]
+    rows = np.arange(H)[:, None]
+    big = np.float32(1e9)
+    lv = np.where(left_idx >= 0, disp[rows, np.clip(left_idx, 0, W - 1)], big)
+    rv = np.where(right_idx < W, disp[rows, np.clip(right_idx, 0, W - 1)], big)
+    fill = np.minimum(lv, rv)
+    fill = np.where(fill >= big, 0.0, fill)
+    return np.where(valid, disp, fill).astype(np.float32)
+
+
+def sgbm(left01, right01, num_disp=96, block=5):
+    """OpenCV StereoSGBM on 8-bit RGB; returns (filled disparity, valid-before-fill mask)."""
+    import cv2
+
+    num_disp = int(np.ceil(num_disp / 16.0) * 16)
+    l8 = (np.clip(left01, 0, 1) * 255 + 0.5).astype(np.uint8)[:, :, ::-1]
+    r8 = (np.clip(right01, 0, 1) * 255 + 0.5).astype(np.uint8)[:, :, ::-1]
+    s = cv2.StereoSGBM_create(minDisparity=0, numDisparities=num_disp, blockSize=block,
+                              P1=8 * 3 * block * block, P2=32 * 3 * block * block, disp12MaxDiff=1,
+                              uniquenessRatio=10, speckleWindowSize=100, speckleRange=2,
+                              preFilterCap=63, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    d = s.compute(l8, r8).astype(np.float32) / 16.0
+    valid = d >= 0
+    return fill_holes(d, valid), valid
+
+
+# ----------------------------------------------------------------------------- network
+
+def load_network(weights=None, ckpt=None, device="cpu"):
+    import torch
+    from stereodrnet import StereoDRNet, StereoDRNetConfig
+
+    if weights:
+        import export
+
+        cfg, model = export.load_safetensors(weights)
+    else:
+        ck = torch.load(ckpt, map_location="cpu", weights_only=False)
+        cfg = StereoDRNetConfig.from_dict(ck["config"])
+        model = StereoDRNet(cfg)
+        model.load_state_dict(ck["model"])
+    return cfg, model.to(device).eval()
+
+
+def run_network(model, left01, right01, device="cpu"):
+    import torch
+    from stereodrnet import infer
+
+    with torch.no_grad():
+        l = torch.from_numpy(np.ascontiguousarray(left01.transpose(2, 0, 1)))[None].to(device)
+        r = torch.from_numpy(np.ascontiguousarray(right01.transpose(2, 0, 1)))[None].to(device)
+        out = infer(model, l, r)
+        d = out["disp_refined"] if "disp_refined" in out else out["disp3"][:, 0:1]
+        return d[0, 0].float().cpu().numpy()
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+def _mean(rows):
+    keys = [k for k in rows[0] if k != "n"]
+    # pixel-weighted means over the set (every pixel counts once)
+    n = np.array([r["n"] for r in rows], np.float64)
+    return {k: float(np.nansum([r[k] * w for r, w in zip(rows, n)]) / max(n.sum(), 1)) for k in keys} | {
+        "n": int(n.sum()), "pairs": len(rows)}
+
+
+def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, motorcycle=True,
+             motorcycle_ndisp=64):
+    """methods: dict name -> callable(left01, right01, maxdisp_hint) -> (disp, valid or None)."""
+    import synth
+    import datasets
+
+    res = {}
+    if synth_count > 0:
+        per = {name: {"all": [], "noc": []} for name in methods}
+        dens = {name: [] for name in methods}
+        for i in range(synth_count):
+            s = synth.generate(TEST_SEED_BASE + i, synth_hw[0], synth_hw[1], synth_maxdisp)
+            for name, fn in methods.items():
+                d, valid = fn(s["left"], s["right"], synth_maxdisp)
+                per[name]["all"].append(metrics(d, s["disp_left"], maxdisp=synth_maxdisp))
+                per[name]["noc"].append(metrics(d, s["disp_left"], ~s["occ_left"], maxdisp=synth_maxdisp))
+                if valid is not None:
+                    dens[name].append(float(valid.mean() * 100))
+        for name in methods:
+            res.setdefault(name, {})["synth_all"] = _mean(per[name]["all"])
+            res[name]["synth_noc"] = _mean(per[name]["noc"])
+            if dens[name]:
+                res[name]["synth_density_before_fill"] = float(np.mean(dens[name]))
+    if motorcycle:
+        l, r, gt = datasets.motorcycle()
+        for name, fn in methods.items():
+            t = time.time()
+            d, valid = fn(l, r, motorcycle_ndisp)
+            res.setdefault(name, {})["motorcycle"] = metrics(d, gt) | {"seconds": round(time.time() - t, 2)}
+            if valid is not None:
+                res[name]["motorcycle_density_before_fill"] = float(valid[np.isfinite(gt)].mean() * 100)
+    return res
+
+
+def to_markdown(res):
+    lines = ["| method | set | EPE (px) | bad-1 (%) | bad-2 (%) | bad-3 (%) | D1 (%) |",
+             "|---|---|---|---|---|---|---|"]
+    for name, sets in res.items():
+        for set_name in ("synth_all", "synth_noc", "motorcycle"):
+            if set_name in sets:
+                m = sets[set_name]
+                lines.append(f"| {name} | {set_name} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
+                             f"{m['bad3']:.2f} | {m['d1']:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="Evaluate StereoDRNet weights and SGBM (EPE, bad-1/2/3, D1)")
+    p.add_argument("--weights", action="append", default=[], help=".safetensors (repeatable)")
+    p.add_argument("--ckpt", action="append", default=[], help="training checkpoint (repeatable)")
+    p.add_argument("--sgbm", action="store_true", help="include OpenCV StereoSGBM")
+    p.add_argument("--synth-count", type=int, default=50)
+    p.add_argument("--synth-size", type=int, nargs=2, default=[256, 512], metavar=("H", "W"))
+    p.add_argument("--synth-maxdisp", type=int, default=96)
+    p.add_argument("--no-motorcycle", action="store_true")
+    p.add_argument("--motorcycle-ndisp", type=int, default=64,
+                   help="SGBM disparity range on Motorcycle (GT spans 7..60 px)")
+    p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--json", default=None, help="write the results here")
+    p.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    a = p.parse_args(argv)
+    if a.threads > 0:
+        import cv2
+        import torch
+
+        torch.set_num_threads(a.threads)
+        cv2.setNumThreads(a.threads)
+    methods = {}
+    if a.sgbm:
+        methods["SGBM"] = lambda l, r, md: sgbm(l, r, md)
+    for kind, paths in (("weights", a.weights), ("ckpt", a.ckpt)):
+        for pth in paths:
+            cfg, model = load_network(**{kind: pth}, device=a.device)
+            methods[os.path.basename(pth)] = (lambda m: lambda l, r, md: (run_network(m, l, r, a.device), None))(model)
+    if not methods:
+        p.error("nothing to evaluate: give --sgbm and/or --weights/--ckpt")
+    res = evaluate(methods, a.synth_count, tuple(a.synth_size), a.synth_maxdisp, not a.no_motorcycle,
+                   a.motorcycle_ndisp)
+    print(json.dumps(res, indent=1))
+    if a.markdown:
+        print(to_markdown(res))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(res, f, indent=1)
+    return res
+
+
+if __name__ == "__main__":
+    main()
