@@ -17,6 +17,7 @@ use crate::tensor::{Shape, Tensor};
 /// The WGSL sources, by name (`shaders/<name>.wgsl`).
 pub const SHADERS: &[(&str, &str)] = &[
     ("conv", include_str!("../shaders/conv.wgsl")),
+    ("elementwise", include_str!("../shaders/elementwise.wgsl")),
 ];
 
 pub fn shader_source(name: &str) -> Option<&'static str> {

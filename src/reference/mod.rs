@@ -2,3 +2,4 @@
 //! Used by the tests (and the CPU graph for tracing differences), never on the fast path.
 
 pub mod conv;
+pub mod elementwise;

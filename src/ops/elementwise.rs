@@ -1,0 +1,262 @@
+//! Element-wise ops (abs-difference, add, sigmoid, ReLU, the refinement's output) and a
+//! channel concat/copy at any channel alignment. Kernel: `shaders/elementwise.wgsl`; CPU
+//! reference: `reference::elementwise`.
+//!
+//! Inputs are [`Chans`]: any channel range of a tensor, starting at any channel (channel 1
+//! of a 2-channel disparity tensor, say). Outputs are [`View`]s (they start at a multiple of
+//! four): texels are written whole, since storage textures are write-only, with lanes past
+//! the view's channel count written as 0. Because of that, a view whose channel count is
+//! not a multiple of four must end at its tensor's last channel (checked), and a copy into
+//! channels that do not start at a multiple of four is a [`concat`] of every part that
+//! shares those texels (e.g. `[Ep (3 ch), IL (3 ch)] -> 6 ch`). No op runs in place: an
+//! output tensor may not also be an input (wgpu forbids the texture being both).
+
+use crate::device::Gpu;
+use crate::error::{Error, Result};
+use crate::kernel::{groups, Dispatch, Op};
+use crate::tensor::{Shape, Tensor, View};
+
+/// Channels `begin .. begin + c` of a tensor; `begin` need not be a multiple of four.
+#[derive(Clone, Copy)]
+pub struct Chans<'a> {
+    pub tensor: &'a Tensor,
+    pub begin: u32,
+    pub c: u32,
+}
+
+impl<'a> Chans<'a> {
+    pub fn new(tensor: &'a Tensor, begin: u32, c: u32) -> Result<Chans<'a>> {
+        if c == 0 || begin + c > tensor.shape.c {
+            return Err(Error::shape(
+                "Chans::new",
+                format!("channels {begin}..{} of '{}' ({})", begin + c, tensor.label, tensor.shape),
+            ));
+        }
+        Ok(Chans { tensor, begin, c })
+    }
+    /// One channel.
+    pub fn channel(tensor: &'a Tensor, ch: u32) -> Result<Chans<'a>> {
+        Chans::new(tensor, ch, 1)
+    }
+    pub fn shape(&self) -> Shape {
+        self.tensor.shape.with_c(self.c)
+    }
+    /// (first channel, texture layers) as the shaders take them.
+    pub(crate) fn uniform(&self) -> [u32; 4] {
+        [self.begin, self.tensor.shape.layers(), 0, 0]
+    }
+}
+
+impl<'a> From<View<'a>> for Chans<'a> {
+    fn from(v: View<'a>) -> Chans<'a> {
+        Chans { tensor: v.tensor, begin: 4 * v.group, c: v.c }
+    }
+}
+
+impl<'a> From<&'a Tensor> for Chans<'a> {
+    fn from(t: &'a Tensor) -> Chans<'a> {
+        Chans { tensor: t, begin: 0, c: t.shape.c }
+    }
+}
+
+/// Checks that `out` may be written texel-whole: a channel count that is not a multiple of
+/// four must end at the tensor's last channel (the lanes past it are zeroed).
+pub fn check_output(op: &str, out: View<'_>) -> Result<()> {
+    if out.c % 4 != 0 && 4 * out.group + out.c != out.tensor.shape.c {
+        return Err(Error::shape(
+            op,
+            format!(
+                "output channels {}..{} of '{}' ({}) share a texel with channels the op would zero",
+                4 * out.group,
+                4 * out.group + out.c,
+                out.tensor.label,
+                out.tensor.shape
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Fails when `out` is the texture of one of `inputs` (wgpu forbids binding both).
+pub fn check_not_in_place(op: &str, out: &Tensor, inputs: &[&Tensor]) -> Result<()> {
+    if inputs.iter().any(|t| t.texture == out.texture) {
+        return Err(Error::InvalidArgument(format!("{op}: output '{}' is also an input; ops do not run in place", out.label)));
+    }
+    Ok(())
+}
+
+/// Element-wise op of one input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Unary {
+    Copy,
+    Relu,
+    Sigmoid,
+}
+
+/// Element-wise op of two inputs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Binary {
+    Add,
+    /// |a - b|
+    AbsDiff,
+    /// max(0, a + b)
+    AddRelu,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    size: [u32; 4],
+    io: [u32; 4],
+    a: [u32; 4],
+    b: [u32; 4],
+}
+
+const M_COPY: u32 = 0;
+const M_RELU: u32 = 1;
+const M_SIGMOID: u32 = 2;
+const M_ADD: u32 = 3;
+const M_ABSDIFF: u32 = 4;
+const M_ADD_RELU: u32 = 5;
+
+fn dispatch_of(gpu: &Gpu, mode: u32, a: Chans<'_>, b: Chans<'_>, out: View<'_>) -> Result<Dispatch> {
+    let so = out.shape();
+    for (what, s) in [("a", a.shape()), ("b", b.shape())] {
+        if s != so {
+            return Err(Error::shape("elementwise", format!("input {what} is {s}, output is {so}")));
+        }
+    }
+    check_output("elementwise", out)?;
+    check_not_in_place("elementwise", out.tensor, &[a.tensor, b.tensor])?;
+    let pipeline = gpu.pipelines.get(gpu, "elementwise", &[], "main", &[])?;
+    let params = Params { size: [so.w, so.h, so.d, so.c], io: [out.group, mode, 0, 0], a: a.uniform(), b: b.uniform() };
+    let ubuf = gpu.uniform(&params, "elementwise params");
+    let bind_group = gpu.bind_group(&pipeline, &[
+        (0, wgpu::BindingResource::TextureView(&a.tensor.view)),
+        (1, wgpu::BindingResource::TextureView(&b.tensor.view)),
+        (2, ubuf.as_entire_binding()),
+        (3, wgpu::BindingResource::TextureView(&out.tensor.view)),
+    ]);
+    Ok(Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), so.c4() * so.d] })
+}
+
+fn single(name: String, kind: &'static str, d: Dispatch) -> Op {
+    Op { name, kind, dispatches: vec![d], macs: 0, owned: Vec::new() }
+}
+
+/// `out = f(a)`.
+pub fn unary(gpu: &Gpu, f: Unary, a: Chans<'_>, out: View<'_>) -> Result<Op> {
+    let mode = match f {
+        Unary::Copy => M_COPY,
+        Unary::Relu => M_RELU,
+        Unary::Sigmoid => M_SIGMOID,
+    };
+    let d = dispatch_of(gpu, mode, a, a, out)?;
+    Ok(single(format!("{f:?} {}", out.shape()), "elementwise", d))
+}
+
+/// `out = f(a, b)`.
+pub fn binary(gpu: &Gpu, f: Binary, a: Chans<'_>, b: Chans<'_>, out: View<'_>) -> Result<Op> {
+    let mode = match f {
+        Binary::Add => M_ADD,
+        Binary::AbsDiff => M_ABSDIFF,
+        Binary::AddRelu => M_ADD_RELU,
+    };
+    let d = dispatch_of(gpu, mode, a, b, out)?;
+    Ok(single(format!("{f:?} {}", out.shape()), "elementwise", d))
+}
+
+pub fn relu(gpu: &Gpu, a: Chans<'_>, out: View<'_>) -> Result<Op> {
+    unary(gpu, Unary::Relu, a, out)
+}
+pub fn sigmoid(gpu: &Gpu, a: Chans<'_>, out: View<'_>) -> Result<Op> {
+    unary(gpu, Unary::Sigmoid, a, out)
+}
+pub fn add(gpu: &Gpu, a: Chans<'_>, b: Chans<'_>, out: View<'_>) -> Result<Op> {
+    binary(gpu, Binary::Add, a, b, out)
+}
+pub fn abs_diff(gpu: &Gpu, a: Chans<'_>, b: Chans<'_>, out: View<'_>) -> Result<Op> {
+    binary(gpu, Binary::AbsDiff, a, b, out)
+}
+
+/// The refinement's last step: `dref = max(0, dl + residual)`, `occlusion = sigmoid(logit)`
+/// (residual and logit are channels 0 and 1 of the final conv's output).
+pub fn refine_output(
+    gpu: &Gpu,
+    dl: Chans<'_>,
+    residual: Chans<'_>,
+    logit: Chans<'_>,
+    dref: View<'_>,
+    occlusion: View<'_>,
+) -> Result<Op> {
+    let a = dispatch_of(gpu, M_ADD_RELU, dl, residual, dref)?;
+    let b = dispatch_of(gpu, M_SIGMOID, logit, logit, occlusion)?;
+    Ok(Op { name: format!("refine output {}", dref.shape()), kind: "elementwise", dispatches: vec![a, b], macs: 0, owned: Vec::new() })
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct ConcatParams {
+    size: [u32; 4],
+    io: [u32; 4],
+    part: [[u32; 4]; 8],
+}
+
+/// Most parts one [`concat`] takes, and most distinct source tensors.
+pub const CONCAT_MAX_PARTS: usize = 8;
+pub const CONCAT_MAX_SOURCES: usize = 4;
+
+/// Writes `parts` one after the other on channels into `out` (their channel counts must add
+/// up to `out.c`), at any alignment of the parts' channels. A single part is a copy.
+pub fn concat(gpu: &Gpu, parts: &[Chans<'_>], out: View<'_>) -> Result<Op> {
+    let so = out.shape();
+    if parts.is_empty() || parts.len() > CONCAT_MAX_PARTS {
+        return Err(Error::InvalidArgument(format!("concat takes 1 to {CONCAT_MAX_PARTS} parts, got {}", parts.len())));
+    }
+    let total: u32 = parts.iter().map(|p| p.c).sum();
+    if total != so.c {
+        return Err(Error::shape("concat", format!("parts have {total} channels, output has {}", so.c)));
+    }
+    check_output("concat", out)?;
+    let mut sources: Vec<&Tensor> = Vec::new();
+    let mut table = [[0u32; 4]; 8];
+    let mut o = 0;
+    for (i, p) in parts.iter().enumerate() {
+        if p.shape().with_c(so.c) != so {
+            return Err(Error::shape("concat", format!("part {i} is {}, output is {so}", p.shape())));
+        }
+        let k = match sources.iter().position(|t| t.texture == p.tensor.texture) {
+            Some(k) => k,
+            None => {
+                sources.push(p.tensor);
+                sources.len() - 1
+            }
+        };
+        if k >= CONCAT_MAX_SOURCES {
+            return Err(Error::InvalidArgument(format!("concat reads at most {CONCAT_MAX_SOURCES} distinct tensors")));
+        }
+        table[i] = [k as u32, p.begin, o, p.c];
+        o += p.c;
+    }
+    check_not_in_place("concat", out.tensor, &sources)?;
+    let dummy = gpu.pipelines.dummy(gpu)?;
+    let src = |k: usize| sources.get(k).copied().unwrap_or(&*dummy);
+    let pipeline = gpu.pipelines.get(gpu, "elementwise", &[], "concat", &[])?;
+    let params = ConcatParams { size: [so.w, so.h, so.d, so.c], io: [out.group, parts.len() as u32, 0, 0], part: table };
+    let ubuf = gpu.uniform(&params, "concat params");
+    let bind_group = gpu.bind_group(&pipeline, &[
+        (0, wgpu::BindingResource::TextureView(&src(0).view)),
+        (1, wgpu::BindingResource::TextureView(&src(1).view)),
+        (3, wgpu::BindingResource::TextureView(&out.tensor.view)),
+        (4, wgpu::BindingResource::TextureView(&src(2).view)),
+        (5, wgpu::BindingResource::TextureView(&src(3).view)),
+        (6, ubuf.as_entire_binding()),
+    ]);
+    let d = Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), so.c4() * so.d] };
+    Ok(single(format!("concat {} parts -> {so}", parts.len()), "concat", d))
+}
+
+/// Copies `src` into `out` (same channel count); any alignment of `src`.
+pub fn copy(gpu: &Gpu, src: Chans<'_>, out: View<'_>) -> Result<Op> {
+    concat(gpu, &[src], out)
+}
