@@ -1,1 +1,111 @@
-fn main() {}
+//! Per-kernel speed at the network's own shapes for a 960x540 input (padded to 960x544,
+//! maxdisp 192). Prints time and GFLOP/s (2 x multiply-accumulates) per kernel.
+//!
+//! `cargo bench --bench kernels [-- FILTER] [--runs N]`; `DRNET_ADAPTER` picks the adapter.
+
+use std::time::Instant;
+
+use drnet_wgpu::kernel::Op;
+use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
+use drnet_wgpu::{Gpu, Shape, Tensor};
+
+struct Bench<'a> {
+    gpu: &'a Gpu,
+    filter: Option<String>,
+    runs: usize,
+}
+
+fn seeded(n: usize, seed: u32) -> Vec<f32> {
+    // xorshift: fast, deterministic, not all-zeros
+    let mut s = seed.wrapping_mul(2654435761).max(1);
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            (s as f32 / u32::MAX as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+impl Bench<'_> {
+    fn wanted(&self, name: &str) -> bool {
+        self.filter.as_ref().is_none_or(|f| name.contains(f.as_str()))
+    }
+
+    fn time(&self, name: &str, op: &Op) {
+        let g = self.gpu;
+        g.run(&[op]).unwrap(); // warm-up: shader compile, first touch
+        let mut times = Vec::new();
+        for _ in 0..self.runs {
+            let t = Instant::now();
+            g.run(&[op]).unwrap();
+            times.push(t.elapsed().as_secs_f64());
+        }
+        times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let t = times[times.len() / 2];
+        let gflops = 2.0 * op.macs as f64 / t / 1e9;
+        println!("{name:<44} {:>10.1} ms {:>8.2} GMac {:>8.1} GFLOP/s", t * 1e3, op.macs as f64 / 1e9, gflops);
+    }
+
+    fn tensor(&self, s: Shape, seed: u32) -> Tensor {
+        Tensor::from_data(self.gpu, s, &seeded(s.numel(), seed), "bench").unwrap()
+    }
+
+    fn conv(&self, name: &str, s: Shape, cout: u32, k: [u32; 3], spec: ConvSpec) {
+        if !self.wanted(name) {
+            return;
+        }
+        let g = self.gpu;
+        let taps: u32 = k.iter().product();
+        let cw = ConvWeights {
+            cout,
+            cin: s.c,
+            k,
+            weight: seeded((cout * s.c * taps) as usize, 7).iter().map(|v| v * 0.05).collect(),
+            bias: None,
+        };
+        let w = GpuConvWeights::new(g, &cw).unwrap();
+        let x = self.tensor(s, 1);
+        let so = spec.out_shape(s, cout, k).unwrap();
+        let y = Tensor::new(g, so, "y").unwrap();
+        let op = conv(g, (&x).into(), (&y).into(), &w, &spec, None, None).unwrap();
+        self.time(name, &op);
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
+    let mut filter = None;
+    let mut runs = 3;
+    let mut i = 0;
+    while i < args.len() {
+        if args[i] == "--runs" {
+            runs = args[i + 1].parse().expect("--runs N");
+            i += 1;
+        } else {
+            filter = Some(args[i].clone());
+        }
+        i += 1;
+    }
+    let gpu = Gpu::from_env().unwrap_or_else(|e| {
+        eprintln!("{e}");
+        std::process::exit(1)
+    });
+    println!("adapter: {}", gpu.describe());
+    let b = Bench { gpu: &gpu, filter, runs };
+    let (d4, h4, w4) = (48, 136, 240);
+    let (d8, h8, w8) = (24, 68, 120);
+    let k3 = [3, 3, 3];
+    b.conv("conv3d 64->32 48x136x240", Shape::new(64, d4, h4, w4), 32, k3, ConvSpec::d3(3, 1, 1, true));
+    b.conv("conv3d 32->32 48x136x240", Shape::new(32, d4, h4, w4), 32, k3, ConvSpec::d3(3, 1, 1, true));
+    for d in [1, 2, 4] {
+        b.conv(&format!("conv3d 32->32 24x68x120 dil {d}"), Shape::new(32, d8, h8, w8), 32, k3, ConvSpec::d3(3, 1, d, true));
+    }
+    b.conv("conv3d 32->32 s2 48x136x240->24x68x120", Shape::new(32, d4, h4, w4), 32, k3, ConvSpec::d3(3, 2, 1, true));
+    b.conv("conv3d 96->32 24x68x120", Shape::new(96, d8, h8, w8), 32, k3, ConvSpec::d3(3, 1, 1, true));
+    b.conv("conv3d head 32->2 48x136x240", Shape::new(32, d4, h4, w4), 2, k3, ConvSpec::d3(3, 1, 1, false));
+    b.conv("conv2d 128->128 136x240", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+    b.conv("conv2d 704->128 136x240", Shape::map(704, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+    b.conv("conv2d 32->32 544x960", Shape::map(32, 544, 960), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+}

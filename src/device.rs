@@ -225,6 +225,12 @@ impl Gpu {
         Gpu { device, queue, info, limits, features, pipelines: Default::default() }
     }
 
+    /// Whether kernels may use subgroup operations: the feature is on and subgroups have at
+    /// least the 8 lanes the kernels share data across.
+    pub fn use_subgroups(&self) -> bool {
+        self.features.subgroups && self.info.subgroup_min_size >= 8
+    }
+
     pub fn describe(&self) -> String {
         describe(&self.info)
     }

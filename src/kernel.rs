@@ -24,42 +24,78 @@ pub fn shader_source(name: &str) -> Option<&'static str> {
     SHADERS.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
 }
 
-type PipelineKey = (&'static str, &'static str, Vec<(&'static str, u64)>);
+/// Keeps the lines of `src` that the defines select. Directives are comment lines:
+/// `// #if NAME`, `// #if !NAME`, `// #else`, `// #endif` (nestable). The result is what
+/// naga and the driver see; tests validate every variant.
+pub fn preprocess(src: &str, defines: &[&str]) -> String {
+    let mut out = String::with_capacity(src.len());
+    // one entry per open #if: (this branch is kept, the enclosing block is kept)
+    let mut stack: Vec<(bool, bool)> = Vec::new();
+    let active = |st: &Vec<(bool, bool)>| st.last().is_none_or(|&(keep, outer)| keep && outer);
+    for line in src.lines() {
+        let t = line.trim_start();
+        if let Some(cond) = t.strip_prefix("// #if ") {
+            let cond = cond.trim();
+            let (neg, name) = match cond.strip_prefix('!') {
+                Some(n) => (true, n.trim()),
+                None => (false, cond),
+            };
+            let outer = active(&stack);
+            stack.push((defines.contains(&name) != neg, outer));
+        } else if t.starts_with("// #else") {
+            let top = stack.last_mut().expect("#else without #if");
+            top.0 = !top.0;
+        } else if t.starts_with("// #endif") {
+            stack.pop().expect("#endif without #if");
+        } else if active(&stack) {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    assert!(stack.is_empty(), "unterminated #if");
+    out
+}
+
+type ModuleKey = (&'static str, Vec<&'static str>);
+type PipelineKey = (ModuleKey, &'static str, Vec<(&'static str, u64)>);
 
 /// Compute pipelines, built on first use and shared by every op that needs them.
 #[derive(Default)]
 pub struct PipelineCache {
-    modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
+    modules: Mutex<HashMap<ModuleKey, wgpu::ShaderModule>>,
     pipelines: Mutex<HashMap<PipelineKey, Arc<wgpu::ComputePipeline>>>,
     dummy: Mutex<Option<Arc<Tensor>>>,
 }
 
 impl PipelineCache {
-    /// The pipeline of `entry` in shader `name` with override constants `constants`.
+    /// The pipeline of `entry` in shader `name`, preprocessed with `defines`, with override
+    /// constants `constants`.
     pub fn get(
         &self,
         gpu: &Gpu,
         name: &'static str,
+        defines: &[&'static str],
         entry: &'static str,
         constants: &[(&'static str, f64)],
     ) -> Result<Arc<wgpu::ComputePipeline>> {
+        let mkey: ModuleKey = (name, defines.to_vec());
         let key: PipelineKey =
-            (name, entry, constants.iter().map(|(k, v)| (*k, v.to_bits())).collect());
+            (mkey.clone(), entry, constants.iter().map(|(k, v)| (*k, v.to_bits())).collect());
         if let Some(p) = self.pipelines.lock().unwrap().get(&key) {
             return Ok(p.clone());
         }
         let module = {
             let mut modules = self.modules.lock().unwrap();
-            if !modules.contains_key(name) {
+            if !modules.contains_key(&mkey) {
                 let src = shader_source(name)
                     .ok_or_else(|| Error::Gpu(format!("no shader named '{name}'")))?;
                 let m = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(name),
-                    source: wgpu::ShaderSource::Wgsl(src.into()),
+                    source: wgpu::ShaderSource::Wgsl(preprocess(src, defines).into()),
                 });
-                modules.insert(name, m);
+                modules.insert(mkey.clone(), m);
             }
-            modules[name].clone()
+            modules[&mkey].clone()
         };
         let consts: Vec<(&str, f64)> = constants.to_vec();
         let pipeline = gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {

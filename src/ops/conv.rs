@@ -185,6 +185,8 @@ struct Params {
     dil: [u32; 4],
     pad: [i32; 4],
     oc: [u32; 4],
+    ostep: [u32; 4],
+    ooff: [u32; 4],
     bias: [[f32; 4]; 4],
 }
 
@@ -198,6 +200,136 @@ const XT: u32 = 8;
 /// Scratch tensor a convolution needs for its partial sums, if it splits its input channels.
 pub fn scratch_shape(w: &GpuConvWeights, out: Shape) -> Option<Shape> {
     (w.chunks > 1).then_some(out.with_c(w.cout))
+}
+
+/// Where a kernel run computes and writes: the computed grid (D, H, W) and how grid positions
+/// map to output positions (`out = grid * step + offset`, per axis (D, H, W)).
+pub(crate) struct Placement {
+    pub grid: [u32; 3],
+    pub step: [u32; 3],
+    pub offset: [u32; 3],
+}
+
+/// Checks a caller's scratch tensor, or allocates one into `owned`.
+pub(crate) fn scratch_for<'a>(
+    gpu: &Gpu,
+    need: Option<Shape>,
+    given: Option<&'a Tensor>,
+    owned: &'a mut Vec<Tensor>,
+) -> Result<Option<&'a Tensor>> {
+    match (need, given) {
+        (None, _) => Ok(None),
+        (Some(s), Some(t)) => {
+            if t.shape.c < s.c || t.shape.with_c(s.c) != s {
+                return Err(Error::shape("conv", format!("scratch is {}, needs {s}", t.shape)));
+            }
+            Ok(Some(t))
+        }
+        (Some(s), None) => {
+            owned.push(Tensor::new(gpu, s, "conv scratch")?);
+            Ok(owned.last())
+        }
+    }
+}
+
+/// Records the dispatches of one convolution run of the kernel (no shape validation).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn encode_conv(
+    gpu: &Gpu,
+    input: View<'_>,
+    output: View<'_>,
+    w: &GpuConvWeights,
+    spec: &ConvSpec,
+    at: &Placement,
+    residual: Option<View<'_>>,
+    scratch: Option<&Tensor>,
+    dispatches: &mut Vec<Dispatch>,
+) -> Result<()> {
+    let si = input.shape();
+    let so = output.shape();
+    let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
+    let pipeline = gpu.pipelines.get(gpu, "conv", defines, "main", &[("OC4", w.oc4 as f64)])?;
+    let dummy = gpu.pipelines.dummy(gpu)?;
+    let taps = w.k.iter().product::<u32>();
+    let cin4 = w.cin.div_ceil(4);
+    let cout4 = w.cout.div_ceil(4);
+    let [gd, gh, gw] = at.grid;
+    for t in 0..w.tiles {
+        for c in 0..w.chunks {
+            let last = c + 1 == w.chunks;
+            // chunk c writes to the output when (chunks - 1 - c) is even, else to scratch,
+            // so that the last chunk lands in the output
+            let to_out = (w.chunks - 1 - c) % 2 == 0;
+            let g0 = c * w.chunk_groups;
+            let gn = w.chunk_groups.min(cin4 - g0);
+            let mut flags = 0;
+            if spec.relu {
+                flags |= F_RELU;
+            }
+            if residual.is_some() {
+                flags |= F_RESIDUAL;
+            }
+            if c > 0 {
+                flags |= F_ACCUMULATE;
+            }
+            if c == 0 && !w.bias.is_empty() {
+                flags |= F_BIAS;
+            }
+            if last {
+                flags |= F_LAST;
+            }
+            let mut bias = [[0.0f32; 4]; 4];
+            if !w.bias.is_empty() {
+                for (j, b) in bias.iter_mut().enumerate().take(w.oc4 as usize) {
+                    for (r, v) in b.iter_mut().enumerate() {
+                        *v = w.bias[(t * w.oc4) as usize * 4 + j * 4 + r];
+                    }
+                }
+            }
+            let scratch = || scratch.expect("scratch checked by the caller");
+            let (dst, dst_group) = if to_out { (output.tensor, output.group) } else { (scratch(), 0) };
+            let (part, part_group) = if c == 0 {
+                (&*dummy, 0)
+            } else if to_out {
+                (scratch(), 0)
+            } else {
+                (output.tensor, output.group)
+            };
+            let params = Params {
+                src: [si.w, si.h, si.d, (input.group + g0) * si.d],
+                dst: [gw, gh, gd, cout4],
+                ksize: [w.k[2], w.k[1], w.k[0], taps],
+                stride: [spec.stride[2], spec.stride[1], spec.stride[0], gn],
+                dil: [spec.dilation[2], spec.dilation[1], spec.dilation[0], flags],
+                pad: [spec.pad[2] as i32, spec.pad[1] as i32, spec.pad[0] as i32, 0],
+                oc: [t * w.oc4, dst_group, part_group, residual.map_or(0, |r| r.group)],
+                ostep: [at.step[2], at.step[1], at.step[0], so.d],
+                ooff: [at.offset[2], at.offset[1], at.offset[0], 0],
+                bias,
+            };
+            let ubuf = gpu.uniform(&params, "conv params");
+            let res = residual.map_or(&*dummy, |r| r.tensor);
+            let off = w.offsets[(t * w.chunks + c) as usize];
+            let bind_group = gpu.bind_group(&pipeline, &[
+                (0, wgpu::BindingResource::TextureView(&input.tensor.view)),
+                (1, wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &w.buffer,
+                    offset: off,
+                    size: std::num::NonZeroU64::new(WINDOW),
+                })),
+                (2, ubuf.as_entire_binding()),
+                (3, wgpu::BindingResource::TextureView(&dst.view)),
+                (4, wgpu::BindingResource::TextureView(&part.view)),
+                (5, wgpu::BindingResource::TextureView(&res.view)),
+            ]);
+            dispatches.push(Dispatch {
+                pipeline: pipeline.clone(),
+                bind_group,
+                workgroups: [groups(groups(gw, XT), 8), groups(gh, 8), gd],
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Records `output = relu?(conv(input, w) + bias + residual?)`.
@@ -229,103 +361,16 @@ pub fn conv(
         }
     }
     let mut owned = Vec::new();
-    let scratch: Option<&Tensor> = match (scratch_shape(w, so), scratch) {
-        (None, _) => None,
-        (Some(s), Some(t)) => {
-            if t.shape.c < s.c || t.shape.with_c(s.c) != s {
-                return Err(Error::shape("conv", format!("scratch is {}, needs {s}", t.shape)));
-            }
-            Some(t)
-        }
-        (Some(s), None) => {
-            owned.push(Tensor::new(gpu, s, "conv scratch")?);
-            None
-        }
-    };
-    let scratch = scratch.or(owned.first());
-    let pipeline = gpu.pipelines.get(gpu, "conv", "main", &[("OC4", w.oc4 as f64)])?;
-    let dummy = gpu.pipelines.dummy(gpu)?;
-    let taps = w.k.iter().product::<u32>();
-    let cin4 = w.cin.div_ceil(4);
-    let cout4 = w.cout.div_ceil(4);
+    let scratch = scratch_for(gpu, scratch_shape(w, so), scratch, &mut owned)?;
+    let at = Placement { grid: [so.d, so.h, so.w], step: [1; 3], offset: [0; 3] };
     let mut dispatches = Vec::new();
-    for t in 0..w.tiles {
-        for c in 0..w.chunks {
-            let last = c + 1 == w.chunks;
-            // chunk c writes to the output when (chunks - 1 - c) is even, else to scratch,
-            // so that the last chunk lands in the output
-            let to_out = (w.chunks - 1 - c) % 2 == 0;
-            let g0 = c * w.chunk_groups;
-            let gn = w.chunk_groups.min(cin4 - g0);
-            let mut flags = 0;
-            if spec.relu {
-                flags |= F_RELU;
-            }
-            if residual.is_some() {
-                flags |= F_RESIDUAL;
-            }
-            if c > 0 {
-                flags |= F_ACCUMULATE;
-            }
-            if c == 0 && !w.bias.is_empty() {
-                flags |= F_BIAS;
-            }
-            if last {
-                flags |= F_LAST;
-            }
-            let mut bias = [[0.0f32; 4]; 4];
-            if !w.bias.is_empty() {
-                for j in 0..w.oc4 as usize {
-                    for r in 0..4 {
-                        bias[j][r] = w.bias[(t * w.oc4) as usize * 4 + j * 4 + r];
-                    }
-                }
-            }
-            let (dst, dst_group) = if to_out { (output.tensor, output.group) } else { (scratch.unwrap(), 0) };
-            let (part, part_group) = if c == 0 {
-                (&*dummy, 0)
-            } else if to_out {
-                (scratch.unwrap(), 0)
-            } else {
-                (output.tensor, output.group)
-            };
-            let params = Params {
-                src: [si.w, si.h, si.d, (input.group + g0) * si.d],
-                dst: [so.w, so.h, so.d, cout4],
-                ksize: [w.k[2], w.k[1], w.k[0], taps],
-                stride: [spec.stride[2], spec.stride[1], spec.stride[0], gn],
-                dil: [spec.dilation[2], spec.dilation[1], spec.dilation[0], flags],
-                pad: [spec.pad[2] as i32, spec.pad[1] as i32, spec.pad[0] as i32, 0],
-                oc: [t * w.oc4, dst_group, part_group, residual.map_or(0, |r| r.group)],
-                bias,
-            };
-            let ubuf = gpu.uniform(&params, "conv params");
-            let res = residual.map_or(&*dummy, |r| r.tensor);
-            let off = w.offsets[(t * w.chunks + c) as usize];
-            let bind_group = gpu.bind_group(&pipeline, &[
-                (0, wgpu::BindingResource::TextureView(&input.tensor.view)),
-                (1, wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &w.buffer,
-                    offset: off,
-                    size: std::num::NonZeroU64::new(WINDOW),
-                })),
-                (2, ubuf.as_entire_binding()),
-                (3, wgpu::BindingResource::TextureView(&dst.view)),
-                (4, wgpu::BindingResource::TextureView(&part.view)),
-                (5, wgpu::BindingResource::TextureView(&res.view)),
-            ]);
-            dispatches.push(Dispatch {
-                pipeline: pipeline.clone(),
-                bind_group,
-                workgroups: [groups(groups(so.w, XT), 8), groups(so.h, 8), so.d],
-            });
-        }
-    }
+    encode_conv(gpu, input, output, w, spec, &at, residual, scratch, &mut dispatches)?;
+    let taps = w.k.iter().product::<u32>() as u64;
     Ok(Op {
-        name: format!("conv {}x{:?} {}->{}", si, w.k, w.cin, w.cout),
+        name: format!("conv {si} k{:?} -> {so}", w.k),
         kind: "conv",
         dispatches,
-        macs: w.cout as u64 * w.cin as u64 * taps as u64 * (so.d * so.h * so.w) as u64,
+        macs: w.cout as u64 * w.cin as u64 * taps * (so.d * so.h * so.w) as u64,
         owned,
     })
 }

@@ -1,6 +1,7 @@
 //! Plain convolution loops: conv2d/conv3d and transposed conv3d, f64 accumulation.
 
 use crate::ops::conv::{ConvSpec, ConvWeights};
+use crate::ops::deconv3d::DeconvWeights;
 use crate::tensor::Shape;
 
 /// `relu?(conv(x) + bias + residual?)` for `x` of shape `s` in (C, D, H, W) order.
@@ -44,5 +45,55 @@ pub fn conv(x: &[f32], s: Shape, cw: &ConvWeights, spec: &ConvSpec, residual: Op
             }
         }
     }
+    (out, so)
+}
+
+/// PyTorch ConvTranspose3d(k3, s2, p1, output_padding 1), then bias, residual, ReLU:
+/// scatter form, `out[o] += in[i] * w[k]` for `o = 2i - 1 + k` per axis.
+pub fn deconv3d(x: &[f32], s: Shape, dw: &DeconvWeights, relu: bool, residual: Option<&[f32]>) -> (Vec<f32>, Shape) {
+    let so = dw.out_shape(s);
+    let mut acc = vec![0.0f64; so.numel()];
+    for i in 0..dw.cin {
+        for z in 0..s.d {
+            for y in 0..s.h {
+                for xx in 0..s.w {
+                    let v = x[(((i * s.d + z) * s.h + y) * s.w + xx) as usize] as f64;
+                    for o in 0..dw.cout {
+                        for a in 0..3u32 {
+                            for b in 0..3u32 {
+                                for c in 0..3u32 {
+                                    let (oz, oy, ox) = (2 * z + a, 2 * y + b, 2 * xx + c);
+                                    // o = 2i - 1 + k
+                                    if oz == 0 || oy == 0 || ox == 0 {
+                                        continue;
+                                    }
+                                    let (oz, oy, ox) = (oz - 1, oy - 1, ox - 1);
+                                    if oz >= so.d || oy >= so.h || ox >= so.w {
+                                        continue;
+                                    }
+                                    acc[(((o * so.d + oz) * so.h + oy) * so.w + ox) as usize] += v * dw.w(i, o, a, b, c) as f64;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let per_c = (so.d * so.h * so.w) as usize;
+    let out = acc
+        .iter()
+        .enumerate()
+        .map(|(idx, a)| {
+            let mut v = a + dw.bias.as_ref().map_or(0.0, |b| b[idx / per_c] as f64);
+            if let Some(r) = residual {
+                v += r[idx] as f64;
+            }
+            if relu {
+                v = v.max(0.0);
+            }
+            v as f32
+        })
+        .collect();
     (out, so)
 }

@@ -1,0 +1,89 @@
+//! Batch-norm folding. The weight file keeps batch-norm raw (weight, bias, running_mean,
+//! running_var, eps); at load time `y = gamma * (conv(x) + b - mean) / sqrt(var + eps) + beta`
+//! becomes a convolution with weights `w * s` and bias `(b - mean) * s + beta`, where
+//! `s = gamma / sqrt(var + eps)` per output channel. Computed in f64, rounded once.
+//! CPU reference of the unfolded op: `reference::batchnorm::batchnorm`.
+
+use crate::error::{Error, Result};
+use crate::ops::conv::ConvWeights;
+use crate::ops::deconv3d::DeconvWeights;
+
+/// Batch-norm parameters of one layer (inference: running statistics).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BatchNorm {
+    pub weight: Vec<f32>,
+    pub bias: Vec<f32>,
+    pub running_mean: Vec<f32>,
+    pub running_var: Vec<f32>,
+    pub eps: f32,
+}
+
+impl BatchNorm {
+    pub fn channels(&self) -> usize {
+        self.weight.len()
+    }
+
+    /// Per-channel (scale, shift) of `y = scale * x + shift`.
+    pub fn affine(&self) -> Result<Vec<(f64, f64)>> {
+        let n = self.channels();
+        if self.bias.len() != n || self.running_mean.len() != n || self.running_var.len() != n {
+            return Err(Error::shape("batchnorm", "weight, bias, running_mean and running_var differ in length"));
+        }
+        (0..n)
+            .map(|c| {
+                let var = self.running_var[c] as f64 + self.eps as f64;
+                if var <= 0.0 {
+                    return Err(Error::Weights(format!("batch-norm channel {c}: running_var + eps = {var} <= 0")));
+                }
+                let s = self.weight[c] as f64 / var.sqrt();
+                Ok((s, self.bias[c] as f64 - self.running_mean[c] as f64 * s))
+            })
+            .collect()
+    }
+}
+
+/// `conv` followed by `bn` as one convolution.
+pub fn fold_conv(conv: &ConvWeights, bn: &BatchNorm) -> Result<ConvWeights> {
+    conv.check()?;
+    if bn.channels() != conv.cout as usize {
+        return Err(Error::shape("fold_conv", format!("{} batch-norm channels for {} outputs", bn.channels(), conv.cout)));
+    }
+    let aff = bn.affine()?;
+    let per_out = (conv.cin * conv.taps()) as usize;
+    let weight = conv
+        .weight
+        .iter()
+        .enumerate()
+        .map(|(i, w)| (*w as f64 * aff[i / per_out].0) as f32)
+        .collect();
+    let bias = (0..conv.cout as usize)
+        .map(|o| {
+            let b = conv.bias.as_ref().map_or(0.0, |b| b[o] as f64);
+            (b * aff[o].0 + aff[o].1) as f32
+        })
+        .collect();
+    Ok(ConvWeights { weight, bias: Some(bias), ..conv.clone() })
+}
+
+/// Transposed `conv` followed by `bn` as one transposed convolution.
+pub fn fold_deconv(conv: &DeconvWeights, bn: &BatchNorm) -> Result<DeconvWeights> {
+    conv.check()?;
+    if bn.channels() != conv.cout as usize {
+        return Err(Error::shape("fold_deconv", format!("{} batch-norm channels for {} outputs", bn.channels(), conv.cout)));
+    }
+    let aff = bn.affine()?;
+    // layout cin x cout x 27: output channel of element i is (i / 27) % cout
+    let weight = conv
+        .weight
+        .iter()
+        .enumerate()
+        .map(|(i, w)| (*w as f64 * aff[(i / 27) % conv.cout as usize].0) as f32)
+        .collect();
+    let bias = (0..conv.cout as usize)
+        .map(|o| {
+            let b = conv.bias.as_ref().map_or(0.0, |b| b[o] as f64);
+            (b * aff[o].0 + aff[o].1) as f32
+        })
+        .collect();
+    Ok(DeconvWeights { weight, bias: Some(bias), ..conv.clone() })
+}

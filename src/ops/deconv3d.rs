@@ -1,0 +1,144 @@
+//! Transposed conv3d, kernel 3, stride 2, padding 1, output_padding 1 (the cost filter's
+//! "deconv": D/8 -> D/4), with the folded batch-norm, residual add and ReLU fused.
+//! CPU reference: `reference::conv::deconv3d`.
+//!
+//! Along each axis an output position `o = 2i - 1 + k` gets kernel tap k = 1 from input
+//! `o / 2` when o is even, and taps k = 2 (input `(o - 1) / 2`) and k = 0 (input `(o + 1) / 2`)
+//! when o is odd. So the eight output parity classes are eight ordinary stride-1
+//! convolutions of the input with 1- or 2-tap kernels, and each runs as the conv kernel
+//! (`shaders/conv.wgsl`) writing its class's positions `2 * grid + parity`. No work is spent
+//! on the zeros a zero-insertion formulation would multiply, and the one tuned inner loop
+//! serves both ops.
+
+use crate::device::Gpu;
+use crate::error::{Error, Result};
+use crate::kernel::Op;
+use crate::ops::conv::{encode_conv, scratch_for, scratch_shape, ConvSpec, ConvWeights, GpuConvWeights, Placement};
+use crate::tensor::{Shape, Tensor, View};
+
+/// Transposed-convolution weights in PyTorch layout: `cin x cout x 3 x 3 x 3`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeconvWeights {
+    pub cin: u32,
+    pub cout: u32,
+    pub weight: Vec<f32>,
+    pub bias: Option<Vec<f32>>,
+}
+
+impl DeconvWeights {
+    pub fn w(&self, i: u32, o: u32, kd: u32, kh: u32, kw: u32) -> f32 {
+        self.weight[((((i * self.cout + o) * 3 + kd) * 3 + kh) * 3 + kw) as usize]
+    }
+    pub fn check(&self) -> Result<()> {
+        if self.weight.len() != (self.cin * self.cout * 27) as usize
+            || self.bias.as_ref().is_some_and(|b| b.len() != self.cout as usize)
+        {
+            return Err(Error::shape("deconv3d weights", format!(
+                "{} weights for {}x{}x3x3x3", self.weight.len(), self.cin, self.cout)));
+        }
+        Ok(())
+    }
+    /// Output shape for input shape `s`: twice the size in D, H and W.
+    pub fn out_shape(&self, s: Shape) -> Shape {
+        Shape::new(self.cout, 2 * s.d, 2 * s.h, 2 * s.w)
+    }
+}
+
+/// Kernel taps of parity `p` along one axis, in the order the class convolution reads its
+/// inputs (input offset 0, then +1): p = 0 -> [1]; p = 1 -> [2, 0].
+fn taps(p: u32) -> &'static [u32] {
+    if p == 0 {
+        &[1]
+    } else {
+        &[2, 0]
+    }
+}
+
+/// The eight parity-class convolutions, packed for the GPU.
+pub struct GpuDeconvWeights {
+    pub cin: u32,
+    pub cout: u32,
+    /// Class (pd, ph, pw) at index `pd * 4 + ph * 2 + pw`.
+    classes: Vec<GpuConvWeights>,
+}
+
+impl GpuDeconvWeights {
+    pub fn new(gpu: &Gpu, dw: &DeconvWeights) -> Result<GpuDeconvWeights> {
+        dw.check()?;
+        let mut classes = Vec::with_capacity(8);
+        for class in 0..8u32 {
+            let (pd, ph, pw) = (class >> 2, (class >> 1) & 1, class & 1);
+            let (td, th, tw) = (taps(pd), taps(ph), taps(pw));
+            let k = [td.len() as u32, th.len() as u32, tw.len() as u32];
+            let mut weight = Vec::with_capacity((dw.cout * dw.cin * k.iter().product::<u32>()) as usize);
+            for o in 0..dw.cout {
+                for i in 0..dw.cin {
+                    for &a in td {
+                        for &b in th {
+                            for &c in tw {
+                                weight.push(dw.w(i, o, a, b, c));
+                            }
+                        }
+                    }
+                }
+            }
+            let cw = ConvWeights { cout: dw.cout, cin: dw.cin, k, weight, bias: dw.bias.clone() };
+            classes.push(GpuConvWeights::new(gpu, &cw)?);
+        }
+        Ok(GpuDeconvWeights { cin: dw.cin, cout: dw.cout, classes })
+    }
+
+    pub fn bytes(&self) -> u64 {
+        self.classes.iter().map(|c| c.bytes()).sum()
+    }
+}
+
+/// Scratch a deconvolution needs (when its input channels are split into chunks).
+pub fn deconv_scratch_shape(w: &GpuDeconvWeights, out: Shape) -> Option<Shape> {
+    w.classes.iter().find_map(|c| scratch_shape(c, out))
+}
+
+/// Records `output = relu?(deconv3d(input) + bias + residual?)`.
+pub fn deconv3d(
+    gpu: &Gpu,
+    input: View<'_>,
+    output: View<'_>,
+    w: &GpuDeconvWeights,
+    relu: bool,
+    residual: Option<View<'_>>,
+    scratch: Option<&Tensor>,
+) -> Result<Op> {
+    let si = input.shape();
+    let so = output.shape();
+    if si.c != w.cin {
+        return Err(Error::shape("deconv3d", format!("input has {} channels, weights expect {}", si.c, w.cin)));
+    }
+    let want = Shape::new(w.cout, 2 * si.d, 2 * si.h, 2 * si.w);
+    if so != want {
+        return Err(Error::shape("deconv3d", format!("output is {so}, expected {want}")));
+    }
+    if let Some(r) = residual {
+        if r.shape() != so {
+            return Err(Error::shape("deconv3d", format!("residual is {}, output is {so}", r.shape())));
+        }
+    }
+    let mut owned = Vec::new();
+    let scratch = scratch_for(gpu, deconv_scratch_shape(w, so), scratch, &mut owned)?;
+    let mut dispatches = Vec::new();
+    for (class, cw) in w.classes.iter().enumerate() {
+        let parity = [(class >> 2) as u32, ((class >> 1) & 1) as u32, (class & 1) as u32];
+        // class grid = input positions; padding 0; odd classes read input offsets 0 and +1,
+        // and the last +1 falls outside the input, where the kernel reads zero
+        let spec = ConvSpec { stride: [1; 3], pad: [0; 3], dilation: [1; 3], relu };
+        let at = Placement { grid: [si.d, si.h, si.w], step: [2; 3], offset: parity };
+        encode_conv(gpu, input, output, cw, &spec, &at, residual, scratch, &mut dispatches)?;
+    }
+    Ok(Op {
+        name: format!("deconv3d {si} -> {so}"),
+        kind: "deconv3d",
+        dispatches,
+        // multiply-accumulates actually needed: each input voxel meets all 27 taps once
+        macs: w.cin as u64 * w.cout as u64 * 27 * (si.d * si.h * si.w) as u64,
+        owned,
+    })
+}
