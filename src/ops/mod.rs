@@ -1,4 +1,6 @@
 //! The op library: one file per kernel, its WGSL in `shaders/` under the same name.
 
+pub mod batchnorm;
 pub mod conv;
+pub mod deconv3d;
 pub mod elementwise;
