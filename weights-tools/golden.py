@@ -189,8 +189,17 @@ def softmax_stats(cost: torch.Tensor, maxdisp: int, hw) -> dict:
 
 # --------------------------------------------------------------------------- main
 def generate(case, out_dir: str, verbose: bool = True) -> dict:
+    threads, det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)
+    try:
+        return _generate(case, out_dir, verbose)
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(det)
+
+
+def _generate(case, out_dir: str, verbose: bool) -> dict:
     torch.manual_seed(case["seed"])
     cfg = StereoDRNetConfig.from_dict(case["config"])
     left32, right32 = make_pair(case)

@@ -37,8 +37,8 @@ Feature extraction (shared weights; left and right run separately through the sa
       n // 2 blocks of the stage have dilation 2, the first n - n // 2 have dilation 1
       (n = feature_blocks[2]; n = 6 -> blocks 3, 4, 5 dilated; n = 1 -> none).
   R8  Vortex pooling (rows 29-32), all on the output of row 28 (128 ch):
-      29: global average over H/4 x W/4, broadcast back (the table's bilinear
-          interpolation of a 1x1 map is a constant); no conv on this branch.
+      29: global average over the whole (padded) H/4 x W/4 map, broadcast back (the
+          table's bilinear interpolation of a 1x1 map is a constant); no conv on it.
       30/31/32: AvgPool2d(k, stride 1, padding k // 2, count_include_pad=False) for
           k = 3, 5, 15 (border windows average only the pixels inside the image), each
           followed by a 3x3 conv 128->128 with dilation k (3, 5, 15; padding = dilation)
