@@ -18,6 +18,7 @@ use crate::tensor::{Shape, Tensor};
 pub const SHADERS: &[(&str, &str)] = &[
     ("conv", include_str!("../shaders/conv.wgsl")),
     ("elementwise", include_str!("../shaders/elementwise.wgsl")),
+    ("pool", include_str!("../shaders/pool.wgsl")),
 ];
 
 pub fn shader_source(name: &str) -> Option<&'static str> {

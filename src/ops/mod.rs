@@ -4,3 +4,4 @@ pub mod batchnorm;
 pub mod conv;
 pub mod deconv3d;
 pub mod elementwise;
+pub mod pool;

@@ -4,3 +4,4 @@
 pub mod batchnorm;
 pub mod conv;
 pub mod elementwise;
+pub mod pool;
