@@ -19,6 +19,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("conv", include_str!("../shaders/conv.wgsl")),
     ("elementwise", include_str!("../shaders/elementwise.wgsl")),
     ("pool", include_str!("../shaders/pool.wgsl")),
+    ("cost_volume", include_str!("../shaders/cost_volume.wgsl")),
 ];
 
 pub fn shader_source(name: &str) -> Option<&'static str> {

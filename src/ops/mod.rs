@@ -5,3 +5,4 @@ pub mod conv;
 pub mod deconv3d;
 pub mod elementwise;
 pub mod pool;
+pub mod cost_volume;

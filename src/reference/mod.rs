@@ -5,3 +5,4 @@ pub mod batchnorm;
 pub mod conv;
 pub mod elementwise;
 pub mod pool;
+pub mod cost_volume;
