@@ -168,8 +168,10 @@ def _tex_flat(rng, h, w):
     return t
 
 
-def make_texture(rng, h, w) -> np.ndarray:
+def make_texture(rng, h, w, background=False) -> np.ndarray:
     r = rng.random()
+    if background and 0.80 <= r < 0.90 and rng.random() < 0.7:
+        r = rng.random() * 0.65  # large flat backgrounds: rarer (photo or noise instead)
     if r < 0.45:
         t = _tex_photo(rng, h, w)
     elif r < 0.65:
@@ -278,7 +280,7 @@ def _make_scene(rng, H, W, maxdisp, n_objects=None):
     layers = []
     # background
     kind = rng.random()
-    tex = make_texture(rng, H, Wc)
+    tex = make_texture(rng, H, Wc, background=True)
     mask = np.ones((H, Wc), bool)
     if kind < 0.3:  # ground plane + far wall
         far = rng.uniform(0, 0.25) * maxdisp
@@ -296,7 +298,7 @@ def _make_scene(rng, H, W, maxdisp, n_objects=None):
     layers.append(bg)
 
     if n_objects is None:
-        n_objects = int(rng.integers(6, 22))
+        n_objects = int(rng.integers(10, 32))
     diag = math.hypot(H, W)
     for _ in range(n_objects):
         r = rng.random()
@@ -307,10 +309,11 @@ def _make_scene(rng, H, W, maxdisp, n_objects=None):
         elif kind in ("bar", "wire"):
             size = rng.uniform(0.1, 0.6) * diag
         else:
-            size = float(np.exp(rng.uniform(np.log(0.04 * diag), np.log(0.45 * diag))))
+            size = float(np.exp(rng.uniform(np.log(0.05 * diag), np.log(0.5 * diag))))
         bh = max(4, int(size * rng.uniform(0.4, 1.0)))
         bw = max(4, int(size * rng.uniform(0.4, 1.0)))
-        cx = rng.uniform(-0.1 * W, Wc + 0.05 * W)
+        # mostly inside the left view; some only in the right camera's extra field of view
+        cx = rng.uniform(-0.1 * W, W + 0.5 * (Wc - W))
         cy = rng.uniform(-0.1 * H, 1.1 * H)
         x0, y0 = int(cx - bw / 2), int(cy - bh / 2)
         m = _shape_mask(rng, kind, bh, bw, H, W)
