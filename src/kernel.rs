@@ -20,6 +20,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("elementwise", include_str!("../shaders/elementwise.wgsl")),
     ("pool", include_str!("../shaders/pool.wgsl")),
     ("cost_volume", include_str!("../shaders/cost_volume.wgsl")),
+    ("regression", include_str!("../shaders/regression.wgsl")),
 ];
 
 pub fn shader_source(name: &str) -> Option<&'static str> {

@@ -6,3 +6,4 @@ pub mod conv;
 pub mod elementwise;
 pub mod pool;
 pub mod cost_volume;
+pub mod regression;

@@ -1,0 +1,51 @@
+//! Disparity regression the direct way: materialise the trilinearly upsampled volume (per
+//! pixel), softmax of -cost over d in f64, expectation.
+
+use crate::tensor::Shape;
+
+/// One axis of `F.interpolate(..., align_corners=False)`: (i0, i1, weight of i1) for output
+/// index `i` of `n_out` from `n_in`.
+pub fn lerp_index(i: u32, n_in: u32, n_out: u32) -> (usize, usize, f64) {
+    let src = (((i as f64) + 0.5) * (n_in as f64 / n_out as f64) - 0.5).max(0.0);
+    let i0 = (src.floor() as u32).min(n_in - 1);
+    let i1 = (i0 + 1).min(n_in - 1);
+    (i0 as usize, i1 as usize, src - i0 as f64)
+}
+
+/// `cost`: (C, P, h, w) of shape `s`. Returns (C, 1, H, W):
+/// `sum_d d * softmax_d(-up(cost))` with `up` the trilinear upsampling to `maxdisp x H x W`.
+pub fn regression(cost: &[f32], s: Shape, maxdisp: u32, h_out: u32, w_out: u32) -> Vec<f32> {
+    let (p, h, w) = (s.d as usize, s.h as usize, s.w as usize);
+    let at = |c: usize, k: usize, y: usize, x: usize| cost[((c * p + k) * h + y) * w + x] as f64;
+    let mut out = vec![0.0f32; (s.c * h_out * w_out) as usize];
+    let mut v = vec![0.0f64; maxdisp as usize];
+    for c in 0..s.c as usize {
+        for yo in 0..h_out {
+            let (y0, y1, ly) = lerp_index(yo, s.h, h_out);
+            for xo in 0..w_out {
+                let (x0, x1, lx) = lerp_index(xo, s.w, w_out);
+                for d in 0..maxdisp {
+                    let (k0, k1, lk) = lerp_index(d, s.d, maxdisp);
+                    let mut acc = 0.0;
+                    for (k, wk) in [(k0, 1.0 - lk), (k1, lk)] {
+                        for (y, wy) in [(y0, 1.0 - ly), (y1, ly)] {
+                            for (x, wx) in [(x0, 1.0 - lx), (x1, lx)] {
+                                acc += wk * wy * wx * at(c, k, y, x);
+                            }
+                        }
+                    }
+                    v[d as usize] = -acc;
+                }
+                let m = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let (mut sum, mut ex) = (0.0, 0.0);
+                for (d, a) in v.iter().enumerate() {
+                    let e = (a - m).exp();
+                    sum += e;
+                    ex += d as f64 * e;
+                }
+                out[((c as u32 * h_out + yo) * w_out + xo) as usize] = (ex / sum) as f32;
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,103 @@
+//! Fused disparity regression against the CPU reference (which materialises the volume),
+//! and hand-computed cases.
+
+mod common;
+use common::*;
+use drnet_wgpu::ops::regression::regression;
+use drnet_wgpu::reference;
+use drnet_wgpu::Shape;
+
+fn check(s: Shape, maxdisp: u32, h: u32, w: u32, amplitude: f32) {
+    let g = gpu();
+    let cost: Vec<f32> = uniform(&mut rng(s.numel() as u64 ^ 0xd15), s.numel()).into_iter().map(|v| v * amplitude).collect();
+    let want = reference::regression::regression(&cost, s, maxdisp, h, w);
+    let input = upload(s, &cost, "cost");
+    let out = poisoned(Shape::map(s.c, h, w), "disp");
+    g.run(&[&regression(g, (&input).into(), (&out).into(), maxdisp).unwrap()]).unwrap();
+    assert_close(&format!("regression {s} -> {maxdisp}x{h}x{w} (x{amplitude})"), &out.read(g).unwrap(), &want, 1e-5);
+}
+
+#[test]
+fn network_ratio_x4() {
+    // the network: 2 channels, P = maxdisp / 4, H = 4h, W = 4w; soft and peaky costs
+    for amp in [1.0, 10.0] {
+        check(Shape::new(2, 6, 5, 7), 24, 20, 28, amp);
+    }
+    check(Shape::new(2, 48, 6, 9), 192, 24, 36, 4.0);
+}
+
+#[test]
+fn other_sizes_and_channel_counts() {
+    // ratios that are not 4, odd output sizes, several channel groups, one plane / one row
+    check(Shape::new(5, 5, 3, 7), 16, 10, 17, 3.0);
+    check(Shape::new(1, 3, 4, 4), 12, 13, 9, 2.0);
+    check(Shape::new(3, 1, 2, 3), 8, 8, 12, 1.0);
+    check(Shape::new(2, 4, 1, 5), 16, 3, 20, 2.0);
+}
+
+/// Uniform cost: every disparity is equally likely, the expectation is (N - 1) / 2.
+#[test]
+fn uniform_cost_gives_middle() {
+    let g = gpu();
+    let s = Shape::new(2, 48, 3, 5);
+    let input = upload(s, &vec![0.7; s.numel()], "cost");
+    let out = poisoned(Shape::map(2, 12, 20), "disp");
+    g.run(&[&regression(g, (&input).into(), (&out).into(), 192).unwrap()]).unwrap();
+    for v in out.read(g).unwrap() {
+        assert!((v - 95.5).abs() < 1e-3, "{v}");
+    }
+}
+
+/// One clear minimum: channel 0 has cost -100 at plane 3 (0 elsewhere), channel 1 at plane 0.
+/// At x4 in D, sample i reads src = (i + 0.5) / 4 - 0.5: plane 3 is weighted 0.875 by i = 13
+/// and i = 14, 0.625 by 12 and 15, 0.375 by 11 and 16, 0.125 by 10 and 17. -cost is
+/// symmetric about 13.5 and the rest weigh e^-87.5: disparity 13.5. For plane 0 (src
+/// clamped at 0 for i = 0 and 1): -cost = 100, 100, 87.5, 62.5, 37.5, 12.5 at i = 0..5, so
+/// the expectation is sum_i i e^(a_i - 100) / sum_i e^(a_i - 100), about 0.5 + e^-12.5.
+#[test]
+fn clear_minimum_hand_computed() {
+    let g = gpu();
+    let (p, h, w) = (8u32, 2u32, 3u32);
+    let s = Shape::new(2, p, h, w);
+    let hw = (h * w) as usize;
+    let mut cost = vec![0.0f32; s.numel()];
+    cost[3 * hw..4 * hw].fill(-100.0);
+    cost[(p as usize) * hw..(p as usize + 1) * hw].fill(-100.0);
+    let input = upload(s, &cost, "cost");
+    let out = poisoned(Shape::map(2, 4 * h, 4 * w), "disp");
+    g.run(&[&regression(g, (&input).into(), (&out).into(), 4 * p).unwrap()]).unwrap();
+    let got = out.read(g).unwrap();
+    let n = (16 * h * w) as usize;
+    let a = [100.0f64, 100.0, 87.5, 62.5, 37.5, 12.5];
+    let num: f64 = a.iter().enumerate().map(|(i, v)| i as f64 * (v - 100.0).exp()).sum();
+    let den: f64 = a.iter().map(|v| (v - 100.0).exp()).sum::<f64>() + (32 - 6) as f64 * (-100.0f64).exp();
+    let ch1 = num / den;
+    for (i, v) in got.iter().enumerate() {
+        if i < n {
+            assert!((v - 13.5).abs() < 1e-4, "channel 0 pixel {i}: {v}");
+        } else {
+            assert!((*v as f64 - ch1).abs() < 1e-7, "channel 1 pixel {}: {v} vs {ch1}", i - n);
+        }
+    }
+    // the reference agrees with the hand values
+    let r = reference::regression::regression(&cost, s, 4 * p, 4 * h, 4 * w);
+    assert!((r[0] - 13.5).abs() < 1e-5 && (r[n] as f64 - ch1).abs() < 1e-7);
+}
+
+#[test]
+fn into_slice_and_rejects_bad_shapes() {
+    let g = gpu();
+    let s = Shape::new(2, 4, 3, 4);
+    let cost = uniform(&mut rng(3), s.numel());
+    let input = upload(s, &cost, "cost");
+    // output: channels 4..6 of a 6-channel map
+    let out = poisoned(Shape::map(6, 12, 16), "cat");
+    g.run(&[&regression(g, (&input).into(), out.slice(4, 2).unwrap(), 16).unwrap()]).unwrap();
+    let got = out.read(g).unwrap();
+    let plane = 12 * 16;
+    assert_close("slice", &got[4 * plane..], &reference::regression::regression(&cost, s, 16, 12, 16), 1e-5);
+    assert!(got[..4 * plane].iter().all(|v| v.is_nan()));
+    let bad = poisoned(Shape::map(3, 12, 16), "bad");
+    assert!(regression(g, (&input).into(), (&bad).into(), 16).is_err());
+    assert!(regression(g, (&input).into(), out.slice(4, 2).unwrap(), 0).is_err());
+}
