@@ -163,3 +163,37 @@ def test_evaluate_metrics_and_hole_filling():
     d = np.array([[5.0, -1.0, -1.0, 9.0, -1.0]], np.float32)
     f = evaluate.fill_holes(d, d >= 0)
     assert f.tolist() == [[5.0, 5.0, 5.0, 9.0, 9.0]]
+
+
+def test_sceneflow_and_kitti_layouts(tmp_path):
+    import cv2
+
+    rng = np.random.default_rng(2)
+    im = (rng.random((40, 64, 3)) * 255).astype(np.uint8)
+    d = np.full((40, 64), 6.0, np.float32)
+    for view in ("left", "right"):
+        f = tmp_path / "sf" / "frames_cleanpass" / "TRAIN" / "A" / "0000" / view
+        g = tmp_path / "sf" / "disparity" / "TRAIN" / "A" / "0000" / view
+        f.mkdir(parents=True)
+        g.mkdir(parents=True)
+        cv2.imwrite(str(f / "0006.png"), im)
+        datasets.write_pfm(str(g / "0006.pfm"), d)
+    sf = datasets.SceneFlow(str(tmp_path / "sf"), crop_hw=(32, 48), split="TRAIN")
+    assert len(sf) == 1
+    it = sf[0]
+    assert it["disp_right"].shape == (1, 32, 48) and float(it["disp_right"].max()) == 6.0
+    assert float(it["occ_valid"].mean()) > 0.5
+    k = tmp_path / "kitti" / "training"
+    for sub in ("image_2", "image_3", "disp_occ_0"):
+        (k / sub).mkdir(parents=True)
+    cv2.imwrite(str(k / "image_2" / "000000_10.png"), im)
+    cv2.imwrite(str(k / "image_3" / "000000_10.png"), im)
+    datasets.write_kitti_disp(str(k / "disp_occ_0" / "000000_10.png"), d)
+    kt = datasets.KITTI(str(tmp_path / "kitti"), crop_hw=(32, 48))
+    it = kt[0]
+    assert torch.isinf(it["disp_right"]).all() and float(it["occ_valid"].sum()) == 0.0
+    b = train._collate([it])
+    out = {"disp3": torch.zeros(1, 2, 32, 48), "disp_refined": torch.zeros(1, 1, 32, 48),
+           "occlusion_logit": torch.zeros(1, 1, 32, 48)}
+    total, terms = train.compute_losses(out, b, 16)
+    assert terms["refined"] == pytest.approx(5.5) and terms["occlusion"] == 0.0
