@@ -21,6 +21,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("pool", include_str!("../shaders/pool.wgsl")),
     ("cost_volume", include_str!("../shaders/cost_volume.wgsl")),
     ("regression", include_str!("../shaders/regression.wgsl")),
+    ("warp", include_str!("../shaders/warp.wgsl")),
 ];
 
 pub fn shader_source(name: &str) -> Option<&'static str> {

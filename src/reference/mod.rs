@@ -7,3 +7,4 @@ pub mod elementwise;
 pub mod pool;
 pub mod cost_volume;
 pub mod regression;
+pub mod warp;

@@ -1,0 +1,48 @@
+//! Horizontal warp of a map by a disparity map: `W(X, D)(y, x) = X(y, x - D(y, x))`,
+//! bilinear in x, with the sample position clamped to `[0, W - 1]` (as the reference
+//! model's `warp`: `xs = clamp(x - D, 0, W - 1)`, `x0 = floor(xs)`, `x1 = min(x0 + 1, W - 1)`,
+//! `f = xs - x0`, `(1 - f) X(x0) + f X(x1)`).
+//! Kernel: `shaders/warp.wgsl`; CPU reference: `reference::warp`.
+//!
+//! The refinement warps the 3-channel right image and the 1-channel right disparity (channel
+//! 1 of d3) by the left disparity (channel 0 of d3): `x` and `disp` are [`Chans`], so they
+//! may start at any channel.
+
+use crate::device::Gpu;
+use crate::error::{Error, Result};
+use crate::kernel::{groups, Dispatch, Op};
+use crate::ops::elementwise::{check_not_in_place, check_output, Chans};
+use crate::tensor::View;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    size: [u32; 4],
+    src: [u32; 4],
+}
+
+/// Records `output = W(x, disp)`; `disp` is one channel, all three are 2D maps of one size.
+pub fn warp(gpu: &Gpu, x: Chans<'_>, disp: Chans<'_>, output: View<'_>) -> Result<Op> {
+    let (sx, sd, so) = (x.shape(), disp.shape(), output.shape());
+    if sx != so || sd.c != 1 || sd.with_c(so.c) != so || so.d != 1 {
+        return Err(Error::shape("warp", format!("input {sx}, disparity {sd}, output {so}: need equal 2D maps, 1-channel disparity")));
+    }
+    check_output("warp", output)?;
+    check_not_in_place("warp", output.tensor, &[x.tensor, disp.tensor])?;
+    let pipeline = gpu.pipelines.get(gpu, "warp", &[], "main", &[])?;
+    let params = Params { size: [so.w, so.h, so.c, output.group], src: [x.begin, x.tensor.shape.layers(), disp.begin, 0] };
+    let ubuf = gpu.uniform(&params, "warp params");
+    let bind_group = gpu.bind_group(&pipeline, &[
+        (0, wgpu::BindingResource::TextureView(&x.tensor.view)),
+        (1, wgpu::BindingResource::TextureView(&disp.tensor.view)),
+        (2, ubuf.as_entire_binding()),
+        (3, wgpu::BindingResource::TextureView(&output.tensor.view)),
+    ]);
+    Ok(Op {
+        name: format!("warp {sx}"),
+        kind: "warp",
+        dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), so.c4()] }],
+        macs: 0,
+        owned: Vec::new(),
+    })
+}
