@@ -22,6 +22,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("cost_volume", include_str!("../shaders/cost_volume.wgsl")),
     ("regression", include_str!("../shaders/regression.wgsl")),
     ("warp", include_str!("../shaders/warp.wgsl")),
+    ("image", include_str!("../shaders/image.wgsl")),
 ];
 
 pub fn shader_source(name: &str) -> Option<&'static str> {

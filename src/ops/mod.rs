@@ -8,3 +8,4 @@ pub mod pool;
 pub mod cost_volume;
 pub mod regression;
 pub mod warp;
+pub mod image;

@@ -1,0 +1,72 @@
+// Network input and output at the image boundary. Rust side: src/ops/image.rs; CPU
+// reference: reference::image.
+//
+// normalize_pad: an interleaved RGB image (w x h, u8 packed four to a word, or f32 in
+// [0, 1]) from a storage buffer -> a 3-channel map of the padded size W x H >= w x h:
+// (v - mean) / std per channel (u8: v = byte / 255), the bottom rows and right columns
+// replicating the last image row / column (edge padding; normalising before or after it is
+// the same per pixel). Lane 3 of the texel is written 0.
+//
+// crop: channels c0 .. c0 + c of a map (any alignment) -> a compact planar (C, h, w) f32
+// buffer of the original image size, for reading back.
+
+struct Params {
+    // input w, h, format (0 = u8, 1 = f32), 0
+    src: vec4<u32>,
+    // output W, H, output group offset, 0
+    dst: vec4<u32>,
+    mean: vec4<f32>,
+    stdev: vec4<f32>,
+}
+
+@group(0) @binding(0) var<storage, read> pixels: array<u32>;
+@group(0) @binding(1) var<uniform> p: Params;
+@group(0) @binding(2) var dst: texture_storage_3d<rgba32float, write>;
+
+fn pixel(i: u32) -> f32 {
+    if (p.src.z == 0u) {
+        let word = pixels[i / 4u];
+        return f32((word >> (8u * (i % 4u))) & 255u) / 255.0;
+    }
+    return bitcast<f32>(pixels[i]);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn normalize_pad(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let x = gid.x;
+    let y = gid.y;
+    if (x >= p.dst.x || y >= p.dst.y) {
+        return;
+    }
+    let sx = min(x, p.src.x - 1u);
+    let sy = min(y, p.src.y - 1u);
+    let i = (sy * p.src.x + sx) * 3u;
+    let v = vec4<f32>(pixel(i), pixel(i + 1u), pixel(i + 2u), 0.0);
+    let n = (v - p.mean) / p.stdev;
+    textureStore(dst, vec3<u32>(x, y, p.dst.z), vec4<f32>(n.xyz, 0.0));
+}
+
+struct CropParams {
+    // output w, h, channels, 0
+    size: vec4<u32>,
+    // first source channel, 0, 0, 0
+    src: vec4<u32>,
+}
+
+@group(0) @binding(3) var src: texture_3d<f32>;
+@group(0) @binding(4) var<uniform> q: CropParams;
+@group(0) @binding(5) var<storage, read_write> out: array<f32>;
+
+@compute @workgroup_size(8, 8, 1)
+fn crop(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let x = gid.x;
+    let y = gid.y;
+    let c = gid.z;
+    let w = q.size.x;
+    let h = q.size.y;
+    if (x >= w || y >= h || c >= q.size.z) {
+        return;
+    }
+    let ch = q.src.x + c;
+    out[(c * h + y) * w + x] = textureLoad(src, vec3<u32>(x, y, ch / 4u), 0)[ch % 4u];
+}

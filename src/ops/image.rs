@@ -1,0 +1,212 @@
+//! The image boundary: upload of an RGB image (u8 or f32 in [0, 1]) into a storage buffer,
+//! ImageNet normalisation and edge-replication padding (bottom / right) into the network's
+//! 3-channel input map, and cropping a padded map back to the image size into a compact
+//! buffer for reading back. Kernel: `shaders/image.wgsl`; CPU reference: `reference::image`.
+
+use crate::device::Gpu;
+use crate::error::{Error, Result};
+use crate::kernel::{groups, Dispatch, Op};
+use crate::ops::elementwise::{check_output, Chans};
+use crate::tensor::{map_read, Shape, View};
+
+/// ImageNet mean and standard deviation (RGB), as PSMNet and the reference model use.
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// The network's default padding multiple.
+pub const PAD_MULTIPLE: u32 = 32;
+
+/// `(h, w)` rounded up to multiples of `multiple`.
+pub fn padded_size(h: u32, w: u32, multiple: u32) -> (u32, u32) {
+    (h.next_multiple_of(multiple), w.next_multiple_of(multiple))
+}
+
+/// Pixel format of uploaded images: interleaved RGB, row-major.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PixelFormat {
+    /// 8 bits per channel; value = byte / 255.
+    Rgb8,
+    /// f32 per channel, in [0, 1].
+    RgbF32,
+}
+
+/// A device buffer holding one RGB image of a fixed size and format.
+pub struct ImageUpload {
+    pub w: u32,
+    pub h: u32,
+    pub format: PixelFormat,
+    buffer: wgpu::Buffer,
+}
+
+impl ImageUpload {
+    pub fn new(gpu: &Gpu, w: u32, h: u32, format: PixelFormat) -> Result<ImageUpload> {
+        if w == 0 || h == 0 {
+            return Err(Error::InvalidArgument(format!("image of size {w}x{h}")));
+        }
+        let values = 3 * w as u64 * h as u64;
+        let bytes = match format {
+            PixelFormat::Rgb8 => values.next_multiple_of(4),
+            PixelFormat::RgbF32 => 4 * values,
+        };
+        if bytes > gpu.limits.max_storage_buffer_binding_size as u64 {
+            return Err(Error::InvalidArgument(format!(
+                "a {w}x{h} {format:?} image needs {bytes} bytes, over the device's storage binding limit of {}",
+                gpu.limits.max_storage_buffer_binding_size
+            )));
+        }
+        let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("image upload"),
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Ok(ImageUpload { w, h, format, buffer })
+    }
+
+    fn check(&self, n: usize, format: PixelFormat) -> Result<()> {
+        let want = 3 * self.w as usize * self.h as usize;
+        if format != self.format || n != want {
+            return Err(Error::shape(
+                "ImageUpload::write",
+                format!("{n} {format:?} values for a {}x{} {:?} image ({want} values)", self.w, self.h, self.format),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Uploads interleaved RGB bytes (`3 * w * h`).
+    pub fn write_rgb8(&self, gpu: &Gpu, rgb: &[u8]) -> Result<()> {
+        self.check(rgb.len(), PixelFormat::Rgb8)?;
+        let mut data = rgb.to_vec();
+        data.resize(self.buffer.size() as usize, 0);
+        gpu.queue.write_buffer(&self.buffer, 0, &data);
+        Ok(())
+    }
+
+    /// Uploads interleaved RGB floats in [0, 1] (`3 * w * h`).
+    pub fn write_rgb_f32(&self, gpu: &Gpu, rgb: &[f32]) -> Result<()> {
+        self.check(rgb.len(), PixelFormat::RgbF32)?;
+        gpu.queue.write_buffer(&self.buffer, 0, bytemuck::cast_slice(rgb));
+        Ok(())
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    src: [u32; 4],
+    dst: [u32; 4],
+    mean: [f32; 4],
+    std: [f32; 4],
+}
+
+/// Records `output = pad((image - mean) / std)`: `output` is a 3-channel 2D map at least as
+/// large as the image; rows and columns past the image repeat its last row / column.
+pub fn normalize_pad(gpu: &Gpu, image: &ImageUpload, output: View<'_>, mean: [f32; 3], std: [f32; 3]) -> Result<Op> {
+    let so = output.shape();
+    if so.c != 3 || so.d != 1 || so.h < image.h || so.w < image.w {
+        return Err(Error::shape("normalize_pad", format!("output {so} for a {}x{} image: need 3 x H x W, H >= h, W >= w", image.h, image.w)));
+    }
+    check_output("normalize_pad", output)?;
+    let pipeline = gpu.pipelines.get(gpu, "image", &[], "normalize_pad", &[])?;
+    let format = match image.format {
+        PixelFormat::Rgb8 => 0,
+        PixelFormat::RgbF32 => 1,
+    };
+    let params = Params {
+        src: [image.w, image.h, format, 0],
+        dst: [so.w, so.h, output.group, 0],
+        mean: [mean[0], mean[1], mean[2], 0.0],
+        std: [std[0], std[1], std[2], 1.0],
+    };
+    let ubuf = gpu.uniform(&params, "normalize_pad params");
+    let bind_group = gpu.bind_group(&pipeline, &[
+        (0, image.buffer.as_entire_binding()),
+        (1, ubuf.as_entire_binding()),
+        (2, wgpu::BindingResource::TextureView(&output.tensor.view)),
+    ]);
+    Ok(Op {
+        name: format!("normalize_pad {}x{} -> {so}", image.h, image.w),
+        kind: "image",
+        dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), 1] }],
+        macs: 0,
+        owned: Vec::new(),
+    })
+}
+
+/// A compact planar (C, h, w) f32 buffer on the device, for outputs read back by the host.
+pub struct CropOutput {
+    pub shape: Shape,
+    buffer: wgpu::Buffer,
+}
+
+impl CropOutput {
+    pub fn new(gpu: &Gpu, c: u32, h: u32, w: u32) -> Result<CropOutput> {
+        let shape = Shape::map(c, h, w);
+        let bytes = 4 * shape.numel() as u64;
+        if bytes == 0 || bytes > gpu.limits.max_storage_buffer_binding_size as u64 {
+            return Err(Error::InvalidArgument(format!("crop output {shape}: {bytes} bytes (binding limit {})", gpu.limits.max_storage_buffer_binding_size)));
+        }
+        let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("crop output"),
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Ok(CropOutput { shape, buffer })
+    }
+
+    pub fn buffer(&self) -> &wgpu::Buffer {
+        &self.buffer
+    }
+
+    /// Fills the buffer with NaN (tests: unwritten elements show).
+    pub fn poison(&self, gpu: &Gpu) {
+        gpu.queue.write_buffer(&self.buffer, 0, bytemuck::cast_slice(&vec![f32::NAN; self.shape.numel()]));
+    }
+
+    /// Reads the values back in (C, h, w) order. Blocks.
+    pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("crop readback"),
+            size: self.buffer.size(),
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(&self.buffer, 0, &staging, 0, self.buffer.size());
+        gpu.queue.submit([enc.finish()]);
+        Ok(bytemuck::cast_slice(&map_read(gpu, &staging)?).to_vec())
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct CropParams {
+    size: [u32; 4],
+    src: [u32; 4],
+}
+
+/// Records `out = src[:, :h, :w]` (the top-left h x w of a padded map), any channel
+/// alignment of `src`, into the compact buffer `out`.
+pub fn crop(gpu: &Gpu, src: Chans<'_>, out: &CropOutput) -> Result<Op> {
+    let (ss, so) = (src.shape(), out.shape);
+    if ss.c != so.c || ss.d != 1 || ss.h < so.h || ss.w < so.w {
+        return Err(Error::shape("crop", format!("source {ss}, output {so}: need equal channels, 2D, source at least as large")));
+    }
+    let pipeline = gpu.pipelines.get(gpu, "image", &[], "crop", &[])?;
+    let params = CropParams { size: [so.w, so.h, so.c, 0], src: [src.begin, 0, 0, 0] };
+    let ubuf = gpu.uniform(&params, "crop params");
+    let bind_group = gpu.bind_group(&pipeline, &[
+        (3, wgpu::BindingResource::TextureView(&src.tensor.view)),
+        (4, ubuf.as_entire_binding()),
+        (5, out.buffer.as_entire_binding()),
+    ]);
+    Ok(Op {
+        name: format!("crop {ss} -> {so}"),
+        kind: "image",
+        dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), so.c] }],
+        macs: 0,
+        owned: Vec::new(),
+    })
+}
