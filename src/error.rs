@@ -51,6 +51,10 @@ pub enum Error {
 
     #[error("{path}: {message}")]
     Image { path: PathBuf, message: String },
+
+    /// A dataset folder or list file that could not be understood.
+    #[error("{path}: {message}")]
+    Dataset { path: PathBuf, message: String },
 }
 
 impl Error {

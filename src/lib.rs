@@ -2,6 +2,7 @@
 
 pub mod device;
 pub mod error;
+pub mod io;
 pub mod kernel;
 pub mod ops;
 pub mod reference;

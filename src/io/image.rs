@@ -1,0 +1,154 @@
+//! Stereo image loading.
+
+use crate::error::{Error, Result};
+use image::DynamicImage;
+use std::path::Path;
+
+/// An RGB image as floats in [0, 1], row-major, interleaved (HWC): the value of channel `c`
+/// at column `x`, row `y` (row 0 at the top) is `data[(y * width + x) * 3 + c]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RgbImage {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl RgbImage {
+    /// An image of the given size filled with one colour.
+    pub fn filled(width: usize, height: usize, rgb: [f32; 3]) -> RgbImage {
+        let mut data = Vec::with_capacity(width * height * 3);
+        for _ in 0..width * height {
+            data.extend_from_slice(&rgb);
+        }
+        RgbImage { width, height, data }
+    }
+
+    /// The colour of pixel (x, y).
+    pub fn pixel(&self, x: usize, y: usize) -> [f32; 3] {
+        let i = (y * self.width + x) * 3;
+        [self.data[i], self.data[i + 1], self.data[i + 2]]
+    }
+
+    /// The colour of pixel (x, y) as 8-bit values (rounded, clamped).
+    pub fn pixel_u8(&self, x: usize, y: usize) -> [u8; 3] {
+        let p = self.pixel(x, y);
+        [to_u8(p[0]), to_u8(p[1]), to_u8(p[2])]
+    }
+
+    /// Planar (CHW) copy of the data: all red values, then green, then blue.
+    pub fn to_planar(&self) -> Vec<f32> {
+        let n = self.width * self.height;
+        let mut out = vec![0.0; n * 3];
+        for i in 0..n {
+            for c in 0..3 {
+                out[c * n + i] = self.data[i * 3 + c];
+            }
+        }
+        out
+    }
+}
+
+pub(crate) fn to_u8(v: f32) -> u8 {
+    if v.is_nan() {
+        0
+    } else {
+        (v.clamp(0.0, 1.0) * 255.0).round() as u8
+    }
+}
+
+fn open_image(path: &Path) -> Result<DynamicImage> {
+    let reader = image::ImageReader::open(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    let reader = reader
+        .with_guessed_format()
+        .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    if reader.format().is_none() {
+        return Err(Error::Image {
+            path: path.to_path_buf(),
+            message: "not a PNG or JPEG image (unrecognised file contents)".into(),
+        });
+    }
+    reader.decode().map_err(|e| Error::Image {
+        path: path.to_path_buf(),
+        message: format!("cannot decode image: {e}"),
+    })
+}
+
+/// Loads a PNG or JPEG (8 or 16 bit; grey, grey+alpha, RGB or RGBA; alpha is dropped, grey
+/// is replicated to three channels) as RGB floats in [0, 1] (8-bit values / 255, 16-bit
+/// values / 65535). A missing or unreadable file is [`Error::Io`]; a file that is not a
+/// decodable image is [`Error::Image`]; both name the path.
+pub fn load_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
+    let path = path.as_ref();
+    let img = open_image(path)?;
+    let (width, height) = (img.width() as usize, img.height() as usize);
+    let n = width * height;
+    let mut data = Vec::with_capacity(n * 3);
+    fn push<T: Copy>(data: &mut Vec<f32>, px: &[T], ch: usize, f: impl Fn(T) -> f32) {
+        for p in px.chunks_exact(ch) {
+            if ch >= 3 {
+                data.extend_from_slice(&[f(p[0]), f(p[1]), f(p[2])]);
+            } else {
+                let v = f(p[0]);
+                data.extend_from_slice(&[v, v, v]);
+            }
+        }
+    }
+    let s8 = |v: u8| v as f32 / 255.0;
+    let s16 = |v: u16| v as f32 / 65535.0;
+    let sf = |v: f32| v;
+    match &img {
+        DynamicImage::ImageLuma8(b) => push(&mut data, b.as_raw(), 1, s8),
+        DynamicImage::ImageLumaA8(b) => push(&mut data, b.as_raw(), 2, s8),
+        DynamicImage::ImageRgb8(b) => push(&mut data, b.as_raw(), 3, s8),
+        DynamicImage::ImageRgba8(b) => push(&mut data, b.as_raw(), 4, s8),
+        DynamicImage::ImageLuma16(b) => push(&mut data, b.as_raw(), 1, s16),
+        DynamicImage::ImageLumaA16(b) => push(&mut data, b.as_raw(), 2, s16),
+        DynamicImage::ImageRgb16(b) => push(&mut data, b.as_raw(), 3, s16),
+        DynamicImage::ImageRgba16(b) => push(&mut data, b.as_raw(), 4, s16),
+        DynamicImage::ImageRgb32F(b) => push(&mut data, b.as_raw(), 3, sf),
+        DynamicImage::ImageRgba32F(b) => push(&mut data, b.as_raw(), 4, sf),
+        other => push(&mut data, other.to_rgb32f().as_raw(), 3, sf),
+    }
+    debug_assert_eq!(data.len(), n * 3);
+    Ok(RgbImage { width, height, data })
+}
+
+/// Loads a single-channel 8-bit image (for example a Middlebury / ETH3D `mask0nocc.png`):
+/// returns (width, height, values row-major). Colour images are rejected, 16-bit grey is
+/// reduced to its high byte.
+pub fn load_gray8(path: impl AsRef<Path>) -> Result<(usize, usize, Vec<u8>)> {
+    let path = path.as_ref();
+    let img = open_image(path)?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let data = match img {
+        DynamicImage::ImageLuma8(b) => b.into_raw(),
+        DynamicImage::ImageLumaA8(b) => b.into_raw().chunks_exact(2).map(|p| p[0]).collect(),
+        DynamicImage::ImageLuma16(b) => b.into_raw().iter().map(|&v| (v >> 8) as u8).collect(),
+        other => {
+            return Err(Error::Image {
+                path: path.to_path_buf(),
+                message: format!("expected a grey mask image, found {:?}", other.color()),
+            })
+        }
+    };
+    Ok((w, h, data))
+}
+
+/// Checks that the two images of a stereo pair have the same size; the error names the right
+/// image and gives both sizes.
+pub fn check_same_size(left_path: &Path, left: &RgbImage, right_path: &Path, right: &RgbImage) -> Result<()> {
+    if left.width == right.width && left.height == right.height {
+        return Ok(());
+    }
+    Err(Error::Image {
+        path: right_path.to_path_buf(),
+        message: format!(
+            "right image is {}x{} but left image {} is {}x{}; a stereo pair must have equal sizes",
+            right.width,
+            right.height,
+            left_path.display(),
+            left.width,
+            left.height
+        ),
+    })
+}
