@@ -4,6 +4,7 @@ pub mod device;
 pub mod error;
 pub mod io;
 pub mod kernel;
+pub mod metrics;
 pub mod ops;
 pub mod reference;
 pub mod tensor;
