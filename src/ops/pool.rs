@@ -90,7 +90,12 @@ pub fn global_avg_pool(gpu: &Gpu, input: View<'_>, output: View<'_>) -> Result<O
         return Err(Error::shape("global_avg_pool", format!("input {si} is not a 2D map")));
     }
     check_output("global_avg_pool", output)?;
-    check_not_in_place("global_avg_pool", output.tensor, &[input.tensor])?;
+    // the reduction and the broadcast are separate dispatches, so the output may be another
+    // slice of the input's tensor (row 29 reads row 28 and writes beside it in row 33's concat)
+    let same = std::ptr::eq(output.tensor, input.tensor);
+    if same && output.group < input.group + si.c4() && input.group < output.group + so.c4() {
+        return Err(Error::InvalidArgument("global_avg_pool: output overlaps its input".into()));
+    }
     let means = gpu.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("global_avg_pool means"),
         size: si.c4() as u64 * 16,

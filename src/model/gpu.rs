@@ -1,0 +1,199 @@
+//! Running a [`Graph`] on the GPU: weights packed once per engine, textures planned by
+//! lifetime once per input size, every node recorded once as an [`Op`]; a run is one
+//! command buffer (one compute pass per stage) and one submission.
+
+use std::collections::BTreeMap;
+
+use crate::device::Gpu;
+use crate::error::{Error, Result};
+use crate::kernel::Op;
+use crate::model::graph::{Graph, Kind, Network, Slice};
+use crate::model::plan::{plan, Plan};
+use crate::ops::conv::{conv, scratch_shape, GpuConvWeights};
+use crate::ops::deconv3d::{deconv3d, deconv_scratch_shape, GpuDeconvWeights};
+use crate::ops::elementwise::{self, Chans};
+use crate::ops::{cost_volume, pool, regression, warp};
+use crate::tensor::{Shape, Tensor, View};
+
+/// The network's weights on the device.
+pub struct GpuWeights {
+    pub convs: BTreeMap<String, GpuConvWeights>,
+    pub deconvs: BTreeMap<String, GpuDeconvWeights>,
+}
+
+impl GpuWeights {
+    pub fn new(gpu: &Gpu, net: &Network) -> Result<GpuWeights> {
+        let mut convs = BTreeMap::new();
+        for (name, w) in &net.convs {
+            convs.insert(name.clone(), GpuConvWeights::new(gpu, w)?);
+        }
+        let mut deconvs = BTreeMap::new();
+        for (name, w) in &net.deconvs {
+            deconvs.insert(name.clone(), GpuDeconvWeights::new(gpu, w)?);
+        }
+        Ok(GpuWeights { convs, deconvs })
+    }
+
+    pub fn bytes(&self) -> u64 {
+        self.convs.values().map(|w| w.bytes()).sum::<u64>() + self.deconvs.values().map(|w| w.bytes()).sum::<u64>()
+    }
+}
+
+/// One stage of recorded ops (a compute pass; timed as a unit).
+pub struct Stage {
+    pub name: &'static str,
+    pub ops: Vec<Op>,
+}
+
+/// A graph bound to planned device memory and recorded.
+pub struct GpuGraph {
+    pub graph: Graph,
+    /// Every graph tensor (scratch tensors follow), aliasing the planned textures.
+    pub tensors: Vec<Tensor>,
+    pub stages: Vec<Stage>,
+    pub plan: Plan,
+}
+
+fn lookup<'a, T>(m: &'a BTreeMap<String, T>, layer: &str) -> Result<&'a T> {
+    m.get(layer).ok_or_else(|| Error::Weights(format!("layer '{layer}' has no device weights")))
+}
+
+impl GpuGraph {
+    pub fn new(gpu: &Gpu, weights: &GpuWeights, graph: Graph) -> Result<GpuGraph> {
+        let n = graph.nodes.len();
+        let mut shapes: Vec<Shape> = graph.tensors.iter().map(|t| t.shape).collect();
+        let mut live: Vec<Option<(usize, usize)>> = vec![None; shapes.len()];
+        let touch = |live: &mut Vec<Option<(usize, usize)>>, t: usize, i: usize| {
+            live[t] = Some(match live[t] {
+                None => (i, i),
+                Some((a, b)) => (a.min(i), b.max(i)),
+            });
+        };
+        touch(&mut live, graph.left, 0);
+        touch(&mut live, graph.right, 0);
+        // scratch tensors of nodes that need one, appended after the graph's tensors
+        let mut scratch: Vec<Option<usize>> = vec![None; n];
+        for (i, node) in graph.nodes.iter().enumerate() {
+            for s in node.inputs.iter().chain(&node.outputs) {
+                touch(&mut live, s.t, i);
+            }
+            let out = graph.shape(node.outputs[0].t).with_c(node.outputs[0].c);
+            let need = match &node.kind {
+                Kind::Conv { layer, .. } => scratch_shape(lookup(&weights.convs, layer)?, out),
+                Kind::Deconv { layer } => deconv_scratch_shape(lookup(&weights.deconvs, layer)?, out),
+                Kind::AvgPool { .. } => Some(pool::avg_pool_scratch_shape(out)),
+                _ => None,
+            };
+            if let Some(s) = need {
+                shapes.push(s);
+                live.push(Some((i, i)));
+                scratch[i] = Some(shapes.len() - 1);
+            }
+        }
+        for t in graph.outputs.values() {
+            touch(&mut live, *t, n);
+        }
+        let live: Vec<(usize, usize)> = live
+            .iter()
+            .enumerate()
+            .map(|(t, l)| l.ok_or_else(|| Error::Gpu(format!("tensor '{}' is never used (graph bug)", graph.tensors[t].name))))
+            .collect::<Result<_>>()?;
+        let plan = plan(&shapes, &live);
+        let mut physical = Vec::with_capacity(plan.textures.len());
+        for (i, &(w, h, layers)) in plan.textures.iter().enumerate() {
+            physical.push(Tensor::new(gpu, Shape::new(4 * layers, 1, h, w), &format!("texture {i}"))?);
+        }
+        let tensors: Vec<Tensor> = shapes
+            .iter()
+            .enumerate()
+            .map(|(t, s)| {
+                let p = &physical[plan.slot[t]];
+                let label = graph.tensors.get(t).map_or("scratch".to_string(), |i| i.name.clone());
+                Tensor { shape: *s, texture: p.texture.clone(), view: p.view.clone(), label }
+            })
+            .collect();
+        let mut stages: Vec<Stage> = Vec::new();
+        for (i, node) in graph.nodes.iter().enumerate() {
+            let op = record(gpu, weights, &tensors, node, scratch[i].map(|s| &tensors[s]))?.with_name(node.name.clone());
+            match stages.last_mut() {
+                Some(s) if s.name == node.stage => s.ops.push(op),
+                _ => stages.push(Stage { name: node.stage, ops: vec![op] }),
+            }
+        }
+        Ok(GpuGraph { graph, tensors, stages, plan })
+    }
+
+    /// Device memory of the planned activations.
+    pub fn activation_bytes(&self) -> u64 {
+        self.plan.bytes()
+    }
+
+    /// The network input tensors (normalised, padded images).
+    pub fn inputs(&self) -> (&Tensor, &Tensor) {
+        (&self.tensors[self.graph.left], &self.tensors[self.graph.right])
+    }
+
+    pub fn output(&self, name: &str) -> Option<&Tensor> {
+        self.graph.output(name).map(|t| &self.tensors[t])
+    }
+
+    /// Records the whole network, one compute pass per stage. With `timestamps`, pass `i`
+    /// writes its begin and end into queries `2i` and `2i + 1`.
+    pub fn encode(&self, enc: &mut wgpu::CommandEncoder, timestamps: Option<&wgpu::QuerySet>) {
+        for (i, stage) in self.stages.iter().enumerate() {
+            let tw = timestamps.map(|q| wgpu::ComputePassTimestampWrites {
+                query_set: q,
+                beginning_of_pass_write_index: Some(2 * i as u32),
+                end_of_pass_write_index: Some(2 * i as u32 + 1),
+            });
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(stage.name), timestamp_writes: tw });
+            for op in &stage.ops {
+                op.encode(&mut pass);
+            }
+        }
+    }
+
+    /// Multiply-accumulates of one run.
+    pub fn macs(&self) -> u64 {
+        self.stages.iter().flat_map(|s| &s.ops).map(|o| o.macs).sum()
+    }
+}
+
+fn view<'a>(tensors: &'a [Tensor], s: Slice) -> Result<View<'a>> {
+    tensors[s.t].slice(s.c0, s.c)
+}
+
+fn chans<'a>(tensors: &'a [Tensor], s: Slice) -> Result<Chans<'a>> {
+    Chans::new(&tensors[s.t], s.c0, s.c)
+}
+
+/// Records one node.
+fn record(gpu: &Gpu, w: &GpuWeights, t: &[Tensor], node: &crate::model::graph::Node, scratch: Option<&Tensor>) -> Result<Op> {
+    let i = &node.inputs;
+    let out = view(t, node.outputs[0])?;
+    match &node.kind {
+        Kind::Conv { layer, spec } => {
+            let residual = match i.get(1) {
+                Some(r) => Some(view(t, *r)?),
+                None => None,
+            };
+            conv(gpu, view(t, i[0])?, out, lookup(&w.convs, layer)?, spec, residual, scratch)
+        }
+        Kind::Deconv { layer } => deconv3d(gpu, view(t, i[0])?, out, lookup(&w.deconvs, layer)?, true, None, scratch),
+        Kind::AvgPool { k } => pool::avg_pool(gpu, view(t, i[0])?, out, *k, scratch),
+        Kind::GlobalAvgPool => pool::global_avg_pool(gpu, view(t, i[0])?, out),
+        Kind::CostVolume { .. } => cost_volume::cost_volume(gpu, view(t, i[0])?, view(t, i[1])?, out),
+        Kind::Add => elementwise::add(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
+        Kind::AbsDiff => elementwise::abs_diff(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
+        Kind::Regression { maxdisp } => regression::regression(gpu, view(t, i[0])?, out, *maxdisp),
+        Kind::Warp => warp::warp(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
+        Kind::Concat => {
+            let parts: Vec<Chans> = i.iter().map(|s| chans(t, *s)).collect::<Result<_>>()?;
+            elementwise::concat(gpu, &parts, out)
+        }
+        Kind::RefineOutput => {
+            let occ = view(t, node.outputs[1])?;
+            elementwise::refine_output(gpu, chans(t, i[0])?, chans(t, i[1])?, chans(t, i[2])?, out, occ)
+        }
+    }
+}

@@ -1,0 +1,474 @@
+//! StereoDRNet as a graph of the op library's kernels, built from the config, written to be
+//! read beside the paper's tables ("Full StereoDRNet architecture", "Refinement network";
+//! row numbers in the comments and node names). The decisions the paper leaves open are
+//! those of `weights-tools/stereodrnet.py` ("Readings of the paper", R1-R20).
+//!
+//! The graph is backend-free: tensors are ids with shapes, nodes name a kind and their
+//! input/output channel slices. `model::gpu` runs it with the WGSL kernels after planning
+//! memory; `model::cpu` runs it with the CPU references, so any difference can be traced
+//! layer by layer.
+
+use std::collections::BTreeMap;
+
+use crate::error::{Error, Result};
+use crate::model::config::Config;
+use crate::model::weights::WeightFile;
+use crate::ops::conv::{ConvSpec, ConvWeights};
+use crate::ops::deconv3d::DeconvWeights;
+use crate::tensor::Shape;
+
+pub type Tid = usize;
+
+/// Channels `c0 .. c0 + c` of tensor `t`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Slice {
+    pub t: Tid,
+    pub c0: u32,
+    pub c: u32,
+}
+
+#[derive(Clone, Debug)]
+pub enum Kind {
+    /// inputs `[x]` or `[x, residual]`; `layer` names the folded weights in [`Network`].
+    Conv { layer: String, spec: ConvSpec },
+    /// Transposed conv3d k3 s2 p1 op1 + BN + ReLU; inputs `[x]`.
+    Deconv { layer: String },
+    /// k x k average, stride 1, same size, count_include_pad = false.
+    AvgPool { k: u32 },
+    /// Mean over H x W broadcast back.
+    GlobalAvgPool,
+    /// inputs `[fL, fR]`, `planes` disparity planes.
+    CostVolume { planes: u32 },
+    Add,
+    AbsDiff,
+    /// inputs `[cost]` (2 channels); trilinear x4 + softmax(-C) + expectation.
+    Regression { maxdisp: u32 },
+    /// inputs `[x, disparity (1 channel)]`: x sampled at (y, x - d).
+    Warp,
+    /// inputs concatenated on channels into the output (any alignment).
+    Concat,
+    /// inputs `[dl, residual, logit]`, outputs `[dref = max(0, dl + residual), sigmoid(logit)]`.
+    RefineOutput,
+}
+
+#[derive(Clone, Debug)]
+pub struct Node {
+    /// The table row(s) and module name, e.g. "row 34 pool.conv34".
+    pub name: String,
+    /// Stage for timing tables.
+    pub stage: &'static str,
+    pub kind: Kind,
+    pub inputs: Vec<Slice>,
+    pub outputs: Vec<Slice>,
+}
+
+#[derive(Clone, Debug)]
+pub struct TensorInfo {
+    pub name: String,
+    pub shape: Shape,
+}
+
+/// The network's layers with batch-norm folded in, loaded once from a weight file.
+pub struct Network {
+    pub config: Config,
+    pub convs: BTreeMap<String, ConvWeights>,
+    pub deconvs: BTreeMap<String, DeconvWeights>,
+}
+
+/// What a graph computes beyond the final outputs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct GraphOptions {
+    /// Also run heads 1 and 2 and regress d1 and d2 (the paper's training outputs).
+    pub all_heads: bool,
+    /// Keep features, cost volume and the head outputs as readable outputs (parity tests).
+    pub intermediates: bool,
+}
+
+pub struct Graph {
+    pub tensors: Vec<TensorInfo>,
+    pub nodes: Vec<Node>,
+    /// Network inputs: normalised, padded left and right images (3 ch).
+    pub left: Tid,
+    pub right: Tid,
+    /// Named results: "disp1".."disp3" (2 ch: left, right view), "disp_refined",
+    /// "occlusion", and with `intermediates` "features_left", "features_right",
+    /// "cost_volume", "cost1".."cost3".
+    pub outputs: BTreeMap<&'static str, Tid>,
+    /// Padded size the graph runs at.
+    pub height: u32,
+    pub width: u32,
+}
+
+impl Graph {
+    pub fn shape(&self, t: Tid) -> Shape {
+        self.tensors[t].shape
+    }
+    pub fn output(&self, name: &str) -> Option<Tid> {
+        self.outputs.get(name).copied()
+    }
+}
+
+/// The layers a build reads: already loaded, or being loaded from a file.
+enum Layers<'a> {
+    Loaded(&'a Network),
+    Loading { net: &'a mut Network, file: &'a WeightFile },
+}
+
+impl Layers<'_> {
+    fn net(&self) -> &Network {
+        match self {
+            Layers::Loaded(n) => n,
+            Layers::Loading { net, .. } => net,
+        }
+    }
+}
+
+struct Builder<'a> {
+    g: Graph,
+    layers: Layers<'a>,
+    config: Config,
+    stage: &'static str,
+}
+
+fn all(t: Tid, s: Shape) -> Slice {
+    Slice { t, c0: 0, c: s.c }
+}
+
+impl Builder<'_> {
+    fn tensor(&mut self, name: &str, shape: Shape) -> Slice {
+        self.g.tensors.push(TensorInfo { name: name.to_string(), shape });
+        all(self.g.tensors.len() - 1, shape)
+    }
+
+    fn shape(&self, s: Slice) -> Shape {
+        self.g.tensors[s.t].shape.with_c(s.c)
+    }
+
+    fn node(&mut self, name: String, kind: Kind, inputs: Vec<Slice>, outputs: Vec<Slice>) {
+        self.g.nodes.push(Node { name, stage: self.stage, kind, inputs, outputs });
+    }
+
+    /// Ensures conv layer `layer` is loaded (batch-norm folded when `bn`).
+    fn load_conv(&mut self, layer: &str, cout: u32, cin: u32, k: [u32; 3], bn: bool) -> Result<()> {
+        if let Some(w) = self.layers.net().convs.get(layer) {
+            let kk = [k[0].max(1), k[1], k[2]];
+            if w.cout != cout || w.cin != cin || w.k != kk {
+                return Err(Error::Weights(format!("layer '{layer}' loaded with another shape (graph bug)")));
+            }
+            return Ok(());
+        }
+        match &mut self.layers {
+            Layers::Loaded(_) => Err(Error::Weights(format!("layer '{layer}' is not loaded"))),
+            Layers::Loading { net, file } => {
+                let w = if bn { file.conv_bn(layer, cout, cin, k)? } else { file.conv_bias(layer, cout, cin, k)? };
+                net.convs.insert(layer.to_string(), w);
+                Ok(())
+            }
+        }
+    }
+
+    /// Ensures transposed-conv layer `layer` is loaded.
+    fn load_deconv(&mut self, layer: &str) -> Result<()> {
+        if self.layers.net().deconvs.contains_key(layer) {
+            return Ok(());
+        }
+        match &mut self.layers {
+            Layers::Loaded(_) => Err(Error::Weights(format!("layer '{layer}' is not loaded"))),
+            Layers::Loading { net, file } => {
+                let w = file.deconv_bn(layer, 32, 32)?;
+                net.deconvs.insert(layer.to_string(), w);
+                Ok(())
+            }
+        }
+    }
+
+    /// Conv (+ folded BN) of `x` into `out`: the general form every conv row uses.
+    /// `k` = (KD, KH, KW) with KD = 0 for 2D; `residual` is added before the ReLU.
+    #[allow(clippy::too_many_arguments)]
+    fn conv_into(
+        &mut self,
+        row: &str,
+        layer: &str,
+        x: Slice,
+        out: Slice,
+        k: [u32; 3],
+        spec: ConvSpec,
+        bn: bool,
+        residual: Option<Slice>,
+    ) -> Result<()> {
+        self.load_conv(layer, out.c, x.c, k, bn)?;
+        let mut inputs = vec![x];
+        inputs.extend(residual);
+        self.node(format!("{row} {layer}"), Kind::Conv { layer: layer.to_string(), spec }, inputs, vec![out]);
+        Ok(())
+    }
+
+    /// 2D conv + BN (+ ReLU) with "same" padding; a new output tensor.
+    #[allow(clippy::too_many_arguments)]
+    fn conv2d(&mut self, row: &str, layer: &str, x: Slice, cout: u32, k: u32, stride: u32, dil: u32, relu: bool, residual: Option<Slice>) -> Result<Slice> {
+        let spec = ConvSpec::d2(k, stride, dil, relu);
+        let so = spec.out_shape(self.shape(x), cout, [1, k, k])?;
+        let out = self.tensor(layer, so);
+        self.conv_into(row, layer, x, out, [0, k, k], spec, true, residual)?;
+        Ok(out)
+    }
+
+    /// 3x3x3 conv + BN + ReLU; `skip` added after BN, before the ReLU (rows 48, 56).
+    fn conv3d(&mut self, row: &str, layer: &str, x: Slice, stride: u32, dil: u32, skip: Option<Slice>) -> Result<Slice> {
+        let spec = ConvSpec::d3(3, stride, dil, true);
+        let so = spec.out_shape(self.shape(x), 32, [3, 3, 3])?;
+        let out = self.tensor(layer, so);
+        self.conv_into(row, layer, x, out, [3, 3, 3], spec, true, skip)?;
+        Ok(out)
+    }
+
+    /// PSMNet BasicBlock (R5): conv-BN-ReLU, conv-BN, + shortcut, no ReLU after the add.
+    fn res_block(&mut self, row: &str, name: &str, x: Slice, cout: u32, dil: u32) -> Result<Slice> {
+        let shortcut = if x.c != cout {
+            self.conv2d(row, &format!("{name}.downsample"), x, cout, 1, 1, 1, false, None)?
+        } else {
+            x
+        };
+        let y = self.conv2d(row, &format!("{name}.conv1"), x, cout, 3, 1, dil, true, None)?;
+        self.conv2d(row, &format!("{name}.conv2"), y, cout, 3, 1, dil, false, Some(shortcut))
+    }
+
+    /// Rows 2-35 on one image: features at H/4 x W/4 x 32.
+    fn features(&mut self, img: Slice, side: &str) -> Result<Slice> {
+        let cfg = self.config.clone();
+        let [n32, n64, _] = [cfg.feature_blocks[0], cfg.feature_blocks[1], cfg.feature_blocks[2]];
+        self.stage = "feature extraction";
+        let mut x = self.conv2d("row 2", "feature.conv2", img, 32, 3, 2, 1, true, None)?;
+        x = self.conv2d("row 3", "feature.conv3", x, 32, 3, 1, 1, true, None)?;
+        x = self.conv2d("row 4", "feature.conv4", x, 32, 3, 1, 1, true, None)?;
+        for i in 0..n32 {
+            x = self.res_block("rows 5-7", &format!("feature.stage32.{i}"), x, 32, 1)?;
+        }
+        x = self.conv2d("row 8", "feature.conv8", x, 32, 3, 2, 1, true, None)?;
+        // row 33 concatenates [22, 28, 29, 30, 31, 32]: rows 22 and 28 are written straight
+        // into their slices of the 704-channel tensor
+        let s4 = self.shape(x);
+        let cat = self.tensor(&format!("row 33 concat ({side})"), Shape::map(64 + 5 * 128, s4.h, s4.w));
+        let slot = |c0: u32, c: u32| Slice { t: cat.t, c0, c };
+        for i in 0..n64 {
+            let name = format!("feature.stage64.{i}");
+            x = if i + 1 == n64 {
+                self.res_block_into("rows 9-22", &name, x, slot(0, 64), 1)?
+            } else {
+                self.res_block("rows 9-22", &name, x, 64, 1)?
+            };
+        }
+        let dil128 = cfg.dilations_128();
+        for (i, d) in dil128.iter().enumerate() {
+            let name = format!("feature.stage128.{i}");
+            x = if i + 1 == dil128.len() {
+                self.res_block_into("rows 23-28", &name, x, slot(64, 128), *d)?
+            } else {
+                self.res_block("rows 23-28", &name, x, 128, *d)?
+            };
+        }
+        let x28 = slot(64, 128);
+        self.stage = "spatial pooling";
+        // row 29: global average pool of 28, broadcast back
+        self.node("row 29 global avg pool".into(), Kind::GlobalAvgPool, vec![x28], vec![slot(192, 128)]);
+        // rows 30-32: avg pool k x k of 28, then 3x3 conv with dilation k
+        for (i, k) in [3u32, 5, 15].into_iter().enumerate() {
+            let pooled = self.tensor(&format!("avg pool {k}"), self.shape(x28));
+            self.node(format!("row {} avg pool {k}x{k}", 30 + i), Kind::AvgPool { k }, vec![x28], vec![pooled]);
+            let spec = ConvSpec::d2(3, 1, k, true);
+            self.conv_into(&format!("row {}", 30 + i), &format!("pool.branch{k}"), pooled, slot(320 + 128 * i as u32, 128), [0, 3, 3], spec, true, None)?;
+        }
+        // row 34: 3x3 conv 704 -> 128; row 35: 1x1 conv 128 -> 32, bias, no BN, no ReLU
+        let y = self.conv2d("row 34", "pool.conv34", cat, 128, 3, 1, 1, true, None)?;
+        let f = self.tensor(&format!("features ({side})"), self.shape(y).with_c(32));
+        self.conv_into("row 35", "pool.conv35", y, f, [0, 1, 1], ConvSpec::d2(1, 1, 1, false), false, None)?;
+        Ok(f)
+    }
+
+    /// A res block whose result lands in `out` (a slice of a concat tensor).
+    fn res_block_into(&mut self, row: &str, name: &str, x: Slice, out: Slice, dil: u32) -> Result<Slice> {
+        let shortcut = if x.c != out.c {
+            self.conv2d(row, &format!("{name}.downsample"), x, out.c, 1, 1, 1, false, None)?
+        } else {
+            x
+        };
+        let y = self.conv2d(row, &format!("{name}.conv1"), x, out.c, 3, 1, dil, true, None)?;
+        let spec = ConvSpec::d2(3, 1, dil, false);
+        self.conv_into(row, &format!("{name}.conv2"), y, out, [0, 3, 3], spec, true, Some(shortcut))?;
+        Ok(out)
+    }
+
+    /// One dilated residual cost-filtering block (rows 39-45, 47-53, 55-61).
+    /// Returns (deconv output at D/4, the "+ skip" row at D/8).
+    fn filter_block(&mut self, k: u32, x: Slice, skip: Option<Slice>) -> Result<(Slice, Slice)> {
+        let base = 39 + 8 * (k - 1);
+        let p = format!("filter.block{k}");
+        self.stage = ["cost filtering block 1", "cost filtering block 2", "cost filtering block 3"][k as usize - 1];
+        let down = self.conv3d(&format!("row {base}"), &format!("{p}.conv{base}"), x, 2, 1, None)?;
+        let mid = self.conv3d(&format!("row {}", base + 1), &format!("{p}.conv{}", base + 1), down, 1, 1, skip)?;
+        // block 1: the dilated convs read row 39 (row 40 only feeds row 48); blocks 2, 3:
+        // they read the "+ skip" row (48, 56)
+        let src = if skip.is_none() { down } else { mid };
+        let dils = self.config.filter_dilations.clone();
+        let s8 = self.shape(src);
+        let cat = self.tensor(&format!("{p} concat"), s8.with_c(32 * dils.len() as u32));
+        for (i, d) in dils.iter().enumerate() {
+            let row = base + 2 + i as u32;
+            let out = Slice { t: cat.t, c0: 32 * i as u32, c: 32 };
+            self.conv_into(&format!("row {row}"), &format!("{p}.conv{row}"), src, out, [3, 3, 3], ConvSpec::d3(3, 1, *d, true), true, None)?;
+        }
+        let fused = self.conv3d(&format!("row {}", base + 5), &format!("{p}.conv{}", base + 5), cat, 1, 1, None)?;
+        let layer = format!("{p}.deconv{}", base + 6);
+        self.load_deconv(&layer)?;
+        let sf = self.shape(fused);
+        let up = self.tensor(&layer, Shape::new(32, 2 * sf.d, 2 * sf.h, 2 * sf.w));
+        self.node(format!("row {} {layer}", base + 6), Kind::Deconv { layer }, vec![fused], vec![up]);
+        Ok((up, mid))
+    }
+
+    /// Pred_k = head_k(deconv_k + row 38) (rows 46, 54, 62), 2 channels at D/4.
+    fn head(&mut self, k: u32, y: Slice, x38: Slice) -> Result<Slice> {
+        let row = 46 + 8 * (k - 1);
+        let sum = self.tensor(&format!("row {row} input"), self.shape(y));
+        self.node(format!("row {row} add (deconv + row 38)"), Kind::Add, vec![y, x38], vec![sum]);
+        let out = self.tensor(&format!("cost{k}"), self.shape(y).with_c(2));
+        self.conv_into(&format!("row {row}"), &format!("filter.head{k}"), sum, out, [3, 3, 3], ConvSpec::d3(3, 1, 1, false), false, None)?;
+        Ok(out)
+    }
+
+    /// Rows 63-64: disparity of both views at full (padded) resolution.
+    fn regression(&mut self, k: u32, cost: Slice) -> Slice {
+        let (h, w, maxdisp) = (self.g.height, self.g.width, self.config.maxdisp);
+        self.stage = "regression";
+        let d = self.tensor(&format!("disp{k}"), Shape::map(2, h, w));
+        self.node(format!("rows 63-64 regression d{k}"), Kind::Regression { maxdisp }, vec![cost], vec![d]);
+        d
+    }
+
+    /// The refinement network (Table "Refinement network"), full resolution.
+    fn refinement(&mut self, il: Slice, ir: Slice, d3: Slice) -> Result<(Slice, Slice)> {
+        self.stage = "refinement";
+        let (h, w) = (self.g.height, self.g.width);
+        let dl = Slice { t: d3.t, c0: 0, c: 1 };
+        let dr = Slice { t: d3.t, c0: 1, c: 1 };
+        // rows 1-2: Ep = |W(IR, DL) - IL|, concat IL
+        let warped = self.tensor("W(IR, DL)", Shape::map(3, h, w));
+        self.node("row 1 warp IR by DL".into(), Kind::Warp, vec![ir, dl], vec![warped]);
+        let ep = self.tensor("Ep", Shape::map(3, h, w));
+        self.node("row 1 Ep = |W(IR,DL) - IL|".into(), Kind::AbsDiff, vec![warped, il], vec![ep]);
+        let row2 = self.tensor("row 2 concat", Shape::map(6, h, w));
+        self.node("row 2 concat Ep, IL".into(), Kind::Concat, vec![ep, il], vec![row2]);
+        // rows 3-4: Eg = |W(DR, DL) - DL|, concat DL
+        let wdr = self.tensor("W(DR, DL)", Shape::map(1, h, w));
+        self.node("row 3 warp DR by DL".into(), Kind::Warp, vec![dr, dl], vec![wdr]);
+        let eg = self.tensor("Eg", Shape::map(1, h, w));
+        self.node("row 3 Eg = |W(DR,DL) - DL|".into(), Kind::AbsDiff, vec![wdr, dl], vec![eg]);
+        let row4 = self.tensor("row 4 concat", Shape::map(2, h, w));
+        self.node("row 4 concat Eg, DL".into(), Kind::Concat, vec![eg, dl], vec![row4]);
+        // rows 5-7: two 3x3 convs to 16 features, written into the halves of row 7
+        let row7 = self.tensor("row 7 concat", Shape::map(32, h, w));
+        let spec = ConvSpec::d2(3, 1, 1, true);
+        self.conv_into("row 5", "refine.photo", row2, Slice { t: row7.t, c0: 0, c: 16 }, [0, 3, 3], spec, true, None)?;
+        self.conv_into("row 6", "refine.geo", row4, Slice { t: row7.t, c0: 16, c: 16 }, [0, 3, 3], spec, true, None)?;
+        // rows 8-13: six res blocks, dilations 1, 2, 4, 8, 1, 1
+        let mut x = row7;
+        for (i, d) in self.config.refine_dilations.clone().iter().enumerate() {
+            x = self.res_block("rows 8-13", &format!("refine.blocks.{i}"), x, 32, *d)?;
+        }
+        // row 14: 3x3 conv to 2 features (R, occlusion logit); rows 15-16
+        let y = self.tensor("row 14", Shape::map(2, h, w));
+        self.conv_into("row 14", "refine.conv14", x, y, [0, 3, 3], ConvSpec::d2(3, 1, 1, false), false, None)?;
+        let dref = self.tensor("disp_refined", Shape::map(1, h, w));
+        let occ = self.tensor("occlusion", Shape::map(1, h, w));
+        let res = Slice { t: y.t, c0: 0, c: 1 };
+        let logit = Slice { t: y.t, c0: 1, c: 1 };
+        self.node("rows 15-16 dref = max(0, DL + R), O = sigmoid".into(), Kind::RefineOutput, vec![dl, res, logit], vec![dref, occ]);
+        Ok((dref, occ))
+    }
+}
+
+/// Builds the graph for a padded `height x width` input.
+pub fn build(net: &Network, height: u32, width: u32, opts: GraphOptions) -> Result<Graph> {
+    build_with(Layers::Loaded(net), height, width, opts)
+}
+
+fn build_with(layers: Layers<'_>, height: u32, width: u32, opts: GraphOptions) -> Result<Graph> {
+    let cfg = layers.net().config.clone();
+    if height == 0 || width == 0 || height % cfg.pad_multiple != 0 || width % cfg.pad_multiple != 0 {
+        return Err(Error::InvalidArgument(format!(
+            "graph size {width}x{height} is not a positive multiple of {}", cfg.pad_multiple)));
+    }
+    let g = Graph { tensors: Vec::new(), nodes: Vec::new(), left: 0, right: 1, outputs: BTreeMap::new(), height, width };
+    let mut b = Builder { g, layers, config: cfg.clone(), stage: "input" };
+    let il = b.tensor("left image", Shape::map(3, height, width));
+    let ir = b.tensor("right image", Shape::map(3, height, width));
+    // rows 2-35, shared weights
+    let fl = b.features(il, "left")?;
+    let fr = b.features(ir, "right")?;
+    // row 36: cost volume by subtraction, both views, D/4 planes
+    b.stage = "cost volume";
+    let planes = cfg.maxdisp / 4;
+    let sf = b.shape(fl);
+    let cost = b.tensor("row 36 cost volume", Shape::new(64, planes, sf.h, sf.w));
+    b.node("row 36 cost volume".into(), Kind::CostVolume { planes }, vec![fl, fr], vec![cost]);
+    // rows 37-38
+    b.stage = "cost filtering rows 37-38";
+    let x37 = b.conv3d("row 37", "filter.conv37", cost, 1, 1, None)?;
+    let x38 = b.conv3d("row 38", "filter.conv38", x37, 1, 1, None)?;
+    // rows 39-62: three dilated residual blocks with their heads
+    let (y45, x40) = b.filter_block(1, x38, None)?;
+    let (y53, x48) = b.filter_block(2, y45, Some(x40))?;
+    let (y61, _) = b.filter_block(3, y53, Some(x48))?;
+    let mut outputs = BTreeMap::new();
+    b.stage = "heads";
+    let c3 = b.head(3, y61, x38)?;
+    let mut costs = vec![(3u32, c3)];
+    if opts.all_heads {
+        b.stage = "heads";
+        let c1 = b.head(1, y45, x38)?;
+        let c2 = b.head(2, y53, x38)?;
+        costs.insert(0, (1, c1));
+        costs.insert(1, (2, c2));
+    }
+    let mut d3 = None;
+    for (k, c) in &costs {
+        let d = b.regression(*k, *c);
+        outputs.insert(["disp1", "disp2", "disp3"][*k as usize - 1], d.t);
+        if *k == 3 {
+            d3 = Some(d);
+        }
+    }
+    if cfg.refinement {
+        let (dref, occ) = b.refinement(il, ir, d3.unwrap())?;
+        outputs.insert("disp_refined", dref.t);
+        outputs.insert("occlusion", occ.t);
+    }
+    if opts.intermediates {
+        outputs.insert("features_left", fl.t);
+        outputs.insert("features_right", fr.t);
+        outputs.insert("cost_volume", cost.t);
+        for (k, c) in &costs {
+            outputs.insert(["cost1", "cost2", "cost3"][*k as usize - 1], c.t);
+        }
+    }
+    b.g.outputs = outputs;
+    Ok(b.g)
+}
+
+impl Network {
+    /// Loads and folds every layer the file's config needs; fails on anything missing,
+    /// misshapen or left over.
+    pub fn load(file: &WeightFile) -> Result<Network> {
+        let mut net = Network { config: file.config.clone(), convs: BTreeMap::new(), deconvs: BTreeMap::new() };
+        let m = file.config.pad_multiple;
+        build_with(Layers::Loading { net: &mut net, file }, m, m, GraphOptions { all_heads: true, intermediates: false })?;
+        file.finish()?;
+        Ok(net)
+    }
+
+    /// Parameters of the loaded layers (after folding: biases included).
+    pub fn parameter_count(&self) -> usize {
+        self.convs.values().map(|c| c.weight.len() + c.bias.as_ref().map_or(0, |b| b.len())).sum::<usize>()
+            + self.deconvs.values().map(|c| c.weight.len() + c.bias.as_ref().map_or(0, |b| b.len())).sum::<usize>()
+    }
+}

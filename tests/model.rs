@@ -1,0 +1,130 @@
+//! The whole network against PyTorch's golden tensors (tests/data, made by
+//! weights-tools/golden.py), and the GPU graph against the CPU-reference graph.
+
+mod common;
+use common::*;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use drnet_wgpu::model::{cpu, graph, prepare_image, GraphOptions, Network, WeightFile};
+use drnet_wgpu::{Engine, RgbImage, Shape};
+
+struct Golden {
+    tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+}
+
+fn golden(case: &str) -> Golden {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(format!("{case}.golden.safetensors"));
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut tensors = BTreeMap::new();
+    for (name, v) in st.tensors() {
+        assert_eq!(v.dtype(), safetensors::Dtype::F32, "{name}");
+        let data = v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+        tensors.insert(name, (v.shape().to_vec(), data));
+    }
+    Golden { tensors }
+}
+
+impl Golden {
+    fn get(&self, name: &str) -> &[f32] {
+        &self.tensors.get(name).unwrap_or_else(|| panic!("golden has no '{name}'")).1
+    }
+    /// The (3, H, W) planar input as an interleaved RGB image.
+    fn image(&self, name: &str) -> RgbImage {
+        let (shape, data) = &self.tensors[name];
+        let (h, w) = (shape[1], shape[2]);
+        let mut rgb = vec![0.0; 3 * h * w];
+        for c in 0..3 {
+            for i in 0..h * w {
+                rgb[i * 3 + c] = data[c * h * w + i];
+            }
+        }
+        RgbImage::new(w as u32, h as u32, rgb).unwrap()
+    }
+}
+
+fn weights_path(case: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(format!("{case}.weights.safetensors"))
+}
+
+/// Relative L2 bounds per output, against PyTorch in float64 (the weights are f16-exact).
+const BOUNDS: &[(&str, f64)] = &[
+    ("features_left", 1e-5),
+    ("features_right", 1e-5),
+    ("cost_volume", 1e-5),
+    ("cost1", 1e-5),
+    ("cost2", 1e-5),
+    ("cost3", 1e-5),
+    ("disp1", 1e-4),
+    ("disp2", 1e-4),
+    ("disp3", 1e-4),
+    ("disp_refined", 1e-4),
+    ("occlusion", 1e-4),
+];
+
+fn crop(x: &[f32], s: Shape, h: u32, w: u32) -> Vec<f32> {
+    drnet_wgpu::model::crop(x, s.c, s.h, s.w, h, w)
+}
+
+fn check_case(case: &str, refine: bool) {
+    let g = golden(case);
+    let engine = Engine::from_file(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &weights_path(case)).unwrap();
+    assert_eq!(engine.config().refinement, refine);
+    let (left, right) = (g.image("left"), g.image("right"));
+    let names: Vec<&str> = BOUNDS.iter().map(|b| b.0).filter(|n| refine || !matches!(*n, "disp_refined" | "occlusion")).collect();
+    let got = engine.trace(&left, &right, &names).unwrap();
+    for (name, bound) in BOUNDS {
+        let Some((shape, data)) = got.get(*name) else { continue };
+        // full-resolution outputs are compared at the input size (the golden is cropped)
+        let data = if name.starts_with("disp") || *name == "occlusion" { crop(data, *shape, left.height, left.width) } else { data.clone() };
+        let e = rel_l2(&data, g.get(name));
+        eprintln!("{case} {name}: relative L2 {e:.2e}");
+        assert!(e < *bound, "{case} {name}: relative L2 {e:.3e} >= {bound:.0e}");
+    }
+    // the public API gives the same final disparity
+    let out = engine.infer(&left, &right, &Default::default()).unwrap();
+    let want = if refine { g.get("disp_refined").to_vec() } else { g.get("disp3")[..(left.width * left.height) as usize].to_vec() };
+    assert_close(&format!("{case} infer"), &out.disparity, &want, 1e-4);
+    if refine {
+        assert_close(&format!("{case} occlusion"), out.occlusion.as_ref().unwrap(), g.get("occlusion"), 1e-4);
+    }
+}
+
+#[test]
+fn golden_with_refinement() {
+    check_case("tiny_refine", true);
+}
+
+#[test]
+fn golden_without_refinement() {
+    check_case("tiny_norefine", false);
+}
+
+/// The GPU graph equals the CPU-reference graph, output by output.
+#[test]
+fn gpu_graph_equals_cpu_graph() {
+    let case = "tiny_refine";
+    let g = golden(case);
+    let file = WeightFile::open(&weights_path(case)).unwrap();
+    let net = Network::load(&file).unwrap();
+    let (left, right) = (g.image("left"), g.image("right"));
+    let (hp, wp) = net.config.padded(left.height, left.width);
+    let graph = graph::build(&net, hp, wp, GraphOptions { all_heads: true, intermediates: true }).unwrap();
+    let l = prepare_image(&left.data, left.height, left.width, hp, wp);
+    let r = prepare_image(&right.data, left.height, left.width, hp, wp);
+    let run = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
+    // CPU graph vs PyTorch
+    let e = rel_l2(&crop(run.output(&graph, "disp_refined").unwrap(), Shape::map(1, hp, wp), left.height, left.width), g.get("disp_refined"));
+    assert!(e < 1e-4, "CPU graph vs PyTorch: {e:.3e}");
+    // GPU vs CPU on every output
+    let engine = Engine::new(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &file).unwrap();
+    let names: Vec<&str> = graph.outputs.keys().copied().collect();
+    let got = engine.trace(&left, &right, &names).unwrap();
+    for name in names {
+        let e = rel_l2(&got[name].1, run.output(&graph, name).unwrap());
+        eprintln!("GPU vs CPU {name}: {e:.2e}");
+        assert!(e < 1e-5, "GPU vs CPU graph, {name}: relative L2 {e:.3e}");
+    }
+}
