@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Installs what drnet-wgpu needs on a fresh Debian/Ubuntu machine: a Vulkan driver (Mesa's
+# CPU driver lavapipe when no Vulkan driver is present) and a Rust toolchain if missing.
+set -euo pipefail
+
+have_vulkan_icd() {
+    ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json 2>/dev/null | grep -q .
+}
+
+sudo_if_needed() {
+    if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi
+}
+
+if ! have_vulkan_icd; then
+    echo "setup: no Vulkan driver found; installing Mesa's (lavapipe runs on the CPU)"
+    sudo_if_needed apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive sudo_if_needed apt-get install -y -qq mesa-vulkan-drivers >/dev/null
+fi
+
+if ! command -v cargo >/dev/null 2>&1; then
+    echo "setup: no Rust toolchain; installing one with rustup"
+    curl -sSf https://sh.rustup.rs | sh -s -- -y --profile minimal
+    # shellcheck disable=SC1091
+    . "$HOME/.cargo/env"
+fi
+
+# wgpu and vulkaninfo want a writable runtime dir
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp/drnet-xdg-$(id -u)}"
+mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
