@@ -1,5 +1,6 @@
 //! drnet-wgpu: StereoDRNet stereo depth on any GPU through wgpu and hand-written WGSL.
 
+pub mod datasets;
 pub mod device;
 pub mod engine;
 pub mod error;
