@@ -387,6 +387,10 @@ fn load_rgb_8_16_bit_grey_rgba() {
     let j = io::load_rgb(&pj).unwrap();
     assert_eq!((j.width, j.height), (8, 8));
     assert!(j.data.iter().all(|v| (v - 100.0 / 255.0).abs() < 0.02));
+    // to the engine's image type
+    let e: drnet_wgpu::engine::RgbImage = a.clone().into();
+    assert_eq!((e.width, e.height), (2, 1));
+    assert_eq!(e.data, a.data);
     // planar copy
     assert_eq!(a.to_planar(), vec![0.0, 10.0 / 255.0, 128.0 / 255.0, 20.0 / 255.0, 1.0, 30.0 / 255.0]);
 }

@@ -152,3 +152,10 @@ pub fn check_same_size(left_path: &Path, left: &RgbImage, right_path: &Path, rig
         ),
     })
 }
+
+/// Same layout (HWC, [0, 1]): a loaded image goes to the engine without a copy.
+impl From<RgbImage> for crate::engine::RgbImage {
+    fn from(img: RgbImage) -> crate::engine::RgbImage {
+        crate::engine::RgbImage { width: img.width as u32, height: img.height as u32, data: img.data }
+    }
+}
