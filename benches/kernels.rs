@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use drnet_wgpu::kernel::Op;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
+use drnet_wgpu::ops::{cost_volume, pool, regression};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 
 struct Bench<'a> {
@@ -72,6 +73,63 @@ impl Bench<'_> {
         let op = conv(g, (&x).into(), (&y).into(), &w, &spec, None, None).unwrap();
         self.time(name, &op);
     }
+
+    /// Median wall time of `op` over `runs` runs after a warm-up run.
+    fn median(&self, op: &Op) -> f64 {
+        let g = self.gpu;
+        g.run(&[op]).unwrap();
+        let mut times: Vec<f64> = (0..self.runs)
+            .map(|_| {
+                let t = Instant::now();
+                g.run(&[op]).unwrap();
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        times[times.len() / 2]
+    }
+
+    /// For kernels where MACs make no sense: time and a rate of `amount` `unit`s per second.
+    fn time_rate(&self, name: &str, op: &Op, amount: f64, unit: &str) {
+        let t = self.median(op);
+        println!("{name:<44} {:>10.1} ms {:>8.2} {unit}", t * 1e3, amount / t / 1e9);
+    }
+
+    /// Cost volume of two C-channel h x w maps with `planes` planes; rate: GB/s of texels
+    /// moved (each output texel written once, and one shifted feature texel read for it).
+    fn cost_volume(&self, name: &str, f: Shape, planes: u32) {
+        if !self.wanted(name) {
+            return;
+        }
+        let (l, r) = (self.tensor(f, 1), self.tensor(f, 2));
+        let so = cost_volume::out_shape(f, planes);
+        let y = Tensor::new(self.gpu, so, "cost").unwrap();
+        let op = cost_volume::cost_volume(self.gpu, (&l).into(), (&r).into(), (&y).into()).unwrap();
+        self.time_rate(name, &op, 2.0 * so.bytes() as f64, "GB/s");
+    }
+
+    /// Regression of a C x P x h x w cost to maxdisp x H x W; rate: G samples/s of the
+    /// (never stored) upsampled volume.
+    fn regression(&self, name: &str, cost: Shape, maxdisp: u32, h: u32, w: u32) {
+        if !self.wanted(name) {
+            return;
+        }
+        let c = self.tensor(cost, 3);
+        let y = Tensor::new(self.gpu, Shape::map(cost.c, h, w), "disp").unwrap();
+        let op = regression::regression(self.gpu, (&c).into(), (&y).into(), maxdisp).unwrap();
+        self.time_rate(name, &op, cost.c as f64 * maxdisp as f64 * h as f64 * w as f64, "Gsample/s");
+    }
+
+    /// k x k average pool; rate: GB/s of texels moved (input, scratch written and read, output).
+    fn avg_pool(&self, name: &str, s: Shape, k: u32) {
+        if !self.wanted(name) {
+            return;
+        }
+        let x = self.tensor(s, 4);
+        let y = Tensor::new(self.gpu, s, "pooled").unwrap();
+        let op = pool::avg_pool(self.gpu, (&x).into(), (&y).into(), k, None).unwrap();
+        self.time_rate(name, &op, 4.0 * s.bytes() as f64, "GB/s");
+    }
 }
 
 fn main() {
@@ -108,4 +166,7 @@ fn main() {
     b.conv("conv2d 128->128 136x240", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 704->128 136x240", Shape::map(704, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 32->32 544x960", Shape::map(32, 544, 960), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+    b.cost_volume("cost volume 32ch 136x240 -> 64x48x136x240", Shape::map(32, h4, w4), d4);
+    b.regression("regression 2x48x136x240 -> 192x544x960", Shape::new(2, d4, h4, w4), 4 * d4, 4 * h4, 4 * w4);
+    b.avg_pool("avg pool 15x15 128x136x240", Shape::map(128, h4, w4), 15);
 }
