@@ -10,6 +10,16 @@ use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::ops::{cost_volume, pool, regression};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 
+/// User + system CPU time of this process (Linux), in seconds.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // fields after the ")" that ends the command name: utime is the 12th, stime the 13th
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
 struct Bench<'a> {
     gpu: &'a Gpu,
     filter: Option<String>,
@@ -38,15 +48,26 @@ impl Bench<'_> {
         let g = self.gpu;
         g.run(&[op]).unwrap(); // warm-up: shader compile, first touch
         let mut times = Vec::new();
+        let mut cpu = Vec::new();
         for _ in 0..self.runs {
+            let c = cpu_seconds();
             let t = Instant::now();
             g.run(&[op]).unwrap();
             times.push(t.elapsed().as_secs_f64());
+            cpu.push(cpu_seconds().zip(c).map(|(b, a)| b - a));
         }
         times.sort_by(|a, b| a.partial_cmp(b).unwrap());
         let t = times[times.len() / 2];
         let gflops = 2.0 * op.macs as f64 / t / 1e9;
-        println!("{name:<44} {:>10.1} ms {:>8.2} GMac {:>8.1} GFLOP/s", t * 1e3, op.macs as f64 / 1e9, gflops);
+        // on a CPU adapter, work per CPU-second of this process tells kernel changes apart
+        // even when other processes share the cores
+        let per_cpu = cpu.iter().flatten().copied().fold(f64::INFINITY, f64::min);
+        let extra = if per_cpu.is_finite() && g.info.device_type == wgpu::DeviceType::Cpu {
+            format!(" {:>8.1} GFLOP/cpu-s", 2.0 * op.macs as f64 / per_cpu / 1e9)
+        } else {
+            String::new()
+        };
+        println!("{name:<44} {:>10.1} ms {:>8.2} GMac {:>8.1} GFLOP/s{extra}", t * 1e3, op.macs as f64 / 1e9, gflops);
     }
 
     fn tensor(&self, s: Shape, seed: u32) -> Tensor {
