@@ -1,1 +1,47 @@
-fn main() {}
+//! `drnet-wgpu`: StereoDRNet stereo depth on the command line (infer, bench, eval, info).
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+const EXAMPLES: &str = "\
+Examples:
+  drnet-wgpu infer left.png right.png --out out --focal 721.5 --baseline 0.54
+  drnet-wgpu bench --width 960 --height 540
+  drnet-wgpu eval datasets/kitti2015 --layout kitti2015 --json kitti.json
+  drnet-wgpu info
+
+The adapter is chosen with --adapter or the DRNET_ADAPTER environment variable (auto, cpu,
+vulkan, metal, dx12, gl, or part of an adapter's name); RUST_LOG=info shows more logging.
+Exit codes: 0 success, 2 bad usage or input, 1 any other failure.";
+
+#[derive(Parser, Debug)]
+#[command(name = "drnet-wgpu", version, about = "StereoDRNet stereo depth on any GPU (wgpu, hand-written WGSL)",
+          after_help = EXAMPLES, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    Infer(cli::infer::Args),
+    Bench(cli::bench::Args),
+    Eval(cli::eval::Args),
+    Info(cli::info::Args),
+}
+
+fn main() {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("error")).init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Infer(a) => cli::infer::run(a),
+        Command::Bench(a) => cli::bench::run(a),
+        Command::Eval(a) => cli::eval::run(a),
+        Command::Info(a) => cli::info::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {}", e.message);
+        std::process::exit(e.code);
+    }
+}

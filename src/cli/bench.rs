@@ -1,0 +1,424 @@
+//! `drnet-wgpu bench`: the network's speed per stage (or per layer) on one adapter.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use drnet_wgpu::kernel::Op;
+use drnet_wgpu::model::gpu::GpuGraph;
+use drnet_wgpu::model::{self, Config, GraphOptions, WeightFile};
+use drnet_wgpu::{io, Engine, Gpu};
+use serde_json::json;
+
+use super::{check_out_file, median, mib, note, progress_bar, resolve_weights, spinner, CliError, CliResult};
+
+const ABOUT: &str = "Time the network per stage (or per layer): ms, GMac, GFLOP/s, share; FPS and memory";
+
+const LONG_ABOUT: &str = "\
+Times StereoDRNet on one adapter: warm-up runs, then N timed runs on seeded random images.
+Without --weights the default architecture (maxdisp 192, the paper's block counts, with
+refinement unless --unrefined) runs with seeded random weights of the right shapes, so the
+architecture's speed can be measured without a trained file.
+
+Each stage (or, with --per-layer, each layer) runs in its own compute pass. Its time comes from
+GPU timestamps written at the pass's begin and end when the adapter has them, else from the
+wall clock around submitting it alone and waiting. The table gives the median over the runs;
+GFLOP/s counts 2 FLOP per multiply-accumulate of useful work. Peak device memory is the planned
+activations plus the weights.
+
+On a CPU adapter (lavapipe) a 960x540 run of the full model takes on the order of a minute.";
+
+const EXAMPLES: &str = "\
+Examples:
+  drnet-wgpu bench
+  drnet-wgpu bench --unrefined --runs 5
+  drnet-wgpu bench --width 640 --height 480 --per-layer --json bench.json
+  drnet-wgpu bench --weights weights/drnet-default.safetensors --adapter nvidia";
+
+#[derive(clap::Args, Debug)]
+#[command(about = ABOUT, long_about = LONG_ABOUT, after_help = EXAMPLES)]
+pub struct Args {
+    /// Input width in pixels
+    #[arg(long, default_value_t = 960)]
+    pub width: u32,
+    /// Input height in pixels
+    #[arg(long, default_value_t = 540)]
+    pub height: u32,
+    /// The model without the refinement network
+    #[arg(long)]
+    pub unrefined: bool,
+    /// Maximum disparity of the random-weight model (a multiple of 8)
+    #[arg(long, value_name = "N", default_value_t = 192, conflicts_with = "weights")]
+    pub maxdisp: u32,
+    /// Time this weight file's model instead of the default architecture with random weights
+    #[arg(long, value_name = "FILE", conflicts_with = "unrefined")]
+    pub weights: Option<PathBuf>,
+    /// Seed of the random weights and input images
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Timed runs (the table shows their median)
+    #[arg(long, value_name = "N", default_value_t = 3)]
+    pub runs: u32,
+    /// Untimed runs first (shader compilation, caches)
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub warmup: u32,
+    /// Time every layer (one compute pass per layer) and print a per-layer table too
+    #[arg(long)]
+    pub per_layer: bool,
+    /// Use the wall clock even when the adapter has GPU timestamps
+    #[arg(long)]
+    pub wall_clock: bool,
+    /// Write the results as JSON
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Adapter: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
+    #[arg(long, value_name = "NAME")]
+    pub adapter: Option<String>,
+}
+
+/// One timed compute pass: a stage's ops, or one op.
+struct Unit<'a> {
+    stage: &'static str,
+    name: String,
+    kind: &'static str,
+    ops: Vec<&'a Op>,
+    macs: u64,
+}
+
+fn units(g: &GpuGraph, per_layer: bool) -> Vec<Unit<'_>> {
+    let mut v = Vec::new();
+    for s in &g.stages {
+        if per_layer {
+            for op in &s.ops {
+                v.push(Unit { stage: s.name, name: op.name.clone(), kind: op.kind, ops: vec![op], macs: op.macs });
+            }
+        } else {
+            v.push(Unit {
+                stage: s.name,
+                name: s.name.to_string(),
+                kind: "stage",
+                ops: s.ops.iter().collect(),
+                macs: s.ops.iter().map(|o| o.macs).sum(),
+            });
+        }
+    }
+    v
+}
+
+/// Query set and buffers for two timestamps per unit.
+struct Timestamps {
+    set: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    count: u32,
+    period_ns: f64,
+}
+
+impl Timestamps {
+    fn new(gpu: &Gpu, units: usize) -> Timestamps {
+        let count = 2 * units as u32;
+        let size = 8 * count as u64;
+        let buffer = |label, usage| {
+            gpu.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage, mapped_at_creation: false })
+        };
+        Timestamps {
+            set: gpu.device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("bench timestamps"),
+                ty: wgpu::QueryType::Timestamp,
+                count,
+            }),
+            resolve: buffer("bench timestamps", wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC),
+            readback: buffer("bench timestamps readback", wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ),
+            count,
+            period_ns: gpu.queue.get_timestamp_period() as f64,
+        }
+    }
+}
+
+/// One run: the ms of every unit and the wall-clock ms of the whole run.
+fn run_once(gpu: &Gpu, units: &[Unit], ts: Option<&Timestamps>) -> drnet_wgpu::Result<(Vec<f64>, f64)> {
+    let start = Instant::now();
+    match ts {
+        Some(ts) => {
+            let mut enc = gpu.device.create_command_encoder(&Default::default());
+            for (i, u) in units.iter().enumerate() {
+                let tw = wgpu::ComputePassTimestampWrites {
+                    query_set: &ts.set,
+                    beginning_of_pass_write_index: Some(2 * i as u32),
+                    end_of_pass_write_index: Some(2 * i as u32 + 1),
+                };
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some(&u.name),
+                    timestamp_writes: Some(tw),
+                });
+                for op in &u.ops {
+                    op.encode(&mut pass);
+                }
+            }
+            enc.resolve_query_set(&ts.set, 0..ts.count, &ts.resolve, 0);
+            enc.copy_buffer_to_buffer(&ts.resolve, 0, &ts.readback, 0, 8 * ts.count as u64);
+            gpu.queue.submit([enc.finish()]);
+            gpu.wait()?;
+            let wall = start.elapsed().as_secs_f64() * 1e3;
+            let bytes = drnet_wgpu::tensor::map_read(gpu, &ts.readback)?;
+            let ticks: Vec<u64> =
+                bytes.chunks_exact(8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8]))).collect();
+            let ms = (0..units.len())
+                .map(|i| ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * ts.period_ns * 1e-6)
+                .collect();
+            Ok((ms, wall))
+        }
+        None => {
+            let mut ms = Vec::with_capacity(units.len());
+            for u in units {
+                let t = Instant::now();
+                let mut enc = gpu.device.create_command_encoder(&Default::default());
+                {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&u.name), timestamp_writes: None });
+                    for op in &u.ops {
+                        op.encode(&mut pass);
+                    }
+                }
+                gpu.queue.submit([enc.finish()]);
+                gpu.wait()?;
+                ms.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+            Ok((ms, start.elapsed().as_secs_f64() * 1e3))
+        }
+    }
+}
+
+/// Seeded RGB noise in [0, 1], H x W x 3.
+fn random_image(w: u32, h: u32, seed: u64) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    (0..(w * h * 3) as usize)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        })
+        .collect()
+}
+
+/// A row of a results table.
+#[derive(Clone, Debug)]
+struct Row {
+    stage: &'static str,
+    name: String,
+    kind: &'static str,
+    ms: f64,
+    macs: u64,
+}
+
+fn gflops(macs: u64, ms: f64) -> f64 {
+    if ms > 0.0 {
+        2.0 * macs as f64 / (ms * 1e-3) / 1e9
+    } else {
+        0.0
+    }
+}
+
+fn row_json(r: &Row, total_ms: f64) -> serde_json::Value {
+    json!({
+        "stage": r.stage,
+        "name": r.name,
+        "kind": r.kind,
+        "ms": r.ms,
+        "gmac": r.macs as f64 / 1e9,
+        "gflops": gflops(r.macs, r.ms),
+        "share": if total_ms > 0.0 { r.ms / total_ms } else { 0.0 },
+    })
+}
+
+fn print_table(title: &str, rows: &[Row], total_ms: f64, with_kind: bool) {
+    let width = rows.iter().map(|r| r.name.chars().count()).max().unwrap_or(5).clamp(5, 60);
+    let kind = if with_kind { format!(" {:<12}", "kind") } else { String::new() };
+    say!("{:<width$}{kind} {:>11} {:>9} {:>9} {:>7}", title, "time ms", "GMac", "GFLOP/s", "share");
+    for r in rows {
+        let name: String = r.name.chars().take(width).collect();
+        let kind = if with_kind { format!(" {:<12}", r.kind) } else { String::new() };
+        say!(
+            "{:<width$}{kind} {:>11.2} {:>9.3} {:>9.2} {:>6.1}%",
+            name,
+            r.ms,
+            r.macs as f64 / 1e9,
+            gflops(r.macs, r.ms),
+            if total_ms > 0.0 { 100.0 * r.ms / total_ms } else { 0.0 }
+        );
+    }
+}
+
+pub fn run(args: Args) -> CliResult<()> {
+    if args.width == 0 || args.height == 0 {
+        return Err(CliError::usage("--width and --height must be positive"));
+    }
+    if args.runs == 0 {
+        return Err(CliError::usage("--runs must be at least 1"));
+    }
+    if let Some(j) = &args.json {
+        check_out_file(j, "--json file")?;
+    }
+    let (file, weights_desc) = match &args.weights {
+        Some(p) => {
+            let p = resolve_weights(Some(p))?;
+            (WeightFile::open(&p)?, p.display().to_string())
+        }
+        None => {
+            let cfg = Config { refinement: !args.unrefined, maxdisp: args.maxdisp, ..Config::default() };
+            (WeightFile::random(cfg, args.seed)?, format!("seeded random weights (seed {})", args.seed))
+        }
+    };
+    let gpu = super::open_gpu(args.adapter.as_deref())?;
+    let sp = spinner("loading weights");
+    let engine = Engine::new(gpu.clone(), &file)?;
+    let cfg = engine.config().clone();
+    let (w, h) = (args.width, args.height);
+    let (hp, wp) = cfg.padded(h, w);
+    let model_desc = if cfg.refinement { "full model with refinement" } else { "model without refinement" };
+    say!("drnet-wgpu bench: {w}x{h} (network at {wp}x{hp}), maxdisp {}, {model_desc}, {weights_desc}", cfg.maxdisp);
+    say!("adapter: {}", gpu.describe());
+    sp.set_message(format!("building the graph for {wp}x{hp} (memory plan, pipelines)"));
+    let t = Instant::now();
+    let result = engine.with_graph(hp, wp, GraphOptions::default(), |g| {
+        let build_ms = t.elapsed().as_secs_f64() * 1e3;
+        sp.finish_and_clear();
+        let (tl, tr) = g.inputs();
+        tl.write(&gpu, &model::prepare_image(&random_image(w, h, args.seed), h, w, hp, wp))?;
+        tr.write(&gpu, &model::prepare_image(&random_image(w, h, args.seed + 1), h, w, hp, wp))?;
+        let units = units(g, args.per_layer);
+        let can_ts = gpu.features.timestamps && 2 * units.len() as u32 <= wgpu::QUERY_SET_MAX_QUERIES;
+        let ts = (can_ts && !args.wall_clock).then(|| Timestamps::new(&gpu, units.len()));
+        let timing = if ts.is_some() { "gpu-timestamps" } else { "wall-clock" };
+        let how = if ts.is_some() {
+            "GPU timestamps at each compute pass's begin and end"
+        } else if gpu.features.timestamps && !args.wall_clock {
+            "wall clock, each pass submitted alone (too many passes for one timestamp query set)"
+        } else {
+            "wall clock, each pass submitted alone and waited for"
+        };
+        say!(
+            "timing: {how}; {} warm-up + {} timed run(s), {} pass(es) per run; graph built in {build_ms:.0} ms",
+            args.warmup,
+            args.runs,
+            units.len()
+        );
+        let total_runs = args.warmup + args.runs;
+        let pb = progress_bar(total_runs as u64, "bench");
+        let mut per_unit: Vec<Vec<f64>> = vec![Vec::new(); units.len()];
+        let mut totals = Vec::new();
+        let mut walls = Vec::new();
+        for r in 0..total_runs {
+            let warm = r < args.warmup;
+            pb.set_message(if warm { "warm-up" } else { "timed run" });
+            let (ms, wall) = run_once(&gpu, &units, ts.as_ref())?;
+            let total: f64 = ms.iter().sum();
+            let label = if warm {
+                format!("warm-up {}/{}", r + 1, args.warmup)
+            } else {
+                format!("run {}/{}", r + 1 - args.warmup, args.runs)
+            };
+            note(&pb, &format!("{label}: {total:.1} ms (wall {wall:.1} ms)"));
+            if !warm {
+                for (v, m) in per_unit.iter_mut().zip(&ms) {
+                    v.push(*m);
+                }
+                totals.push(total);
+                walls.push(wall);
+            }
+            pb.inc(1);
+        }
+        pb.finish_and_clear();
+        let layer_rows: Vec<Row> = units
+            .iter()
+            .zip(&per_unit)
+            .map(|(u, t)| Row { stage: u.stage, name: u.name.clone(), kind: u.kind, ms: median(t), macs: u.macs })
+            .collect();
+        // stages (a stage name can occur more than once, e.g. the two views' features)
+        let mut stage_rows: Vec<Row> = Vec::new();
+        // per-run sums by stage name, so that a stage's median is taken over whole runs
+        let mut stage_runs: Vec<Vec<f64>> = Vec::new();
+        for (u, t) in units.iter().zip(&per_unit) {
+            let idx = match stage_rows.iter().position(|r| r.stage == u.stage) {
+                Some(i) => i,
+                None => {
+                    stage_rows.push(Row { stage: u.stage, name: u.stage.to_string(), kind: "stage", ms: 0.0, macs: 0 });
+                    stage_runs.push(vec![0.0; totals.len()]);
+                    stage_rows.len() - 1
+                }
+            };
+            stage_rows[idx].macs += u.macs;
+            for (acc, m) in stage_runs[idx].iter_mut().zip(t) {
+                *acc += m;
+            }
+        }
+        for (r, runs) in stage_rows.iter_mut().zip(&stage_runs) {
+            r.ms = median(runs);
+        }
+        let total_ms = median(&totals);
+        let wall_ms = median(&walls);
+        let macs = g.macs();
+        let act = g.activation_bytes();
+        let wb = engine.weight_bytes();
+        say!();
+        print_table("stage", &stage_rows, total_ms, false);
+        if args.per_layer {
+            say!();
+            print_table("layer", &layer_rows, total_ms, true);
+        }
+        say!();
+        say!(
+            "total: {total_ms:.1} ms median over {} run(s) ({}), {:.3} FPS; wall clock {wall_ms:.1} ms",
+            args.runs,
+            timing.replace('-', " "),
+            if total_ms > 0.0 { 1e3 / total_ms } else { 0.0 }
+        );
+        say!("work: {:.2} GMac ({:.1} GFLOP/s)", macs as f64 / 1e9, gflops(macs, total_ms));
+        say!("peak device memory: {} (activations {} + weights {})", mib(act + wb), mib(act), mib(wb));
+        say!("adapter: {}", gpu.describe());
+        let j = json!({
+            "adapter": gpu.info.name,
+            "adapter_description": gpu.describe(),
+            "backend": format!("{:?}", gpu.info.backend),
+            "device_type": format!("{:?}", gpu.info.device_type),
+            "driver": format!("{} {}", gpu.info.driver, gpu.info.driver_info).trim().to_string(),
+            "width": w,
+            "height": h,
+            "padded_width": wp,
+            "padded_height": hp,
+            "maxdisp": cfg.maxdisp,
+            "refinement": cfg.refinement,
+            "config": serde_json::to_value(&cfg).unwrap_or_default(),
+            "weights": weights_desc,
+            "warmup": args.warmup,
+            "runs": args.runs,
+            "timing": timing,
+            "per_layer": args.per_layer,
+            "stages": stage_rows.iter().map(|r| row_json(r, total_ms)).collect::<Vec<_>>(),
+            "layers": if args.per_layer {
+                serde_json::Value::Array(layer_rows.iter().map(|r| row_json(r, total_ms)).collect())
+            } else {
+                serde_json::Value::Null
+            },
+            "run_ms": totals,
+            "run_wall_ms": walls,
+            "total_ms": total_ms,
+            "wall_ms": wall_ms,
+            "fps": if total_ms > 0.0 { 1e3 / total_ms } else { 0.0 },
+            "total_gmac": macs as f64 / 1e9,
+            "gflops": gflops(macs, total_ms),
+            "activation_bytes": act,
+            "weight_bytes": wb,
+            "peak_memory_bytes": act + wb,
+            "graph_build_ms": build_ms,
+        });
+        Ok(j)
+    });
+    sp.finish_and_clear();
+    let j = result?;
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&j).map_err(|e| CliError::failure(e.to_string()))?;
+        io::write_bytes_atomic(path, text.as_bytes()).map_err(CliError::output)?;
+        say!("wrote {}", path.display());
+    }
+    Ok(())
+}

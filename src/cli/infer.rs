@@ -1,0 +1,403 @@
+//! `drnet-wgpu infer`: disparity (and depth, point cloud) of one or many stereo pairs.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::ValueEnum;
+use drnet_wgpu::io::{self, Camera, FloatMap, PlyFormat};
+use drnet_wgpu::model::GraphOptions;
+use drnet_wgpu::{datasets, Engine, InferOptions};
+
+use super::{check_pair_headers, flat_name, load_pair, out_line, prepare_out_dir, progress_bar, resolve_weights, CliError, CliResult};
+
+const ABOUT: &str = "Disparity of rectified stereo pairs (and depth and a point cloud with --focal/--baseline)";
+
+const LONG_ABOUT: &str = "\
+Runs StereoDRNet on rectified stereo pairs and writes, for each pair (named after the left image):
+  <stem>_disp.png        disparity as a KITTI 16-bit PNG (value = disparity x 256, 0 = invalid)
+  <stem>_disp.pfm        disparity as float PFM (pixels)
+  <stem>_disp_color.png  colour-mapped disparity (Turbo; the range is printed)
+  <stem>_occ.png         occlusion probability x 255 (models with refinement)
+and with --focal and --baseline:
+  <stem>_depth.png       depth as a 16-bit PNG in millimetres (0 = invalid, saturates at 65.535 m)
+  <stem>_depth.pfm       depth as float PFM (metres)
+  <stem>.ply             coloured point cloud (metres, left camera frame)
+
+The maximum disparity is fixed by the weight file's config (its cost volume and filters were
+trained for it) and is printed; --maxdisp only checks that the weights match.";
+
+const EXAMPLES: &str = "\
+Examples:
+  drnet-wgpu infer left.png right.png
+  drnet-wgpu infer left.png right.png --out results --focal 721.5 --baseline 0.54
+  drnet-wgpu infer --left-dir image_2 --right-dir image_3 --out results --outputs disp,color
+  drnet-wgpu infer --list pairs.txt --weights my.safetensors --adapter cpu";
+
+/// One kind of output file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
+pub enum OutputKind {
+    /// <stem>_disp.png (KITTI 16-bit)
+    Disp,
+    /// <stem>_disp.pfm
+    Pfm,
+    /// <stem>_disp_color.png
+    Color,
+    /// <stem>_occ.png (models with refinement)
+    Occ,
+    /// <stem>_depth.png and <stem>_depth.pfm (needs --focal, --baseline)
+    Depth,
+    /// <stem>.ply (needs --focal, --baseline)
+    Ply,
+}
+
+#[derive(clap::Args, Debug)]
+#[command(about = ABOUT, long_about = LONG_ABOUT, after_help = EXAMPLES)]
+pub struct Args {
+    /// Left image (PNG or JPEG; 8 or 16 bit; RGB or grey)
+    #[arg(value_name = "LEFT", required_unless_present_any = ["left_dir", "list"], requires = "right",
+          conflicts_with_all = ["left_dir", "list"])]
+    pub left: Option<PathBuf>,
+    /// Right image, the same size as the left
+    #[arg(value_name = "RIGHT")]
+    pub right: Option<PathBuf>,
+    /// Folder of left images (pairs are matched by file name with --right-dir)
+    #[arg(long, value_name = "DIR", requires = "right_dir", conflicts_with = "list")]
+    pub left_dir: Option<PathBuf>,
+    /// Folder of right images
+    #[arg(long, value_name = "DIR", requires = "left_dir")]
+    pub right_dir: Option<PathBuf>,
+    /// List file: one pair per line, 'left right [gt]' (paths relative to the list file; gt ignored)
+    #[arg(long, value_name = "FILE")]
+    pub list: Option<PathBuf>,
+    /// Weight file [default: weights/drnet-default.safetensors]
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    /// Adapter: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
+    #[arg(long, value_name = "NAME")]
+    pub adapter: Option<String>,
+    /// Output folder (created if needed)
+    #[arg(long, short, value_name = "DIR", default_value = "out")]
+    pub out: PathBuf,
+    /// Outputs to write, comma separated [default: all that apply]
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "LIST")]
+    pub outputs: Option<Vec<OutputKind>>,
+    /// Focal length in pixels (with --baseline: depth and point cloud)
+    #[arg(long, value_name = "PX", requires = "baseline")]
+    pub focal: Option<f32>,
+    /// Baseline in metres (with --focal)
+    #[arg(long, value_name = "M", requires = "focal")]
+    pub baseline: Option<f32>,
+    /// Disparity range of the colour map [default: each map's own min and max]
+    #[arg(long, value_names = ["MIN", "MAX"], num_args = 2)]
+    pub color_range: Option<Vec<f32>>,
+    /// Write the point cloud as ASCII PLY (default binary)
+    #[arg(long)]
+    pub ply_ascii: bool,
+    /// Expected maximum disparity: fixed by the weights' config, so this only checks that
+    /// the weight file was made for it
+    #[arg(long, value_name = "N")]
+    pub maxdisp: Option<u32>,
+}
+
+/// A pair to run: its images and the stem of its output files.
+#[derive(Clone, Debug)]
+pub struct PairSpec {
+    pub stem: String,
+    pub left: PathBuf,
+    pub right: PathBuf,
+}
+
+fn is_image(p: &Path) -> bool {
+    p.is_file()
+        && p.extension().is_some_and(|e| {
+            let e = e.to_ascii_lowercase();
+            e == "png" || e == "jpg" || e == "jpeg"
+        })
+}
+
+fn stem_of(p: &Path) -> String {
+    flat_name(&p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default())
+}
+
+fn dir_pairs(left_dir: &Path, right_dir: &Path) -> CliResult<Vec<PairSpec>> {
+    for d in [left_dir, right_dir] {
+        if !d.is_dir() {
+            return Err(CliError::usage(format!("'{}' is not a folder", d.display())));
+        }
+    }
+    let read = |d: &Path| -> CliResult<Vec<PathBuf>> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(d)
+            .map_err(|e| CliError::usage(format!("cannot read folder '{}': {e}", d.display())))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| is_image(p))
+            .collect();
+        v.sort();
+        Ok(v)
+    };
+    let lefts = read(left_dir)?;
+    if lefts.is_empty() {
+        return Err(CliError::usage(format!("no PNG or JPEG images in '{}'", left_dir.display())));
+    }
+    lefts
+        .into_iter()
+        .map(|l| {
+            let r = right_dir.join(l.file_name().unwrap_or_default());
+            if !r.is_file() {
+                return Err(CliError::usage(format!(
+                    "no right image for '{}': '{}' does not exist (pairs are matched by file name)",
+                    l.display(),
+                    r.display()
+                )));
+            }
+            Ok(PairSpec { stem: stem_of(&l), left: l, right: r })
+        })
+        .collect()
+}
+
+/// The pairs the arguments name, with unique output stems.
+pub fn pairs(args: &Args) -> CliResult<Vec<PairSpec>> {
+    let pairs = if let (Some(l), Some(r)) = (&args.left, &args.right) {
+        vec![PairSpec { stem: stem_of(l), left: l.clone(), right: r.clone() }]
+    } else if let (Some(l), Some(r)) = (&args.left_dir, &args.right_dir) {
+        dir_pairs(l, r)?
+    } else if let Some(list) = &args.list {
+        let v = datasets::read_list_file(list)?;
+        if v.is_empty() {
+            return Err(CliError::usage(format!("{}: the list file names no pairs", list.display())));
+        }
+        v.into_iter().map(|p| PairSpec { stem: flat_name(&p.name), left: p.left, right: p.right }).collect()
+    } else {
+        return Err(CliError::usage("give LEFT and RIGHT images, --left-dir and --right-dir, or --list FILE"));
+    };
+    for p in &pairs {
+        for (what, f) in [("left image", &p.left), ("right image", &p.right)] {
+            if !f.exists() {
+                return Err(CliError::usage(format!("{what} '{}' does not exist", f.display())));
+            }
+        }
+        check_pair_headers(&p.left, &p.right)?;
+    }
+    let mut seen = BTreeSet::new();
+    for p in &pairs {
+        if !seen.insert(p.stem.clone()) {
+            return Err(CliError::usage(format!(
+                "two pairs would write the same output files '{}_*' (left images with the same name)",
+                p.stem
+            )));
+        }
+    }
+    Ok(pairs)
+}
+
+/// The outputs to write, checked against the camera and the model.
+fn output_kinds(args: &Args, refinement: bool) -> CliResult<Vec<OutputKind>> {
+    let has_cam = args.focal.is_some();
+    match &args.outputs {
+        None => Ok(OutputKind::value_variants()
+            .iter()
+            .copied()
+            .filter(|k| match k {
+                OutputKind::Depth | OutputKind::Ply => has_cam,
+                OutputKind::Occ => refinement,
+                _ => true,
+            })
+            .collect()),
+        Some(v) => {
+            let mut v = v.clone();
+            v.sort();
+            v.dedup();
+            if !has_cam && v.iter().any(|k| matches!(k, OutputKind::Depth | OutputKind::Ply)) {
+                return Err(CliError::usage("--outputs depth and ply need --focal PX and --baseline M"));
+            }
+            if !refinement && v.contains(&OutputKind::Occ) {
+                return Err(CliError::usage(
+                    "--outputs occ: this weight file's model has no refinement network, so no occlusion output",
+                ));
+            }
+            if v.is_empty() {
+                return Err(CliError::usage("--outputs is empty"));
+            }
+            Ok(v)
+        }
+    }
+}
+
+fn camera(args: &Args) -> CliResult<Option<Camera>> {
+    match (args.focal, args.baseline) {
+        (Some(f), Some(b)) => {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(CliError::usage(format!("--focal must be a positive number of pixels, got {f}")));
+            }
+            if !(b.is_finite() && b > 0.0) {
+                return Err(CliError::usage(format!("--baseline must be a positive number of metres, got {b}")));
+            }
+            Ok(Some(Camera::new(f, b)))
+        }
+        _ => Ok(None),
+    }
+}
+
+fn color_range(args: &Args) -> CliResult<Option<(f32, f32)>> {
+    match args.color_range.as_deref() {
+        None => Ok(None),
+        Some([lo, hi]) if lo.is_finite() && hi.is_finite() && lo < hi => Ok(Some((*lo, *hi))),
+        Some(v) => Err(CliError::usage(format!("--color-range needs MIN < MAX, got {v:?}"))),
+    }
+}
+
+/// What was done for one pair.
+struct PairReport {
+    width: usize,
+    height: usize,
+    padded: (u32, u32),
+    build_ms: f64,
+    infer_ms: f64,
+    range: Option<(f32, f32)>,
+    written: Vec<String>,
+}
+
+struct Job<'a> {
+    engine: &'a Engine,
+    out: &'a Path,
+    kinds: &'a [OutputKind],
+    cam: Option<Camera>,
+    color_range: Option<(f32, f32)>,
+    ply: PlyFormat,
+}
+
+fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
+    let pair = load_pair(&p.left, &p.right)?;
+    let (w, h) = (pair.width(), pair.height());
+    let (hp, wp) = job.engine.config().padded(h as u32, w as u32);
+    let t = Instant::now();
+    job.engine.with_graph(hp, wp, GraphOptions::default(), |_| Ok(()))?;
+    let build_ms = t.elapsed().as_secs_f64() * 1e3;
+    let t = Instant::now();
+    let out = job.engine.infer(&pair.left, &pair.right, &InferOptions::default())?;
+    let infer_ms = t.elapsed().as_secs_f64() * 1e3;
+    let disp = FloatMap::new(w, h, out.disparity)?;
+    let path = |suffix: &str| job.out.join(format!("{}{suffix}", p.stem));
+    let mut written = Vec::new();
+    let mut range = disp.valid_range();
+    for k in job.kinds {
+        match k {
+            OutputKind::Disp => {
+                let f = path("_disp.png");
+                io::write_kitti_disparity(&f, &disp).map_err(CliError::output)?;
+                written.push(format!("{} (KITTI 16-bit: disparity x 256)", f.display()));
+            }
+            OutputKind::Pfm => {
+                let f = path("_disp.pfm");
+                io::write_pfm_map(&f, &disp).map_err(CliError::output)?;
+                written.push(format!("{} (float disparity, px)", f.display()));
+            }
+            OutputKind::Color => {
+                let f = path("_disp_color.png");
+                let (lo, hi) = io::write_disparity_color(&f, &disp, job.color_range).map_err(CliError::output)?;
+                range = Some((lo, hi));
+                written.push(format!("{} (Turbo colour map, {lo:.2} px = blue .. {hi:.2} px = red)", f.display()));
+            }
+            OutputKind::Occ => {
+                if let Some(occ) = &out.occlusion {
+                    let f = path("_occ.png");
+                    io::write_occlusion_png(&f, &FloatMap::new(w, h, occ.clone())?).map_err(CliError::output)?;
+                    written.push(format!("{} (occlusion probability x 255)", f.display()));
+                }
+            }
+            OutputKind::Depth => {
+                if let Some(cam) = &job.cam {
+                    let depth = io::disparity_to_depth(&disp, cam);
+                    let f = path("_depth.png");
+                    io::write_depth_png_mm(&f, &depth).map_err(CliError::output)?;
+                    written.push(format!("{} (16-bit depth, mm)", f.display()));
+                    let f = path("_depth.pfm");
+                    io::write_depth_pfm(&f, &depth).map_err(CliError::output)?;
+                    written.push(format!("{} (float depth, m)", f.display()));
+                }
+            }
+            OutputKind::Ply => {
+                if let Some(cam) = &job.cam {
+                    let f = path(".ply");
+                    let n = io::write_point_cloud_ply(&f, &disp, Some(&pair.left_rgb), cam, job.ply)
+                        .map_err(CliError::output)?;
+                    written.push(format!("{} ({n} points)", f.display()));
+                }
+            }
+        }
+    }
+    Ok(PairReport { width: w, height: h, padded: (wp, hp), build_ms, infer_ms, range, written })
+}
+
+pub fn run(args: Args) -> CliResult<()> {
+    let pairs = pairs(&args)?;
+    let cam = camera(&args)?;
+    let crange = color_range(&args)?;
+    prepare_out_dir(&args.out)?;
+    let weights = resolve_weights(args.weights.as_deref())?;
+    let gpu = super::open_gpu(args.adapter.as_deref())?;
+    let engine = Engine::from_file(gpu.clone(), &weights)?;
+    let cfg = engine.config().clone();
+    if let Some(m) = args.maxdisp {
+        if m != cfg.maxdisp {
+            return Err(CliError::usage(format!(
+                "--maxdisp {m} was asked for, but '{}' was trained with maxdisp {} (it is fixed by the \
+                 weights' config: use a weight file exported with maxdisp {m})",
+                weights.display(),
+                cfg.maxdisp
+            )));
+        }
+    }
+    let kinds = output_kinds(&args, cfg.refinement)?;
+    say!("adapter: {}", gpu.describe());
+    say!(
+        "weights: {} (maxdisp {} from the weights' config, {})",
+        weights.display(),
+        cfg.maxdisp,
+        if cfg.refinement { "with refinement" } else { "no refinement" }
+    );
+    let job = Job {
+        engine: &engine,
+        out: &args.out,
+        kinds: &kinds,
+        cam,
+        color_range: crange,
+        ply: if args.ply_ascii { PlyFormat::Ascii } else { PlyFormat::BinaryLittleEndian },
+    };
+    let start = Instant::now();
+    let many = pairs.len() > 1;
+    let pb = if many { progress_bar(pairs.len() as u64, "infer") } else { indicatif::ProgressBar::hidden() };
+    let mut infer_total = 0.0;
+    for p in &pairs {
+        let r = run_pair(&job, p)?;
+        infer_total += r.infer_ms;
+        let build = if r.build_ms >= 1.0 { format!(", graph built in {:.0} ms", r.build_ms) } else { String::new() };
+        let range = r.range.map_or("no valid pixel".to_string(), |(lo, hi)| format!("disparity {lo:.2} .. {hi:.2} px"));
+        out_line(
+            &pb,
+            &format!(
+                "{}: {}x{} (network at {}x{}), inference {:.1} ms{build}, {range}",
+                p.stem, r.width, r.height, r.padded.0, r.padded.1, r.infer_ms
+            ),
+        );
+        if !many {
+            for f in &r.written {
+                out_line(&pb, &format!("  wrote {f}"));
+            }
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    if many {
+        say!(
+            "{} pairs in {secs:.1} s ({:.1} ms inference per pair on average); outputs in {}",
+            pairs.len(),
+            infer_total / pairs.len() as f64,
+            args.out.display()
+        );
+    } else {
+        say!("total time {:.1} s", secs);
+    }
+    Ok(())
+}

@@ -1,0 +1,333 @@
+//! The command line's shared parts: errors and exit codes, the weight file lookup, the
+//! device, output folders, image pairs and progress bars. One module per subcommand.
+
+/// `println!` that ignores a closed stdout (`drnet-wgpu info | head`) instead of panicking.
+macro_rules! say {
+    () => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout());
+    }};
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+pub mod bench;
+pub mod eval;
+pub mod info;
+pub mod infer;
+
+use std::fs::OpenOptions;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use drnet_wgpu::error::Error;
+use drnet_wgpu::{io, AdapterChoice, Gpu, GpuOptions, RgbImage};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Exit code of a failure that is not the user's input (device, writing outputs).
+pub const EXIT_FAILURE: i32 = 1;
+/// Exit code of bad usage or bad input (arguments, missing or unreadable files).
+pub const EXIT_USAGE: i32 = 2;
+
+/// The default weight file, looked up relative to the current folder and to the crate.
+pub const DEFAULT_WEIGHTS: &str = "weights/drnet-default.safetensors";
+
+/// An error for the user: one line, and the process's exit code.
+#[derive(Debug)]
+pub struct CliError {
+    pub code: i32,
+    pub message: String,
+}
+
+pub type CliResult<T> = std::result::Result<T, CliError>;
+
+/// Joins a message onto one line.
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+impl CliError {
+    pub fn usage(m: impl AsRef<str>) -> CliError {
+        CliError { code: EXIT_USAGE, message: one_line(m.as_ref()) }
+    }
+
+    pub fn failure(m: impl AsRef<str>) -> CliError {
+        CliError { code: EXIT_FAILURE, message: one_line(m.as_ref()) }
+    }
+
+    /// A library error while writing an output: never the input's fault.
+    pub fn output(e: Error) -> CliError {
+        CliError::failure(format!("cannot write output {e}"))
+    }
+}
+
+impl From<Error> for CliError {
+    fn from(e: Error) -> CliError {
+        let code = match &e {
+            Error::InvalidArgument(_)
+            | Error::Shape { .. }
+            | Error::Weights(_)
+            | Error::Io { .. }
+            | Error::Image { .. }
+            | Error::Dataset { .. }
+            | Error::TensorTooLarge { .. } => EXIT_USAGE,
+            Error::NoAdapter { .. } | Error::RequestDevice { .. } | Error::AdapterTooWeak { .. } | Error::Gpu(_) => {
+                EXIT_FAILURE
+            }
+        };
+        CliError { code, message: one_line(&e.to_string()) }
+    }
+}
+
+/// Where the default weights are looked for, in order (no duplicates).
+pub fn default_weight_candidates() -> Vec<PathBuf> {
+    let mut v = vec![PathBuf::from(DEFAULT_WEIGHTS)];
+    let crate_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_WEIGHTS);
+    let same = std::env::current_dir().map(|d| d.join(DEFAULT_WEIGHTS) == crate_dir).unwrap_or(false);
+    if !same {
+        v.push(crate_dir);
+    }
+    v
+}
+
+/// The weight file to load: `arg` (which must exist) or the default weights.
+pub fn resolve_weights(arg: Option<&Path>) -> CliResult<PathBuf> {
+    if let Some(p) = arg {
+        if !p.exists() {
+            return Err(CliError::usage(format!("weight file '{}' does not exist", p.display())));
+        }
+        if !p.is_file() {
+            return Err(CliError::usage(format!("weight file '{}' is not a file", p.display())));
+        }
+        return Ok(p.to_path_buf());
+    }
+    let candidates = default_weight_candidates();
+    if let Some(p) = candidates.iter().find(|p| p.is_file()) {
+        return Ok(p.clone());
+    }
+    let looked: Vec<String> = candidates.iter().map(|p| format!("'{}'", p.display())).collect();
+    Err(CliError::usage(format!(
+        "no --weights given and the default weights were not found (looked for {}); pass a weight file \
+         with --weights FILE (weights-tools/export.py writes one)",
+        looked.join(" and ")
+    )))
+}
+
+/// The adapter choice: `--adapter`, else `DRNET_ADAPTER`, else auto.
+pub fn adapter_choice(arg: Option<&str>) -> AdapterChoice {
+    match arg {
+        Some(a) => match a.parse::<AdapterChoice>() {
+            Ok(c) => c,
+            Err(never) => match never {},
+        },
+        None => AdapterChoice::from_env(),
+    }
+}
+
+/// Opens the device.
+pub fn open_gpu(adapter: Option<&str>) -> CliResult<Arc<Gpu>> {
+    let gpu = Gpu::new(&GpuOptions { adapter: adapter_choice(adapter), ..Default::default() })?;
+    Ok(Arc::new(gpu))
+}
+
+/// Creates `dir` (and its parents) and checks that files can be written in it, so that a bad
+/// output folder is reported before any work is done.
+pub fn prepare_out_dir(dir: &Path) -> CliResult<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(CliError::failure(format!("output folder '{}' exists and is not a folder", dir.display())));
+    }
+    std::fs::create_dir_all(dir)
+        .map_err(|e| CliError::failure(format!("cannot create output folder '{}': {e}", dir.display())))?;
+    let probe = dir.join(format!("{}write-test-{}", io::TEMP_PREFIX, std::process::id()));
+    match OpenOptions::new().write(true).create_new(true).open(&probe) {
+        Ok(f) => {
+            drop(f);
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => Err(CliError::failure(format!("output folder '{}' cannot be written: {e}", dir.display()))),
+    }
+}
+
+/// Checks that the folder of an output file (e.g. `--json FILE`) exists and can be written.
+pub fn check_out_file(path: &Path, what: &str) -> CliResult<()> {
+    if path.is_dir() {
+        return Err(CliError::usage(format!("{what} '{}' is a folder, expected a file name", path.display())));
+    }
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(CliError::failure(format!(
+            "cannot write {what} '{}': folder '{}' does not exist",
+            path.display(),
+            dir.display()
+        )));
+    }
+    prepare_out_dir(dir).map_err(|e| CliError::failure(format!("cannot write {what} '{}': {}", path.display(), e.message)))
+}
+
+/// A loaded stereo pair: the left image as the io module holds it (colours for point
+/// clouds), and both as the engine takes them.
+pub struct LoadedPair {
+    pub left_rgb: io::RgbImage,
+    pub left: RgbImage,
+    pub right: RgbImage,
+}
+
+impl LoadedPair {
+    pub fn width(&self) -> usize {
+        self.left_rgb.width
+    }
+    pub fn height(&self) -> usize {
+        self.left_rgb.height
+    }
+}
+
+/// An image's size from its header, without decoding it.
+pub fn image_size(path: &Path) -> CliResult<(u32, u32)> {
+    let bad = |m: String| CliError::from(Error::Image { path: path.to_path_buf(), message: m });
+    let reader = image::ImageReader::open(path)
+        .map_err(|e| CliError::from(Error::Io { path: path.to_path_buf(), source: e }))?
+        .with_guessed_format()
+        .map_err(|e| CliError::from(Error::Io { path: path.to_path_buf(), source: e }))?;
+    if reader.format().is_none() {
+        return Err(bad("not a PNG or JPEG image (unrecognised file contents)".into()));
+    }
+    reader.into_dimensions().map_err(|e| bad(format!("cannot read image header: {e}")))
+}
+
+/// Checks, from the headers only, that both images of a pair can be read and have one size:
+/// bad input is reported before the device and the weights are loaded.
+pub fn check_pair_headers(left: &Path, right: &Path) -> CliResult<(u32, u32)> {
+    let l = image_size(left)?;
+    let r = image_size(right)?;
+    if l != r {
+        return Err(CliError::from(Error::Image {
+            path: right.to_path_buf(),
+            message: format!(
+                "right image is {}x{} but left image {} is {}x{}; a stereo pair must have equal sizes",
+                r.0,
+                r.1,
+                left.display(),
+                l.0,
+                l.1
+            ),
+        }));
+    }
+    Ok(l)
+}
+
+/// Loads both images of a pair and checks that their sizes match.
+pub fn load_pair(left: &Path, right: &Path) -> CliResult<LoadedPair> {
+    let l = io::load_rgb(left)?;
+    let r = io::load_rgb(right)?;
+    io::check_same_size(left, &l, right, &r)?;
+    if l.width == 0 || l.height == 0 {
+        return Err(CliError::usage(format!("{}: empty image", left.display())));
+    }
+    Ok(LoadedPair { left: l.clone().into(), right: r.into(), left_rgb: l })
+}
+
+/// A progress bar over `n` items on stderr (hidden when stderr is not a terminal).
+pub fn progress_bar(n: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(n);
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} {elapsed_precise} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb.enable_steady_tick(Duration::from_millis(200));
+    pb
+}
+
+/// A spinner with a message on stderr (hidden when stderr is not a terminal).
+pub fn spinner(msg: &str) -> ProgressBar {
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} {msg} {elapsed}").unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    pb.set_message(msg.to_string());
+    pb.enable_steady_tick(Duration::from_millis(200));
+    pb
+}
+
+/// Prints a line to stdout without tearing the progress bar.
+pub fn out_line(pb: &ProgressBar, line: &str) {
+    pb.suspend(|| say!("{line}"));
+}
+
+/// Prints a status line to stderr without tearing the progress bar.
+pub fn note(pb: &ProgressBar, line: &str) {
+    pb.suspend(|| {
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), "{line}");
+    });
+}
+
+/// Bytes as MiB with one decimal.
+pub fn mib(b: u64) -> String {
+    format!("{:.1} MiB", b as f64 / (1024.0 * 1024.0))
+}
+
+/// A file name made of a pair name (folders flattened with '_').
+pub fn flat_name(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| if c == '/' || c == '\\' || c == ':' || c.is_control() { '_' } else { c })
+        .collect();
+    let s = s.trim_matches('_').to_string();
+    if s.is_empty() {
+        "pair".to_string()
+    } else {
+        s
+    }
+}
+
+/// The median of `v` (mean of the middle two for an even count); 0 when empty.
+pub fn median(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let n = s.len();
+    if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_odd_even_empty() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert_eq!(median(&[]), 0.0);
+    }
+
+    #[test]
+    fn flat_names() {
+        assert_eq!(flat_name("TRAIN/A/0000/0006"), "TRAIN_A_0000_0006");
+        assert_eq!(flat_name("/"), "pair");
+        assert_eq!(flat_name("000000_10"), "000000_10");
+    }
+
+    #[test]
+    fn library_errors_map_to_exit_codes() {
+        let e: CliError = Error::InvalidArgument("x\ny".into()).into();
+        assert_eq!(e.code, EXIT_USAGE);
+        assert_eq!(e.message, "invalid argument: x y");
+        let e: CliError = Error::Gpu("lost".into()).into();
+        assert_eq!(e.code, EXIT_FAILURE);
+    }
+}
