@@ -1,0 +1,446 @@
+//! The `drnet-wgpu` binary end to end on small inputs: infer writes every output and they read
+//! back with the right sizes and values, eval reproduces hand-computed metrics in every
+//! dataset layout, bench runs and its JSON parses, and each error case gives one `error:`
+//! line, its exit code and no panic.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use drnet_wgpu::io;
+
+const BIN: &str = env!("CARGO_BIN_EXE_drnet-wgpu");
+const W: u32 = 64;
+const H: u32 = 48;
+
+fn tiny_weights() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny_refine.weights.safetensors")
+}
+
+/// A fresh, empty folder for one test.
+fn temp_dir(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-{name}"));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A seeded, textured stereo pair: smooth colour blobs plus noise; the right view is the left
+/// one shifted by 3 px (a fronto-parallel scene at disparity 3).
+fn write_pair(dir: &Path, left: &str, right: &str, seed: u64) -> (PathBuf, PathBuf) {
+    let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut next = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let wide = W + 8;
+    let mut px = vec![[0u8; 3]; (wide * H) as usize];
+    let (fx, fy, ph) = (0.2 + 0.3 * next(), 0.2 + 0.3 * next(), 6.0 * next());
+    for y in 0..H {
+        for x in 0..wide {
+            let mut c = [0u8; 3];
+            for (k, v) in c.iter_mut().enumerate() {
+                let t = (x as f32 * fx + k as f32 + ph).sin() * (y as f32 * fy - k as f32).cos();
+                *v = (127.0 + 90.0 * t + 38.0 * (next() - 0.5)).clamp(0.0, 255.0) as u8;
+            }
+            px[(y * wide + x) as usize] = c;
+        }
+    }
+    let crop = |x0: u32| {
+        let mut img = image::RgbImage::new(W, H);
+        for y in 0..H {
+            for x in 0..W {
+                img.put_pixel(x, y, image::Rgb(px[(y * wide + x + x0) as usize]));
+            }
+        }
+        img
+    };
+    let (l, r) = (dir.join(left), dir.join(right));
+    if let Some(p) = l.parent() {
+        std::fs::create_dir_all(p).unwrap();
+    }
+    if let Some(p) = r.parent() {
+        std::fs::create_dir_all(p).unwrap();
+    }
+    crop(3).save(&l).unwrap();
+    crop(0).save(&r).unwrap();
+    (l, r)
+}
+
+fn run(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+    let mut c = Command::new(BIN);
+    for a in args {
+        c.arg(a);
+    }
+    c.output().expect("run drnet-wgpu")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// Asserts success and returns stdout.
+fn ok(o: &Output) -> String {
+    assert!(o.status.success(), "exit {:?}\nstdout:\n{}\nstderr:\n{}", o.status.code(), text(&o.stdout), text(&o.stderr));
+    text(&o.stdout)
+}
+
+/// Asserts a failure with `code`, a single `error:` line naming `needle`, and no panic.
+fn fails(o: &Output, code: i32, needle: &str) {
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(code), "stderr:\n{err}\nstdout:\n{}", text(&o.stdout));
+    assert!(!err.contains("panicked"), "panic:\n{err}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "expected one error line, got:\n{err}");
+    assert!(lines[0].starts_with("error: "), "{err}");
+    assert!(lines[0].contains(needle), "expected '{needle}' in: {err}");
+}
+
+#[test]
+fn infer_writes_every_output_and_they_read_back() {
+    let d = temp_dir("infer");
+    let (l, r) = write_pair(&d, "scene.png", "scene_r.png", 1);
+    let out = d.join("out");
+    let weights = tiny_weights();
+    let (focal, baseline) = (50.0f32, 0.2f32);
+    let stdout = ok(&run(&[
+        &"infer", &l, &r, &"--weights", &weights, &"--out", &out,
+        &"--focal", &"50", &"--baseline", &"0.2",
+    ]));
+    assert!(stdout.contains("adapter:"), "{stdout}");
+    assert!(stdout.contains("64x48"), "{stdout}");
+    assert!(stdout.contains("maxdisp 32"), "{stdout}");
+    assert!(stdout.contains("inference"), "{stdout}");
+    for f in ["scene_disp.png", "scene_disp.pfm", "scene_disp_color.png", "scene_occ.png", "scene_depth.png", "scene_depth.pfm", "scene.ply"] {
+        assert!(out.join(f).is_file(), "{f} missing; stdout:\n{stdout}");
+    }
+    // no temporary files left behind
+    for e in std::fs::read_dir(&out).unwrap() {
+        let n = e.unwrap().file_name().to_string_lossy().into_owned();
+        assert!(!n.starts_with(io::TEMP_PREFIX), "temporary file {n} left");
+    }
+    let pfm = io::read_pfm_map(out.join("scene_disp.pfm")).unwrap();
+    let png = io::read_kitti_disparity(out.join("scene_disp.png")).unwrap();
+    assert_eq!((pfm.width, pfm.height), (W as usize, H as usize));
+    assert_eq!((png.width, png.height), (W as usize, H as usize));
+    let mut valid = 0;
+    for (a, b) in pfm.data.iter().zip(&png.data) {
+        assert!(a.is_finite() && *a >= 0.0 && *a < 64.0, "implausible disparity {a}");
+        if *a > 0.0 {
+            valid += 1;
+            assert!((a - b).abs() <= 1.0 / 256.0, "PFM {a} vs PNG/256 {b}");
+        } else {
+            assert!(b.is_infinite(), "disparity 0 is stored as invalid (0) in the PNG");
+        }
+    }
+    let (lo, hi) = pfm.valid_range().unwrap();
+    assert!(hi > lo, "constant disparity map");
+    assert!(stdout.contains(&format!("{lo:.2}")) && stdout.contains(&format!("{hi:.2}")), "colour range not printed:\n{stdout}");
+    let color = image::open(out.join("scene_disp_color.png")).unwrap();
+    assert_eq!((color.width(), color.height(), color.color()), (W, H, image::ColorType::Rgb8));
+    let occ = image::open(out.join("scene_occ.png")).unwrap();
+    assert_eq!((occ.width(), occ.height(), occ.color()), (W, H, image::ColorType::L8));
+    // depth = f * B / d, as PFM (m) and 16-bit PNG (mm)
+    let depth = io::read_pfm_map(out.join("scene_depth.pfm")).unwrap();
+    let depth_png = image::open(out.join("scene_depth.png")).unwrap().into_luma16();
+    assert_eq!(depth_png.dimensions(), (W, H));
+    for (i, d) in pfm.data.iter().enumerate() {
+        if *d > 0.0 {
+            let z = focal * baseline / d;
+            assert!((depth.data[i] - z).abs() <= 1e-4 * z.max(1.0), "depth {} vs {z}", depth.data[i]);
+            assert_eq!(depth_png.as_raw()[i], io::depth_mm_value(z));
+        } else {
+            assert_eq!(depth_png.as_raw()[i], 0);
+        }
+    }
+    // binary PLY: one vertex per valid pixel, coloured
+    let ply = std::fs::read(out.join("scene.ply")).unwrap();
+    let head = text(&ply[..ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11]);
+    assert!(head.contains(&format!("element vertex {valid}\n")), "{head}");
+    assert!(head.contains("property uchar red"), "{head}");
+    assert_eq!(ply.len(), head.len() + valid * (12 + 3));
+}
+
+#[test]
+fn infer_many_pairs_from_folders_and_a_list() {
+    let d = temp_dir("infer_many");
+    write_pair(&d, "L/a.png", "R/a.png", 2);
+    write_pair(&d, "L/b.png", "R/b.png", 3);
+    let out = d.join("out");
+    let weights = tiny_weights();
+    let stdout = ok(&run(&[
+        &"infer", &"--left-dir", &d.join("L"), &"--right-dir", &d.join("R"), &"--weights", &weights,
+        &"--out", &out, &"--outputs", &"disp,color",
+    ]));
+    assert!(stdout.contains("2 pairs"), "{stdout}");
+    let mut names: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    assert_eq!(names, ["a_disp.png", "a_disp_color.png", "b_disp.png", "b_disp_color.png"]);
+    // a list file, paths relative to it
+    std::fs::write(d.join("pairs.txt"), "# left right\nL/a.png R/a.png\nL/b.png R/b.png # second\n").unwrap();
+    let out2 = d.join("out2");
+    ok(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &out2, &"--outputs", &"pfm"]));
+    let a1 = io::read_kitti_disparity(out.join("a_disp.png")).unwrap();
+    let a2 = io::read_pfm_map(out2.join("L_a_disp.pfm")).unwrap();
+    assert!(out2.join("L_b_disp.pfm").is_file());
+    for (p, f) in a1.data.iter().zip(&a2.data) {
+        if f.is_finite() && *f > 0.0 {
+            assert!((p - f).abs() <= 1.0 / 256.0, "same pair, same result: {p} vs {f}");
+        }
+    }
+}
+
+#[test]
+fn info_lists_adapters_limits_and_the_weight_file() {
+    let weights = tiny_weights();
+    let stdout = ok(&run(&[&"info", &"--weights", &weights]));
+    for want in [
+        "adapters found", "chosen", "max_texture_dimension_3d", "max_buffer_size", "max_storage_buffer_binding_size",
+        "max_uniform_buffer_binding_size", "max_compute_invocations_per_workgroup", "shader f16", "subgroups",
+        "timestamps", "maxdisp          32", "refinement       yes", "parameters", "size on disk", "f16",
+    ] {
+        assert!(stdout.contains(want), "'{want}' missing:\n{stdout}");
+    }
+}
+
+#[test]
+fn help_has_examples_for_every_subcommand() {
+    for sub in ["infer", "bench", "eval", "info"] {
+        let stdout = ok(&run(&[&sub, &"--help"]));
+        assert!(stdout.contains("Examples:"), "{sub} --help:\n{stdout}");
+        assert!(stdout.contains(&format!("drnet-wgpu {sub}")), "{sub} --help:\n{stdout}");
+    }
+    let stdout = ok(&run(&[&"--help"]));
+    assert!(stdout.contains("Examples:") && stdout.contains("Exit codes"), "{stdout}");
+    let stdout = ok(&run(&[&"infer", &"--help"]));
+    assert!(stdout.contains("maxdisp") && stdout.contains("fixed by the weight"), "{stdout}");
+}
+
+#[test]
+fn errors_are_one_line_with_an_exit_code_and_no_panic() {
+    let d = temp_dir("errors");
+    let (l, r) = write_pair(&d, "l.png", "r.png", 4);
+    let weights = tiny_weights();
+    let out = d.join("out");
+    // missing weight file
+    let missing = d.join("nope.safetensors");
+    fails(&run(&[&"infer", &l, &r, &"--weights", &missing, &"--out", &out]), 2, "nope.safetensors");
+    // a weight file that is not one
+    std::fs::write(d.join("junk.safetensors"), b"not a weight file").unwrap();
+    fails(&run(&[&"infer", &l, &r, &"--weights", &d.join("junk.safetensors"), &"--out", &out]), 2, "junk.safetensors");
+    // mismatched image sizes
+    image::RgbImage::new(32, 48).save(d.join("small.png")).unwrap();
+    fails(&run(&[&"infer", &l, &d.join("small.png"), &"--weights", &weights, &"--out", &out]), 2, "equal sizes");
+    // unreadable image, missing image
+    std::fs::write(d.join("garbage.png"), b"this is not a PNG").unwrap();
+    fails(&run(&[&"infer", &l, &d.join("garbage.png"), &"--weights", &weights, &"--out", &out]), 2, "garbage.png");
+    fails(&run(&[&"infer", &d.join("missing.png"), &r, &"--weights", &weights, &"--out", &out]), 2, "missing.png");
+    // an output folder that cannot be created (below a regular file): before any work
+    let blocked = d.join("l.png").join("sub");
+    let o = run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &blocked]);
+    fails(&o, 1, "output folder");
+    assert!(!text(&o.stdout).contains("inference"), "the network ran before the output check");
+    // depth outputs without a camera; a maxdisp the weights were not made for
+    fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &out, &"--outputs", &"ply"]), 2, "--focal");
+    fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &out, &"--maxdisp", &"192"]), 2, "maxdisp 32");
+    fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &out, &"--focal=-1", &"--baseline", &"0.1"]), 2, "--focal");
+    // bench: an unwritable JSON path, a bad size
+    fails(&run(&[&"bench", &"--width", &"64", &"--height", &"64", &"--json", &blocked]), 1, "--json");
+    fails(&run(&[&"bench", &"--width", &"0"]), 2, "--width");
+    // eval: not a dataset
+    fails(&run(&[&"eval", &d.join("out-none"), &"--weights", &weights]), 2, "out-none");
+    // no default weights: only checkable while the repository has none
+    let default = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/drnet-default.safetensors");
+    if !default.exists() {
+        let o = Command::new(BIN).current_dir(&d).args(["infer", "l.png", "r.png"]).output().unwrap();
+        fails(&o, 2, "--weights");
+        assert!(text(&o.stderr).contains("drnet-default.safetensors"));
+    }
+    // bad usage from clap: exit 2, no panic
+    let o = run(&[&"infer", &l]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o.stderr).starts_with("error:"));
+    // nothing was written anywhere
+    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().next().is_none());
+}
+
+/// Ground truth made from the engine's own output plus a known offset per column class
+/// (x mod 4 -> 0.5, 1.5, 3.5, 4.5 px), row 0 invalid; class 3 is "occluded" in the masks.
+const OFFSETS: [f32; 4] = [0.5, 1.5, 3.5, 4.5];
+
+fn gt_from(pred: &io::FloatMap) -> (io::FloatMap, Vec<bool>) {
+    let mut gt = pred.clone();
+    let mut noc = vec![false; pred.data.len()];
+    for y in 0..pred.height {
+        for x in 0..pred.width {
+            let i = y * pred.width + x;
+            gt.data[i] = if y == 0 { f32::INFINITY } else { pred.data[i].max(0.0) + OFFSETS[x % 4] };
+            noc[i] = y > 0 && x % 4 != 3;
+        }
+    }
+    (gt, noc)
+}
+
+/// Hand-computed metrics of [`gt_from`]: (EPE, D1, bad-1..4, RMSE, pixels) on All and Noc.
+fn expected(noc: bool) -> [f64; 8] {
+    let offs: Vec<f64> = OFFSETS.iter().take(if noc { 3 } else { 4 }).map(|&o| o as f64).collect();
+    let k = offs.len() as f64;
+    let pct = |t: f64| 100.0 * offs.iter().filter(|&&o| o > t).count() as f64 / k;
+    let pixels = (W as usize / 4) * offs.len() * (H as usize - 1);
+    [
+        offs.iter().sum::<f64>() / k,
+        pct(3.0), // every offset over 3 px is also over 5 % of a gt below 60 px
+        pct(1.0),
+        pct(2.0),
+        pct(3.0),
+        pct(4.0),
+        (offs.iter().map(|o| o * o).sum::<f64>() / k).sqrt(),
+        pixels as f64,
+    ]
+}
+
+fn check_metrics(m: &serde_json::Value, want: [f64; 8], tol_px: f64, what: &str) {
+    let got = ["epe", "d1", "bad1", "bad2", "bad3", "bad4", "rmse", "pixels"].map(|k| m[k].as_f64().unwrap_or(f64::NAN));
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        let tol = if i == 0 || i == 6 { tol_px } else { 1e-9 };
+        assert!((g - w).abs() <= tol, "{what}: metric {i} is {g}, hand-computed {w}\n{m}");
+    }
+}
+
+fn write_png16(path: &Path, w: usize, h: usize, v: &[u16]) {
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, v.to_vec()).unwrap().save(path).unwrap();
+}
+
+fn copy(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+    std::fs::copy(from, to).unwrap();
+}
+
+#[test]
+fn eval_reproduces_hand_computed_metrics_in_every_layout() {
+    let d = temp_dir("eval");
+    let (l, r) = write_pair(&d, "src/l.png", "src/r.png", 5);
+    let weights = tiny_weights();
+    ok(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &d.join("pred"), &"--outputs", &"pfm"]));
+    let pred = io::read_pfm_map(d.join("pred/l_disp.pfm")).unwrap();
+    let (gt, noc) = gt_from(&pred);
+    let (w, h) = (gt.width, gt.height);
+    let kitti: Vec<u16> = gt.data.iter().map(|&v| io::kitti_value(v)).collect();
+    let kitti_noc: Vec<u16> = kitti.iter().zip(&noc).map(|(&v, &n)| if n { v } else { 0 }).collect();
+    let mask: Vec<u16> = noc.iter().map(|&n| if n { 255 } else { 128 }).collect();
+    let mask8 = |p: &Path| {
+        let v: Vec<u8> = mask.iter().map(|&m| m as u8).collect();
+        image::GrayImage::from_raw(w as u32, h as u32, v).unwrap().save(p).unwrap();
+    };
+    // (layout, root, has noc, ground truth quantised to 1/256)
+    let mut cases: Vec<(&str, PathBuf, bool, bool)> = Vec::new();
+    // KITTI 2015 under training/
+    let k15 = d.join("kitti15");
+    copy(&l, &k15.join("training/image_2/000000_10.png"));
+    copy(&r, &k15.join("training/image_3/000000_10.png"));
+    write_png16(&k15.join("training/disp_occ_0/000000_10.png"), w, h, &kitti);
+    write_png16(&k15.join("training/disp_noc_0/000000_10.png"), w, h, &kitti_noc);
+    cases.push(("kitti2015", k15, true, true));
+    // KITTI 2012
+    let k12 = d.join("kitti12");
+    copy(&l, &k12.join("colored_0/000003_10.png"));
+    copy(&r, &k12.join("colored_1/000003_10.png"));
+    write_png16(&k12.join("disp_occ/000003_10.png"), w, h, &kitti);
+    write_png16(&k12.join("disp_noc/000003_10.png"), w, h, &kitti_noc);
+    cases.push(("kitti2012", k12, true, true));
+    // Middlebury 2014 and ETH3D: scene folders
+    for (layout, root, scene) in [("middlebury", d.join("mb2014"), "Adirondack"), ("eth3d", d.join("eth3d"), "delivery_area_1l")] {
+        let s = root.join(scene);
+        copy(&l, &s.join("im0.png"));
+        copy(&r, &s.join("im1.png"));
+        io::write_pfm_map(s.join("disp0GT.pfm"), &gt).unwrap();
+        mask8(&s.join("mask0nocc.png"));
+        std::fs::write(s.join("calib.txt"), "cam0=[50 0 32; 0 50 24; 0 0 1]\ncam1=[50 0 32; 0 50 24; 0 0 1]\ndoffs=0\nbaseline=200\nwidth=64\nheight=48\n").unwrap();
+        cases.push((layout, root, true, false));
+    }
+    // SceneFlow
+    let sf = d.join("sceneflow");
+    copy(&l, &sf.join("frames_cleanpass/TEST/A/0000/left/0006.png"));
+    copy(&r, &sf.join("frames_cleanpass/TEST/A/0000/right/0006.png"));
+    std::fs::create_dir_all(sf.join("disparity/TEST/A/0000/left")).unwrap();
+    io::write_pfm_map(sf.join("disparity/TEST/A/0000/left/0006.pfm"), &gt).unwrap();
+    cases.push(("sceneflow", sf, false, false));
+    // list file
+    let lst = d.join("list");
+    copy(&l, &lst.join("a/l.png"));
+    copy(&r, &lst.join("a/r.png"));
+    io::write_pfm_map(lst.join("a/gt.pfm"), &gt).unwrap();
+    std::fs::write(lst.join("pairs.txt"), "a/l.png a/r.png a/gt.pfm\n").unwrap();
+    cases.push(("list", lst.join("pairs.txt"), false, false));
+
+    for (i, (layout, root, has_noc, quantised)) in cases.iter().enumerate() {
+        let json = d.join(format!("{layout}.json"));
+        // auto-detection for half the cases, the explicit layout for the others
+        let lay = if i % 2 == 0 { "auto" } else { layout };
+        let mut a: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"eval", root, &"--layout", &lay, &"--weights", &weights, &"--json", &json];
+        let csv = d.join("kitti.csv");
+        let save = d.join("saved");
+        if i == 0 {
+            a.extend([&"--csv" as &dyn AsRef<std::ffi::OsStr>, &csv, &"--save-dir", &save]);
+        }
+        let stdout = ok(&run(&a));
+        assert!(stdout.contains("D1(>3px&>5%)") && stdout.contains("bad-4(>4px)"), "thresholds not printed:\n{stdout}");
+        let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(j["layout"], *layout, "{j}");
+        assert_eq!(j["pairs"].as_array().unwrap().len(), 1);
+        let tol = if *quantised { 3e-3 } else { 1e-4 };
+        check_metrics(&j["summary"]["all"], expected(false), tol, &format!("{layout} all"));
+        check_metrics(&j["pairs"][0]["all"], expected(false), tol, &format!("{layout} pair all"));
+        if *has_noc {
+            check_metrics(&j["summary"]["noc"], expected(true), tol, &format!("{layout} noc"));
+        } else {
+            assert!(j["summary"]["noc"].is_null(), "{layout}: no mask, no Noc figures");
+        }
+        if i == 0 {
+            let text = std::fs::read_to_string(&csv).unwrap();
+            assert!(text.starts_with("name,set,pixels,epe,d1,bad1,bad2,bad3,bad4,rmse\n"), "{text}");
+            assert!(text.contains("000000_10,all,") && text.contains("SUMMARY,noc,"), "{text}");
+            for f in ["000000_10_disp.png", "000000_10_disp_color.png", "000000_10_gt_color.png", "000000_10_err.png"] {
+                let img = image::open(save.join(f)).unwrap();
+                assert_eq!((img.width(), img.height()), (W, H), "{f}");
+            }
+            let saved = io::read_kitti_disparity(save.join("000000_10_disp.png")).unwrap();
+            for (a, b) in saved.data.iter().zip(&pred.data) {
+                if *b > 0.0 {
+                    assert!((a - b).abs() <= 1.0 / 256.0);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn bench_runs_small_and_its_json_parses() {
+    let d = temp_dir("bench");
+    let json = d.join("bench.json");
+    let weights = tiny_weights();
+    let stdout = ok(&run(&[
+        &"bench", &"--weights", &weights, &"--width", &"64", &"--height", &"64", &"--runs", &"1", &"--warmup", &"0",
+        &"--per-layer", &"--json", &json,
+    ]));
+    for want in ["stage", "feature extraction", "cost volume", "refinement", "GMac", "GFLOP/s", "share", "FPS", "peak device memory", "adapter:"] {
+        assert!(stdout.contains(want), "'{want}' missing:\n{stdout}");
+    }
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for k in ["adapter", "width", "height", "maxdisp", "refinement", "timing", "stages", "layers", "total_ms", "fps", "total_gmac", "peak_memory_bytes", "activation_bytes", "weight_bytes"] {
+        assert!(!j[k].is_null(), "key '{k}' missing: {j}");
+    }
+    assert_eq!(j["width"], 64);
+    assert_eq!(j["maxdisp"], 32);
+    let stages = j["stages"].as_array().unwrap();
+    assert!(stages.len() >= 8, "{j}");
+    let share: f64 = stages.iter().map(|s| s["share"].as_f64().unwrap()).sum();
+    assert!((share - 1.0).abs() < 1e-6, "stage shares sum to {share}");
+    let gmac: f64 = stages.iter().map(|s| s["gmac"].as_f64().unwrap()).sum();
+    assert!((gmac - j["total_gmac"].as_f64().unwrap()).abs() < 1e-9);
+    assert!(j["layers"].as_array().unwrap().len() > stages.len());
+    assert!(j["total_ms"].as_f64().unwrap() > 0.0);
+    assert_eq!(j["peak_memory_bytes"].as_u64(), Some(j["activation_bytes"].as_u64().unwrap() + j["weight_bytes"].as_u64().unwrap()));
+}
