@@ -245,6 +245,8 @@ fn errors_are_one_line_with_an_exit_code_and_no_panic() {
     fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &out, &"--outputs", &"ply"]), 2, "--focal");
     fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &out, &"--maxdisp", &"192"]), 2, "maxdisp 32");
     fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &out, &"--focal=-1", &"--baseline", &"0.1"]), 2, "--focal");
+    // an adapter that does not exist
+    fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &out, &"--adapter", &"no-such-gpu"]), 1, "no GPU adapter");
     // bench: an unwritable JSON path, a bad size
     fails(&run(&[&"bench", &"--width", &"64", &"--height", &"64", &"--json", &blocked]), 1, "--json");
     fails(&run(&[&"bench", &"--width", &"0"]), 2, "--width");
@@ -443,4 +445,16 @@ fn bench_runs_small_and_its_json_parses() {
     assert!(j["layers"].as_array().unwrap().len() > stages.len());
     assert!(j["total_ms"].as_f64().unwrap() > 0.0);
     assert_eq!(j["peak_memory_bytes"].as_u64(), Some(j["activation_bytes"].as_u64().unwrap() + j["weight_bytes"].as_u64().unwrap()));
+    // without a weight file: the default architecture with seeded random weights
+    let json2 = d.join("random.json");
+    let stdout = ok(&run(&[
+        &"bench", &"--unrefined", &"--maxdisp", &"16", &"--width", &"32", &"--height", &"32", &"--runs", &"1",
+        &"--warmup", &"0", &"--json", &json2,
+    ]));
+    assert!(stdout.contains("seeded random weights") && stdout.contains("without refinement"), "{stdout}");
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json2).unwrap()).unwrap();
+    assert_eq!(j["refinement"], false);
+    assert_eq!(j["config"]["feature_blocks"], serde_json::json!([3, 15, 6]));
+    assert!(j["layers"].is_null());
+    assert!(j["stages"].as_array().unwrap().iter().all(|s| s["name"] != "refinement"));
 }

@@ -9,7 +9,7 @@ use drnet_wgpu::io::{self, Camera, FloatMap, PlyFormat};
 use drnet_wgpu::model::GraphOptions;
 use drnet_wgpu::{datasets, Engine, InferOptions};
 
-use super::{check_pair_headers, flat_name, load_pair, out_line, prepare_out_dir, progress_bar, resolve_weights, CliError, CliResult};
+use super::{check_pair_headers, flat_name, load_pair, out_line, prepare_out_dir, progress_bar, resolve_weights, spinner, CliError, CliResult};
 
 const ABOUT: &str = "Disparity of rectified stereo pairs (and depth and a point cloud with --focal/--baseline)";
 
@@ -366,7 +366,11 @@ pub fn run(args: Args) -> CliResult<()> {
     };
     let start = Instant::now();
     let many = pairs.len() > 1;
-    let pb = if many { progress_bar(pairs.len() as u64, "infer") } else { indicatif::ProgressBar::hidden() };
+    let pb = if many {
+        progress_bar(pairs.len() as u64, "infer")
+    } else {
+        spinner(&format!("{}: running the network", pairs[0].stem))
+    };
     let mut infer_total = 0.0;
     for p in &pairs {
         let r = run_pair(&job, p)?;
