@@ -68,12 +68,31 @@ impl std::fmt::Display for Shape {
     }
 }
 
+static LIVE_TEXTURE_BYTES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// Device memory of all tensor textures alive in this process.
+pub fn live_texture_bytes() -> u64 {
+    LIVE_TEXTURE_BYTES.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Accounts for one texture allocation while any tensor using it lives.
+#[derive(Debug)]
+pub struct Allocation(u64);
+
+impl Drop for Allocation {
+    fn drop(&mut self) {
+        LIVE_TEXTURE_BYTES.fetch_sub(self.0, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
 /// A tensor on the device.
 pub struct Tensor {
     pub shape: Shape,
     pub texture: wgpu::Texture,
     pub view: wgpu::TextureView,
     pub label: String,
+    /// The texture's allocation, shared by every tensor that aliases it.
+    pub allocation: std::sync::Arc<Allocation>,
 }
 
 impl Tensor {
@@ -108,7 +127,9 @@ impl Tensor {
             view_formats: &[],
         });
         let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
-        Ok(Tensor { shape, texture, view, label: label.to_string() })
+        LIVE_TEXTURE_BYTES.fetch_add(shape.bytes(), std::sync::atomic::Ordering::Relaxed);
+        let allocation = std::sync::Arc::new(Allocation(shape.bytes()));
+        Ok(Tensor { shape, texture, view, label: label.to_string(), allocation })
     }
 
     /// Creates a tensor holding `data` (C, D, H, W order, row-major).
@@ -239,6 +260,19 @@ impl<'a> From<&'a Tensor> for View<'a> {
 }
 
 impl Tensor {
+    /// A tensor of shape `shape` (no larger than this one's texture) stored in this one's
+    /// texture: how the memory plan lets tensors with disjoint lifetimes share memory.
+    pub fn alias(&self, shape: Shape, label: &str) -> Tensor {
+        debug_assert!(shape.w == self.shape.w && shape.h == self.shape.h && shape.layers() <= self.shape.layers());
+        Tensor {
+            shape,
+            texture: self.texture.clone(),
+            view: self.view.clone(),
+            label: label.to_string(),
+            allocation: self.allocation.clone(),
+        }
+    }
+
     /// Channels `begin .. begin + c`; `begin` must be a multiple of four.
     pub fn slice(&self, begin: u32, c: u32) -> Result<View<'_>> {
         if begin % 4 != 0 || begin + c > self.shape.c || c == 0 {

@@ -115,9 +115,8 @@ impl GpuGraph {
             .iter()
             .enumerate()
             .map(|(t, s)| {
-                let p = &physical[plan.slot[t]];
-                let label = graph.tensors.get(t).map_or("scratch".to_string(), |i| i.name.clone());
-                Tensor { shape: *s, texture: p.texture.clone(), view: p.view.clone(), label }
+                let label = graph.tensors.get(t).map_or("scratch", |i| i.name.as_str());
+                physical[plan.slot[t]].alias(*s, label)
             })
             .collect();
         let mut stages: Vec<Stage> = Vec::new();
