@@ -8,7 +8,7 @@
 // Layout (see src/tensor.rs): tensors are rgba32float 3D textures, four channels a texel,
 // channel group g at depth z in layer g * D + z.
 //
-// Work split: one invocation computes OC4 groups of four output channels (4 x OC4 channels)
+// Work split: one invocation computes OC4 (1, 2 or 4) groups of four output channels
 // at XT = 8 consecutive output x positions of one output row, so every input texel fetched
 // feeds 4 x OC4 multiply-adds per channel and every weight matrix fetched feeds 8.
 // Weights come from a uniform buffer: one 64 KiB window per dispatch holds mat4x4 blocks
@@ -200,22 +200,18 @@ fn main(
                     let v6 = ld(xb + 6 * sw, yi, layer, ok);
                     let v7 = ld(xb + 7 * sw, yi, layer, ok);
 // #if SUBGROUPS
-                    let wa = w[min(widx + lane, 4095u)];
-                    {
-                        let m0 = mat4x4<f32>(subgroupBroadcast(wa, 0u), subgroupBroadcast(wa, 1u),
-                                             subgroupBroadcast(wa, 2u), subgroupBroadcast(wa, 3u));
-                        a00 += m0 * v0;
-                        a01 += m0 * v1;
-                        a02 += m0 * v2;
-                        a03 += m0 * v3;
-                        a04 += m0 * v4;
-                        a05 += m0 * v5;
-                        a06 += m0 * v6;
-                        a07 += m0 * v7;
-                    }
+                    let w0 = w[min(widx + 0u + lane, 4095u)];
+                    let m0 = mat4x4<f32>(subgroupBroadcast(w0, 0u), subgroupBroadcast(w0, 1u), subgroupBroadcast(w0, 2u), subgroupBroadcast(w0, 3u));
+                    a00 += m0 * v0;
+                    a01 += m0 * v1;
+                    a02 += m0 * v2;
+                    a03 += m0 * v3;
+                    a04 += m0 * v4;
+                    a05 += m0 * v5;
+                    a06 += m0 * v6;
+                    a07 += m0 * v7;
                     if (OC4 > 1u) {
-                        let m1 = mat4x4<f32>(subgroupBroadcast(wa, 4u), subgroupBroadcast(wa, 5u),
-                                             subgroupBroadcast(wa, 6u), subgroupBroadcast(wa, 7u));
+                        let m1 = mat4x4<f32>(subgroupBroadcast(w0, 4u), subgroupBroadcast(w0, 5u), subgroupBroadcast(w0, 6u), subgroupBroadcast(w0, 7u));
                         a10 += m1 * v0;
                         a11 += m1 * v1;
                         a12 += m1 * v2;
@@ -226,9 +222,8 @@ fn main(
                         a17 += m1 * v7;
                     }
                     if (OC4 > 2u) {
-                        let wb = w[min(widx + 8u + lane, 4095u)];
-                        let m2 = mat4x4<f32>(subgroupBroadcast(wb, 0u), subgroupBroadcast(wb, 1u),
-                                             subgroupBroadcast(wb, 2u), subgroupBroadcast(wb, 3u));
+                        let w1 = w[min(widx + 8u + lane, 4095u)];
+                        let m2 = mat4x4<f32>(subgroupBroadcast(w1, 0u), subgroupBroadcast(w1, 1u), subgroupBroadcast(w1, 2u), subgroupBroadcast(w1, 3u));
                         a20 += m2 * v0;
                         a21 += m2 * v1;
                         a22 += m2 * v2;
@@ -237,8 +232,7 @@ fn main(
                         a25 += m2 * v5;
                         a26 += m2 * v6;
                         a27 += m2 * v7;
-                        let m3 = mat4x4<f32>(subgroupBroadcast(wb, 4u), subgroupBroadcast(wb, 5u),
-                                             subgroupBroadcast(wb, 6u), subgroupBroadcast(wb, 7u));
+                        let m3 = mat4x4<f32>(subgroupBroadcast(w1, 4u), subgroupBroadcast(w1, 5u), subgroupBroadcast(w1, 6u), subgroupBroadcast(w1, 7u));
                         a30 += m3 * v0;
                         a31 += m3 * v1;
                         a32 += m3 * v2;
@@ -249,17 +243,15 @@ fn main(
                         a37 += m3 * v7;
                     }
 // #else
-                    {
-                        let m0 = mat4x4<f32>(w[widx], w[widx + 1u], w[widx + 2u], w[widx + 3u]);
-                        a00 += m0 * v0;
-                        a01 += m0 * v1;
-                        a02 += m0 * v2;
-                        a03 += m0 * v3;
-                        a04 += m0 * v4;
-                        a05 += m0 * v5;
-                        a06 += m0 * v6;
-                        a07 += m0 * v7;
-                    }
+                    let m0 = mat4x4<f32>(w[widx + 0u], w[widx + 1u], w[widx + 2u], w[widx + 3u]);
+                    a00 += m0 * v0;
+                    a01 += m0 * v1;
+                    a02 += m0 * v2;
+                    a03 += m0 * v3;
+                    a04 += m0 * v4;
+                    a05 += m0 * v5;
+                    a06 += m0 * v6;
+                    a07 += m0 * v7;
                     if (OC4 > 1u) {
                         let m1 = mat4x4<f32>(w[widx + 4u], w[widx + 5u], w[widx + 6u], w[widx + 7u]);
                         a10 += m1 * v0;

@@ -92,6 +92,8 @@ pub struct GpuConvWeights {
     bias: Vec<f32>,
 }
 
+/// Most output channel groups one invocation computes (the shader's register tile).
+const MAX_OC4: u32 = 4;
 const WINDOW: u64 = 64 << 10;
 const WINDOW_MATS: u32 = (WINDOW / 64) as u32;
 
@@ -101,11 +103,10 @@ impl GpuConvWeights {
         let taps = cw.taps();
         let cout4 = cw.cout.div_ceil(4);
         let cin4 = cw.cin.div_ceil(4);
-        let oc4 = match cout4 {
-            1 => 1,
-            2 => 2,
-            _ => 4,
-        };
+        // the widest output tile (1, 2 or 4 groups) the layer fills. 8 groups were measured too:
+        // faster on D/8 volumes, slower on D/4 ones (the 3x3x3 weights of 32 channels then
+        // need two input chunks, and the partial sums cost more than the reuse gains)
+        let oc4 = [4, 2, 1].into_iter().find(|&t| t <= MAX_OC4 && t <= cout4).unwrap_or(1);
         let max_groups = WINDOW_MATS / (taps * oc4);
         if max_groups == 0 {
             return Err(Error::InvalidArgument(format!("conv kernel {:?} too large", cw.k)));
