@@ -424,7 +424,7 @@ fn bench_runs_small_and_its_json_parses() {
     let json = d.join("bench.json");
     let weights = tiny_weights();
     let stdout = ok(&run(&[
-        &"bench", &"--weights", &weights, &"--width", &"64", &"--height", &"64", &"--runs", &"1", &"--warmup", &"0",
+        &"bench", &"--weights", &weights, &"--width", &"64", &"--height", &"64", &"--runs", &"2", &"--warmup", &"0",
         &"--per-layer", &"--json", &json,
     ]));
     for want in ["stage", "feature extraction", "cost volume", "refinement", "GMac", "GFLOP/s", "share", "FPS", "peak device memory", "adapter:"] {
@@ -436,6 +436,7 @@ fn bench_runs_small_and_its_json_parses() {
     }
     assert_eq!(j["width"], 64);
     assert_eq!(j["maxdisp"], 32);
+    assert_eq!(j["run_ms"].as_array().unwrap().len(), 2);
     let stages = j["stages"].as_array().unwrap();
     assert!(stages.len() >= 8, "{j}");
     let share: f64 = stages.iter().map(|s| s["share"].as_f64().unwrap()).sum();

@@ -21,7 +21,8 @@ architecture's speed can be measured without a trained file.
 
 Each stage (or, with --per-layer, each layer) runs in its own compute pass. Its time comes from
 GPU timestamps written at the pass's begin and end when the adapter has them, else from the
-wall clock around submitting it alone and waiting. The table gives the median over the runs;
+wall clock around submitting it alone and waiting. The table gives each row's median over the runs
+and its share of the sum of those medians; the total is the median of the runs' totals.
 GFLOP/s counts 2 FLOP per multiply-accumulate of useful work. Peak device memory is the planned
 activations plus the weights.
 
@@ -230,6 +231,8 @@ fn row_json(r: &Row, total_ms: f64) -> serde_json::Value {
     })
 }
 
+/// Prints the rows and a sum line; `total_ms` (the sum of the rows' medians) is what the
+/// shares are of, so that they add up to 100 %.
 fn print_table(title: &str, rows: &[Row], total_ms: f64, with_kind: bool) {
     let width = rows.iter().map(|r| r.name.chars().count()).max().unwrap_or(5).clamp(5, 60);
     let kind = if with_kind { format!(" {:<12}", "kind") } else { String::new() };
@@ -246,6 +249,9 @@ fn print_table(title: &str, rows: &[Row], total_ms: f64, with_kind: bool) {
             if total_ms > 0.0 { 100.0 * r.ms / total_ms } else { 0.0 }
         );
     }
+    let macs: u64 = rows.iter().map(|r| r.macs).sum();
+    let kind = if with_kind { format!(" {:<12}", "") } else { String::new() };
+    say!("{:<width$}{kind} {:>11.2} {:>9.3} {:>9.2} {:>6.1}%", "sum", total_ms, macs as f64 / 1e9, gflops(macs, total_ms), 100.0);
 }
 
 pub fn run(args: Args) -> CliResult<()> {
@@ -355,15 +361,19 @@ pub fn run(args: Args) -> CliResult<()> {
             r.ms = median(runs);
         }
         let total_ms = median(&totals);
+        // shares are of the sum of the rows' medians (close to, not always equal to, the
+        // median of the runs' totals)
+        let stage_sum: f64 = stage_rows.iter().map(|r| r.ms).sum();
+        let layer_sum: f64 = layer_rows.iter().map(|r| r.ms).sum();
         let wall_ms = median(&walls);
         let macs = g.macs();
         let act = g.activation_bytes();
         let wb = engine.weight_bytes();
         say!();
-        print_table("stage", &stage_rows, total_ms, false);
+        print_table("stage", &stage_rows, stage_sum, false);
         if args.per_layer {
             say!();
-            print_table("layer", &layer_rows, total_ms, true);
+            print_table("layer", &layer_rows, layer_sum, true);
         }
         say!();
         say!(
@@ -393,9 +403,9 @@ pub fn run(args: Args) -> CliResult<()> {
             "runs": args.runs,
             "timing": timing,
             "per_layer": args.per_layer,
-            "stages": stage_rows.iter().map(|r| row_json(r, total_ms)).collect::<Vec<_>>(),
+            "stages": stage_rows.iter().map(|r| row_json(r, stage_sum)).collect::<Vec<_>>(),
             "layers": if args.per_layer {
-                serde_json::Value::Array(layer_rows.iter().map(|r| row_json(r, total_ms)).collect())
+                serde_json::Value::Array(layer_rows.iter().map(|r| row_json(r, layer_sum)).collect())
             } else {
                 serde_json::Value::Null
             },
