@@ -1,0 +1,884 @@
+"""Model card of a StereoDRNet weight file: measured accuracy, learning curve, verdict.
+
+One command regenerates every figure of ``weights/README.md``:
+
+    python3 weights-tools/model_card.py --weights weights/drnet-default.safetensors \
+        --log-dir DIR --threads 1
+
+* accuracy: evaluate.py's ``evaluate()`` (its ``metrics``, ``sgbm``, ``load_network`` and
+  ``run_network``) on ``--synth-count`` held-out synthetic scenes (seeds
+  evaluate.TEST_SEED_BASE.., ``--synth-size``, maxdisp = the file's config) and on the
+  Middlebury 2014 "Motorcycle" pair shipped with scikit-image, the weight file beside
+  OpenCV StereoSGBM on the same pairs;
+* learning curve: ``DIR/train_log.csv`` (one row per ``--log-every`` steps, each the mean
+  over those steps), ``DIR/val_log.csv`` and ``DIR/train.log`` (the run's config, arguments
+  and checkpoint saves) as train.py writes them, binned every ``--window`` steps;
+  ``learning_curve.png`` when matplotlib is importable (skipped otherwise);
+* the training step of the weight file: ``--step``, else the file's ``train_step``
+  metadata (train.py ``--export`` writes it), else the checkpoint ``DIR/ckpt_latest.pt``
+  when its tensors equal the file's (after rounding to the file's dtype), else the last
+  checkpoint save logged before the file's modification time (stated as such in the card).
+
+Writes ``README.md``, ``model_card.json`` (every figure, machine-readable) and the PNG into
+``--out-dir`` (default: the weight file's folder). ``--reuse-eval`` takes the accuracy
+figures from an existing ``model_card.json`` when it was made for the same file (same
+SHA-256) and settings, so the card can be re-rendered in seconds.
+
+No path of the machine that ran the training goes into the outputs: the log folder is
+written as ``DIR``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import math
+import os
+import re
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+
+TRAIN_CSV, VAL_CSV, TRAIN_STDOUT = "train_log.csv", "val_log.csv", "train.log"
+
+# The paper-style reference budgets quoted in the verdict.
+PSMNET_SAMPLES = 10 * 35_454  # PSMNet: 10 SceneFlow epochs (35,454 training pairs), batch 12, 256x512 crops
+
+
+# ----------------------------------------------------------------------------- logs
+
+def _num(v):
+    if v is None:
+        return None
+    v = str(v).strip()
+    if v == "":
+        return None
+    try:
+        f = float(v)
+    except ValueError:
+        return v
+    return int(f) if re.fullmatch(r"-?\d+", v) else f
+
+
+def read_csv_rows(path):
+    """Rows of a CSV as dicts of numbers (strings kept where not numeric); [] if absent."""
+    if not path or not os.path.exists(path):
+        return []
+    with open(path, newline="") as f:
+        return [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def dedupe_steps(rows):
+    """Rows sorted by step, keeping the last row logged for a step (a resumed run redoes the
+    steps after its last checkpoint and logs them again)."""
+    by = {}
+    for r in rows:
+        if isinstance(r.get("step"), (int, float)):
+            by[int(r["step"])] = r
+    return [by[s] for s in sorted(by)]
+
+
+def parse_train_stdout(path):
+    """train.py's stdout: the last 'config {...}' and 'args {...}' (a resume logs them again),
+    the checkpoint saves (steps, in order) and the number of starts."""
+    out = {"config": None, "args": None, "saves": [], "starts": 0}
+    if not path or not os.path.exists(path):
+        return out
+    with open(path, errors="replace") as f:
+        for line in f:
+            line = line.rstrip("\n")
+            if line.startswith("config {"):
+                out["starts"] += 1
+                js = line[len("config "):]
+                js = js[: js.rfind("}") + 1] if ";" in js else js
+                try:
+                    out["config"] = json.loads(js)
+                except json.JSONDecodeError:
+                    pass
+            elif line.startswith("args {"):
+                try:
+                    out["args"] = json.loads(line[len("args "):])
+                except json.JSONDecodeError:
+                    pass
+            else:
+                m = re.match(r"saved .* at step (\d+)\s*$", line)
+                if m:
+                    out["saves"].append(int(m.group(1)))
+    return out
+
+
+def _wmean(rows, key, w):
+    vals = [(r.get(key), wi) for r, wi in zip(rows, w)]
+    vals = [(v, wi) for v, wi in vals if isinstance(v, (int, float)) and math.isfinite(v)]
+    if not vals:
+        return None
+    return sum(v * wi for v, wi in vals) / sum(wi for _, wi in vals)
+
+
+def window_table(rows, window=100):
+    """Bins of `window` steps over train_log rows: each row is a mean over the steps since
+    the previous row, so bins weight rows by the steps they cover. Returns dicts with
+    step (last logged step of the bin), steps (steps covered), hours (elapsed training time
+    at that step), lr, loss, epe, bad3, step_s."""
+    rows = dedupe_steps(rows)
+    bins, cur, wts, prev = [], [], [], 0
+    for r in rows:
+        s = int(r["step"])
+        k = max(0, (s - 1) // window)
+        if cur and k != max(0, (int(cur[-1]["step"]) - 1) // window):
+            bins.append((cur, wts))
+            cur, wts = [], []
+        cur.append(r)
+        wts.append(max(1, s - prev))
+        prev = s
+    if cur:
+        bins.append((cur, wts))
+    out = []
+    for rs, w in bins:
+        last = rs[-1]
+        el = last.get("elapsed_s")
+        out.append({"step": int(last["step"]), "steps": int(sum(w)),
+                    "hours": (el / 3600.0) if isinstance(el, (int, float)) else None,
+                    "lr": last.get("lr"), "loss": _wmean(rs, "loss", w), "epe": _wmean(rs, "epe", w),
+                    "bad3": _wmean(rs, "bad3", w), "step_s": _wmean(rs, "step_s", w)})
+    return out
+
+
+def auto_window(rows, window=100, max_rows=30):
+    """`window` rounded up (to a multiple of 100 past 100) so the table has <= max_rows rows."""
+    if not rows:
+        return window
+    last = max(int(r["step"]) for r in rows if isinstance(r.get("step"), (int, float)))
+    while last / window > max_rows:
+        window = window * 2 if window < 100 else window + 100 * max(1, window // 500)
+    return window
+
+
+def val_table(rows, train_rows=()):
+    """Validation rows (deduped by step) with the elapsed hours at that step (from the
+    training log: the last train row at or before the step)."""
+    tr = dedupe_steps(train_rows)
+    out = []
+    for r in dedupe_steps(rows):
+        s = int(r["step"])
+        before = [t for t in tr if int(t["step"]) <= s and isinstance(t.get("elapsed_s"), (int, float))]
+        row = {k: v for k, v in r.items() if k != "time"}
+        row["hours"] = before[-1]["elapsed_s"] / 3600.0 if before else None
+        out.append(row)
+    return out
+
+
+def elapsed_at(train_rows, step):
+    before = [t for t in dedupe_steps(train_rows) if int(t["step"]) <= step
+              and isinstance(t.get("elapsed_s"), (int, float))]
+    return float(before[-1]["elapsed_s"]) if before else None
+
+
+def fit_power_law(bins, key="epe", min_step=1):
+    """Least-squares fit of log(value) = log(a) - b log(step) over bins with step >= min_step.
+    Returns {a, b, r2, points} or None (fewer than 3 points)."""
+    pts = [(b["step"], b[key]) for b in bins if b["step"] >= min_step and b.get(key) and b[key] > 0]
+    if len(pts) < 3:
+        return None
+    x = np.log([p[0] for p in pts])
+    y = np.log([p[1] for p in pts])
+    slope, icpt = np.polyfit(x, y, 1)
+    pred = icpt + slope * x
+    ss = float(((y - y.mean()) ** 2).sum())
+    r2 = 1.0 - float(((y - pred) ** 2).sum()) / ss if ss > 0 else 0.0
+    return {"a": float(math.exp(icpt)), "b": float(-slope), "r2": r2, "points": len(pts),
+            "from_step": int(pts[0][0]), "to_step": int(pts[-1][0])}
+
+
+def steps_to(fit, target):
+    """Step at which the fitted power law reaches `target` (None if it never decreases)."""
+    if not fit or fit["b"] <= 0.02 or target <= 0:
+        return None
+    return float((fit["a"] / target) ** (1.0 / fit["b"]))
+
+
+def train_command(args, defaults=None, ckpt_dir="DIR"):
+    """The train.py command line equivalent to a logged `args` dict: every argument that
+    differs from train.py's default plus the ones that define the recipe, in train.py's
+    order; the checkpoint folder and any other absolute path are replaced by placeholders."""
+    if defaults is None:
+        import train
+
+        defaults = vars(train.parse_args(["--ckpt-dir", "x"]))
+    always = {"maxdisp", "feature_blocks", "crop", "batch", "lr", "warmup", "threads", "log_every",
+              "val_count", "save_every_min"}
+    parts = ["python3 weights-tools/train.py", f"--ckpt-dir {ckpt_dir}"]
+    for k, dv in defaults.items():
+        if k == "ckpt_dir" or k not in args:
+            continue
+        v = args[k]
+        if v == dv and k not in always:
+            continue
+        flag = "--" + k.replace("_", "-")
+        if isinstance(v, bool):
+            if v:
+                parts.append(flag)
+            continue
+        if v is None:
+            continue
+        if isinstance(v, list):
+            if not v:
+                continue
+            parts.append(flag + " " + " ".join(_fmt_arg(x) for x in v))
+        else:
+            parts.append(f"{flag} {_fmt_arg(v)}")
+    return " ".join(parts)
+
+
+def _fmt_arg(v):
+    if isinstance(v, float):
+        if v == int(v) and abs(v) < 1e6 and not (0 < abs(v) < 1):
+            return str(int(v))
+        return f"{v:g}"
+    s = str(v)
+    if os.path.isabs(s):
+        return "PATH"
+    return s
+
+
+def sanitize_args(args, ckpt_dir="DIR"):
+    if not args:
+        return args
+    out = {}
+    for k, v in args.items():
+        if k == "ckpt_dir":
+            v = ckpt_dir
+        elif isinstance(v, str) and os.path.isabs(v):
+            v = "PATH"
+        out[k] = v
+    return out
+
+
+# ----------------------------------------------------------------------------- weight file
+
+def file_info(path):
+    from safetensors import safe_open
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    with safe_open(path, framework="pt") as f:
+        meta = dict(f.metadata() or {})
+        n = sum(int(np.prod(f.get_slice(k).get_shape())) for k in f.keys())
+    return {"file": display_path(path), "bytes": os.path.getsize(path), "sha256": h.hexdigest(),
+            "metadata": meta, "config": json.loads(meta["config"]) if "config" in meta else None,
+            "tensor_elements": n}
+
+
+def display_path(path):
+    ap = os.path.abspath(path)
+    if ap.startswith(REPO + os.sep):
+        return os.path.relpath(ap, REPO)
+    return os.path.basename(ap)
+
+
+def ckpt_matches(weights_path, ckpt_path):
+    """(True, step, elapsed_s) if the checkpoint's tensors, rounded to the file's dtype, equal
+    the file's; (False, step, None) otherwise; None if the checkpoint is unreadable."""
+    import torch
+    from safetensors.torch import load_file
+
+    try:
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    except Exception:
+        return None
+    sd = ck.get("model", {})
+    w = load_file(weights_path)
+    ok = bool(w) and all(k in sd and tuple(sd[k].shape) == tuple(v.shape) and
+                         torch.equal(sd[k].to(v.dtype), v) for k, v in w.items())
+    return ok, int(ck.get("step", -1)), (float(ck["elapsed_s"]) if ok and "elapsed_s" in ck else None)
+
+
+def save_times(train_rows, saves):
+    """Approximate local time of each logged checkpoint save: the time of the last train row
+    at or before the saved step (a save follows its step within seconds)."""
+    tr = [r for r in dedupe_steps(train_rows) if isinstance(r.get("time"), str)]
+    out = []
+    for s in saves:
+        before = [r for r in tr if int(r["step"]) <= s]
+        if before:
+            r = before[-1]
+            try:
+                t = time.mktime(time.strptime(r["time"], "%Y-%m-%d %H:%M:%S"))
+            except ValueError:
+                continue
+            sps = r.get("step_s") if isinstance(r.get("step_s"), (int, float)) else 0.0
+            out.append((s, t + (s - int(r["step"])) * sps))
+    return out
+
+
+def identify_step(weights_path, meta, log_dir, train_rows, saves, step_arg=None):
+    """(step, elapsed_s, how) of the weight file (see the module docstring)."""
+    if step_arg is not None:
+        return step_arg, elapsed_at(train_rows, step_arg), "given on the command line"
+    if meta.get("train_step", "").strip().isdigit():
+        st = int(meta["train_step"])
+        el = float(meta["train_elapsed_s"]) if meta.get("train_elapsed_s") else elapsed_at(train_rows, st)
+        return st, el, "from the file's train_step metadata"
+    if log_dir:
+        ck = os.path.join(log_dir, "ckpt_latest.pt")
+        if os.path.exists(ck):
+            r = ckpt_matches(weights_path, ck)
+            if r and r[0]:
+                return r[1], (r[2] if r[2] is not None else elapsed_at(train_rows, r[1])), \
+                    "its tensors equal the run's latest checkpoint"
+    st = save_times(train_rows, saves)
+    if st:
+        mt = os.path.getmtime(weights_path)
+        if st[0][1] - 60 <= mt <= st[-1][1] + 3 * 3600:
+            before = [s for s, t in st if t <= mt]
+            if before:
+                s = before[-1]
+                return s, elapsed_at(train_rows, s), ("inferred: the last checkpoint save logged before the "
+                                                      "file's modification time; the file has no train_step "
+                                                      "metadata")
+    return None, None, "unknown"
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+def run_evaluation(weights, synth_count, synth_hw, maxdisp, device="cpu", motorcycle_ndisp=64):
+    import evaluate as ev
+
+    cfg, model = ev.load_network(weights=weights, device=device)
+    methods = {
+        "StereoDRNet": lambda l, r, md: (ev.run_network(model, l, r, device), None),
+        "SGBM": lambda l, r, md: ev.sgbm(l, r, md),
+    }
+    t = time.time()
+    res = ev.evaluate(methods, synth_count, tuple(synth_hw), maxdisp, True, motorcycle_ndisp)
+    return res, time.time() - t
+
+
+# ----------------------------------------------------------------------------- rendering
+
+def _f(v, fmt="{:.2f}", none="-"):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return none
+    return fmt.format(v)
+
+
+def accuracy_table(res):
+    sets = [("synth_all", "synthetic test, All"), ("synth_noc", "synthetic test, Noc"),
+            ("motorcycle", "Motorcycle (All finite GT)")]
+    lines = ["| set | method | EPE (px) | bad-1 (%) | bad-2 (%) | bad-3 (%) | D1 (%) | pixels |",
+             "|---|---|---|---|---|---|---|---|"]
+    for key, label in sets:
+        for name in ("StereoDRNet", "SGBM"):
+            m = res.get(name, {}).get(key)
+            if not m:
+                continue
+            nm = "**this file**" if name == "StereoDRNet" else "OpenCV SGBM"
+            lines.append(f"| {label} | {nm} | {_f(m['epe'], '{:.3f}')} | {_f(m['bad1'])} | {_f(m['bad2'])} | "
+                         f"{_f(m['bad3'])} | {_f(m['d1'])} | {m.get('n', 0):,} |")
+    return "\n".join(lines)
+
+
+def curve_table(bins):
+    lines = ["| step | hours | lr | train loss | train EPE (px) | train bad-3 (%) | s/step |",
+             "|---|---|---|---|---|---|---|"]
+    for b in bins:
+        lines.append(f"| {b['step']} | {_f(b['hours'])} | {_f(b['lr'], '{:.1e}')} | {_f(b['loss'])} | "
+                     f"{_f(b['epe'])} | {_f(b['bad3'], '{:.1f}')} | {_f(b['step_s'], '{:.1f}')} |")
+    return "\n".join(lines)
+
+
+def val_md(vrows):
+    lines = ["| step | hours | EPE All | bad-3 All (%) | D1 All (%) | EPE Noc | bad-3 Noc (%) | d3 EPE | occl. acc. (%) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in vrows:
+        lines.append(f"| {r['step']} | {_f(r.get('hours'))} | {_f(r.get('all_epe'))} | {_f(r.get('all_bad3'), '{:.1f}')} | "
+                     f"{_f(r.get('all_d1'), '{:.1f}')} | {_f(r.get('noc_epe'))} | {_f(r.get('noc_bad3'), '{:.1f}')} | "
+                     f"{_f(r.get('d3_epe'))} | {_f(r.get('occ_acc'), '{:.1f}')} |")
+    return "\n".join(lines)
+
+
+def make_plot(bins, vrows, path, snapshot_step=None, sgbm_moto=None):
+    """learning_curve.png; returns False (and writes nothing) without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except Exception:
+        return False
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(7.5, 3.0), dpi=90)
+    st = [b["step"] for b in bins]
+    a1.plot(st, [b["epe"] for b in bins], "o-", ms=3, label="train EPE (window mean)")
+    a1.plot(st, [b["loss"] for b in bins], "s-", ms=3, alpha=0.6, label="train loss")
+    if vrows:
+        a1.plot([r["step"] for r in vrows], [r.get("all_epe") for r in vrows], "^-", ms=4, label="val EPE (All)")
+    if sgbm_moto is not None:
+        a1.axhline(sgbm_moto, color="k", ls=":", lw=1, label="SGBM EPE, Motorcycle")
+    a1.set_yscale("log")
+    from matplotlib.ticker import FormatStrFormatter, NullFormatter
+
+    a1.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+    a1.yaxis.set_minor_formatter(NullFormatter())
+    a1.set_xlabel("step")
+    a1.set_ylabel("px / loss")
+    a1.legend(fontsize=7)
+    a2.plot(st, [b["bad3"] for b in bins], "o-", ms=3, label="train bad-3")
+    if vrows:
+        a2.plot([r["step"] for r in vrows], [r.get("all_bad3") for r in vrows], "^-", ms=4, label="val bad-3 (All)")
+    a2.set_xlabel("step")
+    a2.set_ylabel("%")
+    a2.set_ylim(0, 100)
+    a2.legend(fontsize=7)
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        if snapshot_step:
+            a.axvline(snapshot_step, color="r", lw=0.8, alpha=0.6)
+    fig.suptitle("StereoDRNet default weights: learning curve (red: this snapshot)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return True
+
+
+def render_card(card):
+    """weights/README.md from the card dict (model_card.json)."""
+    info, ev, tr = card["weights"], card["evaluation"], card["training"]
+    cfg = info.get("config") or {}
+    res = ev.get("results", {})
+    dr = res.get("StereoDRNet", {})
+    sg = res.get("SGBM", {})
+    mdr, msg = dr.get("motorcycle", {}), sg.get("motorcycle", {})
+    step, hours = tr.get("snapshot_step"), tr.get("snapshot_hours")
+    L = []
+    A = L.append
+    A("# Default weights: `drnet-default.safetensors`")
+    A("")
+    A("Generated by `weights-tools/model_card.py` (do not edit by hand); every figure is also in "
+      "`model_card.json`. Reproduce with:")
+    A("")
+    A("```")
+    A(card["command"])
+    A("```")
+    A("(`DIR` = the training run's `--ckpt-dir`, which holds `train_log.csv`, `val_log.csv` and "
+      "`train.log`; without `--log-dir` the card is written without the learning curve.)")
+    A("")
+    A("## Summary")
+    A("")
+    if mdr and msg:
+        beats = mdr["epe"] < msg["epe"] and mdr["bad3"] < msg["bad3"]
+        early = step is not None and step < 20000
+        A(f"{'An **early training snapshot**' if early else 'A training snapshot'} (step {step if step is not None else '?'}, "
+          f"{_f(hours, '{:.1f}')} h of training on one CPU thread). On Motorcycle it gives EPE "
+          f"{mdr['epe']:.2f} px and bad-3 {mdr['bad3']:.1f} %, against OpenCV SGBM's {msg['epe']:.2f} px and "
+          f"{msg['bad3']:.1f} %: it **{'beats' if beats else 'does not beat'} SGBM** "
+          f"{'(the target)' if beats else '(the target of the project); see the verdict below'}.")
+    A("")
+    A("## What the file is")
+    A("")
+    A(f"* `{info['file']}`: {info['bytes'] / 1e6:.1f} MB, {info['metadata'].get('dtype', '?')} tensors "
+      f"({info['tensor_elements']:,} values incl. batch-norm statistics), SHA-256 `{info['sha256']}`; "
+      "format `drnet-wgpu` v1 as `weights-tools/export.py` writes it (batch norm raw, config in the metadata). "
+      "`drnet-wgpu infer` uses it by default.")
+    A("* Architecture: **the paper's full StereoDRNet** (feature extractor with 3/15/6 res blocks, vortex "
+      "pooling, 3D cost filtering with three dilated-conv blocks and three heads, refinement network with "
+      "occlusion output), 5.1 M parameters; no slimming. Config stored in the file:")
+    A("")
+    A("```json")
+    A(json.dumps(cfg, sort_keys=True))
+    A("```")
+    A("")
+    A("* `maxdisp` is **96**, not the paper's 192: the network regresses disparities in [0, 96) px at the "
+      "input resolution. The target pair, Middlebury 2014 Motorcycle at the quarter resolution scikit-image "
+      "ships (741x500), spans 7.2-59.9 px (1st-99th percentile 8.6-57.9), so 96 covers it with margin "
+      "while halving the cost volume and the 3D work against 192 (what made the full architecture "
+      "trainable on a CPU). Inputs with disparities above 95 px must be downscaled first.")
+    A("* Outputs used below: the refined left disparity (`disp_refined`). The figures come from the "
+      "PyTorch reference (`weights-tools/stereodrnet.py`, f16 weights cast to f32, CPU); the Rust engine "
+      "matches it to a relative L2 of ~1e-6 (golden tests), so they hold for `drnet-wgpu` as well.")
+    A("")
+    A("## Training data")
+    A("")
+    A("Synthetic only: `weights-tools/synth.py`, a FlyingThings-style generator run on the fly. Each scene "
+      "is a slanted (sometimes curved, or ground-plane-plus-far-wall) background and 10-31 objects "
+      "(polygons, ellipses and rings, thin bars, 1-3 px wires, large slanted/curved patches), each with "
+      "its own planar or quadratic disparity surface, z-buffered consistently into both views, giving "
+      "dense left and right disparity and the occlusion map (left/right consistency, > 1 px). Textures: "
+      "crops, rescales, flips and colour jitter of the photographs scikit-image ships (astronaut, coffee, "
+      "chelsea, brick, grass, gravel, ...), multi-scale noise, stripes/checkers (repetitive on purpose), "
+      "flat colour (textureless on purpose) and mixtures, with gentle shading. Per-view photometric "
+      "differences: gain per channel, gamma, bias, blur, noise. Disparity centres are drawn to favour "
+      "both near and far surfaces over [0, maxdisp).")
+    A("")
+    A(f"Training scenes are {tr.get('scene_hw', ['?', '?'])[0]}x{tr.get('scene_hw', ['?', '?'])[1]} (crop + 25 %), "
+      "cropped at random to the training crop; every step sees new scenes (seed 10,000,000 + step x batch "
+      "+ i; "
+      "validation seeds 0-7, test seeds 1,000,000+, disjoint). **Motorcycle, or any real stereo pair, was "
+      "never used for training** (the generator's photo list deliberately excludes it).")
+    A("")
+    A("## Training recipe")
+    A("")
+    args = tr.get("args") or {}
+    A("* Loss (paper Sec. 3.5): Huber (smooth L1, beta 1) on d1, d2, d3 with weights 0.2, 0.4, 0.6 (both "
+      "views' channels against the left/right ground truth) + 1.2 x Huber on the refined disparity + "
+      "0.3 x BCE on the occlusion logit; over pixels with 0 <= gt < maxdisp.")
+    lr_ms = args.get("lr_milestones") or []
+    A(f"* Adam (0.9, 0.999), learning rate {_fmt_arg(args.get('lr', '?'))} after a linear warm-up of "
+      f"{args.get('warmup', '?')} steps, "
+      + (f"x {args.get('lr_gamma')} at steps {', '.join(map(str, lr_ms))}" if lr_ms else "then constant (no decay yet)")
+      + f"; gradient-norm clip {args.get('clip_grad', '?')}.")
+    crop = args.get("crop") or ["?", "?"]
+    A(f"* Random crops {crop[0]}x{crop[1]}, batch {args.get('batch', '?')}, float32, batch norm in training "
+      "mode.")
+    A(f"* Steps: this file is step **{step if step is not None else '?'}** "
+      f"({tr.get('snapshot_step_source', '')}), after {_f(hours)} h of training wall-clock. "
+      f"The log read for this card reaches step {tr.get('log_last_step', '?')} "
+      f"({_f(tr.get('log_last_hours'))} h) and the run goes on; mean {_f(tr.get('mean_step_s'), '{:.1f}')} s per step.")
+    A(f"* Hardware: {tr.get('hardware')}.")
+    A("")
+    A("Command of the run (`DIR` = its checkpoint folder):")
+    A("")
+    A("```")
+    A(tr.get("command") or "(no train.log found)")
+    A("```")
+    A("")
+    A("## Measured accuracy")
+    A("")
+    A(accuracy_table(res))
+    A("")
+    n_s = ev.get("synth_count")
+    hw = ev.get("synth_hw", ["?", "?"])
+    A("How the figures were computed (`weights-tools/evaluate.py`, called by `model_card.py`):")
+    A("")
+    A(f"* **Synthetic test set**: {n_s} scenes from `synth.py` at {hw[0]}x{hw[1]}, maxdisp {ev.get('maxdisp')}, "
+      "seeds 1,000,000.. (never seen in training or validation), photometric differences on. "
+      "*All* = every pixel with 0 <= gt < maxdisp; *Noc* = All minus the occluded pixels of the left "
+      "view (left/right consistency > 1 px, or matching outside the right image). Pixel-weighted means "
+      "over the set (every pixel counts once).")
+    A("* **Motorcycle**: `skimage.data.stereo_motorcycle()`, Middlebury 2014 at quarter resolution (741x500), "
+      "evaluated at that resolution; GT +inf = unknown and excluded, every finite-GT pixel counts "
+      f"({mdr.get('n', 0):,} of 370,500, occluded ones included: the pair ships without an occlusion "
+      "mask, so there is no Noc figure).")
+    A("* Metrics: EPE = mean |d - gt| (px); bad-k = % of pixels with |d - gt| > k px; D1 = % with error "
+      "> 3 px and > 5 % of gt (KITTI rule).")
+    A("* Network: RGB in [0, 1], ImageNet normalisation, padded bottom/right to a multiple of 32 by edge "
+      "replication, output cropped back; refined left disparity; no post-processing; every pixel "
+      "has a value.")
+    sd_s, sd_m = sg.get("synth_density_before_fill"), sg.get("motorcycle_density_before_fill")
+    A("* **OpenCV StereoSGBM** (`evaluate.sgbm`): 8-bit RGB input, minDisparity 0, numDisparities "
+      f"{ev.get('maxdisp')} on the synthetic set and {ev.get('motorcycle_ndisp')} on Motorcycle (GT spans 7-60 px), "
+      "blockSize 5, P1 = 8x3x5^2 = 600, P2 = 32x3x5^2 = 2400, disp12MaxDiff 1, uniquenessRatio 10, "
+      "speckleWindowSize 100, speckleRange 2, preFilterCap 63, MODE_SGBM_3WAY. Invalid pixels are "
+      "**filled** row-wise with the smaller (farther) of the nearest valid disparities to the left and "
+      f"right, so both methods are scored on the same pixels; density before filling: "
+      f"{_f(sd_s, '{:.1f}')} % (synthetic), {_f(sd_m, '{:.1f}')} % of the finite-GT pixels (Motorcycle).")
+    A("* D1 equals bad-3 on Motorcycle: its gt is below 60 px, so 5 % of it never exceeds 3 px.")
+    if dr.get("synth_all") and sg.get("synth_all"):
+        A(f"* The synthetic test set is deliberately hard (the full 0-{ev.get('maxdisp')} px range, wires and thin bars, "
+          "textureless and repetitive surfaces, photometric differences), which is why both methods score "
+          f"worse on it than on Motorcycle (SGBM {sg.get('synth_all', {}).get('epe', float('nan')):.2f} px vs "
+          f"{msg.get('epe', float('nan')):.2f} px).")
+    if mdr.get("seconds") is not None:
+        A(f"* Time on Motorcycle on the evaluating machine ({ev.get('threads')} CPU thread{'' if ev.get('threads') == 1 else 's'}): network "
+          f"{mdr['seconds']:.1f} s, SGBM {msg.get('seconds', float('nan')):.1f} s.")
+    A("")
+    hist = card.get("history") or []
+    if len(hist) > 1:
+        A("Snapshots measured so far (this command, run on each exported file; kept in `model_card.json`):")
+        A("")
+        A(history_md(hist))
+        A("")
+    A("## Learning curve")
+    A("")
+    bins, vrows = tr.get("curve", []), tr.get("val", [])
+    if bins:
+        A(f"Training log binned every {tr.get('window')} steps: *train loss/EPE/bad-3* are the means over "
+          "the bin of the values train.py logs for each step (computed on that step's own random training "
+          "crop, before its update, batch norm in training mode), so they are noisy; *hours* = cumulative "
+          "training wall-clock at the bin's last step.")
+        A("")
+        A(curve_table(bins))
+        A("")
+        if vrows:
+            A(f"Validation (train.py, every {args.get('val_every', '?')} steps): {args.get('val_count', '?')} fixed "
+              f"held-out synthetic scenes at the crop size ({crop[0]}x{crop[1]}), eval mode, All/Noc as above.")
+            A("")
+            A(val_md(vrows))
+            A("")
+        if card.get("plot"):
+            A("![learning curve](learning_curve.png)")
+            A("")
+    else:
+        A("(No training log was given.)")
+        A("")
+    A("## Verdict")
+    A("")
+    for para in card["verdict"]:
+        A(para)
+        A("")
+    A("## Resuming training")
+    A("")
+    A("With the run's checkpoint folder (`DIR/ckpt_latest.pt`, written every 10 min): rerun the command "
+      "above; it resumes at the saved step with the optimizer state (the checkpoint's config wins).")
+    A("")
+    A("Without it (only this file), start a new run from the weights:")
+    A("")
+    A("```")
+    A((tr.get("command") or "python3 weights-tools/train.py --ckpt-dir DIR").replace("--ckpt-dir DIR", "--ckpt-dir NEWDIR", 1)
+      + " --init-weights weights/drnet-default.safetensors")
+    A("```")
+    A("")
+    A("The model config then comes from the file's metadata (`--maxdisp`/`--feature-blocks` are ignored); "
+      "the step counter, the warm-up and Adam's moments start afresh, and the synthetic stream starts again "
+      "at seed 10,000,000 (the first scenes are ones the snapshot has seen). On a CUDA GPU add "
+      "`--device cuda` (the trainer is otherwise unchanged); `--amp` (bfloat16 autocast), a larger "
+      "`--batch` and `--crop 256 512` are the natural changes there. Export a snapshot with "
+      "`python3 weights-tools/export.py NEWDIR/ckpt_latest.pt weights/drnet-default.safetensors --half`, "
+      "then rerun the command at the top of this card.")
+    A("")
+    return "\n".join(L)
+
+
+def verdict(card):
+    ev, tr = card["evaluation"], card["training"]
+    res = ev.get("results", {})
+    mdr = res.get("StereoDRNet", {}).get("motorcycle")
+    msg = res.get("SGBM", {}).get("motorcycle")
+    sdr = res.get("StereoDRNet", {}).get("synth_all")
+    ssg = res.get("SGBM", {}).get("synth_all")
+    out = []
+    if not (mdr and msg):
+        return ["(No Motorcycle evaluation.)"]
+    beats = mdr["epe"] < msg["epe"] and mdr["bad3"] < msg["bad3"]
+    step = tr.get("snapshot_step")
+    s = (f"**Target: beat OpenCV SGBM on Motorcycle in EPE and bad-3. Status: "
+         f"{'reached' if beats else 'not reached'}.** This file: EPE {mdr['epe']:.2f} px, bad-3 {mdr['bad3']:.1f} %; "
+         f"SGBM: {msg['epe']:.2f} px, {msg['bad3']:.1f} %")
+    if sdr and ssg:
+        s += (f". On the synthetic test set (All) it is at EPE {sdr['epe']:.2f} px / bad-3 {sdr['bad3']:.1f} % "
+              f"against SGBM's {ssg['epe']:.2f} px / {ssg['bad3']:.1f} %")
+    s += "."
+    out.append(s)
+    if not beats:
+        out.append(f"This is expected at step {step if step is not None else '?'}: the network has seen "
+                   f"{step if step is not None else '?'} steps of random {tr.get('crop_str', '')} crops "
+                   f"at batch {(tr.get('args') or {}).get('batch', '?')}. The engine's test on the bundled sample pair "
+                   "checks that its disparity is in range and structured, but this is an early snapshot, not a "
+                   "finished model.")
+    fit = tr.get("fit")
+    sps = tr.get("mean_step_s")
+    if fit and step:
+        need = steps_to({"a": mdr["epe"] * step ** fit["b"], "b": fit["b"]}, msg["epe"])
+        txt = (f"Extrapolation (an assumption, not a measurement): a power law fitted to the binned training "
+               f"EPE ({fit.get('basis', '')}; steps {fit['from_step']}-{fit['to_step']}, {fit['points']} points) "
+               f"falls as step^-{fit['b']:.2f} (R^2 {fit['r2']:.2f}). ")
+        if need and not beats:
+            hrs = need * sps / 3600 if sps else None
+            txt += (f"If Motorcycle's EPE falls at the same rate from its {mdr['epe']:.2f} px at step {step}, it "
+                    f"reaches SGBM's {msg['epe']:.2f} px at about {need:,.0f} steps of batch "
+                    f"{(tr.get('args') or {}).get('batch', '?')}"
+                    + (f", ~{hrs:,.0f} h (~{hrs / 24:,.1f} days) of this CPU thread" if hrs else "")
+                    + ". Error on real images usually levels off above the synthetic one (domain gap) and a "
+                      "constant learning rate does too, so this is optimistic; with so few, noisy points it is "
+                      "an order of magnitude at best.")
+        elif not need:
+            txt += "The fitted curve is too flat or too noisy to extrapolate from."
+        out.append(txt)
+    else:
+        out.append("The curve is still too short (fewer than three bins) for a fit.")
+    ref = (f"For scale: PSMNet-style training of this family of networks runs 3x10^4 to 2x10^5+ iterations "
+           f"at batch 8-12 on GPUs (PSMNet: 10 SceneFlow epochs at batch 12 = ~30k iterations, ~{PSMNET_SAMPLES / 1e3:.0f}k "
+           "crops of 256x512, each 2.1x the pixels of ours; later methods train 100k-200k+ iterations at batch 8-12, "
+           "i.e. 10^6+ crops); the paper's StereoDRNet models are trained on SceneFlow that way.")
+    if sps:
+        ref += (f" {PSMNET_SAMPLES / 1e3:.0f}k crops at this run's {sps:.1f} s per {tr.get('crop_str', '')} crop are "
+                f"~{PSMNET_SAMPLES * sps / 3600 / 24:,.0f} days of one CPU thread.")
+    out.append(ref)
+    if not beats:
+        out.append("Budget this suggests: the extrapolation above is a lower bound (it assumes real-image error "
+                   "keeps falling like the synthetic training error); the published recipes are the upper "
+                   "reference. Beating SGBM from synthetic data alone plausibly needs 10^4-10^5 steps at batch 8 "
+                   "or more (10^5-10^6 crops) followed by a learning-rate decay: GPU-hours to GPU-days, or weeks "
+                   "to months of this CPU thread. The trainer runs unchanged on a GPU with `--device cuda` (see below), so "
+                   "the way forward is to resume this run there rather than to wait for the CPU.")
+    return out
+
+
+def history_entry(card):
+    res = card["evaluation"].get("results") or {}
+    tr = card["training"]
+    e = {"sha256": card["weights"]["sha256"], "step": tr.get("snapshot_step"), "hours": tr.get("snapshot_hours")}
+    for name, key in (("StereoDRNet", "motorcycle"), ("StereoDRNet", "synth_all")):
+        m = res.get(name, {}).get(key)
+        if m:
+            e[key] = {k: m[k] for k in ("epe", "bad3", "d1")}
+    return e
+
+
+def update_history(json_path, card):
+    """Every weight file a card was written for in this folder (one entry per SHA-256): the
+    Motorcycle and synthetic figures of earlier snapshots, kept from the previous model_card.json."""
+    hist = []
+    if os.path.exists(json_path):
+        try:
+            with open(json_path) as f:
+                old = json.load(f)
+            hist = list(old.get("history") or [])
+            if old.get("weights", {}).get("sha256") and old.get("evaluation", {}).get("results"):
+                hist.append(history_entry(old))
+        except (OSError, ValueError, KeyError):
+            hist = []
+    cur = history_entry(card)
+    by = {h["sha256"]: h for h in hist if isinstance(h, dict) and "sha256" in h and "motorcycle" in h}
+    if "motorcycle" in cur:
+        by[cur["sha256"]] = cur
+    return sorted(by.values(), key=lambda h: (h.get("step") is None, h.get("step") or 0))
+
+
+def history_md(hist):
+    lines = ["| step | hours | Motorcycle EPE | Motorcycle bad-3 (%) | synthetic EPE (All) | synthetic bad-3 (%) |",
+             "|---|---|---|---|---|---|"]
+    for h in hist:
+        m, sy = h.get("motorcycle", {}), h.get("synth_all", {})
+        lines.append(f"| {h.get('step', '?')} | {_f(h.get('hours'))} | {_f(m.get('epe'))} | {_f(m.get('bad3'), '{:.1f}')} | "
+                     f"{_f(sy.get('epe'))} | {_f(sy.get('bad3'), '{:.1f}')} |")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- main
+
+def build_training_section(log_dir, weights_path, meta, window, step_arg, hardware, train_defaults=None):
+    train_rows = read_csv_rows(os.path.join(log_dir, TRAIN_CSV)) if log_dir else []
+    val_rows = read_csv_rows(os.path.join(log_dir, VAL_CSV)) if log_dir else []
+    so = parse_train_stdout(os.path.join(log_dir, TRAIN_STDOUT)) if log_dir else parse_train_stdout(None)
+    step, el, how = identify_step(weights_path, meta, log_dir, train_rows, so["saves"], step_arg)
+    w = auto_window(train_rows, window)
+    bins = window_table(train_rows, w)
+    vrows = val_table(val_rows, train_rows)
+    args = so["args"] or {}
+    warm = int(args.get("warmup", 0) or 0)
+    fit = fit_power_law(bins, "epe", min_step=warm + 1) if bins else None
+    if fit is not None:
+        fit["basis"] = "bins after the warm-up"
+    elif bins:
+        fit = fit_power_law(bins, "epe", min_step=1)
+        if fit is not None:
+            fit["basis"] = "all bins including the warm-up, as fewer than 3 follow it"
+    tr_d = dedupe_steps(train_rows)
+    sps = _wmean(tr_d, "step_s", [max(1, int(r["step"]) - (int(tr_d[i - 1]["step"]) if i else 0))
+                                  for i, r in enumerate(tr_d)]) if tr_d else None
+    crop = args.get("crop") or [None, None]
+    scene_hw = [c + c // 4 for c in crop] if all(isinstance(c, int) for c in crop) else None
+    cmd = None
+    if args:
+        cmd = train_command(args, train_defaults)
+    return {
+        "snapshot_step": step, "snapshot_hours": (el / 3600.0) if el is not None else None,
+        "snapshot_step_source": how,
+        "log_last_step": int(tr_d[-1]["step"]) if tr_d else None,
+        "log_last_hours": (tr_d[-1]["elapsed_s"] / 3600.0) if tr_d and isinstance(tr_d[-1].get("elapsed_s"), (int, float)) else None,
+        "mean_step_s": sps, "window": w, "curve": bins, "val": vrows, "fit": fit,
+        "args": sanitize_args(args), "config_logged": so["config"], "starts": so["starts"],
+        "command": cmd, "hardware": hardware, "scene_hw": scene_hw,
+        "crop_str": f"{crop[0]}x{crop[1]}" if crop[0] else "",
+    }
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="Write the model card (README.md, model_card.json, learning_curve.png) "
+                                            "of a StereoDRNet weight file")
+    p.add_argument("--weights", required=True, help=".safetensors weight file")
+    p.add_argument("--log-dir", default=None, help="the training run's --ckpt-dir (train_log.csv, val_log.csv, train.log)")
+    p.add_argument("--out-dir", default=None, help="where to write the card (default: the weight file's folder)")
+    p.add_argument("--synth-count", type=int, default=20, help="held-out synthetic test scenes")
+    p.add_argument("--synth-size", type=int, nargs=2, default=[256, 512], metavar=("H", "W"))
+    p.add_argument("--motorcycle-ndisp", type=int, default=64, help="SGBM disparity range on Motorcycle")
+    p.add_argument("--window", type=int, default=100, help="learning-curve bin (steps; enlarged past 30 rows)")
+    p.add_argument("--step", type=int, default=None, help="training step of the weight file (else detected)")
+    p.add_argument("--hardware", default="1 thread (torch.set_num_threads(1), nice 19) of a 2-core x86-64 "
+                                          "(Intel Xeon) cloud VM shared with other jobs, no GPU",
+                   help="the training hardware, as written into the card")
+    p.add_argument("--threads", type=int, default=1, help="torch/OpenCV CPU threads for the evaluation")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--reuse-eval", action="store_true",
+                   help="take the accuracy figures from an existing model_card.json made for the same file and settings")
+    p.add_argument("--no-eval", action="store_true", help="skip the accuracy evaluation (card without figures)")
+    a = p.parse_args(argv)
+
+    out_dir = a.out_dir or os.path.dirname(os.path.abspath(a.weights))
+    os.makedirs(out_dir, exist_ok=True)
+    json_path = os.path.join(out_dir, "model_card.json")
+    info = file_info(a.weights)
+    cfg = info.get("config") or {}
+    maxdisp = int(cfg.get("maxdisp", 96))
+
+    cmd = f"python3 weights-tools/model_card.py --weights {info['file']}" + (" --log-dir DIR" if a.log_dir else "")
+    if a.synth_count != 20:
+        cmd += f" --synth-count {a.synth_count}"
+    if list(a.synth_size) != [256, 512]:
+        cmd += f" --synth-size {a.synth_size[0]} {a.synth_size[1]}"
+    cmd += f" --threads {a.threads}"
+
+    # the training section first: it may compare the file with the live checkpoint
+    t0 = time.time()
+    training = build_training_section(a.log_dir, a.weights, info["metadata"], a.window, a.step, a.hardware)
+    print(f"training log: snapshot step {training['snapshot_step']} ({training['snapshot_step_source']}), "
+          f"log to step {training['log_last_step']}, {len(training['curve'])} bins, {len(training['val'])} val rows",
+          flush=True)
+
+    settings = {"synth_count": a.synth_count, "synth_hw": list(a.synth_size), "maxdisp": maxdisp,
+                "motorcycle_ndisp": a.motorcycle_ndisp}
+    results, secs = None, None
+    if a.reuse_eval and os.path.exists(json_path):
+        with open(json_path) as f:
+            old = json.load(f)
+        oe = old.get("evaluation", {})
+        if old.get("weights", {}).get("sha256") == info["sha256"] and all(oe.get(k) == v for k, v in settings.items()):
+            results, secs = oe.get("results"), oe.get("seconds")
+            print("reusing the accuracy figures of the existing model_card.json", flush=True)
+    if results is None and not a.no_eval:
+        if a.threads > 0:
+            import cv2
+            import torch
+
+            torch.set_num_threads(a.threads)
+            cv2.setNumThreads(a.threads)
+        print(f"evaluating {info['file']} and SGBM on {a.synth_count} synthetic scenes and Motorcycle ...", flush=True)
+        results, secs = run_evaluation(a.weights, a.synth_count, a.synth_size, maxdisp, a.device, a.motorcycle_ndisp)
+        print(f"evaluation took {secs:.0f} s", flush=True)
+    card = {
+        "generated_by": "weights-tools/model_card.py", "command": cmd, "weights": info,
+        "evaluation": {**settings, "threads": a.threads, "seconds": secs, "results": results or {},
+                       "methods": {"StereoDRNet": "refined left disparity of the weight file (PyTorch reference, f32)",
+                                   "SGBM": "OpenCV StereoSGBM as in evaluate.sgbm(), holes filled"}},
+        "training": training,
+    }
+    png = os.path.join(out_dir, "learning_curve.png")
+    sg_m = (results or {}).get("SGBM", {}).get("motorcycle", {}).get("epe")
+    card["plot"] = bool(training["curve"]) and make_plot(training["curve"], training["val"], png,
+                                                         training["snapshot_step"], sg_m)
+    if not card["plot"]:
+        print("learning-curve plot skipped (no log or no matplotlib)", flush=True)
+    card["verdict"] = verdict(card)
+    card["history"] = update_history(json_path, card)
+    with open(json_path, "w") as f:
+        json.dump(card, f, indent=1, sort_keys=False)
+        f.write("\n")
+    with open(os.path.join(out_dir, "README.md"), "w") as f:
+        f.write(render_card(card))
+    if results:
+        print(accuracy_table(results))
+    print(f"wrote {os.path.join(out_dir, 'README.md')}, {json_path}" + (f", {png}" if card["plot"] else "")
+          + f" in {time.time() - t0:.0f} s", flush=True)
+    return card
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,145 @@
+"""model_card.py: log parsing, binning, the train command and the card rendering on a tiny
+fake run (no model is run)."""
+import json
+import os
+import sys
+
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, ".."))
+
+import model_card as mc  # noqa: E402
+
+ARGS = {"ckpt_dir": "/some/where/run", "data": "synth", "data_root": None, "maxdisp": 96,
+        "feature_blocks": [3, 15, 6], "no_refinement": False, "crop": [192, 320], "batch": 1, "lr": 0.001,
+        "lr_milestones": [], "lr_gamma": 0.5, "warmup": 20, "clip_grad": 10.0, "steps": 1000000,
+        "log_every": 10, "val_every": 50, "val_count": 8, "save_every_min": 10.0, "keep_every": 1000,
+        "init_weights": None, "threads": 1, "device": "cpu", "amp": False, "seed": 0, "export": None,
+        "half": False}
+DEFAULTS = dict(ARGS, maxdisp=192, crop=[256, 512], warmup=200, clip_grad=0.0, val_every=500,
+                keep_every=2000, threads=0)
+
+
+def _fake_run(d, steps=250, resume_at=None):
+    """train_log.csv (every 10 steps, plus step 1), val_log.csv, train.log like train.py writes."""
+    fields = ["step", "time", "elapsed_s", "lr", "loss", "disp1", "disp2", "disp3", "refined", "occlusion",
+              "epe", "bad3", "step_s"]
+    rows = []
+    logged = [1] + list(range(10, steps + 1, 10))
+    for s in logged:
+        epe = 40.0 / s ** 0.5
+        rows.append([s, f"2026-01-01 00:{s // 10 // 60:02d}:{s // 10 % 60:02d}", 10.0 * s, 0.001, 2 * epe,
+                     epe, epe, epe, epe, 0.5, epe, 90.0 - s / 10, 10.0])
+    if resume_at:  # a resumed run logs the steps after its checkpoint again
+        for r in list(rows):
+            if r[0] > resume_at:
+                r2 = list(r)
+                r2[4] = 999.0
+                rows.append(r2)
+    with open(os.path.join(d, "train_log.csv"), "w") as f:
+        f.write(",".join(fields) + "\n")
+        for r in rows:
+            f.write(",".join(str(x) for x in r) + "\n")
+    with open(os.path.join(d, "val_log.csv"), "w") as f:
+        f.write("step,time,all_epe,all_bad1,all_bad2,all_bad3,all_d1,noc_epe,noc_bad1,noc_bad2,noc_bad3,noc_d1,"
+                "d3_epe,occ_acc\n")
+        for s in range(50, steps + 1, 50):
+            f.write(f"{s},2026-01-01 00:00:00,{30 / s ** 0.5:.4f},90,80,70,65,1,2,3,4,5,6,77\n")
+    cfg = {"maxdisp": 96, "refinement": True, "feature_blocks": [3, 15, 6]}
+    with open(os.path.join(d, "train.log"), "w") as f:
+        f.write(f"config {json.dumps(cfg)}; 5.09 M parameters; device cpu; threads 1\n")
+        f.write(f"args {json.dumps(ARGS)}\n")
+        f.write("step 1 loss 81.4757 epe 34.449\n")
+        f.write("saved /some/where/run/ckpt_latest.pt at step 66\n")
+        f.write("saved /some/where/run/ckpt_latest.pt at step 128\n")
+        if resume_at:
+            f.write(f"resuming from /some/where/run/ckpt_latest.pt at step {resume_at}\n")
+            f.write(f"config {json.dumps(cfg)}; 5.09 M parameters; device cpu; threads 1\n")
+            f.write(f"args {json.dumps(ARGS)}\n")
+
+
+def test_parse_and_window(tmp_path):
+    _fake_run(str(tmp_path), 250)
+    rows = mc.read_csv_rows(str(tmp_path / "train_log.csv"))
+    assert rows[0]["step"] == 1 and isinstance(rows[0]["step"], int) and rows[0]["time"].startswith("2026")
+    bins = mc.window_table(rows, 100)
+    assert [b["step"] for b in bins] == [100, 200, 250]
+    assert [b["steps"] for b in bins] == [100, 100, 50]  # each row covers the steps since the previous
+    # step-weighted mean: step 1 covers 1 step, step 10 covers 9, ...
+    r = [x for x in rows if x["step"] <= 100]
+    w = [1, 9] + [10] * 9
+    assert bins[0]["epe"] == pytest.approx(sum(x["epe"] * wi for x, wi in zip(r, w)) / 100)
+    assert bins[1]["hours"] == pytest.approx(2000 / 3600)
+    assert bins[2]["bad3"] == pytest.approx(sum(90 - s / 10 for s in range(210, 251, 10)) / 5)
+    so = mc.parse_train_stdout(str(tmp_path / "train.log"))
+    assert so["config"]["maxdisp"] == 96 and so["args"]["crop"] == [192, 320]
+    assert so["saves"] == [66, 128] and so["starts"] == 1
+    v = mc.val_table(mc.read_csv_rows(str(tmp_path / "val_log.csv")), rows)
+    assert [x["step"] for x in v] == [50, 100, 150, 200, 250]
+    assert v[0]["hours"] == pytest.approx(500 / 3600)
+
+
+def test_resume_dedupes_and_missing_logs(tmp_path):
+    _fake_run(str(tmp_path), 200, resume_at=128)
+    rows = mc.read_csv_rows(str(tmp_path / "train_log.csv"))
+    d = mc.dedupe_steps(rows)
+    assert [r["step"] for r in d] == sorted({r["step"] for r in rows})
+    assert all(r["loss"] == 999.0 for r in d if r["step"] > 128)  # the later log wins
+    assert mc.parse_train_stdout(str(tmp_path / "train.log"))["starts"] == 2
+    assert mc.read_csv_rows(str(tmp_path / "nope.csv")) == []
+    assert mc.parse_train_stdout(None)["args"] is None
+    assert mc.window_table([], 100) == []
+
+
+def test_auto_window_and_fit():
+    rows = [{"step": s} for s in range(10, 100_001, 10)]
+    w = mc.auto_window(rows, 100)
+    assert 100_000 / w <= 30
+    bins = [{"step": s, "epe": 50.0 * s ** -0.5} for s in (200, 400, 800, 1600)]
+    fit = mc.fit_power_law(bins, "epe", min_step=100)
+    assert fit["b"] == pytest.approx(0.5) and fit["a"] == pytest.approx(50.0) and fit["r2"] == pytest.approx(1.0)
+    assert mc.steps_to(fit, 0.5) == pytest.approx(10_000)
+    assert mc.fit_power_law(bins[:2], "epe") is None
+    flat = mc.fit_power_law([{"step": s, "epe": 5.0} for s in (1, 2, 3)], "epe")
+    assert mc.steps_to(flat, 1.0) is None
+
+
+def test_train_command_hides_paths():
+    cmd = mc.train_command(ARGS, DEFAULTS)
+    assert cmd.startswith("python3 weights-tools/train.py --ckpt-dir DIR ")
+    for part in ("--maxdisp 96", "--feature-blocks 3 15 6", "--crop 192 320", "--batch 1", "--lr 0.001",
+                 "--warmup 20", "--clip-grad 10", "--val-every 50", "--keep-every 1000", "--threads 1"):
+        assert part in cmd
+    assert "/some" not in cmd and "--amp" not in cmd and "--lr-milestones" not in cmd
+    assert mc.train_command(dict(ARGS, amp=True, lr_milestones=[5000, 8000]), DEFAULTS).count("--amp") == 1
+    assert "--lr-milestones 5000 8000" in mc.train_command(dict(ARGS, lr_milestones=[5000, 8000]), DEFAULTS)
+    assert "--init-weights PATH" in mc.train_command(dict(ARGS, init_weights="/x/w.safetensors"), DEFAULTS)
+    s = mc.sanitize_args(dict(ARGS, export="/x/y.safetensors"))
+    assert s["ckpt_dir"] == "DIR" and s["export"] == "PATH"
+
+
+def test_render_card_without_model(tmp_path):
+    _fake_run(str(tmp_path), 250)
+    tr = mc.build_training_section(str(tmp_path), __file__, {"train_step": "200"}, 100, None, "a test box",
+                                   DEFAULTS)
+    assert tr["snapshot_step"] == 200 and tr["snapshot_hours"] == pytest.approx(2000 / 3600)
+    assert tr["log_last_step"] == 250 and tr["mean_step_s"] == pytest.approx(10.0)
+    assert tr["fit"] is not None and tr["fit"]["b"] > 0
+    m = {"epe": 1.0, "bad1": 10.0, "bad2": 5.0, "bad3": 3.0, "d1": 2.0, "n": 100}
+    res = {"StereoDRNet": {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=5.0, bad3=40.0, seconds=1.0)},
+           "SGBM": {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=1.5, bad3=8.0, seconds=0.1),
+                    "synth_density_before_fill": 90.0, "motorcycle_density_before_fill": 85.0}}
+    card = {"command": "python3 weights-tools/model_card.py --weights w --log-dir DIR",
+            "weights": {"file": "weights/x.safetensors", "bytes": 10, "sha256": "0" * 64,
+                        "metadata": {"dtype": "f16"}, "config": {"maxdisp": 96}, "tensor_elements": 5},
+            "evaluation": {"synth_count": 2, "synth_hw": [64, 128], "maxdisp": 96, "motorcycle_ndisp": 64,
+                           "threads": 1, "results": res},
+            "training": tr, "plot": False}
+    card["verdict"] = mc.verdict(card)
+    assert "not reached" in card["verdict"][0]
+    md = mc.render_card(card)
+    for s in ("| Motorcycle (All finite GT) | **this file** | 5.000 |", "| 250 | 0.69 |", "--ckpt-dir DIR",
+              "--ckpt-dir NEWDIR", "--init-weights weights/drnet-default.safetensors", "does not beat SGBM"):
+        assert s in md, s
+    assert "/some/where" not in md and "/some/where" not in json.dumps(card)
