@@ -46,6 +46,25 @@ fn normalize_pad(@builtin(global_invocation_id) gid: vec3<u32>) {
     textureStore(dst, vec3<u32>(x, y, p.dst.z), vec4<f32>(n.xyz, 0.0));
 }
 
+// normalize_pad_texture: the same from an application's 2D texture (any float-sampleable
+// format: rgba8unorm, rgba8unorm-srgb (read linearised by the sampler hardware), rgba16float,
+// bgra8unorm, ...), reading its RGB channels.
+@group(0) @binding(6) var image_tex: texture_2d<f32>;
+
+@compute @workgroup_size(8, 8, 1)
+fn normalize_pad_texture(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let x = gid.x;
+    let y = gid.y;
+    if (x >= p.dst.x || y >= p.dst.y) {
+        return;
+    }
+    let sx = min(x, p.src.x - 1u);
+    let sy = min(y, p.src.y - 1u);
+    let v = vec4<f32>(textureLoad(image_tex, vec2<u32>(sx, sy), 0).rgb, 0.0);
+    let n = (v - p.mean) / p.stdev;
+    textureStore(dst, vec3<u32>(x, y, p.dst.z), vec4<f32>(n.xyz, 0.0));
+}
+
 struct CropParams {
     // output w, h, channels, 0
     size: vec4<u32>,

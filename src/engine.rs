@@ -20,7 +20,10 @@ use std::sync::{Arc, Mutex};
 use crate::device::Gpu;
 use crate::error::{Error, Result};
 use crate::model::gpu::{GpuGraph, GpuWeights};
-use crate::model::{self, graph, Config, GraphOptions, Network, WeightFile};
+use crate::kernel::Op;
+use crate::model::{graph, Config, GraphOptions, Network, WeightFile};
+use crate::ops::elementwise::Chans;
+use crate::ops::image::{self as img_ops, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD};
 use crate::tensor::Shape;
 
 /// An RGB image, f32 in [0, 1], interleaved rows (H x W x 3).
@@ -105,9 +108,39 @@ fn check_pair(left: &RgbImage, right: &RgbImage) -> Result<(u32, u32)> {
     Ok((left.height, left.width))
 }
 
+/// The recorded graph of one input size, with its upload buffers and the ops that move
+/// images in (normalise + pad) and results out (crop to the input size).
 struct Cached {
     key: (u32, u32, GraphOptions),
     graph: GpuGraph,
+    left: ImageUpload,
+    right: ImageUpload,
+    upload: [Op; 2],
+    /// Every full-resolution output, cropped into a compact buffer.
+    crops: BTreeMap<&'static str, (CropOutput, Op)>,
+}
+
+impl Cached {
+    fn new(gpu: &Gpu, weights: &GpuWeights, net: &Network, h: u32, w: u32, opts: GraphOptions) -> Result<Cached> {
+        let (hp, wp) = net.config.padded(h, w);
+        let graph = GpuGraph::new(gpu, weights, graph::build(net, hp, wp, opts)?)?;
+        let left = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
+        let right = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
+        let (tl, tr) = graph.inputs();
+        let upload = [
+            img_ops::normalize_pad(gpu, &left, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
+            img_ops::normalize_pad(gpu, &right, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
+        ];
+        let mut crops = BTreeMap::new();
+        for name in ["disp1", "disp2", "disp3", "disp_refined", "occlusion"] {
+            if let Some(t) = graph.output(name) {
+                let out = CropOutput::new(gpu, t.shape.c, h, w)?;
+                let op = img_ops::crop(gpu, t.into(), &out)?;
+                crops.insert(name, (out, op));
+            }
+        }
+        Ok(Cached { key: (h, w, opts), graph, left, right, upload, crops })
+    }
 }
 
 /// StereoDRNet on one device.
@@ -152,28 +185,33 @@ impl Engine {
         self.weights.bytes()
     }
 
-    /// Runs `f` on the recorded graph for a padded `hp x wp` input, building it (and
-    /// planning its memory) only when the size or options change.
-    pub fn with_graph<T>(&self, hp: u32, wp: u32, opts: GraphOptions, f: impl FnOnce(&GpuGraph) -> Result<T>) -> Result<T> {
-        let mut cache = self.cache.lock().unwrap();
-        let key = (hp, wp, opts);
-        if cache.as_ref().is_none_or(|c| c.key != key) {
+    /// Runs `f` on the recorded graph for an `h x w` input, building it (and planning its
+    /// memory) only when the size or options change.
+    fn with_cached<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&Cached) -> Result<T>) -> Result<T> {
+        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        if cache.as_ref().is_none_or(|c| c.key != (h, w, opts)) {
             // free the old graph's textures before allocating the new ones
             *cache = None;
-            let g = graph::build(&self.net, hp, wp, opts)?;
-            *cache = Some(Cached { key, graph: GpuGraph::new(&self.gpu, &self.weights, g)? });
+            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net, h, w, opts)?);
         }
-        f(&cache.as_ref().unwrap().graph)
+        f(cache.as_ref().unwrap())
+    }
+
+    /// The recorded graph for an `h x w` input (built on first use): its input tensors are the
+    /// normalised, padded images and its outputs stay on the device until read, for apps
+    /// that drive the network themselves (`GpuGraph::encode`) or read intermediates.
+    pub fn with_graph<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&GpuGraph) -> Result<T>) -> Result<T> {
+        self.with_cached(h, w, opts, |c| f(&c.graph))
     }
 
     /// Runs the graph with every head and the intermediates kept, and reads back `names`
     /// (graph outputs, at the padded size, uncropped): for parity tests and debugging.
     pub fn trace(&self, left: &RgbImage, right: &RgbImage, names: &[&str]) -> Result<BTreeMap<String, (Shape, Vec<f32>)>> {
         let (h, w) = check_pair(left, right)?;
-        let (hp, wp) = self.net.config.padded(h, w);
         let gpu = &self.gpu;
-        self.with_graph(hp, wp, GraphOptions { all_heads: true, intermediates: true }, |g| {
-            self.run(g, left, right)?;
+        self.with_cached(h, w, GraphOptions { all_heads: true, intermediates: true }, |c| {
+            self.run(c, left, right, &[])?;
+            let g = &c.graph;
             let mut out = BTreeMap::new();
             for name in names {
                 let t = g.output(name).ok_or_else(|| Error::InvalidArgument(format!("the graph has no output '{name}'")))?;
@@ -183,35 +221,101 @@ impl Engine {
         })
     }
 
-    /// Uploads the pair into the graph's inputs and submits one run.
-    fn run(&self, g: &GpuGraph, left: &RgbImage, right: &RgbImage) -> Result<()> {
-        let (h, w) = (left.height, left.width);
-        let (tl, tr) = g.inputs();
-        let (hp, wp) = (g.graph.height, g.graph.width);
-        tl.write(&self.gpu, &model::prepare_image(&left.data, h, w, hp, wp))?;
-        tr.write(&self.gpu, &model::prepare_image(&right.data, h, w, hp, wp))?;
+    /// Uploads the pair, runs the network and crops the outputs `crops` in one submission.
+    fn run(&self, c: &Cached, left: &RgbImage, right: &RgbImage, crops: &[&str]) -> Result<()> {
+        c.left.write_rgb_f32(&self.gpu, &left.data)?;
+        c.right.write_rgb_f32(&self.gpu, &right.data)?;
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
-        g.encode(&mut enc, None);
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            c.upload.iter().for_each(|op| op.encode(&mut pass));
+        }
+        c.graph.encode(&mut enc, None);
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            for name in crops {
+                let (_, op) = c.crops.get(name).ok_or_else(|| Error::Gpu(format!("graph has no output '{name}'")))?;
+                op.encode(&mut pass);
+            }
+        }
         self.gpu.queue.submit([enc.finish()]);
         Ok(())
+    }
+
+    /// The GPU-resident path: a stereo pair already in the application's 2D textures (`w x h`,
+    /// any float-sampleable format, RGB in [0, 1]) in, and the left disparity (refined when
+    /// the model refines; `w * h` f32, row-major) and optionally the occlusion probability
+    /// written into the application's buffers (STORAGE usage), with no readback. The work is
+    /// submitted on the engine's queue before this returns; later submissions that read the
+    /// buffers see the results.
+    pub fn infer_gpu(
+        &self,
+        left: &wgpu::TextureView,
+        right: &wgpu::TextureView,
+        w: u32,
+        h: u32,
+        disparity: &wgpu::Buffer,
+        occlusion: Option<&wgpu::Buffer>,
+    ) -> Result<()> {
+        if w == 0 || h == 0 {
+            return Err(Error::InvalidArgument("empty image".into()));
+        }
+        let refine = self.net.config.refinement;
+        if occlusion.is_some() && !refine {
+            return Err(Error::InvalidArgument("this model has no refinement, so no occlusion output".into()));
+        }
+        let gpu = &self.gpu;
+        self.with_cached(h, w, GraphOptions::default(), |c| {
+            let g = &c.graph;
+            let (tl, tr) = g.inputs();
+            let upload = [
+                img_ops::normalize_pad_texture(gpu, left, w, h, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
+                img_ops::normalize_pad_texture(gpu, right, w, h, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
+            ];
+            let disp_src = if refine { g.output("disp_refined") } else { g.output("disp3") }
+                .ok_or_else(|| Error::Gpu("graph has no disparity output".into()))?;
+            let disp_out = CropOutput::from_buffer(disparity.clone(), 1, h, w)?;
+            let mut crops = vec![img_ops::crop(gpu, Chans::new(disp_src, 0, 1)?, &disp_out)?];
+            if let Some(b) = occlusion {
+                let occ_out = CropOutput::from_buffer(b.clone(), 1, h, w)?;
+                let t = g.output("occlusion").ok_or_else(|| Error::Gpu("graph has no occlusion output".into()))?;
+                crops.push(img_ops::crop(gpu, t.into(), &occ_out)?);
+            }
+            let mut enc = gpu.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                upload.iter().for_each(|op| op.encode(&mut pass));
+            }
+            g.encode(&mut enc, None);
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                crops.iter().for_each(|op| op.encode(&mut pass));
+            }
+            gpu.queue.submit([enc.finish()]);
+            Ok(())
+        })
     }
 
     /// Disparity (and occlusion) of a rectified stereo pair of equal size.
     pub fn infer(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions) -> Result<Output> {
         let (h, w) = check_pair(left, right)?;
-        let (hp, wp) = self.net.config.padded(h, w);
+        let refine = self.net.config.refinement;
         let gopts = GraphOptions { all_heads: opts.all_heads, intermediates: false };
-        let gpu = &self.gpu;
-        self.with_graph(hp, wp, gopts, |g| {
-            self.run(g, left, right)?;
-            let read = |name: &str| -> Result<Vec<f32>> {
-                let t = g.output(name).ok_or_else(|| Error::Gpu(format!("graph has no output '{name}'")))?;
-                Ok(model::crop(&t.read(gpu)?, t.shape.c, hp, wp, h, w))
-            };
-            let mut out = Output { width: w, height: h, ..Default::default() };
-            let d3 = if opts.right_disparity || !self.net.config.refinement { Some(read("disp3")?) } else { None };
+        let mut wanted: Vec<&str> = if refine { vec!["disp_refined", "occlusion"] } else { vec![] };
+        if !refine || opts.right_disparity {
+            wanted.push("disp3");
+        }
+        if opts.all_heads {
+            wanted.extend(["disp1", "disp2", "disp3"]);
+        }
+        wanted.dedup();
+        self.with_cached(h, w, gopts, |c| {
+            self.run(c, left, right, &wanted)?;
+            let read = |name: &str| c.crops[name].0.read(&self.gpu);
             let plane = (h * w) as usize;
-            if self.net.config.refinement {
+            let d3 = if wanted.contains(&"disp3") { Some(read("disp3")?) } else { None };
+            let mut out = Output { width: w, height: h, ..Default::default() };
+            if refine {
                 out.disparity = read("disp_refined")?;
                 out.occlusion = Some(read("occlusion")?);
             } else {
@@ -221,9 +325,10 @@ impl Engine {
                 out.disparity_right = Some(d3.as_ref().unwrap()[plane..].to_vec());
             }
             if opts.all_heads {
-                for k in ["disp1", "disp2", "disp3"] {
+                for k in ["disp1", "disp2"] {
                     out.heads.insert(k.to_string(), read(k)?);
                 }
+                out.heads.insert("disp3".to_string(), d3.clone().unwrap());
             }
             Ok(out)
         })

@@ -7,7 +7,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use drnet_wgpu::model::{cpu, graph, prepare_image, GraphOptions, Network, WeightFile};
+use drnet_wgpu::model::{cpu, graph, GraphOptions, Network, WeightFile};
+use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
+use drnet_wgpu::reference::image::normalize_pad;
 use drnet_wgpu::{Engine, RgbImage, Shape};
 
 struct Golden {
@@ -65,7 +67,7 @@ const BOUNDS: &[(&str, f64)] = &[
 ];
 
 fn crop(x: &[f32], s: Shape, h: u32, w: u32) -> Vec<f32> {
-    drnet_wgpu::model::crop(x, s.c, s.h, s.w, h, w)
+    drnet_wgpu::reference::image::crop(x, s, h, w)
 }
 
 fn check_case(case: &str, refine: bool) {
@@ -112,8 +114,8 @@ fn gpu_graph_equals_cpu_graph() {
     let (left, right) = (g.image("left"), g.image("right"));
     let (hp, wp) = net.config.padded(left.height, left.width);
     let graph = graph::build(&net, hp, wp, GraphOptions { all_heads: true, intermediates: true }).unwrap();
-    let l = prepare_image(&left.data, left.height, left.width, hp, wp);
-    let r = prepare_image(&right.data, left.height, left.width, hp, wp);
+    let l = normalize_pad(&left.data, left.height, left.width, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
+    let r = normalize_pad(&right.data, left.height, left.width, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let run = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
     // CPU graph vs PyTorch
     let e = rel_l2(&crop(run.output(&graph, "disp_refined").unwrap(), Shape::map(1, hp, wp), left.height, left.width), g.get("disp_refined"));

@@ -134,6 +134,45 @@ pub fn normalize_pad(gpu: &Gpu, image: &ImageUpload, output: View<'_>, mean: [f3
     })
 }
 
+/// Records `output = pad(normalise(image))` from an application's 2D texture of `w x h`
+/// texels or more (any float-sampleable format; its RGB channels are read), so an image
+/// that already lives on the GPU enters the network without a round trip through the host.
+pub fn normalize_pad_texture(
+    gpu: &Gpu,
+    image: &wgpu::TextureView,
+    w: u32,
+    h: u32,
+    output: View<'_>,
+    mean: [f32; 3],
+    std: [f32; 3],
+) -> Result<Op> {
+    let so = output.shape();
+    if so.c != 3 || so.d != 1 || so.w < w || so.h < h || w == 0 || h == 0 {
+        return Err(Error::shape("normalize_pad_texture", format!("{w}x{h} texture into {so}: need 3 channels, 2D, output at least the image size")));
+    }
+    check_output("normalize_pad_texture", output)?;
+    let pipeline = gpu.pipelines.get(gpu, "image", &[], "normalize_pad_texture", &[])?;
+    let params = Params {
+        src: [w, h, 0, 0],
+        dst: [so.w, so.h, output.group, 0],
+        mean: [mean[0], mean[1], mean[2], 0.0],
+        std: [std[0], std[1], std[2], 1.0],
+    };
+    let ubuf = gpu.uniform(&params, "normalize_pad_texture params");
+    let bind_group = gpu.bind_group(&pipeline, &[
+        (1, ubuf.as_entire_binding()),
+        (2, wgpu::BindingResource::TextureView(&output.tensor.view)),
+        (6, wgpu::BindingResource::TextureView(image)),
+    ]);
+    Ok(Op {
+        name: format!("normalize_pad_texture {w}x{h} -> {so}"),
+        kind: "image",
+        dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), 1] }],
+        macs: 0,
+        owned: Vec::new(),
+    })
+}
+
 /// A compact planar (C, h, w) f32 buffer on the device, for outputs read back by the host.
 pub struct CropOutput {
     pub shape: Shape,
@@ -156,6 +195,21 @@ impl CropOutput {
         Ok(CropOutput { shape, buffer })
     }
 
+    /// Wraps an application's buffer (STORAGE usage, at least `4 * c * h * w` bytes), so
+    /// results are written where the application wants them and stay on the device.
+    pub fn from_buffer(buffer: wgpu::Buffer, c: u32, h: u32, w: u32) -> Result<CropOutput> {
+        let shape = Shape::map(c, h, w);
+        let bytes = 4 * shape.numel() as u64;
+        if !buffer.usage().contains(wgpu::BufferUsages::STORAGE) || buffer.size() < bytes {
+            return Err(Error::InvalidArgument(format!(
+                "output buffer of {} bytes with usage {:?}: needs STORAGE and at least {bytes} bytes for {shape}",
+                buffer.size(),
+                buffer.usage()
+            )));
+        }
+        Ok(CropOutput { shape, buffer })
+    }
+
     pub fn buffer(&self) -> &wgpu::Buffer {
         &self.buffer
     }
@@ -169,12 +223,12 @@ impl CropOutput {
     pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
         let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("crop readback"),
-            size: self.buffer.size(),
+            size: 4 * self.shape.numel() as u64,
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
         let mut enc = gpu.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(&self.buffer, 0, &staging, 0, self.buffer.size());
+        enc.copy_buffer_to_buffer(&self.buffer, 0, &staging, 0, 4 * self.shape.numel() as u64);
         gpu.queue.submit([enc.finish()]);
         Ok(bytemuck::cast_slice(&map_read(gpu, &staging)?).to_vec())
     }

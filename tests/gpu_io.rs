@@ -1,0 +1,105 @@
+//! The GPU-resident path: images from the application's textures, results into its buffers,
+//! equal to the host path.
+
+mod common;
+use common::*;
+use std::path::Path;
+use std::sync::Arc;
+
+use drnet_wgpu::{Engine, Gpu, RgbImage};
+
+fn texture(gpu: &Gpu, w: u32, h: u32, rgba: &[u8]) -> wgpu::Texture {
+    use wgpu::util::DeviceExt;
+    gpu.device.create_texture_with_data(
+        &gpu.queue,
+        &wgpu::TextureDescriptor {
+            label: Some("app image"),
+            size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba8Unorm,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        },
+        wgpu::util::TextureDataOrder::LayerMajor,
+        rgba,
+    )
+}
+
+fn read(gpu: &Gpu, b: &wgpu::Buffer) -> Vec<f32> {
+    let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: None,
+        size: b.size(),
+        usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+        mapped_at_creation: false,
+    });
+    let mut enc = gpu.device.create_command_encoder(&Default::default());
+    enc.copy_buffer_to_buffer(b, 0, &staging, 0, b.size());
+    gpu.queue.submit([enc.finish()]);
+    bytemuck::cast_slice(&drnet_wgpu::tensor::map_read(gpu, &staging).unwrap()).to_vec()
+}
+
+#[test]
+fn textures_in_buffers_out_equals_host_path() {
+    let gpu = Arc::new(Gpu::from_env().unwrap());
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny_refine.weights.safetensors");
+    let engine = Engine::from_file(gpu.clone(), &weights).unwrap();
+    let (w, h) = (61u32, 45u32);
+    let mut r = rng(3);
+    let l8: Vec<u8> = uniform(&mut r, (w * h * 3) as usize).iter().map(|v| ((v + 1.0) * 127.5) as u8).collect();
+    // right view: the left shifted by 2 px
+    let mut r8 = l8.clone();
+    for y in 0..h as usize {
+        for x in 0..w as usize {
+            let sx = (x + 2).min(w as usize - 1);
+            r8[(y * w as usize + x) * 3..][..3].copy_from_slice(&l8[(y * w as usize + sx) * 3..][..3]);
+        }
+    }
+    let rgba = |rgb: &[u8]| -> Vec<u8> { rgb.chunks(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect() };
+    let (lt, rt) = (texture(&gpu, w, h, &rgba(&l8)), texture(&gpu, w, h, &rgba(&r8)));
+    let buffer = |label| {
+        let b = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: 4 * (w * h) as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        gpu.queue.write_buffer(&b, 0, bytemuck::cast_slice(&vec![f32::NAN; (w * h) as usize]));
+        b
+    };
+    let (disp, occ) = (buffer("disparity"), buffer("occlusion"));
+    let view = |t: &wgpu::Texture| t.create_view(&Default::default());
+    engine.infer_gpu(&view(&lt), &view(&rt), w, h, &disp, Some(&occ)).unwrap();
+    let (gd, go) = (read(&gpu, &disp), read(&gpu, &occ));
+    let host = engine
+        .infer(&RgbImage::from_rgb8(w, h, &l8).unwrap(), &RgbImage::from_rgb8(w, h, &r8).unwrap(), &Default::default())
+        .unwrap();
+    // the sampler's unorm8 -> float conversion may differ from byte / 255 in the last bit,
+    // and the network amplifies that: outputs agree within the bound the network has
+    // against PyTorch
+    assert_close("disparity", &gd, &host.disparity, 1e-4);
+    assert_close("occlusion", &go, host.occlusion.as_ref().unwrap(), 1e-4);
+    // a buffer that is too small is refused
+    let small = gpu.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false });
+    assert!(engine.infer_gpu(&view(&lt), &view(&rt), w, h, &small, None).is_err());
+}
+
+/// normalize_pad_texture against the CPU reference, with padding.
+#[test]
+fn normalize_pad_from_a_texture() {
+    use drnet_wgpu::ops::image::{normalize_pad_texture, IMAGENET_MEAN, IMAGENET_STD};
+    let gpu = Gpu::from_env().unwrap();
+    let (w, h, wp, hp) = (13u32, 7u32, 32u32, 16u32);
+    let mut r = rng(9);
+    let rgb: Vec<u8> = uniform(&mut r, (w * h * 3) as usize).iter().map(|v| ((v + 1.0) * 127.5) as u8).collect();
+    let rgba: Vec<u8> = rgb.chunks(3).flat_map(|p| [p[0], p[1], p[2], 7]).collect();
+    let tex = texture(&gpu, w, h, &rgba);
+    let out = drnet_wgpu::Tensor::new(&gpu, drnet_wgpu::Shape::map(3, hp, wp), "input").unwrap();
+    out.poison(&gpu);
+    let op = normalize_pad_texture(&gpu, &tex.create_view(&Default::default()), w, h, (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap();
+    gpu.run(&[&op]).unwrap();
+    let unit = drnet_wgpu::reference::image::u8_to_unit(&rgb);
+    let want = drnet_wgpu::reference::image::normalize_pad(&unit, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
+    assert_close("normalize_pad_texture", &out.read(&gpu).unwrap(), &want, 1e-6);
+}
