@@ -6,8 +6,8 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use drnet_wgpu::io::{write_depth_pfm, write_pfm_map, FloatMap};
-use drnet_wgpu::{Engine, Gpu, GpuOptions, InferOptions, RgbImage};
+use drnet_wgpu::io::{load_rgb, write_depth_pfm, write_pfm_map, FloatMap};
+use drnet_wgpu::{Engine, Gpu, GpuOptions, InferOptions};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -19,8 +19,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // wgpu device and queue to Gpu::from_device
     let gpu = Arc::new(Gpu::new(&GpuOptions { adapter: drnet_wgpu::AdapterChoice::from_env(), ..Default::default() })?);
     let engine = Engine::from_file(gpu.clone(), Path::new(&args[0]))?;
-    let left = RgbImage::open(Path::new(&args[1]))?;
-    let right = RgbImage::open(Path::new(&args[2]))?;
+    let left = load_rgb(&args[1])?;
+    let right = load_rgb(&args[2])?;
     let t = std::time::Instant::now();
     let out = engine.infer(&left, &right, &InferOptions::default())?;
     println!("{} on {}: {}x{} in {:.2} s", args[1], gpu.describe(), out.width, out.height, t.elapsed().as_secs_f64());

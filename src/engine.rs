@@ -3,11 +3,11 @@
 //! (equal) size and returns disparity, occlusion and, with a focal length and baseline, depth.
 //!
 //! ```no_run
-//! use drnet_wgpu::{Engine, Gpu, GpuOptions, InferOptions, RgbImage};
+//! use drnet_wgpu::{io::load_rgb, Engine, Gpu, GpuOptions, InferOptions};
 //! let gpu = std::sync::Arc::new(Gpu::new(&GpuOptions::default())?);
 //! let engine = Engine::from_file(gpu, "weights/drnet-default.safetensors".as_ref())?;
-//! let left = RgbImage::open("left.png".as_ref())?;
-//! let right = RgbImage::open("right.png".as_ref())?;
+//! let left = load_rgb("left.png")?;
+//! let right = load_rgb("right.png")?;
 //! let out = engine.infer(&left, &right, &InferOptions::default())?;
 //! let depth = out.depth(700.0, 0.12); // metres, from focal (px) and baseline (m)
 //! # Ok::<(), drnet_wgpu::Error>(())
@@ -18,6 +18,7 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 
 use crate::device::Gpu;
+use crate::io::RgbImage;
 use crate::error::{Error, Result};
 use crate::model::gpu::{GpuGraph, GpuWeights};
 use crate::kernel::Op;
@@ -25,44 +26,6 @@ use crate::model::{graph, Config, GraphOptions, Network, WeightFile};
 use crate::ops::elementwise::Chans;
 use crate::ops::image::{self as img_ops, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD};
 use crate::tensor::Shape;
-
-/// An RGB image, f32 in [0, 1], interleaved rows (H x W x 3).
-#[derive(Clone, Debug, PartialEq)]
-pub struct RgbImage {
-    pub width: u32,
-    pub height: u32,
-    pub data: Vec<f32>,
-}
-
-impl RgbImage {
-    pub fn new(width: u32, height: u32, data: Vec<f32>) -> Result<RgbImage> {
-        if width == 0 || height == 0 {
-            return Err(Error::InvalidArgument(format!("empty image ({width}x{height})")));
-        }
-        if data.len() != (width * height * 3) as usize {
-            return Err(Error::InvalidArgument(format!(
-                "{} values for a {width}x{height} RGB image ({} expected)", data.len(), width * height * 3)));
-        }
-        Ok(RgbImage { width, height, data })
-    }
-
-    /// From 8-bit RGB bytes.
-    pub fn from_rgb8(width: u32, height: u32, bytes: &[u8]) -> Result<RgbImage> {
-        RgbImage::new(width, height, bytes.iter().map(|b| *b as f32 / 255.0).collect())
-    }
-
-    /// From any `image` crate image (8/16-bit, grey or colour; alpha dropped).
-    pub fn from_dynamic(img: &image::DynamicImage) -> Result<RgbImage> {
-        let rgb = img.to_rgb32f();
-        RgbImage::new(rgb.width(), rgb.height(), rgb.into_raw())
-    }
-
-    /// Reads a PNG or JPEG file.
-    pub fn open(path: &Path) -> Result<RgbImage> {
-        let img = image::open(path).map_err(|e| Error::Image { path: path.to_path_buf(), message: e.to_string() })?;
-        RgbImage::from_dynamic(&img)
-    }
-}
 
 /// What to compute and read back beyond the left disparity (and occlusion).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -97,6 +60,7 @@ impl Output {
 
 /// The size of a stereo pair, or why it is not one.
 fn check_pair(left: &RgbImage, right: &RgbImage) -> Result<(u32, u32)> {
+    // (u32 sizes from here on: textures and uniforms use them)
     if (left.width, left.height) != (right.width, right.height) {
         return Err(Error::InvalidArgument(format!(
             "left image is {}x{}, right image is {}x{}: a stereo pair must have equal sizes",
@@ -105,7 +69,7 @@ fn check_pair(left: &RgbImage, right: &RgbImage) -> Result<(u32, u32)> {
     if left.width == 0 || left.height == 0 {
         return Err(Error::InvalidArgument("empty image".into()));
     }
-    Ok((left.height, left.width))
+    Ok((left.height as u32, left.width as u32))
 }
 
 /// The recorded graph of one input size, with its upload buffers and the ops that move

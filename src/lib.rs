@@ -13,6 +13,7 @@ pub mod reference;
 pub mod tensor;
 
 pub use device::{AdapterChoice, Gpu, GpuOptions};
-pub use engine::{Engine, InferOptions, Output, RgbImage};
+pub use engine::{Engine, InferOptions, Output};
+pub use io::RgbImage;
 pub use error::{Error, Result};
 pub use tensor::{Shape, Tensor, View};

@@ -73,7 +73,7 @@ fn textures_in_buffers_out_equals_host_path() {
     engine.infer_gpu(&view(&lt), &view(&rt), w, h, &disp, Some(&occ)).unwrap();
     let (gd, go) = (read(&gpu, &disp), read(&gpu, &occ));
     let host = engine
-        .infer(&RgbImage::from_rgb8(w, h, &l8).unwrap(), &RgbImage::from_rgb8(w, h, &r8).unwrap(), &Default::default())
+        .infer(&RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), &RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap(), &Default::default())
         .unwrap();
     // the sampler's unorm8 -> float conversion may differ from byte / 255 in the last bit,
     // and the network amplifies that: outputs agree within the bound the network has

@@ -387,10 +387,8 @@ fn load_rgb_8_16_bit_grey_rgba() {
     let j = io::load_rgb(&pj).unwrap();
     assert_eq!((j.width, j.height), (8, 8));
     assert!(j.data.iter().all(|v| (v - 100.0 / 255.0).abs() < 0.02));
-    // to the engine's image type
-    let e: drnet_wgpu::engine::RgbImage = a.clone().into();
-    assert_eq!((e.width, e.height), (2, 1));
-    assert_eq!(e.data, a.data);
+    // the same image through the byte constructor
+    assert_eq!(io::RgbImage::from_rgb8(2, 1, &[0, 128, 255, 10, 20, 30]).unwrap(), a);
     // planar copy
     assert_eq!(a.to_planar(), vec![0.0, 10.0 / 255.0, 128.0 / 255.0, 20.0 / 255.0, 1.0, 30.0 / 255.0]);
 }

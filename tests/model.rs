@@ -43,7 +43,7 @@ impl Golden {
                 rgb[i * 3 + c] = data[c * h * w + i];
             }
         }
-        RgbImage::new(w as u32, h as u32, rgb).unwrap()
+        RgbImage::new(w, h, rgb).unwrap()
     }
 }
 
@@ -80,7 +80,7 @@ fn check_case(case: &str, refine: bool) {
     for (name, bound) in BOUNDS {
         let Some((shape, data)) = got.get(*name) else { continue };
         // full-resolution outputs are compared at the input size (the golden is cropped)
-        let data = if name.starts_with("disp") || *name == "occlusion" { crop(data, *shape, left.height, left.width) } else { data.clone() };
+        let data = if name.starts_with("disp") || *name == "occlusion" { crop(data, *shape, left.height as u32, left.width as u32) } else { data.clone() };
         let e = rel_l2(&data, g.get(name));
         eprintln!("{case} {name}: relative L2 {e:.2e}");
         assert!(e < *bound, "{case} {name}: relative L2 {e:.3e} >= {bound:.0e}");
@@ -112,13 +112,14 @@ fn gpu_graph_equals_cpu_graph() {
     let file = WeightFile::open(&weights_path(case)).unwrap();
     let net = Network::load(&file).unwrap();
     let (left, right) = (g.image("left"), g.image("right"));
-    let (hp, wp) = net.config.padded(left.height, left.width);
+    let (h, w) = (left.height as u32, left.width as u32);
+    let (hp, wp) = net.config.padded(h, w);
     let graph = graph::build(&net, hp, wp, GraphOptions { all_heads: true, intermediates: true }).unwrap();
-    let l = normalize_pad(&left.data, left.height, left.width, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
-    let r = normalize_pad(&right.data, left.height, left.width, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
+    let l = normalize_pad(&left.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
+    let r = normalize_pad(&right.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let run = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
     // CPU graph vs PyTorch
-    let e = rel_l2(&crop(run.output(&graph, "disp_refined").unwrap(), Shape::map(1, hp, wp), left.height, left.width), g.get("disp_refined"));
+    let e = rel_l2(&crop(run.output(&graph, "disp_refined").unwrap(), Shape::map(1, hp, wp), h, w), g.get("disp_refined"));
     assert!(e < 1e-4, "CPU graph vs PyTorch: {e:.3e}");
     // GPU vs CPU on every output
     let engine = Engine::new(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &file).unwrap();

@@ -30,7 +30,7 @@ fn reuse_at_alternating_sizes() {
                 }
             }
         }
-        (RgbImage::new(w, h, l).unwrap(), RgbImage::new(w, h, rr).unwrap())
+        (RgbImage::new(w as usize, h as usize, l).unwrap(), RgbImage::new(w as usize, h as usize, rr).unwrap())
     };
     let a = pair(64, 48, 1);
     let b = pair(70, 40, 2);

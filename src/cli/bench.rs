@@ -3,10 +3,11 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use drnet_wgpu::kernel::Op;
-use drnet_wgpu::model::gpu::GpuGraph;
-use drnet_wgpu::model::{self, Config, GraphOptions, WeightFile};
-use drnet_wgpu::{io, Engine, Gpu};
+use drnet_wgpu::model::profile::{run_once, units, Timestamps};
+use drnet_wgpu::model::{Config, GraphOptions, WeightFile};
+use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
+use drnet_wgpu::reference::image::normalize_pad;
+use drnet_wgpu::{io, Engine};
 use serde_json::json;
 
 use super::{check_out_file, median, mib, note, progress_bar, resolve_weights, spinner, CliError, CliResult};
@@ -74,118 +75,6 @@ pub struct Args {
     /// Adapter: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
     #[arg(long, value_name = "NAME")]
     pub adapter: Option<String>,
-}
-
-/// One timed compute pass: a stage's ops, or one op.
-struct Unit<'a> {
-    stage: &'static str,
-    name: String,
-    kind: &'static str,
-    ops: Vec<&'a Op>,
-    macs: u64,
-}
-
-fn units(g: &GpuGraph, per_layer: bool) -> Vec<Unit<'_>> {
-    let mut v = Vec::new();
-    for s in &g.stages {
-        if per_layer {
-            for op in &s.ops {
-                v.push(Unit { stage: s.name, name: op.name.clone(), kind: op.kind, ops: vec![op], macs: op.macs });
-            }
-        } else {
-            v.push(Unit {
-                stage: s.name,
-                name: s.name.to_string(),
-                kind: "stage",
-                ops: s.ops.iter().collect(),
-                macs: s.ops.iter().map(|o| o.macs).sum(),
-            });
-        }
-    }
-    v
-}
-
-/// Query set and buffers for two timestamps per unit.
-struct Timestamps {
-    set: wgpu::QuerySet,
-    resolve: wgpu::Buffer,
-    readback: wgpu::Buffer,
-    count: u32,
-    period_ns: f64,
-}
-
-impl Timestamps {
-    fn new(gpu: &Gpu, units: usize) -> Timestamps {
-        let count = 2 * units as u32;
-        let size = 8 * count as u64;
-        let buffer = |label, usage| {
-            gpu.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage, mapped_at_creation: false })
-        };
-        Timestamps {
-            set: gpu.device.create_query_set(&wgpu::QuerySetDescriptor {
-                label: Some("bench timestamps"),
-                ty: wgpu::QueryType::Timestamp,
-                count,
-            }),
-            resolve: buffer("bench timestamps", wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC),
-            readback: buffer("bench timestamps readback", wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ),
-            count,
-            period_ns: gpu.queue.get_timestamp_period() as f64,
-        }
-    }
-}
-
-/// One run: the ms of every unit and the wall-clock ms of the whole run.
-fn run_once(gpu: &Gpu, units: &[Unit], ts: Option<&Timestamps>) -> drnet_wgpu::Result<(Vec<f64>, f64)> {
-    let start = Instant::now();
-    match ts {
-        Some(ts) => {
-            let mut enc = gpu.device.create_command_encoder(&Default::default());
-            for (i, u) in units.iter().enumerate() {
-                let tw = wgpu::ComputePassTimestampWrites {
-                    query_set: &ts.set,
-                    beginning_of_pass_write_index: Some(2 * i as u32),
-                    end_of_pass_write_index: Some(2 * i as u32 + 1),
-                };
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some(&u.name),
-                    timestamp_writes: Some(tw),
-                });
-                for op in &u.ops {
-                    op.encode(&mut pass);
-                }
-            }
-            enc.resolve_query_set(&ts.set, 0..ts.count, &ts.resolve, 0);
-            enc.copy_buffer_to_buffer(&ts.resolve, 0, &ts.readback, 0, 8 * ts.count as u64);
-            gpu.queue.submit([enc.finish()]);
-            gpu.wait()?;
-            let wall = start.elapsed().as_secs_f64() * 1e3;
-            let bytes = drnet_wgpu::tensor::map_read(gpu, &ts.readback)?;
-            let ticks: Vec<u64> =
-                bytes.chunks_exact(8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8]))).collect();
-            let ms = (0..units.len())
-                .map(|i| ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * ts.period_ns * 1e-6)
-                .collect();
-            Ok((ms, wall))
-        }
-        None => {
-            let mut ms = Vec::with_capacity(units.len());
-            for u in units {
-                let t = Instant::now();
-                let mut enc = gpu.device.create_command_encoder(&Default::default());
-                {
-                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&u.name), timestamp_writes: None });
-                    for op in &u.ops {
-                        op.encode(&mut pass);
-                    }
-                }
-                gpu.queue.submit([enc.finish()]);
-                gpu.wait()?;
-                ms.push(t.elapsed().as_secs_f64() * 1e3);
-            }
-            Ok((ms, start.elapsed().as_secs_f64() * 1e3))
-        }
-    }
 }
 
 /// Seeded RGB noise in [0, 1], H x W x 3.
@@ -285,12 +174,13 @@ pub fn run(args: Args) -> CliResult<()> {
     say!("adapter: {}", gpu.describe());
     sp.set_message(format!("building the graph for {wp}x{hp} (memory plan, pipelines)"));
     let t = Instant::now();
-    let result = engine.with_graph(hp, wp, GraphOptions::default(), |g| {
+    let result = engine.with_graph(h, w, GraphOptions::default(), |g| {
         let build_ms = t.elapsed().as_secs_f64() * 1e3;
         sp.finish_and_clear();
         let (tl, tr) = g.inputs();
-        tl.write(&gpu, &model::prepare_image(&random_image(w, h, args.seed), h, w, hp, wp))?;
-        tr.write(&gpu, &model::prepare_image(&random_image(w, h, args.seed + 1), h, w, hp, wp))?;
+        let input = |seed| normalize_pad(&random_image(w, h, seed), h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
+        tl.write(&gpu, &input(args.seed))?;
+        tr.write(&gpu, &input(args.seed + 1))?;
         let units = units(g, args.per_layer);
         let can_ts = gpu.features.timestamps && 2 * units.len() as u32 <= wgpu::QUERY_SET_MAX_QUERIES;
         let ts = (can_ts && !args.wall_clock).then(|| Timestamps::new(&gpu, units.len()));

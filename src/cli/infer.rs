@@ -271,7 +271,7 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
     let (w, h) = (pair.width(), pair.height());
     let (hp, wp) = job.engine.config().padded(h as u32, w as u32);
     let t = Instant::now();
-    job.engine.with_graph(hp, wp, GraphOptions::default(), |_| Ok(()))?;
+    job.engine.with_graph(h as u32, w as u32, GraphOptions::default(), |_| Ok(()))?;
     let build_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
     let out = job.engine.infer(&pair.left, &pair.right, &InferOptions::default())?;
@@ -319,7 +319,7 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
             OutputKind::Ply => {
                 if let Some(cam) = &job.cam {
                     let f = path(".ply");
-                    let n = io::write_point_cloud_ply(&f, &disp, Some(&pair.left_rgb), cam, job.ply)
+                    let n = io::write_point_cloud_ply(&f, &disp, Some(&pair.left), cam, job.ply)
                         .map_err(CliError::output)?;
                     written.push(format!("{} ({n} points)", f.display()));
                 }

@@ -171,20 +171,18 @@ pub fn check_out_file(path: &Path, what: &str) -> CliResult<()> {
     prepare_out_dir(dir).map_err(|e| CliError::failure(format!("cannot write {what} '{}': {}", path.display(), e.message)))
 }
 
-/// A loaded stereo pair: the left image as the io module holds it (colours for point
-/// clouds), and both as the engine takes them.
+/// A loaded stereo pair of equal size.
 pub struct LoadedPair {
-    pub left_rgb: io::RgbImage,
     pub left: RgbImage,
     pub right: RgbImage,
 }
 
 impl LoadedPair {
     pub fn width(&self) -> usize {
-        self.left_rgb.width
+        self.left.width
     }
     pub fn height(&self) -> usize {
-        self.left_rgb.height
+        self.left.height
     }
 }
 
@@ -230,7 +228,7 @@ pub fn load_pair(left: &Path, right: &Path) -> CliResult<LoadedPair> {
     if l.width == 0 || l.height == 0 {
         return Err(CliError::usage(format!("{}: empty image", left.display())));
     }
-    Ok(LoadedPair { left: l.clone().into(), right: r.into(), left_rgb: l })
+    Ok(LoadedPair { left: l, right: r })
 }
 
 /// A progress bar over `n` items on stderr (hidden when stderr is not a terminal).

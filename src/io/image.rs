@@ -14,6 +14,32 @@ pub struct RgbImage {
 }
 
 impl RgbImage {
+    /// An image from interleaved RGB values in [0, 1]; the length must be `3 * width * height`.
+    pub fn new(width: usize, height: usize, data: Vec<f32>) -> Result<RgbImage> {
+        if width == 0 || height == 0 {
+            return Err(Error::InvalidArgument(format!("empty image ({width}x{height})")));
+        }
+        if data.len() != width * height * 3 {
+            return Err(Error::InvalidArgument(format!(
+                "{} values for a {width}x{height} RGB image ({} expected)",
+                data.len(),
+                width * height * 3
+            )));
+        }
+        Ok(RgbImage { width, height, data })
+    }
+
+    /// From interleaved 8-bit RGB bytes (value / 255).
+    pub fn from_rgb8(width: usize, height: usize, bytes: &[u8]) -> Result<RgbImage> {
+        RgbImage::new(width, height, bytes.iter().map(|b| *b as f32 / 255.0).collect())
+    }
+
+    /// From any `image` crate image (8/16-bit, grey or colour; alpha dropped).
+    pub fn from_dynamic(img: &DynamicImage) -> Result<RgbImage> {
+        let rgb = img.to_rgb32f();
+        RgbImage::new(rgb.width() as usize, rgb.height() as usize, rgb.into_raw())
+    }
+
     /// An image of the given size filled with one colour.
     pub fn filled(width: usize, height: usize, rgb: [f32; 3]) -> RgbImage {
         let mut data = Vec::with_capacity(width * height * 3);
@@ -151,11 +177,4 @@ pub fn check_same_size(left_path: &Path, left: &RgbImage, right_path: &Path, rig
             left.height
         ),
     })
-}
-
-/// Same layout (HWC, [0, 1]): a loaded image goes to the engine without a copy.
-impl From<RgbImage> for crate::engine::RgbImage {
-    fn from(img: RgbImage) -> crate::engine::RgbImage {
-        crate::engine::RgbImage { width: img.width as u32, height: img.height as u32, data: img.data }
-    }
 }

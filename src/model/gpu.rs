@@ -45,14 +45,6 @@ pub struct Stage {
     pub ops: Vec<Op>,
 }
 
-/// Time and work of one stage of a run.
-#[derive(Clone, Debug)]
-pub struct StageTime {
-    pub name: &'static str,
-    pub seconds: f64,
-    pub macs: u64,
-}
-
 /// A graph bound to planned device memory and recorded.
 pub struct GpuGraph {
     pub graph: Graph,
@@ -158,64 +150,6 @@ impl GpuGraph {
                 op.encode(&mut pass);
             }
         }
-    }
-
-    /// Runs once (inputs as they are) and returns each stage's seconds: from GPU timestamps
-    /// when the device has them, else by submitting and waiting stage by stage.
-    pub fn run_timed(&self, gpu: &Gpu) -> Result<Vec<StageTime>> {
-        let n = self.stages.len() as u32;
-        let mut secs = Vec::with_capacity(n as usize);
-        if gpu.features.timestamps {
-            let qs = gpu.device.create_query_set(&wgpu::QuerySetDescriptor {
-                label: Some("stage timestamps"),
-                ty: wgpu::QueryType::Timestamp,
-                count: 2 * n,
-            });
-            let size = 16 * n as u64;
-            let resolve = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("timestamps"),
-                size,
-                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            });
-            let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("timestamps readback"),
-                size,
-                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-                mapped_at_creation: false,
-            });
-            let mut enc = gpu.device.create_command_encoder(&Default::default());
-            self.encode(&mut enc, Some(&qs));
-            enc.resolve_query_set(&qs, 0..2 * n, &resolve, 0);
-            enc.copy_buffer_to_buffer(&resolve, 0, &staging, 0, size);
-            gpu.queue.submit([enc.finish()]);
-            let bytes = crate::tensor::map_read(gpu, &staging)?;
-            let ticks: &[u64] = bytemuck::cast_slice(&bytes);
-            let period = gpu.queue.get_timestamp_period() as f64 * 1e-9;
-            for i in 0..n as usize {
-                secs.push(ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * period);
-            }
-        } else {
-            for stage in &self.stages {
-                let t = std::time::Instant::now();
-                let mut enc = gpu.device.create_command_encoder(&Default::default());
-                {
-                    let mut pass = enc.begin_compute_pass(&Default::default());
-                    for op in &stage.ops {
-                        op.encode(&mut pass);
-                    }
-                }
-                gpu.queue.submit([enc.finish()]);
-                gpu.wait()?;
-                secs.push(t.elapsed().as_secs_f64());
-            }
-        }
-        Ok(self
-            .stages
-            .iter()
-            .zip(secs)
-            .map(|(s, seconds)| StageTime { name: s.name, seconds, macs: s.ops.iter().map(|o| o.macs).sum() })
-            .collect())
     }
 
     /// Multiply-accumulates of one run.
