@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use drnet_wgpu::kernel::Op;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
+use drnet_wgpu::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
 use drnet_wgpu::ops::{cost_volume, pool, regression};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 
@@ -72,6 +73,25 @@ impl Bench<'_> {
 
     fn tensor(&self, s: Shape, seed: u32) -> Tensor {
         Tensor::from_data(self.gpu, s, &seeded(s.numel(), seed), "bench").unwrap()
+    }
+
+    /// Transposed conv3d k3 s2 (D/8 -> D/4).
+    fn deconv(&self, name: &str, s: Shape, cout: u32) {
+        if !self.wanted(name) {
+            return;
+        }
+        let g = self.gpu;
+        let dw = DeconvWeights {
+            cin: s.c,
+            cout,
+            weight: seeded((s.c * cout * 27) as usize, 9).iter().map(|v| v * 0.05).collect(),
+            bias: None,
+        };
+        let w = GpuDeconvWeights::new(g, &dw).unwrap();
+        let x = self.tensor(s, 2);
+        let y = Tensor::new(g, dw.out_shape(s), "y").unwrap();
+        let op = deconv3d(g, (&x).into(), (&y).into(), &w, true, None, None).unwrap();
+        self.time(name, &op);
     }
 
     fn conv(&self, name: &str, s: Shape, cout: u32, k: [u32; 3], spec: ConvSpec) {
@@ -183,6 +203,7 @@ fn main() {
     }
     b.conv("conv3d 32->32 s2 48x136x240->24x68x120", Shape::new(32, d4, h4, w4), 32, k3, ConvSpec::d3(3, 2, 1, true));
     b.conv("conv3d 96->32 24x68x120", Shape::new(96, d8, h8, w8), 32, k3, ConvSpec::d3(3, 1, 1, true));
+    b.deconv("deconv3d 32->32 24x68x120->48x136x240", Shape::new(32, d8, h8, w8), 32);
     b.conv("conv3d head 32->2 48x136x240", Shape::new(32, d4, h4, w4), 2, k3, ConvSpec::d3(3, 1, 1, false));
     b.conv("conv2d 128->128 136x240", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 704->128 136x240", Shape::map(704, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
