@@ -103,3 +103,28 @@ fn normalize_pad_from_a_texture() {
     let want = drnet_wgpu::reference::image::normalize_pad(&unit, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     assert_close("normalize_pad_texture", &out.read(&gpu).unwrap(), &want, 1e-6);
 }
+
+/// An application that already has a wgpu device and queue hands them to the engine.
+#[test]
+fn engine_on_the_applications_own_device() {
+    let adapter = drnet_wgpu::device::list_adapters().into_iter().next().expect("an adapter");
+    let info = adapter.get_info();
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        label: Some("the app's device"),
+        required_features: wgpu::Features::empty(),
+        required_limits: adapter.limits(),
+        experimental_features: wgpu::ExperimentalFeatures::disabled(),
+        memory_hints: wgpu::MemoryHints::Performance,
+        trace: wgpu::Trace::Off,
+    }))
+    .unwrap();
+    let gpu = Arc::new(Gpu::from_device(device, queue, info));
+    assert!(!gpu.use_subgroups(), "the app asked for no optional features");
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny_refine.weights.safetensors");
+    let engine = Engine::from_file(gpu, &weights).unwrap();
+    let mut r = rng(4);
+    let img = |r: &mut rand::rngs::SmallRng| RgbImage::new(40, 30, uniform(r, 40 * 30 * 3).iter().map(|v| 0.5 + 0.5 * v).collect()).unwrap();
+    let (l, rr) = (img(&mut r), img(&mut r));
+    let out = engine.infer(&l, &rr, &Default::default()).unwrap();
+    assert!(out.disparity.iter().all(|d| d.is_finite() && *d >= 0.0));
+}
