@@ -22,10 +22,7 @@ def loads(ind):
 
 
 def macs(j, ind):
-    # a += m * v as four explicit fused multiply-adds: one per column of m times one input
-    # channel (broadcast), so drivers emit FMAs rather than a product then a sum
-    f = "a{j}{i} = fma(m{j}[3], v{i}.wwww, fma(m{j}[2], v{i}.zzzz, fma(m{j}[1], v{i}.yyyy, fma(m{j}[0], v{i}.xxxx, a{j}{i}))));"
-    return "\n".join(" " * ind + f.format(j=j, i=i) for i in range(XT))
+    return "\n".join(" " * ind + "a%d%d += m%d * v%d;" % (j, i, j, i) for i in range(XT))
 
 
 def guarded(blocks, ind):
