@@ -1,0 +1,28 @@
+"""Writes docs/sample.png for the README: the bundled sample pair and the colour-mapped
+disparity `drnet-wgpu infer` wrote for it.
+
+    ./target/release/drnet-wgpu infer samples/left.png samples/right.png --out out
+    python3 weights-tools/make_figure.py out/left_disp_color.png
+"""
+import os
+import sys
+
+from PIL import Image
+
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+
+
+def main():
+    disp = Image.open(sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "out", "left_disp_color.png"))
+    tiles = [Image.open(os.path.join(ROOT, "samples", n)).convert("RGB") for n in ("left.png", "right.png")]
+    tiles.append(disp.convert("RGB"))
+    w, h = tiles[0].size
+    gap = 6
+    fig = Image.new("RGB", (3 * w + 2 * gap, h), (255, 255, 255))
+    for i, t in enumerate(tiles):
+        fig.paste(t.resize((w, h)), (i * (w + gap), 0))
+    fig.save(os.path.join(ROOT, "docs", "sample.png"), optimize=True)
+
+
+if __name__ == "__main__":
+    main()
