@@ -42,6 +42,11 @@ impl BatchNorm {
     }
 }
 
+/// The bias of a convolution followed by the affine `aff`: `b * scale + shift`.
+fn folded_bias(bias: Option<&[f32]>, aff: &[(f64, f64)]) -> Option<Vec<f32>> {
+    Some(aff.iter().enumerate().map(|(o, (s, t))| (bias.map_or(0.0, |b| b[o] as f64) * s + t) as f32).collect())
+}
+
 /// `conv` followed by `bn` as one convolution.
 pub fn fold_conv(conv: &ConvWeights, bn: &BatchNorm) -> Result<ConvWeights> {
     conv.check()?;
@@ -56,13 +61,8 @@ pub fn fold_conv(conv: &ConvWeights, bn: &BatchNorm) -> Result<ConvWeights> {
         .enumerate()
         .map(|(i, w)| (*w as f64 * aff[i / per_out].0) as f32)
         .collect();
-    let bias = (0..conv.cout as usize)
-        .map(|o| {
-            let b = conv.bias.as_ref().map_or(0.0, |b| b[o] as f64);
-            (b * aff[o].0 + aff[o].1) as f32
-        })
-        .collect();
-    Ok(ConvWeights { weight, bias: Some(bias), ..conv.clone() })
+    let bias = folded_bias(conv.bias.as_deref(), &aff);
+    Ok(ConvWeights { weight, bias, ..conv.clone() })
 }
 
 /// Transposed `conv` followed by `bn` as one transposed convolution.
@@ -79,11 +79,6 @@ pub fn fold_deconv(conv: &DeconvWeights, bn: &BatchNorm) -> Result<DeconvWeights
         .enumerate()
         .map(|(i, w)| (*w as f64 * aff[(i / 27) % conv.cout as usize].0) as f32)
         .collect();
-    let bias = (0..conv.cout as usize)
-        .map(|o| {
-            let b = conv.bias.as_ref().map_or(0.0, |b| b[o] as f64);
-            (b * aff[o].0 + aff[o].1) as f32
-        })
-        .collect();
-    Ok(DeconvWeights { weight, bias: Some(bias), ..conv.clone() })
+    let bias = folded_bias(conv.bias.as_deref(), &aff);
+    Ok(DeconvWeights { weight, bias, ..conv.clone() })
 }

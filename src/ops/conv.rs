@@ -333,6 +333,20 @@ pub(crate) fn encode_conv(
     Ok(())
 }
 
+/// Checks a convolution's input channels, output shape and residual shape.
+pub(crate) fn check_shapes(op: &str, si: Shape, cin: u32, so: Shape, want: Shape, residual: Option<View<'_>>) -> Result<()> {
+    if si.c != cin {
+        return Err(Error::shape(op, format!("input has {} channels, weights expect {cin}", si.c)));
+    }
+    if so != want {
+        return Err(Error::shape(op, format!("output is {so}, the input {si} gives {want}")));
+    }
+    if let Some(r) = residual.filter(|r| r.shape() != so) {
+        return Err(Error::shape(op, format!("residual is {}, output is {so}", r.shape())));
+    }
+    Ok(())
+}
+
 /// Records `output = relu?(conv(input, w) + bias + residual?)`.
 ///
 /// `input`, `output` and `residual` may be channel slices of larger tensors. When the weights
@@ -349,18 +363,8 @@ pub fn conv(
 ) -> Result<Op> {
     let si = input.shape();
     let so = output.shape();
-    if si.c != w.cin {
-        return Err(Error::shape("conv", format!("input has {} channels, weights expect {}", si.c, w.cin)));
-    }
-    let want = spec.out_shape(si, w.cout, w.k)?;
-    if so != want {
-        return Err(Error::shape("conv", format!("output is {so}, the convolution of {si} gives {want}")));
-    }
-    if let Some(r) = residual {
-        if r.shape() != so {
-            return Err(Error::shape("conv", format!("residual is {}, output is {so}", r.shape())));
-        }
-    }
+    let want = if si.c == w.cin { spec.out_shape(si, w.cout, w.k)? } else { so };
+    check_shapes("conv", si, w.cin, so, want, residual)?;
     let mut owned = Vec::new();
     let scratch = scratch_for(gpu, scratch_shape(w, so), scratch, &mut owned)?;
     let at = Placement { grid: [so.d, so.h, so.w], step: [1; 3], offset: [0; 3] };

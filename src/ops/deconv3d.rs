@@ -13,7 +13,7 @@
 use crate::device::Gpu;
 use crate::error::{Error, Result};
 use crate::kernel::Op;
-use crate::ops::conv::{encode_conv, scratch_for, scratch_shape, ConvSpec, ConvWeights, GpuConvWeights, Placement};
+use crate::ops::conv::{check_shapes, encode_conv, scratch_for, scratch_shape, ConvSpec, ConvWeights, GpuConvWeights, Placement};
 use crate::tensor::{Shape, Tensor, View};
 
 /// Transposed-convolution weights in PyTorch layout: `cin x cout x 3 x 3 x 3`.
@@ -110,18 +110,7 @@ pub fn deconv3d(
 ) -> Result<Op> {
     let si = input.shape();
     let so = output.shape();
-    if si.c != w.cin {
-        return Err(Error::shape("deconv3d", format!("input has {} channels, weights expect {}", si.c, w.cin)));
-    }
-    let want = Shape::new(w.cout, 2 * si.d, 2 * si.h, 2 * si.w);
-    if so != want {
-        return Err(Error::shape("deconv3d", format!("output is {so}, expected {want}")));
-    }
-    if let Some(r) = residual {
-        if r.shape() != so {
-            return Err(Error::shape("deconv3d", format!("residual is {}, output is {so}", r.shape())));
-        }
-    }
+    check_shapes("deconv3d", si, w.cin, so, Shape::new(w.cout, 2 * si.d, 2 * si.h, 2 * si.w), residual)?;
     let mut owned = Vec::new();
     let scratch = scratch_for(gpu, deconv_scratch_shape(w, so), scratch, &mut owned)?;
     let mut dispatches = Vec::new();
