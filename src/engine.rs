@@ -272,6 +272,7 @@ impl Engine {
         if opts.all_heads {
             wanted.extend(["disp1", "disp2", "disp3"]);
         }
+        wanted.sort_unstable();
         wanted.dedup();
         self.with_cached(h, w, gopts, |c| {
             self.run(c, left, right, &wanted)?;
