@@ -10,7 +10,7 @@ use std::sync::Arc;
 use drnet_wgpu::model::{cpu, graph, GraphOptions, Network, WeightFile};
 use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
 use drnet_wgpu::reference::image::normalize_pad;
-use drnet_wgpu::{Engine, RgbImage, Shape};
+use drnet_wgpu::{Engine, InferOptions, RgbImage, Shape};
 
 struct Golden {
     tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
@@ -92,6 +92,14 @@ fn check_case(case: &str, refine: bool) {
     if refine {
         assert_close(&format!("{case} occlusion"), out.occlusion.as_ref().unwrap(), g.get("occlusion"), 1e-4);
     }
+    // every head and the right view through the public API
+    let all = engine.infer(&left, &right, &InferOptions { all_heads: true, right_disparity: true }).unwrap();
+    for k in ["disp1", "disp2", "disp3"] {
+        assert_close(&format!("{case} infer {k}"), &all.heads[k], g.get(k), 1e-4);
+    }
+    let plane = left.width * left.height;
+    assert_close(&format!("{case} right disparity"), all.disparity_right.as_ref().unwrap(), &g.get("disp3")[plane..], 1e-4);
+    assert_eq!(all.disparity, out.disparity);
 }
 
 #[test]
