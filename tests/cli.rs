@@ -247,6 +247,10 @@ fn errors_are_one_line_with_an_exit_code_and_no_panic() {
     fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &out, &"--focal=-1", &"--baseline", &"0.1"]), 2, "--focal");
     // an adapter that does not exist
     fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &out, &"--adapter", &"no-such-gpu"]), 1, "no GPU adapter");
+    // ... and a failed run leaves no empty output folder it created behind
+    let fresh = d.join("fresh-out");
+    fails(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &fresh, &"--adapter", &"no-such-gpu"]), 1, "no GPU adapter");
+    assert!(!fresh.exists(), "an empty output folder was left behind");
     // bench: an unwritable JSON path, a bad size
     fails(&run(&[&"bench", &"--width", &"64", &"--height", &"64", &"--json", &blocked]), 1, "--json");
     fails(&run(&[&"bench", &"--width", &"0"]), 2, "--width");

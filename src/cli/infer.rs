@@ -333,7 +333,18 @@ pub fn run(args: Args) -> CliResult<()> {
     let pairs = pairs(&args)?;
     let cam = camera(&args)?;
     let crange = color_range(&args)?;
+    let created = !args.out.exists();
     prepare_out_dir(&args.out)?;
+    let result = run_into(&args, pairs, cam, crange);
+    if result.is_err() && created {
+        // a failure before anything was written (no adapter, bad weights) leaves no empty
+        // folder behind; remove_dir only removes an empty one
+        let _ = std::fs::remove_dir(&args.out);
+    }
+    result
+}
+
+fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Option<(f32, f32)>) -> CliResult<()> {
     let weights = resolve_weights(args.weights.as_deref())?;
     let gpu = super::open_gpu(args.adapter.as_deref())?;
     let engine = Engine::from_file(gpu.clone(), &weights)?;
