@@ -1,8 +1,11 @@
 """Writes docs/sample.png for the README: the bundled sample pair and the colour-mapped
 disparity `drnet-wgpu infer` wrote for it.
 
-    ./target/release/drnet-wgpu infer samples/left.png samples/right.png --out out
+    ./target/release/drnet-wgpu infer samples/left.png samples/right.png --out out --color-range 2 32
     python3 weights-tools/make_figure.py out/left_disp_color.png
+
+(a fixed colour range over the sample's true disparities, 3.6-30 px, so that a few outliers
+do not compress the map)
 """
 import os
 import sys
