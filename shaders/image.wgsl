@@ -31,6 +31,17 @@ fn pixel(i: u32) -> f32 {
     return bitcast<f32>(pixels[i]);
 }
 
+// The image pixel an output pixel replicates: itself, or the last row / column (edge padding).
+fn edge(x: u32, y: u32) -> vec2<u32> {
+    return vec2<u32>(min(x, p.src.x - 1u), min(y, p.src.y - 1u));
+}
+
+// (rgb - mean) / std into the output map; lane 3 is written 0.
+fn store_normalized(x: u32, y: u32, rgb: vec3<f32>) {
+    let n = (rgb - p.mean.xyz) / p.stdev.xyz;
+    textureStore(dst, vec3<u32>(x, y, p.dst.z), vec4<f32>(n, 0.0));
+}
+
 @compute @workgroup_size(8, 8, 1)
 fn normalize_pad(@builtin(global_invocation_id) gid: vec3<u32>) {
     let x = gid.x;
@@ -38,12 +49,9 @@ fn normalize_pad(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (x >= p.dst.x || y >= p.dst.y) {
         return;
     }
-    let sx = min(x, p.src.x - 1u);
-    let sy = min(y, p.src.y - 1u);
-    let i = (sy * p.src.x + sx) * 3u;
-    let v = vec4<f32>(pixel(i), pixel(i + 1u), pixel(i + 2u), 0.0);
-    let n = (v - p.mean) / p.stdev;
-    textureStore(dst, vec3<u32>(x, y, p.dst.z), vec4<f32>(n.xyz, 0.0));
+    let s = edge(x, y);
+    let i = (s.y * p.src.x + s.x) * 3u;
+    store_normalized(x, y, vec3<f32>(pixel(i), pixel(i + 1u), pixel(i + 2u)));
 }
 
 // normalize_pad_texture: the same from an application's 2D texture (any float-sampleable
@@ -58,11 +66,7 @@ fn normalize_pad_texture(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (x >= p.dst.x || y >= p.dst.y) {
         return;
     }
-    let sx = min(x, p.src.x - 1u);
-    let sy = min(y, p.src.y - 1u);
-    let v = vec4<f32>(textureLoad(image_tex, vec2<u32>(sx, sy), 0).rgb, 0.0);
-    let n = (v - p.mean) / p.stdev;
-    textureStore(dst, vec3<u32>(x, y, p.dst.z), vec4<f32>(n.xyz, 0.0));
+    store_normalized(x, y, textureLoad(image_tex, edge(x, y), 0).rgb);
 }
 
 struct CropParams {
