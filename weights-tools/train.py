@@ -222,6 +222,40 @@ def validate(model, vset, maxdisp, device):
     return res
 
 
+# ----------------------------------------------------------------------------- batch norm
+
+def batchnorms(model):
+    return [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+
+
+def set_train_mode(model, bn_frozen):
+    """model.train(), with every batch norm in eval mode when `bn_frozen`: it then normalises
+    with its fixed running statistics (its affine weight and bias still learn), exactly as
+    at inference."""
+    model.train()
+    if bn_frozen:
+        for m in batchnorms(model):
+            m.eval()
+
+
+@torch.no_grad()
+def recalibrate_bn(model, stream, first_step, count, device):
+    """Replace every batch norm's running statistics by their plain average over `count`
+    training batches (stream steps first_step..), computed in train mode without gradients."""
+    saved = [(m, m.momentum) for m in batchnorms(model)]
+    for m, _ in saved:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative moving average
+    model.train()
+    from stereodrnet import normalize
+
+    for i in range(count):
+        b = stream.get(first_step + i)
+        model(normalize(b["left"].to(device)), normalize(b["right"].to(device)))
+    for m, mom in saved:
+        m.momentum = mom
+
+
 # ----------------------------------------------------------------------------- checkpoints
 
 def _atomic_save(obj, path):
@@ -303,6 +337,11 @@ def parse_args(argv=None):
     p.add_argument("--val-count", type=int, default=8)
     p.add_argument("--val-size", type=int, nargs=2, default=None, metavar=("H", "W"),
                    help="validation scene size (default: the crop size)")
+    p.add_argument("--freeze-bn-at", type=int, default=-1,
+                   help="from this step on, batch norms use fixed running statistics (recalibrated "
+                        "once, over --bn-recalib batches) as at inference; -1 = never")
+    p.add_argument("--bn-recalib", type=int, default=100,
+                   help="training batches averaged into the running statistics when freezing")
     p.add_argument("--save-every-min", type=float, default=10.0)
     p.add_argument("--keep-every", type=int, default=2000)
     p.add_argument("--init-weights", default=None, help="start a new run from a .safetensors file")
@@ -350,10 +389,12 @@ def main(argv=None):
     model.train()
     opt = torch.optim.Adam(model.parameters(), lr=args.lr, betas=(0.9, 0.999))
     step = 0
+    bn_frozen = False
     if ckpt is not None:
         model.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
         step = int(ckpt["step"])
+        bn_frozen = bool(ckpt.get("bn_frozen", False))
         if "torch_rng" in ckpt:
             torch.set_rng_state(ckpt["torch_rng"])
         if "numpy_rng" in ckpt:
@@ -394,7 +435,7 @@ def main(argv=None):
     def save(path=latest):
         _atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
                       "config": cfg.to_dict(), "args": vars(args), "torch_rng": torch.get_rng_state(),
-                      "numpy_rng": np.random.get_state(), "time": time.time(),
+                      "numpy_rng": np.random.get_state(), "time": time.time(), "bn_frozen": bn_frozen,
                       "elapsed_s": elapsed0 + time.time() - t_start}, path)
 
     log_path = os.path.join(args.ckpt_dir, "train_log.csv")
@@ -411,11 +452,19 @@ def main(argv=None):
     last_save = time.time()
     acc, n_acc, t_acc = {}, 0, 0.0
     use_amp = args.amp and device.type == "cuda"
+    set_train_mode(model, bn_frozen)
 
     while step < args.steps and not stop["flag"]:
         if args.max_minutes > 0 and (time.time() - t_start) > args.max_minutes * 60:
             print("time limit reached", flush=True)
             break
+        if not bn_frozen and 0 <= args.freeze_bn_at <= step:
+            tf = time.time()
+            recalibrate_bn(model, stream, step, args.bn_recalib, device)
+            bn_frozen = True
+            set_train_mode(model, bn_frozen)
+            print(f"step {step}: batch norms frozen, statistics averaged over {args.bn_recalib} batches "
+                  f"({time.time() - tf:.0f}s)", flush=True)
         t0 = time.time()
         batch = {k: v.to(device, non_blocking=True) for k, v in stream.get(step).items()}
         for g in opt.param_groups:
@@ -451,6 +500,7 @@ def main(argv=None):
         if vset and step % args.val_every == 0:
             tv = time.time()
             res = validate(model, vset, maxdisp, device)
+            set_train_mode(model, bn_frozen)
             res = {"step": step, "time": time.strftime("%Y-%m-%d %H:%M:%S"), **{k: round(v, 4) for k, v in res.items()}}
             new_val = not os.path.exists(val_path)
             with open(val_path, "a", newline="") as vf:

@@ -79,6 +79,52 @@ def test_train_main_resumes(tmp_path):
     assert ck["step"] == 3 and ck["config"]["maxdisp"] == 16
 
 
+def test_frozen_batch_norm_trains_as_it_infers(tmp_path):
+    args = ["--ckpt-dir", str(tmp_path), "--maxdisp", "16", "--feature-blocks", "1", "1", "1",
+            "--crop", "32", "64", "--batch", "1", "--steps", "2", "--log-every", "1",
+            "--val-every", "0", "--threads", "1", "--warmup", "0", "--freeze-bn-at", "1",
+            "--bn-recalib", "3"]
+    assert train.main(args) == 2
+    ck2 = torch.load(tmp_path / "ckpt_latest.pt", weights_only=False)
+    assert ck2["bn_frozen"]
+    args[args.index("--steps") + 1] = "3"
+    assert train.main(args) == 3  # resumes frozen, without recalibrating again
+    ck3 = torch.load(tmp_path / "ckpt_latest.pt", weights_only=False)
+    stats = [k for k in ck3["model"] if k.endswith("running_mean") or k.endswith("running_var")]
+    assert stats
+    for k in stats:
+        assert torch.equal(ck2["model"][k], ck3["model"][k]), k
+    weights = [k for k in ck3["model"] if k.endswith(".weight")]
+    assert any(not torch.equal(ck2["model"][k], ck3["model"][k]) for k in weights)
+    # in the frozen train mode the forward pass is the inference forward pass
+    cfg = stereodrnet.StereoDRNetConfig.from_dict(ck3["config"])
+    m = stereodrnet.StereoDRNet(cfg)
+    m.load_state_dict(ck3["model"])
+    b = _tiny_batch(1)
+    x = (stereodrnet.normalize(b["left"]), stereodrnet.normalize(b["right"]))
+    with torch.no_grad():
+        train.set_train_mode(m, True)
+        a = m(*x)
+        m.eval()
+        e = m(*x)
+    for k in e:
+        assert torch.allclose(a[k], e[k]), k
+
+
+def test_recalibrated_statistics_are_the_batch_average():
+    cfg = stereodrnet.StereoDRNetConfig(**TINY)
+    m = stereodrnet.StereoDRNet(cfg)
+    stream = train.SynthStream((32, 64), 1, 16, scene_hw=(48, 96))
+    bn = train.batchnorms(m)[0]
+    seen = []
+    h = bn.register_forward_hook(lambda mod, inp, out: seen.append(inp[0].detach().mean((0, 2, 3))))
+    train.recalibrate_bn(m, stream, 5, 3, torch.device("cpu"))
+    h.remove()
+    assert len(seen) == 6  # the feature extractor sees both views of each batch
+    assert torch.allclose(bn.running_mean, torch.stack(seen).mean(0), atol=1e-6)
+    assert bn.momentum == 0.1
+
+
 def test_init_weights_from_safetensors(tmp_path):
     from safetensors.torch import save_file
 
