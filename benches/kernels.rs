@@ -208,6 +208,7 @@ fn main() {
     b.conv("conv2d 128->128 136x240", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 704->128 136x240", Shape::map(704, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 32->32 544x960", Shape::map(32, 544, 960), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+    b.conv("conv2d 32->2 544x960 (refinement row 14)", Shape::map(32, 544, 960), 2, [1, 3, 3], ConvSpec::d2(3, 1, 1, false));
     b.cost_volume("cost volume 32ch 136x240 -> 64x48x136x240", Shape::map(32, h4, w4), d4);
     b.regression("regression 2x48x136x240 -> 192x544x960", Shape::new(2, d4, h4, w4), 4 * d4, 4 * h4, 4 * w4);
     b.avg_pool("avg pool 15x15 128x136x240", Shape::map(128, h4, w4), 15);

@@ -24,6 +24,12 @@
 // (a tap row is skipped only when the whole subgroup would skip it).
 
 override OC4: u32 = 4u;
+// Set (pipeline constant) for 3-tap rows at x dilation 1 and x stride 1: the XT + 2 input
+// texels of a row are fetched once for its three taps instead of 3 x XT times. A runtime
+// branch would not do: CPU drivers run both sides of a branch under lane masks. Measured on
+// lavapipe: 1.7x on the 32->2 heads (OC4 = 1), no gain at OC4 = 4, where the texel loads
+// are not what bounds the kernel.
+override ROW3: bool = false;
 const XT: u32 = 8u;
 
 const F_RELU: u32 = 1u;
@@ -189,6 +195,284 @@ fn main(
                 }
                 // vec4 index of the first column of this tap's blocks
                 var widx = (((g * taps) + (kz * kh + ky) * kw) * OC4) * 4u;
+                if (ROW3) {
+                    // the three taps of this row read one window of XT + 2 texels
+                    let u0 = ld(x0 + 0, yi, layer, ok);
+                    let u1 = ld(x0 + 1, yi, layer, ok);
+                    let u2 = ld(x0 + 2, yi, layer, ok);
+                    let u3 = ld(x0 + 3, yi, layer, ok);
+                    let u4 = ld(x0 + 4, yi, layer, ok);
+                    let u5 = ld(x0 + 5, yi, layer, ok);
+                    let u6 = ld(x0 + 6, yi, layer, ok);
+                    let u7 = ld(x0 + 7, yi, layer, ok);
+                    let u8 = ld(x0 + 8, yi, layer, ok);
+                    let u9 = ld(x0 + 9, yi, layer, ok);
+                    {
+// #if SUBGROUPS
+                        let w0 = w[min(widx + 0u + lane, 4095u)];
+                        let m0 = mat4x4<f32>(subgroupBroadcast(w0, 0u), subgroupBroadcast(w0, 1u), subgroupBroadcast(w0, 2u), subgroupBroadcast(w0, 3u));
+                        a00 += m0 * u0;
+                        a01 += m0 * u1;
+                        a02 += m0 * u2;
+                        a03 += m0 * u3;
+                        a04 += m0 * u4;
+                        a05 += m0 * u5;
+                        a06 += m0 * u6;
+                        a07 += m0 * u7;
+                        if (OC4 > 1u) {
+                            let m1 = mat4x4<f32>(subgroupBroadcast(w0, 4u), subgroupBroadcast(w0, 5u), subgroupBroadcast(w0, 6u), subgroupBroadcast(w0, 7u));
+                            a10 += m1 * u0;
+                            a11 += m1 * u1;
+                            a12 += m1 * u2;
+                            a13 += m1 * u3;
+                            a14 += m1 * u4;
+                            a15 += m1 * u5;
+                            a16 += m1 * u6;
+                            a17 += m1 * u7;
+                        }
+                        if (OC4 > 2u) {
+                            let w1 = w[min(widx + 8u + lane, 4095u)];
+                            let m2 = mat4x4<f32>(subgroupBroadcast(w1, 0u), subgroupBroadcast(w1, 1u), subgroupBroadcast(w1, 2u), subgroupBroadcast(w1, 3u));
+                            a20 += m2 * u0;
+                            a21 += m2 * u1;
+                            a22 += m2 * u2;
+                            a23 += m2 * u3;
+                            a24 += m2 * u4;
+                            a25 += m2 * u5;
+                            a26 += m2 * u6;
+                            a27 += m2 * u7;
+                            let m3 = mat4x4<f32>(subgroupBroadcast(w1, 4u), subgroupBroadcast(w1, 5u), subgroupBroadcast(w1, 6u), subgroupBroadcast(w1, 7u));
+                            a30 += m3 * u0;
+                            a31 += m3 * u1;
+                            a32 += m3 * u2;
+                            a33 += m3 * u3;
+                            a34 += m3 * u4;
+                            a35 += m3 * u5;
+                            a36 += m3 * u6;
+                            a37 += m3 * u7;
+                        }
+// #else
+                        let m0 = mat4x4<f32>(w[widx + 0u], w[widx + 1u], w[widx + 2u], w[widx + 3u]);
+                        a00 += m0 * u0;
+                        a01 += m0 * u1;
+                        a02 += m0 * u2;
+                        a03 += m0 * u3;
+                        a04 += m0 * u4;
+                        a05 += m0 * u5;
+                        a06 += m0 * u6;
+                        a07 += m0 * u7;
+                        if (OC4 > 1u) {
+                            let m1 = mat4x4<f32>(w[widx + 4u], w[widx + 5u], w[widx + 6u], w[widx + 7u]);
+                            a10 += m1 * u0;
+                            a11 += m1 * u1;
+                            a12 += m1 * u2;
+                            a13 += m1 * u3;
+                            a14 += m1 * u4;
+                            a15 += m1 * u5;
+                            a16 += m1 * u6;
+                            a17 += m1 * u7;
+                        }
+                        if (OC4 > 2u) {
+                            let m2 = mat4x4<f32>(w[widx + 8u], w[widx + 9u], w[widx + 10u], w[widx + 11u]);
+                            a20 += m2 * u0;
+                            a21 += m2 * u1;
+                            a22 += m2 * u2;
+                            a23 += m2 * u3;
+                            a24 += m2 * u4;
+                            a25 += m2 * u5;
+                            a26 += m2 * u6;
+                            a27 += m2 * u7;
+                            let m3 = mat4x4<f32>(w[widx + 12u], w[widx + 13u], w[widx + 14u], w[widx + 15u]);
+                            a30 += m3 * u0;
+                            a31 += m3 * u1;
+                            a32 += m3 * u2;
+                            a33 += m3 * u3;
+                            a34 += m3 * u4;
+                            a35 += m3 * u5;
+                            a36 += m3 * u6;
+                            a37 += m3 * u7;
+                        }
+// #endif
+                    }
+                    widx += OC4 * 4u;
+                    {
+// #if SUBGROUPS
+                        let w0 = w[min(widx + 0u + lane, 4095u)];
+                        let m0 = mat4x4<f32>(subgroupBroadcast(w0, 0u), subgroupBroadcast(w0, 1u), subgroupBroadcast(w0, 2u), subgroupBroadcast(w0, 3u));
+                        a00 += m0 * u1;
+                        a01 += m0 * u2;
+                        a02 += m0 * u3;
+                        a03 += m0 * u4;
+                        a04 += m0 * u5;
+                        a05 += m0 * u6;
+                        a06 += m0 * u7;
+                        a07 += m0 * u8;
+                        if (OC4 > 1u) {
+                            let m1 = mat4x4<f32>(subgroupBroadcast(w0, 4u), subgroupBroadcast(w0, 5u), subgroupBroadcast(w0, 6u), subgroupBroadcast(w0, 7u));
+                            a10 += m1 * u1;
+                            a11 += m1 * u2;
+                            a12 += m1 * u3;
+                            a13 += m1 * u4;
+                            a14 += m1 * u5;
+                            a15 += m1 * u6;
+                            a16 += m1 * u7;
+                            a17 += m1 * u8;
+                        }
+                        if (OC4 > 2u) {
+                            let w1 = w[min(widx + 8u + lane, 4095u)];
+                            let m2 = mat4x4<f32>(subgroupBroadcast(w1, 0u), subgroupBroadcast(w1, 1u), subgroupBroadcast(w1, 2u), subgroupBroadcast(w1, 3u));
+                            a20 += m2 * u1;
+                            a21 += m2 * u2;
+                            a22 += m2 * u3;
+                            a23 += m2 * u4;
+                            a24 += m2 * u5;
+                            a25 += m2 * u6;
+                            a26 += m2 * u7;
+                            a27 += m2 * u8;
+                            let m3 = mat4x4<f32>(subgroupBroadcast(w1, 4u), subgroupBroadcast(w1, 5u), subgroupBroadcast(w1, 6u), subgroupBroadcast(w1, 7u));
+                            a30 += m3 * u1;
+                            a31 += m3 * u2;
+                            a32 += m3 * u3;
+                            a33 += m3 * u4;
+                            a34 += m3 * u5;
+                            a35 += m3 * u6;
+                            a36 += m3 * u7;
+                            a37 += m3 * u8;
+                        }
+// #else
+                        let m0 = mat4x4<f32>(w[widx + 0u], w[widx + 1u], w[widx + 2u], w[widx + 3u]);
+                        a00 += m0 * u1;
+                        a01 += m0 * u2;
+                        a02 += m0 * u3;
+                        a03 += m0 * u4;
+                        a04 += m0 * u5;
+                        a05 += m0 * u6;
+                        a06 += m0 * u7;
+                        a07 += m0 * u8;
+                        if (OC4 > 1u) {
+                            let m1 = mat4x4<f32>(w[widx + 4u], w[widx + 5u], w[widx + 6u], w[widx + 7u]);
+                            a10 += m1 * u1;
+                            a11 += m1 * u2;
+                            a12 += m1 * u3;
+                            a13 += m1 * u4;
+                            a14 += m1 * u5;
+                            a15 += m1 * u6;
+                            a16 += m1 * u7;
+                            a17 += m1 * u8;
+                        }
+                        if (OC4 > 2u) {
+                            let m2 = mat4x4<f32>(w[widx + 8u], w[widx + 9u], w[widx + 10u], w[widx + 11u]);
+                            a20 += m2 * u1;
+                            a21 += m2 * u2;
+                            a22 += m2 * u3;
+                            a23 += m2 * u4;
+                            a24 += m2 * u5;
+                            a25 += m2 * u6;
+                            a26 += m2 * u7;
+                            a27 += m2 * u8;
+                            let m3 = mat4x4<f32>(w[widx + 12u], w[widx + 13u], w[widx + 14u], w[widx + 15u]);
+                            a30 += m3 * u1;
+                            a31 += m3 * u2;
+                            a32 += m3 * u3;
+                            a33 += m3 * u4;
+                            a34 += m3 * u5;
+                            a35 += m3 * u6;
+                            a36 += m3 * u7;
+                            a37 += m3 * u8;
+                        }
+// #endif
+                    }
+                    widx += OC4 * 4u;
+                    {
+// #if SUBGROUPS
+                        let w0 = w[min(widx + 0u + lane, 4095u)];
+                        let m0 = mat4x4<f32>(subgroupBroadcast(w0, 0u), subgroupBroadcast(w0, 1u), subgroupBroadcast(w0, 2u), subgroupBroadcast(w0, 3u));
+                        a00 += m0 * u2;
+                        a01 += m0 * u3;
+                        a02 += m0 * u4;
+                        a03 += m0 * u5;
+                        a04 += m0 * u6;
+                        a05 += m0 * u7;
+                        a06 += m0 * u8;
+                        a07 += m0 * u9;
+                        if (OC4 > 1u) {
+                            let m1 = mat4x4<f32>(subgroupBroadcast(w0, 4u), subgroupBroadcast(w0, 5u), subgroupBroadcast(w0, 6u), subgroupBroadcast(w0, 7u));
+                            a10 += m1 * u2;
+                            a11 += m1 * u3;
+                            a12 += m1 * u4;
+                            a13 += m1 * u5;
+                            a14 += m1 * u6;
+                            a15 += m1 * u7;
+                            a16 += m1 * u8;
+                            a17 += m1 * u9;
+                        }
+                        if (OC4 > 2u) {
+                            let w1 = w[min(widx + 8u + lane, 4095u)];
+                            let m2 = mat4x4<f32>(subgroupBroadcast(w1, 0u), subgroupBroadcast(w1, 1u), subgroupBroadcast(w1, 2u), subgroupBroadcast(w1, 3u));
+                            a20 += m2 * u2;
+                            a21 += m2 * u3;
+                            a22 += m2 * u4;
+                            a23 += m2 * u5;
+                            a24 += m2 * u6;
+                            a25 += m2 * u7;
+                            a26 += m2 * u8;
+                            a27 += m2 * u9;
+                            let m3 = mat4x4<f32>(subgroupBroadcast(w1, 4u), subgroupBroadcast(w1, 5u), subgroupBroadcast(w1, 6u), subgroupBroadcast(w1, 7u));
+                            a30 += m3 * u2;
+                            a31 += m3 * u3;
+                            a32 += m3 * u4;
+                            a33 += m3 * u5;
+                            a34 += m3 * u6;
+                            a35 += m3 * u7;
+                            a36 += m3 * u8;
+                            a37 += m3 * u9;
+                        }
+// #else
+                        let m0 = mat4x4<f32>(w[widx + 0u], w[widx + 1u], w[widx + 2u], w[widx + 3u]);
+                        a00 += m0 * u2;
+                        a01 += m0 * u3;
+                        a02 += m0 * u4;
+                        a03 += m0 * u5;
+                        a04 += m0 * u6;
+                        a05 += m0 * u7;
+                        a06 += m0 * u8;
+                        a07 += m0 * u9;
+                        if (OC4 > 1u) {
+                            let m1 = mat4x4<f32>(w[widx + 4u], w[widx + 5u], w[widx + 6u], w[widx + 7u]);
+                            a10 += m1 * u2;
+                            a11 += m1 * u3;
+                            a12 += m1 * u4;
+                            a13 += m1 * u5;
+                            a14 += m1 * u6;
+                            a15 += m1 * u7;
+                            a16 += m1 * u8;
+                            a17 += m1 * u9;
+                        }
+                        if (OC4 > 2u) {
+                            let m2 = mat4x4<f32>(w[widx + 8u], w[widx + 9u], w[widx + 10u], w[widx + 11u]);
+                            a20 += m2 * u2;
+                            a21 += m2 * u3;
+                            a22 += m2 * u4;
+                            a23 += m2 * u5;
+                            a24 += m2 * u6;
+                            a25 += m2 * u7;
+                            a26 += m2 * u8;
+                            a27 += m2 * u9;
+                            let m3 = mat4x4<f32>(w[widx + 12u], w[widx + 13u], w[widx + 14u], w[widx + 15u]);
+                            a30 += m3 * u2;
+                            a31 += m3 * u3;
+                            a32 += m3 * u4;
+                            a33 += m3 * u5;
+                            a34 += m3 * u6;
+                            a35 += m3 * u7;
+                            a36 += m3 * u8;
+                            a37 += m3 * u9;
+                        }
+// #endif
+                    }
+                    widx += OC4 * 4u;
+                    continue;
+                }
                 for (var kx = 0u; kx < kw; kx++) {
                     let xb = x0 + i32(kx * p.dil.x);
                     let v0 = ld(xb + 0 * sw, yi, layer, ok);

@@ -62,6 +62,26 @@ fn conv2d_1x1_bias_and_small_cout() {
     check("3x3 32->8", Shape::map(32, 5, 9), &weights(6, 8, 32, [1, 3, 3], true), ConvSpec::d2(3, 1, 1, true), false);
 }
 
+/// Narrow tiles (OC4 1 and 2) at x dilation 1 and stride 1 take the row-window pipeline
+/// (ROW3); the same shapes at x dilation 2 or stride 2 take the per-tap one.
+#[test]
+fn narrow_tiles_row_window_and_per_tap() {
+    for (i, cout) in [1u32, 2, 4, 6, 8].into_iter().enumerate() {
+        let seed = 60 + i as u64;
+        check(&format!("3d {cout} res"), Shape::new(12, 5, 7, 19), &weights(seed, cout, 12, [3, 3, 3], true),
+              ConvSpec::d3(3, 1, 1, true), true);
+        check(&format!("2d {cout} dil 2"), Shape::map(12, 9, 21), &weights(seed + 10, cout, 12, [1, 3, 3], false),
+              ConvSpec::d2(3, 1, 2, true), false);
+        check(&format!("3d {cout} s2"), Shape::new(8, 5, 7, 19), &weights(seed + 20, cout, 8, [3, 3, 3], false),
+              ConvSpec::d3(3, 2, 1, false), false);
+    }
+    // one output group over three input chunks (250 groups, 113 per 64 KiB window of 3x3 taps)
+    let cw = weights(90, 2, 1000, [1, 3, 3], true);
+    let w = GpuConvWeights::new(gpu(), &cw).unwrap();
+    assert_eq!((w.oc4, w.chunks), (1, 3));
+    check("2d 1000->2 chunked", Shape::map(1000, 5, 11), &cw, ConvSpec::d2(3, 1, 1, true), true);
+}
+
 #[test]
 fn conv2d_chunked_input_channels() {
     // 200 channels: 2 chunks (even), 300: 3 chunks (odd), 704: the fusion conv of row 34

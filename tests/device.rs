@@ -5,10 +5,10 @@ use common::{assert_close, rng, uniform};
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::{reference, AdapterChoice, Error, Gpu, GpuOptions, Shape, Tensor};
 
-fn conv_case(gpu: &Gpu, s: Shape, seed: u64) {
+fn conv_case(gpu: &Gpu, s: Shape, seed: u64, cout: u32, dilation: u32) {
     let mut r = rng(seed);
-    let cw = ConvWeights { cout: 32, cin: s.c, k: [3, 3, 3], weight: uniform(&mut r, (32 * s.c * 27) as usize).iter().map(|v| v * 0.1).collect(), bias: Some(uniform(&mut r, 32)) };
-    let spec = ConvSpec::d3(3, 1, 2, true);
+    let cw = ConvWeights { cout, cin: s.c, k: [3, 3, 3], weight: uniform(&mut r, (cout * s.c * 27) as usize).iter().map(|v| v * 0.1).collect(), bias: Some(uniform(&mut r, cout as usize)) };
+    let spec = ConvSpec::d3(3, 1, dilation, true);
     let x = uniform(&mut r, s.numel());
     let (want, so) = reference::conv::conv(&x, s, &cw, &spec, None);
     let input = Tensor::from_data(gpu, s, &x, "x").unwrap();
@@ -45,7 +45,9 @@ fn adapter_choice_parses() {
 fn kernels_without_optional_features() {
     let gpu = Gpu::new(&GpuOptions { adapter: AdapterChoice::from_env(), no_optional_features: true, ..Default::default() }).unwrap();
     assert!(!gpu.use_subgroups() && !gpu.features.timestamps);
-    conv_case(&gpu, Shape::new(32, 5, 9, 21), 1);
+    conv_case(&gpu, Shape::new(32, 5, 9, 21), 1, 32, 2);
+    // a narrow tile at dilation 1: the row-window pipeline
+    conv_case(&gpu, Shape::new(12, 5, 9, 21), 3, 2, 1);
 }
 
 /// Activations are textures, so a tensor larger than the storage-buffer binding limit is
@@ -56,7 +58,7 @@ fn tensor_larger_than_the_binding_limit() {
     assert_eq!(gpu.limits.max_storage_buffer_binding_size, 1 << 20);
     let s = Shape::new(32, 8, 40, 60);
     assert!(s.bytes() > 2 * (1 << 20));
-    conv_case(&gpu, s, 2);
+    conv_case(&gpu, s, 2, 32, 2);
 }
 
 /// A tensor past the 3D texture limit is refused with an error naming the sizes.

@@ -21,8 +21,11 @@ def loads(ind):
     return "\n".join(" " * ind + "let v%d = ld(xb + %d * sw, yi, layer, ok);" % (i, i) for i in range(XT))
 
 
-def macs(j, ind):
-    return "\n".join(" " * ind + "a%d%d += m%d * v%d;" % (j, i, j, i) for i in range(XT))
+def macs(j, ind, shift=None):
+    """a_ji += m_j * input i: v_i (one tap's loads), or u_(i + shift) (a row window)."""
+    if shift is None:
+        return "\n".join(" " * ind + "a%d%d += m%d * v%d;" % (j, i, j, i) for i in range(XT))
+    return "\n".join(" " * ind + "a%d%d += m%d * u%d;" % (j, i, j, i + shift) for i in range(XT))
 
 
 def guarded(blocks, ind):
@@ -42,8 +45,9 @@ def guarded(blocks, ind):
     return out
 
 
-def tap(ind):
-    """One tap: weights of 4 x OC4 output channels times the 8 inputs v0..v7."""
+def tap(ind, shift=None):
+    """One tap: weights of 4 x OC4 output channels times the 8 inputs v0..v7 (or the row
+    window u_shift..u_(shift + 7))."""
     pad = lambda j: " " * (ind + (4 if cond(j) else 0))
     bc = lambda v, a: ", ".join("subgroupBroadcast(%s, %du)" % (v, k) for k in range(a, a + 4))
     sub, plain = [], []
@@ -52,11 +56,22 @@ def tap(ind):
         if j % 2 == 0:
             lines.append(pad(j) + "let w%d = w[min(widx + %du + lane, 4095u)];" % (j // 2, 8 * (j // 2)))
         lines.append(pad(j) + "let m%d = mat4x4<f32>(%s);" % (j, bc("w%d" % (j // 2), 4 * (j % 2))))
-        lines.append(macs(j, len(pad(j))))
+        lines.append(macs(j, len(pad(j)), shift))
         sub.append((j, lines))
         cols = ", ".join("w[widx + %du]" % (4 * j + k) for k in range(4))
-        plain.append((j, [pad(j) + "let m%d = mat4x4<f32>(%s);" % (j, cols), macs(j, len(pad(j)))]))
+        plain.append((j, [pad(j) + "let m%d = mat4x4<f32>(%s);" % (j, cols), macs(j, len(pad(j)), shift)]))
     return "\n".join(["// #if SUBGROUPS"] + guarded(sub, ind) + ["// #else"] + guarded(plain, ind) + ["// #endif"])
+
+
+def row3(ind):
+    """The three taps of a row (ROW3): XT + 2 loads, then each tap on a shifted window."""
+    out = [" " * ind + "let u%d = ld(x0 + %d, yi, layer, ok);" % (i, i) for i in range(XT + 2)]
+    for kx in range(3):
+        out.append(" " * ind + "{")
+        out.append(tap(ind + 4, kx))
+        out.append(" " * ind + "}")
+        out.append(" " * ind + "widx += OC4 * 4u;")
+    return "\n".join(out)
 
 
 def fin():
@@ -68,7 +83,7 @@ def fin():
 
 
 t = open(os.path.join(HERE, "conv.wgsl.in")).read()
-for k, v in {"{{ACC}}": acc_decl(), "{{LOADS}}": loads(20), "{{TAP}}": tap(20), "{{FIN}}": fin()}.items():
+for k, v in {"{{ACC}}": acc_decl(), "{{LOADS}}": loads(20), "{{TAP}}": tap(20), "{{FIN}}": fin(), "{{ROW3}}": row3(20)}.items():
     t = t.replace(k, v)
 assert "{{" not in t, "unreplaced placeholder"
 open(os.path.join(HERE, "..", "conv.wgsl"), "w").write(

@@ -249,7 +249,12 @@ pub(crate) fn encode_conv(
     let si = input.shape();
     let so = output.shape();
     let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
-    let pipeline = gpu.pipelines.get(gpu, "conv", defines, "main", &[("OC4", w.oc4 as f64)])?;
+    // 3-tap rows at x dilation and stride 1 share one texel window (see the shader); it pays
+    // where texel loads bound the kernel, the narrow tiles (measured: 1.7x at OC4 = 1, no
+    // gain at OC4 = 4, so those keep the smaller pipeline)
+    let row3 = w.k[2] == 3 && spec.dilation[2] == 1 && spec.stride[2] == 1 && w.oc4 < MAX_OC4;
+    let constants = [("OC4", w.oc4 as f64), ("ROW3", if row3 { 1.0 } else { 0.0 })];
+    let pipeline = gpu.pipelines.get(gpu, "conv", defines, "main", &constants)?;
     let dummy = gpu.pipelines.dummy(gpu)?;
     let taps = w.k.iter().product::<u32>();
     let cin4 = w.cin.div_ceil(4);
