@@ -86,8 +86,9 @@ def dedupe_steps(rows):
 
 def parse_train_stdout(path):
     """train.py's stdout: the last 'config {...}' and 'args {...}' (a resume logs them again),
-    the checkpoint saves (steps, in order) and the number of starts."""
-    out = {"config": None, "args": None, "saves": [], "starts": 0}
+    the checkpoint saves (steps, in order), the number of starts and where the batch norms were
+    frozen (train.py --freeze-bn-at: {"step", "batches"}, else None)."""
+    out = {"config": None, "args": None, "saves": [], "starts": 0, "bn_frozen": None}
     if not path or not os.path.exists(path):
         return out
     with open(path, errors="replace") as f:
@@ -110,6 +111,9 @@ def parse_train_stdout(path):
                 m = re.match(r"saved .* at step (\d+)\s*$", line)
                 if m:
                     out["saves"].append(int(m.group(1)))
+                m = re.match(r"step (\d+): batch norms frozen, statistics averaged over (\d+) batches", line)
+                if m:
+                    out["bn_frozen"] = {"step": int(m.group(1)), "batches": int(m.group(2))}
     return out
 
 
@@ -405,7 +409,7 @@ def val_md(vrows):
     return "\n".join(lines)
 
 
-def make_plot(bins, vrows, path, snapshot_step=None, sgbm_moto=None):
+def make_plot(bins, vrows, path, snapshot_step=None, sgbm_moto=None, freeze_step=None):
     """learning_curve.png; returns False (and writes nothing) without matplotlib."""
     try:
         import matplotlib
@@ -441,7 +445,10 @@ def make_plot(bins, vrows, path, snapshot_step=None, sgbm_moto=None):
         a.grid(alpha=0.3)
         if snapshot_step:
             a.axvline(snapshot_step, color="r", lw=0.8, alpha=0.6)
-    fig.suptitle("StereoDRNet default weights: learning curve (red: this snapshot)", fontsize=9)
+        if freeze_step:
+            a.axvline(freeze_step, color="g", ls="--", lw=0.8, alpha=0.6)
+    fig.suptitle("StereoDRNet default weights: learning curve (red: this snapshot"
+                 + (", green: batch norms frozen" if freeze_step else "") + ")", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -535,8 +542,16 @@ def render_card(card):
       + (f"x {args.get('lr_gamma')} at steps {', '.join(map(str, lr_ms))}" if lr_ms else "then constant (no decay yet)")
       + f"; gradient-norm clip {args.get('clip_grad', '?')}.")
     crop = args.get("crop") or ["?", "?"]
-    A(f"* Random crops {crop[0]}x{crop[1]}, batch {args.get('batch', '?')}, float32, batch norm in training "
-      "mode.")
+    fr = tr.get("bn_frozen")
+    if fr:
+        bn = (f"batch norm in training mode to step {fr['step']}, then frozen (`--freeze-bn-at`): running "
+              f"statistics averaged once over {fr['batches']} training crops and fixed, so training normalises "
+              "as inference does (the affine parameters keep learning). At batch 1 the training-mode statistics "
+              "are each image's own; the network had come to rely on them, and in eval mode (the exported "
+              "weights, the engine) its validation EPE was about twice its training-mode one")
+    else:
+        bn = "batch norm in training mode"
+    A(f"* Random crops {crop[0]}x{crop[1]}, batch {args.get('batch', '?')}, float32, {bn}.")
     A(f"* Steps: this file is step **{step if step is not None else '?'}** "
       f"({tr.get('snapshot_step_source', '')}), after {_f(hours)} h of training wall-clock. "
       f"The log read for this card reaches step {tr.get('log_last_step', '?')} "
@@ -601,8 +616,8 @@ def render_card(card):
     if bins:
         A(f"Training log binned every {tr.get('window')} steps: *train loss/EPE/bad-3* are the means over "
           "the bin of the values train.py logs for each step (computed on that step's own random training "
-          "crop, before its update, batch norm in training mode), so they are noisy; *hours* = cumulative "
-          "training wall-clock at the bin's last step.")
+          "crop, before its update, with the batch-norm mode of that step), so they are noisy; *hours* = "
+          "cumulative training wall-clock at the bin's last step.")
         A("")
         A(curve_table(bins))
         A("")
@@ -764,10 +779,19 @@ def build_training_section(log_dir, weights_path, meta, window, step_arg, hardwa
     vrows = val_table(val_rows, train_rows)
     args = so["args"] or {}
     warm = int(args.get("warmup", 0) or 0)
-    fit = fit_power_law(bins, "epe", min_step=warm + 1) if bins else None
-    if fit is not None:
-        fit["basis"] = "bins after the warm-up"
-    elif bins:
+    frozen = so["bn_frozen"]
+    fit = None
+    if frozen and bins:
+        # train EPE before and after the freeze are not the same measurement (batch statistics
+        # vs fixed ones): fit the part after it when it has enough bins
+        fit = fit_power_law(bins, "epe", min_step=max(warm, frozen["step"]) + 1)
+        if fit is not None:
+            fit["basis"] = "bins after the batch-norm freeze"
+    if fit is None and bins:
+        fit = fit_power_law(bins, "epe", min_step=warm + 1)
+        if fit is not None:
+            fit["basis"] = "bins after the warm-up"
+    if fit is None and bins:
         fit = fit_power_law(bins, "epe", min_step=1)
         if fit is not None:
             fit["basis"] = "all bins including the warm-up, as fewer than 3 follow it"
@@ -788,6 +812,7 @@ def build_training_section(log_dir, weights_path, meta, window, step_arg, hardwa
         "args": sanitize_args(args), "config_logged": so["config"], "starts": so["starts"],
         "command": cmd, "hardware": hardware, "scene_hw": scene_hw,
         "crop_str": f"{crop[0]}x{crop[1]}" if crop[0] else "",
+        "bn_frozen": frozen,
     }
 
 
@@ -863,7 +888,8 @@ def main(argv=None):
     png = os.path.join(out_dir, "learning_curve.png")
     sg_m = (results or {}).get("SGBM", {}).get("motorcycle", {}).get("epe")
     card["plot"] = bool(training["curve"]) and make_plot(training["curve"], training["val"], png,
-                                                         training["snapshot_step"], sg_m)
+                                                         training["snapshot_step"], sg_m,
+                                                         (training.get("bn_frozen") or {}).get("step"))
     if not card["plot"]:
         print("learning-curve plot skipped (no log or no matplotlib)", flush=True)
     card["verdict"] = verdict(card)

@@ -20,6 +20,14 @@ run from an exported weight file. Logs: stdout, ``DIR/train_log.csv`` (per logge
 and ``DIR/val_log.csv`` (validation on fixed held-out synthetic scenes, seeds disjoint from
 the training seeds).
 
+Batch norm: at small batches the training-mode statistics are each crop's own, and a network
+trained that way can come to depend on them: the default weights' run at batch 1 reached a
+validation EPE (eval mode, fixed running statistics, as the exported file and the engine
+normalise) about twice its training-mode EPE. ``--freeze-bn-at STEP`` averages the running
+statistics once over ``--bn-recalib`` training batches at STEP and keeps them fixed from
+then on (affine parameters still learn), so training normalises exactly as inference does;
+``--freeze-bn-at 0`` freezes from the start of a (resumed) run.
+
 Example (CPU, small config):
     python weights-tools/train.py --ckpt-dir RUN --feature-blocks 1 4 2 --maxdisp 96 \
         --crop 192 320 --batch 1 --threads 1

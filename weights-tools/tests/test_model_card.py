@@ -143,3 +143,23 @@ def test_render_card_without_model(tmp_path):
               "--ckpt-dir NEWDIR", "--init-weights weights/drnet-default.safetensors", "does not beat SGBM"):
         assert s in md, s
     assert "/some/where" not in md and "/some/where" not in json.dumps(card)
+
+
+def test_batch_norm_freeze_is_read_and_fitted_after(tmp_path):
+    _fake_run(str(tmp_path), 600)
+    with open(tmp_path / "train.log", "a") as f:
+        f.write("step 300: batch norms frozen, statistics averaged over 100 batches (284s)\n")
+    so = mc.parse_train_stdout(str(tmp_path / "train.log"))
+    assert so["bn_frozen"] == {"step": 300, "batches": 100}
+    tr = mc.build_training_section(str(tmp_path), __file__, {"train_step": "600"}, 100, None, "a test box",
+                                   DEFAULTS)
+    assert tr["bn_frozen"]["step"] == 300
+    assert tr["fit"]["basis"] == "bins after the batch-norm freeze" and tr["fit"]["from_step"] > 300
+    m = {"epe": 1.0, "bad1": 10.0, "bad2": 5.0, "bad3": 3.0, "d1": 2.0, "n": 100}
+    card = {"command": "c", "weights": {"file": "w", "bytes": 1, "sha256": "0" * 64, "metadata": {},
+                                        "config": {"maxdisp": 96}, "tensor_elements": 1},
+            "evaluation": {"synth_count": 0, "synth_hw": [64, 128], "maxdisp": 96, "motorcycle_ndisp": 64,
+                           "threads": 1, "results": {"StereoDRNet": {"motorcycle": m}, "SGBM": {"motorcycle": m}}},
+            "training": tr, "plot": False}
+    card["verdict"] = mc.verdict(card)
+    assert "then frozen (`--freeze-bn-at`)" in mc.render_card(card)
