@@ -275,7 +275,7 @@ impl Tensor {
 
     /// Channels `begin .. begin + c`; `begin` must be a multiple of four.
     pub fn slice(&self, begin: u32, c: u32) -> Result<View<'_>> {
-        if begin % 4 != 0 || begin + c > self.shape.c || c == 0 {
+        if !begin.is_multiple_of(4) || begin + c > self.shape.c || c == 0 {
             return Err(Error::shape(
                 "Tensor::slice",
                 format!("channels {begin}..{} of '{}' ({})", begin + c, self.label, self.shape),

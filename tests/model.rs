@@ -87,7 +87,7 @@ fn check_case(case: &str, refine: bool) {
     }
     // the public API gives the same final disparity
     let out = engine.infer(&left, &right, &Default::default()).unwrap();
-    let want = if refine { g.get("disp_refined").to_vec() } else { g.get("disp3")[..(left.width * left.height) as usize].to_vec() };
+    let want = if refine { g.get("disp_refined").to_vec() } else { g.get("disp3")[..(left.width * left.height)].to_vec() };
     assert_close(&format!("{case} infer"), &out.disparity, &want, 1e-4);
     if refine {
         assert_close(&format!("{case} occlusion"), out.occlusion.as_ref().unwrap(), g.get("occlusion"), 1e-4);

@@ -81,9 +81,9 @@ fn rejects_bad_shapes() {
     let g = gpu();
     let s = Shape::map(3, 4, 5);
     let x = upload(s, &vec![0.0; s.numel()], "x");
-    let d2 = upload(Shape::map(2, 4, 5), &vec![0.0; 40], "d2");
+    let d2 = upload(Shape::map(2, 4, 5), &[0.0; 40], "d2");
     let out = poisoned(s, "out");
     assert!(warp(g, (&x).into(), (&d2).into(), (&out).into()).is_err());
-    let d = upload(Shape::map(1, 4, 6), &vec![0.0; 24], "d");
+    let d = upload(Shape::map(1, 4, 6), &[0.0; 24], "d");
     assert!(warp(g, (&x).into(), (&d).into(), (&out).into()).is_err());
 }

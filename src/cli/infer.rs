@@ -359,7 +359,7 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
             )));
         }
     }
-    let kinds = output_kinds(&args, cfg.refinement)?;
+    let kinds = output_kinds(args, cfg.refinement)?;
     say!("adapter: {}", gpu.describe());
     say!(
         "weights: {} (maxdisp {} from the weights' config, {})",

@@ -56,7 +56,7 @@ impl Config {
 
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Weights(format!("config: {m}")));
-        if self.maxdisp == 0 || self.maxdisp % 8 != 0 {
+        if self.maxdisp == 0 || !self.maxdisp.is_multiple_of(8) {
             return bad(format!("maxdisp must be a positive multiple of 8, got {}", self.maxdisp));
         }
         if self.pooling != "vortex" {
@@ -75,7 +75,7 @@ impl Config {
         if self.refine_dilations.contains(&0) {
             return bad("refine_dilations must be positive".into());
         }
-        if self.pad_multiple == 0 || self.pad_multiple % 8 != 0 {
+        if self.pad_multiple == 0 || !self.pad_multiple.is_multiple_of(8) {
             return bad(format!("pad_multiple must be a multiple of 8, got {}", self.pad_multiple));
         }
         if !(self.bn_eps > 0.0 && self.bn_eps.is_finite()) {

@@ -394,7 +394,7 @@ pub fn build(net: &Network, height: u32, width: u32, opts: GraphOptions) -> Resu
 
 fn build_with(layers: Layers<'_>, height: u32, width: u32, opts: GraphOptions) -> Result<Graph> {
     let cfg = layers.net().config.clone();
-    if height == 0 || width == 0 || height % cfg.pad_multiple != 0 || width % cfg.pad_multiple != 0 {
+    if height == 0 || width == 0 || !height.is_multiple_of(cfg.pad_multiple) || !width.is_multiple_of(cfg.pad_multiple) {
         return Err(Error::InvalidArgument(format!(
             "graph size {width}x{height} is not a positive multiple of {}", cfg.pad_multiple)));
     }

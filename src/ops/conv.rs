@@ -137,7 +137,7 @@ impl GpuConvWeights {
                     }
                 }
                 // next window starts 256-byte aligned
-                while (data.len() * 4) % 256 != 0 {
+                while !(data.len() * 4).is_multiple_of(256) {
                     data.push(0.0);
                 }
             }
@@ -265,7 +265,7 @@ pub(crate) fn encode_conv(
             let last = c + 1 == w.chunks;
             // chunk c writes to the output when (chunks - 1 - c) is even, else to scratch,
             // so that the last chunk lands in the output
-            let to_out = (w.chunks - 1 - c) % 2 == 0;
+            let to_out = (w.chunks - 1 - c).is_multiple_of(2);
             let g0 = c * w.chunk_groups;
             let gn = w.chunk_groups.min(cin4 - g0);
             let mut flags = 0;

@@ -62,7 +62,7 @@ impl<'a> From<&'a Tensor> for Chans<'a> {
 /// Checks that `out` may be written texel-whole: a channel count that is not a multiple of
 /// four must end at the tensor's last channel (the lanes past it are zeroed).
 pub fn check_output(op: &str, out: View<'_>) -> Result<()> {
-    if out.c % 4 != 0 && 4 * out.group + out.c != out.tensor.shape.c {
+    if !out.c.is_multiple_of(4) && 4 * out.group + out.c != out.tensor.shape.c {
         return Err(Error::shape(
             op,
             format!(

@@ -48,7 +48,7 @@ impl ImageUpload {
             PixelFormat::Rgb8 => values.next_multiple_of(4),
             PixelFormat::RgbF32 => 4 * values,
         };
-        if bytes > gpu.limits.max_storage_buffer_binding_size as u64 {
+        if bytes > gpu.limits.max_storage_buffer_binding_size {
             return Err(Error::InvalidArgument(format!(
                 "a {w}x{h} {format:?} image needs {bytes} bytes, over the device's storage binding limit of {}",
                 gpu.limits.max_storage_buffer_binding_size
@@ -183,7 +183,7 @@ impl CropOutput {
     pub fn new(gpu: &Gpu, c: u32, h: u32, w: u32) -> Result<CropOutput> {
         let shape = Shape::map(c, h, w);
         let bytes = 4 * shape.numel() as u64;
-        if bytes == 0 || bytes > gpu.limits.max_storage_buffer_binding_size as u64 {
+        if bytes == 0 || bytes > gpu.limits.max_storage_buffer_binding_size {
             return Err(Error::InvalidArgument(format!("crop output {shape}: {bytes} bytes (binding limit {})", gpu.limits.max_storage_buffer_binding_size)));
         }
         let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {

@@ -39,7 +39,7 @@ pub fn avg_pool_scratch_shape(s: Shape) -> Shape {
 pub fn avg_pool(gpu: &Gpu, input: View<'_>, output: View<'_>, k: u32, scratch: Option<&Tensor>) -> Result<Op> {
     let (si, so) = (input.shape(), output.shape());
     check_same("avg_pool", si, so)?;
-    if k == 0 || k % 2 == 0 {
+    if k == 0 || k.is_multiple_of(2) {
         return Err(Error::InvalidArgument(format!("avg_pool: kernel size {k} must be odd")));
     }
     check_output("avg_pool", output)?;
