@@ -84,6 +84,22 @@ def dedupe_steps(rows):
     return [by[s] for s in sorted(by)]
 
 
+def lr_segments(train_rows, warmup=0):
+    """The learning rate as the log recorded it: [{"from", "to", "lr"}] over runs of logged
+    steps at one rate (rows up to the warm-up's end merge into one segment with lr None)."""
+    segs = []
+    for r in dedupe_steps(train_rows):
+        lr, st = r.get("lr"), int(r["step"])
+        if not isinstance(lr, (int, float)):
+            continue
+        key = None if st <= warmup else float(f"{lr:.4g}")
+        if segs and segs[-1]["lr"] == key:
+            segs[-1]["to"] = st
+        else:
+            segs.append({"from": segs[-1]["to"] + 1 if segs else 1, "to": st, "lr": key})
+    return segs
+
+
 def parse_train_stdout(path):
     """train.py's stdout: the last 'config {...}' and 'args {...}' (a resume logs them again),
     the checkpoint saves (steps, in order), the number of starts and where the batch norms were
@@ -537,10 +553,17 @@ def render_card(card):
       "views' channels against the left/right ground truth) + 1.2 x Huber on the refined disparity + "
       "0.3 x BCE on the occlusion logit; over pixels with 0 <= gt < maxdisp.")
     lr_ms = args.get("lr_milestones") or []
-    A(f"* Adam (0.9, 0.999), learning rate {_fmt_arg(args.get('lr', '?'))} after a linear warm-up of "
-      f"{args.get('warmup', '?')} steps, "
-      + (f"x {args.get('lr_gamma')} at steps {', '.join(map(str, lr_ms))}" if lr_ms else "then constant (no decay yet)")
-      + f"; gradient-norm clip {args.get('clip_grad', '?')}.")
+    segs = tr.get("lr_segments") or []
+    if len([g for g in segs if g["lr"] is not None]) > 1:
+        parts = [f"steps {g['from']}-{g['to']}: " + ("linear warm-up" if g["lr"] is None else f"{g['lr']:g}")
+                 for g in segs]
+        A(f"* Adam (0.9, 0.999); learning rate as logged (the run was resumed with new rates): "
+          f"{'; '.join(parts)}; gradient-norm clip {args.get('clip_grad', '?')}.")
+    else:
+        A(f"* Adam (0.9, 0.999), learning rate {_fmt_arg(args.get('lr', '?'))} after a linear warm-up of "
+          f"{args.get('warmup', '?')} steps, "
+          + (f"x {args.get('lr_gamma')} at steps {', '.join(map(str, lr_ms))}" if lr_ms else "then constant (no decay yet)")
+          + f"; gradient-norm clip {args.get('clip_grad', '?')}.")
     crop = args.get("crop") or ["?", "?"]
     fr = tr.get("bn_frozen")
     if fr:
@@ -813,6 +836,7 @@ def build_training_section(log_dir, weights_path, meta, window, step_arg, hardwa
         "command": cmd, "hardware": hardware, "scene_hw": scene_hw,
         "crop_str": f"{crop[0]}x{crop[1]}" if crop[0] else "",
         "bn_frozen": frozen,
+        "lr_segments": lr_segments(train_rows, warm),
     }
 
 

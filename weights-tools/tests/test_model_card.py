@@ -163,3 +163,12 @@ def test_batch_norm_freeze_is_read_and_fitted_after(tmp_path):
             "training": tr, "plot": False}
     card["verdict"] = mc.verdict(card)
     assert "then frozen (`--freeze-bn-at`)" in mc.render_card(card)
+
+
+def test_lr_segments_follow_the_log():
+    rows = [{"step": s, "lr": 1e-3 * min(1.0, s / 20)} for s in (1, 10, 20)]
+    rows += [{"step": s, "lr": 1e-3} for s in (30, 40)] + [{"step": s, "lr": 5e-4} for s in (50, 60)]
+    rows += [{"step": 60, "lr": 2.5e-4}]  # a resumed run logs step 60 again: the later row wins
+    segs = mc.lr_segments(rows, warmup=20)
+    assert segs == [{"from": 1, "to": 20, "lr": None}, {"from": 21, "to": 40, "lr": 1e-3},
+                    {"from": 41, "to": 50, "lr": 5e-4}, {"from": 51, "to": 60, "lr": 2.5e-4}]
