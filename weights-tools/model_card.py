@@ -581,7 +581,11 @@ def render_card(card):
       f"({_f(tr.get('log_last_hours'))} h) and the run goes on; mean {_f(tr.get('mean_step_s'), '{:.1f}')} s per step.")
     A(f"* Hardware: {tr.get('hardware')}.")
     A("")
-    A("Command of the run (`DIR` = its checkpoint folder):")
+    if (tr.get("starts") or 0) > 1:
+        A(f"Command of the run's last start (`DIR` = its checkpoint folder; the run was started "
+          f"{tr['starts']} times, each resuming the checkpoint, with the rates above):")
+    else:
+        A("Command of the run (`DIR` = its checkpoint folder):")
     A("")
     A("```")
     A(tr.get("command") or "(no train.log found)")
