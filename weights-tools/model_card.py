@@ -726,9 +726,9 @@ def verdict(card):
             txt += (f"If Motorcycle's EPE falls at the same rate from its {mdr['epe']:.2f} px at step {step}, it "
                     f"reaches SGBM's {msg['epe']:.2f} px at about {need:,.0f} steps of batch "
                     f"{(tr.get('args') or {}).get('batch', '?')}"
-                    + (f", ~{hrs:,.0f} h (~{hrs / 24:,.1f} days) of this CPU thread" if hrs else "")
+                    + (f", ~{hrs:,.0f} h (~{hrs / 24:,.1f} days) at this run's mean step time" if hrs else "")
                     + ". Error on real images usually levels off above the synthetic one (domain gap) and a "
-                      "constant learning rate does too, so this is optimistic; with so few, noisy points it is "
+                      "learning rate that is not decayed further does too, so this is optimistic; with so few, noisy points it is "
                       "an order of magnitude at best.")
         elif not need:
             txt += "The fitted curve is too flat or too noisy to extrapolate from."
@@ -741,14 +741,14 @@ def verdict(card):
            "i.e. 10^6+ crops); the paper's StereoDRNet models are trained on SceneFlow that way.")
     if sps:
         ref += (f" {PSMNET_SAMPLES / 1e3:.0f}k crops at this run's {sps:.1f} s per {tr.get('crop_str', '')} crop are "
-                f"~{PSMNET_SAMPLES * sps / 3600 / 24:,.0f} days of one CPU thread.")
+                f"~{PSMNET_SAMPLES * sps / 3600 / 24:,.0f} days at this run's mean step time on this CPU.")
     out.append(ref)
     if not beats:
         out.append("Budget this suggests: the extrapolation above is a lower bound (it assumes real-image error "
                    "keeps falling like the synthetic training error); the published recipes are the upper "
                    "reference. Beating SGBM from synthetic data alone plausibly needs 10^4-10^5 steps at batch 8 "
                    "or more (10^5-10^6 crops) followed by a learning-rate decay: GPU-hours to GPU-days, or weeks "
-                   "to months of this CPU thread. The trainer runs unchanged on a GPU with `--device cuda` (see below), so "
+                   "to months of this CPU. The trainer runs unchanged on a GPU with `--device cuda` (see below), so "
                    "the way forward is to resume this run there rather than to wait for the CPU.")
     return out
 
