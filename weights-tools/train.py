@@ -249,7 +249,10 @@ def set_train_mode(model, bn_frozen):
 @torch.no_grad()
 def recalibrate_bn(model, stream, first_step, count, device):
     """Replace every batch norm's running statistics by their plain average over `count`
-    training batches (stream steps first_step..), computed in train mode without gradients."""
+    training batches (stream steps first_step..), computed in train mode without gradients.
+    count 0 keeps the statistics the model has (e.g. a frozen run's, loaded by --init-weights)."""
+    if count <= 0:
+        return
     saved = [(m, m.momentum) for m in batchnorms(model)]
     for m, _ in saved:
         m.reset_running_stats()
@@ -349,7 +352,8 @@ def parse_args(argv=None):
                    help="from this step on, batch norms use fixed running statistics (recalibrated "
                         "once, over --bn-recalib batches) as at inference; -1 = never")
     p.add_argument("--bn-recalib", type=int, default=100,
-                   help="training batches averaged into the running statistics when freezing")
+                   help="training batches averaged into the running statistics when freezing "
+                        "(0: keep the statistics the model has)")
     p.add_argument("--save-every-min", type=float, default=10.0)
     p.add_argument("--keep-every", type=int, default=2000)
     p.add_argument("--init-weights", default=None, help="start a new run from a .safetensors file")

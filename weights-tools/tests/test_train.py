@@ -123,6 +123,9 @@ def test_recalibrated_statistics_are_the_batch_average():
     assert len(seen) == 6  # the feature extractor sees both views of each batch
     assert torch.allclose(bn.running_mean, torch.stack(seen).mean(0), atol=1e-6)
     assert bn.momentum == 0.1
+    before = bn.running_mean.clone()
+    train.recalibrate_bn(m, stream, 9, 0, torch.device("cpu"))  # 0: keep them
+    assert torch.equal(bn.running_mean, before)
 
 
 def test_init_weights_from_safetensors(tmp_path):
