@@ -567,8 +567,9 @@ def render_card(card):
     crop = args.get("crop") or ["?", "?"]
     fr = tr.get("bn_frozen")
     if fr:
+        stats = (f"averaged once over {fr['batches']} training crops" if fr["batches"] else "kept as loaded")
         bn = (f"batch norm in training mode to step {fr['step']}, then frozen (`--freeze-bn-at`): running "
-              f"statistics averaged once over {fr['batches']} training crops and fixed, so training normalises "
+              f"statistics {stats} and fixed, so training normalises "
               "as inference does (the affine parameters keep learning). At batch 1 the training-mode statistics "
               "are each image's own; the network had come to rely on them, and in eval mode (the exported "
               "weights, the engine) its validation EPE was about twice its training-mode one")
@@ -807,21 +808,17 @@ def build_training_section(log_dir, weights_path, meta, window, step_arg, hardwa
     args = so["args"] or {}
     warm = int(args.get("warmup", 0) or 0)
     frozen = so["bn_frozen"]
+    # the first of these with enough bins: train EPE before and after a batch-norm freeze are
+    # not the same measurement (batch statistics vs fixed ones), so the part after it first
+    bases = [(warm + 1, "bins after the warm-up"), (1, "all bins including the warm-up, as fewer than 3 follow it")]
+    if frozen:
+        bases.insert(0, (max(warm, frozen["step"]) + 1, "bins after the batch-norm freeze"))
     fit = None
-    if frozen and bins:
-        # train EPE before and after the freeze are not the same measurement (batch statistics
-        # vs fixed ones): fit the part after it when it has enough bins
-        fit = fit_power_law(bins, "epe", min_step=max(warm, frozen["step"]) + 1)
+    for min_step, basis in bases if bins else []:
+        fit = fit_power_law(bins, "epe", min_step=min_step)
         if fit is not None:
-            fit["basis"] = "bins after the batch-norm freeze"
-    if fit is None and bins:
-        fit = fit_power_law(bins, "epe", min_step=warm + 1)
-        if fit is not None:
-            fit["basis"] = "bins after the warm-up"
-    if fit is None and bins:
-        fit = fit_power_law(bins, "epe", min_step=1)
-        if fit is not None:
-            fit["basis"] = "all bins including the warm-up, as fewer than 3 follow it"
+            fit["basis"] = basis
+            break
     tr_d = dedupe_steps(train_rows)
     sps = _wmean(tr_d, "step_s", [max(1, int(r["step"]) - (int(tr_d[i - 1]["step"]) if i else 0))
                                   for i, r in enumerate(tr_d)]) if tr_d else None

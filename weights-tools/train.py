@@ -204,7 +204,7 @@ def validation_set(count, hw, maxdisp):
 def validate(model, vset, maxdisp, device):
     from stereodrnet import normalize
 
-    was = model.training
+    modes = [(m, m.training) for m in model.modules()]  # a frozen run's batch norms stay in eval
     model.eval()
     acc = {}
     for s in vset:
@@ -221,7 +221,8 @@ def validate(model, vset, maxdisp, device):
         if "occlusion" in out:
             occ = s["occ_left"].to(device)
             acc.setdefault("occ_acc", []).append(float(((out["occlusion"] > 0.5) == occ).float().mean() * 100))
-    model.train(was)
+    for m, training in modes:
+        m.train(training)
     res = {}
     for k, v in acc.items():
         if k.endswith("_n"):
@@ -475,8 +476,8 @@ def main(argv=None):
             recalibrate_bn(model, stream, step, args.bn_recalib, device)
             bn_frozen = True
             set_train_mode(model, bn_frozen)
-            print(f"step {step}: batch norms frozen, statistics averaged over {args.bn_recalib} batches "
-                  f"({time.time() - tf:.0f}s)", flush=True)
+            print(f"step {step}: batch norms frozen, statistics averaged over {max(args.bn_recalib, 0)} batches "
+                  f"({time.time() - tf:.0f}s)" + ("" if args.bn_recalib > 0 else ": kept as loaded"), flush=True)
         t0 = time.time()
         batch = {k: v.to(device, non_blocking=True) for k, v in stream.get(step).items()}
         for g in opt.param_groups:
@@ -512,7 +513,6 @@ def main(argv=None):
         if vset and step % args.val_every == 0:
             tv = time.time()
             res = validate(model, vset, maxdisp, device)
-            set_train_mode(model, bn_frozen)
             res = {"step": step, "time": time.strftime("%Y-%m-%d %H:%M:%S"), **{k: round(v, 4) for k, v in res.items()}}
             new_val = not os.path.exists(val_path)
             with open(val_path, "a", newline="") as vf:

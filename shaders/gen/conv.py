@@ -23,9 +23,8 @@ def loads(ind):
 
 def macs(j, ind, shift=None):
     """a_ji += m_j * input i: v_i (one tap's loads), or u_(i + shift) (a row window)."""
-    if shift is None:
-        return "\n".join(" " * ind + "a%d%d += m%d * v%d;" % (j, i, j, i) for i in range(XT))
-    return "\n".join(" " * ind + "a%d%d += m%d * u%d;" % (j, i, j, i + shift) for i in range(XT))
+    src = (lambda i: "v%d" % i) if shift is None else (lambda i: "u%d" % (i + shift))
+    return "\n".join(" " * ind + "a%d%d += m%d * %s;" % (j, i, j, src(i)) for i in range(XT))
 
 
 def guarded(blocks, ind):

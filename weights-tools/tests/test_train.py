@@ -109,6 +109,10 @@ def test_frozen_batch_norm_trains_as_it_infers(tmp_path):
         e = m(*x)
     for k in e:
         assert torch.allclose(a[k], e[k]), k
+    # validation leaves the frozen train mode as it found it
+    train.set_train_mode(m, True)
+    train.validate(m, train.validation_set(1, (32, 64), 16), 16, torch.device("cpu"))
+    assert m.training and not any(bn.training for bn in train.batchnorms(m))
 
 
 def test_recalibrated_statistics_are_the_batch_average():
