@@ -418,7 +418,17 @@ def regress_disparity(cost: torch.Tensor, maxdisp: int, out_hw, band: int = 32) 
 
     Works on bands of `band` output rows so the full (maxdisp, H, W) volume is never
     held; numerically equal (up to rounding) to F.interpolate(mode='trilinear',
-    align_corners=False) followed by softmax and the weighted sum."""
+    align_corners=False) followed by softmax and the weighted sum.
+
+    Computed in float32 (or float64) also under bfloat16 autocast: the expectation over up to
+    192 planes in bfloat16 (8 significant bits) would round disparities by up to 0.5 px."""
+    if cost.dtype in (torch.float16, torch.bfloat16):
+        cost = cost.float()
+    with torch.autocast(device_type=cost.device.type, enabled=False):
+        return _regress_disparity(cost, maxdisp, out_hw, band)
+
+
+def _regress_disparity(cost: torch.Tensor, maxdisp: int, out_hw, band: int) -> torch.Tensor:
     b, c, d4, h4, w4 = cost.shape
     h, w = out_hw
     dt, dev = cost.dtype, cost.device

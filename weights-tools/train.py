@@ -31,7 +31,10 @@ then on (affine parameters still learn), so training normalises exactly as infer
 Example (CPU, small config):
     python weights-tools/train.py --ckpt-dir RUN --feature-blocks 1 4 2 --maxdisp 96 \
         --crop 192 320 --batch 1 --threads 1
-The same command runs on a GPU with ``--device cuda`` (``--amp`` for bfloat16 autocast).
+The same command runs on a GPU with ``--device cuda``. ``--amp`` trains under bfloat16
+autocast, on CUDA and on CPUs with bfloat16 matrix units (Intel AMX: about 2.2x faster per
+step measured on a 2-core Xeon); elsewhere time a few steps first, bfloat16 without
+matrix units can be slower than float32.
 """
 from __future__ import annotations
 
@@ -360,7 +363,10 @@ def parse_args(argv=None):
     p.add_argument("--init-weights", default=None, help="start a new run from a .safetensors file")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--amp", action="store_true", help="bfloat16 autocast (CUDA)")
+    p.add_argument("--amp", action="store_true",
+                   help="bfloat16 autocast: on CUDA, and on CPUs with bfloat16 matrix units "
+                        "(AMX / AVX512-BF16), where it is about 2x faster; disparity regression "
+                        "and losses stay in float32")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--export", default=None, help="export the final weights to this .safetensors")
     p.add_argument("--half", action="store_true", help="export as float16")
@@ -464,7 +470,7 @@ def main(argv=None):
     t_start = time.time()
     last_save = time.time()
     acc, n_acc, t_acc = {}, 0, 0.0
-    use_amp = args.amp and device.type == "cuda"
+    use_amp = args.amp and device.type in ("cuda", "cpu")
     set_train_mode(model, bn_frozen)
 
     while step < args.steps and not stop["flag"]:

@@ -118,6 +118,17 @@ def test_regression_matches_trilinear_reference():
     assert (a - b).abs().max() < 1e-10
 
 
+def test_regression_stays_float32_under_bf16_autocast():
+    torch.manual_seed(0)
+    c = torch.randn(1, 2, 6, 5, 7) * 3
+    ref = sd.regress_disparity(c, 24, (20, 28), band=3)
+    with torch.autocast(device_type="cpu", dtype=torch.bfloat16):
+        a = sd.regress_disparity(c.bfloat16(), 24, (20, 28), band=3)
+    assert a.dtype == torch.float32
+    # only the bfloat16 rounding of the input cost remains (about 0.4 % of |cost|)
+    assert (a - ref).abs().max() < 0.1, (a - ref).abs().max()
+
+
 def test_interp_matrix_matches_pytorch():
     x = torch.randn(1, 1, 9, dtype=torch.float64)
     ref = torch.nn.functional.interpolate(x, size=36, mode="linear", align_corners=False)

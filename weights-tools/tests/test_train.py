@@ -45,7 +45,9 @@ def test_loss_masks_invalid_ground_truth():
     assert np.isfinite(terms["disp3"])
 
 
-def test_few_steps_reduce_loss_on_fixed_batch():
+@pytest.mark.parametrize("amp", [False, True])
+def test_few_steps_reduce_loss_on_fixed_batch(amp):
+    """Also under bfloat16 autocast (train.py --amp), as on CUDA and AMX CPUs."""
     torch.manual_seed(0)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     cfg = stereodrnet.StereoDRNetConfig(**TINY)
@@ -56,7 +58,8 @@ def test_few_steps_reduce_loss_on_fixed_batch():
     norm = stereodrnet.normalize
     losses = []
     for _ in range(12):
-        out = model(norm(b["left"]), norm(b["right"]))
+        with torch.autocast(device_type="cpu", dtype=torch.bfloat16, enabled=amp):
+            out = model(norm(b["left"]), norm(b["right"]))
         loss, _ = train.compute_losses(out, b, cfg.maxdisp)
         opt.zero_grad()
         loss.backward()
