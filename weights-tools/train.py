@@ -34,7 +34,8 @@ Example (CPU, small config):
 The same command runs on a GPU with ``--device cuda``. ``--amp`` trains under bfloat16
 autocast, on CUDA and on CPUs with bfloat16 matrix units (Intel AMX: about 2.2x faster per
 step measured on a 2-core Xeon); elsewhere time a few steps first, bfloat16 without
-matrix units can be slower than float32.
+matrix units can be slower than float32. ``--channels-last`` keeps conv activations in
+oneDNN's preferred layout (another 1.35x on that CPU with ``--amp``).
 """
 from __future__ import annotations
 
@@ -325,6 +326,19 @@ def export_weights(ckpt_path, out_path, half):
     exporter.export_state_dict(ck["model"], cfg, out_path, half=half, extra_metadata=meta)
 
 
+def channels_last(model):
+    """Stores the conv weights channels-last (NDHWC / NHWC), so that oneDNN's convolutions
+    take and give activations in that layout instead of reordering them at every layer
+    (measured 1.35x per step on CPU under --amp). The values, the state dict's names and
+    shapes, and the exported file are unchanged."""
+    for p in model.parameters():
+        if p.dim() == 5:
+            p.data = p.data.contiguous(memory_format=torch.channels_last_3d)
+        elif p.dim() == 4:
+            p.data = p.data.contiguous(memory_format=torch.channels_last)
+    return model
+
+
 # ----------------------------------------------------------------------------- main
 
 def parse_args(argv=None):
@@ -367,6 +381,9 @@ def parse_args(argv=None):
                    help="bfloat16 autocast: on CUDA, and on CPUs with bfloat16 matrix units "
                         "(AMX / AVX512-BF16), where it is about 2x faster; disparity regression "
                         "and losses stay in float32")
+    p.add_argument("--channels-last", action="store_true",
+                   help="channels-last conv weights and activations (faster on CPU, with --amp "
+                        "above all)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--export", default=None, help="export the final weights to this .safetensors")
     p.add_argument("--half", action="store_true", help="export as float16")
@@ -424,6 +441,8 @@ def main(argv=None):
               flush=True)
         if missing:
             print("  missing:", missing[:10], flush=True)
+    if args.channels_last:
+        channels_last(model)
     maxdisp = cfg.maxdisp
     nparams = sum(p.numel() for p in model.parameters())
     print(f"config {json.dumps(cfg.to_dict())}; {nparams / 1e6:.2f} M parameters; device {device}; "

@@ -45,14 +45,17 @@ def test_loss_masks_invalid_ground_truth():
     assert np.isfinite(terms["disp3"])
 
 
-@pytest.mark.parametrize("amp", [False, True])
-def test_few_steps_reduce_loss_on_fixed_batch(amp):
-    """Also under bfloat16 autocast (train.py --amp), as on CUDA and AMX CPUs."""
+@pytest.mark.parametrize("amp,cl", [(False, False), (True, False), (True, True)])
+def test_few_steps_reduce_loss_on_fixed_batch(amp, cl):
+    """Also under bfloat16 autocast (train.py --amp, as on CUDA and AMX CPUs) and with
+    channels-last weights (--channels-last)."""
     torch.manual_seed(0)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     cfg = stereodrnet.StereoDRNetConfig(**TINY)
     model = stereodrnet.StereoDRNet(cfg)
     model.train()
+    if cl:
+        train.channels_last(model)
     opt = torch.optim.Adam(model.parameters(), lr=2e-3, betas=(0.9, 0.999))
     b = _tiny_batch(2)
     norm = stereodrnet.normalize
@@ -77,9 +80,12 @@ def test_train_main_resumes(tmp_path):
     assert (tmp_path / "train_log.csv").read_text().count("\n") == 3  # header + 2 rows
     assert (tmp_path / "val_log.csv").exists()
     args[args.index("--steps") + 1] = "3"
-    assert train.main(args) == 3
+    # resumed with the CPU speed options: the checkpoint and the export stay the same format
+    assert train.main(args + ["--amp", "--channels-last"]) == 3
     ck = torch.load(tmp_path / "ckpt_latest.pt", weights_only=False)
     assert ck["step"] == 3 and ck["config"]["maxdisp"] == 16
+    train.export_weights(str(tmp_path / "ckpt_latest.pt"), str(tmp_path / "w.safetensors"), True)
+    assert (tmp_path / "w.safetensors").stat().st_size > 0
 
 
 def test_frozen_batch_norm_trains_as_it_infers(tmp_path):
