@@ -103,13 +103,18 @@ def lr_segments(train_rows, warmup=0):
 def parse_train_stdout(path):
     """train.py's stdout: the last 'config {...}' and 'args {...}' (a resume logs them again),
     the checkpoint saves (steps, in order), the number of starts and where the batch norms were
-    frozen (train.py --freeze-bn-at: {"step", "batches"}, else None)."""
-    out = {"config": None, "args": None, "saves": [], "starts": 0, "bn_frozen": None}
+    frozen (train.py --freeze-bn-at: {"step", "batches"}, else None), and per start the step it
+    resumed at and its --amp / --channels-last ("runs")."""
+    out = {"config": None, "args": None, "saves": [], "starts": 0, "bn_frozen": None, "runs": []}
     if not path or not os.path.exists(path):
         return out
+    resumed_at = 0
     with open(path, errors="replace") as f:
         for line in f:
             line = line.rstrip("\n")
+            m = re.match(r"resuming from .* at step (\d+)\s*$", line)
+            if m:
+                resumed_at = int(m.group(1))
             if line.startswith("config {"):
                 out["starts"] += 1
                 js = line[len("config "):]
@@ -122,7 +127,11 @@ def parse_train_stdout(path):
                 try:
                     out["args"] = json.loads(line[len("args "):])
                 except json.JSONDecodeError:
-                    pass
+                    continue
+                # one entry a start: where it began and its numeric options
+                out["runs"].append({"from_step": resumed_at, "amp": bool(out["args"].get("amp")),
+                                    "channels_last": bool(out["args"].get("channels_last"))})
+                resumed_at = 0
             else:
                 m = re.match(r"saved .* at step (\d+)\s*$", line)
                 if m:
@@ -575,11 +584,12 @@ def render_card(card):
               "weights, the engine) its validation EPE was about twice its training-mode one")
     else:
         bn = "batch norm in training mode"
-    A(f"* Random crops {crop[0]}x{crop[1]}, batch {args.get('batch', '?')}, float32, {bn}.")
+    A(f"* Random crops {crop[0]}x{crop[1]}, batch {args.get('batch', '?')}, {tr.get('precision') or 'float32'}; {bn}.")
     A(f"* Steps: this file is step **{step if step is not None else '?'}** "
       f"({tr.get('snapshot_step_source', '')}), after {_f(hours)} h of training wall-clock. "
       f"The log read for this card reaches step {tr.get('log_last_step', '?')} "
-      f"({_f(tr.get('log_last_hours'))} h) and the run goes on; mean {_f(tr.get('mean_step_s'), '{:.1f}')} s per step.")
+      f"({_f(tr.get('log_last_hours'))} h) and the run goes on; mean {_f(tr.get('mean_step_s'), '{:.1f}')} s per step "
+      f"({_f(tr.get('recent_step_s'), '{:.1f}')} s over the last 200).")
     A(f"* Hardware: {tr.get('hardware')}.")
     A("")
     if (tr.get("starts") or 0) > 1:
@@ -716,7 +726,7 @@ def verdict(card):
                    "checks that its disparity is in range and structured, but this is an early snapshot, not a "
                    "finished model.")
     fit = tr.get("fit")
-    sps = tr.get("mean_step_s")
+    sps = tr.get("recent_step_s") or tr.get("mean_step_s")
     if fit and step:
         need = steps_to({"a": mdr["epe"] * step ** fit["b"], "b": fit["b"]}, msg["epe"])
         txt = (f"Extrapolation (an assumption, not a measurement): a power law fitted to the binned training "
@@ -727,7 +737,8 @@ def verdict(card):
             txt += (f"If Motorcycle's EPE falls at the same rate from its {mdr['epe']:.2f} px at step {step}, it "
                     f"reaches SGBM's {msg['epe']:.2f} px at about {need:,.0f} steps of batch "
                     f"{(tr.get('args') or {}).get('batch', '?')}"
-                    + (f", ~{hrs:,.0f} h (~{hrs / 24:,.1f} days) at this run's mean step time" if hrs else "")
+                    + (f", ~{hrs:,.0f} h (~{hrs / 24:,.1f} days) at the run's current step time "
+                       f"({sps:.1f} s, its last 200 steps)" if hrs else "")
                     + ". Error on real images usually levels off above the synthetic one (domain gap) and a "
                       "learning rate that is not decayed further does too, so this is optimistic; with so few, noisy points it is "
                       "an order of magnitude at best.")
@@ -797,6 +808,28 @@ def history_md(hist):
 
 # ----------------------------------------------------------------------------- main
 
+def precision_text(runs, upto=None):
+    """'float32', or where bfloat16 autocast (--amp) and channels-last weights came in, from
+    parse_train_stdout's runs (starts that resumed past the snapshot step `upto` are left out)."""
+    runs = [r for r in runs if upto is None or r["from_step"] < upto]
+    parts, prev = [], (False, False)
+    for r in runs:
+        cur = (r["amp"], r["channels_last"])
+        if cur == prev:
+            continue
+        what = []
+        if cur[0] != prev[0]:
+            what.append("bfloat16 autocast (`--amp`)" if cur[0] else "float32 again")
+        if cur[1] != prev[1]:
+            what.append("channels-last weights (`--channels-last`)" if cur[1] else "the default memory layout again")
+        when = "from the start" if r["from_step"] == 0 else f"from step {r['from_step']}"
+        parts.append(f"{' and '.join(what)} {when}")
+        prev = cur
+    if not parts:
+        return "float32"
+    return ", then ".join((["float32"] if not parts[0].endswith("from the start") else []) + parts)
+
+
 def build_training_section(log_dir, weights_path, meta, window, step_arg, hardware, train_defaults=None):
     train_rows = read_csv_rows(os.path.join(log_dir, TRAIN_CSV)) if log_dir else []
     val_rows = read_csv_rows(os.path.join(log_dir, VAL_CSV)) if log_dir else []
@@ -820,8 +853,11 @@ def build_training_section(log_dir, weights_path, meta, window, step_arg, hardwa
             fit["basis"] = basis
             break
     tr_d = dedupe_steps(train_rows)
-    sps = _wmean(tr_d, "step_s", [max(1, int(r["step"]) - (int(tr_d[i - 1]["step"]) if i else 0))
-                                  for i, r in enumerate(tr_d)]) if tr_d else None
+    weights = [max(1, int(r["step"]) - (int(tr_d[i - 1]["step"]) if i else 0)) for i, r in enumerate(tr_d)]
+    sps = _wmean(tr_d, "step_s", weights) if tr_d else None
+    # the step time of the run as it is now (its last 200 logged steps), for projections
+    recent = [i for i, r in enumerate(tr_d) if int(r["step"]) > int(tr_d[-1]["step"]) - 200] if tr_d else []
+    recent_sps = _wmean([tr_d[i] for i in recent], "step_s", [weights[i] for i in recent]) if recent else None
     crop = args.get("crop") or [None, None]
     scene_hw = [c + c // 4 for c in crop] if all(isinstance(c, int) for c in crop) else None
     cmd = None
@@ -832,7 +868,8 @@ def build_training_section(log_dir, weights_path, meta, window, step_arg, hardwa
         "snapshot_step_source": how,
         "log_last_step": int(tr_d[-1]["step"]) if tr_d else None,
         "log_last_hours": (tr_d[-1]["elapsed_s"] / 3600.0) if tr_d and isinstance(tr_d[-1].get("elapsed_s"), (int, float)) else None,
-        "mean_step_s": sps, "window": w, "curve": bins, "val": vrows, "fit": fit,
+        "mean_step_s": sps, "recent_step_s": recent_sps,
+        "precision": precision_text(so["runs"], step), "window": w, "curve": bins, "val": vrows, "fit": fit,
         "args": sanitize_args(args), "config_logged": so["config"], "starts": so["starts"],
         "command": cmd, "hardware": hardware, "scene_hw": scene_hw,
         "crop_str": f"{crop[0]}x{crop[1]}" if crop[0] else "",

@@ -92,6 +92,25 @@ def test_resume_dedupes_and_missing_logs(tmp_path):
     assert mc.window_table([], 100) == []
 
 
+def test_precision_of_each_start_is_read(tmp_path):
+    _fake_run(str(tmp_path), 200, resume_at=128)
+    so = mc.parse_train_stdout(str(tmp_path / "train.log"))
+    assert so["runs"] == [{"from_step": 0, "amp": False, "channels_last": False},
+                          {"from_step": 128, "amp": False, "channels_last": False}]
+    assert mc.precision_text(so["runs"]) == "float32"
+    with open(tmp_path / "train.log", "a") as f:
+        f.write("resuming from /some/where/run/ckpt_latest.pt at step 150\n")
+        f.write(f"args {json.dumps(dict(ARGS, amp=True))}\n")
+        f.write("resuming from /some/where/run/ckpt_latest.pt at step 170\n")
+        f.write(f"args {json.dumps(dict(ARGS, amp=True, channels_last=True))}\n")
+    runs = mc.parse_train_stdout(str(tmp_path / "train.log"))["runs"]
+    assert [r["from_step"] for r in runs] == [0, 128, 150, 170]
+    assert mc.precision_text(runs) == ("float32, then bfloat16 autocast (`--amp`) from step 150, then "
+                                       "channels-last weights (`--channels-last`) from step 170")
+    assert mc.precision_text(runs, upto=160) == "float32, then bfloat16 autocast (`--amp`) from step 150"
+    assert mc.precision_text(runs, upto=100) == "float32"
+
+
 def test_auto_window_and_fit():
     rows = [{"step": s} for s in range(10, 100_001, 10)]
     w = mc.auto_window(rows, 100)
