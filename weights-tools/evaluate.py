@@ -59,6 +59,51 @@ def metrics(pred, gt, mask=None, maxdisp=None):
             "n": int(m.sum())}
 
 
+def left_occlusion_from_gt(gt):
+    """Pixels of the left view with no match in the right one, from the left disparity alone
+    (for pairs shipped without a mask): x is occluded when some pixel further right lands at
+    least 1 px left of x's match (x' - d(x') <= x - d(x) - 1, x' > x), or when its match falls
+    outside the right image (x - d(x) < 0). Unknown gt: False."""
+    fin = np.isfinite(gt)
+    g = np.where(fin, gt, 0.0)
+    H, W = g.shape
+    xs = np.arange(W)[None, :] - g
+    right_min = np.minimum.accumulate(xs[:, ::-1], axis=1)[:, ::-1]
+    after = np.concatenate([right_min[:, 1:], np.full((H, 1), np.inf)], axis=1)
+    return ((after <= xs - 1) | (xs < 0)) & fin
+
+
+def disparity_edges_near(gt, radius=3, step=2.0):
+    """Pixels within `radius` px (square neighbourhood) of a disparity edge of gt: a jump of
+    more than `step` px between 4-neighbours with known gt."""
+    fin = np.isfinite(gt)
+    g = np.where(fin, gt, 0.0)
+    e = np.zeros(g.shape, bool)
+    jx = (np.abs(np.diff(g, axis=1)) > step) & fin[:, 1:] & fin[:, :-1]
+    jy = (np.abs(np.diff(g, axis=0)) > step) & fin[1:, :] & fin[:-1, :]
+    e[:, 1:] |= jx
+    e[:, :-1] |= jx
+    e[1:, :] |= jy
+    e[:-1, :] |= jy
+    H, W = g.shape
+    p = np.pad(e, radius)
+    near = np.zeros_like(e)
+    for dy in range(2 * radius + 1):
+        for dx in range(2 * radius + 1):
+            near |= p[dy:dy + H, dx:dx + W]
+    return near
+
+
+def region_metrics(pred, gt):
+    """metrics() over the kinds of pixel of a pair without an occlusion mask: occluded (from
+    the gt, left_occlusion_from_gt), non-occluded within 3 px of a disparity edge, and the
+    non-occluded rest."""
+    occ = left_occlusion_from_gt(gt)
+    near = disparity_edges_near(gt)
+    return {"occluded": metrics(pred, gt, occ), "edges": metrics(pred, gt, ~occ & near),
+            "interior": metrics(pred, gt, ~occ & ~near)}
+
+
 # ----------------------------------------------------------------------------- SGBM
 
 def fill_holes(disp, valid):
@@ -162,6 +207,7 @@ def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, mot
             t = time.time()
             d, valid = fn(l, r, motorcycle_ndisp)
             res.setdefault(name, {})["motorcycle"] = metrics(d, gt) | {"seconds": round(time.time() - t, 2)}
+            res[name]["motorcycle_regions"] = region_metrics(d, gt)
             if valid is not None:
                 res[name]["motorcycle_density_before_fill"] = float(valid[np.isfinite(gt)].mean() * 100)
     return res

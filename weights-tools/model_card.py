@@ -415,6 +415,28 @@ def accuracy_table(res):
     return "\n".join(lines)
 
 
+REGIONS = (("occluded", "occluded in the left view"), ("edges", "non-occluded, within 3 px of a disparity edge"),
+           ("interior", "non-occluded, the rest"))
+
+
+def region_table(res):
+    """Motorcycle by kind of pixel (evaluate.region_metrics): each method's EPE, bad-3 and the
+    share of its All-pixel EPE that the region carries."""
+    lines = ["| pixels | share | method | EPE (px) | bad-3 (%) | part of the All EPE (px) |",
+             "|---|---|---|---|---|---|"]
+    for key, label in REGIONS:
+        for name in ("StereoDRNet", "SGBM"):
+            reg = res.get(name, {}).get("motorcycle_regions", {}).get(key)
+            tot = res.get(name, {}).get("motorcycle", {}).get("n")
+            if not reg or not tot:
+                continue
+            nm = "**this file**" if name == "StereoDRNet" else "OpenCV SGBM"
+            share = reg["n"] / tot
+            lines.append(f"| {label} | {share * 100:.1f} % | {nm} | {_f(reg['epe'], '{:.3f}')} | {_f(reg['bad3'])} | "
+                         f"{_f(reg['epe'] * share, '{:.3f}')} |")
+    return "\n".join(lines)
+
+
 def curve_table(bins):
     lines = ["| step | hours | lr | train loss | train EPE (px) | train bad-3 (%) | s/step |",
              "|---|---|---|---|---|---|---|"]
@@ -633,6 +655,13 @@ def render_card(card):
       f"right, so both methods are scored on the same pixels; density before filling: "
       f"{_f(sd_s, '{:.1f}')} % (synthetic), {_f(sd_m, '{:.1f}')} % of the finite-GT pixels (Motorcycle).")
     A("* D1 equals bad-3 on Motorcycle: its gt is below 60 px, so 5 % of it never exceeds 3 px.")
+    if dr.get("motorcycle_regions") and sg.get("motorcycle_regions"):
+        A("")
+        A("Where the Motorcycle errors are (`evaluate.region_metrics`; occlusion derived from the left GT: a "
+          "pixel is occluded when a pixel further right lands more than 1 px left of its match; an edge is a "
+          "jump of more than 2 px between neighbouring GT values):")
+        A("")
+        A(region_table(res))
     if dr.get("synth_all") and sg.get("synth_all"):
         A(f"* The synthetic test set is deliberately hard (the full 0-{ev.get('maxdisp')} px range, wires and thin bars, "
           "textureless and repetitive surfaces, photometric differences), which is why both methods score "

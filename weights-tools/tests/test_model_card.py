@@ -149,6 +149,9 @@ def test_render_card_without_model(tmp_path):
     res = {"StereoDRNet": {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=5.0, bad3=40.0, seconds=1.0)},
            "SGBM": {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=1.5, bad3=8.0, seconds=0.1),
                     "synth_density_before_fill": 90.0, "motorcycle_density_before_fill": 85.0}}
+    regions = {"occluded": dict(m, epe=20.0, n=10), "edges": dict(m, epe=4.0, n=30), "interior": dict(m, n=60)}
+    for name in res:
+        res[name]["motorcycle_regions"] = regions
     card = {"command": "python3 weights-tools/model_card.py --weights w --log-dir DIR",
             "weights": {"file": "weights/x.safetensors", "bytes": 10, "sha256": "0" * 64,
                         "metadata": {"dtype": "f16"}, "config": {"maxdisp": 96}, "tensor_elements": 5},
@@ -159,7 +162,8 @@ def test_render_card_without_model(tmp_path):
     assert "not reached" in card["verdict"][0]
     md = mc.render_card(card)
     for s in ("| Motorcycle (All finite GT) | **this file** | 5.000 |", "| 250 | 0.69 |", "--ckpt-dir DIR",
-              "--ckpt-dir NEWDIR", "--init-weights weights/drnet-default.safetensors", "does not beat SGBM"):
+              "--ckpt-dir NEWDIR", "--init-weights weights/drnet-default.safetensors", "does not beat SGBM",
+              "| occluded in the left view | 10.0 % | **this file** | 20.000 | 3.00 | 2.000 |"):
         assert s in md, s
     assert "/some/where" not in md and "/some/where" not in json.dumps(card)
 

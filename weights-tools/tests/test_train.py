@@ -213,6 +213,28 @@ def test_export_from_checkpoint(tmp_path):
     assert ck["config"]["maxdisp"] == 16
 
 
+def test_occlusion_and_edge_regions_from_gt():
+    import evaluate
+
+    # a foreground step (disparity 6) right of a background at 2: background x = 3..5 match
+    # right-image x 1..3, covered by the foreground (x' = 6 lands at 0); x = 2 lands on 0 too
+    # (a tie, not counted); x = 0, 1 match outside the right image
+    gt = np.array([[2.0] * 6 + [6.0] * 6], np.float64)
+    occ = evaluate.left_occlusion_from_gt(gt)
+    assert occ[0].tolist() == [True, True, False, True, True, True] + [False] * 6
+    gt[0, 0] = np.inf
+    assert not evaluate.left_occlusion_from_gt(gt)[0, 0]
+    near = evaluate.disparity_edges_near(np.array([[2.0] * 6 + [6.0] * 6]), radius=1)
+    assert near[0].tolist() == [False] * 4 + [True] * 4 + [False] * 4
+    rng = np.random.default_rng(3)
+    gt = np.full((20, 60), 5.0)
+    gt[:, 30:] = 15.0
+    gt[0, 40] = np.inf
+    reg = evaluate.region_metrics(gt + rng.normal(0, 1, gt.shape), gt)
+    assert sum(r["n"] for r in reg.values()) == np.isfinite(gt).sum()  # a partition of the known pixels
+    assert all(r["n"] > 0 for r in reg.values())
+
+
 def test_evaluate_metrics_and_hole_filling():
     import evaluate
 
