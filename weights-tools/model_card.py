@@ -530,7 +530,7 @@ def render_card(card):
         beats = mdr["epe"] < msg["epe"] and mdr["bad3"] < msg["bad3"]
         early = step is not None and step < 20000
         A(f"{'An **early training snapshot**' if early else 'A training snapshot'} (step {step if step is not None else '?'}, "
-          f"{_f(hours, '{:.1f}')} h of training on one CPU thread). On Motorcycle it gives EPE "
+          f"{_f(hours, '{:.1f}')} h of training on the CPU described below). On Motorcycle it gives EPE "
           f"{mdr['epe']:.2f} px and bad-3 {mdr['bad3']:.1f} %, against OpenCV SGBM's {msg['epe']:.2f} px and "
           f"{msg['bad3']:.1f} %: it **{'beats' if beats else 'does not beat'} SGBM** "
           f"{'(the target)' if beats else '(the target of the project); see the verdict below'}.")
@@ -658,8 +658,9 @@ def render_card(card):
     if dr.get("motorcycle_regions") and sg.get("motorcycle_regions"):
         A("")
         A("Where the Motorcycle errors are (`evaluate.region_metrics`; occlusion derived from the left GT: a "
-          "pixel is occluded when a pixel further right lands more than 1 px left of its match; an edge is a "
-          "jump of more than 2 px between neighbouring GT values):")
+          "pixel is occluded when a pixel further right lands at least 1 px left of its match, or its match "
+          "falls outside the right image; an edge is a jump of more than 2 px between neighbouring GT values; "
+          "the last column is the region's share times its EPE, so the three add up to the All EPE):")
         A("")
         A(region_table(res))
     if dr.get("synth_all") and sg.get("synth_all"):
