@@ -104,6 +104,42 @@ def region_metrics(pred, gt):
             "interior": metrics(pred, gt, ~occ & ~near)}
 
 
+PLANE_BINS = (0.0, 0.5, 1.0, 1.5, 2.0)
+
+
+def plane_distance(d, factor=4):
+    """Distance (px, 0..factor/2) from disparity d to the nearest plane of the network's
+    cost volume: the volume has one plane per `factor` px of disparity and is upsampled
+    trilinearly with align_corners=False, so plane k sits at d = factor*k + (factor-1)/2."""
+    u = (np.asarray(d, np.float64) - (factor - 1) / 2.0) / factor
+    with np.errstate(invalid="ignore"):  # unknown (inf) gt gives nan, never counted
+        return np.abs(u - np.round(u)) * factor
+
+
+def plane_phase_metrics(pred, gt, mask=None, factor=4):
+    """Sub-pixel behaviour against the cost volume's plane grid ("pixel locking"): for bins of
+    the gt's distance to the nearest plane (PLANE_BINS), the EPE there, and the share of the
+    *predictions* that fall in each bin. An unbiased estimator has flat EPE and shares equal to
+    the gt's; a locked one has its predictions piled in the first bin and its EPE growing with
+    the distance."""
+    gt = np.asarray(gt, np.float64)
+    m = np.isfinite(gt) & (gt >= 0)
+    if mask is not None:
+        m &= mask
+    dg = plane_distance(gt, factor)
+    dp = plane_distance(pred, factor)
+    out = []
+    for lo, hi in zip(PLANE_BINS[:-1], PLANE_BINS[1:]):
+        last = hi == PLANE_BINS[-1]
+        sg = m & (dg >= lo) & ((dg <= hi) if last else (dg < hi))
+        sp = m & (dp >= lo) & ((dp <= hi) if last else (dp < hi))
+        e = np.abs(np.asarray(pred, np.float64)[sg] - gt[sg])
+        out.append({"lo": lo, "hi": hi, "epe": float(e.mean()) if e.size else float("nan"),
+                    "gt_share": float(sg.sum() / max(m.sum(), 1) * 100),
+                    "pred_share": float(sp.sum() / max(m.sum(), 1) * 100)})
+    return out
+
+
 # ----------------------------------------------------------------------------- SGBM
 
 def fill_holes(disp, valid):
@@ -208,6 +244,8 @@ def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, mot
             d, valid = fn(l, r, motorcycle_ndisp)
             res.setdefault(name, {})["motorcycle"] = metrics(d, gt) | {"seconds": round(time.time() - t, 2)}
             res[name]["motorcycle_regions"] = region_metrics(d, gt)
+            inner = ~left_occlusion_from_gt(gt) & ~disparity_edges_near(gt)
+            res[name]["motorcycle_plane_phase"] = plane_phase_metrics(d, gt, inner)
             if valid is not None:
                 res[name]["motorcycle_density_before_fill"] = float(valid[np.isfinite(gt)].mean() * 100)
     return res
@@ -222,6 +260,17 @@ def to_markdown(res):
                 m = sets[set_name]
                 lines.append(f"| {name} | {set_name} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
                              f"{m['bad3']:.2f} | {m['d1']:.2f} |")
+        for region, m in sets.get("motorcycle_regions", {}).items():
+            lines.append(f"| {name} | motorcycle {region} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
+                         f"{m['bad3']:.2f} | {m['d1']:.2f} |")
+    phases = {name: sets["motorcycle_plane_phase"] for name, sets in res.items() if "motorcycle_plane_phase" in sets}
+    if phases:
+        lines += ["", "| method | Motorcycle interior, px from a cost-volume plane | EPE (px) | GT share (%) | "
+                      "prediction share (%) |", "|---|---|---|---|---|"]
+        for name, rows in phases.items():
+            for b in rows:
+                lines.append(f"| {name} | {b['lo']:.1f}-{b['hi']:.1f} | {b['epe']:.3f} | {b['gt_share']:.1f} | "
+                             f"{b['pred_share']:.1f} |")
     return "\n".join(lines)
 
 

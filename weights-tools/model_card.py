@@ -437,6 +437,21 @@ def region_table(res):
     return "\n".join(lines)
 
 
+def phase_table(res):
+    """Motorcycle interior pixels by the gt's distance to the nearest cost-volume plane
+    (evaluate.plane_phase_metrics): each method's EPE there and where its predictions fall."""
+    rows = {name: res.get(name, {}).get("motorcycle_plane_phase") for name in ("StereoDRNet", "SGBM")}
+    if not all(rows.values()):
+        return ""
+    lines = ["| distance to the nearest plane (px) | share of GT | this file: EPE (px) | this file: share of predictions | "
+             "SGBM: EPE (px) | SGBM: share of predictions |",
+             "|---|---|---|---|---|---|"]
+    for a, b in zip(rows["StereoDRNet"], rows["SGBM"]):
+        lines.append(f"| {a['lo']:.1f}-{a['hi']:.1f} | {a['gt_share']:.1f} % | {_f(a['epe'], '{:.3f}')} | "
+                     f"{a['pred_share']:.1f} % | {_f(b['epe'], '{:.3f}')} | {b['pred_share']:.1f} % |")
+    return "\n".join(lines)
+
+
 def curve_table(bins):
     lines = ["| step | hours | lr | train loss | train EPE (px) | train bad-3 (%) | s/step |",
              "|---|---|---|---|---|---|---|"]
@@ -663,6 +678,18 @@ def render_card(card):
           "the last column is the region's share times its EPE, so the three add up to the All EPE):")
         A("")
         A(region_table(res))
+    phase = phase_table(res)
+    if phase:
+        A("")
+        A("Sub-pixel precision on the Motorcycle interior pixels (the last row of the table above), by the GT's "
+          "distance to the nearest plane of the cost volume (`evaluate.plane_phase_metrics`: the volume has one "
+          "plane per 4 px of disparity, upsampled trilinearly, so plane k sits at 4k + 1.5 px). An unbiased "
+          "estimate has the same EPE in every row and puts its predictions in the rows in the GT's proportions; "
+          "predictions piled in the first row with the EPE growing down the table are \"pixel locking\" to the "
+          "coarse planes. SGBM, which has no such grid, is the control (its shares still move a little: its own "
+          "sub-pixel fit favours whole-pixel values, which these 0.5 px rows sample unevenly):")
+        A("")
+        A(phase)
     if dr.get("synth_all") and sg.get("synth_all"):
         A(f"* The synthetic test set is deliberately hard (the full 0-{ev.get('maxdisp')} px range, wires and thin bars, "
           "textureless and repetitive surfaces, photometric differences), which is why both methods score "

@@ -235,6 +235,27 @@ def test_occlusion_and_edge_regions_from_gt():
     assert all(r["n"] > 0 for r in reg.values())
 
 
+def test_plane_phase_metrics_see_pixel_locking():
+    import evaluate
+
+    # plane k of a 4x-upsampled volume sits at 4k + 1.5
+    assert evaluate.plane_distance(np.array([1.5, 5.5, 3.5, 2.0, 0.0]), 4).tolist() == [0.0, 0.0, 2.0, 0.5, 1.5]
+    rng = np.random.default_rng(5)
+    gt = rng.uniform(2.0, 60.0, (40, 50))
+    gt[0, 0] = np.inf
+    fair = evaluate.plane_phase_metrics(gt + rng.normal(0, 0.2, gt.shape), gt)
+    assert all(abs(b["gt_share"] - 25.0) < 3 and abs(b["pred_share"] - 25.0) < 3 for b in fair)
+    assert max(b["epe"] for b in fair) - min(b["epe"] for b in fair) < 0.03
+    locked = np.round((gt - 1.5) / 4) * 4 + 1.5  # every prediction on a plane
+    ph = evaluate.plane_phase_metrics(locked, gt)
+    assert ph[0]["pred_share"] == 100.0 and sum(b["pred_share"] for b in ph[1:]) == 0.0
+    assert [b["epe"] for b in ph] == sorted(b["epe"] for b in ph) and ph[-1]["epe"] > 1.5
+    assert sum(b["gt_share"] for b in ph) == pytest.approx(100.0)
+    mask = np.zeros(gt.shape, bool)
+    mask[:, :10] = True
+    assert sum(b["gt_share"] for b in evaluate.plane_phase_metrics(locked, gt, mask)) == pytest.approx(100.0)
+
+
 def test_evaluate_metrics_and_hole_filling():
     import evaluate
 
