@@ -192,7 +192,12 @@ def load_network(weights=None, ckpt=None, device="cpu"):
     return cfg, model.to(device).eval()
 
 
-def run_network(model, left01, right01, device="cpu"):
+HEADS = ("disp1", "disp2", "disp3", "disp_refined")
+
+
+def run_heads(model, left01, right01, device="cpu"):
+    """Every disparity the network gives for the left view: the three hourglass heads d1..d3
+    (their left channel) and, with refinement, the refined one. name -> (H, W) numpy."""
     import torch
     from stereodrnet import infer
 
@@ -200,8 +205,21 @@ def run_network(model, left01, right01, device="cpu"):
         l = torch.from_numpy(np.ascontiguousarray(left01.transpose(2, 0, 1)))[None].to(device)
         r = torch.from_numpy(np.ascontiguousarray(right01.transpose(2, 0, 1)))[None].to(device)
         out = infer(model, l, r)
-        d = out["disp_refined"] if "disp_refined" in out else out["disp3"][:, 0:1]
-        return d[0, 0].float().cpu().numpy()
+        return {k: out[k][0, 0].float().cpu().numpy() for k in HEADS if k in out}
+
+
+def run_network(model, left01, right01, device="cpu"):
+    """The network's answer: the refined left disparity (d3's left channel without refinement)."""
+    heads = run_heads(model, left01, right01, device)
+    return heads.get("disp_refined", heads["disp3"])
+
+
+def head_metrics(model, device="cpu"):
+    """metrics() of every head on Motorcycle: what each stage of the network contributes."""
+    import datasets
+
+    l, r, gt = datasets.motorcycle()
+    return {k: metrics(d, gt) for k, d in run_heads(model, l, r, device).items()}
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -260,6 +278,9 @@ def to_markdown(res):
                 m = sets[set_name]
                 lines.append(f"| {name} | {set_name} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
                              f"{m['bad3']:.2f} | {m['d1']:.2f} |")
+        for head, m in sets.get("motorcycle_heads", {}).items():
+            lines.append(f"| {name} | motorcycle, head {head} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
+                         f"{m['bad3']:.2f} | {m['d1']:.2f} |")
         for region, m in sets.get("motorcycle_regions", {}).items():
             lines.append(f"| {name} | motorcycle {region} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
                          f"{m['bad3']:.2f} | {m['d1']:.2f} |")
@@ -296,17 +317,21 @@ def main(argv=None):
 
         torch.set_num_threads(a.threads)
         cv2.setNumThreads(a.threads)
-    methods = {}
+    methods, networks = {}, {}
     if a.sgbm:
         methods["SGBM"] = lambda l, r, md: sgbm(l, r, md)
     for kind, paths in (("weights", a.weights), ("ckpt", a.ckpt)):
         for pth in paths:
             cfg, model = load_network(**{kind: pth}, device=a.device)
             methods[os.path.basename(pth)] = (lambda m: lambda l, r, md: (run_network(m, l, r, a.device), None))(model)
+            networks[os.path.basename(pth)] = model
     if not methods:
         p.error("nothing to evaluate: give --sgbm and/or --weights/--ckpt")
     res = evaluate(methods, a.synth_count, tuple(a.synth_size), a.synth_maxdisp, not a.no_motorcycle,
                    a.motorcycle_ndisp)
+    if not a.no_motorcycle:
+        for name, model in networks.items():
+            res[name]["motorcycle_heads"] = head_metrics(model, a.device)
     print(json.dumps(res, indent=1))
     if a.markdown:
         print(to_markdown(res))

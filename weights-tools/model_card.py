@@ -388,6 +388,7 @@ def run_evaluation(weights, synth_count, synth_hw, maxdisp, device="cpu", motorc
     }
     t = time.time()
     res = ev.evaluate(methods, synth_count, tuple(synth_hw), maxdisp, True, motorcycle_ndisp)
+    res["StereoDRNet"]["motorcycle_heads"] = ev.head_metrics(model, device)
     return res, time.time() - t
 
 
@@ -449,6 +450,23 @@ def phase_table(res):
     for a, b in zip(rows["StereoDRNet"], rows["SGBM"]):
         lines.append(f"| {a['lo']:.1f}-{a['hi']:.1f} | {a['gt_share']:.1f} % | {_f(a['epe'], '{:.3f}')} | "
                      f"{a['pred_share']:.1f} % | {_f(b['epe'], '{:.3f}')} | {b['pred_share']:.1f} % |")
+    return "\n".join(lines)
+
+
+HEAD_LABELS = (("disp1", "d1, after the first hourglass"), ("disp2", "d2, after the second"),
+               ("disp3", "d3, after the third"), ("disp_refined", "refined (the output)"))
+
+
+def heads_table(res):
+    """Motorcycle EPE / bad-3 of each head (evaluate.head_metrics)."""
+    heads = res.get("StereoDRNet", {}).get("motorcycle_heads")
+    if not heads:
+        return ""
+    lines = ["| head | EPE (px) | bad-1 (%) | bad-3 (%) |", "|---|---|---|---|"]
+    for key, label in HEAD_LABELS:
+        if key in heads:
+            m = heads[key]
+            lines.append(f"| {label} | {_f(m['epe'], '{:.3f}')} | {_f(m['bad1'])} | {_f(m['bad3'])} |")
     return "\n".join(lines)
 
 
@@ -690,6 +708,13 @@ def render_card(card):
           "sub-pixel fit favours whole-pixel values, which these 0.5 px rows sample unevenly):")
         A("")
         A(phase)
+    heads = heads_table(res)
+    if heads:
+        A("")
+        A("What each stage of the network gives on Motorcycle (all finite GT; `evaluate.head_metrics`, the left "
+          "disparity of each of the three stacked hourglasses and of the refinement network):")
+        A("")
+        A(heads)
     if dr.get("synth_all") and sg.get("synth_all"):
         A(f"* The synthetic test set is deliberately hard (the full 0-{ev.get('maxdisp')} px range, wires and thin bars, "
           "textureless and repetitive surfaces, photometric differences), which is why both methods score "

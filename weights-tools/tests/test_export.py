@@ -121,3 +121,23 @@ def test_mismatched_state_dict_rejected(tmp_path):
     norefine = StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1], refinement=False)
     with pytest.raises(ValueError):
         export_state_dict(m.state_dict(), norefine, str(tmp_path / "y.safetensors"))
+
+
+def test_evaluate_runs_every_head():
+    import numpy as np
+
+    import evaluate
+
+    rng = np.random.default_rng(11)
+    left, right = (rng.uniform(0, 1, (40, 70, 3)).astype(np.float32) for _ in range(2))  # not a multiple of 32
+    m = trained_like_model()
+    heads = evaluate.run_heads(m, left, right)
+    assert list(heads) == list(evaluate.HEADS)
+    for d in heads.values():
+        assert d.shape == (40, 70) and np.isfinite(d).all() and d.std() > 0
+    assert len({float(d.mean()) for d in heads.values()}) == 4  # four different answers
+    np.testing.assert_array_equal(evaluate.run_network(m, left, right), heads["disp_refined"])
+    flat = trained_like_model(StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1], refinement=False))
+    h = evaluate.run_heads(flat, left, right)
+    assert "disp_refined" not in h
+    np.testing.assert_array_equal(evaluate.run_network(flat, left, right), h["disp3"])

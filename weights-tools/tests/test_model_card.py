@@ -154,6 +154,8 @@ def test_render_card_without_model(tmp_path):
         res[name]["motorcycle_regions"] = regions
         res[name]["motorcycle_plane_phase"] = [{"lo": lo, "hi": lo + 0.5, "epe": 0.5 + lo, "gt_share": 25.0,
                                                 "pred_share": 40.0 - 10 * lo} for lo in (0.0, 0.5, 1.0, 1.5)]
+    res["StereoDRNet"]["motorcycle_heads"] = {k: dict(m, epe=e) for k, e in
+                                              (("disp1", 6.0), ("disp2", 5.5), ("disp3", 5.2), ("disp_refined", 5.0))}
     card = {"command": "python3 weights-tools/model_card.py --weights w --log-dir DIR",
             "weights": {"file": "weights/x.safetensors", "bytes": 10, "sha256": "0" * 64,
                         "metadata": {"dtype": "f16"}, "config": {"maxdisp": 96}, "tensor_elements": 5},
@@ -166,7 +168,8 @@ def test_render_card_without_model(tmp_path):
     for s in ("| Motorcycle (All finite GT) | **this file** | 5.000 |", "| 250 | 0.69 |", "--ckpt-dir DIR",
               "--ckpt-dir NEWDIR", "--init-weights weights/drnet-default.safetensors", "does not beat SGBM",
               "| occluded in the left view | 10.0 % | **this file** | 20.000 | 3.00 | 2.000 |",
-              "| 1.5-2.0 | 25.0 % | 2.000 | 25.0 % | 2.000 | 25.0 % |", "pixel locking"):
+              "| 1.5-2.0 | 25.0 % | 2.000 | 25.0 % | 2.000 | 25.0 % |", "pixel locking",
+              "| d3, after the third | 5.200 |", "| refined (the output) | 5.000 |"):
         assert s in md, s
     assert "/some/where" not in md and "/some/where" not in json.dumps(card)
 
