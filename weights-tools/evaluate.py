@@ -94,14 +94,19 @@ def disparity_edges_near(gt, radius=3, step=2.0):
     return near
 
 
-def region_metrics(pred, gt):
-    """metrics() over the kinds of pixel of a pair without an occlusion mask: occluded (from
-    the gt, left_occlusion_from_gt), non-occluded within 3 px of a disparity edge, and the
-    non-occluded rest."""
+def region_masks(gt):
+    """The kinds of pixel of a pair without an occlusion mask: occluded (from the gt,
+    left_occlusion_from_gt), non-occluded within 3 px of a disparity edge, and the
+    non-occluded rest ("interior")."""
     occ = left_occlusion_from_gt(gt)
     near = disparity_edges_near(gt)
-    return {"occluded": metrics(pred, gt, occ), "edges": metrics(pred, gt, ~occ & near),
-            "interior": metrics(pred, gt, ~occ & ~near)}
+    return {"occluded": occ, "edges": ~occ & near, "interior": ~occ & ~near}
+
+
+def region_metrics(pred, gt, masks=None):
+    """metrics() over each of region_masks(gt) (pass them in when they are already made)."""
+    masks = region_masks(gt) if masks is None else masks
+    return {k: metrics(pred, gt, m) for k, m in masks.items()}
 
 
 PLANE_BINS = (0.0, 0.5, 1.0, 1.5, 2.0)
@@ -122,6 +127,7 @@ def plane_phase_metrics(pred, gt, mask=None, factor=4):
     *predictions* that fall in each bin. An unbiased estimator has flat EPE and shares equal to
     the gt's; a locked one has its predictions piled in the first bin and its EPE growing with
     the distance."""
+    pred = np.asarray(pred, np.float64)
     gt = np.asarray(gt, np.float64)
     m = np.isfinite(gt) & (gt >= 0)
     if mask is not None:
@@ -133,7 +139,7 @@ def plane_phase_metrics(pred, gt, mask=None, factor=4):
         last = hi == PLANE_BINS[-1]
         sg = m & (dg >= lo) & ((dg <= hi) if last else (dg < hi))
         sp = m & (dp >= lo) & ((dp <= hi) if last else (dp < hi))
-        e = np.abs(np.asarray(pred, np.float64)[sg] - gt[sg])
+        e = np.abs(pred[sg] - gt[sg])
         out.append({"lo": lo, "hi": hi, "epe": float(e.mean()) if e.size else float("nan"),
                     "gt_share": float(sg.sum() / max(m.sum(), 1) * 100),
                     "pred_share": float(sp.sum() / max(m.sum(), 1) * 100)})
@@ -208,18 +214,25 @@ def run_heads(model, left01, right01, device="cpu"):
         return {k: out[k][0, 0].float().cpu().numpy() for k in HEADS if k in out}
 
 
-def run_network(model, left01, right01, device="cpu"):
-    """The network's answer: the refined left disparity (d3's left channel without refinement)."""
-    heads = run_heads(model, left01, right01, device)
+def answer(heads):
+    """The network's answer among run_heads(): the refined disparity (d3 without refinement)."""
     return heads.get("disp_refined", heads["disp3"])
 
 
-def head_metrics(model, device="cpu"):
-    """metrics() of every head on Motorcycle: what each stage of the network contributes."""
-    import datasets
+def run_network(model, left01, right01, device="cpu"):
+    return answer(run_heads(model, left01, right01, device))
 
-    l, r, gt = datasets.motorcycle()
-    return {k: metrics(d, gt) for k, d in run_heads(model, l, r, device).items()}
+
+class NetworkMethod:
+    """A method for evaluate(): the network's answer, with every head of the last pair kept
+    in `heads`, so evaluate() scores each stage on Motorcycle from the same run."""
+
+    def __init__(self, model, device="cpu"):
+        self.model, self.device, self.heads = model, device, None
+
+    def __call__(self, left01, right01, maxdisp_hint=None):
+        self.heads = run_heads(self.model, left01, right01, self.device)
+        return answer(self.heads), None
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -234,7 +247,8 @@ def _mean(rows):
 
 def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, motorcycle=True,
              motorcycle_ndisp=64):
-    """methods: dict name -> callable(left01, right01, maxdisp_hint) -> (disp, valid or None)."""
+    """methods: dict name -> callable(left01, right01, maxdisp_hint) -> (disp, valid or None);
+    a NetworkMethod also gets its heads scored on Motorcycle."""
     import synth
     import datasets
 
@@ -257,13 +271,15 @@ def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, mot
                 res[name]["synth_density_before_fill"] = float(np.mean(dens[name]))
     if motorcycle:
         l, r, gt = datasets.motorcycle()
+        masks = region_masks(gt)
         for name, fn in methods.items():
             t = time.time()
             d, valid = fn(l, r, motorcycle_ndisp)
             res.setdefault(name, {})["motorcycle"] = metrics(d, gt) | {"seconds": round(time.time() - t, 2)}
-            res[name]["motorcycle_regions"] = region_metrics(d, gt)
-            inner = ~left_occlusion_from_gt(gt) & ~disparity_edges_near(gt)
-            res[name]["motorcycle_plane_phase"] = plane_phase_metrics(d, gt, inner)
+            res[name]["motorcycle_regions"] = region_metrics(d, gt, masks)
+            res[name]["motorcycle_plane_phase"] = plane_phase_metrics(d, gt, masks["interior"])
+            if isinstance(fn, NetworkMethod):
+                res[name]["motorcycle_heads"] = {k: metrics(h, gt) for k, h in fn.heads.items()}
             if valid is not None:
                 res[name]["motorcycle_density_before_fill"] = float(valid[np.isfinite(gt)].mean() * 100)
     return res
@@ -272,18 +288,19 @@ def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, mot
 def to_markdown(res):
     lines = ["| method | set | EPE (px) | bad-1 (%) | bad-2 (%) | bad-3 (%) | D1 (%) |",
              "|---|---|---|---|---|---|---|"]
+
+    def row(name, label, m):
+        lines.append(f"| {name} | {label} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
+                     f"{m['bad3']:.2f} | {m['d1']:.2f} |")
+
     for name, sets in res.items():
         for set_name in ("synth_all", "synth_noc", "motorcycle"):
             if set_name in sets:
-                m = sets[set_name]
-                lines.append(f"| {name} | {set_name} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
-                             f"{m['bad3']:.2f} | {m['d1']:.2f} |")
+                row(name, set_name, sets[set_name])
         for head, m in sets.get("motorcycle_heads", {}).items():
-            lines.append(f"| {name} | motorcycle, head {head} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
-                         f"{m['bad3']:.2f} | {m['d1']:.2f} |")
+            row(name, f"motorcycle, head {head}", m)
         for region, m in sets.get("motorcycle_regions", {}).items():
-            lines.append(f"| {name} | motorcycle {region} | {m['epe']:.3f} | {m['bad1']:.2f} | {m['bad2']:.2f} | "
-                         f"{m['bad3']:.2f} | {m['d1']:.2f} |")
+            row(name, f"motorcycle {region}", m)
     phases = {name: sets["motorcycle_plane_phase"] for name, sets in res.items() if "motorcycle_plane_phase" in sets}
     if phases:
         lines += ["", "| method | Motorcycle interior, px from a cost-volume plane | EPE (px) | GT share (%) | "
@@ -317,21 +334,17 @@ def main(argv=None):
 
         torch.set_num_threads(a.threads)
         cv2.setNumThreads(a.threads)
-    methods, networks = {}, {}
+    methods = {}
     if a.sgbm:
         methods["SGBM"] = lambda l, r, md: sgbm(l, r, md)
     for kind, paths in (("weights", a.weights), ("ckpt", a.ckpt)):
         for pth in paths:
             cfg, model = load_network(**{kind: pth}, device=a.device)
-            methods[os.path.basename(pth)] = (lambda m: lambda l, r, md: (run_network(m, l, r, a.device), None))(model)
-            networks[os.path.basename(pth)] = model
+            methods[os.path.basename(pth)] = NetworkMethod(model, a.device)
     if not methods:
         p.error("nothing to evaluate: give --sgbm and/or --weights/--ckpt")
     res = evaluate(methods, a.synth_count, tuple(a.synth_size), a.synth_maxdisp, not a.no_motorcycle,
                    a.motorcycle_ndisp)
-    if not a.no_motorcycle:
-        for name, model in networks.items():
-            res[name]["motorcycle_heads"] = head_metrics(model, a.device)
     print(json.dumps(res, indent=1))
     if a.markdown:
         print(to_markdown(res))

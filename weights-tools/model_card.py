@@ -383,12 +383,11 @@ def run_evaluation(weights, synth_count, synth_hw, maxdisp, device="cpu", motorc
 
     cfg, model = ev.load_network(weights=weights, device=device)
     methods = {
-        "StereoDRNet": lambda l, r, md: (ev.run_network(model, l, r, device), None),
+        "StereoDRNet": ev.NetworkMethod(model, device),
         "SGBM": lambda l, r, md: ev.sgbm(l, r, md),
     }
     t = time.time()
     res = ev.evaluate(methods, synth_count, tuple(synth_hw), maxdisp, True, motorcycle_ndisp)
-    res["StereoDRNet"]["motorcycle_heads"] = ev.head_metrics(model, device)
     return res, time.time() - t
 
 
@@ -458,7 +457,7 @@ HEAD_LABELS = (("disp1", "d1, after the first hourglass"), ("disp2", "d2, after 
 
 
 def heads_table(res):
-    """Motorcycle EPE / bad-3 of each head (evaluate.head_metrics)."""
+    """Motorcycle EPE / bad-3 of each head (evaluate.evaluate's motorcycle_heads)."""
     heads = res.get("StereoDRNet", {}).get("motorcycle_heads")
     if not heads:
         return ""
@@ -711,7 +710,7 @@ def render_card(card):
     heads = heads_table(res)
     if heads:
         A("")
-        A("What each stage of the network gives on Motorcycle (all finite GT; `evaluate.head_metrics`, the left "
+        A("What each stage of the network gives on Motorcycle (all finite GT; `evaluate.NetworkMethod`, the left "
           "disparity of each of the three stacked hourglasses and of the refinement network):")
         A("")
         A(heads)

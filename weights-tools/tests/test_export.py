@@ -137,6 +137,10 @@ def test_evaluate_runs_every_head():
         assert d.shape == (40, 70) and np.isfinite(d).all() and d.std() > 0
     assert len({float(d.mean()) for d in heads.values()}) == 4  # four different answers
     np.testing.assert_array_equal(evaluate.run_network(m, left, right), heads["disp_refined"])
+    method = evaluate.NetworkMethod(m)
+    d, valid = method(left, right, 16)
+    assert valid is None and list(method.heads) == list(evaluate.HEADS)
+    np.testing.assert_array_equal(d, heads["disp_refined"])
     flat = trained_like_model(StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1], refinement=False))
     h = evaluate.run_heads(flat, left, right)
     assert "disp_refined" not in h
