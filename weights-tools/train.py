@@ -6,6 +6,10 @@ Losses (paper Sec. 3.5, Eq. 4 and 9):
       + 1.2 * Huber(D_ref)       (refined left disparity)
       + 0.3 * BCE(O, O_gt)       (occlusion logit against the left view's occlusion)
 Huber = smooth L1 (beta 1) averaged over valid pixels (finite ground truth, 0 <= gt < maxdisp).
+Optional, not in the paper (``--dist-loss W``): + W * sum_k w_k * CE(p_k, q), the cross-entropy
+of each head's disparity distribution p_k (the softmax that the regression averages) against a
+unimodal target q(d) = softmax_d(-|d - gt| / sigma) (``--dist-sigma``), as AcfNet (Zhang et al.,
+AAAI 2020) adds to PSMNet: the regression loss alone only constrains the mean of p_k.
 Adam (0.9, 0.999), random crops.
 
 Data: the synthetic generator (synth.py, on the fly; default) or, through datasets.py,
@@ -79,8 +83,31 @@ def masked_huber(pred, gt, mask):
     return F.smooth_l1_loss(pred[mask], gt[mask], reduction="mean", beta=1.0)
 
 
-def compute_losses(out, batch, maxdisp):
-    """Returns (total, dict of float terms). `batch` tensors on the model's device."""
+def distribution_target(gt, maxdisp, sigma):
+    """q(d) = softmax over d = 0..maxdisp-1 of -|d - gt| / sigma: (B, C, H, W) -> (B, C, D, H, W)."""
+    d = torch.arange(maxdisp, dtype=torch.float32, device=gt.device).view(1, 1, -1, 1, 1)
+    return torch.softmax(-(d - gt.float().unsqueeze(2)).abs() / sigma, dim=2)
+
+
+def distribution_loss(cost, gt, mask, maxdisp, sigma, stride=1):
+    """Mean over `mask` of the cross-entropy between the head's disparity distribution (softmax
+    of the trilinearly upsampled -cost, as regress_disparity) and distribution_target(gt).
+    stride > 1 evaluates it on a grid `stride` times coarser in y and x (the volume upsampled
+    to H/stride x W/stride, the gt and mask taken at every stride-th pixel; half a pixel off
+    the grid's sample points at stride 2): stride^2 times less work and memory."""
+    if stride > 1:
+        gt, mask = gt[..., ::stride, ::stride], mask[..., ::stride, ::stride]
+    if not bool(mask.any()):
+        return cost.sum() * 0.0
+    up = F.interpolate(cost.float(), size=(maxdisp, *gt.shape[-2:]), mode="trilinear",
+                       align_corners=False)
+    ce = -(distribution_target(gt, maxdisp, sigma) * torch.log_softmax(-up, dim=2)).sum(2)
+    return ce[mask].mean()
+
+
+def compute_losses(out, batch, maxdisp, dist_weight=0.0, dist_sigma=1.5, dist_stride=1):
+    """Returns (total, dict of float terms). `batch` tensors on the model's device. With
+    dist_weight > 0, `out` needs the heads' cost volumes (model(..., return_intermediates=True))."""
     gl, gr = batch["disp_left"], batch["disp_right"]
     gt2 = torch.cat([gl, gr], 1)
     m2 = valid_mask(gt2, maxdisp)
@@ -91,6 +118,10 @@ def compute_losses(out, batch, maxdisp):
         if k in out:
             terms[k] = masked_huber(out[k].float(), gt2, m2)
             total = total + LOSS_WEIGHTS[k] * terms[k]
+            if dist_weight > 0:
+                c = "cost" + k[-1]
+                terms["dist" + k[-1]] = distribution_loss(out[c], gt2, m2, maxdisp, dist_sigma, dist_stride)
+                total = total + dist_weight * LOSS_WEIGHTS[k] * terms["dist" + k[-1]]
     if "disp_refined" in out:
         ml = m2[:, 0:1]
         terms["refined"] = masked_huber(out["disp_refined"].float(), gt2[:, 0:1], ml)
@@ -358,6 +389,12 @@ def parse_args(argv=None):
                    help="steps at which the learning rate is multiplied by --lr-gamma")
     p.add_argument("--lr-gamma", type=float, default=0.5)
     p.add_argument("--warmup", type=int, default=200, help="linear learning-rate warm-up steps")
+    p.add_argument("--dist-loss", type=float, default=0.0, metavar="W",
+                   help="weight of the distribution cross-entropy per head, times the head's weight (0 = off, the paper)")
+    p.add_argument("--dist-sigma", type=float, default=1.5,
+                   help="scale (px) of the Laplacian target of --dist-loss")
+    p.add_argument("--dist-stride", type=int, default=2,
+                   help="--dist-loss on every N-th pixel in y and x (1 = every pixel; 2 = 4x less work)")
     p.add_argument("--clip-grad", type=float, default=0.0, help="max grad norm (0 = off)")
     p.add_argument("--steps", type=int, default=1_000_000, help="total steps (the run stops there)")
     p.add_argument("--max-minutes", type=float, default=0.0, help="stop after this long (0 = no limit)")
@@ -479,8 +516,11 @@ def main(argv=None):
     log_path = os.path.join(args.ckpt_dir, "train_log.csv")
     val_path = os.path.join(args.ckpt_dir, "val_log.csv")
     log_fields = ["step", "time", "elapsed_s", "lr", "loss", "disp1", "disp2", "disp3", "refined",
-                  "occlusion", "epe", "bad3", "step_s"]
+                  "occlusion", "dist1", "dist2", "dist3", "epe", "bad3", "step_s"]
     new_log = not os.path.exists(log_path)
+    if not new_log:  # a resumed log keeps its columns
+        with open(log_path, newline="") as f:
+            log_fields = next(csv.reader(f), log_fields)
     logf = open(log_path, "a", newline="")
     logw = csv.DictWriter(logf, fieldnames=log_fields, extrasaction="ignore")
     if new_log:
@@ -508,8 +548,10 @@ def main(argv=None):
         for g in opt.param_groups:
             g["lr"] = lr_at(step)
         with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=use_amp):
-            out = model(normalize(batch["left"]), normalize(batch["right"]))
-        loss, terms = compute_losses(out, batch, maxdisp)
+            out = model(normalize(batch["left"]), normalize(batch["right"]),
+                        return_intermediates=args.dist_loss > 0)
+        loss, terms = compute_losses(out, batch, maxdisp, args.dist_loss, args.dist_sigma,
+                                     args.dist_stride)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if args.clip_grad > 0:
@@ -532,7 +574,7 @@ def main(argv=None):
             logw.writerow({k: (round(v, 5) if isinstance(v, float) else v) for k, v in row.items()})
             logf.flush()
             print(f"step {step} loss {row['loss']:.4f} " + " ".join(
-                f"{k} {row[k]:.3f}" for k in ("disp1", "disp2", "disp3", "refined", "occlusion", "epe", "bad3")
+                f"{k} {row[k]:.3f}" for k in ("disp1", "disp2", "disp3", "refined", "occlusion", "dist1", "dist2", "dist3", "epe", "bad3")
                 if k in row) + f" lr {row['lr']:.2e} {row['step_s']:.2f}s/step", flush=True)
             acc, n_acc, t_acc = {}, 0, 0.0
         if vset and step % args.val_every == 0:

@@ -45,6 +45,41 @@ def test_loss_masks_invalid_ground_truth():
     assert np.isfinite(terms["disp3"])
 
 
+def test_distribution_loss():
+    """--dist-loss: the target is a distribution peaked at the gt; a cost volume whose softmax
+    is that peak scores lower than a flat or a shifted one; compute_losses adds the term per
+    head (and none without it); the coarser grid (stride 2) gives a similar value."""
+    gt = torch.tensor([[[[3.0, 10.25], [7.5, 0.0]]]])  # (1, 1, 2, 2)
+    q = train.distribution_target(gt, 16, 1.5)
+    assert q.shape == (1, 1, 16, 2, 2)
+    assert torch.allclose(q.sum(2), torch.ones(1, 1, 2, 2))
+    assert q[0, 0, :, 0, 0].argmax() == 3 and q[0, 0, :, 0, 1].argmax() == 10
+    # costs at 4 planes (of 16 disparities), 8 x 8 pixels from 2 x 2
+    torch.manual_seed(0)
+    b = _tiny_batch(1)
+    gl = b["disp_left"][..., :8, :8].clamp(0, 15)
+    mask = torch.ones_like(gl, dtype=torch.bool)
+    planes = torch.arange(4, dtype=torch.float32).view(1, 1, 4, 1, 1) * 4 + 1.5
+    g4 = torch.nn.functional.avg_pool2d(gl, 4).unsqueeze(2)
+    good = (planes - g4).abs() * 1.0  # low cost at the gt's plane
+    flat = torch.zeros_like(good)
+    far = (planes - (15 - g4)).abs() * 1.0
+    loss = lambda c: float(train.distribution_loss(c, gl, mask, 16, 1.5))
+    assert loss(good) < loss(flat) < loss(far)
+    assert abs(train.distribution_loss(good, gl, mask, 16, 1.5, stride=2) - loss(good)) < 0.5
+    # wired into compute_losses with the heads' costs
+    gt2 = torch.cat([b["disp_left"], b["disp_right"]], 1)
+    h, w = gt2.shape[-2:]
+    cost = torch.randn(1, 2, 4, h // 4, w // 4, requires_grad=True)
+    out = {"disp3": gt2 + 0.5, "cost3": cost}
+    total, terms = train.compute_losses(out, b, 16, dist_weight=0.5)
+    assert "dist3" in terms and terms["dist3"] > 0
+    total.backward()
+    assert cost.grad is not None and torch.isfinite(cost.grad).all() and cost.grad.abs().sum() > 0
+    _, terms = train.compute_losses(out, b, 16)
+    assert "dist3" not in terms
+
+
 @pytest.mark.parametrize("amp,cl", [(False, False), (True, False), (True, True)])
 def test_few_steps_reduce_loss_on_fixed_batch(amp, cl):
     """Also under bfloat16 autocast (train.py --amp, as on CUDA and AMX CPUs) and with
