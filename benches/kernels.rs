@@ -157,7 +157,7 @@ impl Bench<'_> {
         }
         let c = self.tensor(cost, 3);
         let y = Tensor::new(self.gpu, Shape::map(cost.c, h, w), "disp").unwrap();
-        let op = regression::regression(self.gpu, (&c).into(), (&y).into(), maxdisp).unwrap();
+        let op = regression::regression(self.gpu, (&c).into(), (&y).into(), maxdisp, regression::Regression::SoftArgmax).unwrap();
         self.time_rate(name, &op, cost.c as f64 * maxdisp as f64 * h as f64 * w as f64, "Gsample/s");
     }
 

@@ -16,6 +16,11 @@
 // planes of -cost differed by more than about 87 / (smallest weight of a node), i.e.
 // about 700 at x4 upsampling; network costs are far from that.)
 //
+// Mode window (p.c.y = 1; "sub-pixel MAP", Tulyakov et al., NeurIPS 2018): the expectation
+// runs only over the disparities within p.c.z of the most likely one (the first largest
+// -cost sample, per channel), renormalised there. A second walk over the N samples finds the
+// mode; the window's samples are then recomputed from their two nodes.
+//
 // Layout (see src/tensor.rs): input group g at plane k in layer (in group + g) * P + k.
 
 struct Params {
@@ -25,7 +30,7 @@ struct Params {
     dst: vec4<u32>,
     // scale P / N, h / H, w / W, 0
     scale: vec4<f32>,
-    // output channels, 0, 0, 0
+    // output channels, mode window on (1) / off (0), window radius, 0
     c: vec4<u32>,
 }
 
@@ -45,6 +50,34 @@ fn lerp_of(i: u32, scale: f32, n_in: u32) -> Lerp {
     return Lerp(i0, min(i0 + 1u, n_in - 1u), src - f32(i0));
 }
 
+// Bilinear value of plane layer z at the pixel (weights w = w00, w01, w10, w11).
+fn node(lx: Lerp, ly: Lerp, w: vec4<f32>, z: u32) -> vec4<f32> {
+    return w.x * textureLoad(cost, vec3<u32>(lx.i0, ly.i0, z), 0)
+         + w.y * textureLoad(cost, vec3<u32>(lx.i1, ly.i0, z), 0)
+         + w.z * textureLoad(cost, vec3<u32>(lx.i0, ly.i1, z), 0)
+         + w.w * textureLoad(cost, vec3<u32>(lx.i1, ly.i1, z), 0);
+}
+
+// Sum over the samples i in lo..=hi within `radius` of `mode` (per channel) of e^(-v - m)
+// and i e^(-v - m): the mode window's softmax terms.
+fn window_sums(lx: Lerp, ly: Lerp, w: vec4<f32>, base: u32, mode: vec4<u32>, m: vec4<f32>,
+               lo: u32, hi: u32) -> array<vec4<f32>, 2> {
+    let planes = p.src.z;
+    let radius = p.c.z;
+    var s = vec4<f32>(0.0);
+    var t = vec4<f32>(0.0);
+    for (var i = lo; i <= hi; i++) {
+        let ld = lerp_of(i, p.scale.x, planes);
+        let c0 = node(lx, ly, w, base + ld.i0);
+        let v = c0 + ld.l * (node(lx, ly, w, base + ld.i1) - c0);
+        let near = max(mode, vec4<u32>(i)) - min(mode, vec4<u32>(i)) <= vec4<u32>(radius);
+        let e = select(vec4<f32>(0.0), exp(-v - m), near);
+        s += e;
+        t += f32(i) * e;
+    }
+    return array<vec4<f32>, 2>(s, t);
+}
+
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let x = gid.x;
@@ -59,50 +92,55 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ly = lerp_of(y, p.scale.y, p.src.y);
     let base = (p.src.w + g) * planes;
     // bilinear weights of the four source texels
-    let w00 = (1.0 - ly.l) * (1.0 - lx.l);
-    let w01 = (1.0 - ly.l) * lx.l;
-    let w10 = ly.l * (1.0 - lx.l);
-    let w11 = ly.l * lx.l;
+    let w = vec4<f32>((1.0 - ly.l) * (1.0 - lx.l), (1.0 - ly.l) * lx.l, ly.l * (1.0 - lx.l), ly.l * lx.l);
+    let ch = vec4<u32>(4u * g) + vec4<u32>(0u, 1u, 2u, 3u);
+    let used = ch < vec4<u32>(p.c.x);
 
     var k0 = 0u;
-    var c0 = w00 * textureLoad(cost, vec3<u32>(lx.i0, ly.i0, base), 0)
-           + w01 * textureLoad(cost, vec3<u32>(lx.i1, ly.i0, base), 0)
-           + w10 * textureLoad(cost, vec3<u32>(lx.i0, ly.i1, base), 0)
-           + w11 * textureLoad(cost, vec3<u32>(lx.i1, ly.i1, base), 0);
+    var c0 = node(lx, ly, w, base);
     var c1 = c0;
     if (planes > 1u) {
-        let z = base + 1u;
-        c1 = w00 * textureLoad(cost, vec3<u32>(lx.i0, ly.i0, z), 0)
-           + w01 * textureLoad(cost, vec3<u32>(lx.i1, ly.i0, z), 0)
-           + w10 * textureLoad(cost, vec3<u32>(lx.i0, ly.i1, z), 0)
-           + w11 * textureLoad(cost, vec3<u32>(lx.i1, ly.i1, z), 0);
+        c1 = node(lx, ly, w, base + 1u);
     }
     var m = max(-c0, -c1);
     var s = vec4<f32>(0.0);
     var t = vec4<f32>(0.0);
+    // mode window: the largest sample and its index, per channel
+    var best = vec4<f32>(-3.4e38);
+    var mode = vec4<u32>(0u);
     for (var i = 0u; i < n; i++) {
         let ld = lerp_of(i, p.scale.x, planes);
         while (k0 < ld.i0) {
             k0 += 1u;
             c0 = c1;
-            let z = base + min(k0 + 1u, planes - 1u);
-            c1 = w00 * textureLoad(cost, vec3<u32>(lx.i0, ly.i0, z), 0)
-               + w01 * textureLoad(cost, vec3<u32>(lx.i1, ly.i0, z), 0)
-               + w10 * textureLoad(cost, vec3<u32>(lx.i0, ly.i1, z), 0)
-               + w11 * textureLoad(cost, vec3<u32>(lx.i1, ly.i1, z), 0);
+            c1 = node(lx, ly, w, base + min(k0 + 1u, planes - 1u));
             let mn = max(m, -c1);
             let r = exp(m - mn);
             s *= r;
             t *= r;
             m = mn;
         }
-        // ld.i1 is k0 + 1 (or k0 at the last plane, where c1 == c0)
-        let v = (1.0 - ld.l) * c0 + ld.l * c1;
+        // ld.i1 is k0 + 1 (or k0 at the last plane, where c1 == c0 and so v == c0 exactly:
+        // the clamped samples at either end tie exactly, as the mode window needs)
+        let v = c0 + ld.l * (c1 - c0);
+        let better = -v > best;
+        best = select(best, -v, better);
+        mode = select(mode, vec4<u32>(i), better);
         let e = exp(-v - m);
         s += e;
         t += f32(i) * e;
     }
-    let ch = vec4<u32>(4u * g) + vec4<u32>(0u, 1u, 2u, 3u);
-    let out = select(vec4<f32>(0.0), t / s, ch < vec4<u32>(p.c.x));
+    if (p.c.y == 1u) {
+        // the window's samples, over the used channels' windows
+        let r = p.c.z;
+        let lo4 = select(vec4<u32>(n), max(mode, vec4<u32>(r)) - vec4<u32>(r), used);
+        let hi4 = select(vec4<u32>(0u), min(mode + vec4<u32>(r), vec4<u32>(n - 1u)), used);
+        let lo = min(min(lo4.x, lo4.y), min(lo4.z, lo4.w));
+        let hi = max(max(hi4.x, hi4.y), max(hi4.z, hi4.w));
+        let st = window_sums(lx, ly, w, base, mode, best, lo, hi);
+        s = st[0];
+        t = st[1];
+    }
+    let out = select(vec4<f32>(0.0), t / s, used);
     textureStore(dst, vec3<u32>(x, y, p.dst.w + g), out);
 }

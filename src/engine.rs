@@ -24,6 +24,7 @@ use crate::model::gpu::{GpuGraph, GpuWeights};
 use crate::kernel::Op;
 use crate::model::{graph, Config, GraphOptions, Network, WeightFile};
 use crate::ops::elementwise::Chans;
+use crate::ops::regression::Regression;
 use crate::ops::image::{self as img_ops, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD};
 use crate::tensor::Shape;
 
@@ -113,6 +114,7 @@ pub struct Engine {
     net: Network,
     weights: GpuWeights,
     cache: Mutex<Option<Cached>>,
+    regression: Regression,
     pub metadata: BTreeMap<String, String>,
 }
 
@@ -129,7 +131,32 @@ impl Engine {
     pub fn new(gpu: Arc<Gpu>, file: &WeightFile) -> Result<Engine> {
         let net = Network::load(file)?;
         let weights = GpuWeights::new(&gpu, &net)?;
-        Ok(Engine { gpu, net, weights, cache: Mutex::new(None), metadata: file.metadata.clone() })
+        Ok(Engine {
+            gpu,
+            net,
+            weights,
+            cache: Mutex::new(None),
+            regression: Regression::default(),
+            metadata: file.metadata.clone(),
+        })
+    }
+
+    /// The same engine regressing disparities over `regression` (default: all disparities, as
+    /// the paper; see [`Regression`]).
+    pub fn with_regression(mut self, regression: Regression) -> Engine {
+        self.regression = regression;
+        *self.cache.get_mut().unwrap_or_else(|e| e.into_inner()) = None;
+        self
+    }
+
+    pub fn regression(&self) -> Regression {
+        self.regression
+    }
+
+    /// The options of the graph `infer` runs (this engine's regression, no extra heads):
+    /// what to pass to [`Engine::with_graph`] to build or drive that same graph.
+    pub fn graph_options(&self) -> GraphOptions {
+        GraphOptions { regression: self.regression, ..Default::default() }
     }
 
     pub fn config(&self) -> &Config {
@@ -173,7 +200,7 @@ impl Engine {
     pub fn trace(&self, left: &RgbImage, right: &RgbImage, names: &[&str]) -> Result<BTreeMap<String, (Shape, Vec<f32>)>> {
         let (h, w) = check_pair(left, right)?;
         let gpu = &self.gpu;
-        self.with_cached(h, w, GraphOptions { all_heads: true, intermediates: true }, |c| {
+        self.with_cached(h, w, GraphOptions { all_heads: true, intermediates: true, ..self.graph_options() }, |c| {
             self.run(c, left, right, &[])?;
             let g = &c.graph;
             let mut out = BTreeMap::new();
@@ -229,7 +256,7 @@ impl Engine {
             return Err(Error::InvalidArgument("this model has no refinement, so no occlusion output".into()));
         }
         let gpu = &self.gpu;
-        self.with_cached(h, w, GraphOptions::default(), |c| {
+        self.with_cached(h, w, self.graph_options(), |c| {
             let g = &c.graph;
             let (tl, tr) = g.inputs();
             let upload = [
@@ -264,7 +291,7 @@ impl Engine {
     pub fn infer(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions) -> Result<Output> {
         let (h, w) = check_pair(left, right)?;
         let refine = self.net.config.refinement;
-        let gopts = GraphOptions { all_heads: opts.all_heads, intermediates: false };
+        let gopts = GraphOptions { all_heads: opts.all_heads, ..self.graph_options() };
         let mut wanted: Vec<&str> = if refine { vec!["disp_refined", "occlusion"] } else { vec![] };
         if !refine || opts.right_disparity {
             wanted.push("disp3");

@@ -14,6 +14,7 @@ pub mod tensor;
 
 pub use device::{AdapterChoice, Gpu, GpuOptions};
 pub use engine::{Engine, InferOptions, Output};
+pub use ops::regression::Regression;
 pub use io::RgbImage;
 pub use error::{Error, Result};
 pub use tensor::{Shape, Tensor, View};

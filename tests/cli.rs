@@ -189,6 +189,17 @@ fn infer_many_pairs_from_folders_and_a_list() {
             assert!((p - f).abs() <= 1.0 / 256.0, "same pair, same result: {p} vs {f}");
         }
     }
+    // the mode-window regression: said, and a different answer on the same pair
+    let out3 = d.join("out3");
+    let stdout = ok(&run(&[
+        &"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &out3, &"--outputs", &"pfm",
+        &"--mode-window", &"4",
+    ]));
+    assert!(stdout.contains("regression mode window +-4"), "{stdout}");
+    let a3 = io::read_pfm_map(out3.join("L_a_disp.pfm")).unwrap();
+    assert!(a3.data.iter().all(|v| v.is_finite()));
+    let moved = a3.data.iter().zip(&a2.data).filter(|(w, s)| (*w - *s).abs() > 1e-3).count();
+    assert!(moved > 0, "--mode-window 4 changed nothing");
 }
 
 #[test]
@@ -435,7 +446,7 @@ fn bench_runs_small_and_its_json_parses() {
         assert!(stdout.contains(want), "'{want}' missing:\n{stdout}");
     }
     let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    for k in ["adapter", "width", "height", "maxdisp", "refinement", "timing", "stages", "layers", "total_ms", "fps", "total_gmac", "peak_memory_bytes", "activation_bytes", "weight_bytes"] {
+    for k in ["adapter", "width", "height", "maxdisp", "refinement", "regression", "timing", "stages", "layers", "total_ms", "fps", "total_gmac", "peak_memory_bytes", "activation_bytes", "weight_bytes"] {
         assert!(!j[k].is_null(), "key '{k}' missing: {j}");
     }
     assert_eq!(j["width"], 64);
@@ -454,11 +465,12 @@ fn bench_runs_small_and_its_json_parses() {
     let json2 = d.join("random.json");
     let stdout = ok(&run(&[
         &"bench", &"--unrefined", &"--maxdisp", &"16", &"--width", &"32", &"--height", &"32", &"--runs", &"1",
-        &"--warmup", &"0", &"--json", &json2,
+        &"--warmup", &"0", &"--json", &json2, &"--mode-window", &"4",
     ]));
     assert!(stdout.contains("seeded random weights") && stdout.contains("without refinement"), "{stdout}");
     let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json2).unwrap()).unwrap();
     assert_eq!(j["refinement"], false);
+    assert_eq!(j["regression"], "mode window +-4");
     assert_eq!(j["config"]["feature_blocks"], serde_json::json!([3, 15, 6]));
     assert!(j["layers"].is_null());
     assert!(j["stages"].as_array().unwrap().iter().all(|s| s["name"] != "refinement"));

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use drnet_wgpu::model::{cpu, graph, GraphOptions, Network, WeightFile};
 use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
 use drnet_wgpu::reference::image::normalize_pad;
-use drnet_wgpu::{Engine, InferOptions, RgbImage, Shape};
+use drnet_wgpu::{Engine, InferOptions, Regression, RgbImage, Shape};
 
 struct Golden {
     tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
@@ -112,9 +112,9 @@ fn golden_without_refinement() {
     check_case("tiny_norefine", false);
 }
 
-/// The GPU graph equals the CPU-reference graph, output by output.
-#[test]
-fn gpu_graph_equals_cpu_graph() {
+/// The GPU graph against the CPU-reference graph built with `regression`, output by output;
+/// returns the CPU graph's refined disparity (padded size) and the engine.
+fn gpu_vs_cpu_graph(regression: Regression) -> (Vec<f32>, Engine) {
     let case = "tiny_refine";
     let g = golden(case);
     let file = WeightFile::open(&weights_path(case)).unwrap();
@@ -122,20 +122,48 @@ fn gpu_graph_equals_cpu_graph() {
     let (left, right) = (g.image("left"), g.image("right"));
     let (h, w) = (left.height as u32, left.width as u32);
     let (hp, wp) = net.config.padded(h, w);
-    let graph = graph::build(&net, hp, wp, GraphOptions { all_heads: true, intermediates: true }).unwrap();
+    let graph = graph::build(&net, hp, wp, GraphOptions { all_heads: true, intermediates: true, regression }).unwrap();
     let l = normalize_pad(&left.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let r = normalize_pad(&right.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let run = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
-    // CPU graph vs PyTorch
-    let e = rel_l2(&crop(run.output(&graph, "disp_refined").unwrap(), Shape::map(1, hp, wp), h, w), g.get("disp_refined"));
-    assert!(e < 1e-4, "CPU graph vs PyTorch: {e:.3e}");
+    if regression == Regression::SoftArgmax {
+        // CPU graph vs PyTorch
+        let e = rel_l2(&crop(run.output(&graph, "disp_refined").unwrap(), Shape::map(1, hp, wp), h, w), g.get("disp_refined"));
+        assert!(e < 1e-4, "CPU graph vs PyTorch: {e:.3e}");
+    }
     // GPU vs CPU on every output
-    let engine = Engine::new(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &file).unwrap();
+    let engine = Engine::new(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &file).unwrap().with_regression(regression);
     let names: Vec<&str> = graph.outputs.keys().copied().collect();
     let got = engine.trace(&left, &right, &names).unwrap();
     for name in names {
         let e = rel_l2(&got[name].1, run.output(&graph, name).unwrap());
-        eprintln!("GPU vs CPU {name}: {e:.2e}");
-        assert!(e < 1e-5, "GPU vs CPU graph, {name}: relative L2 {e:.3e}");
+        eprintln!("GPU vs CPU ({regression}) {name}: {e:.2e}");
+        assert!(e < 1e-5, "GPU vs CPU graph ({regression}), {name}: relative L2 {e:.3e}");
     }
+    (run.output(&graph, "disp_refined").unwrap().to_vec(), engine)
+}
+
+/// The GPU graph equals the CPU-reference graph, output by output.
+#[test]
+fn gpu_graph_equals_cpu_graph() {
+    gpu_vs_cpu_graph(Regression::SoftArgmax);
+}
+
+/// With the mode-window regression too; `infer` runs that graph, and the window changes the
+/// answer (the golden case's softmax is not peaked enough for the window to be a no-op).
+#[test]
+fn mode_window_gpu_graph_equals_cpu_graph() {
+    let how = Regression::ModeWindow { radius: 4 };
+    let (soft, _) = gpu_vs_cpu_graph(Regression::SoftArgmax);
+    let (window, engine) = gpu_vs_cpu_graph(how);
+    assert_eq!(engine.regression(), how);
+    let e = rel_l2(&window, &soft);
+    assert!(e > 1e-3, "the mode window made no difference: {e:.3e}");
+    let g = golden("tiny_refine");
+    let (left, right) = (g.image("left"), g.image("right"));
+    let (h, w) = (left.height as u32, left.width as u32);
+    let (hp, wp) = engine.config().padded(h, w);
+    let out = engine.infer(&left, &right, &InferOptions::default()).unwrap();
+    let e = rel_l2(&out.disparity, &crop(&window, Shape::map(1, hp, wp), h, w));
+    assert!(e < 1e-5, "infer vs CPU graph with the mode window: {e:.3e}");
 }

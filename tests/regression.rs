@@ -3,18 +3,24 @@
 
 mod common;
 use common::*;
-use drnet_wgpu::ops::regression::regression;
+use drnet_wgpu::ops::regression::{regression, Regression};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
 
-fn check(s: Shape, maxdisp: u32, h: u32, w: u32, amplitude: f32) {
+const SOFT: Regression = Regression::SoftArgmax;
+
+fn check_with(s: Shape, maxdisp: u32, h: u32, w: u32, amplitude: f32, how: Regression) {
     let g = gpu();
     let cost: Vec<f32> = uniform(&mut rng(s.numel() as u64 ^ 0xd15), s.numel()).into_iter().map(|v| v * amplitude).collect();
-    let want = reference::regression::regression(&cost, s, maxdisp, h, w);
+    let want = reference::regression::regression(&cost, s, maxdisp, h, w, how);
     let input = upload(s, &cost, "cost");
     let out = poisoned(Shape::map(s.c, h, w), "disp");
-    g.run(&[&regression(g, (&input).into(), (&out).into(), maxdisp).unwrap()]).unwrap();
-    assert_close(&format!("regression {s} -> {maxdisp}x{h}x{w} (x{amplitude})"), &out.read(g).unwrap(), &want, 1e-5);
+    g.run(&[&regression(g, (&input).into(), (&out).into(), maxdisp, how).unwrap()]).unwrap();
+    assert_close(&format!("regression ({how}) {s} -> {maxdisp}x{h}x{w} (x{amplitude})"), &out.read(g).unwrap(), &want, 1e-5);
+}
+
+fn check(s: Shape, maxdisp: u32, h: u32, w: u32, amplitude: f32) {
+    check_with(s, maxdisp, h, w, amplitude, SOFT);
 }
 
 #[test]
@@ -42,7 +48,7 @@ fn uniform_cost_gives_middle() {
     let s = Shape::new(2, 48, 3, 5);
     let input = upload(s, &vec![0.7; s.numel()], "cost");
     let out = poisoned(Shape::map(2, 12, 20), "disp");
-    g.run(&[&regression(g, (&input).into(), (&out).into(), 192).unwrap()]).unwrap();
+    g.run(&[&regression(g, (&input).into(), (&out).into(), 192, SOFT).unwrap()]).unwrap();
     for v in out.read(g).unwrap() {
         assert!((v - 95.5).abs() < 1e-3, "{v}");
     }
@@ -65,7 +71,7 @@ fn clear_minimum_hand_computed() {
     cost[(p as usize) * hw..(p as usize + 1) * hw].fill(-100.0);
     let input = upload(s, &cost, "cost");
     let out = poisoned(Shape::map(2, 4 * h, 4 * w), "disp");
-    g.run(&[&regression(g, (&input).into(), (&out).into(), 4 * p).unwrap()]).unwrap();
+    g.run(&[&regression(g, (&input).into(), (&out).into(), 4 * p, SOFT).unwrap()]).unwrap();
     let got = out.read(g).unwrap();
     let n = (16 * h * w) as usize;
     let a = [100.0f64, 100.0, 87.5, 62.5, 37.5, 12.5];
@@ -80,7 +86,7 @@ fn clear_minimum_hand_computed() {
         }
     }
     // the reference agrees with the hand values
-    let r = reference::regression::regression(&cost, s, 4 * p, 4 * h, 4 * w);
+    let r = reference::regression::regression(&cost, s, 4 * p, 4 * h, 4 * w, SOFT);
     assert!((r[0] - 13.5).abs() < 1e-5 && (r[n] as f64 - ch1).abs() < 1e-7);
 }
 
@@ -92,12 +98,69 @@ fn into_slice_and_rejects_bad_shapes() {
     let input = upload(s, &cost, "cost");
     // output: channels 4..6 of a 6-channel map
     let out = poisoned(Shape::map(6, 12, 16), "cat");
-    g.run(&[&regression(g, (&input).into(), out.slice(4, 2).unwrap(), 16).unwrap()]).unwrap();
+    g.run(&[&regression(g, (&input).into(), out.slice(4, 2).unwrap(), 16, SOFT).unwrap()]).unwrap();
     let got = out.read(g).unwrap();
     let plane = 12 * 16;
-    assert_close("slice", &got[4 * plane..], &reference::regression::regression(&cost, s, 16, 12, 16), 1e-5);
+    assert_close("slice", &got[4 * plane..], &reference::regression::regression(&cost, s, 16, 12, 16, SOFT), 1e-5);
     assert!(got[..4 * plane].iter().all(|v| v.is_nan()));
     let bad = poisoned(Shape::map(3, 12, 16), "bad");
-    assert!(regression(g, (&input).into(), (&bad).into(), 16).is_err());
-    assert!(regression(g, (&input).into(), out.slice(4, 2).unwrap(), 0).is_err());
+    assert!(regression(g, (&input).into(), (&bad).into(), 16, SOFT).is_err());
+    assert!(regression(g, (&input).into(), out.slice(4, 2).unwrap(), 0, SOFT).is_err());
+}
+
+#[test]
+fn mode_window_matches_reference() {
+    // the network's ratio with soft and peaky costs, other ratios, several channel groups
+    // (each channel has its own mode), windows from one sample to wider than the range
+    for (radius, amp) in [(4, 1.0), (4, 10.0), (0, 3.0), (1, 3.0), (8, 4.0), (100, 2.0)] {
+        let how = Regression::ModeWindow { radius };
+        check_with(Shape::new(2, 6, 5, 7), 24, 20, 28, amp, how);
+    }
+    let how = Regression::ModeWindow { radius: 4 };
+    check_with(Shape::new(2, 48, 6, 9), 192, 24, 36, 4.0, how);
+    check_with(Shape::new(5, 5, 3, 7), 16, 10, 17, 3.0, how);
+    check_with(Shape::new(3, 1, 2, 3), 8, 8, 12, 1.0, how);
+}
+
+/// Two minima, -100 at plane 3 and -99 at plane 6 (0 elsewhere), P = 8, N = 32. The samples
+/// near plane 3 (i = 10..17) have -cost 12.5, 37.5, 62.5, 87.5, 87.5, 62.5, 37.5, 12.5, symmetric
+/// about 13.5; those near plane 6 (i = 22..29) the same times 0.99, about 25.5. Soft-argmax
+/// mixes the peaks (weight e^-0.875 for the second); the mode window (mode i = 13, the first
+/// of the tie; radius 4: i = 9..17) keeps the first: 13.5 up to e^-75.
+#[test]
+fn mode_window_picks_one_peak_hand_computed() {
+    let g = gpu();
+    let (p, h, w) = (8u32, 2u32, 3u32);
+    let s = Shape::new(1, p, h, w);
+    let hw = (h * w) as usize;
+    let mut cost = vec![0.0f32; s.numel()];
+    cost[3 * hw..4 * hw].fill(-100.0);
+    cost[6 * hw..7 * hw].fill(-99.0);
+    let input = upload(s, &cost, "cost");
+    let run = |how| {
+        let out = poisoned(Shape::map(1, 4 * h, 4 * w), "disp");
+        g.run(&[&regression(g, (&input).into(), (&out).into(), 4 * p, how).unwrap()]).unwrap();
+        out.read(g).unwrap()
+    };
+    let a = [12.5f64, 37.5, 62.5, 87.5, 87.5, 62.5, 37.5, 12.5];
+    let (mut num, mut den) = (0.0, 0.0);
+    for (j, v) in a.iter().enumerate() {
+        for (scale, i0) in [(1.0, 10.0), (0.99, 22.0)] {
+            let e = (scale * v - 87.5f64).exp();
+            num += (i0 + j as f64) * e;
+            den += e;
+        }
+    }
+    den += (32 - 16) as f64 * (-87.5f64).exp();
+    let soft = num / den;
+    assert!(soft > 17.0 && soft < 18.0, "{soft}");
+    for v in run(SOFT) {
+        assert!((v as f64 - soft).abs() < 1e-4, "soft-argmax {v} vs {soft}");
+    }
+    let how = Regression::ModeWindow { radius: 4 };
+    for v in run(how) {
+        assert!((v - 13.5).abs() < 1e-4, "mode window {v}");
+    }
+    let r = reference::regression::regression(&cost, s, 4 * p, 4 * h, 4 * w, how);
+    assert!(r.iter().all(|v| (v - 13.5).abs() < 1e-5), "{:?}", &r[..4]);
 }

@@ -15,7 +15,8 @@ Methods:
 * a weight file (``--weights W.safetensors``, as export.py writes) or a training checkpoint
   (``--ckpt ckpt_latest.pt``): refined left disparity (d3's left channel when the config has
   no refinement); inputs padded bottom/right to a multiple of 32 (edge replicate) and the
-  output cropped back;
+  output cropped back; with ``--mode-window PX`` also the same network with the regression
+  averaged only within PX of the most likely disparity (the engine's ``--mode-window``);
 * ``--sgbm``: cv2.StereoSGBM (parameters in ``sgbm()``: block 5, P1/P2 = 8/32 x 3 x 5^2,
   3-way mode, disparity range = the synthetic set's maxdisp, 64 on Motorcycle); pixels SGBM leaves invalid are
   filled row-wise with the smaller (farther) of the nearest valid disparities to the left
@@ -201,16 +202,17 @@ def load_network(weights=None, ckpt=None, device="cpu"):
 HEADS = ("disp1", "disp2", "disp3", "disp_refined")
 
 
-def run_heads(model, left01, right01, device="cpu"):
+def run_heads(model, left01, right01, device="cpu", mode_window=None):
     """Every disparity the network gives for the left view: the three hourglass heads d1..d3
-    (their left channel) and, with refinement, the refined one. name -> (H, W) numpy."""
+    (their left channel) and, with refinement, the refined one. name -> (H, W) numpy.
+    mode_window: the regression's mode window (stereodrnet.regress_disparity), None = the paper's."""
     import torch
     from stereodrnet import infer
 
     with torch.no_grad():
         l = torch.from_numpy(np.ascontiguousarray(left01.transpose(2, 0, 1)))[None].to(device)
         r = torch.from_numpy(np.ascontiguousarray(right01.transpose(2, 0, 1)))[None].to(device)
-        out = infer(model, l, r)
+        out = infer(model, l, r, mode_window=mode_window)
         return {k: out[k][0, 0].float().cpu().numpy() for k in HEADS if k in out}
 
 
@@ -219,19 +221,19 @@ def answer(heads):
     return heads.get("disp_refined", heads["disp3"])
 
 
-def run_network(model, left01, right01, device="cpu"):
-    return answer(run_heads(model, left01, right01, device))
+def run_network(model, left01, right01, device="cpu", mode_window=None):
+    return answer(run_heads(model, left01, right01, device, mode_window))
 
 
 class NetworkMethod:
     """A method for evaluate(): the network's answer, with every head of the last pair kept
     in `heads`, so evaluate() scores each stage on Motorcycle from the same run."""
 
-    def __init__(self, model, device="cpu"):
-        self.model, self.device, self.heads = model, device, None
+    def __init__(self, model, device="cpu", mode_window=None):
+        self.model, self.device, self.mode_window, self.heads = model, device, mode_window, None
 
     def __call__(self, left01, right01, maxdisp_hint=None):
-        self.heads = run_heads(self.model, left01, right01, self.device)
+        self.heads = run_heads(self.model, left01, right01, self.device, self.mode_window)
         return answer(self.heads), None
 
 
@@ -323,6 +325,8 @@ def main(argv=None):
     p.add_argument("--no-motorcycle", action="store_true")
     p.add_argument("--motorcycle-ndisp", type=int, default=64,
                    help="SGBM disparity range on Motorcycle (GT spans 7..60 px)")
+    p.add_argument("--mode-window", type=int, default=None, metavar="PX",
+                   help="also each network with the mode-window regression of radius PX (row '... +-PX')")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", default=None, help="write the results here")
@@ -341,6 +345,8 @@ def main(argv=None):
         for pth in paths:
             cfg, model = load_network(**{kind: pth}, device=a.device)
             methods[os.path.basename(pth)] = NetworkMethod(model, a.device)
+            if a.mode_window is not None:
+                methods[f"{os.path.basename(pth)} +-{a.mode_window}"] = NetworkMethod(model, a.device, a.mode_window)
     if not methods:
         p.error("nothing to evaluate: give --sgbm and/or --weights/--ckpt")
     res = evaluate(methods, a.synth_count, tuple(a.synth_size), a.synth_maxdisp, not a.no_motorcycle,

@@ -412,9 +412,14 @@ def interp_matrix(n_in: int, n_out: int, dtype=torch.float32, device=None) -> to
     return m.to(dtype=dtype, device=device)
 
 
-def regress_disparity(cost: torch.Tensor, maxdisp: int, out_hw, band: int = 32) -> torch.Tensor:
+def regress_disparity(cost: torch.Tensor, maxdisp: int, out_hw, band: int = 32,
+                      mode_window: Optional[int] = None) -> torch.Tensor:
     """Rows 63-64: trilinear upsample (B,C,D/4,H/4,W/4) -> (B,C,maxdisp,H,W), softmax of
     -cost over D, expectation of d.  Returns (B, C, H, W).
+
+    mode_window=R (not in the paper; the engine's Regression::ModeWindow): the expectation
+    only over |d - d*| <= R, d* the most likely disparity (first argmax), renormalised there
+    ("sub-pixel MAP", Tulyakov et al. 2018).
 
     Works on bands of `band` output rows so the full (maxdisp, H, W) volume is never
     held; numerically equal (up to rounding) to F.interpolate(mode='trilinear',
@@ -425,10 +430,19 @@ def regress_disparity(cost: torch.Tensor, maxdisp: int, out_hw, band: int = 32) 
     if cost.dtype in (torch.float16, torch.bfloat16):
         cost = cost.float()
     with torch.autocast(device_type=cost.device.type, enabled=False):
-        return _regress_disparity(cost, maxdisp, out_hw, band)
+        return _regress_disparity(cost, maxdisp, out_hw, band, mode_window)
 
 
-def _regress_disparity(cost: torch.Tensor, maxdisp: int, out_hw, band: int) -> torch.Tensor:
+def _window(p: torch.Tensor, disp: torch.Tensor, radius: Optional[int]) -> torch.Tensor:
+    """p restricted to the mode window (dim 2) and renormalised; p itself for radius None."""
+    if radius is None:
+        return p
+    q = p * ((disp - p.argmax(2, keepdim=True)).abs() <= radius)
+    return q / q.sum(2, keepdim=True)
+
+
+def _regress_disparity(cost: torch.Tensor, maxdisp: int, out_hw, band: int,
+                       mode_window: Optional[int] = None) -> torch.Tensor:
     b, c, d4, h4, w4 = cost.shape
     h, w = out_hw
     dt, dev = cost.dtype, cost.device
@@ -446,16 +460,17 @@ def _regress_disparity(cost: torch.Tensor, maxdisp: int, out_hw, band: int) -> t
         nz = rows.abs().sum(0).nonzero().flatten()
         lo, hi = int(nz.min()), int(nz.max()) + 1
         v = torch.einsum("bcDhW,yh->bcDyW", x[:, :, :, lo:hi], rows[:, lo:hi])
-        p = torch.softmax(-v, dim=2)
+        p = _window(torch.softmax(-v, dim=2), disp, mode_window)
         out[:, :, y0:y1] = (p * disp).sum(2)
     return out
 
 
-def regress_disparity_reference(cost: torch.Tensor, maxdisp: int, out_hw) -> torch.Tensor:
+def regress_disparity_reference(cost: torch.Tensor, maxdisp: int, out_hw,
+                                mode_window: Optional[int] = None) -> torch.Tensor:
     """Straightforward version (materialises the volume); used by the tests."""
     up = F.interpolate(cost, size=(maxdisp, *out_hw), mode="trilinear", align_corners=False)
-    p = torch.softmax(-up, dim=2)
     disp = torch.arange(maxdisp, dtype=cost.dtype, device=cost.device).view(1, 1, -1, 1, 1)
+    p = _window(torch.softmax(-up, dim=2), disp, mode_window)
     return (p * disp).sum(2)
 
 
@@ -513,7 +528,8 @@ class StereoDRNet(nn.Module):
         return self.pool(*self.feature(img))
 
     def forward(self, left, right, return_intermediates: bool = False,
-                skip_early_heads: bool = False) -> Dict[str, torch.Tensor]:
+                skip_early_heads: bool = False,
+                mode_window: Optional[int] = None) -> Dict[str, torch.Tensor]:
         cfg = self.cfg
         h, w = left.shape[-2:]
         m = cfg.pad_multiple
@@ -525,7 +541,8 @@ class StereoDRNet(nn.Module):
         preds = self.filter(cost, heads)
         out: Dict[str, torch.Tensor] = {}
         for k in heads:
-            out[f"disp{k}"] = regress_disparity(preds[f"cost{k}"], cfg.maxdisp, (h, w))
+            out[f"disp{k}"] = regress_disparity(preds[f"cost{k}"], cfg.maxdisp, (h, w),
+                                                mode_window=mode_window)
         if self.refine is not None:
             d3 = out["disp3"]
             dref, logit = self.refine(left, right, d3[:, 0:1], d3[:, 1:2])

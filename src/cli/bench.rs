@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use drnet_wgpu::model::profile::{run_once, units, Timestamps};
-use drnet_wgpu::model::{Config, GraphOptions, WeightFile};
+use drnet_wgpu::model::{Config, WeightFile};
 use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
 use drnet_wgpu::reference::image::normalize_pad;
 use drnet_wgpu::{io, Engine};
@@ -75,6 +75,8 @@ pub struct Args {
     /// Adapter: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
     #[arg(long, value_name = "NAME")]
     pub adapter: Option<String>,
+    #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
+    pub mode_window: Option<u32>,
 }
 
 /// Seeded RGB noise in [0, 1], H x W x 3.
@@ -165,16 +167,20 @@ pub fn run(args: Args) -> CliResult<()> {
     };
     let gpu = super::open_gpu(args.adapter.as_deref())?;
     let sp = spinner("loading weights");
-    let engine = Engine::new(gpu.clone(), &file)?;
+    let engine = Engine::new(gpu.clone(), &file)?.with_regression(super::regression(args.mode_window));
     let cfg = engine.config().clone();
     let (w, h) = (args.width, args.height);
     let (hp, wp) = cfg.padded(h, w);
     let model_desc = if cfg.refinement { "full model with refinement" } else { "model without refinement" };
-    say!("drnet-wgpu bench: {w}x{h} (network at {wp}x{hp}), maxdisp {}, {model_desc}, {weights_desc}", cfg.maxdisp);
+    say!(
+        "drnet-wgpu bench: {w}x{h} (network at {wp}x{hp}), maxdisp {}, {model_desc}, {weights_desc}, regression {}",
+        cfg.maxdisp,
+        engine.regression()
+    );
     say!("adapter: {}", gpu.describe());
     sp.set_message(format!("building the graph for {wp}x{hp} (memory plan, pipelines)"));
     let t = Instant::now();
-    let result = engine.with_graph(h, w, GraphOptions::default(), |g| {
+    let result = engine.with_graph(h, w, engine.graph_options(), |g| {
         let build_ms = t.elapsed().as_secs_f64() * 1e3;
         sp.finish_and_clear();
         let (tl, tr) = g.inputs();
@@ -287,6 +293,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "padded_height": hp,
             "maxdisp": cfg.maxdisp,
             "refinement": cfg.refinement,
+            "regression": engine.regression().to_string(),
             "config": serde_json::to_value(&cfg).unwrap_or_default(),
             "weights": weights_desc,
             "warmup": args.warmup,

@@ -94,6 +94,8 @@ pub struct Args {
     /// At most this many pairs (after --filter)
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
+    #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
+    pub mode_window: Option<u32>,
 }
 
 /// The KITTI development kit's error colours: by the error relative to the D1 threshold,
@@ -180,11 +182,16 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     let weights = resolve_weights(args.weights.as_deref())?;
     let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let engine = Engine::from_file(gpu.clone(), &weights)?;
+    let engine = Engine::from_file(gpu.clone(), &weights)?.with_regression(super::regression(args.mode_window));
     let cfg = engine.config().clone();
     say!("dataset: {} ({} layout, {} pairs, {with_gt} with ground truth)", ds.root.display(), ds.layout, pairs.len());
     say!("adapter: {}", gpu.describe());
-    say!("weights: {} (maxdisp {} from the weights' config)", weights.display(), cfg.maxdisp);
+    say!(
+        "weights: {} (maxdisp {} from the weights' config); regression {}",
+        weights.display(),
+        cfg.maxdisp,
+        engine.regression()
+    );
     say!(
         "metrics: EPE and RMSE in px; D1 = % with error > 3 px and > 5% of gt (KITTI); bad-N = % with error > N px (N = {})",
         BAD_THRESHOLDS.map(|t| t.to_string()).join(", ")
@@ -272,6 +279,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "layout": ds.layout.name(),
             "weights": weights.display().to_string(),
             "maxdisp": cfg.maxdisp,
+            "regression": engine.regression().to_string(),
             "adapter": gpu.describe(),
             "metrics": {
                 "epe": "mean |pred - gt| (px)",

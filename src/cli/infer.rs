@@ -6,7 +6,6 @@ use std::time::Instant;
 
 use clap::ValueEnum;
 use drnet_wgpu::io::{self, Camera, FloatMap, PlyFormat};
-use drnet_wgpu::model::GraphOptions;
 use drnet_wgpu::{datasets, Engine, InferOptions};
 
 use super::{check_pair_headers, flat_name, load_pair, out_line, prepare_out_dir, progress_bar, resolve_weights, spinner, CliError, CliResult};
@@ -98,6 +97,8 @@ pub struct Args {
     /// the weight file was made for it
     #[arg(long, value_name = "N")]
     pub maxdisp: Option<u32>,
+    #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
+    pub mode_window: Option<u32>,
 }
 
 /// A pair to run: its images and the stem of its output files.
@@ -271,7 +272,7 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
     let (w, h) = (pair.width(), pair.height());
     let (hp, wp) = job.engine.config().padded(h as u32, w as u32);
     let t = Instant::now();
-    job.engine.with_graph(h as u32, w as u32, GraphOptions::default(), |_| Ok(()))?;
+    job.engine.with_graph(h as u32, w as u32, job.engine.graph_options(), |_| Ok(()))?;
     let build_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
     let out = job.engine.infer(&pair.left, &pair.right, &InferOptions::default())?;
@@ -347,7 +348,7 @@ pub fn run(args: Args) -> CliResult<()> {
 fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Option<(f32, f32)>) -> CliResult<()> {
     let weights = resolve_weights(args.weights.as_deref())?;
     let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let engine = Engine::from_file(gpu.clone(), &weights)?;
+    let engine = Engine::from_file(gpu.clone(), &weights)?.with_regression(super::regression(args.mode_window));
     let cfg = engine.config().clone();
     if let Some(m) = args.maxdisp {
         if m != cfg.maxdisp {
@@ -362,10 +363,11 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
     let kinds = output_kinds(args, cfg.refinement)?;
     say!("adapter: {}", gpu.describe());
     say!(
-        "weights: {} (maxdisp {} from the weights' config, {})",
+        "weights: {} (maxdisp {} from the weights' config, {}); regression {}",
         weights.display(),
         cfg.maxdisp,
-        if cfg.refinement { "with refinement" } else { "no refinement" }
+        if cfg.refinement { "with refinement" } else { "no refinement" },
+        engine.regression()
     );
     let job = Job {
         engine: &engine,

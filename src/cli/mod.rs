@@ -24,13 +24,26 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use drnet_wgpu::error::Error;
-use drnet_wgpu::{io, AdapterChoice, Gpu, GpuOptions, RgbImage};
+use drnet_wgpu::{io, AdapterChoice, Gpu, GpuOptions, Regression, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Exit code of a failure that is not the user's input (device, writing outputs).
 pub const EXIT_FAILURE: i32 = 1;
 /// Exit code of bad usage or bad input (arguments, missing or unreadable files).
 pub const EXIT_USAGE: i32 = 2;
+
+/// Help of the subcommands' `--mode-window PX`.
+pub const MODE_WINDOW_HELP: &str = "Average the disparity only within PX of its most likely value (sub-pixel MAP; \
+4 = one cost-volume plane either side) instead of over every disparity as the paper does: a pixel with \
+two candidate depths gets one of them, not a value between";
+
+/// The regression a subcommand's `--mode-window` asks for.
+pub fn regression(mode_window: Option<u32>) -> Regression {
+    match mode_window {
+        Some(radius) => Regression::ModeWindow { radius },
+        None => Regression::SoftArgmax,
+    }
+}
 
 /// The default weight file, looked up relative to the current folder and to the crate.
 pub const DEFAULT_WEIGHTS: &str = "weights/drnet-default.safetensors";

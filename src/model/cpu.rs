@@ -53,7 +53,9 @@ pub fn run(net: &Network, graph: &Graph, left: &[f32], right: &[f32], mut visit:
             Kind::CostVolume { planes } => vec![reference::cost_volume::cost_volume(&x, &get(node.inputs[1]).0, sx, *planes).0],
             Kind::Add => vec![reference::elementwise::add(&x, &get(node.inputs[1]).0)],
             Kind::AbsDiff => vec![reference::elementwise::abs_diff(&x, &get(node.inputs[1]).0)],
-            Kind::Regression { maxdisp } => vec![reference::regression::regression(&x, sx, *maxdisp, graph.height, graph.width)],
+            Kind::Regression { maxdisp, how } => {
+                vec![reference::regression::regression(&x, sx, *maxdisp, graph.height, graph.width, *how)]
+            }
             Kind::Warp => vec![reference::warp::warp(&x, sx, &get(node.inputs[1]).0)],
             Kind::Concat => {
                 let parts: Vec<Vec<f32>> = node.inputs.iter().map(|s| get(*s).0).collect();

@@ -184,7 +184,7 @@ fn record(gpu: &Gpu, w: &GpuWeights, t: &[Tensor], node: &crate::model::graph::N
         Kind::CostVolume { .. } => cost_volume::cost_volume(gpu, view(t, i[0])?, view(t, i[1])?, out),
         Kind::Add => elementwise::add(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
         Kind::AbsDiff => elementwise::abs_diff(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
-        Kind::Regression { maxdisp } => regression::regression(gpu, view(t, i[0])?, out, *maxdisp),
+        Kind::Regression { maxdisp, how } => regression::regression(gpu, view(t, i[0])?, out, *maxdisp, *how),
         Kind::Warp => warp::warp(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
         Kind::Concat => {
             let parts: Vec<Chans> = i.iter().map(|s| chans(t, *s)).collect::<Result<_>>()?;

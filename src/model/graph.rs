@@ -15,6 +15,7 @@ use crate::model::config::Config;
 use crate::model::weights::WeightFile;
 use crate::ops::conv::{ConvSpec, ConvWeights};
 use crate::ops::deconv3d::DeconvWeights;
+use crate::ops::regression::Regression;
 use crate::tensor::Shape;
 
 pub type Tid = usize;
@@ -41,8 +42,8 @@ pub enum Kind {
     CostVolume { planes: u32 },
     Add,
     AbsDiff,
-    /// inputs `[cost]` (2 channels); trilinear x4 + softmax(-C) + expectation.
-    Regression { maxdisp: u32 },
+    /// inputs `[cost]` (2 channels); trilinear x4 + softmax(-C) + expectation (over `how`).
+    Regression { maxdisp: u32, how: Regression },
     /// inputs `[x, disparity (1 channel)]`: x sampled at (y, x - d).
     Warp,
     /// inputs concatenated on channels into the output (any alignment).
@@ -82,6 +83,8 @@ pub struct GraphOptions {
     pub all_heads: bool,
     /// Keep features, cost volume and the head outputs as readable outputs (parity tests).
     pub intermediates: bool,
+    /// Which disparities the regressions (rows 63-64) average over.
+    pub regression: Regression,
 }
 
 pub struct Graph {
@@ -127,6 +130,7 @@ struct Builder<'a> {
     g: Graph,
     layers: Layers<'a>,
     config: Config,
+    regression: Regression,
     stage: &'static str,
 }
 
@@ -338,10 +342,10 @@ impl Builder<'_> {
 
     /// Rows 63-64: disparity of both views at full (padded) resolution.
     fn regression(&mut self, k: u32, cost: Slice) -> Slice {
-        let (h, w, maxdisp) = (self.g.height, self.g.width, self.config.maxdisp);
+        let (h, w, maxdisp, how) = (self.g.height, self.g.width, self.config.maxdisp, self.regression);
         self.stage = "regression";
         let d = self.tensor(&format!("disp{k}"), Shape::map(2, h, w));
-        self.node(format!("rows 63-64 regression d{k}"), Kind::Regression { maxdisp }, vec![cost], vec![d]);
+        self.node(format!("rows 63-64 regression d{k}"), Kind::Regression { maxdisp, how }, vec![cost], vec![d]);
         d
     }
 
@@ -399,7 +403,7 @@ fn build_with(layers: Layers<'_>, height: u32, width: u32, opts: GraphOptions) -
             "graph size {width}x{height} is not a positive multiple of {}", cfg.pad_multiple)));
     }
     let g = Graph { tensors: Vec::new(), nodes: Vec::new(), left: 0, right: 1, outputs: BTreeMap::new(), height, width };
-    let mut b = Builder { g, layers, config: cfg.clone(), stage: "input" };
+    let mut b = Builder { g, layers, config: cfg.clone(), regression: opts.regression, stage: "input" };
     let il = b.tensor("left image", Shape::map(3, height, width));
     let ir = b.tensor("right image", Shape::map(3, height, width));
     // rows 2-35, shared weights
@@ -461,7 +465,7 @@ impl Network {
     pub fn load(file: &WeightFile) -> Result<Network> {
         let mut net = Network { config: file.config.clone(), convs: BTreeMap::new(), deconvs: BTreeMap::new() };
         let m = file.config.pad_multiple;
-        build_with(Layers::Loading { net: &mut net, file }, m, m, GraphOptions { all_heads: true, intermediates: false })?;
+        build_with(Layers::Loading { net: &mut net, file }, m, m, GraphOptions { all_heads: true, ..Default::default() })?;
         file.finish()?;
         Ok(net)
     }

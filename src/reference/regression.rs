@@ -1,6 +1,8 @@
 //! Disparity regression the direct way: materialise the trilinearly upsampled volume (per
-//! pixel), softmax of -cost over d in f64, expectation.
+//! pixel), softmax of -cost over d in f64, expectation (over the mode window, for
+//! `Regression::ModeWindow`).
 
+use crate::ops::regression::Regression;
 use crate::tensor::Shape;
 
 /// One axis of `F.interpolate(..., align_corners=False)`: (i0, i1, weight of i1) for output
@@ -13,8 +15,9 @@ pub fn lerp_index(i: u32, n_in: u32, n_out: u32) -> (usize, usize, f64) {
 }
 
 /// `cost`: (C, P, h, w) of shape `s`. Returns (C, 1, H, W):
-/// `sum_d d * softmax_d(-up(cost))` with `up` the trilinear upsampling to `maxdisp x H x W`.
-pub fn regression(cost: &[f32], s: Shape, maxdisp: u32, h_out: u32, w_out: u32) -> Vec<f32> {
+/// `sum_d d * softmax_d(-up(cost))` with `up` the trilinear upsampling to `maxdisp x H x W`,
+/// `d` over `0..maxdisp` or the mode window of `how`.
+pub fn regression(cost: &[f32], s: Shape, maxdisp: u32, h_out: u32, w_out: u32, how: Regression) -> Vec<f32> {
     let (p, h, w) = (s.d as usize, s.h as usize, s.w as usize);
     let at = |c: usize, k: usize, y: usize, x: usize| cost[((c * p + k) * h + y) * w + x] as f64;
     let mut out = vec![0.0f32; (s.c * h_out * w_out) as usize];
@@ -24,21 +27,34 @@ pub fn regression(cost: &[f32], s: Shape, maxdisp: u32, h_out: u32, w_out: u32) 
             let (y0, y1, ly) = lerp_index(yo, s.h, h_out);
             for xo in 0..w_out {
                 let (x0, x1, lx) = lerp_index(xo, s.w, w_out);
-                for d in 0..maxdisp {
-                    let (k0, k1, lk) = lerp_index(d, s.d, maxdisp);
+                // bilinear value of plane k at the pixel
+                let node = |k: usize| {
                     let mut acc = 0.0;
-                    for (k, wk) in [(k0, 1.0 - lk), (k1, lk)] {
-                        for (y, wy) in [(y0, 1.0 - ly), (y1, ly)] {
-                            for (x, wx) in [(x0, 1.0 - lx), (x1, lx)] {
-                                acc += wk * wy * wx * at(c, k, y, x);
-                            }
+                    for (y, wy) in [(y0, 1.0 - ly), (y1, ly)] {
+                        for (x, wx) in [(x0, 1.0 - lx), (x1, lx)] {
+                            acc += wy * wx * at(c, k, y, x);
                         }
                     }
-                    v[d as usize] = -acc;
+                    acc
+                };
+                for d in 0..maxdisp {
+                    // linear in d; exactly node(k0) where the index is clamped (k1 == k0), so
+                    // the clamped samples at either end tie exactly (the mode is the first)
+                    let (k0, k1, lk) = lerp_index(d, s.d, maxdisp);
+                    let c0 = node(k0);
+                    v[d as usize] = -(c0 + lk * (node(k1) - c0));
                 }
-                let m = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                // the first largest sample
+                let mode = (0..v.len()).fold(0, |b, d| if v[d] > v[b] { d } else { b });
+                let m = v[mode];
+                let window = match how {
+                    Regression::SoftArgmax => 0..v.len(),
+                    Regression::ModeWindow { radius } => {
+                        mode.saturating_sub(radius as usize)..(mode + radius as usize + 1).min(v.len())
+                    }
+                };
                 let (mut sum, mut ex) = (0.0, 0.0);
-                for (d, a) in v.iter().enumerate() {
+                for (d, a) in v.iter().enumerate().take(window.end).skip(window.start) {
                     let e = (a - m).exp();
                     sum += e;
                     ex += d as f64 * e;

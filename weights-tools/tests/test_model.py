@@ -118,6 +118,27 @@ def test_regression_matches_trilinear_reference():
     assert (a - b).abs().max() < 1e-10
 
 
+def test_mode_window_regression():
+    torch.manual_seed(0)
+    c = torch.randn(2, 2, 6, 5, 7, dtype=torch.float64) * 3
+    a = sd.regress_disparity(c, 24, (20, 28), band=3, mode_window=4)
+    b = sd.regress_disparity_reference(c, 24, (20, 28), mode_window=4)
+    assert (a - b).abs().max() < 1e-10
+    assert (a - sd.regress_disparity(c, 24, (20, 28))).abs().max() > 0.1
+    # a window wider than the range is the soft-argmax
+    wide = sd.regress_disparity(c, 24, (20, 28), mode_window=24)
+    assert (wide - sd.regress_disparity(c, 24, (20, 28))).abs().max() < 1e-10
+    # the engine's hand-computed case (tests/regression.rs): -100 at plane 3, -99 at plane 6
+    # of 8, 32 disparities; soft-argmax mixes the two peaks, the window keeps the first (13.5)
+    c = torch.zeros(1, 1, 8, 2, 3, dtype=torch.float64)
+    c[:, :, 3] = -100.0
+    c[:, :, 6] = -99.0
+    soft = sd.regress_disparity(c, 32, (8, 12))
+    assert 17.0 < float(soft.min()) and float(soft.max()) < 18.0
+    win = sd.regress_disparity(c, 32, (8, 12), mode_window=4)
+    assert (win - 13.5).abs().max() < 1e-6
+
+
 def test_regression_stays_float32_under_bf16_autocast():
     torch.manual_seed(0)
     c = torch.randn(1, 2, 6, 5, 7) * 3
