@@ -151,13 +151,13 @@ impl Bench<'_> {
 
     /// Regression of a C x P x h x w cost to maxdisp x H x W; rate: G samples/s of the
     /// (never stored) upsampled volume.
-    fn regression(&self, name: &str, cost: Shape, maxdisp: u32, h: u32, w: u32) {
+    fn regression(&self, name: &str, cost: Shape, maxdisp: u32, h: u32, w: u32, how: regression::Regression) {
         if !self.wanted(name) {
             return;
         }
         let c = self.tensor(cost, 3);
         let y = Tensor::new(self.gpu, Shape::map(cost.c, h, w), "disp").unwrap();
-        let op = regression::regression(self.gpu, (&c).into(), (&y).into(), maxdisp, regression::Regression::SoftArgmax).unwrap();
+        let op = regression::regression(self.gpu, (&c).into(), (&y).into(), maxdisp, how).unwrap();
         self.time_rate(name, &op, cost.c as f64 * maxdisp as f64 * h as f64 * w as f64, "Gsample/s");
     }
 
@@ -210,6 +210,9 @@ fn main() {
     b.conv("conv2d 32->32 544x960", Shape::map(32, 544, 960), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 32->2 544x960 (refinement row 14)", Shape::map(32, 544, 960), 2, [1, 3, 3], ConvSpec::d2(3, 1, 1, false));
     b.cost_volume("cost volume 32ch 136x240 -> 64x48x136x240", Shape::map(32, h4, w4), d4);
-    b.regression("regression 2x48x136x240 -> 192x544x960", Shape::new(2, d4, h4, w4), 4 * d4, 4 * h4, 4 * w4);
+    let cost = Shape::new(2, d4, h4, w4);
+    b.regression("regression 2x48x136x240 -> 192x544x960", cost, 4 * d4, 4 * h4, 4 * w4, regression::Regression::SoftArgmax);
+    let window = regression::Regression::ModeWindow { radius: 4 };
+    b.regression("regression, mode window +-4", cost, 4 * d4, 4 * h4, 4 * w4, window);
     b.avg_pool("avg pool 15x15 128x136x240", Shape::map(128, h4, w4), 15);
 }

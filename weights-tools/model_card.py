@@ -378,12 +378,20 @@ def identify_step(weights_path, meta, log_dir, train_rows, saves, step_arg=None)
 
 # ----------------------------------------------------------------------------- evaluation
 
+# The same file with the engine's mode-window regression (`--mode-window 4`).
+MODE_WINDOW = 4
+WINDOWED = f"StereoDRNet +-{MODE_WINDOW}"
+METHOD_LABELS = {"StereoDRNet": "**this file**", WINDOWED: f"this file, `--mode-window {MODE_WINDOW}`",
+                 "SGBM": "OpenCV SGBM"}
+
+
 def run_evaluation(weights, synth_count, synth_hw, maxdisp, device="cpu", motorcycle_ndisp=64):
     import evaluate as ev
 
     cfg, model = ev.load_network(weights=weights, device=device)
     methods = {
         "StereoDRNet": ev.NetworkMethod(model, device),
+        WINDOWED: ev.NetworkMethod(model, device, mode_window=MODE_WINDOW),
         "SGBM": lambda l, r, md: ev.sgbm(l, r, md),
     }
     t = time.time()
@@ -405,11 +413,10 @@ def accuracy_table(res):
     lines = ["| set | method | EPE (px) | bad-1 (%) | bad-2 (%) | bad-3 (%) | D1 (%) | pixels |",
              "|---|---|---|---|---|---|---|---|"]
     for key, label in sets:
-        for name in ("StereoDRNet", "SGBM"):
+        for name, nm in METHOD_LABELS.items():
             m = res.get(name, {}).get(key)
             if not m:
                 continue
-            nm = "**this file**" if name == "StereoDRNet" else "OpenCV SGBM"
             lines.append(f"| {label} | {nm} | {_f(m['epe'], '{:.3f}')} | {_f(m['bad1'])} | {_f(m['bad2'])} | "
                          f"{_f(m['bad3'])} | {_f(m['d1'])} | {m.get('n', 0):,} |")
     return "\n".join(lines)
@@ -430,7 +437,7 @@ def region_table(res):
             tot = res.get(name, {}).get("motorcycle", {}).get("n")
             if not reg or not tot:
                 continue
-            nm = "**this file**" if name == "StereoDRNet" else "OpenCV SGBM"
+            nm = METHOD_LABELS[name]
             share = reg["n"] / tot
             lines.append(f"| {label} | {share * 100:.1f} % | {nm} | {_f(reg['epe'], '{:.3f}')} | {_f(reg['bad3'])} | "
                          f"{_f(reg['epe'] * share, '{:.3f}')} |")
@@ -566,6 +573,11 @@ def render_card(card):
           f"{mdr['epe']:.2f} px and bad-3 {mdr['bad3']:.1f} %, against OpenCV SGBM's {msg['epe']:.2f} px and "
           f"{msg['bad3']:.1f} %: it **{'beats' if beats else 'does not beat'} SGBM** "
           f"{'(the target)' if beats else '(the target of the project); see the verdict below'}.")
+        mw = res.get(WINDOWED, {}).get("motorcycle")
+        if mw:
+            A("")
+            A(f"With the engine's mode-window regression (`drnet-wgpu infer --mode-window {MODE_WINDOW}`, same file) "
+              f"Motorcycle gives EPE {mw['epe']:.2f} px and bad-3 {mw['bad3']:.1f} %.")
     A("")
     A("## What the file is")
     A("")
@@ -686,6 +698,13 @@ def render_card(card):
       "**filled** row-wise with the smaller (farther) of the nearest valid disparities to the left and "
       f"right, so both methods are scored on the same pixels; density before filling: "
       f"{_f(sd_s, '{:.1f}')} % (synthetic), {_f(sd_m, '{:.1f}')} % of the finite-GT pixels (Motorcycle).")
+    if res.get(WINDOWED):
+        A(f"* **Mode window** (the `--mode-window {MODE_WINDOW}` rows; not in the paper): the regression's "
+          f"expectation runs only over the disparities within {MODE_WINDOW} px of the most likely one, renormalised "
+          "(\"sub-pixel MAP\", Tulyakov et al., NeurIPS 2018); {MODE_WINDOW} px is one cost-volume plane either "
+          "side. Where the network's distribution has two peaks (depth edges, thin structures, repeated "
+          "texture) the paper's soft-argmax answers between them and the window answers one of them: fewer "
+          "gross errors (bad-3), and a larger error where it picks the wrong peak. Same weights, same run.")
     A("* D1 equals bad-3 on Motorcycle: its gt is below 60 px, so 5 % of it never exceeds 3 px.")
     if dr.get("motorcycle_regions") and sg.get("motorcycle_regions"):
         A("")
