@@ -104,7 +104,7 @@ def parse_train_stdout(path):
     """train.py's stdout: the last 'config {...}' and 'args {...}' (a resume logs them again),
     the checkpoint saves (steps, in order), the number of starts and where the batch norms were
     frozen (train.py --freeze-bn-at: {"step", "batches"}, else None), and per start the step it
-    resumed at and its --amp / --channels-last ("runs")."""
+    resumed at and its --amp / --channels-last / --dist-loss options ("runs")."""
     out = {"config": None, "args": None, "saves": [], "starts": 0, "bn_frozen": None, "runs": []}
     if not path or not os.path.exists(path):
         return out
@@ -129,8 +129,11 @@ def parse_train_stdout(path):
                 except json.JSONDecodeError:
                     continue
                 # one entry a start: where it began and its numeric options
-                out["runs"].append({"from_step": resumed_at, "amp": bool(out["args"].get("amp")),
-                                    "channels_last": bool(out["args"].get("channels_last"))})
+                a = out["args"]
+                out["runs"].append({"from_step": resumed_at, "amp": bool(a.get("amp")),
+                                    "channels_last": bool(a.get("channels_last")),
+                                    "dist_loss": float(a.get("dist_loss") or 0.0),
+                                    "dist_sigma": a.get("dist_sigma"), "dist_stride": a.get("dist_stride")})
                 resumed_at = 0
             else:
                 m = re.match(r"saved .* at step (\d+)\s*$", line)
@@ -627,6 +630,17 @@ def render_card(card):
     A("* Loss (paper Sec. 3.5): Huber (smooth L1, beta 1) on d1, d2, d3 with weights 0.2, 0.4, 0.6 (both "
       "views' channels against the left/right ground truth) + 1.2 x Huber on the refined disparity + "
       "0.3 x BCE on the occlusion logit; over pixels with 0 <= gt < maxdisp.")
+    for d in tr.get("dist_loss") or []:
+        when = "from the start" if d["from_step"] == 0 else f"from step {d['from_step']}"
+        if d["weight"]:
+            A(f"* {when[0].upper() + when[1:]}, not in the paper: + {d['weight']:g} x (0.2 CE1 + 0.4 CE2 + 0.6 CE3) "
+              f"(`--dist-loss {d['weight']:g} --dist-sigma {d['sigma']:g} --dist-stride {d['stride']}`), the "
+              "cross-entropy of each head's disparity softmax against a Laplacian target at the ground truth, "
+              f"softmax_d(-|d - gt| / {d['sigma']:g}), on every {d['stride']}-th pixel in y and x, as AcfNet "
+              "(Zhang et al., AAAI 2020) adds to PSMNet: the regression loss alone only constrains the mean "
+              "of the distribution.")
+        else:
+            A(f"* {when[0].upper() + when[1:]}: without the distribution loss again.")
     lr_ms = args.get("lr_milestones") or []
     segs = tr.get("lr_segments") or []
     if len([g for g in segs if g["lr"] is not None]) > 1:
@@ -975,7 +989,23 @@ def build_training_section(log_dir, weights_path, meta, window, step_arg, hardwa
         "crop_str": f"{crop[0]}x{crop[1]}" if crop[0] else "",
         "bn_frozen": frozen,
         "lr_segments": lr_segments(train_rows, warm),
+        "dist_loss": dist_loss_runs(so["runs"], step),
     }
+
+
+def dist_loss_runs(runs, upto=None):
+    """The starts before `upto` that trained with --dist-loss, and their settings, as
+    {"from_step", "weight", "sigma", "stride"} (the loss changes at each)."""
+    out, prev = [], 0.0
+    for r in runs:
+        if upto is not None and r["from_step"] >= upto:
+            break
+        w = r.get("dist_loss") or 0.0
+        if w != prev or (w and out and (r.get("dist_sigma"), r.get("dist_stride")) != (out[-1]["sigma"], out[-1]["stride"])):
+            out.append({"from_step": r["from_step"], "weight": w, "sigma": r.get("dist_sigma"),
+                        "stride": r.get("dist_stride")})
+        prev = w
+    return out
 
 
 def main(argv=None):

@@ -165,7 +165,10 @@ def test_render_card_without_model(tmp_path):
             "training": tr, "plot": False}
     card["verdict"] = mc.verdict(card)
     assert "not reached" in card["verdict"][0]
+    assert tr["dist_loss"] == []
+    tr["dist_loss"] = [{"from_step": 100, "weight": 0.5, "sigma": 1.5, "stride": 2}]
     md = mc.render_card(card)
+    assert "From step 100, not in the paper: + 0.5 x (0.2 CE1 + 0.4 CE2 + 0.6 CE3)" in md
     for s in ("| Motorcycle (All finite GT) | **this file** | 5.000 |", "| 250 | 0.69 |", "--ckpt-dir DIR",
               "--ckpt-dir NEWDIR", "--init-weights weights/drnet-default.safetensors", "does not beat SGBM",
               "| occluded in the left view | 10.0 % | **this file** | 20.000 | 3.00 | 2.000 |",
@@ -195,6 +198,16 @@ def test_batch_norm_freeze_is_read_and_fitted_after(tmp_path):
             "training": tr, "plot": False}
     card["verdict"] = mc.verdict(card)
     assert "then frozen (`--freeze-bn-at`)" in mc.render_card(card)
+
+
+def test_dist_loss_starts_are_read():
+    runs = [{"from_step": 0, "dist_loss": 0.0}, {"from_step": 500, "dist_loss": 0.0},
+            {"from_step": 900, "dist_loss": 0.5, "dist_sigma": 1.5, "dist_stride": 2},
+            {"from_step": 1200, "dist_loss": 0.5, "dist_sigma": 1.5, "dist_stride": 2},
+            {"from_step": 3000, "dist_loss": 0.0}]
+    assert mc.dist_loss_runs(runs, 2000) == [{"from_step": 900, "weight": 0.5, "sigma": 1.5, "stride": 2}]
+    assert len(mc.dist_loss_runs(runs)) == 2 and mc.dist_loss_runs(runs)[1]["weight"] == 0.0
+    assert mc.dist_loss_runs(runs[:2]) == []
 
 
 def test_lr_segments_follow_the_log():
