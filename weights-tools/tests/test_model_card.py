@@ -95,8 +95,9 @@ def test_resume_dedupes_and_missing_logs(tmp_path):
 def test_precision_of_each_start_is_read(tmp_path):
     _fake_run(str(tmp_path), 200, resume_at=128)
     so = mc.parse_train_stdout(str(tmp_path / "train.log"))
-    assert so["runs"] == [{"from_step": 0, "amp": False, "channels_last": False},
-                          {"from_step": 128, "amp": False, "channels_last": False}]
+    assert [{k: r[k] for k in ("from_step", "amp", "channels_last")} for r in so["runs"]] == [
+        {"from_step": 0, "amp": False, "channels_last": False}, {"from_step": 128, "amp": False, "channels_last": False}]
+    assert all(r["dist_loss"] == 0.0 for r in so["runs"])
     assert mc.precision_text(so["runs"]) == "float32"
     with open(tmp_path / "train.log", "a") as f:
         f.write("resuming from /some/where/run/ckpt_latest.pt at step 150\n")
