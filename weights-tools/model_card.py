@@ -636,7 +636,7 @@ def render_card(card):
             A(f"* {when[0].upper() + when[1:]}, not in the paper: + {d['weight']:g} x (0.2 CE1 + 0.4 CE2 + 0.6 CE3) "
               f"(`--dist-loss {d['weight']:g} --dist-sigma {d['sigma']:g} --dist-stride {d['stride']}`), the "
               "cross-entropy of each head's disparity softmax against a Laplacian target at the ground truth, "
-              f"softmax_d(-|d - gt| / {d['sigma']:g}), on every {d['stride']}-th pixel in y and x, as AcfNet "
+              f"softmax_d(-|d - gt| / {d['sigma']:g}), on a grid {d['stride']}x coarser than the pixels in y and x, as AcfNet "
               "(Zhang et al., AAAI 2020) adds to PSMNet: the regression loss alone only constrains the mean "
               "of the distribution.")
         else:
@@ -715,7 +715,7 @@ def render_card(card):
     if res.get(WINDOWED):
         A(f"* **Mode window** (the `--mode-window {MODE_WINDOW}` rows; not in the paper): the regression's "
           f"expectation runs only over the disparities within {MODE_WINDOW} px of the most likely one, renormalised "
-          "(\"sub-pixel MAP\", Tulyakov et al., NeurIPS 2018); {MODE_WINDOW} px is one cost-volume plane either "
+          f"(\"sub-pixel MAP\", Tulyakov et al., NeurIPS 2018); {MODE_WINDOW} px is one cost-volume plane either "
           "side. Where the network's distribution has two peaks (depth edges, thin structures, repeated "
           "texture) the paper's soft-argmax answers between them and the window answers one of them: fewer "
           "gross errors (bad-3), and a larger error where it picks the wrong peak. Same weights, same run.")
