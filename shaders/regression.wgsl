@@ -59,17 +59,25 @@ fn node(lx: Lerp, ly: Lerp, w: vec4<f32>, z: u32) -> vec4<f32> {
 }
 
 // Sum over the samples i in lo..=hi within `radius` of `mode` (per channel) of e^(-v - m)
-// and i e^(-v - m): the mode window's softmax terms.
+// and i e^(-v - m): the mode window's softmax terms. Walks the nodes as main() does (two
+// loads to start, one per plane after), so the samples cost no texel loads of their own.
 fn window_sums(lx: Lerp, ly: Lerp, w: vec4<f32>, base: u32, mode: vec4<u32>, m: vec4<f32>,
                lo: u32, hi: u32) -> array<vec4<f32>, 2> {
     let planes = p.src.z;
     let radius = p.c.z;
     var s = vec4<f32>(0.0);
     var t = vec4<f32>(0.0);
+    var k0 = lerp_of(lo, p.scale.x, planes).i0;
+    var c0 = node(lx, ly, w, base + k0);
+    var c1 = node(lx, ly, w, base + min(k0 + 1u, planes - 1u));
     for (var i = lo; i <= hi; i++) {
         let ld = lerp_of(i, p.scale.x, planes);
-        let c0 = node(lx, ly, w, base + ld.i0);
-        let v = c0 + ld.l * (node(lx, ly, w, base + ld.i1) - c0);
+        while (k0 < ld.i0) {
+            k0 += 1u;
+            c0 = c1;
+            c1 = node(lx, ly, w, base + min(k0 + 1u, planes - 1u));
+        }
+        let v = c0 + ld.l * (c1 - c0);
         let near = max(mode, vec4<u32>(i)) - min(mode, vec4<u32>(i)) <= vec4<u32>(radius);
         let e = select(vec4<f32>(0.0), exp(-v - m), near);
         s += e;
