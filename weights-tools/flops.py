@@ -67,7 +67,7 @@ def count_macs(cfg: sd.StereoDRNetConfig, width: int, height: int,
 
     regress = []
 
-    def fake_regress(cost, maxdisp, out_hw, band=32):
+    def fake_regress(cost, maxdisp, out_hw, band=32, mode_window=None):
         b, c = cost.shape[:2]
         vox = maxdisp * out_hw[0] * out_hw[1] * c
         regress.append(vox)
