@@ -145,7 +145,6 @@ impl Engine {
     /// the paper; see [`Regression`]).
     pub fn with_regression(mut self, regression: Regression) -> Engine {
         self.regression = regression;
-        *self.cache.get_mut().unwrap_or_else(|e| e.into_inner()) = None;
         self
     }
 
