@@ -104,7 +104,7 @@ def parse_train_stdout(path):
     """train.py's stdout: the last 'config {...}' and 'args {...}' (a resume logs them again),
     the checkpoint saves (steps, in order), the number of starts and where the batch norms were
     frozen (train.py --freeze-bn-at: {"step", "batches"}, else None), and per start the step it
-    resumed at and its --amp / --channels-last / --dist-loss options ("runs")."""
+    resumed at and its --amp / --channels-last / --dist-loss / --antialias-mix options ("runs")."""
     out = {"config": None, "args": None, "saves": [], "starts": 0, "bn_frozen": None, "runs": []}
     if not path or not os.path.exists(path):
         return out
@@ -133,7 +133,8 @@ def parse_train_stdout(path):
                 out["runs"].append({"from_step": resumed_at, "amp": bool(a.get("amp")),
                                     "channels_last": bool(a.get("channels_last")),
                                     "dist_loss": float(a.get("dist_loss") or 0.0),
-                                    "dist_sigma": a.get("dist_sigma"), "dist_stride": a.get("dist_stride")})
+                                    "dist_sigma": a.get("dist_sigma"), "dist_stride": a.get("dist_stride"),
+                                    "antialias_mix": float(a.get("antialias_mix") or 0.0)})
                 resumed_at = 0
             else:
                 m = re.match(r"saved .* at step (\d+)\s*$", line)
@@ -623,6 +624,15 @@ def render_card(card):
       "+ i; "
       "validation seeds 0-7, test seeds 1,000,000+, disjoint). **Motorcycle, or any real stereo pair, was "
       "never used for training** (the generator's photo list deliberately excludes it).")
+    for r in tr.get("antialias_mix") or []:
+        when = "from the start" if r["from_step"] == 0 else f"from step {r['from_step']}"
+        if r["share"]:
+            A(f"{when[0].upper() + when[1:]}, {r['share'] * 100:g} % of the training scenes were drawn with 2x2 "
+              f"supersampling (`--antialias-mix {r['share']:g}`, `synth.generate(antialias=2)`): object "
+              "boundaries get the mixed pixels a camera records instead of hard edges. Validation and test "
+              "scenes stay hard-edged, so their figures compare across the whole run.")
+        else:
+            A(f"{when[0].upper() + when[1:]}, hard-edged scenes only again.")
     A("")
     A("## Training recipe")
     A("")
@@ -990,6 +1000,7 @@ def build_training_section(log_dir, weights_path, meta, window, step_arg, hardwa
         "bn_frozen": frozen,
         "lr_segments": lr_segments(train_rows, warm),
         "dist_loss": dist_loss_runs(so["runs"], step),
+        "antialias_mix": antialias_runs(so["runs"], step),
     }
 
 
@@ -1005,6 +1016,20 @@ def dist_loss_runs(runs, upto=None):
             out.append({"from_step": r["from_step"], "weight": w, "sigma": r.get("dist_sigma"),
                         "stride": r.get("dist_stride")})
         prev = w
+    return out
+
+
+def antialias_runs(runs, upto=None):
+    """The starts before `upto` where the share of supersampled training scenes
+    (train.py --antialias-mix) changed, as {"from_step", "share"}."""
+    out, prev = [], 0.0
+    for r in runs:
+        if upto is not None and r["from_step"] >= upto:
+            break
+        p = r.get("antialias_mix") or 0.0
+        if p != prev:
+            out.append({"from_step": r["from_step"], "share": p})
+        prev = p
     return out
 
 

@@ -198,8 +198,8 @@ def make_texture(rng, h, w, background=False) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- shapes
 
-def _shape_mask(rng, kind, h, w, H, W):
-    """Binary mask of a shape inside an (h, w) box."""
+def _shape_mask(rng, kind, h, w, H, W, ss=1):
+    """Binary mask of a shape inside an (h, w) box (drawn ``ss`` times finer than the image)."""
     m = np.zeros((h, w), np.uint8)
     if kind == "ellipse":
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -224,7 +224,7 @@ def _shape_mask(rng, kind, h, w, H, W):
     if kind == "bar":
         th = rng.uniform(0, np.pi)
         L = math.hypot(h, w) / 2
-        t = rng.uniform(2.0, 10.0) / 2
+        t = rng.uniform(2.0, 10.0) / 2 * ss
         c, s = np.cos(th), np.sin(th)
         cx, cy = (w - 1) / 2, (h - 1) / 2
         pts = np.array([[cx - L * c - t * s, cy - L * s + t * c], [cx + L * c - t * s, cy + L * s + t * c],
@@ -239,7 +239,7 @@ def _shape_mask(rng, kind, h, w, H, W):
             curve = ((1 - tt) ** 3 * P[0] + 3 * (1 - tt) ** 2 * tt * P[1] + 3 * (1 - tt) * tt ** 2 * P[2]
                      + tt ** 3 * P[3])
             cv2.polylines(m, [np.round(curve * 4).astype(np.int32)], False, 1,
-                          thickness=int(rng.integers(1, 4)), lineType=cv2.LINE_8, shift=2)
+                          thickness=int(rng.integers(1, 3 * ss + 1)), lineType=cv2.LINE_8, shift=2)
         return m.astype(bool)
     raise ValueError(kind)
 
@@ -274,13 +274,24 @@ def _sample_disparity(rng, maxdisp):
     return rng.uniform(0.0, 0.95) * maxdisp
 
 
-def _make_scene(rng, H, W, maxdisp, n_objects=None):
+def _texture(rng, h, w, ss, background=False):
+    """A texture for an (h, w) box of a scene drawn ss times finer than the image: made at
+    image resolution and repeated ss x ss, so that box-filtering the render back down gives
+    the same texture statistics as ss = 1 (boxes are aligned to multiples of ss)."""
+    if ss == 1:
+        return make_texture(rng, h, w, background)
+    t = make_texture(rng, -(-h // ss), -(-w // ss), background)
+    return np.ascontiguousarray(np.repeat(np.repeat(t, ss, 0), ss, 1)[:h, :w])
+
+
+def _make_scene(rng, H, W, maxdisp, n_objects=None, ss=1):
+    """Layers of a scene; H, W and maxdisp are those of the (ss times finer) canvas drawn."""
     Wc = W + int(math.ceil(maxdisp)) + 2  # canvas width in left coordinates
     dmax = float(maxdisp) - 1.0
     layers = []
     # background
     kind = rng.random()
-    tex = make_texture(rng, H, Wc, background=True)
+    tex = _texture(rng, H, Wc, ss, background=True)
     mask = np.ones((H, Wc), bool)
     if kind < 0.3:  # ground plane + far wall
         far = rng.uniform(0, 0.25) * maxdisp
@@ -315,8 +326,8 @@ def _make_scene(rng, H, W, maxdisp, n_objects=None):
         # mostly inside the left view; some only in the right camera's extra field of view
         cx = rng.uniform(-0.1 * W, W + 0.5 * (Wc - W))
         cy = rng.uniform(-0.1 * H, 1.1 * H)
-        x0, y0 = int(cx - bw / 2), int(cy - bh / 2)
-        m = _shape_mask(rng, kind, bh, bw, H, W)
+        x0, y0 = int(cx - bw / 2) // ss * ss, int(cy - bh / 2) // ss * ss
+        m = _shape_mask(rng, kind, bh, bw, H, W, ss)
         # clip the box to the canvas
         xa, ya = max(x0, 0), max(y0, 0)
         xb, yb = min(x0 + bw, Wc), min(y0 + bh, H)
@@ -325,7 +336,7 @@ def _make_scene(rng, H, W, maxdisp, n_objects=None):
         m = m[ya - y0:yb - y0, xa - x0:xb - x0]
         if not m.any():
             continue
-        tex = make_texture(rng, yb - ya, xb - xa)
+        tex = _texture(rng, yb - ya, xb - xa, ss)
         d0 = _sample_disparity(rng, maxdisp)
         slope = 0.03 if rng.random() < 0.6 else 0.12
         if kind == "patch":
@@ -403,6 +414,23 @@ def _render(layers, H, W, maxdisp):
     return img_l, img_r, dl, dr, id_l, id_r
 
 
+def _box_down(img, disp, ids, ss):
+    """One view drawn ss times finer -> image resolution (see ``generate``)."""
+    Hs, Ws = disp.shape
+    H, W = Hs // ss, Ws // ss
+    img = img.reshape(H, ss, W, ss, 3).mean(axis=(1, 3), dtype=np.float32)
+    d = disp.reshape(H, ss, W, ss).transpose(0, 2, 1, 3).reshape(H, W, ss * ss)
+    i = ids.reshape(H, ss, W, ss).transpose(0, 2, 1, 3).reshape(H, W, ss * ss)
+    same = i[..., :, None] == i[..., None, :]  # (H, W, n, n)
+    count = same.sum(-1)
+    # most samples first, then the nearest (largest disparity); d < 1e4 always
+    pick = np.argmax(count * 1e4 + d, axis=-1)
+    idk = np.take_along_axis(i, pick[..., None], -1)
+    mine = i == idk
+    d_out = (np.where(mine, d, 0).sum(-1) / mine.sum(-1) / ss).astype(np.float32)
+    return np.ascontiguousarray(img), d_out, idk[..., 0]
+
+
 def lr_occlusion(disp_left, disp_right, thresh=1.0):
     """Occlusion of both views by the left/right consistency rule (plus out-of-frame).
 
@@ -434,16 +462,30 @@ def _photometric(rng, img, strength=1.0):
 
 
 def generate(seed: int, H: int = 256, W: int = 512, maxdisp: float = 192, photometric: bool = True,
-             n_objects: int | None = None) -> dict:
+             n_objects: int | None = None, antialias: int = 1) -> dict:
     """One synthetic stereo pair.
 
     Returns a dict: left, right (H, W, 3) float32 in [0, 1]; disp_left, disp_right (H, W)
     float32 in [0, maxdisp - 1]; occ_left, occ_right (H, W) bool; id_left, id_right (H, W)
     int16 (index of the visible layer, 0 = background).
+
+    ``antialias = s > 1`` draws the scene s times finer (s x s samples per pixel) and
+    box-filters the views down, so object boundaries get the mixed pixels a camera records
+    (thin wires become partly transparent); each pixel's disparity and id are those of the
+    layer covering most of its samples (the nearer one on a tie), its disparity the mean over
+    those samples. Textures keep the statistics of s = 1 (see ``_texture``).
     """
+    ss = int(antialias)
+    if ss < 1:
+        raise ValueError(f"antialias must be >= 1, got {antialias}")
     rng = np.random.default_rng(int(seed))
-    layers, _ = _make_scene(rng, H, W, maxdisp, n_objects)
-    img_l, img_r, dl, dr, id_l, id_r = _render(layers, H, W, maxdisp)
+    layers, _ = _make_scene(rng, H * ss, W * ss, maxdisp * ss, n_objects, ss)
+    img_l, img_r, dl, dr, id_l, id_r = _render(layers, H * ss, W * ss, maxdisp * ss)
+    if ss > 1:
+        img_l, dl, id_l = _box_down(img_l, dl, id_l, ss)
+        img_r, dr, id_r = _box_down(img_r, dr, id_r, ss)
+        np.minimum(dl, maxdisp - 1.0, out=dl)
+        np.minimum(dr, maxdisp - 1.0, out=dr)
     # the background covers the whole canvas, so every pixel is set
     occ_l, occ_r = lr_occlusion(dl, dr)
     if photometric:
@@ -481,7 +523,7 @@ class SyntheticStereo:
     """
 
     def __init__(self, length, base_seed, crop_hw=(256, 512), scene_hw=None, maxdisp=192,
-                 photometric=True):
+                 photometric=True, antialias_mix=0.0):
         self.length = int(length)
         self.base_seed = int(base_seed)
         self.crop_hw = tuple(crop_hw)
@@ -490,6 +532,16 @@ class SyntheticStereo:
         self.scene_hw = tuple(scene_hw)
         self.maxdisp = maxdisp
         self.photometric = photometric
+        if not 0.0 <= antialias_mix <= 1.0:
+            raise ValueError(f"antialias_mix must be in [0, 1], got {antialias_mix}")
+        self.antialias_mix = float(antialias_mix)
+
+    def antialias(self, seed):
+        """The supersampling of the scene with this seed: 2 for a share antialias_mix of the
+        seeds (decided by the seed alone), else 1."""
+        if self.antialias_mix <= 0.0:
+            return 1
+        return 2 if np.random.default_rng([int(seed), 11]).random() < self.antialias_mix else 1
 
     def __len__(self):
         return self.length
@@ -498,7 +550,7 @@ class SyntheticStereo:
         import torch
 
         H, W = self.scene_hw
-        s = generate(seed, H, W, self.maxdisp, self.photometric)
+        s = generate(seed, H, W, self.maxdisp, self.photometric, antialias=self.antialias(seed))
         ch, cw = self.crop_hw
         rng = np.random.default_rng([int(seed), 7])
         y0 = int(rng.integers(0, H - ch + 1))

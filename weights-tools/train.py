@@ -171,8 +171,9 @@ class SynthStream:
     """Deterministic stream of synthetic training batches: batch `step` uses the seeds
     TRAIN_SEED_BASE + step * batch + i."""
 
-    def __init__(self, crop_hw, batch, maxdisp, scene_hw=None):
-        self.ds = synth.SyntheticStereo(2 ** 62, TRAIN_SEED_BASE, crop_hw, scene_hw, maxdisp)
+    def __init__(self, crop_hw, batch, maxdisp, scene_hw=None, antialias_mix=0.0):
+        self.ds = synth.SyntheticStereo(2 ** 62, TRAIN_SEED_BASE, crop_hw, scene_hw, maxdisp,
+                                        antialias_mix=antialias_mix)
         self.batch = batch
 
     def get(self, step):
@@ -205,7 +206,7 @@ class DatasetStream:
 def make_stream(args, maxdisp):
     crop = tuple(args.crop)
     if args.data == "synth":
-        return SynthStream(crop, args.batch, maxdisp)
+        return SynthStream(crop, args.batch, maxdisp, antialias_mix=args.antialias_mix)
     import datasets
 
     if not args.data_root:
@@ -395,6 +396,9 @@ def parse_args(argv=None):
                    help="scale (px) of the Laplacian target of --dist-loss")
     p.add_argument("--dist-stride", type=int, default=2,
                    help="--dist-loss on every N-th pixel in y and x (1 = every pixel; 2 = 4x less work)")
+    p.add_argument("--antialias-mix", type=float, default=0.0, metavar="P",
+                   help="--data synth: share of scenes drawn with 2x2 supersampling (synth.generate's "
+                        "antialias=2: mixed pixels at object boundaries, as a camera records them)")
     p.add_argument("--clip-grad", type=float, default=0.0, help="max grad norm (0 = off)")
     p.add_argument("--steps", type=int, default=1_000_000, help="total steps (the run stops there)")
     p.add_argument("--max-minutes", type=float, default=0.0, help="stop after this long (0 = no limit)")

@@ -168,8 +168,11 @@ def test_render_card_without_model(tmp_path):
     assert "not reached" in card["verdict"][0]
     assert tr["dist_loss"] == []
     tr["dist_loss"] = [{"from_step": 100, "weight": 0.5, "sigma": 1.5, "stride": 2}]
+    assert tr["antialias_mix"] == []
+    tr["antialias_mix"] = [{"from_step": 200, "share": 0.5}]
     md = mc.render_card(card)
     assert "From step 100, not in the paper: + 0.5 x (0.2 CE1 + 0.4 CE2 + 0.6 CE3)" in md
+    assert "From step 200, 50 % of the training scenes were drawn with 2x2 supersampling" in md
     for s in ("| Motorcycle (All finite GT) | **this file** | 5.000 |", "| 250 | 0.69 |", "--ckpt-dir DIR",
               "--ckpt-dir NEWDIR", "--init-weights weights/drnet-default.safetensors", "does not beat SGBM",
               "| occluded in the left view | 10.0 % | **this file** | 20.000 | 3.00 | 2.000 |",
@@ -199,6 +202,13 @@ def test_batch_norm_freeze_is_read_and_fitted_after(tmp_path):
             "training": tr, "plot": False}
     card["verdict"] = mc.verdict(card)
     assert "then frozen (`--freeze-bn-at`)" in mc.render_card(card)
+
+
+def test_antialias_starts_are_read():
+    runs = [{"from_step": 0, "antialias_mix": 0.0}, {"from_step": 900, "antialias_mix": 0.5},
+            {"from_step": 1200, "antialias_mix": 0.5}, {"from_step": 3000}]
+    assert mc.antialias_runs(runs, 2000) == [{"from_step": 900, "share": 0.5}]
+    assert mc.antialias_runs(runs) == [{"from_step": 900, "share": 0.5}, {"from_step": 3000, "share": 0.0}]
 
 
 def test_dist_loss_starts_are_read():

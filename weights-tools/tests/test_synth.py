@@ -21,9 +21,10 @@ def _disp_edges(d, thresh=1.0):
     return e
 
 
-@pytest.fixture(scope="module")
-def scenes():
-    return {s: synth.generate(s, 96, 192, 64, photometric=False) for s in SEEDS}
+@pytest.fixture(scope="module", params=[1, 2], ids=["aliased", "antialias2"])
+def scenes(request):
+    """Every scene test runs on hard-edged scenes and on 2x2-supersampled ones."""
+    return {s: synth.generate(s, 96, 192, 64, photometric=False, antialias=request.param) for s in SEEDS}
 
 
 def test_shapes_and_ranges(scenes):
@@ -138,3 +139,69 @@ def test_dataset_wrapper_crops():
     assert torch.equal(item["left"], again["left"])
     with pytest.raises(IndexError):
         ds[10]
+
+
+def test_box_down_majority_layer_then_nearer():
+    """antialias: a pixel's colour is the mean of its samples; its disparity and id come from
+    the layer covering most samples (the nearer one on a tie), the disparity averaged over
+    that layer's samples and divided by the supersampling."""
+    ids = np.array([[1, 1, 2, 2],
+                    [1, 2, 2, 2]], np.int16)
+    d = np.array([[10.0, 10.0, 30.0, 30.0],
+                  [12.0, 40.0, 8.0, 8.0]], np.float32)
+    # block 0: ids 1,1,1,2 -> layer 1, (10 + 10 + 12) / 3 / 2; block 1: ids 2,2,2,2 -> all
+    img = np.zeros((2, 4, 3), np.float32)
+    img[:, :, 0] = [[0.0, 0.4, 0.2, 0.2], [0.8, 1.0, 0.6, 0.6]]
+    out, dd, ii = synth._box_down(img, d, ids, 2)
+    assert out.shape == (1, 2, 3) and dd.shape == (1, 2) and ii.shape == (1, 2)
+    np.testing.assert_allclose(out[0, :, 0], [0.55, 0.4], rtol=1e-6)
+    assert ii.tolist() == [[1, 2]]
+    np.testing.assert_allclose(dd[0], [32.0 / 6, (30 + 30 + 8 + 8) / 4 / 2], rtol=1e-6)
+    # a 2-2 tie goes to the nearer (larger disparity) layer
+    ids_t = np.array([[3, 3], [4, 4]], np.int16)
+    d_t = np.array([[20.0, 22.0], [6.0, 6.0]], np.float32)
+    _, dt, it = synth._box_down(np.zeros((2, 2, 3), np.float32), d_t, ids_t, 2)
+    assert it.tolist() == [[3]] and dt[0, 0] == pytest.approx(10.5)
+
+
+def test_antialias_mixes_boundary_pixels():
+    """With supersampling, the left view is the 2x2 box filter of the scene drawn twice as
+    fine, and the pixels whose samples see more than one layer (mixed colours) lie on the
+    boundaries of the id map and are a real share of the image."""
+    for seed in (0, 1, 2):
+        fine = synth.generate(seed, 96, 192, 64, photometric=False, antialias=2)
+        ids = fine["id_left"]
+        boundary = np.zeros(ids.shape, bool)
+        boundary[:, 1:] |= ids[:, 1:] != ids[:, :-1]
+        boundary[:, :-1] |= ids[:, 1:] != ids[:, :-1]
+        boundary[1:] |= ids[1:] != ids[:-1]
+        boundary[:-1] |= ids[1:] != ids[:-1]
+        ss = 2  # the same scene drawn again from the same seed
+        rng = np.random.default_rng(seed)
+        layers, _ = synth._make_scene(rng, 96 * ss, 192 * ss, 64 * ss, None, ss)
+        img_l, _, _, _, id_fine, _ = synth._render(layers, 96 * ss, 192 * ss, 64 * ss)
+        blocks = id_fine.reshape(96, ss, 192, ss).transpose(0, 2, 1, 3).reshape(96, 192, -1)
+        mixed = (blocks != blocks[..., :1]).any(-1)
+        assert mixed.any() and (mixed & ~boundary).mean() < 0.01, seed
+        box = img_l.reshape(96, ss, 192, ss, 3).mean(axis=(1, 3))
+        np.testing.assert_allclose(fine["left"], box, atol=1e-6)
+        assert mixed.mean() > 0.002, seed
+
+
+def test_antialias_argument_checked():
+    with pytest.raises(ValueError):
+        synth.generate(0, 32, 64, 16, antialias=0)
+    with pytest.raises(ValueError):
+        synth.SyntheticStereo(4, 0, (32, 64), maxdisp=16, antialias_mix=1.5)
+
+
+def test_dataset_antialias_mix_share():
+    seeds = range(1000, 1400)
+    none = synth.SyntheticStereo(4, 0, (32, 64), maxdisp=16)
+    half = synth.SyntheticStereo(4, 0, (32, 64), maxdisp=16, antialias_mix=0.5)
+    every = synth.SyntheticStereo(4, 0, (32, 64), maxdisp=16, antialias_mix=1.0)
+    assert {none.antialias(s) for s in seeds} == {1}
+    assert {every.antialias(s) for s in seeds} == {2}
+    share = np.mean([half.antialias(s) == 2 for s in seeds])
+    assert 0.4 < share < 0.6
+    assert [half.antialias(s) for s in seeds] == [half.antialias(s) for s in seeds]
