@@ -32,6 +32,12 @@ This coincides with true z-buffer visibility except on rare rounding pixels at b
 and where an occluder has almost the same disparity as the surface it hides
 (tests/test_synth.py checks both).
 
+``antialias=2`` (or more) draws the scene that many times finer and box-filters both views
+down: pixels on object boundaries mix the colours of both sides, and wires thinner than a
+pixel become partly transparent, as in a camera's image. Each pixel's disparity is that of
+the layer covering most of its samples (the nearer one on a tie); occlusion then follows
+from the same rule as above.
+
 Photometric differences between the views (per-view gain per channel, gamma, bias, noise,
 slight blur) can be switched off with ``photometric=False``.
 

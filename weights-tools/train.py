@@ -13,7 +13,10 @@ AAAI 2020) adds to PSMNet: the regression loss alone only constrains the mean of
 Adam (0.9, 0.999), random crops.
 
 Data: the synthetic generator (synth.py, on the fly; default) or, through datasets.py,
-SceneFlow / KITTI / Middlebury folders.
+SceneFlow / KITTI / Middlebury folders. ``--antialias-mix P`` draws a share P of the synthetic
+scenes 2x2-supersampled (synth.generate's ``antialias=2``: boundary pixels mix the colours of
+both sides, as in a camera's image, instead of the hard edges of a one-sample render); the
+validation scenes stay hard-edged.
 
 Checkpoints (``--ckpt-dir DIR``): ``DIR/ckpt_latest.pt`` (model, optimizer, step, config,
 RNG states, arguments) is written every ``--save-every-min`` minutes, at the end, and on
