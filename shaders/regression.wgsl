@@ -18,8 +18,8 @@
 //
 // Mode window (p.c.y = 1; "sub-pixel MAP", Tulyakov et al., NeurIPS 2018): the expectation
 // runs only over the disparities within p.c.z of the most likely one (the first largest
-// -cost sample, per channel), renormalised there. A second walk over the N samples finds the
-// mode; the window's samples are then recomputed from their two nodes.
+// -cost sample, per channel), renormalised there. The first walk over the N samples only
+// finds the mode (no exps); a second walk over the window's samples sums their softmax.
 //
 // Layout (see src/tensor.rs): input group g at plane k in layer (in group + g) * P + k.
 
@@ -58,32 +58,28 @@ fn node(lx: Lerp, ly: Lerp, w: vec4<f32>, z: u32) -> vec4<f32> {
          + w.w * textureLoad(cost, vec3<u32>(lx.i1, ly.i1, z), 0);
 }
 
-// Sum over the samples i in lo..=hi within `radius` of `mode` (per channel) of e^(-v - m)
-// and i e^(-v - m): the mode window's softmax terms. Walks the nodes as main() does (two
-// loads to start, one per plane after), so the samples cost no texel loads of their own.
-fn window_sums(lx: Lerp, ly: Lerp, w: vec4<f32>, base: u32, mode: vec4<u32>, m: vec4<f32>,
-               lo: u32, hi: u32) -> array<vec4<f32>, 2> {
-    let planes = p.src.z;
-    let radius = p.c.z;
-    var s = vec4<f32>(0.0);
-    var t = vec4<f32>(0.0);
-    var k0 = lerp_of(lo, p.scale.x, planes).i0;
-    var c0 = node(lx, ly, w, base + k0);
-    var c1 = node(lx, ly, w, base + min(k0 + 1u, planes - 1u));
-    for (var i = lo; i <= hi; i++) {
-        let ld = lerp_of(i, p.scale.x, planes);
-        while (k0 < ld.i0) {
-            k0 += 1u;
-            c0 = c1;
-            c1 = node(lx, ly, w, base + min(k0 + 1u, planes - 1u));
-        }
-        let v = c0 + ld.l * (c1 - c0);
-        let near = max(mode, vec4<u32>(i)) - min(mode, vec4<u32>(i)) <= vec4<u32>(radius);
-        let e = select(vec4<f32>(0.0), exp(-v - m), near);
-        s += e;
-        t += f32(i) * e;
+// A walk along d through one pixel's planes: the two nodes c0 (plane k0) and c1 (plane
+// k0 + 1, or k0 at the last plane) that the current sample interpolates.
+struct Walk {
+    k0: u32,
+    c0: vec4<f32>,
+    c1: vec4<f32>,
+}
+
+fn walk_from(lx: Lerp, ly: Lerp, w: vec4<f32>, base: u32, k0: u32) -> Walk {
+    return Walk(k0, node(lx, ly, w, base + k0), node(lx, ly, w, base + min(k0 + 1u, p.src.z - 1u)));
+}
+
+// Moves the walk on to sample `ld`'s planes (one node load per plane passed) and returns the
+// sample: c0 + l (c1 - c0), so that the clamped samples at either end (where c1 == c0) tie
+// exactly, as the mode needs.
+fn walk_sample(wk: ptr<function, Walk>, lx: Lerp, ly: Lerp, w: vec4<f32>, base: u32, ld: Lerp) -> vec4<f32> {
+    while ((*wk).k0 < ld.i0) {
+        (*wk).k0 += 1u;
+        (*wk).c0 = (*wk).c1;
+        (*wk).c1 = node(lx, ly, w, base + min((*wk).k0 + 1u, p.src.z - 1u));
     }
-    return array<vec4<f32>, 2>(s, t);
+    return (*wk).c0 + ld.l * ((*wk).c1 - (*wk).c0);
 }
 
 @compute @workgroup_size(8, 8, 1)
@@ -104,50 +100,52 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ch = vec4<u32>(4u * g) + vec4<u32>(0u, 1u, 2u, 3u);
     let used = ch < vec4<u32>(p.c.x);
 
-    var k0 = 0u;
-    var c0 = node(lx, ly, w, base);
-    var c1 = c0;
-    if (planes > 1u) {
-        c1 = node(lx, ly, w, base + 1u);
-    }
-    var m = max(-c0, -c1);
+    var wk = walk_from(lx, ly, w, base, 0u);
     var s = vec4<f32>(0.0);
     var t = vec4<f32>(0.0);
-    // mode window: the largest sample and its index, per channel
-    var best = vec4<f32>(-3.4e38);
-    var mode = vec4<u32>(0u);
-    for (var i = 0u; i < n; i++) {
-        let ld = lerp_of(i, p.scale.x, planes);
-        while (k0 < ld.i0) {
-            k0 += 1u;
-            c0 = c1;
-            c1 = node(lx, ly, w, base + min(k0 + 1u, planes - 1u));
-            let mn = max(m, -c1);
-            let r = exp(m - mn);
-            s *= r;
-            t *= r;
-            m = mn;
+    if (p.c.y == 0u) {
+        // soft-argmax over all N samples, online softmax with the maximum over the nodes
+        var m = max(-wk.c0, -wk.c1);
+        for (var i = 0u; i < n; i++) {
+            let ld = lerp_of(i, p.scale.x, planes);
+            let k = wk.k0;
+            let v = walk_sample(&wk, lx, ly, w, base, ld);
+            if (wk.k0 != k) {
+                let mn = max(m, max(-wk.c0, -wk.c1));
+                let r = exp(m - mn);
+                s *= r;
+                t *= r;
+                m = mn;
+            }
+            let e = exp(-v - m);
+            s += e;
+            t += f32(i) * e;
         }
-        // ld.i1 is k0 + 1 (or k0 at the last plane, where c1 == c0 and so v == c0 exactly:
-        // the clamped samples at either end tie exactly, as the mode window needs)
-        let v = c0 + ld.l * (c1 - c0);
-        let better = -v > best;
-        best = select(best, -v, better);
-        mode = select(mode, vec4<u32>(i), better);
-        let e = exp(-v - m);
-        s += e;
-        t += f32(i) * e;
-    }
-    if (p.c.y == 1u) {
-        // the window's samples, over the used channels' windows
+    } else {
+        // mode window: the largest sample and its index, per channel
+        var best = vec4<f32>(-3.4e38);
+        var mode = vec4<u32>(0u);
+        for (var i = 0u; i < n; i++) {
+            let v = walk_sample(&wk, lx, ly, w, base, lerp_of(i, p.scale.x, planes));
+            let better = -v > best;
+            best = select(best, -v, better);
+            mode = select(mode, vec4<u32>(i), better);
+        }
+        // then the window's samples, over the used channels' windows (softmax relative to
+        // the mode's value, the largest of them)
         let r = p.c.z;
         let lo4 = select(vec4<u32>(n), max(mode, vec4<u32>(r)) - vec4<u32>(r), used);
         let hi4 = select(vec4<u32>(0u), min(mode + vec4<u32>(r), vec4<u32>(n - 1u)), used);
         let lo = min(min(lo4.x, lo4.y), min(lo4.z, lo4.w));
         let hi = max(max(hi4.x, hi4.y), max(hi4.z, hi4.w));
-        let st = window_sums(lx, ly, w, base, mode, best, lo, hi);
-        s = st[0];
-        t = st[1];
+        var ww = walk_from(lx, ly, w, base, lerp_of(lo, p.scale.x, planes).i0);
+        for (var i = lo; i <= hi; i++) {
+            let v = walk_sample(&ww, lx, ly, w, base, lerp_of(i, p.scale.x, planes));
+            let near = max(mode, vec4<u32>(i)) - min(mode, vec4<u32>(i)) <= vec4<u32>(r);
+            let e = select(vec4<f32>(0.0), exp(-v - best), near);
+            s += e;
+            t += f32(i) * e;
+        }
     }
     let out = select(vec4<f32>(0.0), t / s, used);
     textureStore(dst, vec3<u32>(x, y, p.dst.w + g), out);
