@@ -545,6 +545,11 @@ def make_plot(bins, vrows, path, snapshot_step=None, sgbm_moto=None, freeze_step
     return True
 
 
+def since(step):
+    """'From the start' or 'From step N': when a training option took effect."""
+    return "From the start" if step == 0 else f"From step {step}"
+
+
 def render_card(card):
     """weights/README.md from the card dict (model_card.json)."""
     info, ev, tr = card["weights"], card["evaluation"], card["training"]
@@ -625,14 +630,13 @@ def render_card(card):
       "validation seeds 0-7, test seeds 1,000,000+, disjoint). **Motorcycle, or any real stereo pair, was "
       "never used for training** (the generator's photo list deliberately excludes it).")
     for r in tr.get("antialias_mix") or []:
-        when = "from the start" if r["from_step"] == 0 else f"from step {r['from_step']}"
         if r["share"]:
-            A(f"{when[0].upper() + when[1:]}, {r['share'] * 100:g} % of the training scenes were drawn with 2x2 "
+            A(f"{since(r['from_step'])}, {r['share'] * 100:g} % of the training scenes were drawn with 2x2 "
               f"supersampling (`--antialias-mix {r['share']:g}`, `synth.generate(antialias=2)`): object "
               "boundaries get the mixed pixels a camera records instead of hard edges. Validation and test "
               "scenes stay hard-edged, so their figures compare across the whole run.")
         else:
-            A(f"{when[0].upper() + when[1:]}, hard-edged scenes only again.")
+            A(f"{since(r['from_step'])}, hard-edged scenes only again.")
     A("")
     A("## Training recipe")
     A("")
@@ -641,16 +645,15 @@ def render_card(card):
       "views' channels against the left/right ground truth) + 1.2 x Huber on the refined disparity + "
       "0.3 x BCE on the occlusion logit; over pixels with 0 <= gt < maxdisp.")
     for d in tr.get("dist_loss") or []:
-        when = "from the start" if d["from_step"] == 0 else f"from step {d['from_step']}"
         if d["weight"]:
-            A(f"* {when[0].upper() + when[1:]}, not in the paper: + {d['weight']:g} x (0.2 CE1 + 0.4 CE2 + 0.6 CE3) "
+            A(f"* {since(d['from_step'])}, not in the paper: + {d['weight']:g} x (0.2 CE1 + 0.4 CE2 + 0.6 CE3) "
               f"(`--dist-loss {d['weight']:g} --dist-sigma {d['sigma']:g} --dist-stride {d['stride']}`), the "
               "cross-entropy of each head's disparity softmax against a Laplacian target at the ground truth, "
               f"softmax_d(-|d - gt| / {d['sigma']:g}), on a grid {d['stride']}x coarser than the pixels in y and x, as AcfNet "
               "(Zhang et al., AAAI 2020) adds to PSMNet: the regression loss alone only constrains the mean "
               "of the distribution.")
         else:
-            A(f"* {when[0].upper() + when[1:]}: without the distribution loss again.")
+            A(f"* {since(d['from_step'])}: without the distribution loss again.")
     lr_ms = args.get("lr_milestones") or []
     segs = tr.get("lr_segments") or []
     if len([g for g in segs if g["lr"] is not None]) > 1:
@@ -946,8 +949,7 @@ def precision_text(runs, upto=None):
             what.append("bfloat16 autocast (`--amp`)" if cur[0] else "float32 again")
         if cur[1] != prev[1]:
             what.append("channels-last weights (`--channels-last`)" if cur[1] else "the default memory layout again")
-        when = "from the start" if r["from_step"] == 0 else f"from step {r['from_step']}"
-        parts.append(f"{' and '.join(what)} {when}")
+        parts.append(f"{' and '.join(what)} {since(r['from_step']).lower()}")
         prev = cur
     if not parts:
         return "float32"
@@ -1004,33 +1006,36 @@ def build_training_section(log_dir, weights_path, meta, window, step_arg, hardwa
     }
 
 
-def dist_loss_runs(runs, upto=None):
-    """The starts before `upto` that trained with --dist-loss, and their settings, as
-    {"from_step", "weight", "sigma", "stride"} (the loss changes at each)."""
-    out, prev = [], 0.0
+def option_starts(runs, upto, key):
+    """The starts before `upto` at which key(run) differs from the start before (the first
+    start is compared with key({})): where a training option changed."""
+    out, prev = [], key({})
     for r in runs:
         if upto is not None and r["from_step"] >= upto:
             break
-        w = r.get("dist_loss") or 0.0
-        if w != prev or (w and out and (r.get("dist_sigma"), r.get("dist_stride")) != (out[-1]["sigma"], out[-1]["stride"])):
-            out.append({"from_step": r["from_step"], "weight": w, "sigma": r.get("dist_sigma"),
-                        "stride": r.get("dist_stride")})
-        prev = w
+        k = key(r)
+        if k != prev:
+            out.append(r)
+        prev = k
     return out
+
+
+def dist_loss_runs(runs, upto=None):
+    """The starts before `upto` that trained with --dist-loss, and their settings, as
+    {"from_step", "weight", "sigma", "stride"} (the loss changes at each)."""
+    def key(r):
+        w = r.get("dist_loss") or 0.0
+        return (w, r.get("dist_sigma"), r.get("dist_stride")) if w else (0.0,)
+
+    return [{"from_step": r["from_step"], "weight": r.get("dist_loss") or 0.0, "sigma": r.get("dist_sigma"),
+             "stride": r.get("dist_stride")} for r in option_starts(runs, upto, key)]
 
 
 def antialias_runs(runs, upto=None):
     """The starts before `upto` where the share of supersampled training scenes
     (train.py --antialias-mix) changed, as {"from_step", "share"}."""
-    out, prev = [], 0.0
-    for r in runs:
-        if upto is not None and r["from_step"] >= upto:
-            break
-        p = r.get("antialias_mix") or 0.0
-        if p != prev:
-            out.append({"from_step": r["from_step"], "share": p})
-        prev = p
-    return out
+    return [{"from_step": r["from_step"], "share": r.get("antialias_mix") or 0.0}
+            for r in option_starts(runs, upto, lambda r: r.get("antialias_mix") or 0.0)]
 
 
 def main(argv=None):
