@@ -8,7 +8,7 @@ use std::time::Instant;
 use drnet_wgpu::kernel::Op;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
-use drnet_wgpu::ops::{cost_volume, pool, regression};
+use drnet_wgpu::ops::{cost_volume, median, pool, regression};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 
 /// User + system CPU time of this process (Linux), in seconds.
@@ -161,6 +161,25 @@ impl Bench<'_> {
         self.time_rate(name, &op, cost.c as f64 * maxdisp as f64 * h as f64 * w as f64, "Gsample/s");
     }
 
+    /// Weighted median of a 1-channel h x w disparity guided by a 3-channel image (padded
+    /// maps of `s`); rate: G samples/s gathered (each sample is then visited by every
+    /// bisection step).
+    fn weighted_median(&self, name: &str, s: Shape, h: u32, w: u32, radius: u32) {
+        if !self.wanted(name) {
+            return;
+        }
+        let f = median::MedianFilter::new(radius).unwrap();
+        // a disparity in 0..64 px, so the bisection runs its usual number of steps
+        let d: Vec<f32> = seeded((s.h * s.w) as usize, 5).iter().map(|v| 32.0 + 32.0 * v).collect();
+        let dt = Tensor::new(self.gpu, Shape::map(1, s.h, s.w), "disp").unwrap();
+        dt.write(self.gpu, &d).unwrap();
+        let guide = self.tensor(Shape::map(3, s.h, s.w), 6);
+        let out = drnet_wgpu::ops::image::CropOutput::new(self.gpu, 1, h, w).unwrap();
+        let op = median::weighted_median(self.gpu, (&dt).into(), (&guide).into(), [0.229, 0.224, 0.225], &out, f).unwrap();
+        let side = (2 * f.n() + 1) as f64;
+        self.time_rate(name, &op, side * side * h as f64 * w as f64, "Gsample/s");
+    }
+
     /// k x k average pool; rate: GB/s of texels moved (input, scratch written and read, output).
     fn avg_pool(&self, name: &str, s: Shape, k: u32) {
         if !self.wanted(name) {
@@ -215,4 +234,5 @@ fn main() {
     let window = regression::Regression::ModeWindow { radius: 4 };
     b.regression("regression, mode window +-4", cost, 4 * d4, 4 * h4, 4 * w4, window);
     b.avg_pool("avg pool 15x15 128x136x240", Shape::map(128, h4, w4), 15);
+    b.weighted_median("weighted median r10 (11x11 samples) 540x960", Shape::map(1, 544, 960), 540, 960, 10);
 }

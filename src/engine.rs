@@ -24,6 +24,7 @@ use crate::model::gpu::{GpuGraph, GpuWeights};
 use crate::kernel::Op;
 use crate::model::{graph, Config, GraphOptions, Network, WeightFile};
 use crate::ops::elementwise::Chans;
+use crate::ops::median::{self, MedianFilter};
 use crate::ops::regression::Regression;
 use crate::ops::image::{self as img_ops, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD};
 use crate::tensor::Shape;
@@ -42,7 +43,8 @@ pub struct InferOptions {
 pub struct Output {
     pub width: u32,
     pub height: u32,
-    /// Left-view disparity in pixels (refined when the model has refinement, else d3).
+    /// Left-view disparity in pixels (refined when the model has refinement, else d3;
+    /// then median-filtered when the engine has a filter, [`Engine::with_median`]).
     pub disparity: Vec<f32>,
     /// Occlusion probability (models with refinement).
     pub occlusion: Option<Vec<f32>>,
@@ -76,17 +78,18 @@ fn check_pair(left: &RgbImage, right: &RgbImage) -> Result<(u32, u32)> {
 /// The recorded graph of one input size, with its upload buffers and the ops that move
 /// images in (normalise + pad) and results out (crop to the input size).
 struct Cached {
-    key: (u32, u32, GraphOptions),
+    key: (u32, u32, GraphOptions, Option<MedianFilter>),
     graph: GpuGraph,
     left: ImageUpload,
     right: ImageUpload,
     upload: [Op; 2],
-    /// Every full-resolution output, cropped into a compact buffer.
+    /// Every full-resolution output, cropped into a compact buffer; with a median filter
+    /// also "disp_filtered", the filtered left disparity.
     crops: BTreeMap<&'static str, (CropOutput, Op)>,
 }
 
 impl Cached {
-    fn new(gpu: &Gpu, weights: &GpuWeights, net: &Network, h: u32, w: u32, opts: GraphOptions) -> Result<Cached> {
+    fn new(gpu: &Gpu, weights: &GpuWeights, net: &Network, h: u32, w: u32, opts: GraphOptions, filter: Option<MedianFilter>) -> Result<Cached> {
         let (hp, wp) = net.config.padded(h, w);
         let graph = GpuGraph::new(gpu, weights, graph::build(net, hp, wp, opts)?)?;
         let left = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
@@ -104,8 +107,18 @@ impl Cached {
                 crops.insert(name, (out, op));
             }
         }
-        Ok(Cached { key: (h, w, opts), graph, left, right, upload, crops })
+        if let Some(f) = filter {
+            let out = CropOutput::new(gpu, 1, h, w)?;
+            let op = median::weighted_median(gpu, Chans::new(disparity_of(&graph)?, 0, 1)?, tl.into(), IMAGENET_STD, &out, f)?;
+            crops.insert("disp_filtered", (out, op));
+        }
+        Ok(Cached { key: (h, w, opts, filter), graph, left, right, upload, crops })
     }
+}
+
+/// The graph's answer: the refined left disparity, or d3 (channel 0) without refinement.
+fn disparity_of(graph: &GpuGraph) -> Result<&crate::tensor::Tensor> {
+    graph.output("disp_refined").or_else(|| graph.output("disp3")).ok_or_else(|| Error::Gpu("graph has no disparity output".into()))
 }
 
 /// StereoDRNet on one device.
@@ -115,6 +128,7 @@ pub struct Engine {
     weights: GpuWeights,
     cache: Mutex<Option<Cached>>,
     regression: Regression,
+    median: Option<MedianFilter>,
     pub metadata: BTreeMap<String, String>,
 }
 
@@ -137,6 +151,7 @@ impl Engine {
             weights,
             cache: Mutex::new(None),
             regression: Regression::default(),
+            median: None,
             metadata: file.metadata.clone(),
         })
     }
@@ -150,6 +165,17 @@ impl Engine {
 
     pub fn regression(&self) -> Regression {
         self.regression
+    }
+
+    /// The same engine passing its disparity through a joint weighted median filter guided
+    /// by the left image (see [`median`]; `None`, the default, returns the network's output).
+    pub fn with_median(mut self, filter: Option<MedianFilter>) -> Engine {
+        self.median = filter;
+        self
+    }
+
+    pub fn median(&self) -> Option<MedianFilter> {
+        self.median
     }
 
     /// The options of the graph `infer` runs (this engine's regression, no extra heads):
@@ -179,10 +205,10 @@ impl Engine {
     /// memory) only when the size or options change.
     fn with_cached<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&Cached) -> Result<T>) -> Result<T> {
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
-        if cache.as_ref().is_none_or(|c| c.key != (h, w, opts)) {
+        if cache.as_ref().is_none_or(|c| c.key != (h, w, opts, self.median)) {
             // free the old graph's textures before allocating the new ones
             *cache = None;
-            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net, h, w, opts)?);
+            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net, h, w, opts, self.median)?);
         }
         f(cache.as_ref().unwrap())
     }
@@ -262,10 +288,12 @@ impl Engine {
                 img_ops::normalize_pad_texture(gpu, left, w, h, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
                 img_ops::normalize_pad_texture(gpu, right, w, h, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
             ];
-            let disp_src = if refine { g.output("disp_refined") } else { g.output("disp3") }
-                .ok_or_else(|| Error::Gpu("graph has no disparity output".into()))?;
+            let disp_src = Chans::new(disparity_of(g)?, 0, 1)?;
             let disp_out = CropOutput::from_buffer(disparity.clone(), 1, h, w)?;
-            let mut crops = vec![img_ops::crop(gpu, Chans::new(disp_src, 0, 1)?, &disp_out)?];
+            let mut crops = vec![match self.median {
+                Some(f) => median::weighted_median(gpu, disp_src, tl.into(), IMAGENET_STD, &disp_out, f)?,
+                None => img_ops::crop(gpu, disp_src, &disp_out)?,
+            }];
             if let Some(b) = occlusion {
                 let occ_out = CropOutput::from_buffer(b.clone(), 1, h, w)?;
                 let t = g.output("occlusion").ok_or_else(|| Error::Gpu("graph has no occlusion output".into()))?;
@@ -291,8 +319,17 @@ impl Engine {
         let (h, w) = check_pair(left, right)?;
         let refine = self.net.config.refinement;
         let gopts = GraphOptions { all_heads: opts.all_heads, ..self.graph_options() };
-        let mut wanted: Vec<&str> = if refine { vec!["disp_refined", "occlusion"] } else { vec![] };
-        if !refine || opts.right_disparity {
+        // the answer: filtered, refined, or channel 0 of d3
+        let answer = match (self.median.is_some(), refine) {
+            (true, _) => "disp_filtered",
+            (false, true) => "disp_refined",
+            (false, false) => "disp3",
+        };
+        let mut wanted: Vec<&str> = vec![answer];
+        if refine {
+            wanted.push("occlusion");
+        }
+        if opts.right_disparity {
             wanted.push("disp3");
         }
         if opts.all_heads {
@@ -306,11 +343,12 @@ impl Engine {
             let plane = (h * w) as usize;
             let d3 = if wanted.contains(&"disp3") { Some(read("disp3")?) } else { None };
             let mut out = Output { width: w, height: h, ..Default::default() };
+            out.disparity = match answer {
+                "disp3" => d3.as_ref().unwrap()[..plane].to_vec(),
+                name => read(name)?,
+            };
             if refine {
-                out.disparity = read("disp_refined")?;
                 out.occlusion = Some(read("occlusion")?);
-            } else {
-                out.disparity = d3.as_ref().unwrap()[..plane].to_vec();
             }
             if opts.right_disparity {
                 out.disparity_right = Some(d3.as_ref().unwrap()[plane..].to_vec());

@@ -23,6 +23,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("regression", include_str!("../shaders/regression.wgsl")),
     ("warp", include_str!("../shaders/warp.wgsl")),
     ("image", include_str!("../shaders/image.wgsl")),
+    ("median", include_str!("../shaders/median.wgsl")),
 ];
 
 pub fn shader_source(name: &str) -> Option<&'static str> {

@@ -200,6 +200,18 @@ fn infer_many_pairs_from_folders_and_a_list() {
     assert!(a3.data.iter().all(|v| v.is_finite()));
     let moved = a3.data.iter().zip(&a2.data).filter(|(w, s)| (*w - *s).abs() > 1e-3).count();
     assert!(moved > 0, "--mode-window 4 changed nothing");
+    // the median filter: said, a different answer, and a bad radius refused as usage
+    let out4 = d.join("out4");
+    let stdout = ok(&run(&[
+        &"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &out4, &"--outputs", &"pfm",
+        &"--median", &"5",
+    ]));
+    assert!(stdout.contains("weighted median r5"), "{stdout}");
+    let a4 = io::read_pfm_map(out4.join("L_a_disp.pfm")).unwrap();
+    assert!(a4.data.iter().all(|v| v.is_finite()));
+    let moved = a4.data.iter().zip(&a2.data).filter(|(m, s)| (*m - *s).abs() > 1e-3).count();
+    assert!(moved > 0, "--median 5 changed nothing");
+    fails(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &d.join("out5"), &"--median", &"0"]), 2, "--median");
 }
 
 #[test]

@@ -167,3 +167,25 @@ fn mode_window_gpu_graph_equals_cpu_graph() {
     let e = rel_l2(&out.disparity, &crop(&window, Shape::map(1, hp, wp), h, w));
     assert!(e < 1e-5, "infer vs CPU graph with the mode window: {e:.3e}");
 }
+
+/// `infer` with the median filter returns the CPU reference filter of the unfiltered answer
+/// (guided by the left image), and the filter changes that answer.
+#[test]
+fn median_filter_in_infer() {
+    use drnet_wgpu::ops::median::{MedianFilter, BRACKET};
+    let g = golden("tiny_refine");
+    let (left, right) = (g.image("left"), g.image("right"));
+    let (h, w) = (left.height as u32, left.width as u32);
+    let file = WeightFile::open(&weights_path("tiny_refine")).unwrap();
+    let gpu = Arc::new(drnet_wgpu::Gpu::from_env().unwrap());
+    let plain = Engine::new(gpu.clone(), &file).unwrap().infer(&left, &right, &InferOptions::default()).unwrap();
+    let f = MedianFilter::new(4).unwrap();
+    let engine = Engine::new(gpu, &file).unwrap().with_median(Some(f));
+    let out = engine.infer(&left, &right, &InferOptions::default()).unwrap();
+    let want = drnet_wgpu::reference::median::weighted_median(&plain.disparity, &left.data, h, w, f);
+    let off = out.disparity.iter().zip(&want).filter(|(a, b)| !((*a - *b).abs() <= BRACKET)).count();
+    assert!(off * 200 <= want.len(), "infer with {f}: {off} of {} pixels differ from the reference", want.len());
+    let moved = want.iter().zip(&plain.disparity).filter(|(a, b)| (*a - *b).abs() > 1e-6).count();
+    assert!(moved * 10 > want.len(), "the filter hardly changed the answer ({moved} pixels)");
+    assert_eq!(out.occlusion, plain.occlusion, "the filter touches the disparity only");
+}

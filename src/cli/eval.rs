@@ -96,6 +96,8 @@ pub struct Args {
     pub limit: Option<usize>,
     #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
     pub mode_window: Option<u32>,
+    #[arg(long, value_name = "PX", help = super::MEDIAN_HELP)]
+    pub median: Option<u32>,
 }
 
 /// The KITTI development kit's error colours: by the error relative to the D1 threshold,
@@ -182,15 +184,17 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     let weights = resolve_weights(args.weights.as_deref())?;
     let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let engine = Engine::from_file(gpu.clone(), &weights)?.with_regression(super::regression(args.mode_window));
+    let median = super::median_filter(args.median)?;
+    let engine = Engine::from_file(gpu.clone(), &weights)?.with_regression(super::regression(args.mode_window)).with_median(median);
     let cfg = engine.config().clone();
     say!("dataset: {} ({} layout, {} pairs, {with_gt} with ground truth)", ds.root.display(), ds.layout, pairs.len());
     say!("adapter: {}", gpu.describe());
     say!(
-        "weights: {} (maxdisp {} from the weights' config); regression {}",
+        "weights: {} (maxdisp {} from the weights' config); regression {}{}",
         weights.display(),
         cfg.maxdisp,
-        engine.regression()
+        engine.regression(),
+        median.map_or(String::new(), |f| format!("; {f}"))
     );
     say!(
         "metrics: EPE and RMSE in px; D1 = % with error > 3 px and > 5% of gt (KITTI); bad-N = % with error > N px (N = {})",
@@ -280,6 +284,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "weights": weights.display().to_string(),
             "maxdisp": cfg.maxdisp,
             "regression": engine.regression().to_string(),
+            "median": median.map(|f| f.to_string()),
             "adapter": gpu.describe(),
             "metrics": {
                 "epe": "mean |pred - gt| (px)",

@@ -99,6 +99,8 @@ pub struct Args {
     pub maxdisp: Option<u32>,
     #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
     pub mode_window: Option<u32>,
+    #[arg(long, value_name = "PX", help = super::MEDIAN_HELP)]
+    pub median: Option<u32>,
 }
 
 /// A pair to run: its images and the stem of its output files.
@@ -348,7 +350,8 @@ pub fn run(args: Args) -> CliResult<()> {
 fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Option<(f32, f32)>) -> CliResult<()> {
     let weights = resolve_weights(args.weights.as_deref())?;
     let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let engine = Engine::from_file(gpu.clone(), &weights)?.with_regression(super::regression(args.mode_window));
+    let median = super::median_filter(args.median)?;
+    let engine = Engine::from_file(gpu.clone(), &weights)?.with_regression(super::regression(args.mode_window)).with_median(median);
     let cfg = engine.config().clone();
     if let Some(m) = args.maxdisp {
         if m != cfg.maxdisp {
@@ -363,11 +366,12 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
     let kinds = output_kinds(args, cfg.refinement)?;
     say!("adapter: {}", gpu.describe());
     say!(
-        "weights: {} (maxdisp {} from the weights' config, {}); regression {}",
+        "weights: {} (maxdisp {} from the weights' config, {}); regression {}{}",
         weights.display(),
         cfg.maxdisp,
         if cfg.refinement { "with refinement" } else { "no refinement" },
-        engine.regression()
+        engine.regression(),
+        median.map_or(String::new(), |f| format!("; {f}"))
     );
     let job = Job {
         engine: &engine,

@@ -24,6 +24,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use drnet_wgpu::error::Error;
+use drnet_wgpu::ops::median::MedianFilter;
 use drnet_wgpu::{io, AdapterChoice, Gpu, GpuOptions, Regression, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -43,6 +44,15 @@ pub fn regression(mode_window: Option<u32>) -> Regression {
         Some(radius) => Regression::ModeWindow { radius },
         None => Regression::SoftArgmax,
     }
+}
+
+/// Help of the subcommands' `--median PX`.
+pub const MEDIAN_HELP: &str = "Pass the disparity through a joint weighted median filter of radius PX guided by the \
+left image (10 is a good start; off by default): disparity that spills across an object's outline snaps back to it";
+
+/// The filter a subcommand's `--median` asks for.
+pub fn median_filter(radius: Option<u32>) -> CliResult<Option<MedianFilter>> {
+    radius.map(|r| MedianFilter::new(r).map_err(|e| CliError::usage(format!("--median: {e}")))).transpose()
 }
 
 /// The default weight file, looked up relative to the current folder and to the crate.

@@ -93,6 +93,8 @@ impl GpuGraph {
         for t in graph.outputs.values() {
             touch(&mut live, *t, n);
         }
+        // the left input stays readable after a run too: the median filter's guide
+        touch(&mut live, graph.left, n);
         let live: Vec<(usize, usize)> = live
             .iter()
             .enumerate()

@@ -9,3 +9,4 @@ pub mod cost_volume;
 pub mod regression;
 pub mod warp;
 pub mod image;
+pub mod median;
