@@ -17,6 +17,8 @@ Methods:
   no refinement); inputs padded bottom/right to a multiple of 32 (edge replicate) and the
   output cropped back; with ``--mode-window PX`` also the same network with the regression
   averaged only within PX of the most likely disparity (the engine's ``--mode-window``);
+  with ``--median R`` also each of those through the joint weighted median filter of radius
+  R guided by the left image (the engine's ``--median``, ``weighted_median()``);
 * ``--sgbm``: cv2.StereoSGBM (parameters in ``sgbm()``: block 5, P1/P2 = 8/32 x 3 x 5^2,
   3-way mode, disparity range = the synthetic set's maxdisp, 64 on Motorcycle); pixels SGBM leaves invalid are
   filled row-wise with the smaller (farther) of the nearest valid disparities to the left
@@ -225,16 +227,55 @@ def run_network(model, left01, right01, device="cpu", mode_window=None):
     return answer(run_heads(model, left01, right01, device, mode_window))
 
 
+# The engine's median filter (src/ops/median.rs): at most 11 x 11 samples.
+MEDIAN_MAX_N = 5
+MEDIAN_SIGMA_COLOR = 0.1
+
+
+def median_grid(radius):
+    """(step between samples in px, samples either side, sigma_space) of the filter of `radius`."""
+    step = -(-radius // MEDIAN_MAX_N)
+    return step, radius // step, 0.7 * radius
+
+
+def weighted_median(disp, left01, radius):
+    """The engine's joint weighted median filter (``drnet-wgpu --median``): per pixel p the
+    samples q = p + step (i, j), |i|, |j| <= n, inside the image, weighted
+    exp(-|I(q) - I(p)|^2 / (2 0.1^2) - |q - p|^2 / (2 (0.7 radius)^2)) (I = RGB in [0, 1]);
+    the answer is the smallest sample whose cumulative weight, samples sorted by value,
+    reaches half the total. disp (H, W), left01 (H, W, 3) -> (H, W) float32."""
+    import torch
+    import torch.nn.functional as F
+
+    step, n, ss = median_grid(radius)
+    h, w = disp.shape
+    k = 2 * n + 1
+    pad = n * step
+    unfold = lambda x: F.unfold(x, k, dilation=step, padding=pad)[0]
+    d = unfold(torch.from_numpy(np.ascontiguousarray(disp, np.float32))[None, None])  # (k*k, HW)
+    img = torch.from_numpy(np.ascontiguousarray(left01, np.float32)).permute(2, 0, 1)[None]
+    e2 = ((unfold(img).view(3, k * k, h * w) - img[0].reshape(3, 1, h * w)) ** 2).sum(0)
+    off = (torch.arange(k) - n) * step
+    r2 = (off[:, None] ** 2 + off[None, :] ** 2).float().reshape(-1, 1)
+    wt = torch.exp(-(e2 / (2 * MEDIAN_SIGMA_COLOR ** 2) + r2 / (2 * ss * ss)))
+    wt = wt * unfold(torch.ones(1, 1, h, w))  # samples outside the image weigh 0
+    ds, idx = d.sort(0)
+    cum = wt.gather(0, idx).double().cumsum(0)
+    j = (cum < cum[-1:] / 2).sum(0, keepdim=True)
+    return ds.gather(0, j).view(h, w).numpy()
+
+
 class NetworkMethod:
     """A method for evaluate(): the network's answer, with every head of the last pair kept
     in `heads`, so evaluate() scores each stage on Motorcycle from the same run."""
 
-    def __init__(self, model, device="cpu", mode_window=None):
-        self.model, self.device, self.mode_window, self.heads = model, device, mode_window, None
+    def __init__(self, model, device="cpu", mode_window=None, median=None):
+        self.model, self.device, self.mode_window, self.median, self.heads = model, device, mode_window, median, None
 
     def __call__(self, left01, right01, maxdisp_hint=None):
         self.heads = run_heads(self.model, left01, right01, self.device, self.mode_window)
-        return answer(self.heads), None
+        d = answer(self.heads)
+        return (d if self.median is None else weighted_median(d, left01, self.median)), None
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -327,6 +368,8 @@ def main(argv=None):
                    help="SGBM disparity range on Motorcycle (GT spans 7..60 px)")
     p.add_argument("--mode-window", type=int, default=None, metavar="PX",
                    help="also each network with the mode-window regression of radius PX (row '... +-PX')")
+    p.add_argument("--median", type=int, default=None, metavar="R",
+                   help="also each of those through the weighted median filter of radius R (rows '... median R')")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", default=None, help="write the results here")
@@ -344,9 +387,12 @@ def main(argv=None):
     for kind, paths in (("weights", a.weights), ("ckpt", a.ckpt)):
         for pth in paths:
             cfg, model = load_network(**{kind: pth}, device=a.device)
-            methods[os.path.basename(pth)] = NetworkMethod(model, a.device)
-            if a.mode_window is not None:
-                methods[f"{os.path.basename(pth)} +-{a.mode_window}"] = NetworkMethod(model, a.device, a.mode_window)
+            name = os.path.basename(pth)
+            variants = [(name, None)] + ([(f"{name} +-{a.mode_window}", a.mode_window)] if a.mode_window is not None else [])
+            for label, mw in variants:
+                methods[label] = NetworkMethod(model, a.device, mw)
+                if a.median is not None:
+                    methods[f"{label} median {a.median}"] = NetworkMethod(model, a.device, mw, a.median)
     if not methods:
         p.error("nothing to evaluate: give --sgbm and/or --weights/--ckpt")
     res = evaluate(methods, a.synth_count, tuple(a.synth_size), a.synth_maxdisp, not a.no_motorcycle,

@@ -151,6 +151,7 @@ def test_render_card_without_model(tmp_path):
            "SGBM": {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=1.5, bad3=8.0, seconds=0.1),
                     "synth_density_before_fill": 90.0, "motorcycle_density_before_fill": 85.0}}
     res[mc.WINDOWED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=4.5, bad3=30.0, seconds=1.0)}
+    res[mc.FILTERED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=4.25, bad3=29.0, seconds=1.0)}
     regions = {"occluded": dict(m, epe=20.0, n=10), "edges": dict(m, epe=4.0, n=30), "interior": dict(m, n=60)}
     for name in res:
         res[name]["motorcycle_regions"] = regions
@@ -179,7 +180,9 @@ def test_render_card_without_model(tmp_path):
               "| 1.5-2.0 | 25.0 % | 2.000 | 25.0 % | 2.000 | 25.0 % |", "pixel locking",
               "| d3, after the third | 5.200 |", "| refined (the output) | 5.000 |",
               "| Motorcycle (All finite GT) | this file, `--mode-window 4` | 4.500 |", "sub-pixel MAP",
-              "Motorcycle gives EPE 4.50 px and bad-3 30.0 %"):
+              "Motorcycle gives EPE 4.50 px and bad-3 30.0 %",
+              "| Motorcycle (All finite GT) | this file, `--mode-window 4 --median 10` | 4.250 |",
+              "`--mode-window 4 --median 10`) gives EPE 4.25 px and bad-3 29.0 %", "not a held-out choice"):
         assert s in md, s
     assert "/some/where" not in md and "/some/where" not in json.dumps(card)
 

@@ -337,3 +337,51 @@ def test_sceneflow_and_kitti_layouts(tmp_path):
            "occlusion_logit": torch.zeros(1, 1, 32, 48)}
     total, terms = train.compute_losses(out, b, 16)
     assert terms["refined"] == pytest.approx(5.5) and terms["occlusion"] == 0.0
+
+
+def _median_by_definition(disp, img, radius):
+    """evaluate.weighted_median's definition as a plain loop (as reference::median in Rust)."""
+    import evaluate
+
+    step, n, ss = evaluate.median_grid(radius)
+    h, w = disp.shape
+    out = np.zeros_like(disp)
+    for y in range(h):
+        for x in range(w):
+            s = []
+            for j in range(-n, n + 1):
+                for i in range(-n, n + 1):
+                    qy, qx = y + step * j, x + step * i
+                    if 0 <= qy < h and 0 <= qx < w:
+                        e2 = float(((img[qy, qx] - img[y, x]) ** 2).sum())
+                        wt = np.exp(-(e2 / (2 * 0.1 ** 2) + step * step * (i * i + j * j) / (2 * ss * ss)))
+                        s.append((disp[qy, qx], wt))
+            s.sort(key=lambda t: t[0])
+            half, acc = sum(t[1] for t in s) / 2, 0.0
+            for d, wt in s:
+                acc += wt
+                if acc >= half:
+                    out[y, x] = d
+                    break
+    return out
+
+
+def test_weighted_median_matches_its_definition_and_snaps_to_the_outline():
+    import evaluate
+
+    rng = np.random.default_rng(5)
+    h, w = 32, 40
+    yy, xx = np.mgrid[0:h, 0:w]
+    fg = (yy - 16) ** 2 + (xx - 18) ** 2 < 100
+    img = np.where(fg[..., None], [0.8, 0.3, 0.2], [0.2, 0.5, 0.7]) + rng.normal(0, 0.02, (h, w, 3))
+    img = img.clip(0, 1).astype(np.float32)
+    spill = (yy - 16) ** 2 + (xx - 21) ** 2 < 100  # the disparity's disc 3 px right of the colour's
+    disp = (np.where(spill, 30.0, 8.0) + rng.uniform(-2, 2, (h, w))).astype(np.float32)
+    for radius in (1, 4, 7):
+        got = evaluate.weighted_median(disp, img, radius)
+        want = _median_by_definition(disp, img, radius)
+        assert np.mean(np.abs(got - want) > 1e-6) < 0.01, radius
+    got = evaluate.weighted_median(disp, img, 7)
+    truth = np.where(fg, 30.0, 8.0)
+    assert (np.abs(got - truth) > 5).sum() * 4 < (np.abs(disp - truth) > 5).sum()
+    assert evaluate.median_grid(10) == (2, 5, 7.0) and evaluate.median_grid(13)[:2] == (3, 4)
