@@ -260,7 +260,8 @@ impl Engine {
 
     /// The GPU-resident path: a stereo pair already in the application's 2D textures (`w x h`,
     /// any float-sampleable format, RGB in [0, 1]) in, and the left disparity (refined when
-    /// the model refines; `w * h` f32, row-major) and optionally the occlusion probability
+    /// the model refines, median-filtered when the engine has a filter; `w * h` f32, row-major)
+    /// and optionally the occlusion probability
     /// written into the application's buffers (STORAGE usage), with no readback. The work is
     /// submitted on the engine's queue before this returns; later submissions that read the
     /// buffers see the results.
