@@ -175,7 +175,7 @@ impl Bench<'_> {
         dt.write(self.gpu, &d).unwrap();
         let guide = self.tensor(Shape::map(3, s.h, s.w), 6);
         let out = drnet_wgpu::ops::image::CropOutput::new(self.gpu, 1, h, w).unwrap();
-        let op = median::weighted_median(self.gpu, (&dt).into(), (&guide).into(), [0.229, 0.224, 0.225], &out, f).unwrap();
+        let op = median::weighted_median(self.gpu, (&dt).into(), (&guide).into(), drnet_wgpu::ops::image::IMAGENET_STD, &out, f).unwrap();
         let side = (2 * f.n() + 1) as f64;
         self.time_rate(name, &op, side * side * h as f64 * w as f64, "Gsample/s");
     }

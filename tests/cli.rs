@@ -189,28 +189,21 @@ fn infer_many_pairs_from_folders_and_a_list() {
             assert!((p - f).abs() <= 1.0 / 256.0, "same pair, same result: {p} vs {f}");
         }
     }
-    // the mode-window regression: said, and a different answer on the same pair
-    let out3 = d.join("out3");
-    let stdout = ok(&run(&[
-        &"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &out3, &"--outputs", &"pfm",
-        &"--mode-window", &"4",
-    ]));
-    assert!(stdout.contains("regression mode window +-4"), "{stdout}");
-    let a3 = io::read_pfm_map(out3.join("L_a_disp.pfm")).unwrap();
-    assert!(a3.data.iter().all(|v| v.is_finite()));
-    let moved = a3.data.iter().zip(&a2.data).filter(|(w, s)| (*w - *s).abs() > 1e-3).count();
-    assert!(moved > 0, "--mode-window 4 changed nothing");
-    // the median filter: said, a different answer, and a bad radius refused as usage
-    let out4 = d.join("out4");
-    let stdout = ok(&run(&[
-        &"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &out4, &"--outputs", &"pfm",
-        &"--median", &"5",
-    ]));
-    assert!(stdout.contains("weighted median r5"), "{stdout}");
-    let a4 = io::read_pfm_map(out4.join("L_a_disp.pfm")).unwrap();
-    assert!(a4.data.iter().all(|v| v.is_finite()));
-    let moved = a4.data.iter().zip(&a2.data).filter(|(m, s)| (*m - *s).abs() > 1e-3).count();
-    assert!(moved > 0, "--median 5 changed nothing");
+    // the mode-window regression and the median filter: each said, and a different answer
+    // on the same pair
+    for (i, (flag, value, said)) in [("--mode-window", "4", "regression mode window +-4"), ("--median", "5", "weighted median r5")].into_iter().enumerate() {
+        let out_v = d.join(format!("out{}", i + 3));
+        let stdout = ok(&run(&[
+            &"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &out_v, &"--outputs", &"pfm",
+            &flag, &value,
+        ]));
+        assert!(stdout.contains(said), "{stdout}");
+        let a_v = io::read_pfm_map(out_v.join("L_a_disp.pfm")).unwrap();
+        assert!(a_v.data.iter().all(|v| v.is_finite()));
+        let moved = a_v.data.iter().zip(&a2.data).filter(|(v, s)| (*v - *s).abs() > 1e-3).count();
+        assert!(moved > 0, "{flag} {value} changed nothing");
+    }
+    // a bad radius is refused as usage
     fails(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &d.join("out5"), &"--median", &"0"]), 2, "--median");
 }
 

@@ -6,13 +6,10 @@
 mod common;
 use common::*;
 use drnet_wgpu::ops::elementwise::Chans;
-use drnet_wgpu::ops::image::CropOutput;
+use drnet_wgpu::ops::image::{CropOutput, IMAGENET_MEAN as MEAN, IMAGENET_STD as STD};
 use drnet_wgpu::ops::median::{weighted_median, MedianFilter, BRACKET};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
-
-const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
-const STD: [f32; 3] = [0.229, 0.224, 0.225];
 
 /// (interleaved RGB in [0, 1], disparity): a disc of one colour and disparity 30 on a
 /// background of another at disparity 8, noisy colours; the disparity's disc is shifted

@@ -184,17 +184,17 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     let weights = resolve_weights(args.weights.as_deref())?;
     let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let median = super::median_filter(args.median)?;
-    let engine = Engine::from_file(gpu.clone(), &weights)?.with_regression(super::regression(args.mode_window)).with_median(median);
+    let engine = Engine::from_file(gpu.clone(), &weights)?
+        .with_regression(super::regression(args.mode_window))
+        .with_median(super::median_filter(args.median)?);
     let cfg = engine.config().clone();
     say!("dataset: {} ({} layout, {} pairs, {with_gt} with ground truth)", ds.root.display(), ds.layout, pairs.len());
     say!("adapter: {}", gpu.describe());
     say!(
-        "weights: {} (maxdisp {} from the weights' config); regression {}{}",
+        "weights: {} (maxdisp {} from the weights' config); {}",
         weights.display(),
         cfg.maxdisp,
-        engine.regression(),
-        median.map_or(String::new(), |f| format!("; {f}"))
+        super::answer_desc(&engine)
     );
     say!(
         "metrics: EPE and RMSE in px; D1 = % with error > 3 px and > 5% of gt (KITTI); bad-N = % with error > N px (N = {})",
@@ -284,7 +284,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "weights": weights.display().to_string(),
             "maxdisp": cfg.maxdisp,
             "regression": engine.regression().to_string(),
-            "median": median.map(|f| f.to_string()),
+            "median": engine.median().map(|f| f.to_string()),
             "adapter": gpu.describe(),
             "metrics": {
                 "epe": "mean |pred - gt| (px)",

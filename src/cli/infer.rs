@@ -350,8 +350,9 @@ pub fn run(args: Args) -> CliResult<()> {
 fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Option<(f32, f32)>) -> CliResult<()> {
     let weights = resolve_weights(args.weights.as_deref())?;
     let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let median = super::median_filter(args.median)?;
-    let engine = Engine::from_file(gpu.clone(), &weights)?.with_regression(super::regression(args.mode_window)).with_median(median);
+    let engine = Engine::from_file(gpu.clone(), &weights)?
+        .with_regression(super::regression(args.mode_window))
+        .with_median(super::median_filter(args.median)?);
     let cfg = engine.config().clone();
     if let Some(m) = args.maxdisp {
         if m != cfg.maxdisp {
@@ -366,12 +367,11 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
     let kinds = output_kinds(args, cfg.refinement)?;
     say!("adapter: {}", gpu.describe());
     say!(
-        "weights: {} (maxdisp {} from the weights' config, {}); regression {}{}",
+        "weights: {} (maxdisp {} from the weights' config, {}); {}",
         weights.display(),
         cfg.maxdisp,
         if cfg.refinement { "with refinement" } else { "no refinement" },
-        engine.regression(),
-        median.map_or(String::new(), |f| format!("; {f}"))
+        super::answer_desc(&engine)
     );
     let job = Job {
         engine: &engine,

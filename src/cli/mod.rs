@@ -25,7 +25,7 @@ use std::time::Duration;
 
 use drnet_wgpu::error::Error;
 use drnet_wgpu::ops::median::MedianFilter;
-use drnet_wgpu::{io, AdapterChoice, Gpu, GpuOptions, Regression, RgbImage};
+use drnet_wgpu::{io, AdapterChoice, Engine, Gpu, GpuOptions, Regression, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Exit code of a failure that is not the user's input (device, writing outputs).
@@ -53,6 +53,12 @@ left image (10 is a good start; off by default): disparity that spills across an
 /// The filter a subcommand's `--median` asks for.
 pub fn median_filter(radius: Option<u32>) -> CliResult<Option<MedianFilter>> {
     radius.map(|r| MedianFilter::new(r).map_err(|e| CliError::usage(format!("--median: {e}")))).transpose()
+}
+
+/// How an engine makes its answer, for the subcommands' weights line: "regression ..." and,
+/// with a filter, "; weighted median ...".
+pub fn answer_desc(engine: &Engine) -> String {
+    format!("regression {}{}", engine.regression(), engine.median().map_or(String::new(), |f| format!("; {f}")))
 }
 
 /// The default weight file, looked up relative to the current folder and to the crate.
