@@ -25,9 +25,10 @@ use crate::kernel::Op;
 use crate::model::{graph, Config, GraphOptions, Network, WeightFile};
 use crate::ops::elementwise::Chans;
 use crate::ops::median::{self, MedianFilter};
+use crate::ops::subpixel;
 use crate::ops::regression::Regression;
 use crate::ops::image::{self as img_ops, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD};
-use crate::tensor::Shape;
+use crate::tensor::{Shape, Tensor};
 
 /// What to compute and read back beyond the left disparity (and occlusion).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -44,7 +45,8 @@ pub struct Output {
     pub width: u32,
     pub height: u32,
     /// Left-view disparity in pixels (refined when the model has refinement, else d3;
-    /// then median-filtered when the engine has a filter, [`Engine::with_median`]).
+    /// then through the engine's post-processing: [`Engine::with_subpixel`],
+    /// [`Engine::with_median`]).
     pub disparity: Vec<f32>,
     /// Occlusion probability (models with refinement).
     pub occlusion: Option<Vec<f32>>,
@@ -75,21 +77,63 @@ fn check_pair(left: &RgbImage, right: &RgbImage) -> Result<(u32, u32)> {
     Ok((left.height as u32, left.width as u32))
 }
 
+/// What runs on the network's disparity before it is read (all off by default; not in the
+/// paper): sub-pixel refinement, then the weighted median filter.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct PostProcess {
+    subpixel: bool,
+    median: Option<MedianFilter>,
+}
+
+impl PostProcess {
+    fn any(&self) -> bool {
+        self.subpixel || self.median.is_some()
+    }
+}
+
+/// The ops from the graph's disparity to the answer in `out` (its crop): the sub-pixel
+/// refinement into a map the first op owns, then the median filter, or else a crop.
+fn answer_ops(gpu: &Gpu, graph: &GpuGraph, post: PostProcess, out: &CropOutput) -> Result<Vec<Op>> {
+    let (tl, tr) = graph.inputs();
+    let disp = disparity_of(graph)?;
+    let refined = match post.subpixel {
+        true => Some(Tensor::new(gpu, disp.shape.with_c(1), "disp_subpixel")?),
+        false => None,
+    };
+    let mut ops = Vec::new();
+    let src = match &refined {
+        Some(t) => {
+            let (h, w) = (out.shape.h, out.shape.w);
+            ops.push(subpixel::refine(gpu, Chans::channel(disp, 0)?, tl.into(), tr.into(), IMAGENET_STD, t, h, w)?);
+            Chans::channel(t, 0)?
+        }
+        None => Chans::channel(disp, 0)?,
+    };
+    ops.push(match post.median {
+        Some(f) => median::weighted_median(gpu, src, tl.into(), IMAGENET_STD, out, f)?,
+        None => img_ops::crop(gpu, src, out)?,
+    });
+    if let Some(t) = refined {
+        ops[0].owned.push(t);
+    }
+    Ok(ops)
+}
+
 /// The recorded graph of one input size, with its upload buffers and the ops that move
 /// images in (normalise + pad) and results out (crop to the input size).
 struct Cached {
-    key: (u32, u32, GraphOptions, Option<MedianFilter>),
+    key: (u32, u32, GraphOptions, PostProcess),
     graph: GpuGraph,
     left: ImageUpload,
     right: ImageUpload,
     upload: [Op; 2],
-    /// Every full-resolution output, cropped into a compact buffer; with a median filter
-    /// also "disp_filtered", the filtered left disparity.
-    crops: BTreeMap<&'static str, (CropOutput, Op)>,
+    /// Every full-resolution output, cropped into a compact buffer (by the ops that write
+    /// it); with post-processing also "disp_post", the processed left disparity.
+    crops: BTreeMap<&'static str, (CropOutput, Vec<Op>)>,
 }
 
 impl Cached {
-    fn new(gpu: &Gpu, weights: &GpuWeights, net: &Network, h: u32, w: u32, opts: GraphOptions, filter: Option<MedianFilter>) -> Result<Cached> {
+    fn new(gpu: &Gpu, weights: &GpuWeights, net: &Network, h: u32, w: u32, opts: GraphOptions, post: PostProcess) -> Result<Cached> {
         let (hp, wp) = net.config.padded(h, w);
         let graph = GpuGraph::new(gpu, weights, graph::build(net, hp, wp, opts)?)?;
         let left = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
@@ -104,15 +148,15 @@ impl Cached {
             if let Some(t) = graph.output(name) {
                 let out = CropOutput::new(gpu, t.shape.c, h, w)?;
                 let op = img_ops::crop(gpu, t.into(), &out)?;
-                crops.insert(name, (out, op));
+                crops.insert(name, (out, vec![op]));
             }
         }
-        if let Some(f) = filter {
+        if post.any() {
             let out = CropOutput::new(gpu, 1, h, w)?;
-            let op = median::weighted_median(gpu, Chans::new(disparity_of(&graph)?, 0, 1)?, tl.into(), IMAGENET_STD, &out, f)?;
-            crops.insert("disp_filtered", (out, op));
+            let ops = answer_ops(gpu, &graph, post, &out)?;
+            crops.insert("disp_post", (out, ops));
         }
-        Ok(Cached { key: (h, w, opts, filter), graph, left, right, upload, crops })
+        Ok(Cached { key: (h, w, opts, post), graph, left, right, upload, crops })
     }
 }
 
@@ -128,7 +172,7 @@ pub struct Engine {
     weights: GpuWeights,
     cache: Mutex<Option<Cached>>,
     regression: Regression,
-    median: Option<MedianFilter>,
+    post: PostProcess,
     pub metadata: BTreeMap<String, String>,
 }
 
@@ -151,7 +195,7 @@ impl Engine {
             weights,
             cache: Mutex::new(None),
             regression: Regression::default(),
-            median: None,
+            post: PostProcess::default(),
             metadata: file.metadata.clone(),
         })
     }
@@ -169,13 +213,25 @@ impl Engine {
 
     /// The same engine passing its disparity through a joint weighted median filter guided
     /// by the left image (see [`median`]; `None`, the default, returns the network's output).
+    /// With [`Engine::with_subpixel`] too, the filter runs on the refined disparity.
     pub fn with_median(mut self, filter: Option<MedianFilter>) -> Engine {
-        self.median = filter;
+        self.post.median = filter;
         self
     }
 
     pub fn median(&self) -> Option<MedianFilter> {
-        self.median
+        self.post.median
+    }
+
+    /// The same engine refining its disparity to sub-pixel precision by local matching of
+    /// the two images (see [`subpixel`]; off by default).
+    pub fn with_subpixel(mut self, on: bool) -> Engine {
+        self.post.subpixel = on;
+        self
+    }
+
+    pub fn subpixel(&self) -> bool {
+        self.post.subpixel
     }
 
     /// The options of the graph `infer` runs (this engine's regression, no extra heads):
@@ -205,10 +261,10 @@ impl Engine {
     /// memory) only when the size or options change.
     fn with_cached<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&Cached) -> Result<T>) -> Result<T> {
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
-        if cache.as_ref().is_none_or(|c| c.key != (h, w, opts, self.median)) {
+        if cache.as_ref().is_none_or(|c| c.key != (h, w, opts, self.post)) {
             // free the old graph's textures before allocating the new ones
             *cache = None;
-            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net, h, w, opts, self.median)?);
+            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net, h, w, opts, self.post)?);
         }
         f(cache.as_ref().unwrap())
     }
@@ -250,8 +306,8 @@ impl Engine {
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             for name in crops {
-                let (_, op) = c.crops.get(name).ok_or_else(|| Error::Gpu(format!("graph has no output '{name}'")))?;
-                op.encode(&mut pass);
+                let (_, ops) = c.crops.get(name).ok_or_else(|| Error::Gpu(format!("graph has no output '{name}'")))?;
+                ops.iter().for_each(|op| op.encode(&mut pass));
             }
         }
         self.gpu.queue.submit([enc.finish()]);
@@ -260,7 +316,7 @@ impl Engine {
 
     /// The GPU-resident path: a stereo pair already in the application's 2D textures (`w x h`,
     /// any float-sampleable format, RGB in [0, 1]) in, and the left disparity (refined when
-    /// the model refines, median-filtered when the engine has a filter; `w * h` f32, row-major)
+    /// the model refines, then post-processed as the engine is set up; `w * h` f32, row-major)
     /// and optionally the occlusion probability
     /// written into the application's buffers (STORAGE usage), with no readback. The work is
     /// submitted on the engine's queue before this returns; later submissions that read the
@@ -289,12 +345,8 @@ impl Engine {
                 img_ops::normalize_pad_texture(gpu, left, w, h, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
                 img_ops::normalize_pad_texture(gpu, right, w, h, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
             ];
-            let disp_src = Chans::new(disparity_of(g)?, 0, 1)?;
             let disp_out = CropOutput::from_buffer(disparity.clone(), 1, h, w)?;
-            let mut crops = vec![match self.median {
-                Some(f) => median::weighted_median(gpu, disp_src, tl.into(), IMAGENET_STD, &disp_out, f)?,
-                None => img_ops::crop(gpu, disp_src, &disp_out)?,
-            }];
+            let mut crops = answer_ops(gpu, g, self.post, &disp_out)?;
             if let Some(b) = occlusion {
                 let occ_out = CropOutput::from_buffer(b.clone(), 1, h, w)?;
                 let t = g.output("occlusion").ok_or_else(|| Error::Gpu("graph has no occlusion output".into()))?;
@@ -320,9 +372,9 @@ impl Engine {
         let (h, w) = check_pair(left, right)?;
         let refine = self.net.config.refinement;
         let gopts = GraphOptions { all_heads: opts.all_heads, ..self.graph_options() };
-        // the answer: filtered, refined, or channel 0 of d3
-        let answer = match (self.median.is_some(), refine) {
-            (true, _) => "disp_filtered",
+        // the answer: post-processed, refined, or channel 0 of d3
+        let answer = match (self.post.any(), refine) {
+            (true, _) => "disp_post",
             (false, true) => "disp_refined",
             (false, false) => "disp3",
         };

@@ -24,6 +24,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("warp", include_str!("../shaders/warp.wgsl")),
     ("image", include_str!("../shaders/image.wgsl")),
     ("median", include_str!("../shaders/median.wgsl")),
+    ("subpixel", include_str!("../shaders/subpixel.wgsl")),
 ];
 
 pub fn shader_source(name: &str) -> Option<&'static str> {

@@ -189,22 +189,27 @@ fn infer_many_pairs_from_folders_and_a_list() {
             assert!((p - f).abs() <= 1.0 / 256.0, "same pair, same result: {p} vs {f}");
         }
     }
-    // the mode-window regression and the median filter: each said, and a different answer
-    // on the same pair
-    for (i, (flag, value, said)) in [("--mode-window", "4", "regression mode window +-4"), ("--median", "5", "weighted median r5")].into_iter().enumerate() {
+    // the mode-window regression, the sub-pixel refinement and the median filter: each said,
+    // and a different answer on the same pair
+    let variants: [(&[&str], &str); 3] = [
+        (&["--mode-window", "4"], "regression mode window +-4"),
+        (&["--subpixel"], "sub-pixel refinement"),
+        (&["--median", "5"], "weighted median r5"),
+    ];
+    for (i, (flags, said)) in variants.into_iter().enumerate() {
         let out_v = d.join(format!("out{}", i + 3));
-        let stdout = ok(&run(&[
-            &"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &out_v, &"--outputs", &"pfm",
-            &flag, &value,
-        ]));
+        let pairs = d.join("pairs.txt");
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"infer", &"--list", &pairs, &"--weights", &weights, &"--out", &out_v, &"--outputs", &"pfm"];
+        args.extend(flags.iter().map(|f| f as &dyn AsRef<std::ffi::OsStr>));
+        let stdout = ok(&run(&args));
         assert!(stdout.contains(said), "{stdout}");
         let a_v = io::read_pfm_map(out_v.join("L_a_disp.pfm")).unwrap();
         assert!(a_v.data.iter().all(|v| v.is_finite()));
         let moved = a_v.data.iter().zip(&a2.data).filter(|(v, s)| (*v - *s).abs() > 1e-3).count();
-        assert!(moved > 0, "{flag} {value} changed nothing");
+        assert!(moved > 0, "{flags:?} changed nothing");
     }
     // a bad radius is refused as usage
-    fails(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &d.join("out5"), &"--median", &"0"]), 2, "--median");
+    fails(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &d.join("out9"), &"--median", &"0"]), 2, "--median");
 }
 
 #[test]

@@ -80,16 +80,17 @@ fn textures_in_buffers_out_equals_host_path() {
     // against PyTorch
     assert_close("disparity", &gd, &host.disparity, 1e-4);
     assert_close("occlusion", &go, host.occlusion.as_ref().unwrap(), 1e-4);
-    // with the median filter the texture path filters too
+    // with the post-processing (sub-pixel refinement, median filter) the texture path
+    // processes too
     let f = drnet_wgpu::ops::median::MedianFilter::new(5).unwrap();
-    let filtered = Engine::from_file(gpu.clone(), &weights).unwrap().with_median(Some(f));
+    let filtered = Engine::from_file(gpu.clone(), &weights).unwrap().with_subpixel(true).with_median(Some(f));
     let disp_f = buffer("filtered disparity");
     filtered.infer_gpu(&view(&lt), &view(&rt), w, h, &disp_f, None).unwrap();
     let host_f = filtered
         .infer(&RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), &RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap(), &Default::default())
         .unwrap();
     assert_close("filtered disparity", &read(&gpu, &disp_f), &host_f.disparity, 1e-4);
-    assert!(rel_l2(&host_f.disparity, &host.disparity) > 1e-4, "the filter changed nothing");
+    assert!(rel_l2(&host_f.disparity, &host.disparity) > 1e-4, "the post-processing changed nothing");
     // a buffer that is too small is refused
     let small = gpu.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false });
     assert!(engine.infer_gpu(&view(&lt), &view(&rt), w, h, &small, None).is_err());

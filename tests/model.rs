@@ -189,3 +189,28 @@ fn median_filter_in_infer() {
     assert!(moved * 10 > want.len(), "the filter hardly changed the answer ({moved} pixels)");
     assert_eq!(out.occlusion, plain.occlusion, "the filter touches the disparity only");
 }
+
+#[test]
+fn subpixel_refinement_in_infer() {
+    // alone, and followed by the median filter: equal to the references applied in turn to
+    // the unrefined answer
+    use drnet_wgpu::ops::median::{MedianFilter, BRACKET};
+    use drnet_wgpu::reference::{median::weighted_median, subpixel::refine};
+    let g = golden("tiny_refine");
+    let (left, right) = (g.image("left"), g.image("right"));
+    let (h, w) = (left.height as u32, left.width as u32);
+    let file = WeightFile::open(&weights_path("tiny_refine")).unwrap();
+    let gpu = Arc::new(drnet_wgpu::Gpu::from_env().unwrap());
+    let plain = Engine::new(gpu.clone(), &file).unwrap().infer(&left, &right, &InferOptions::default()).unwrap();
+    let refined = refine(&plain.disparity, &left.data, &right.data, h, w);
+    let moved = refined.iter().zip(&plain.disparity).filter(|(a, b)| (*a - *b).abs() > 1e-4).count();
+    assert!(moved * 20 > refined.len(), "the refinement hardly changed the answer ({moved} pixels)");
+    let f = MedianFilter::new(4).unwrap();
+    for (median, want) in [(None, refined.clone()), (Some(f), weighted_median(&refined, &left.data, h, w, f))] {
+        let engine = Engine::new(gpu.clone(), &file).unwrap().with_subpixel(true).with_median(median);
+        let out = engine.infer(&left, &right, &InferOptions::default()).unwrap();
+        let off = out.disparity.iter().zip(&want).filter(|(a, b)| !((*a - *b).abs() <= 1e-3 + BRACKET)).count();
+        assert!(off * 200 <= want.len(), "infer with refinement, {median:?}: {off} of {} pixels differ from the references", want.len());
+        assert_eq!(out.occlusion, plain.occlusion, "the post-processing touches the disparity only");
+    }
+}

@@ -17,8 +17,10 @@ Methods:
   no refinement); inputs padded bottom/right to a multiple of 32 (edge replicate) and the
   output cropped back; with ``--mode-window PX`` also the same network with the regression
   averaged only within PX of the most likely disparity (the engine's ``--mode-window``);
-  with ``--median R`` also each of those through the joint weighted median filter of radius
-  R guided by the left image (the engine's ``--median``, ``weighted_median()``);
+  with ``--subpixel`` also each of those through the sub-pixel refinement by block matching
+  (the engine's ``--subpixel``, ``subpixel_refine()``); with ``--median R`` also each of
+  those through the joint weighted median filter of radius R guided by the left image (the
+  engine's ``--median``, ``weighted_median()``; after the refinement where both are on);
 * ``--sgbm``: cv2.StereoSGBM (parameters in ``sgbm()``: block 5, P1/P2 = 8/32 x 3 x 5^2,
   3-way mode, disparity range = the synthetic set's maxdisp, 64 on Motorcycle); pixels SGBM leaves invalid are
   filled row-wise with the smaller (farther) of the nearest valid disparities to the left
@@ -265,16 +267,73 @@ def weighted_median(disp, left01, radius):
     return ds.gather(0, j).view(h, w).numpy()
 
 
+# The engine's sub-pixel refinement (src/ops/subpixel.rs).
+SUBPIXEL_RADIUS = 4        # 9 x 9 window
+SUBPIXEL_CURVATURE = 0.05  # least c(-1) - 2 c(0) + c(+1) to take the step
+SUBPIXEL_TEXTURE = 1e-4    # least variance of the left window's grey (in [0, 1] units)
+GREY = (0.299, 0.587, 0.114)
+
+
+def subpixel_refine(disp, left01, right01):
+    """The engine's sub-pixel refinement (``drnet-wgpu --subpixel``): block matching around
+    the network's disparity d, as block matchers refine theirs. Grey images L, R (GREY
+    weights). For pixel p, each q of the 9 x 9 window around p inside the image is matched
+    at p's disparity: R is sampled (linearly) at x_q - d(p) - o for o = -1, 0, +1, and q
+    counts only when all three lie inside (floor(x_q - d(p)) in 1..w-3). The cost
+    c(o) = 1 - ZNCC of L and those samples over the counted window. Where p counts, the
+    window's L variance exceeds SUBPIXEL_TEXTURE and the costs are convex
+    (c(-1) - 2 c(0) + c(1) > SUBPIXEL_CURVATURE), d(p) moves to the parabola's vertex, at
+    most 1 px; elsewhere it stays. disp (H, W), left01/right01 (H, W, 3) -> (H, W) float32."""
+    d = np.asarray(disp, np.float64)
+    h, w = d.shape
+    g = np.asarray(GREY, np.float64)
+    L = np.asarray(left01, np.float64) @ g
+    R = np.asarray(right01, np.float64) @ g
+    ys, xs = np.mgrid[0:h, 0:w]
+    fx = np.floor(xs - d)
+    f = xs - d - fx
+    n = sl = sll = 0.0
+    sums = {o: [0.0, 0.0, 0.0] for o in (-1, 0, 1)}  # o -> [sum R, sum R^2, sum L R]
+    r = SUBPIXEL_RADIUS
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            qy, qx, x0 = ys + dy, xs + dx, fx + dx
+            m = ((qy >= 0) & (qy < h) & (qx >= 0) & (qx < w) & (x0 >= 1) & (x0 <= w - 3)).astype(np.float64)
+            qy = np.clip(qy, 0, h - 1)
+            x0 = np.clip(x0, 1, w - 3).astype(np.int64)
+            l = L[qy, np.clip(qx, 0, w - 1)]
+            t = [R[qy, x0 + k] for k in (-1, 0, 1, 2)]
+            n, sl, sll = n + m, sl + m * l, sll + m * l * l
+            # disparity d + o samples x - d - o: o = +1 -> texels x0-1, x0; 0 -> x0, x0+1; -1 -> x0+1, x0+2
+            for o, acc in sums.items():
+                v = t[1 - o] * (1 - f) + t[2 - o] * f
+                acc[0], acc[1], acc[2] = acc[0] + m * v, acc[1] + m * v * v, acc[2] + m * l * v
+    n = np.maximum(n, 1)
+    mL = sl / n
+    vL = sll / n - mL ** 2
+    cost = {}
+    for o, (sr, srr, slr) in sums.items():
+        mR = sr / n
+        cost[o] = 1 - (slr / n - mL * mR) / np.sqrt(np.maximum(vL * (srr / n - mR ** 2), 1e-8))
+    den = cost[-1] - 2 * cost[0] + cost[1]
+    take = (fx >= 1) & (fx <= w - 3) & (vL > SUBPIXEL_TEXTURE) & (den > SUBPIXEL_CURVATURE)
+    step = np.clip((cost[-1] - cost[1]) / (2 * np.where(take, den, 1)), -1, 1)
+    return np.where(take, d + step, d).astype(np.float32)
+
+
 class NetworkMethod:
     """A method for evaluate(): the network's answer, with every head of the last pair kept
     in `heads`, so evaluate() scores each stage on Motorcycle from the same run."""
 
-    def __init__(self, model, device="cpu", mode_window=None, median=None):
-        self.model, self.device, self.mode_window, self.median, self.heads = model, device, mode_window, median, None
+    def __init__(self, model, device="cpu", mode_window=None, median=None, subpixel=False):
+        self.model, self.device, self.mode_window, self.median, self.subpixel = model, device, mode_window, median, subpixel
+        self.heads = None
 
     def __call__(self, left01, right01, maxdisp_hint=None):
         self.heads = run_heads(self.model, left01, right01, self.device, self.mode_window)
         d = answer(self.heads)
+        if self.subpixel:
+            d = subpixel_refine(d, left01, right01)
         return (d if self.median is None else weighted_median(d, left01, self.median)), None
 
 
@@ -370,6 +429,8 @@ def main(argv=None):
                    help="also each network with the mode-window regression of radius PX (row '... +-PX')")
     p.add_argument("--median", type=int, default=None, metavar="R",
                    help="also each of those through the weighted median filter of radius R (rows '... median R')")
+    p.add_argument("--subpixel", action="store_true",
+                   help="also each of those with the sub-pixel refinement first (rows '... subpixel [median R]')")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", default=None, help="write the results here")
@@ -390,9 +451,11 @@ def main(argv=None):
             name = os.path.basename(pth)
             variants = [(name, None)] + ([(f"{name} +-{a.mode_window}", a.mode_window)] if a.mode_window is not None else [])
             for label, mw in variants:
-                methods[label] = NetworkMethod(model, a.device, mw)
-                if a.median is not None:
-                    methods[f"{label} median {a.median}"] = NetworkMethod(model, a.device, mw, a.median)
+                for sp in (False, True) if a.subpixel else (False,):
+                    lab = label + (" subpixel" if sp else "")
+                    methods[lab] = NetworkMethod(model, a.device, mw, subpixel=sp)
+                    if a.median is not None:
+                        methods[f"{lab} median {a.median}"] = NetworkMethod(model, a.device, mw, a.median, sp)
     if not methods:
         p.error("nothing to evaluate: give --sgbm and/or --weights/--ckpt")
     res = evaluate(methods, a.synth_count, tuple(a.synth_size), a.synth_maxdisp, not a.no_motorcycle,

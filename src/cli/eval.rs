@@ -96,6 +96,8 @@ pub struct Args {
     pub limit: Option<usize>,
     #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
     pub mode_window: Option<u32>,
+    #[arg(long, help = super::SUBPIXEL_HELP)]
+    pub subpixel: bool,
     #[arg(long, value_name = "PX", help = super::MEDIAN_HELP)]
     pub median: Option<u32>,
 }
@@ -186,6 +188,7 @@ pub fn run(args: Args) -> CliResult<()> {
     let gpu = super::open_gpu(args.adapter.as_deref())?;
     let engine = Engine::from_file(gpu.clone(), &weights)?
         .with_regression(super::regression(args.mode_window))
+        .with_subpixel(args.subpixel)
         .with_median(super::median_filter(args.median)?);
     let cfg = engine.config().clone();
     say!("dataset: {} ({} layout, {} pairs, {with_gt} with ground truth)", ds.root.display(), ds.layout, pairs.len());
@@ -284,6 +287,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "weights": weights.display().to_string(),
             "maxdisp": cfg.maxdisp,
             "regression": engine.regression().to_string(),
+            "subpixel": engine.subpixel(),
             "median": engine.median().map(|f| f.to_string()),
             "adapter": gpu.describe(),
             "metrics": {

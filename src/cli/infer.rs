@@ -99,6 +99,8 @@ pub struct Args {
     pub maxdisp: Option<u32>,
     #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
     pub mode_window: Option<u32>,
+    #[arg(long, help = super::SUBPIXEL_HELP)]
+    pub subpixel: bool,
     #[arg(long, value_name = "PX", help = super::MEDIAN_HELP)]
     pub median: Option<u32>,
 }
@@ -352,6 +354,7 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
     let gpu = super::open_gpu(args.adapter.as_deref())?;
     let engine = Engine::from_file(gpu.clone(), &weights)?
         .with_regression(super::regression(args.mode_window))
+        .with_subpixel(args.subpixel)
         .with_median(super::median_filter(args.median)?);
     let cfg = engine.config().clone();
     if let Some(m) = args.maxdisp {

@@ -50,15 +50,26 @@ pub fn regression(mode_window: Option<u32>) -> Regression {
 pub const MEDIAN_HELP: &str = "Pass the disparity through a joint weighted median filter of radius PX guided by the \
 left image (10 is a good start; off by default): disparity that spills across an object's outline snaps back to it";
 
+/// Help of the subcommands' `--subpixel`.
+pub const SUBPIXEL_HELP: &str = "Refine the disparity to sub-pixel precision by block matching the two images around it \
+(9x9 ZNCC, a parabola through three costs, at most 1 px; off by default; before --median when both are given)";
+
 /// The filter a subcommand's `--median` asks for.
 pub fn median_filter(radius: Option<u32>) -> CliResult<Option<MedianFilter>> {
     radius.map(|r| MedianFilter::new(r).map_err(|e| CliError::usage(format!("--median: {e}")))).transpose()
 }
 
-/// How an engine makes its answer, for the subcommands' weights line: "regression ..." and,
-/// with a filter, "; weighted median ...".
+/// How an engine makes its answer, for the subcommands' weights line: "regression ..." and
+/// its post-processing, in order ("; sub-pixel refinement ...", "; weighted median ...").
 pub fn answer_desc(engine: &Engine) -> String {
-    format!("regression {}{}", engine.regression(), engine.median().map_or(String::new(), |f| format!("; {f}")))
+    let mut s = format!("regression {}", engine.regression());
+    if engine.subpixel() {
+        s += &format!("; {}", drnet_wgpu::ops::subpixel::DESCRIPTION);
+    }
+    if let Some(f) = engine.median() {
+        s += &format!("; {f}");
+    }
+    s
 }
 
 /// The default weight file, looked up relative to the current folder and to the crate.

@@ -93,8 +93,9 @@ impl GpuGraph {
         for t in graph.outputs.values() {
             touch(&mut live, *t, n);
         }
-        // the left input stays readable after a run too: the median filter's guide
+        // the inputs stay readable after a run too: the post-processing reads them
         touch(&mut live, graph.left, n);
+        touch(&mut live, graph.right, n);
         let live: Vec<(usize, usize)> = live
             .iter()
             .enumerate()

@@ -10,3 +10,4 @@ pub mod regression;
 pub mod warp;
 pub mod image;
 pub mod median;
+pub mod subpixel;
