@@ -152,6 +152,7 @@ def test_render_card_without_model(tmp_path):
                     "synth_density_before_fill": 90.0, "motorcycle_density_before_fill": 85.0}}
     res[mc.WINDOWED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=4.5, bad3=30.0, seconds=1.0)}
     res[mc.FILTERED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=4.25, bad3=29.0, seconds=1.0)}
+    res[mc.POLISHED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=1.4, bad3=7.5, seconds=1.0)}
     regions = {"occluded": dict(m, epe=20.0, n=10), "edges": dict(m, epe=4.0, n=30), "interior": dict(m, n=60)}
     for name in res:
         res[name]["motorcycle_regions"] = regions
@@ -167,6 +168,8 @@ def test_render_card_without_model(tmp_path):
             "training": tr, "plot": False}
     card["verdict"] = mc.verdict(card)
     assert "not reached" in card["verdict"][0]
+    assert "EPE 1.40 px and bad-3 7.5 % on Motorcycle: it beats SGBM on both" in card["verdict"][1]
+    assert "The network alone, which the target is about, does not." in card["verdict"][1]
     assert tr["dist_loss"] == []
     tr["dist_loss"] = [{"from_step": 100, "weight": 0.5, "sigma": 1.5, "stride": 2}]
     assert tr["antialias_mix"] == []
@@ -182,7 +185,9 @@ def test_render_card_without_model(tmp_path):
               "| Motorcycle (All finite GT) | this file, `--mode-window 4` | 4.500 |", "sub-pixel MAP",
               "Motorcycle gives EPE 4.50 px and bad-3 30.0 %",
               "| Motorcycle (All finite GT) | this file, `--mode-window 4 --median 10` | 4.250 |",
-              "`--mode-window 4 --median 10`) gives EPE 4.25 px and bad-3 29.0 %", "not a held-out choice"):
+              "`--mode-window 4 --median 10`) gives EPE 4.25 px and bad-3 29.0 %", "not a held-out choice",
+              "| Motorcycle (All finite GT) | this file, `--mode-window 4 --subpixel --median 10` | 1.400 |",
+              "(`--mode-window 4 --subpixel --median 10`) it gives EPE 1.40 px and bad-3 7.5 %", "9 x 9 window"):
         assert s in md, s
     assert "/some/where" not in md and "/some/where" not in json.dumps(card)
 

@@ -385,3 +385,76 @@ def test_weighted_median_matches_its_definition_and_snaps_to_the_outline():
     truth = np.where(fg, 30.0, 8.0)
     assert (np.abs(got - truth) > 5).sum() * 4 < (np.abs(disp - truth) > 5).sum()
     assert evaluate.median_grid(10) == (2, 5, 7.0) and evaluate.median_grid(13)[:2] == (3, 4)
+
+
+def _subpixel_by_definition(disp, left, right):
+    """evaluate.subpixel_refine's definition as a plain loop (as reference::subpixel in Rust)."""
+    import evaluate
+
+    g = np.asarray(evaluate.GREY)
+    L, R = left @ g, right @ g
+    h, w = disp.shape
+    r = evaluate.SUBPIXEL_RADIUS
+    out = disp.astype(np.float64).copy()
+
+    def samples(qx, qy, d):
+        xs = qx - d
+        x0 = int(np.floor(xs))
+        if x0 < 1 or x0 > w - 3:
+            return None
+        f = xs - x0
+        lin = lambda a: R[qy, a] * (1 - f) + R[qy, a + 1] * f
+        return [lin(x0 + 1), lin(x0), lin(x0 - 1)]  # o = -1, 0, +1
+
+    for y in range(h):
+        for x in range(w):
+            d = float(disp[y, x])
+            if samples(x, y, d) is None:
+                continue
+            ls, ss = [], []
+            for qy in range(max(y - r, 0), min(y + r, h - 1) + 1):
+                for qx in range(max(x - r, 0), min(x + r, w - 1) + 1):
+                    s = samples(qx, qy, d)
+                    if s is not None:
+                        ls.append(L[qy, qx])
+                        ss.append(s)
+            ls, ss = np.array(ls), np.array(ss)
+            vl = ls.var()
+            c = [1 - np.mean((ls - ls.mean()) * (ss[:, o] - ss[:, o].mean())) / np.sqrt(max(vl * ss[:, o].var(), 1e-8))
+                 for o in range(3)]
+            den = c[0] - 2 * c[1] + c[2]
+            if vl > evaluate.SUBPIXEL_TEXTURE and den > evaluate.SUBPIXEL_CURVATURE:
+                out[y, x] = d + np.clip((c[0] - c[2]) / (2 * den), -1, 1)
+    return out.astype(np.float32)
+
+
+def _slanted_plane(seed, h, w):
+    """A textured plane d = a + b x rendered exactly into both views (right(x_r) = T(x_l),
+    x_r = x_l - d(x_l)), the top quarter one flat grey; returns left, right, truth."""
+    rng = np.random.default_rng(seed)
+    waves = [(rng.uniform(0.15, 1.2), rng.uniform(-0.3, 0.3), rng.uniform(0, 6.28), rng.uniform(0.02, 0.08)) for _ in range(18)]
+    a, b = rng.uniform(6, 9), rng.uniform(0.02, 0.06)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    tex = lambda u, k: 0.5 + sum(amp * np.sin(fu * u + fy * yy + ph) for fu, fy, ph, amp in waves[6 * k:6 * k + 6])
+    xl = (xx + a) / (1 - b)
+    left = np.stack([tex(xx, k) for k in range(3)], -1).clip(0, 1)
+    right = np.stack([tex(xl, k) for k in range(3)], -1).clip(0, 1)
+    left[: h // 4], right[: h // 4] = 0.5, 0.5
+    return left.astype(np.float32), right.astype(np.float32), (a + b * xx).astype(np.float32)
+
+
+def test_subpixel_refine_matches_its_definition_and_sharpens():
+    import evaluate
+
+    h, w = 24, 40
+    left, right, truth = _slanted_plane(3, h, w)
+    start = (truth + np.random.default_rng(4).uniform(-0.6, 0.6, (h, w))).astype(np.float32)
+    got = evaluate.subpixel_refine(start, left, right)
+    want = _subpixel_by_definition(start, left, right)
+    assert np.mean(np.abs(got - want) > 1e-5) < 0.01
+    assert np.mean(np.abs(got - start) > 1e-4) > 0.5  # it did something
+    r = evaluate.SUBPIXEL_RADIUS
+    flat, tex = slice(0, h // 4 - r), (slice(h // 4 + r, h - 2), slice(8, w - 8))
+    assert np.array_equal(got[flat], start[flat])  # textureless: left alone
+    before, after = np.abs(start - truth)[tex].mean(), np.abs(got - truth)[tex].mean()
+    assert before > 0.2 and after < 0.4 * before, (before, after)
