@@ -8,7 +8,7 @@ use std::time::Instant;
 use drnet_wgpu::kernel::Op;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
-use drnet_wgpu::ops::{cost_volume, median, pool, regression};
+use drnet_wgpu::ops::{cost_volume, median, pool, regression, subpixel};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 
 /// User + system CPU time of this process (Linux), in seconds.
@@ -180,6 +180,24 @@ impl Bench<'_> {
         self.time_rate(name, &op, side * side * h as f64 * w as f64, "Gsample/s");
     }
 
+    /// Sub-pixel refinement of a 1-channel h x w disparity from two 3-channel images (padded
+    /// maps of `s`); rate: G window pixels/s matched (each at three disparities).
+    fn subpixel(&self, name: &str, s: Shape, h: u32, w: u32) {
+        if !self.wanted(name) {
+            return;
+        }
+        // a disparity in 8..56 px, so nearly every window is inside the right image
+        let d: Vec<f32> = seeded((s.h * s.w) as usize, 5).iter().map(|v| 32.0 + 24.0 * v).collect();
+        let dt = Tensor::new(self.gpu, Shape::map(1, s.h, s.w), "disp").unwrap();
+        dt.write(self.gpu, &d).unwrap();
+        let (l, r) = (self.tensor(Shape::map(3, s.h, s.w), 6), self.tensor(Shape::map(3, s.h, s.w), 8));
+        let out = Tensor::new(self.gpu, Shape::map(1, s.h, s.w), "refined").unwrap();
+        let op = subpixel::refine(self.gpu, drnet_wgpu::ops::elementwise::Chans::channel(&dt, 0).unwrap(), (&l).into(), (&r).into(),
+            drnet_wgpu::ops::image::IMAGENET_STD, &out, h, w).unwrap();
+        let side = (2 * subpixel::RADIUS + 1) as f64;
+        self.time_rate(name, &op, side * side * h as f64 * w as f64, "Gpixel/s");
+    }
+
     /// k x k average pool; rate: GB/s of texels moved (input, scratch written and read, output).
     fn avg_pool(&self, name: &str, s: Shape, k: u32) {
         if !self.wanted(name) {
@@ -235,4 +253,5 @@ fn main() {
     b.regression("regression, mode window +-4", cost, 4 * d4, 4 * h4, 4 * w4, window);
     b.avg_pool("avg pool 15x15 128x136x240", Shape::map(128, h4, w4), 15);
     b.weighted_median("weighted median r10 (11x11 samples) 540x960", Shape::map(1, 544, 960), 540, 960, 10);
+    b.subpixel("sub-pixel refinement (9x9 ZNCC) 540x960", Shape::map(1, 544, 960), 540, 960);
 }
