@@ -92,30 +92,24 @@ impl PostProcess {
 }
 
 /// The ops from the graph's disparity to the answer in `out` (its crop): the sub-pixel
-/// refinement into a map the first op owns, then the median filter, or else a crop.
-fn answer_ops(gpu: &Gpu, graph: &GpuGraph, post: PostProcess, out: &CropOutput) -> Result<Vec<Op>> {
+/// refinement into `refined` (made by [`Cached::new`] when `post.subpixel`), then the median
+/// filter, or else a crop.
+fn answer_ops(gpu: &Gpu, graph: &GpuGraph, post: PostProcess, refined: Option<&Tensor>, out: &CropOutput) -> Result<Vec<Op>> {
     let (tl, tr) = graph.inputs();
     let disp = disparity_of(graph)?;
-    let refined = match post.subpixel {
-        true => Some(Tensor::new(gpu, disp.shape.with_c(1), "disp_subpixel")?),
-        false => None,
-    };
     let mut ops = Vec::new();
-    let src = match &refined {
-        Some(t) => {
-            let (h, w) = (out.shape.h, out.shape.w);
-            ops.push(subpixel::refine(gpu, Chans::channel(disp, 0)?, tl.into(), tr.into(), IMAGENET_STD, t, h, w)?);
-            Chans::channel(t, 0)?
-        }
-        None => Chans::channel(disp, 0)?,
+    let src = if post.subpixel {
+        let t = refined.ok_or_else(|| Error::Gpu("no map for the sub-pixel refinement".into()))?;
+        let (h, w) = (out.shape.h, out.shape.w);
+        ops.push(subpixel::refine(gpu, Chans::channel(disp, 0)?, tl.into(), tr.into(), IMAGENET_STD, t, h, w)?);
+        Chans::channel(t, 0)?
+    } else {
+        Chans::channel(disp, 0)?
     };
     ops.push(match post.median {
         Some(f) => median::weighted_median(gpu, src, tl.into(), IMAGENET_STD, out, f)?,
         None => img_ops::crop(gpu, src, out)?,
     });
-    if let Some(t) = refined {
-        ops[0].owned.push(t);
-    }
     Ok(ops)
 }
 
@@ -127,6 +121,8 @@ struct Cached {
     left: ImageUpload,
     right: ImageUpload,
     upload: [Op; 2],
+    /// The sub-pixel refinement's output (with `--subpixel`), at the graph's padded size.
+    refined: Option<Tensor>,
     /// Every full-resolution output, cropped into a compact buffer (by the ops that write
     /// it); with post-processing also "disp_post", the processed left disparity.
     crops: BTreeMap<&'static str, (CropOutput, Vec<Op>)>,
@@ -151,12 +147,16 @@ impl Cached {
                 crops.insert(name, (out, vec![op]));
             }
         }
+        let refined = match post.subpixel {
+            true => Some(Tensor::new(gpu, disparity_of(&graph)?.shape.with_c(1), "disp_subpixel")?),
+            false => None,
+        };
         if post.any() {
             let out = CropOutput::new(gpu, 1, h, w)?;
-            let ops = answer_ops(gpu, &graph, post, &out)?;
+            let ops = answer_ops(gpu, &graph, post, refined.as_ref(), &out)?;
             crops.insert("disp_post", (out, ops));
         }
-        Ok(Cached { key: (h, w, opts, post), graph, left, right, upload, crops })
+        Ok(Cached { key: (h, w, opts, post), graph, left, right, upload, refined, crops })
     }
 }
 
@@ -346,7 +346,7 @@ impl Engine {
                 img_ops::normalize_pad_texture(gpu, right, w, h, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
             ];
             let disp_out = CropOutput::from_buffer(disparity.clone(), 1, h, w)?;
-            let mut crops = answer_ops(gpu, g, self.post, &disp_out)?;
+            let mut crops = answer_ops(gpu, g, self.post, c.refined.as_ref(), &disp_out)?;
             if let Some(b) = occlusion {
                 let occ_out = CropOutput::from_buffer(b.clone(), 1, h, w)?;
                 let t = g.output("occlusion").ok_or_else(|| Error::Gpu("graph has no occlusion output".into()))?;
