@@ -168,17 +168,34 @@ fn mode_window_gpu_graph_equals_cpu_graph() {
     assert!(e < 1e-5, "infer vs CPU graph with the mode window: {e:.3e}");
 }
 
-/// `infer` with the median filter returns the CPU reference filter of the unfiltered answer
-/// (guided by the left image), and the filter changes that answer.
-#[test]
-fn median_filter_in_infer() {
-    use drnet_wgpu::ops::median::{MedianFilter, BRACKET};
+/// The post-processing tests' case: tiny_refine's pair and weights, and the answer of an
+/// engine without post-processing.
+struct PostCase {
+    left: RgbImage,
+    right: RgbImage,
+    h: u32,
+    w: u32,
+    file: WeightFile,
+    gpu: Arc<drnet_wgpu::Gpu>,
+    plain: drnet_wgpu::Output,
+}
+
+fn post_case() -> PostCase {
     let g = golden("tiny_refine");
     let (left, right) = (g.image("left"), g.image("right"));
     let (h, w) = (left.height as u32, left.width as u32);
     let file = WeightFile::open(&weights_path("tiny_refine")).unwrap();
     let gpu = Arc::new(drnet_wgpu::Gpu::from_env().unwrap());
     let plain = Engine::new(gpu.clone(), &file).unwrap().infer(&left, &right, &InferOptions::default()).unwrap();
+    PostCase { left, right, h, w, file, gpu, plain }
+}
+
+/// `infer` with the median filter returns the CPU reference filter of the unfiltered answer
+/// (guided by the left image), and the filter changes that answer.
+#[test]
+fn median_filter_in_infer() {
+    use drnet_wgpu::ops::median::{MedianFilter, BRACKET};
+    let PostCase { left, right, h, w, file, gpu, plain } = post_case();
     let f = MedianFilter::new(4).unwrap();
     let engine = Engine::new(gpu, &file).unwrap().with_median(Some(f));
     let out = engine.infer(&left, &right, &InferOptions::default()).unwrap();
@@ -196,12 +213,7 @@ fn subpixel_refinement_in_infer() {
     // the unrefined answer
     use drnet_wgpu::ops::median::{MedianFilter, BRACKET};
     use drnet_wgpu::reference::{median::weighted_median, subpixel::refine};
-    let g = golden("tiny_refine");
-    let (left, right) = (g.image("left"), g.image("right"));
-    let (h, w) = (left.height as u32, left.width as u32);
-    let file = WeightFile::open(&weights_path("tiny_refine")).unwrap();
-    let gpu = Arc::new(drnet_wgpu::Gpu::from_env().unwrap());
-    let plain = Engine::new(gpu.clone(), &file).unwrap().infer(&left, &right, &InferOptions::default()).unwrap();
+    let PostCase { left, right, h, w, file, gpu, plain } = post_case();
     let refined = refine(&plain.disparity, &left.data, &right.data, h, w);
     let moved = refined.iter().zip(&plain.disparity).filter(|(a, b)| (*a - *b).abs() > 1e-4).count();
     assert!(moved * 20 > refined.len(), "the refinement hardly changed the answer ({moved} pixels)");
