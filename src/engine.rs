@@ -273,7 +273,19 @@ impl Engine {
     /// normalised, padded images and its outputs stay on the device until read, for apps
     /// that drive the network themselves (`GpuGraph::encode`) or read intermediates.
     pub fn with_graph<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&GpuGraph) -> Result<T>) -> Result<T> {
-        self.with_cached(h, w, opts, |c| f(&c.graph))
+        self.with_graph_and_post(h, w, opts, |g, _, _| f(g))
+    }
+
+    /// Like [`Engine::with_graph`], with the ops of the engine's post-processing too: the
+    /// sub-pixel refinement and the median filter as set up, from the graph's disparity to the
+    /// answer's crop, in order (empty without post-processing), and the device memory they
+    /// use beyond the graph's plan. For timing the whole answer (`drnet-wgpu bench`).
+    pub fn with_graph_and_post<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&GpuGraph, &[Op], u64) -> Result<T>) -> Result<T> {
+        self.with_cached(h, w, opts, |c| {
+            let ops = c.crops.get("disp_post").map_or(&[][..], |(_, ops)| ops.as_slice());
+            let bytes = c.refined.as_ref().map_or(0, |t| t.shape.bytes());
+            f(&c.graph, ops, bytes)
+        })
     }
 
     /// Runs the graph with every head and the intermediates kept, and reads back `names`

@@ -484,4 +484,28 @@ fn bench_runs_small_and_its_json_parses() {
     assert_eq!(j["config"]["feature_blocks"], serde_json::json!([3, 15, 6]));
     assert!(j["layers"].is_null());
     assert!(j["stages"].as_array().unwrap().iter().all(|s| s["name"] != "refinement"));
+    assert_eq!(j["subpixel"], false);
+    assert!(j["median"].is_null() && j["post_bytes"] == 0);
+    // with post-processing: one more stage (a row per filter per layer), counted in the total
+    let json3 = d.join("post.json");
+    let stdout = ok(&run(&[
+        &"bench", &"--weights", &weights, &"--width", &"48", &"--height", &"40", &"--runs", &"1", &"--warmup", &"0",
+        &"--per-layer", &"--subpixel", &"--median", &"3", &"--json", &json3,
+    ]));
+    assert!(stdout.contains("sub-pixel") && stdout.contains("post-processing"), "{stdout}");
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json3).unwrap()).unwrap();
+    assert_eq!(j["subpixel"], true);
+    assert!(j["median"].as_str().unwrap().contains('3'), "{j}");
+    let stages = j["stages"].as_array().unwrap();
+    let post = stages.last().unwrap();
+    assert_eq!(post["name"], "post-processing", "{j}");
+    assert!(post["ms"].as_f64().unwrap() > 0.0);
+    let layers = j["layers"].as_array().unwrap();
+    let kinds: Vec<&str> = layers.iter().filter(|l| l["stage"] == "post-processing").map(|l| l["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["subpixel", "median"], "{j}");
+    assert!(j["post_bytes"].as_u64().unwrap() > 0);
+    assert_eq!(
+        j["peak_memory_bytes"].as_u64(),
+        Some(j["activation_bytes"].as_u64().unwrap() + j["weight_bytes"].as_u64().unwrap() + j["post_bytes"].as_u64().unwrap())
+    );
 }

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use drnet_wgpu::model::profile::{run_once, units, Timestamps};
+use drnet_wgpu::model::profile::{run_once, stage_units, units, Timestamps};
 use drnet_wgpu::model::{Config, WeightFile};
 use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
 use drnet_wgpu::reference::image::normalize_pad;
@@ -25,7 +25,11 @@ GPU timestamps written at the pass's begin and end when the adapter has them, el
 wall clock around submitting it alone and waiting. The table gives each row's median over the runs
 and its share of the sum of those medians; the total is the median of the runs' totals.
 GFLOP/s counts 2 FLOP per multiply-accumulate of useful work. Peak device memory is the planned
-activations plus the weights.
+activations plus the weights (plus the sub-pixel map with --subpixel).
+
+With --subpixel and/or --median, the post-processing that `infer` applies with them runs after
+the network as one more stage, post-processing (one row per filter with --per-layer), and counts
+in the total and the FPS.
 
 On a CPU adapter (lavapipe) a 960x540 run of the full model takes on the order of a minute.";
 
@@ -34,6 +38,7 @@ Examples:
   drnet-wgpu bench
   drnet-wgpu bench --unrefined --runs 5
   drnet-wgpu bench --width 640 --height 480 --per-layer --json bench.json
+  drnet-wgpu bench --weights weights/drnet-default.safetensors --mode-window 4 --subpixel --median 10
   drnet-wgpu bench --weights weights/drnet-default.safetensors --adapter nvidia";
 
 #[derive(clap::Args, Debug)]
@@ -77,6 +82,10 @@ pub struct Args {
     pub adapter: Option<String>,
     #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
     pub mode_window: Option<u32>,
+    #[arg(long, help = super::SUBPIXEL_HELP)]
+    pub subpixel: bool,
+    #[arg(long, value_name = "PX", help = super::MEDIAN_HELP)]
+    pub median: Option<u32>,
 }
 
 /// Seeded RGB noise in [0, 1], H x W x 3.
@@ -167,27 +176,33 @@ pub fn run(args: Args) -> CliResult<()> {
     };
     let gpu = super::open_gpu(args.adapter.as_deref())?;
     let sp = spinner("loading weights");
-    let engine = Engine::new(gpu.clone(), &file)?.with_regression(super::regression(args.mode_window));
+    let engine = Engine::new(gpu.clone(), &file)?
+        .with_regression(super::regression(args.mode_window))
+        .with_subpixel(args.subpixel)
+        .with_median(super::median_filter(args.median)?);
     let cfg = engine.config().clone();
     let (w, h) = (args.width, args.height);
     let (hp, wp) = cfg.padded(h, w);
     let model_desc = if cfg.refinement { "full model with refinement" } else { "model without refinement" };
     say!(
-        "drnet-wgpu bench: {w}x{h} (network at {wp}x{hp}), maxdisp {}, {model_desc}, {weights_desc}, regression {}",
+        "drnet-wgpu bench: {w}x{h} (network at {wp}x{hp}), maxdisp {}, {model_desc}, {weights_desc}, {}",
         cfg.maxdisp,
-        engine.regression()
+        super::answer_desc(&engine)
     );
     say!("adapter: {}", gpu.describe());
     sp.set_message(format!("building the graph for {wp}x{hp} (memory plan, pipelines)"));
     let t = Instant::now();
-    let result = engine.with_graph(h, w, engine.graph_options(), |g| {
+    let result = engine.with_graph_and_post(h, w, engine.graph_options(), |g, post_ops, post_bytes| {
         let build_ms = t.elapsed().as_secs_f64() * 1e3;
         sp.finish_and_clear();
         let (tl, tr) = g.inputs();
         let input = |seed| normalize_pad(&random_image(w, h, seed), h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
         tl.write(&gpu, &input(args.seed))?;
         tr.write(&gpu, &input(args.seed + 1))?;
-        let units = units(g, args.per_layer);
+        let mut units = units(g, args.per_layer);
+        if !post_ops.is_empty() {
+            units.extend(stage_units("post-processing", post_ops, args.per_layer));
+        }
         let can_ts = gpu.features.timestamps && 2 * units.len() as u32 <= wgpu::QUERY_SET_MAX_QUERIES;
         let ts = (can_ts && !args.wall_clock).then(|| Timestamps::new(&gpu, units.len()));
         let timing = if ts.is_some() { "gpu-timestamps" } else { "wall-clock" };
@@ -279,7 +294,8 @@ pub fn run(args: Args) -> CliResult<()> {
             if total_ms > 0.0 { 1e3 / total_ms } else { 0.0 }
         );
         say!("work: {:.2} GMac ({:.1} GFLOP/s)", macs as f64 / 1e9, gflops(macs, total_ms));
-        say!("peak device memory: {} (activations {} + weights {})", mib(act + wb), mib(act), mib(wb));
+        let post_mem = if post_bytes > 0 { format!(" + post-processing {}", mib(post_bytes)) } else { String::new() };
+        say!("peak device memory: {} (activations {} + weights {}{post_mem})", mib(act + wb + post_bytes), mib(act), mib(wb));
         say!("adapter: {}", gpu.describe());
         let j = json!({
             "adapter": gpu.info.name,
@@ -294,6 +310,8 @@ pub fn run(args: Args) -> CliResult<()> {
             "maxdisp": cfg.maxdisp,
             "refinement": cfg.refinement,
             "regression": engine.regression().to_string(),
+            "subpixel": engine.subpixel(),
+            "median": engine.median().map(|f| f.to_string()),
             "config": serde_json::to_value(&cfg).unwrap_or_default(),
             "weights": weights_desc,
             "warmup": args.warmup,
@@ -315,7 +333,8 @@ pub fn run(args: Args) -> CliResult<()> {
             "gflops": gflops(macs, total_ms),
             "activation_bytes": act,
             "weight_bytes": wb,
-            "peak_memory_bytes": act + wb,
+            "post_bytes": post_bytes,
+            "peak_memory_bytes": act + wb + post_bytes,
             "graph_build_ms": build_ms,
         });
         Ok(j)

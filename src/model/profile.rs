@@ -17,24 +17,18 @@ pub struct Unit<'a> {
     pub macs: u64,
 }
 
+/// The graph's timed units: each stage, or each layer with `per_layer`.
 pub fn units(g: &GpuGraph, per_layer: bool) -> Vec<Unit<'_>> {
-    let mut v = Vec::new();
-    for s in &g.stages {
-        if per_layer {
-            for op in &s.ops {
-                v.push(Unit { stage: s.name, name: op.name.clone(), kind: op.kind, ops: vec![op], macs: op.macs });
-            }
-        } else {
-            v.push(Unit {
-                stage: s.name,
-                name: s.name.to_string(),
-                kind: "stage",
-                ops: s.ops.iter().collect(),
-                macs: s.ops.iter().map(|o| o.macs).sum(),
-            });
-        }
+    g.stages.iter().flat_map(|s| stage_units(s.name, &s.ops, per_layer)).collect()
+}
+
+/// The timed units of a stage made of `ops`: the whole stage, or one per op with `per_layer`.
+pub fn stage_units<'a>(stage: &'static str, ops: &'a [Op], per_layer: bool) -> Vec<Unit<'a>> {
+    if per_layer {
+        ops.iter().map(|op| Unit { stage, name: op.name.clone(), kind: op.kind, ops: vec![op], macs: op.macs }).collect()
+    } else {
+        vec![Unit { stage, name: stage.to_string(), kind: "stage", ops: ops.iter().collect(), macs: ops.iter().map(|o| o.macs).sum() }]
     }
-    v
 }
 
 /// Query set and buffers for two timestamps per unit.
