@@ -865,6 +865,25 @@ def render_card(card):
     return "\n".join(L)
 
 
+def later_snapshots_text(card, mdr, sdr, step, b):
+    """How the snapshots measured after this file (the history table) compare with the power
+    law's prediction from this file's Motorcycle EPE, and whether any of them is better."""
+    later = [h for h in card.get("history") or []
+             if (h.get("step") or 0) > step and h.get("motorcycle") and h.get("sha256") != card["weights"]["sha256"]]
+    if not later:
+        return ""
+    parts = [f"step {h['step']}: {h['motorcycle']['epe']:.2f} px measured, {mdr['epe'] * (h['step'] / step) ** -b:.2f} predicted"
+             for h in later]
+    txt = f" Snapshots of the same run after this one test that (history table): {'; '.join(parts)}."
+    if all(h["motorcycle"]["epe"] >= mdr["epe"] for h in later):
+        txt += " None is better than this file on Motorcycle"
+        if sdr and all((h.get("synth_all") or {}).get("epe", float("inf")) >= sdr["epe"] for h in later):
+            txt += " or on the synthetic test set"
+        txt += (", so the real-image error has flattened sooner than the fit assumes, and this file, not the "
+                "latest snapshot, is the one shipped.")
+    return txt
+
+
 def verdict(card):
     ev, tr = card["evaluation"], card["training"]
     res = ev.get("results", {})
@@ -919,6 +938,7 @@ def verdict(card):
                       "an order of magnitude at best.")
         elif not need:
             txt += "The fitted curve is too flat or too noisy to extrapolate from."
+        txt += later_snapshots_text(card, mdr, sdr, step, fit["b"])
         out.append(txt)
     else:
         out.append("The curve is still too short (fewer than three bins) for a fit.")
@@ -1162,8 +1182,8 @@ def main(argv=None):
                                                          (training.get("bn_frozen") or {}).get("step"))
     if not card["plot"]:
         print("learning-curve plot skipped (no log or no matplotlib)", flush=True)
-    card["verdict"] = verdict(card)
     card["history"] = update_history(json_path, card)
+    card["verdict"] = verdict(card)
     with open(json_path, "w") as f:
         json.dump(card, f, indent=1, sort_keys=False)
         f.write("\n")

@@ -170,6 +170,21 @@ def test_render_card_without_model(tmp_path):
     assert "not reached" in card["verdict"][0]
     assert "EPE 1.40 px and bad-3 7.5 % on Motorcycle: it beats SGBM on both" in card["verdict"][1]
     assert "The network alone, which the target is about, does not." in card["verdict"][1]
+    assert not any("Snapshots of the same run after this one" in v for v in card["verdict"])
+    # a later snapshot that measured worse on both sets: the verdict says so against the fit
+    later = {"sha256": "1" * 64, "step": 400, "hours": 1.0, "motorcycle": {"epe": 5.5, "bad3": 41.0, "d1": 41.0},
+             "synth_all": {"epe": 1.5, "bad3": 3.0, "d1": 2.0}}
+    card["history"] = [later]
+    text = " ".join(mc.verdict(card))
+    b = tr["fit"]["b"]
+    assert f"step 400: 5.50 px measured, {5.0 * 2 ** -b:.2f} predicted" in text, text
+    assert "None is better than this file on Motorcycle or on the synthetic test set" in text
+    card["history"] = [dict(later, motorcycle={"epe": 4.9, "bad3": 39.0, "d1": 39.0})]
+    text = " ".join(mc.verdict(card))
+    assert "step 400: 4.90 px measured" in text and "None is better" not in text
+    card["history"] = [dict(later, step=100)]
+    assert "Snapshots of the same run after this one" not in " ".join(mc.verdict(card))
+    del card["history"]
     assert tr["dist_loss"] == []
     tr["dist_loss"] = [{"from_step": 100, "weight": 0.5, "sigma": 1.5, "stride": 2}]
     assert tr["antialias_mix"] == []
