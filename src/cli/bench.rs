@@ -80,12 +80,8 @@ pub struct Args {
     /// Adapter: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
     #[arg(long, value_name = "NAME")]
     pub adapter: Option<String>,
-    #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
-    pub mode_window: Option<u32>,
-    #[arg(long, help = super::SUBPIXEL_HELP)]
-    pub subpixel: bool,
-    #[arg(long, value_name = "PX", help = super::MEDIAN_HELP)]
-    pub median: Option<u32>,
+    #[command(flatten)]
+    pub answer: super::AnswerArgs,
 }
 
 /// Seeded RGB noise in [0, 1], H x W x 3.
@@ -176,10 +172,7 @@ pub fn run(args: Args) -> CliResult<()> {
     };
     let gpu = super::open_gpu(args.adapter.as_deref())?;
     let sp = spinner("loading weights");
-    let engine = Engine::new(gpu.clone(), &file)?
-        .with_regression(super::regression(args.mode_window))
-        .with_subpixel(args.subpixel)
-        .with_median(super::median_filter(args.median)?);
+    let engine = args.answer.apply(Engine::new(gpu.clone(), &file)?)?;
     let cfg = engine.config().clone();
     let (w, h) = (args.width, args.height);
     let (hp, wp) = cfg.padded(h, w);

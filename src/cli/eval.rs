@@ -94,12 +94,8 @@ pub struct Args {
     /// At most this many pairs (after --filter)
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
-    #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
-    pub mode_window: Option<u32>,
-    #[arg(long, help = super::SUBPIXEL_HELP)]
-    pub subpixel: bool,
-    #[arg(long, value_name = "PX", help = super::MEDIAN_HELP)]
-    pub median: Option<u32>,
+    #[command(flatten)]
+    pub answer: super::AnswerArgs,
 }
 
 /// The KITTI development kit's error colours: by the error relative to the D1 threshold,
@@ -186,10 +182,7 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     let weights = resolve_weights(args.weights.as_deref())?;
     let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let engine = Engine::from_file(gpu.clone(), &weights)?
-        .with_regression(super::regression(args.mode_window))
-        .with_subpixel(args.subpixel)
-        .with_median(super::median_filter(args.median)?);
+    let engine = args.answer.apply(Engine::from_file(gpu.clone(), &weights)?)?;
     let cfg = engine.config().clone();
     say!("dataset: {} ({} layout, {} pairs, {with_gt} with ground truth)", ds.root.display(), ds.layout, pairs.len());
     say!("adapter: {}", gpu.describe());

@@ -97,12 +97,8 @@ pub struct Args {
     /// the weight file was made for it
     #[arg(long, value_name = "N")]
     pub maxdisp: Option<u32>,
-    #[arg(long, value_name = "PX", help = super::MODE_WINDOW_HELP)]
-    pub mode_window: Option<u32>,
-    #[arg(long, help = super::SUBPIXEL_HELP)]
-    pub subpixel: bool,
-    #[arg(long, value_name = "PX", help = super::MEDIAN_HELP)]
-    pub median: Option<u32>,
+    #[command(flatten)]
+    pub answer: super::AnswerArgs,
 }
 
 /// A pair to run: its images and the stem of its output files.
@@ -352,10 +348,7 @@ pub fn run(args: Args) -> CliResult<()> {
 fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Option<(f32, f32)>) -> CliResult<()> {
     let weights = resolve_weights(args.weights.as_deref())?;
     let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let engine = Engine::from_file(gpu.clone(), &weights)?
-        .with_regression(super::regression(args.mode_window))
-        .with_subpixel(args.subpixel)
-        .with_median(super::median_filter(args.median)?);
+    let engine = args.answer.apply(Engine::from_file(gpu.clone(), &weights)?)?;
     let cfg = engine.config().clone();
     if let Some(m) = args.maxdisp {
         if m != cfg.maxdisp {

@@ -38,14 +38,6 @@ pub const MODE_WINDOW_HELP: &str = "Average the disparity only within PX of its 
 4 = one cost-volume plane either side) instead of over every disparity as the paper does: a pixel with \
 two candidate depths gets one of them, not a value between";
 
-/// The regression a subcommand's `--mode-window` asks for.
-pub fn regression(mode_window: Option<u32>) -> Regression {
-    match mode_window {
-        Some(radius) => Regression::ModeWindow { radius },
-        None => Regression::SoftArgmax,
-    }
-}
-
 /// Help of the subcommands' `--median PX`.
 pub const MEDIAN_HELP: &str = "Pass the disparity through a joint weighted median filter of radius PX guided by the \
 left image (10 is a good start; off by default): disparity that spills across an object's outline snaps back to it";
@@ -54,9 +46,28 @@ left image (10 is a good start; off by default): disparity that spills across an
 pub const SUBPIXEL_HELP: &str = "Refine the disparity to sub-pixel precision by block matching the two images around it \
 (9x9 ZNCC, a parabola through three costs, at most 1 px; off by default; before --median when both are given)";
 
-/// The filter a subcommand's `--median` asks for.
-pub fn median_filter(radius: Option<u32>) -> CliResult<Option<MedianFilter>> {
-    radius.map(|r| MedianFilter::new(r).map_err(|e| CliError::usage(format!("--median: {e}")))).transpose()
+/// How the answer is made from the network (`infer`, `eval` and `bench` take the same flags):
+/// the regression and the optional post-processing.
+#[derive(clap::Args, Debug, Clone)]
+pub struct AnswerArgs {
+    #[arg(long, value_name = "PX", help = MODE_WINDOW_HELP)]
+    pub mode_window: Option<u32>,
+    #[arg(long, help = SUBPIXEL_HELP)]
+    pub subpixel: bool,
+    #[arg(long, value_name = "PX", help = MEDIAN_HELP)]
+    pub median: Option<u32>,
+}
+
+impl AnswerArgs {
+    /// `engine` set up as the flags ask.
+    pub fn apply(&self, engine: Engine) -> CliResult<Engine> {
+        let regression = match self.mode_window {
+            Some(radius) => Regression::ModeWindow { radius },
+            None => Regression::SoftArgmax,
+        };
+        let median = self.median.map(|r| MedianFilter::new(r).map_err(|e| CliError::usage(format!("--median: {e}")))).transpose()?;
+        Ok(engine.with_regression(regression).with_subpixel(self.subpixel).with_median(median))
+    }
 }
 
 /// How an engine makes its answer, for the subcommands' weights line: "regression ..." and
