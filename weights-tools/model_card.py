@@ -229,6 +229,11 @@ def fit_power_law(bins, key="epe", min_step=1):
             "from_step": int(pts[0][0]), "to_step": int(pts[-1][0])}
 
 
+def law_at(fit, step):
+    """The fitted power law's value at `step`."""
+    return fit["a"] * step ** -fit["b"]
+
+
 def steps_to(fit, target):
     """Step at which the fitted power law reaches `target` (None if it never decreases)."""
     if not fit or fit["b"] <= 0.02 or target <= 0:
@@ -865,14 +870,14 @@ def render_card(card):
     return "\n".join(L)
 
 
-def later_snapshots_text(card, mdr, sdr, step, b):
-    """How the snapshots measured after this file (the history table) compare with the power
-    law's prediction from this file's Motorcycle EPE, and whether any of them is better."""
+def later_snapshots_text(card, mdr, sdr, step, law):
+    """How the snapshots measured after this file (the history table) compare with `law`, the
+    power law through this file's Motorcycle EPE, and whether any of them is better."""
     later = [h for h in card.get("history") or []
              if (h.get("step") or 0) > step and h.get("motorcycle") and h.get("sha256") != card["weights"]["sha256"]]
     if not later:
         return ""
-    parts = [f"step {h['step']}: {h['motorcycle']['epe']:.2f} px measured, {mdr['epe'] * (h['step'] / step) ** -b:.2f} predicted"
+    parts = [f"step {h['step']}: {h['motorcycle']['epe']:.2f} px measured, {law_at(law, h['step']):.2f} predicted"
              for h in later]
     txt = f" Snapshots of the same run after this one test that (history table): {'; '.join(parts)}."
     if all(h["motorcycle"]["epe"] >= mdr["epe"] for h in later):
@@ -922,7 +927,8 @@ def verdict(card):
     fit = tr.get("fit")
     sps = tr.get("recent_step_s") or tr.get("mean_step_s")
     if fit and step:
-        need = steps_to({"a": mdr["epe"] * step ** fit["b"], "b": fit["b"]}, msg["epe"])
+        law = {"a": mdr["epe"] * step ** fit["b"], "b": fit["b"]}  # the fit's slope through this file's EPE
+        need = steps_to(law, msg["epe"])
         txt = (f"Extrapolation (an assumption, not a measurement): a power law fitted to the binned training "
                f"EPE ({fit.get('basis', '')}; steps {fit['from_step']}-{fit['to_step']}, {fit['points']} points) "
                f"falls as step^-{fit['b']:.2f} (R^2 {fit['r2']:.2f}). ")
@@ -938,7 +944,7 @@ def verdict(card):
                       "an order of magnitude at best.")
         elif not need:
             txt += "The fitted curve is too flat or too noisy to extrapolate from."
-        txt += later_snapshots_text(card, mdr, sdr, step, fit["b"])
+        txt += later_snapshots_text(card, mdr, sdr, step, law)
         out.append(txt)
     else:
         out.append("The curve is still too short (fewer than three bins) for a fit.")
