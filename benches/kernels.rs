@@ -174,8 +174,8 @@ impl Bench<'_> {
         let dt = Tensor::new(self.gpu, Shape::map(1, s.h, s.w), "disp").unwrap();
         dt.write(self.gpu, &d).unwrap();
         let guide = self.tensor(Shape::map(3, s.h, s.w), 6);
-        let out = drnet_wgpu::ops::image::CropOutput::new(self.gpu, 1, h, w).unwrap();
-        let op = median::weighted_median(self.gpu, (&dt).into(), (&guide).into(), drnet_wgpu::ops::image::IMAGENET_STD, &out, f).unwrap();
+        let out = Tensor::new(self.gpu, Shape::map(1, s.h, s.w), "filtered").unwrap();
+        let op = median::weighted_median(self.gpu, (&dt).into(), (&guide).into(), drnet_wgpu::ops::image::IMAGENET_STD, &out, h, w, f).unwrap();
         let side = (2 * f.n() + 1) as f64;
         self.time_rate(name, &op, side * side * h as f64 * w as f64, "Gsample/s");
     }

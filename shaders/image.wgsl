@@ -2,19 +2,50 @@
 // reference: reference::image.
 //
 // normalize_pad: an interleaved RGB image (w x h, u8 packed four to a word, or f32 in
-// [0, 1]) from a storage buffer -> a 3-channel map of the padded size W x H >= w x h:
-// (v - mean) / std per channel (u8: v = byte / 255), the bottom rows and right columns
-// replicating the last image row / column (edge padding; normalising before or after it is
-// the same per pixel). Lane 3 of the texel is written 0.
+// [0, 1]) from a storage buffer -> a 3-channel map of the padded size W x H: the image
+// resized to the network's size w' x h' <= W x H (see resampling; a copy when w' x h' =
+// w x h), (v - mean) / std per channel (u8: v = byte / 255), the bottom rows and right
+// columns replicating the last row / column (edge padding; normalising before or after it
+// is the same per pixel). Lane 3 of the texel is written 0.
 //
-// crop: channels c0 .. c0 + c of a map (any alignment) -> a compact planar (C, h, w) f32
-// buffer of the original image size, for reading back.
+// crop: channels c0 .. c0 + c of the top-left w' x h' of a map (any alignment), resized to
+// the image size w x h and multiplied by a gain (w / w' for disparities, which scale with
+// the image) -> a compact planar (C, h, w) f32 buffer, for reading back.
+//
+// Resampling, from m source samples to n along an axis: output x sits at source position
+// c = (x + 0.5) m / n - 0.5 and takes the samples i with |i - c| < r, r = max(1, m / n),
+// weighted 1 - |i - c| / r and normalised (a triangle filter: linear interpolation when
+// enlarging, its antialiased form when shrinking), indices clamped to the source. Equal
+// sizes take the one sample i = x with weight 1: an exact copy.
+
+struct Taps {
+    first: i32,
+    count: i32,
+    c: f32,
+    r: f32,
+}
+
+fn taps(x: u32, n: u32, m: u32) -> Taps {
+    let r = max(1.0, f32(m) / f32(n));
+    let c = (f32(x) + 0.5) * f32(m) / f32(n) - 0.5;
+    let first = i32(floor(c - r)) + 1;
+    let last = i32(ceil(c + r)) - 1;
+    return Taps(first, last - first + 1, c, r);
+}
+
+// (source index clamped to 0..m-1, weight) of tap k.
+fn tap(t: Taps, k: i32, m: u32) -> vec2<f32> {
+    let i = t.first + k;
+    return vec2<f32>(f32(clamp(i, 0, i32(m) - 1)), max(0.0, 1.0 - abs(f32(i) - t.c) / t.r));
+}
 
 struct Params {
     // input w, h, format (0 = u8, 1 = f32), 0
     src: vec4<u32>,
     // output W, H, output group offset, 0
     dst: vec4<u32>,
+    // the network's size w', h' (the resized image inside the output), 0, 0
+    fit: vec4<u32>,
     mean: vec4<f32>,
     stdev: vec4<f32>,
 }
@@ -31,9 +62,30 @@ fn pixel(i: u32) -> f32 {
     return bitcast<f32>(pixels[i]);
 }
 
-// The image pixel an output pixel replicates: itself, or the last row / column (edge padding).
+// The resized image's pixel an output pixel replicates: itself, or the last row / column
+// (edge padding).
 fn edge(x: u32, y: u32) -> vec2<u32> {
-    return vec2<u32>(min(x, p.src.x - 1u), min(y, p.src.y - 1u));
+    return vec2<u32>(min(x, p.fit.x - 1u), min(y, p.fit.y - 1u));
+}
+
+// The image resized to w' x h' at pixel q, from the buffer (`pixel`). The texture entry
+// point has its own copy of the loop (resized_texture): an entry point may bind only what
+// it reads.
+fn resized(q: vec2<u32>) -> vec3<f32> {
+    let tx = taps(q.x, p.fit.x, p.src.x);
+    let ty = taps(q.y, p.fit.y, p.src.y);
+    var sum = vec3<f32>(0.0);
+    var wsum = 0.0;
+    for (var j = 0; j < ty.count; j++) {
+        let sy = tap(ty, j, p.src.y);
+        for (var k = 0; k < tx.count; k++) {
+            let sx = tap(tx, k, p.src.x);
+            let i = (u32(sy.x) * p.src.x + u32(sx.x)) * 3u;
+            sum += sy.y * sx.y * vec3<f32>(pixel(i), pixel(i + 1u), pixel(i + 2u));
+            wsum += sy.y * sx.y;
+        }
+    }
+    return sum / wsum;
 }
 
 // (rgb - mean) / std into the output map; lane 3 is written 0.
@@ -49,15 +101,29 @@ fn normalize_pad(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (x >= p.dst.x || y >= p.dst.y) {
         return;
     }
-    let s = edge(x, y);
-    let i = (s.y * p.src.x + s.x) * 3u;
-    store_normalized(x, y, vec3<f32>(pixel(i), pixel(i + 1u), pixel(i + 2u)));
+    store_normalized(x, y, resized(edge(x, y)));
 }
 
 // normalize_pad_texture: the same from an application's 2D texture (any float-sampleable
 // format: rgba8unorm, rgba8unorm-srgb (read linearised by the sampler hardware), rgba16float,
 // bgra8unorm, ...), reading its RGB channels.
 @group(0) @binding(6) var image_tex: texture_2d<f32>;
+
+fn resized_texture(q: vec2<u32>) -> vec3<f32> {
+    let tx = taps(q.x, p.fit.x, p.src.x);
+    let ty = taps(q.y, p.fit.y, p.src.y);
+    var sum = vec3<f32>(0.0);
+    var wsum = 0.0;
+    for (var j = 0; j < ty.count; j++) {
+        let sy = tap(ty, j, p.src.y);
+        for (var k = 0; k < tx.count; k++) {
+            let sx = tap(tx, k, p.src.x);
+            sum += sy.y * sx.y * textureLoad(image_tex, vec2<u32>(u32(sx.x), u32(sy.x)), 0).rgb;
+            wsum += sy.y * sx.y;
+        }
+    }
+    return sum / wsum;
+}
 
 @compute @workgroup_size(8, 8, 1)
 fn normalize_pad_texture(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -66,14 +132,16 @@ fn normalize_pad_texture(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (x >= p.dst.x || y >= p.dst.y) {
         return;
     }
-    store_normalized(x, y, textureLoad(image_tex, edge(x, y), 0).rgb);
+    store_normalized(x, y, resized_texture(edge(x, y)));
 }
 
 struct CropParams {
     // output w, h, channels, 0
     size: vec4<u32>,
-    // first source channel, 0, 0, 0
+    // first source channel, source region w', h', 0
     src: vec4<u32>,
+    // gain, 0, 0, 0
+    gain: vec4<f32>,
 }
 
 @group(0) @binding(3) var src: texture_3d<f32>;
@@ -91,5 +159,18 @@ fn crop(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let ch = q.src.x + c;
-    out[(c * h + y) * w + x] = textureLoad(src, vec3<u32>(x, y, ch / 4u), 0)[ch % 4u];
+    let tx = taps(x, w, q.src.y);
+    let ty = taps(y, h, q.src.z);
+    var sum = 0.0;
+    var wsum = 0.0;
+    for (var j = 0; j < ty.count; j++) {
+        let sy = tap(ty, j, q.src.z);
+        for (var k = 0; k < tx.count; k++) {
+            let sx = tap(tx, k, q.src.y);
+            let wt = sy.y * sx.y;
+            sum += wt * textureLoad(src, vec3<u32>(u32(sx.x), u32(sy.x), ch / 4u), 0)[ch % 4u];
+            wsum += wt;
+        }
+    }
+    out[(c * h + y) * w + x] = q.gain.x * sum / wsum;
 }

@@ -14,8 +14,7 @@
 // the median itself unless another sample lies within (hi - lo) < 1/1024 px below it.
 //
 // Inputs: D = one channel of a padded 2D map, G = the normalised padded 3-channel image
-// (layer = group); the output goes straight into the compact (h, w) readback buffer, so the
-// op doubles as the crop of the disparity.
+// (layer = group); output: a 1-channel map of the padded size, its top-left w x h written.
 
 const MAX_N: u32 = 5u;
 const MAX_SAMPLES: u32 = 121u; // (2 MAX_N + 1)^2
@@ -34,7 +33,7 @@ struct Params {
 @group(0) @binding(0) var disp: texture_3d<f32>;
 @group(0) @binding(1) var guide: texture_3d<f32>;
 @group(0) @binding(2) var<uniform> p: Params;
-@group(0) @binding(3) var<storage, read_write> out: array<f32>;
+@group(0) @binding(3) var dst: texture_storage_3d<rgba32float, write>;
 
 var<private> ds: array<f32, MAX_SAMPLES>;
 var<private> ws: array<f32, MAX_SAMPLES>;
@@ -101,5 +100,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             best = min(best, ds[k]);
         }
     }
-    out[gid.y * p.size.x + gid.x] = best;
+    textureStore(dst, vec3<i32>(x, y, 0), vec4<f32>(best, 0.0, 0.0, 0.0));
 }

@@ -27,7 +27,7 @@ use crate::ops::elementwise::Chans;
 use crate::ops::median::{self, MedianFilter};
 use crate::ops::subpixel;
 use crate::ops::regression::Regression;
-use crate::ops::image::{self as img_ops, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD};
+use crate::ops::image::{self as img_ops, CropFrom, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD};
 use crate::tensor::{Shape, Tensor};
 
 /// What to compute and read back beyond the left disparity (and occlusion).
@@ -91,73 +91,101 @@ impl PostProcess {
     }
 }
 
-/// The ops from the graph's disparity to the answer in `out` (its crop): the sub-pixel
-/// refinement into `refined` (made by [`Cached::new`] when `post.subpixel`), then the median
-/// filter, or else a crop.
-fn answer_ops(gpu: &Gpu, graph: &GpuGraph, post: PostProcess, refined: Option<&Tensor>, out: &CropOutput) -> Result<Vec<Op>> {
+/// The ops from the graph's disparity to the answer in `out`: the sub-pixel refinement
+/// into `maps.0`, then the median filter into `maps.1` (the maps [`Cached::new`] makes for
+/// `post`), at the network's size `fit`, then the crop (resized to the image, `from`).
+fn answer_ops(gpu: &Gpu, graph: &GpuGraph, post: PostProcess, maps: (Option<&Tensor>, Option<&Tensor>), from: CropFrom, out: &CropOutput) -> Result<Vec<Op>> {
     let (tl, tr) = graph.inputs();
-    let disp = disparity_of(graph)?;
+    let (h, w) = from.fit;
+    let missing = || Error::Gpu("no map for the post-processing".into());
     let mut ops = Vec::new();
-    let src = if post.subpixel {
-        let t = refined.ok_or_else(|| Error::Gpu("no map for the sub-pixel refinement".into()))?;
-        let (h, w) = (out.shape.h, out.shape.w);
-        ops.push(subpixel::refine(gpu, Chans::channel(disp, 0)?, tl.into(), tr.into(), IMAGENET_STD, t, h, w)?);
-        Chans::channel(t, 0)?
-    } else {
-        Chans::channel(disp, 0)?
-    };
-    ops.push(match post.median {
-        Some(f) => median::weighted_median(gpu, src, tl.into(), IMAGENET_STD, out, f)?,
-        None => img_ops::crop(gpu, src, out)?,
-    });
+    let mut src = Chans::channel(disparity_of(graph)?, 0)?;
+    if post.subpixel {
+        let t = maps.0.ok_or_else(missing)?;
+        ops.push(subpixel::refine(gpu, src, tl.into(), tr.into(), IMAGENET_STD, t, h, w)?);
+        src = Chans::channel(t, 0)?;
+    }
+    if let Some(f) = post.median {
+        let t = maps.1.ok_or_else(missing)?;
+        ops.push(median::weighted_median(gpu, src, tl.into(), IMAGENET_STD, t, h, w, f)?);
+        src = Chans::channel(t, 0)?;
+    }
+    ops.push(img_ops::crop(gpu, src, from, out)?);
     Ok(ops)
 }
 
 /// The recorded graph of one input size, with its upload buffers and the ops that move
-/// images in (normalise + pad) and results out (crop to the input size).
+/// images in (resize to the network's size + normalise + pad) and results out (crop, resized
+/// back to the input size).
 struct Cached {
-    key: (u32, u32, GraphOptions, PostProcess),
+    key: (u32, u32, GraphOptions, PostProcess, u32),
     graph: GpuGraph,
     left: ImageUpload,
     right: ImageUpload,
     upload: [Op; 2],
-    /// The sub-pixel refinement's output (with `--subpixel`), at the graph's padded size.
-    refined: Option<Tensor>,
+    /// The network's size (the input's, or resized by the engine's scale).
+    fit: (u32, u32),
+    /// The post-processing's outputs at the graph's padded size: the sub-pixel refinement's
+    /// (with `--subpixel`) and the median filter's (with `--median`).
+    post_maps: (Option<Tensor>, Option<Tensor>),
     /// Every full-resolution output, cropped into a compact buffer (by the ops that write
     /// it); with post-processing also "disp_post", the processed left disparity.
     crops: BTreeMap<&'static str, (CropOutput, Vec<Op>)>,
 }
 
 impl Cached {
-    fn new(gpu: &Gpu, weights: &GpuWeights, net: &Network, h: u32, w: u32, opts: GraphOptions, post: PostProcess) -> Result<Cached> {
-        let (hp, wp) = net.config.padded(h, w);
+    #[allow(clippy::too_many_arguments)]
+    fn new(gpu: &Gpu, weights: &GpuWeights, net: &Network, h: u32, w: u32, opts: GraphOptions, post: PostProcess, scale: f32) -> Result<Cached> {
+        let fit = network_size(h, w, scale);
+        let (hp, wp) = net.config.padded(fit.0, fit.1);
         let graph = GpuGraph::new(gpu, weights, graph::build(net, hp, wp, opts)?)?;
         let left = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
         let right = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
         let (tl, tr) = graph.inputs();
         let upload = [
-            img_ops::normalize_pad(gpu, &left, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
-            img_ops::normalize_pad(gpu, &right, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
+            img_ops::normalize_pad(gpu, &left, fit, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
+            img_ops::normalize_pad(gpu, &right, fit, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
         ];
         let mut crops = BTreeMap::new();
         for name in ["disp1", "disp2", "disp3", "disp_refined", "occlusion"] {
             if let Some(t) = graph.output(name) {
                 let out = CropOutput::new(gpu, t.shape.c, h, w)?;
-                let op = img_ops::crop(gpu, t.into(), &out)?;
+                let op = img_ops::crop(gpu, t.into(), crop_from(fit, w, name != "occlusion"), &out)?;
                 crops.insert(name, (out, vec![op]));
             }
         }
-        let refined = match post.subpixel {
-            true => Some(Tensor::new(gpu, disparity_of(&graph)?.shape.with_c(1), "disp_subpixel")?),
-            false => None,
+        let map = |on: bool, label| -> Result<Option<Tensor>> {
+            if !on {
+                return Ok(None);
+            }
+            Ok(Some(Tensor::new(gpu, disparity_of(&graph)?.shape.with_c(1), label)?))
         };
+        let post_maps = (map(post.subpixel, "disp_subpixel")?, map(post.median.is_some(), "disp_median")?);
         if post.any() {
             let out = CropOutput::new(gpu, 1, h, w)?;
-            let ops = answer_ops(gpu, &graph, post, refined.as_ref(), &out)?;
+            let ops = answer_ops(gpu, &graph, post, (post_maps.0.as_ref(), post_maps.1.as_ref()), crop_from(fit, w, true), &out)?;
             crops.insert("disp_post", (out, ops));
         }
-        Ok(Cached { key: (h, w, opts, post), graph, left, right, upload, refined, crops })
+        Ok(Cached { key: (h, w, opts, post, scale.to_bits()), graph, left, right, upload, fit, post_maps, crops })
     }
+
+    /// Device memory of the post-processing's maps.
+    fn post_bytes(&self) -> u64 {
+        [&self.post_maps.0, &self.post_maps.1].iter().filter_map(|t| t.as_ref()).map(|t| t.shape.bytes()).sum()
+    }
+}
+
+/// The network's size for an `h x w` input at `scale`: each side times the scale, rounded,
+/// at least 1 px.
+pub fn network_size(h: u32, w: u32, scale: f32) -> (u32, u32) {
+    let side = |n: u32| ((n as f64 * scale as f64).round() as u32).max(1);
+    if scale == 1.0 { (h, w) } else { (side(h), side(w)) }
+}
+
+/// How a network output of size `fit` goes back to an image `w` px wide: resized, and
+/// disparities (`is_disparity`) multiplied by `w / w'` as they scale with the image.
+fn crop_from(fit: (u32, u32), w: u32, is_disparity: bool) -> CropFrom {
+    CropFrom { fit, gain: if is_disparity { w as f32 / fit.1 as f32 } else { 1.0 } }
 }
 
 /// The graph's answer: the refined left disparity, or d3 (channel 0) without refinement.
@@ -173,8 +201,12 @@ pub struct Engine {
     cache: Mutex<Option<Cached>>,
     regression: Regression,
     post: PostProcess,
+    scale: f32,
     pub metadata: BTreeMap<String, String>,
 }
+
+/// The range of [`Engine::with_scale`].
+pub const SCALE_RANGE: std::ops::RangeInclusive<f32> = 0.25..=4.0;
 
 impl Engine {
     /// Loads a weight file (see `weights-tools/export.py`) onto `gpu`.
@@ -196,6 +228,7 @@ impl Engine {
             cache: Mutex::new(None),
             regression: Regression::default(),
             post: PostProcess::default(),
+            scale: 1.0,
             metadata: file.metadata.clone(),
         })
     }
@@ -234,6 +267,24 @@ impl Engine {
         self.post.subpixel
     }
 
+    /// The same engine running the network on the images resized by `scale` (both sides;
+    /// default 1): the outputs come back at the input size, disparities in the input's pixels.
+    /// Not in the paper. A network sees disparities and structures at the scale it was
+    /// trained at best; `scale` times the pair's largest disparity must stay below the
+    /// model's `maxdisp`, so a scale under 1 also fits pairs whose disparities exceed it.
+    /// Post-processing runs at the network's size. `scale` must lie in [`SCALE_RANGE`].
+    pub fn with_scale(mut self, scale: f32) -> Result<Engine> {
+        if !SCALE_RANGE.contains(&scale) {
+            return Err(Error::InvalidArgument(format!("scale {scale}: need {}..={}", SCALE_RANGE.start(), SCALE_RANGE.end())));
+        }
+        self.scale = scale;
+        Ok(self)
+    }
+
+    pub fn scale(&self) -> f32 {
+        self.scale
+    }
+
     /// The options of the graph `infer` runs (this engine's regression, no extra heads):
     /// what to pass to [`Engine::with_graph`] to build or drive that same graph.
     pub fn graph_options(&self) -> GraphOptions {
@@ -257,14 +308,15 @@ impl Engine {
         self.weights.bytes()
     }
 
-    /// Runs `f` on the recorded graph for an `h x w` input, building it (and planning its
+    /// Runs `f` on the recorded graph for an `h x w` input (the network at
+    /// [`network_size`]`(h, w, scale)`), building it (and planning its
     /// memory) only when the size or options change.
     fn with_cached<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&Cached) -> Result<T>) -> Result<T> {
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
-        if cache.as_ref().is_none_or(|c| c.key != (h, w, opts, self.post)) {
+        if cache.as_ref().is_none_or(|c| c.key != (h, w, opts, self.post, self.scale.to_bits())) {
             // free the old graph's textures before allocating the new ones
             *cache = None;
-            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net, h, w, opts, self.post)?);
+            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net, h, w, opts, self.post, self.scale)?);
         }
         f(cache.as_ref().unwrap())
     }
@@ -283,8 +335,7 @@ impl Engine {
     pub fn with_graph_and_post<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&GpuGraph, &[Op], u64) -> Result<T>) -> Result<T> {
         self.with_cached(h, w, opts, |c| {
             let ops = c.crops.get("disp_post").map_or(&[][..], |(_, ops)| ops.as_slice());
-            let bytes = c.refined.as_ref().map_or(0, |t| t.shape.bytes());
-            f(&c.graph, ops, bytes)
+            f(&c.graph, ops, c.post_bytes())
         })
     }
 
@@ -354,15 +405,16 @@ impl Engine {
             let g = &c.graph;
             let (tl, tr) = g.inputs();
             let upload = [
-                img_ops::normalize_pad_texture(gpu, left, w, h, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
-                img_ops::normalize_pad_texture(gpu, right, w, h, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
+                img_ops::normalize_pad_texture(gpu, left, w, h, c.fit, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
+                img_ops::normalize_pad_texture(gpu, right, w, h, c.fit, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
             ];
             let disp_out = CropOutput::from_buffer(disparity.clone(), 1, h, w)?;
-            let mut crops = answer_ops(gpu, g, self.post, c.refined.as_ref(), &disp_out)?;
+            let maps = (c.post_maps.0.as_ref(), c.post_maps.1.as_ref());
+            let mut crops = answer_ops(gpu, g, self.post, maps, crop_from(c.fit, w, true), &disp_out)?;
             if let Some(b) = occlusion {
                 let occ_out = CropOutput::from_buffer(b.clone(), 1, h, w)?;
                 let t = g.output("occlusion").ok_or_else(|| Error::Gpu("graph has no occlusion output".into()))?;
-                crops.push(img_ops::crop(gpu, t.into(), &occ_out)?);
+                crops.push(img_ops::crop(gpu, t.into(), crop_from(c.fit, w, false), &occ_out)?);
             }
             let mut enc = gpu.device.create_command_encoder(&Default::default());
             {

@@ -108,7 +108,7 @@ fn normalize_pad_from_a_texture() {
     let tex = texture(&gpu, w, h, &rgba);
     let out = drnet_wgpu::Tensor::new(&gpu, drnet_wgpu::Shape::map(3, hp, wp), "input").unwrap();
     out.poison(&gpu);
-    let op = normalize_pad_texture(&gpu, &tex.create_view(&Default::default()), w, h, (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap();
+    let op = normalize_pad_texture(&gpu, &tex.create_view(&Default::default()), w, h, (h, w), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap();
     gpu.run(&[&op]).unwrap();
     let unit = drnet_wgpu::reference::image::u8_to_unit(&rgb);
     let want = drnet_wgpu::reference::image::normalize_pad(&unit, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);

@@ -6,7 +6,7 @@
 mod common;
 use common::*;
 use drnet_wgpu::ops::elementwise::Chans;
-use drnet_wgpu::ops::image::{CropOutput, IMAGENET_MEAN as MEAN, IMAGENET_STD as STD};
+use drnet_wgpu::ops::image::{IMAGENET_MEAN as MEAN, IMAGENET_STD as STD};
 use drnet_wgpu::ops::median::{weighted_median, MedianFilter, BRACKET};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
@@ -48,11 +48,10 @@ fn run_gpu(rgb: &[f32], disp: &[f32], h: u32, w: u32, hp: u32, wp: u32, filter: 
     }
     let tg = upload(Shape::map(3, hp, wp), &guide, "guide");
     let td = upload(Shape::map(1, hp, wp), &dpad, "disp");
-    let out = CropOutput::new(g, 1, h, w).unwrap();
-    out.poison(g);
-    let op = weighted_median(g, Chans::channel(&td, 0).unwrap(), (&tg).into(), STD, &out, filter).unwrap();
+    let out = poisoned(Shape::map(1, hp, wp), "filtered");
+    let op = weighted_median(g, Chans::channel(&td, 0).unwrap(), (&tg).into(), STD, &out, h, w, filter).unwrap();
     g.run(&[&op]).unwrap();
-    out.read(g).unwrap()
+    reference::image::crop(&out.read(g).unwrap(), out.shape, h, w)
 }
 
 #[test]

@@ -226,3 +226,32 @@ fn subpixel_refinement_in_infer() {
         assert_eq!(out.occlusion, plain.occlusion, "the post-processing touches the disparity only");
     }
 }
+
+/// The network at a scale (enlarged and shrunk): `infer` equals resizing the pair on the
+/// host (the reference resize), running the network at that size and resizing its outputs
+/// back, disparities times w / w'; with the median filter too, which then runs at the
+/// network's size. Every output written (no NaN), and the scale changes the answer.
+#[test]
+fn scale_in_infer() {
+    use drnet_wgpu::engine::network_size;
+    use drnet_wgpu::ops::median::MedianFilter;
+    use drnet_wgpu::reference::image::resize;
+    let PostCase { left, right, h, w, file, gpu, plain } = post_case();
+    let f = MedianFilter::new(3).unwrap();
+    for (scale, median) in [(1.5f32, None), (0.6, None), (1.3, Some(f))] {
+        let (fh, fw) = network_size(h, w, scale);
+        assert!((fh, fw) != (h, w));
+        let small = |im: &drnet_wgpu::io::RgbImage| drnet_wgpu::io::RgbImage::new(fw as usize, fh as usize, resize(&im.data, 3, h, w, fh, fw)).unwrap();
+        let at_fit = Engine::new(gpu.clone(), &file).unwrap().with_median(median).infer(&small(&left), &small(&right), &InferOptions::default()).unwrap();
+        let back = |x: &[f32], gain: f32| -> Vec<f32> { resize(x, 1, fh, fw, h, w).into_iter().map(|v| v * gain).collect() };
+        let engine = Engine::new(gpu.clone(), &file).unwrap().with_scale(scale).unwrap().with_median(median);
+        let out = engine.infer(&left, &right, &InferOptions::default()).unwrap();
+        assert!(out.disparity.iter().chain(out.occlusion.as_ref().unwrap()).all(|v| v.is_finite()), "scale {scale}: unwritten output");
+        let what = format!("scale {scale} ({fh}x{fw}), median {median:?}");
+        assert_close(&format!("{what}: disparity"), &out.disparity, &back(&at_fit.disparity, w as f32 / fw as f32), 1e-4);
+        assert_close(&format!("{what}: occlusion"), out.occlusion.as_ref().unwrap(), &back(at_fit.occlusion.as_ref().unwrap(), 1.0), 1e-4);
+        assert!(rel_l2(&out.disparity, &plain.disparity) > 1e-3, "{what}: the same answer as without the scale");
+    }
+    assert!(Engine::new(gpu.clone(), &file).unwrap().with_scale(0.1).is_err());
+    assert!(Engine::new(gpu, &file).unwrap().with_scale(f32::NAN).is_err());
+}

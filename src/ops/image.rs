@@ -1,7 +1,10 @@
 //! The image boundary: upload of an RGB image (u8 or f32 in [0, 1]) into a storage buffer,
+//! resizing to the network's size (when the engine runs at a scale, [`crate::Engine::with_scale`]),
 //! ImageNet normalisation and edge-replication padding (bottom / right) into the network's
-//! 3-channel input map, and cropping a padded map back to the image size into a compact
-//! buffer for reading back. Kernel: `shaders/image.wgsl`; CPU reference: `reference::image`.
+//! 3-channel input map, and cropping a padded map back (resized to the image size) into a
+//! compact buffer for reading back. Resizing is a triangle filter (linear interpolation when
+//! enlarging, antialiased when shrinking; an exact copy at equal sizes). Kernel:
+//! `shaders/image.wgsl`; CPU reference: `reference::image`.
 
 use crate::device::Gpu;
 use crate::error::{Error, Result};
@@ -96,16 +99,19 @@ impl ImageUpload {
 struct Params {
     src: [u32; 4],
     dst: [u32; 4],
+    fit: [u32; 4],
     mean: [f32; 4],
     std: [f32; 4],
 }
 
-/// Records `output = pad((image - mean) / std)`: `output` is a 3-channel 2D map at least as
-/// large as the image; rows and columns past the image repeat its last row / column.
-pub fn normalize_pad(gpu: &Gpu, image: &ImageUpload, output: View<'_>, mean: [f32; 3], std: [f32; 3]) -> Result<Op> {
+/// Records `output = pad((resize(image, fit) - mean) / std)`: `output` is a 3-channel 2D map
+/// at least as large as `fit = (h', w')`, the network's size (the image's own size, or
+/// another to run the network at a scale); rows and columns past it repeat its last row /
+/// column.
+pub fn normalize_pad(gpu: &Gpu, image: &ImageUpload, fit: (u32, u32), output: View<'_>, mean: [f32; 3], std: [f32; 3]) -> Result<Op> {
     let so = output.shape();
-    if so.c != 3 || so.d != 1 || so.h < image.h || so.w < image.w {
-        return Err(Error::shape("normalize_pad", format!("output {so} for a {}x{} image: need 3 x H x W, H >= h, W >= w", image.h, image.w)));
+    if so.c != 3 || so.d != 1 || fit.0 == 0 || fit.1 == 0 || so.h < fit.0 || so.w < fit.1 {
+        return Err(Error::shape("normalize_pad", format!("output {so} for a {}x{} image resized to {}x{}: need 3 x H x W, H >= h', W >= w'", image.h, image.w, fit.0, fit.1)));
     }
     check_output("normalize_pad", output)?;
     let pipeline = gpu.pipelines.get(gpu, "image", &[], "normalize_pad", &[])?;
@@ -116,6 +122,7 @@ pub fn normalize_pad(gpu: &Gpu, image: &ImageUpload, output: View<'_>, mean: [f3
     let params = Params {
         src: [image.w, image.h, format, 0],
         dst: [so.w, so.h, output.group, 0],
+        fit: [fit.1, fit.0, 0, 0],
         mean: [mean[0], mean[1], mean[2], 0.0],
         std: [std[0], std[1], std[2], 1.0],
     };
@@ -126,7 +133,7 @@ pub fn normalize_pad(gpu: &Gpu, image: &ImageUpload, output: View<'_>, mean: [f3
         (2, wgpu::BindingResource::TextureView(&output.tensor.view)),
     ]);
     Ok(Op {
-        name: format!("normalize_pad {}x{} -> {so}", image.h, image.w),
+        name: format!("normalize_pad {}x{} -> {}x{} in {so}", image.h, image.w, fit.0, fit.1),
         kind: "image",
         dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), 1] }],
         macs: 0,
@@ -134,27 +141,31 @@ pub fn normalize_pad(gpu: &Gpu, image: &ImageUpload, output: View<'_>, mean: [f3
     })
 }
 
-/// Records `output = pad(normalise(image))` from an application's 2D texture of `w x h`
-/// texels or more (any float-sampleable format; its RGB channels are read), so an image
-/// that already lives on the GPU enters the network without a round trip through the host.
+/// Records `output = pad(normalise(resize(image, fit)))` as [`normalize_pad`] does, from an
+/// application's 2D texture of `w x h` texels or more (any float-sampleable format; its RGB
+/// channels are read), so an image that already lives on the GPU enters the network
+/// without a round trip through the host.
+#[allow(clippy::too_many_arguments)]
 pub fn normalize_pad_texture(
     gpu: &Gpu,
     image: &wgpu::TextureView,
     w: u32,
     h: u32,
+    fit: (u32, u32),
     output: View<'_>,
     mean: [f32; 3],
     std: [f32; 3],
 ) -> Result<Op> {
     let so = output.shape();
-    if so.c != 3 || so.d != 1 || so.w < w || so.h < h || w == 0 || h == 0 {
-        return Err(Error::shape("normalize_pad_texture", format!("{w}x{h} texture into {so}: need 3 channels, 2D, output at least the image size")));
+    if so.c != 3 || so.d != 1 || w == 0 || h == 0 || fit.0 == 0 || fit.1 == 0 || so.h < fit.0 || so.w < fit.1 {
+        return Err(Error::shape("normalize_pad_texture", format!("{w}x{h} texture resized to {}x{} into {so}: need 3 channels, 2D, output at least the resized size", fit.1, fit.0)));
     }
     check_output("normalize_pad_texture", output)?;
     let pipeline = gpu.pipelines.get(gpu, "image", &[], "normalize_pad_texture", &[])?;
     let params = Params {
         src: [w, h, 0, 0],
         dst: [so.w, so.h, output.group, 0],
+        fit: [fit.1, fit.0, 0, 0],
         mean: [mean[0], mean[1], mean[2], 0.0],
         std: [std[0], std[1], std[2], 1.0],
     };
@@ -165,7 +176,7 @@ pub fn normalize_pad_texture(
         (6, wgpu::BindingResource::TextureView(image)),
     ]);
     Ok(Op {
-        name: format!("normalize_pad_texture {w}x{h} -> {so}"),
+        name: format!("normalize_pad_texture {w}x{h} -> {}x{} in {so}", fit.1, fit.0),
         kind: "image",
         dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), 1] }],
         macs: 0,
@@ -239,17 +250,35 @@ impl CropOutput {
 struct CropParams {
     size: [u32; 4],
     src: [u32; 4],
+    gain: [f32; 4],
 }
 
-/// Records `out = src[:, :h, :w]` (the top-left h x w of a padded map), any channel
-/// alignment of `src`, into the compact buffer `out`.
-pub fn crop(gpu: &Gpu, src: Chans<'_>, out: &CropOutput) -> Result<Op> {
+/// How [`crop`] reads a padded map: its top-left `fit = (h', w')` (the network's size),
+/// resized to the output's size and multiplied by `gain`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CropFrom {
+    pub fit: (u32, u32),
+    pub gain: f32,
+}
+
+impl CropFrom {
+    /// The top-left `h x w` as it is.
+    pub fn same(h: u32, w: u32) -> CropFrom {
+        CropFrom { fit: (h, w), gain: 1.0 }
+    }
+}
+
+/// Records `out = gain * resize(src[:, :h', :w'], out's h x w)`, any channel alignment of
+/// `src`, into the compact buffer `out`: with [`CropFrom::same`], the top-left `h x w` of
+/// a padded map as it is.
+pub fn crop(gpu: &Gpu, src: Chans<'_>, from: CropFrom, out: &CropOutput) -> Result<Op> {
     let (ss, so) = (src.shape(), out.shape);
-    if ss.c != so.c || ss.d != 1 || ss.h < so.h || ss.w < so.w {
-        return Err(Error::shape("crop", format!("source {ss}, output {so}: need equal channels, 2D, source at least as large")));
+    let (fh, fw) = from.fit;
+    if ss.c != so.c || ss.d != 1 || fh == 0 || fw == 0 || ss.h < fh || ss.w < fw {
+        return Err(Error::shape("crop", format!("source {ss} read at {fh}x{fw}, output {so}: need equal channels, 2D, source at least the read size")));
     }
     let pipeline = gpu.pipelines.get(gpu, "image", &[], "crop", &[])?;
-    let params = CropParams { size: [so.w, so.h, so.c, 0], src: [src.begin, 0, 0, 0] };
+    let params = CropParams { size: [so.w, so.h, so.c, 0], src: [src.begin, fw, fh, 0], gain: [from.gain, 0.0, 0.0, 0.0] };
     let ubuf = gpu.uniform(&params, "crop params");
     let bind_group = gpu.bind_group(&pipeline, &[
         (3, wgpu::BindingResource::TextureView(&src.tensor.view)),
@@ -257,7 +286,7 @@ pub fn crop(gpu: &Gpu, src: Chans<'_>, out: &CropOutput) -> Result<Op> {
         (5, out.buffer.as_entire_binding()),
     ]);
     Ok(Op {
-        name: format!("crop {ss} -> {so}"),
+        name: if (fh, fw) == (so.h, so.w) { format!("crop {ss} -> {so}") } else { format!("crop {ss} at {fh}x{fw} -> {so}") },
         kind: "image",
         dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), so.c] }],
         macs: 0,

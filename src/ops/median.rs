@@ -13,9 +13,8 @@
 use crate::device::Gpu;
 use crate::error::{Error, Result};
 use crate::kernel::{groups, Dispatch, Op};
-use crate::ops::elementwise::Chans;
-use crate::ops::image::CropOutput;
-use crate::tensor::View;
+use crate::ops::elementwise::{check_not_in_place, Chans};
+use crate::tensor::{Tensor, View};
 
 /// The filter's settings. Only the radius is chosen: the grid has at most 11 x 11 samples
 /// (`step = ceil(radius / 5)` px apart), `ss = 0.7 radius`, `sc = 0.1` (RGB in [0, 1]).
@@ -67,18 +66,21 @@ struct Params {
     space: [f32; 4],
 }
 
-/// Records `out = median(disp)` over the top-left `h x w` (= `out`'s size) of the padded maps:
-/// `disp` one channel, `guide` the normalised 3-channel image (`(rgb - mean) / std`, so the
-/// kernel multiplies by `std` to compare colours in [0, 1] units). `out` has one channel.
-pub fn weighted_median(gpu: &Gpu, disp: Chans<'_>, guide: View<'_>, std: [f32; 3], out: &CropOutput, filter: MedianFilter) -> Result<Op> {
+/// Records `out = median(disp)` over the top-left `h x w` of the padded maps: `disp` one
+/// channel, `guide` the normalised 3-channel image (`(rgb - mean) / std`, so the kernel
+/// multiplies by `std` to compare colours in [0, 1] units), `out` a 1-channel map of the
+/// padded size (only its top-left `h x w` is written).
+pub fn weighted_median(gpu: &Gpu, disp: Chans<'_>, guide: View<'_>, std: [f32; 3], out: &Tensor, h: u32, w: u32, filter: MedianFilter) -> Result<Op> {
     let (sd, sg, so) = (disp.shape(), guide.shape(), out.shape);
-    if sd.c != 1 || sg.c != 3 || so.c != 1 || sd.d != 1 || sg.d != 1 || sd.h != sg.h || sd.w != sg.w || sd.h < so.h || sd.w < so.w {
-        return Err(Error::shape("weighted_median", format!("disparity {sd}, guide {sg}, output {so}: need 1- and 3-channel 2D maps of one size, at least the output's")));
+    let same = |a: crate::tensor::Shape, b: crate::tensor::Shape| a.d == 1 && b.d == 1 && a.h == b.h && a.w == b.w;
+    if sd.c != 1 || sg.c != 3 || so.c != 1 || !same(sd, sg) || !same(sd, so) || h == 0 || w == 0 || h > sd.h || w > sd.w {
+        return Err(Error::shape("weighted_median", format!("disparity {sd}, guide {sg}, output {so}, image {h}x{w}: need 1-, 3- and 1-channel 2D maps of one size, at least the image's")));
     }
+    check_not_in_place("weighted_median", out, &[disp.tensor, guide.tensor])?;
     let pipeline = gpu.pipelines.get(gpu, "median", &[], "main", &[])?;
     let ss = filter.sigma_space();
     let params = Params {
-        size: [so.w, so.h, filter.step(), filter.n()],
+        size: [w, h, filter.step(), filter.n()],
         src: [disp.begin, guide.group, 0, 0],
         scale: [std[0], std[1], std[2], 1.0 / (2.0 * SIGMA_COLOR * SIGMA_COLOR)],
         space: [1.0 / (2.0 * ss * ss), BRACKET, 0.0, 0.0],
@@ -88,12 +90,12 @@ pub fn weighted_median(gpu: &Gpu, disp: Chans<'_>, guide: View<'_>, std: [f32; 3
         (0, wgpu::BindingResource::TextureView(&disp.tensor.view)),
         (1, wgpu::BindingResource::TextureView(&guide.tensor.view)),
         (2, ubuf.as_entire_binding()),
-        (3, out.buffer().as_entire_binding()),
+        (3, wgpu::BindingResource::TextureView(&out.view)),
     ]);
     Ok(Op {
-        name: format!("{filter} {}x{}", so.h, so.w),
+        name: format!("{filter} {h}x{w}"),
         kind: "median",
-        dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), 1] }],
+        dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(w, 8), groups(h, 8), 1] }],
         macs: 0,
         owned: Vec::new(),
     })
