@@ -189,9 +189,10 @@ fn infer_many_pairs_from_folders_and_a_list() {
             assert!((p - f).abs() <= 1.0 / 256.0, "same pair, same result: {p} vs {f}");
         }
     }
-    // the mode-window regression, the sub-pixel refinement and the median filter: each said,
-    // and a different answer on the same pair
-    let variants: [(&[&str], &str); 3] = [
+    // the scale, the mode-window regression, the sub-pixel refinement and the median filter:
+    // each said, and a different answer on the same pair
+    let variants: [(&[&str], &str); 4] = [
+        (&["--scale", "1.5"], "network at scale 1.5"),
         (&["--mode-window", "4"], "regression mode window +-4"),
         (&["--subpixel"], "sub-pixel refinement"),
         (&["--median", "5"], "weighted median r5"),
@@ -208,8 +209,9 @@ fn infer_many_pairs_from_folders_and_a_list() {
         let moved = a_v.data.iter().zip(&a2.data).filter(|(v, s)| (*v - *s).abs() > 1e-3).count();
         assert!(moved > 0, "{flags:?} changed nothing");
     }
-    // a bad radius is refused as usage
+    // a bad radius or scale is refused as usage
     fails(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &d.join("out9"), &"--median", &"0"]), 2, "--median");
+    fails(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &d.join("out9"), &"--scale", &"9"]), 2, "--scale");
 }
 
 #[test]
@@ -475,12 +477,15 @@ fn bench_runs_small_and_its_json_parses() {
     let json2 = d.join("random.json");
     let stdout = ok(&run(&[
         &"bench", &"--unrefined", &"--maxdisp", &"16", &"--width", &"32", &"--height", &"32", &"--runs", &"1",
-        &"--warmup", &"0", &"--json", &json2, &"--mode-window", &"4",
+        &"--warmup", &"0", &"--json", &json2, &"--mode-window", &"4", &"--scale", &"1.5",
     ]));
     assert!(stdout.contains("seeded random weights") && stdout.contains("without refinement"), "{stdout}");
     let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json2).unwrap()).unwrap();
     assert_eq!(j["refinement"], false);
     assert_eq!(j["regression"], "mode window +-4");
+    // --scale 1.5: the network runs at 48x48, padded to 64x64
+    assert_eq!(j["scale"], 1.5);
+    assert_eq!((j["padded_width"].as_u64(), j["padded_height"].as_u64()), (Some(64), Some(64)), "{j}");
     assert_eq!(j["config"]["feature_blocks"], serde_json::json!([3, 15, 6]));
     assert!(j["layers"].is_null());
     assert!(j["stages"].as_array().unwrap().iter().all(|s| s["name"] != "refinement"));
@@ -502,7 +507,8 @@ fn bench_runs_small_and_its_json_parses() {
     assert!(post["ms"].as_f64().unwrap() > 0.0);
     let layers = j["layers"].as_array().unwrap();
     let kinds: Vec<&str> = layers.iter().filter(|l| l["stage"] == "post-processing").map(|l| l["kind"].as_str().unwrap()).collect();
-    assert_eq!(kinds, ["subpixel", "median"], "{j}");
+    // the two filters, then the crop that makes the answer
+    assert_eq!(kinds, ["subpixel", "median", "image"], "{j}");
     assert!(j["post_bytes"].as_u64().unwrap() > 0);
     assert_eq!(
         j["peak_memory_bytes"].as_u64(),

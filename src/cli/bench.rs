@@ -25,11 +25,12 @@ GPU timestamps written at the pass's begin and end when the adapter has them, el
 wall clock around submitting it alone and waiting. The table gives each row's median over the runs
 and its share of the sum of those medians; the total is the median of the runs' totals.
 GFLOP/s counts 2 FLOP per multiply-accumulate of useful work. Peak device memory is the planned
-activations plus the weights (plus the sub-pixel map with --subpixel).
+activations plus the weights (plus the post-processing's maps with --subpixel / --median).
 
+With --scale S the network runs at the input size times S, as `infer --scale S` runs it.
 With --subpixel and/or --median, the post-processing that `infer` applies with them runs after
-the network as one more stage, post-processing (one row per filter with --per-layer), and counts
-in the total and the FPS.
+the network as one more stage, post-processing (one row per filter and one for the crop that
+makes the answer, with --per-layer), and counts in the total and the FPS.
 
 On a CPU adapter (lavapipe) a 960x540 run of the full model takes on the order of a minute.";
 
@@ -175,7 +176,9 @@ pub fn run(args: Args) -> CliResult<()> {
     let engine = args.answer.apply(Engine::new(gpu.clone(), &file)?)?;
     let cfg = engine.config().clone();
     let (w, h) = (args.width, args.height);
-    let (hp, wp) = cfg.padded(h, w);
+    // the network's size (the input's, or resized by --scale)
+    let (fh, fw) = drnet_wgpu::engine::network_size(h, w, engine.scale());
+    let (hp, wp) = cfg.padded(fh, fw);
     let model_desc = if cfg.refinement { "full model with refinement" } else { "model without refinement" };
     say!(
         "drnet-wgpu bench: {w}x{h} (network at {wp}x{hp}), maxdisp {}, {model_desc}, {weights_desc}, {}",
@@ -189,7 +192,7 @@ pub fn run(args: Args) -> CliResult<()> {
         let build_ms = t.elapsed().as_secs_f64() * 1e3;
         sp.finish_and_clear();
         let (tl, tr) = g.inputs();
-        let input = |seed| normalize_pad(&random_image(w, h, seed), h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
+        let input = |seed| normalize_pad(&random_image(fw, fh, seed), fh, fw, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
         tl.write(&gpu, &input(args.seed))?;
         tr.write(&gpu, &input(args.seed + 1))?;
         let mut units = units(g, args.per_layer);
@@ -302,6 +305,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "padded_height": hp,
             "maxdisp": cfg.maxdisp,
             "refinement": cfg.refinement,
+            "scale": engine.scale(),
             "regression": engine.regression().to_string(),
             "subpixel": engine.subpixel(),
             "median": engine.median().map(|f| f.to_string()),

@@ -279,6 +279,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "layout": ds.layout.name(),
             "weights": weights.display().to_string(),
             "maxdisp": cfg.maxdisp,
+            "scale": engine.scale(),
             "regression": engine.regression().to_string(),
             "subpixel": engine.subpixel(),
             "median": engine.median().map(|f| f.to_string()),

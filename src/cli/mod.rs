@@ -46,10 +46,18 @@ left image (10 is a good start; off by default): disparity that spills across an
 pub const SUBPIXEL_HELP: &str = "Refine the disparity to sub-pixel precision by block matching the two images around it \
 (9x9 ZNCC, a parabola through three costs, at most 1 px; off by default; before --median when both are given)";
 
+/// Help of the subcommands' `--scale`.
+pub const SCALE_HELP: &str = "Run the network on the pair resized by S (0.25-4; default 1) and resize its outputs \
+back, disparities in the input's pixels. Above 1 the network sees finer structure (on real photographs the \
+default weights do markedly better at 1.5: see weights/README.md); S times the largest disparity must stay \
+under the model's maxdisp, so S under 1 fits pairs with larger disparities. Costs about S^2 the time and memory";
+
 /// How the answer is made from the network (`infer`, `eval` and `bench` take the same flags):
-/// the regression and the optional post-processing.
+/// the scale, the regression and the optional post-processing.
 #[derive(clap::Args, Debug, Clone)]
 pub struct AnswerArgs {
+    #[arg(long, value_name = "S", default_value_t = 1.0, help = SCALE_HELP)]
+    pub scale: f32,
     #[arg(long, value_name = "PX", help = MODE_WINDOW_HELP)]
     pub mode_window: Option<u32>,
     #[arg(long, help = SUBPIXEL_HELP)]
@@ -66,14 +74,19 @@ impl AnswerArgs {
             None => Regression::SoftArgmax,
         };
         let median = self.median.map(|r| MedianFilter::new(r).map_err(|e| CliError::usage(format!("--median: {e}")))).transpose()?;
+        let engine = engine.with_scale(self.scale).map_err(|e| CliError::usage(format!("--scale: {e}")))?;
         Ok(engine.with_regression(regression).with_subpixel(self.subpixel).with_median(median))
     }
 }
 
-/// How an engine makes its answer, for the subcommands' weights line: "regression ..." and
-/// its post-processing, in order ("; sub-pixel refinement ...", "; weighted median ...").
+/// How an engine makes its answer, for the subcommands' weights line: its scale when not 1
+/// ("network at scale S; "), "regression ..." and its post-processing, in order ("; sub-pixel refinement ...", "; weighted median ...").
 pub fn answer_desc(engine: &Engine) -> String {
-    let mut s = format!("regression {}", engine.regression());
+    let mut s = String::new();
+    if engine.scale() != 1.0 {
+        s += &format!("network at scale {}; ", engine.scale());
+    }
+    s += &format!("regression {}", engine.regression());
     if engine.subpixel() {
         s += &format!("; {}", drnet_wgpu::ops::subpixel::DESCRIPTION);
     }
