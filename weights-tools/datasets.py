@@ -124,6 +124,39 @@ def motorcycle():
     return (left.astype(np.float32) / 255.0, right.astype(np.float32) / 255.0, disp)
 
 
+ALOE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "samples", "aloe")
+
+
+def aloe(k=3):
+    """Middlebury 2006 'Aloe' (Scharstein & Pal, CVPR 2007; Hirschmueller & Scharstein,
+    CVPR 2007) as OpenCV's sample data ships it and the repository bundles it
+    (``samples/aloe``: aloeL.jpg, aloeR.jpg, 1282 x 1110 JPEG; aloeGT.png, the left
+    disparity in px at that size, 0 = unknown), reduced by ``k`` (3: Middlebury's
+    third size, 427 x 370, GT 14.3-70.3 px): images averaged over k x k blocks (the last
+    columns / rows that do not fill a block dropped), the GT taken at each block's centre
+    pixel ((k - 1) // 2 within it; the exact centre for odd k) and divided by k.
+
+    Returns left, right (H, W, 3) float32 in [0, 1] and the left disparity (+inf = unknown)."""
+    def load(name):
+        img = cv2.imread(os.path.join(ALOE_DIR, name), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise FileNotFoundError(f"{os.path.join(ALOE_DIR, name)}: not found (samples/aloe in the repository)")
+        return img
+
+    def blocks(img):
+        h, w = img.shape[0] // k * k, img.shape[1] // k * k
+        x = img[:h, :w].astype(np.float64).reshape(h // k, k, w // k, k, -1).mean((1, 3))
+        return x.astype(np.float32)
+
+    left = blocks(load("aloeL.jpg")[:, :, ::-1] / 255.0)
+    right = blocks(load("aloeR.jpg")[:, :, ::-1] / 255.0)
+    gt = load("aloeGT.png").astype(np.float32)
+    c = (k - 1) // 2
+    disp = gt[c::k, c::k][: left.shape[0], : left.shape[1]] / k
+    disp[disp == 0] = np.inf
+    return left, right, np.ascontiguousarray(disp)
+
+
 # ----------------------------------------------------------------------------- samples
 
 def make_sample(left, right, disp_left, disp_right=None):

@@ -7,6 +7,9 @@ Test sets:
 * ``motorcycle``: the Middlebury 2014 "Motorcycle" pair shipped with scikit-image
   (``skimage.data.stereo_motorcycle()``, 741x500, GT +inf = unknown; every pixel with a
   finite GT counts). Never used for training.
+* ``aloe``: the Middlebury 2006 "Aloe" pair bundled in ``samples/aloe`` (OpenCV's sample
+  data), at Middlebury's third size (427x370, GT 14-70 px; ``datasets.aloe()``). Never used
+  for training or for choosing any setting before the engine's ``--scale`` existed.
 
 Metrics: EPE (mean |d - gt|, px), bad-1/2/3 (% of pixels with error > 1/2/3 px),
 D1 (% with error > 3 px and > 5 % of gt, as KITTI).
@@ -21,8 +24,10 @@ Methods:
   (the engine's ``--subpixel``, ``subpixel_refine()``); with ``--median R`` also each of
   those through the joint weighted median filter of radius R guided by the left image (the
   engine's ``--median``, ``weighted_median()``; after the refinement where both are on);
+  with ``--scale S`` every network on the pairs resized by S (the engine's ``--scale``,
+  ``resize()``; the post-processing at that size; real pairs only when S > 1);
 * ``--sgbm``: cv2.StereoSGBM (parameters in ``sgbm()``: block 5, P1/P2 = 8/32 x 3 x 5^2,
-  3-way mode, disparity range = the synthetic set's maxdisp, 64 on Motorcycle); pixels SGBM leaves invalid are
+  3-way mode, disparity range = the synthetic set's maxdisp, 64 on Motorcycle, 80 on Aloe); pixels SGBM leaves invalid are
   filled row-wise with the smaller (farther) of the nearest valid disparities to the left
   and right ("holes filled"); the density before filling is reported too.
 
@@ -321,20 +326,59 @@ def subpixel_refine(disp, left01, right01):
     return np.where(take, d + step, d).astype(np.float32)
 
 
+def _resize_matrix(n, m):
+    """(n, m) weights resizing m samples to n along an axis, as the engine does
+    (src/reference/image.rs: resize): output x at source position c = (x + 0.5) m / n - 0.5
+    takes the samples i with |i - c| < r, r = max(1, m / n), weighted 1 - |i - c| / r,
+    indices clamped to 0..m-1, rows normalised. Identity when n = m."""
+    r = max(1.0, m / n)
+    A = np.zeros((n, m))
+    for x in range(n):
+        c = (x + 0.5) * m / n - 0.5
+        for i in range(int(np.floor(c - r)) + 1, int(np.ceil(c + r))):
+            A[x, min(max(i, 0), m - 1)] += max(0.0, 1.0 - abs(i - c) / r)
+    return A / A.sum(1, keepdims=True)
+
+
+def resize(img, h, w):
+    """(H, W) or (H, W, C) float -> (h, w[, C]) float32 by the engine's triangle filter
+    (linear interpolation when enlarging, antialiased when shrinking; a copy at equal size)."""
+    a = np.asarray(img, np.float64)
+    Ay, Ax = _resize_matrix(h, a.shape[0]), _resize_matrix(w, a.shape[1])
+    rows = np.tensordot(Ay, a, axes=(1, 0))  # (h, W[, C])
+    return np.moveaxis(np.tensordot(Ax, rows, axes=(1, 1)), 0, 1).astype(np.float32)
+
+
+def network_size(h, w, scale):
+    """The engine's network size for an h x w pair at `scale` (src/engine.rs: network_size)."""
+    return (h, w) if scale == 1 else (max(1, int(round(h * scale))), max(1, int(round(w * scale))))
+
+
 class NetworkMethod:
     """A method for evaluate(): the network's answer, with every head of the last pair kept
-    in `heads`, so evaluate() scores each stage on Motorcycle from the same run."""
+    in `heads` (at the input size), so evaluate() scores each stage on Motorcycle from the
+    same run. As the engine: at `scale` the pair is resized to network_size() first, the
+    post-processing runs at that size, and the disparities are resized back times w / w'."""
 
-    def __init__(self, model, device="cpu", mode_window=None, median=None, subpixel=False):
+    def __init__(self, model, device="cpu", mode_window=None, median=None, subpixel=False, scale=1.0):
         self.model, self.device, self.mode_window, self.median, self.subpixel = model, device, mode_window, median, subpixel
+        self.scale = scale
         self.heads = None
 
     def __call__(self, left01, right01, maxdisp_hint=None):
-        self.heads = run_heads(self.model, left01, right01, self.device, self.mode_window)
-        d = answer(self.heads)
+        h, w = left01.shape[:2]
+        fh, fw = network_size(h, w, self.scale)
+        if (fh, fw) != (h, w):
+            left01, right01 = resize(left01, fh, fw), resize(right01, fh, fw)
+        heads = run_heads(self.model, left01, right01, self.device, self.mode_window)
+        d = answer(heads)
         if self.subpixel:
             d = subpixel_refine(d, left01, right01)
-        return (d if self.median is None else weighted_median(d, left01, self.median)), None
+        if self.median is not None:
+            d = weighted_median(d, left01, self.median)
+        back = (lambda x: x) if (fh, fw) == (h, w) else (lambda x: resize(x, h, w) * np.float32(w / fw))
+        self.heads = {k: back(v) for k, v in heads.items()}
+        return back(d), None
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -347,43 +391,51 @@ def _mean(rows):
         "n": int(n.sum()), "pairs": len(rows)}
 
 
+# The real pairs evaluate() scores: name -> (loader in datasets, SGBM's disparity range).
+REAL_PAIRS = {"motorcycle": ("motorcycle", 64), "aloe": ("aloe", 80)}
+
+
 def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, motorcycle=True,
-             motorcycle_ndisp=64):
+             motorcycle_ndisp=64, aloe=True):
     """methods: dict name -> callable(left01, right01, maxdisp_hint) -> (disp, valid or None);
-    a NetworkMethod also gets its heads scored on Motorcycle."""
+    a NetworkMethod also gets its heads scored on the real pairs. A NetworkMethod at a scale
+    over 1 skips the synthetic set: its disparities span the whole [0, maxdisp), which the
+    scale would push out of the network's range."""
     import synth
     import datasets
 
     res = {}
     if synth_count > 0:
-        per = {name: {"all": [], "noc": []} for name in methods}
-        dens = {name: [] for name in methods}
+        synth_methods = {k: fn for k, fn in methods.items() if getattr(fn, "scale", 1.0) <= 1.0}
+        per = {name: {"all": [], "noc": []} for name in synth_methods}
+        dens = {name: [] for name in synth_methods}
         for i in range(synth_count):
             s = synth.generate(TEST_SEED_BASE + i, synth_hw[0], synth_hw[1], synth_maxdisp)
-            for name, fn in methods.items():
+            for name, fn in synth_methods.items():
                 d, valid = fn(s["left"], s["right"], synth_maxdisp)
                 per[name]["all"].append(metrics(d, s["disp_left"], maxdisp=synth_maxdisp))
                 per[name]["noc"].append(metrics(d, s["disp_left"], ~s["occ_left"], maxdisp=synth_maxdisp))
                 if valid is not None:
                     dens[name].append(float(valid.mean() * 100))
-        for name in methods:
+        for name in synth_methods:
             res.setdefault(name, {})["synth_all"] = _mean(per[name]["all"])
             res[name]["synth_noc"] = _mean(per[name]["noc"])
             if dens[name]:
                 res[name]["synth_density_before_fill"] = float(np.mean(dens[name]))
-    if motorcycle:
-        l, r, gt = datasets.motorcycle()
+    pairs = [("motorcycle", motorcycle_ndisp)] * bool(motorcycle) + [("aloe", REAL_PAIRS["aloe"][1])] * bool(aloe)
+    for key, ndisp in pairs:
+        l, r, gt = getattr(datasets, REAL_PAIRS[key][0])()
         masks = region_masks(gt)
         for name, fn in methods.items():
             t = time.time()
-            d, valid = fn(l, r, motorcycle_ndisp)
-            res.setdefault(name, {})["motorcycle"] = metrics(d, gt) | {"seconds": round(time.time() - t, 2)}
-            res[name]["motorcycle_regions"] = region_metrics(d, gt, masks)
-            res[name]["motorcycle_plane_phase"] = plane_phase_metrics(d, gt, masks["interior"])
+            d, valid = fn(l, r, ndisp)
+            res.setdefault(name, {})[key] = metrics(d, gt) | {"seconds": round(time.time() - t, 2)}
+            res[name][f"{key}_regions"] = region_metrics(d, gt, masks)
+            res[name][f"{key}_plane_phase"] = plane_phase_metrics(d, gt, masks["interior"])
             if isinstance(fn, NetworkMethod):
-                res[name]["motorcycle_heads"] = {k: metrics(h, gt) for k, h in fn.heads.items()}
+                res[name][f"{key}_heads"] = {k: metrics(h, gt) for k, h in fn.heads.items()}
             if valid is not None:
-                res[name]["motorcycle_density_before_fill"] = float(valid[np.isfinite(gt)].mean() * 100)
+                res[name][f"{key}_density_before_fill"] = float(valid[np.isfinite(gt)].mean() * 100)
     return res
 
 
@@ -396,13 +448,14 @@ def to_markdown(res):
                      f"{m['bad3']:.2f} | {m['d1']:.2f} |")
 
     for name, sets in res.items():
-        for set_name in ("synth_all", "synth_noc", "motorcycle"):
+        for set_name in ("synth_all", "synth_noc", *REAL_PAIRS):
             if set_name in sets:
                 row(name, set_name, sets[set_name])
-        for head, m in sets.get("motorcycle_heads", {}).items():
-            row(name, f"motorcycle, head {head}", m)
-        for region, m in sets.get("motorcycle_regions", {}).items():
-            row(name, f"motorcycle {region}", m)
+        for pair in REAL_PAIRS:
+            for head, m in sets.get(f"{pair}_heads", {}).items():
+                row(name, f"{pair}, head {head}", m)
+            for region, m in sets.get(f"{pair}_regions", {}).items():
+                row(name, f"{pair} {region}", m)
     phases = {name: sets["motorcycle_plane_phase"] for name, sets in res.items() if "motorcycle_plane_phase" in sets}
     if phases:
         lines += ["", "| method | Motorcycle interior, px from a cost-volume plane | EPE (px) | GT share (%) | "
@@ -425,6 +478,9 @@ def main(argv=None):
     p.add_argument("--no-motorcycle", action="store_true")
     p.add_argument("--motorcycle-ndisp", type=int, default=64,
                    help="SGBM disparity range on Motorcycle (GT spans 7..60 px)")
+    p.add_argument("--no-aloe", action="store_true")
+    p.add_argument("--scale", type=float, default=1.0, metavar="S",
+                   help="run each network on the pairs resized by S, as drnet-wgpu --scale (over 1: real pairs only)")
     p.add_argument("--mode-window", type=int, default=None, metavar="PX",
                    help="also each network with the mode-window regression of radius PX (row '... +-PX')")
     p.add_argument("--median", type=int, default=None, metavar="R",
@@ -453,13 +509,15 @@ def main(argv=None):
             for label, mw in variants:
                 for sp in (False, True) if a.subpixel else (False,):
                     lab = label + (" subpixel" if sp else "")
-                    methods[lab] = NetworkMethod(model, a.device, mw, subpixel=sp)
+                    if a.scale != 1.0:
+                        lab += f" x{a.scale:g}"
+                    methods[lab] = NetworkMethod(model, a.device, mw, subpixel=sp, scale=a.scale)
                     if a.median is not None:
-                        methods[f"{lab} median {a.median}"] = NetworkMethod(model, a.device, mw, a.median, sp)
+                        methods[f"{lab} median {a.median}"] = NetworkMethod(model, a.device, mw, a.median, sp, a.scale)
     if not methods:
         p.error("nothing to evaluate: give --sgbm and/or --weights/--ckpt")
     res = evaluate(methods, a.synth_count, tuple(a.synth_size), a.synth_maxdisp, not a.no_motorcycle,
-                   a.motorcycle_ndisp)
+                   a.motorcycle_ndisp, not a.no_aloe)
     print(json.dumps(res, indent=1))
     if a.markdown:
         print(to_markdown(res))

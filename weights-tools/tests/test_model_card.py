@@ -169,7 +169,7 @@ def test_render_card_without_model(tmp_path):
     card["verdict"] = mc.verdict(card)
     assert "not reached" in card["verdict"][0]
     assert "EPE 1.40 px and bad-3 7.5 % on Motorcycle: it beats SGBM on both" in card["verdict"][1]
-    assert "The network alone, which the target is about, does not." in card["verdict"][1]
+    assert "The network alone at the default scale does not." in card["verdict"][1]
     assert not any("Snapshots of the same run after this one" in v for v in card["verdict"])
     # a later snapshot that measured worse on both sets: the verdict says so against the fit
     later = {"sha256": "1" * 64, "step": 400, "hours": 1.0, "motorcycle": {"epe": 5.5, "bad3": 41.0, "d1": 41.0},
@@ -205,6 +205,39 @@ def test_render_card_without_model(tmp_path):
               "(`--mode-window 4 --subpixel --median 10`) it gives EPE 1.40 px and bad-3 7.5 %", "9 x 9 window"):
         assert s in md, s
     assert "/some/where" not in md and "/some/where" not in json.dumps(card)
+    assert "## " in md and "The network alone at the scales" not in md  # no scale rows, no scale table
+
+
+def test_card_with_the_network_at_a_scale_and_aloe(tmp_path):
+    """The --scale rows: the status counts the network alone at the card's scale, the verdict
+    says how the scale was found and what it gives on Aloe, the scale table has both pairs."""
+    m = {"epe": 1.0, "bad1": 10.0, "bad2": 5.0, "bad3": 3.0, "d1": 2.0, "n": 100}
+    real = lambda e, b: {"motorcycle": dict(m, epe=e, bad3=b), "aloe": dict(m, epe=e - 0.1, bad3=b - 1)}
+    res = {"StereoDRNet": {"synth_all": m, "synth_noc": m, **real(1.7, 9.7)},
+           "SGBM": {"synth_all": m, "synth_noc": m, **real(1.55, 8.7)},
+           mc.SCALED: real(1.28, 7.2), mc.SCALED_WINDOWED: real(1.27, 6.5),
+           **{f"StereoDRNet x{sc:g}": real(1.5 - sc / 10, 8.5) for sc in mc.SCALE_SWEEP}}
+    card = {"command": "c", "weights": {"file": "weights/x.safetensors", "bytes": 10, "sha256": "0" * 64,
+                                        "metadata": {"dtype": "f16"}, "config": {"maxdisp": 96}, "tensor_elements": 5},
+            "evaluation": {"synth_count": 2, "synth_hw": [64, 128], "maxdisp": 96, "motorcycle_ndisp": 64,
+                           "threads": 1, "results": res},
+            "training": {"snapshot_step": 100, "curve": [], "val": []}, "plot": False}
+    v = mc.verdict(card)
+    assert "Status: reached with `--scale 1.5`.**" in v[0], v[0]
+    assert "at `--scale 1.5`: EPE 1.28 px, bad-3 7.2 %" in v[0]
+    assert "1.18 px / 6.2 % there (default scale 1.60 / 8.7; SGBM 1.45 / 7.7), so it beats SGBM" in v[1], v[1]
+    assert not any("This is expected at step" in x for x in v)
+    table = mc.scale_table(res)
+    assert "| `--scale 1` (default) | 1.700 | 9.70 | 1.600 | 8.70 |" in table, table
+    assert "| `--scale 1.5` | 1.280 | 7.20 | 1.180 | 6.20 |" in table
+    assert "| OpenCV SGBM | 1.550 | 8.70 | 1.450 | 7.70 |" in table
+    # a scale that does not beat SGBM: not reached
+    res[mc.SCALED] = real(1.6, 9.0)
+    assert "Status: not reached.**" in mc.verdict(card)[0]
+    card["verdict"] = v
+    md = mc.render_card(card)
+    assert "| Aloe, third size (All finite GT) | this file, `--scale 1.5` |" in md
+    assert "The network alone at the scales the card ran" in md
 
 
 def test_batch_norm_freeze_is_read_and_fitted_after(tmp_path):

@@ -458,3 +458,44 @@ def test_subpixel_refine_matches_its_definition_and_sharpens():
     assert np.array_equal(got[flat], start[flat])  # textureless: left alone
     before, after = np.abs(start - truth)[tex].mean(), np.abs(got - truth)[tex].mean()
     assert before > 0.2 and after < 0.4 * before, (before, after)
+
+
+def test_resize_is_the_engines():
+    """evaluate.resize: the engine's triangle filter (tests/image.rs: resize_hand_computed)."""
+    import evaluate
+
+    np.testing.assert_array_equal(evaluate.resize(np.array([[0.0, 3.0]]), 1, 4), [[0.0, 0.75, 2.25, 3.0]])
+    np.testing.assert_array_equal(evaluate.resize(np.array([[0.0, 4.0, 8.0, 12.0]]), 1, 2), [[2.5, 9.5]])
+    x = np.random.default_rng(3).random((7, 9, 3)).astype(np.float32)
+    np.testing.assert_allclose(evaluate.resize(x, 7, 9), x, atol=1e-7)
+    # a ramp halved: each output sample is the mean position of its two source pixels
+    # (symmetric taps 1/4, 3/4, 3/4, 1/4), away from the clamped ends; enlarged 1.5 times it
+    # is interpolated linearly between the pixel centres
+    ramp = np.tile(np.arange(20, dtype=np.float32), (6, 1))
+    np.testing.assert_allclose(evaluate.resize(ramp, 6, 10)[:, 1:-1], np.tile(np.arange(1, 9) * 2 + 0.5, (6, 1)), atol=1e-5)
+    np.testing.assert_allclose(evaluate.resize(ramp, 6, 30)[:, 1:-1], np.tile((np.arange(1, 29) + 0.5) / 1.5 - 0.5, (6, 1)), atol=1e-5)
+    assert evaluate.network_size(500, 741, 1.5) == (750, 1112) and evaluate.network_size(5, 7, 1.0) == (5, 7)
+
+
+def test_aloe_pair_is_consistent():
+    """The bundled Aloe pair at third size: the GT warps the right view onto the left (on
+    pixels whose match is visible), far better than a disparity off by 2 px does."""
+    import evaluate
+
+    left, right, gt = datasets.aloe()
+    assert left.shape == right.shape == (370, 427, 3) and gt.shape == (370, 427)
+    fin = np.isfinite(gt)
+    assert 0.95 < fin.mean() < 0.98 and 14 < gt[fin].min() and gt[fin].max() < 71
+    occ = evaluate.left_occlusion_from_gt(gt)
+    h, w = gt.shape
+    xs = np.arange(w)[None, :] - np.where(fin, gt, 0)
+    ok = fin & ~occ & (xs >= 0)
+
+    def err(shift):
+        x = np.clip(xs - shift, 0, w - 1)
+        x0 = np.floor(x).astype(int)
+        f = (x - x0)[..., None]
+        warped = right[np.arange(h)[:, None], x0] * (1 - f) + right[np.arange(h)[:, None], np.minimum(x0 + 1, w - 1)] * f
+        return np.abs(warped - left).mean(-1)[ok].mean()
+
+    assert err(0) < 0.05 and err(0) * 2 < err(2), (err(0), err(2))
