@@ -619,7 +619,7 @@ def render_card(card):
         beats = mdr["epe"] < msg["epe"] and mdr["bad3"] < msg["bad3"]
         early = step is not None and step < 20000
         A(f"{'An **early training snapshot**' if early else 'A training snapshot'} (step {step if step is not None else '?'}, "
-          f"{_f(hours, '{:.1f}')} h of training on the CPU described below). On Motorcycle it gives EPE "
+          f"{_f(hours, '{:.1f}')} h of training on the CPU described below). At the default scale, on Motorcycle it gives EPE "
           f"{mdr['epe']:.2f} px and bad-3 {mdr['bad3']:.1f} %, against OpenCV SGBM's {msg['epe']:.2f} px and "
           f"{msg['bad3']:.1f} %: it **{'beats' if beats else 'does not beat'} SGBM** "
           f"{'(the target)' if beats else '(the target of the project); see the verdict below'}.")
@@ -974,7 +974,7 @@ def verdict(card):
         txt = (f"**How `--scale {SCALE:g}` was found, and how far to trust it.** The network regresses disparity from "
                "a cost volume at a quarter of the input resolution and was trained on synthetic scenes only. On "
                "the real pairs it does markedly better when the pair is enlarged before it (the scale table "
-               "below): the error inside objects, at edges and in occlusions all fall. The scale was found by "
+               "under Measured accuracy): the error inside objects, at edges and in occlusions all fall. The scale was found by "
                "trying 1.25 and 1.5 on Motorcycle and 1.2 and 1.35 on Aloe, a pair that had not been looked at "
                f"before; {SCALE:g} was chosen as the largest that keeps Motorcycle's disparities (up to 60 px) inside the "
                f"network's {ev.get('maxdisp')} px range (96 / 64 = {SCALE:g}), and was then measured on Aloe")
