@@ -27,7 +27,7 @@ struct Scene {
 /// the rows is one flat grey (plus noise far below the texture gate).
 fn scene(seed: u64, h: u32, w: u32) -> Scene {
     let mut r = rng(seed);
-    let waves: Vec<[f32; 4]> = (0..18).map(|_| [r.gen_range(0.15f32..1.2), r.gen_range(-0.3f32..0.3), r.gen_range(0.0f32..6.28), r.gen_range(0.02f32..0.08)]).collect();
+    let waves: Vec<[f32; 4]> = (0..18).map(|_| [r.gen_range(0.15f32..1.2), r.gen_range(-0.3f32..0.3), r.gen_range(0.0f32..std::f32::consts::TAU), r.gen_range(0.02f32..0.08)]).collect();
     let (a, b) = (r.gen_range(6.0f32..9.0), r.gen_range(0.02f32..0.06));
     let flat_rows = h / 4;
     let tex = |u: f32, y: f32, k: usize| -> f32 {

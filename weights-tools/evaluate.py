@@ -350,8 +350,12 @@ def resize(img, h, w):
 
 
 def network_size(h, w, scale):
-    """The engine's network size for an h x w pair at `scale` (src/engine.rs: network_size)."""
-    return (h, w) if scale == 1 else (max(1, int(round(h * scale))), max(1, int(round(w * scale))))
+    """The engine's network size for an h x w pair at `scale` (src/engine.rs: network_size):
+    each side times the scale (an f32 there) rounded half away from zero (as Rust's round;
+    Python's round() would take 640.5 to 640), at least 1."""
+    s32 = float(np.float32(scale))
+    side = lambda n: max(1, int(np.floor(n * s32 + 0.5)))
+    return (h, w) if scale == 1 else (side(h), side(w))
 
 
 class NetworkMethod:

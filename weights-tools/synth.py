@@ -468,7 +468,7 @@ def _photometric(rng, img, strength=1.0):
 
 
 def generate(seed: int, H: int = 256, W: int = 512, maxdisp: float = 192, photometric: bool = True,
-             n_objects: int | None = None, antialias: int = 1) -> dict:
+             n_objects: int | None = None, antialias: int = 1, detail: int = 1) -> dict:
     """One synthetic stereo pair.
 
     Returns a dict: left, right (H, W, 3) float32 in [0, 1]; disp_left, disp_right (H, W)
@@ -480,16 +480,22 @@ def generate(seed: int, H: int = 256, W: int = 512, maxdisp: float = 192, photom
     (thin wires become partly transparent); each pixel's disparity and id are those of the
     layer covering most of its samples (the nearer one on a tie), its disparity the mean over
     those samples. Textures keep the statistics of s = 1 (see ``_texture``).
+
+    ``detail = k > 1`` makes the scene of an (k H, k W) canvas with disparities up to
+    k maxdisp, its textures and shapes at that canvas's statistics, and box-filters it down
+    by k: the same kind of scene seen k times smaller, with k times the texture detail per
+    pixel (as photographs have more fine detail than scenes drawn at their own size).
     """
-    ss = int(antialias)
-    if ss < 1:
-        raise ValueError(f"antialias must be >= 1, got {antialias}")
+    ss, k = int(antialias), int(detail)
+    if ss < 1 or k < 1:
+        raise ValueError(f"antialias and detail must be >= 1, got {antialias}, {detail}")
     rng = np.random.default_rng(int(seed))
-    layers, _ = _make_scene(rng, H * ss, W * ss, maxdisp * ss, n_objects, ss)
-    img_l, img_r, dl, dr, id_l, id_r = _render(layers, H * ss, W * ss, maxdisp * ss)
-    if ss > 1:
-        img_l, dl, id_l = _box_down(img_l, dl, id_l, ss)
-        img_r, dr, id_r = _box_down(img_r, dr, id_r, ss)
+    f = ss * k
+    layers, _ = _make_scene(rng, H * f, W * f, maxdisp * f, n_objects, ss)
+    img_l, img_r, dl, dr, id_l, id_r = _render(layers, H * f, W * f, maxdisp * f)
+    if f > 1:
+        img_l, dl, id_l = _box_down(img_l, dl, id_l, f)
+        img_r, dr, id_r = _box_down(img_r, dr, id_r, f)
         np.minimum(dl, maxdisp - 1.0, out=dl)
         np.minimum(dr, maxdisp - 1.0, out=dr)
     # the background covers the whole canvas, so every pixel is set
@@ -529,7 +535,7 @@ class SyntheticStereo:
     """
 
     def __init__(self, length, base_seed, crop_hw=(256, 512), scene_hw=None, maxdisp=192,
-                 photometric=True, antialias_mix=0.0):
+                 photometric=True, antialias_mix=0.0, detail_mix=0.0):
         self.length = int(length)
         self.base_seed = int(base_seed)
         self.crop_hw = tuple(crop_hw)
@@ -541,6 +547,9 @@ class SyntheticStereo:
         if not 0.0 <= antialias_mix <= 1.0:
             raise ValueError(f"antialias_mix must be in [0, 1], got {antialias_mix}")
         self.antialias_mix = float(antialias_mix)
+        if not 0.0 <= detail_mix <= 1.0:
+            raise ValueError(f"detail_mix must be in [0, 1], got {detail_mix}")
+        self.detail_mix = float(detail_mix)
 
     def antialias(self, seed):
         """The supersampling of the scene with this seed: 2 for a share antialias_mix of the
@@ -549,6 +558,13 @@ class SyntheticStereo:
             return 1
         return 2 if np.random.default_rng([int(seed), 11]).random() < self.antialias_mix else 1
 
+    def detail(self, seed):
+        """The detail factor of the scene with this seed (generate's ``detail``): 2 for a share
+        detail_mix of the seeds (decided by the seed alone, independently of antialias), else 1."""
+        if self.detail_mix <= 0.0:
+            return 1
+        return 2 if np.random.default_rng([int(seed), 13]).random() < self.detail_mix else 1
+
     def __len__(self):
         return self.length
 
@@ -556,7 +572,8 @@ class SyntheticStereo:
         import torch
 
         H, W = self.scene_hw
-        s = generate(seed, H, W, self.maxdisp, self.photometric, antialias=self.antialias(seed))
+        s = generate(seed, H, W, self.maxdisp, self.photometric, antialias=self.antialias(seed),
+                     detail=self.detail(seed))
         ch, cw = self.crop_hw
         rng = np.random.default_rng([int(seed), 7])
         y0 = int(rng.integers(0, H - ch + 1))

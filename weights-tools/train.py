@@ -174,9 +174,9 @@ class SynthStream:
     """Deterministic stream of synthetic training batches: batch `step` uses the seeds
     TRAIN_SEED_BASE + step * batch + i."""
 
-    def __init__(self, crop_hw, batch, maxdisp, scene_hw=None, antialias_mix=0.0):
+    def __init__(self, crop_hw, batch, maxdisp, scene_hw=None, antialias_mix=0.0, detail_mix=0.0):
         self.ds = synth.SyntheticStereo(2 ** 62, TRAIN_SEED_BASE, crop_hw, scene_hw, maxdisp,
-                                        antialias_mix=antialias_mix)
+                                        antialias_mix=antialias_mix, detail_mix=detail_mix)
         self.batch = batch
 
     def get(self, step):
@@ -209,7 +209,7 @@ class DatasetStream:
 def make_stream(args, maxdisp):
     crop = tuple(args.crop)
     if args.data == "synth":
-        return SynthStream(crop, args.batch, maxdisp, antialias_mix=args.antialias_mix)
+        return SynthStream(crop, args.batch, maxdisp, antialias_mix=args.antialias_mix, detail_mix=args.detail_mix)
     import datasets
 
     if not args.data_root:
@@ -402,6 +402,10 @@ def parse_args(argv=None):
     p.add_argument("--antialias-mix", type=float, default=0.0, metavar="P",
                    help="--data synth: share of scenes drawn with 2x2 supersampling (synth.generate's "
                         "antialias=2: mixed pixels at object boundaries, as a camera records them)")
+    p.add_argument("--detail-mix", type=float, default=0.0, metavar="P",
+                   help="--data synth: share of scenes drawn with twice the detail per pixel (synth.generate's "
+                        "detail=2: the scene made at twice the size and box-filtered down, as photographs carry "
+                        "more fine detail than scenes drawn at their own size)")
     p.add_argument("--clip-grad", type=float, default=0.0, help="max grad norm (0 = off)")
     p.add_argument("--steps", type=int, default=1_000_000, help="total steps (the run stops there)")
     p.add_argument("--max-minutes", type=float, default=0.0, help="stop after this long (0 = no limit)")

@@ -70,6 +70,7 @@ struct Params {
 /// channel, `guide` the normalised 3-channel image (`(rgb - mean) / std`, so the kernel
 /// multiplies by `std` to compare colours in [0, 1] units), `out` a 1-channel map of the
 /// padded size (only its top-left `h x w` is written).
+#[allow(clippy::too_many_arguments)]
 pub fn weighted_median(gpu: &Gpu, disp: Chans<'_>, guide: View<'_>, std: [f32; 3], out: &Tensor, h: u32, w: u32, filter: MedianFilter) -> Result<Op> {
     let (sd, sg, so) = (disp.shape(), guide.shape(), out.shape);
     let same = |a: crate::tensor::Shape, b: crate::tensor::Shape| a.d == 1 && b.d == 1 && a.h == b.h && a.w == b.w;

@@ -48,6 +48,7 @@ struct Params {
 /// channel, `left`/`right` the normalised 3-channel images (`(rgb - mean) / std`; the kernel
 /// multiplies by `std`), `out` a 1-channel map of the padded size (only its top-left
 /// `h x w` is written).
+#[allow(clippy::too_many_arguments)]
 pub fn refine(gpu: &Gpu, disp: Chans<'_>, left: View<'_>, right: View<'_>, std: [f32; 3], out: &Tensor, h: u32, w: u32) -> Result<Op> {
     let (sd, sl, sr, so) = (disp.shape(), left.shape(), right.shape(), out.shape);
     let same = |a: crate::tensor::Shape, b: crate::tensor::Shape| a.d == 1 && b.d == 1 && a.h == b.h && a.w == b.w;

@@ -21,10 +21,12 @@ def _disp_edges(d, thresh=1.0):
     return e
 
 
-@pytest.fixture(scope="module", params=[1, 2], ids=["aliased", "antialias2"])
+@pytest.fixture(scope="module", params=[(1, 1), (2, 1), (1, 2)], ids=["aliased", "antialias2", "detail2"])
 def scenes(request):
-    """Every scene test runs on hard-edged scenes and on 2x2-supersampled ones."""
-    return {s: synth.generate(s, 96, 192, 64, photometric=False, antialias=request.param) for s in SEEDS}
+    """Every scene test runs on hard-edged scenes, on 2x2-supersampled ones and on scenes
+    drawn with twice the detail per pixel."""
+    aa, k = request.param
+    return {s: synth.generate(s, 96, 192, 64, photometric=False, antialias=aa, detail=k) for s in SEEDS}
 
 
 def test_shapes_and_ranges(scenes):
@@ -193,6 +195,35 @@ def test_antialias_argument_checked():
         synth.generate(0, 32, 64, 16, antialias=0)
     with pytest.raises(ValueError):
         synth.SyntheticStereo(4, 0, (32, 64), maxdisp=16, antialias_mix=1.5)
+    with pytest.raises(ValueError):
+        synth.generate(0, 32, 64, 16, detail=0)
+    with pytest.raises(ValueError):
+        synth.SyntheticStereo(4, 0, (32, 64), maxdisp=16, detail_mix=-0.1)
+
+
+def test_detail_doubles_the_fine_structure():
+    """detail=2: the same kind of scene with more high-frequency content per pixel (mean
+    |horizontal gradient| of the left view, over 8 scenes), disparities still in range."""
+    grad = lambda im: np.abs(np.diff(im, axis=1)).mean()
+    g1, g2 = [], []
+    for seed in range(8):
+        a = synth.generate(seed, 96, 192, 64, photometric=False)
+        b = synth.generate(seed, 96, 192, 64, photometric=False, detail=2)
+        assert b["left"].shape == (96, 192, 3) and 0 <= b["disp_left"].min() and b["disp_left"].max() <= 63
+        g1.append(grad(a["left"]))
+        g2.append(grad(b["left"]))
+    assert np.mean(g2) > 1.15 * np.mean(g1), (np.mean(g1), np.mean(g2))  # 1.24x on these seeds
+
+
+def test_dataset_detail_mix_share():
+    seeds = range(1000, 1400)
+    half = synth.SyntheticStereo(4, 0, (32, 64), maxdisp=16, detail_mix=0.5)
+    assert {synth.SyntheticStereo(4, 0, (32, 64), maxdisp=16).detail(s) for s in seeds} == {1}
+    share = np.mean([half.detail(s) == 2 for s in seeds])
+    assert 0.4 < share < 0.6
+    # independent of the antialias draw
+    both = synth.SyntheticStereo(4, 0, (32, 64), maxdisp=16, antialias_mix=0.5, detail_mix=0.5)
+    assert 0.15 < np.mean([both.detail(s) == 2 and both.antialias(s) == 2 for s in seeds]) < 0.35
 
 
 def test_dataset_antialias_mix_share():

@@ -475,6 +475,7 @@ def test_resize_is_the_engines():
     np.testing.assert_allclose(evaluate.resize(ramp, 6, 10)[:, 1:-1], np.tile(np.arange(1, 9) * 2 + 0.5, (6, 1)), atol=1e-5)
     np.testing.assert_allclose(evaluate.resize(ramp, 6, 30)[:, 1:-1], np.tile((np.arange(1, 29) + 0.5) / 1.5 - 0.5, (6, 1)), atol=1e-5)
     assert evaluate.network_size(500, 741, 1.5) == (750, 1112) and evaluate.network_size(5, 7, 1.0) == (5, 7)
+    assert evaluate.network_size(370, 427, 1.5) == (555, 641)  # 640.5 rounds up, as in the engine
 
 
 def test_aloe_pair_is_consistent():
