@@ -1040,7 +1040,8 @@ def verdict(card):
     if not beats:
         out.append("Budget this suggests: the extrapolation above is a lower bound (it assumes real-image error "
                    "keeps falling like the synthetic training error); the published recipes are the upper "
-                   "reference. Beating SGBM from synthetic data alone plausibly needs 10^4-10^5 steps at batch 8 "
+                   "reference. Beating SGBM " + (f"at the default scale (as `--scale {SCALE:g}` does) " if beats_scaled else "")
+                   + "from synthetic data alone plausibly needs 10^4-10^5 steps at batch 8 "
                    "or more (10^5-10^6 crops) followed by a learning-rate decay: GPU-hours to GPU-days, or weeks "
                    "to months of this CPU. The trainer runs unchanged on a GPU with `--device cuda` (see below), so "
                    "the way forward is to resume this run there rather than to wait for the CPU.")
