@@ -6,7 +6,8 @@
 // resized to the network's size w' x h' <= W x H (see resampling; a copy when w' x h' =
 // w x h), (v - mean) / std per channel (u8: v = byte / 255), the bottom rows and right
 // columns replicating the last row / column (edge padding; normalising before or after it
-// is the same per pixel). Lane 3 of the texel is written 0.
+// is the same per pixel). Lane 3 of the texel is written 0. Built with TEXTURE, the image
+// comes from an application's 2D texture instead (normalize_pad_texture on the Rust side).
 //
 // crop: channels c0 .. c0 + c of the top-left w' x h' of a map (any alignment), resized to
 // the image size w x h and multiplied by a gain (w / w' for disparities, which scale with
@@ -50,9 +51,21 @@ struct Params {
     stdev: vec4<f32>,
 }
 
-@group(0) @binding(0) var<storage, read> pixels: array<u32>;
 @group(0) @binding(1) var<uniform> p: Params;
 @group(0) @binding(2) var dst: texture_storage_3d<rgba32float, write>;
+
+// The source pixel (x, y)'s RGB. Built with TEXTURE: from an application's 2D texture (any
+// float-sampleable format: rgba8unorm, rgba8unorm-srgb (read linearised by the sampler
+// hardware), rgba16float, bgra8unorm, ...); without: from the upload buffer. Each variant
+// binds only the source it reads.
+// #if TEXTURE
+@group(0) @binding(6) var image_tex: texture_2d<f32>;
+
+fn source_rgb(x: u32, y: u32) -> vec3<f32> {
+    return textureLoad(image_tex, vec2<u32>(x, y), 0).rgb;
+}
+// #else
+@group(0) @binding(0) var<storage, read> pixels: array<u32>;
 
 fn pixel(i: u32) -> f32 {
     if (p.src.z == 0u) {
@@ -62,15 +75,19 @@ fn pixel(i: u32) -> f32 {
     return bitcast<f32>(pixels[i]);
 }
 
+fn source_rgb(x: u32, y: u32) -> vec3<f32> {
+    let i = (y * p.src.x + x) * 3u;
+    return vec3<f32>(pixel(i), pixel(i + 1u), pixel(i + 2u));
+}
+// #endif
+
 // The resized image's pixel an output pixel replicates: itself, or the last row / column
 // (edge padding).
 fn edge(x: u32, y: u32) -> vec2<u32> {
     return vec2<u32>(min(x, p.fit.x - 1u), min(y, p.fit.y - 1u));
 }
 
-// The image resized to w' x h' at pixel q, from the buffer (`pixel`). The texture entry
-// point has its own copy of the loop (resized_texture): an entry point may bind only what
-// it reads.
+// The image resized to w' x h' at pixel q.
 fn resized(q: vec2<u32>) -> vec3<f32> {
     let tx = taps(q.x, p.fit.x, p.src.x);
     let ty = taps(q.y, p.fit.y, p.src.y);
@@ -80,8 +97,7 @@ fn resized(q: vec2<u32>) -> vec3<f32> {
         let sy = tap(ty, j, p.src.y);
         for (var k = 0; k < tx.count; k++) {
             let sx = tap(tx, k, p.src.x);
-            let i = (u32(sy.x) * p.src.x + u32(sx.x)) * 3u;
-            sum += sy.y * sx.y * vec3<f32>(pixel(i), pixel(i + 1u), pixel(i + 2u));
+            sum += sy.y * sx.y * source_rgb(u32(sx.x), u32(sy.x));
             wsum += sy.y * sx.y;
         }
     }
@@ -102,37 +118,6 @@ fn normalize_pad(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     store_normalized(x, y, resized(edge(x, y)));
-}
-
-// normalize_pad_texture: the same from an application's 2D texture (any float-sampleable
-// format: rgba8unorm, rgba8unorm-srgb (read linearised by the sampler hardware), rgba16float,
-// bgra8unorm, ...), reading its RGB channels.
-@group(0) @binding(6) var image_tex: texture_2d<f32>;
-
-fn resized_texture(q: vec2<u32>) -> vec3<f32> {
-    let tx = taps(q.x, p.fit.x, p.src.x);
-    let ty = taps(q.y, p.fit.y, p.src.y);
-    var sum = vec3<f32>(0.0);
-    var wsum = 0.0;
-    for (var j = 0; j < ty.count; j++) {
-        let sy = tap(ty, j, p.src.y);
-        for (var k = 0; k < tx.count; k++) {
-            let sx = tap(tx, k, p.src.x);
-            sum += sy.y * sx.y * textureLoad(image_tex, vec2<u32>(u32(sx.x), u32(sy.x)), 0).rgb;
-            wsum += sy.y * sx.y;
-        }
-    }
-    return sum / wsum;
-}
-
-@compute @workgroup_size(8, 8, 1)
-fn normalize_pad_texture(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let x = gid.x;
-    let y = gid.y;
-    if (x >= p.dst.x || y >= p.dst.y) {
-        return;
-    }
-    store_normalized(x, y, resized_texture(edge(x, y)));
 }
 
 struct CropParams {

@@ -96,7 +96,7 @@ fn textures_in_buffers_out_equals_host_path() {
     assert!(engine.infer_gpu(&view(&lt), &view(&rt), w, h, &small, None).is_err());
 }
 
-/// normalize_pad_texture against the CPU reference, with padding.
+/// normalize_pad_texture against the CPU reference, with padding, at the image's size and resized.
 #[test]
 fn normalize_pad_from_a_texture() {
     use drnet_wgpu::ops::image::{normalize_pad_texture, IMAGENET_MEAN, IMAGENET_STD};
@@ -113,6 +113,15 @@ fn normalize_pad_from_a_texture() {
     let unit = drnet_wgpu::reference::image::u8_to_unit(&rgb);
     let want = drnet_wgpu::reference::image::normalize_pad(&unit, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     assert_close("normalize_pad_texture", &out.read(&gpu).unwrap(), &want, 1e-6);
+    // resized on the way in (the network at a scale), as the buffer path resizes
+    let (fh, fw) = (11u32, 20u32);
+    let out = drnet_wgpu::Tensor::new(&gpu, drnet_wgpu::Shape::map(3, hp, wp), "input").unwrap();
+    out.poison(&gpu);
+    let op = normalize_pad_texture(&gpu, &tex.create_view(&Default::default()), w, h, (fh, fw), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap();
+    gpu.run(&[&op]).unwrap();
+    let resized = drnet_wgpu::reference::image::resize(&unit, 3, h, w, fh, fw);
+    let want = drnet_wgpu::reference::image::normalize_pad(&resized, fh, fw, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
+    assert_close("normalize_pad_texture resized", &out.read(&gpu).unwrap(), &want, 1e-5);
 }
 
 /// An application that already has a wgpu device and queue hands them to the engine.

@@ -161,7 +161,7 @@ pub fn normalize_pad_texture(
         return Err(Error::shape("normalize_pad_texture", format!("{w}x{h} texture resized to {}x{} into {so}: need 3 channels, 2D, output at least the resized size", fit.1, fit.0)));
     }
     check_output("normalize_pad_texture", output)?;
-    let pipeline = gpu.pipelines.get(gpu, "image", &[], "normalize_pad_texture", &[])?;
+    let pipeline = gpu.pipelines.get(gpu, "image", &["TEXTURE"], "normalize_pad", &[])?;
     let params = Params {
         src: [w, h, 0, 0],
         dst: [so.w, so.h, output.group, 0],
