@@ -179,7 +179,7 @@ impl Cached {
 /// half away from zero, at least 1 px (`weights-tools/evaluate.py: network_size` mirrors it).
 pub fn network_size(h: u32, w: u32, scale: f32) -> (u32, u32) {
     let side = |n: u32| ((n as f64 * scale as f64).round() as u32).max(1);
-    if scale == 1.0 { (h, w) } else { (side(h), side(w)) }
+    (side(h), side(w))
 }
 
 /// How a network output of size `fit` goes back to an image `w` px wide: resized, and

@@ -355,7 +355,7 @@ def network_size(h, w, scale):
     Python's round() would take 640.5 to 640), at least 1."""
     s32 = float(np.float32(scale))
     side = lambda n: max(1, int(np.floor(n * s32 + 0.5)))
-    return (h, w) if scale == 1 else (side(h), side(w))
+    return side(h), side(w)
 
 
 class NetworkMethod:
@@ -395,12 +395,12 @@ def _mean(rows):
         "n": int(n.sum()), "pairs": len(rows)}
 
 
-# The real pairs evaluate() scores: name -> (loader in datasets, SGBM's disparity range).
-REAL_PAIRS = {"motorcycle": ("motorcycle", 64), "aloe": ("aloe", 80)}
+# The real pairs evaluate() scores: name (= its loader in datasets) -> SGBM's disparity range.
+REAL_PAIRS = {"motorcycle": 64, "aloe": 80}
 
 
 def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, motorcycle=True,
-             motorcycle_ndisp=64, aloe=True):
+             motorcycle_ndisp=REAL_PAIRS["motorcycle"], aloe=True):
     """methods: dict name -> callable(left01, right01, maxdisp_hint) -> (disp, valid or None);
     a NetworkMethod also gets its heads scored on the real pairs. A NetworkMethod at a scale
     over 1 skips the synthetic set: its disparities span the whole [0, maxdisp), which the
@@ -426,9 +426,9 @@ def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, mot
             res[name]["synth_noc"] = _mean(per[name]["noc"])
             if dens[name]:
                 res[name]["synth_density_before_fill"] = float(np.mean(dens[name]))
-    pairs = [("motorcycle", motorcycle_ndisp)] * bool(motorcycle) + [("aloe", REAL_PAIRS["aloe"][1])] * bool(aloe)
+    pairs = [("motorcycle", motorcycle_ndisp)] * bool(motorcycle) + [("aloe", REAL_PAIRS["aloe"])] * bool(aloe)
     for key, ndisp in pairs:
-        l, r, gt = getattr(datasets, REAL_PAIRS[key][0])()
+        l, r, gt = getattr(datasets, key)()
         masks = region_masks(gt)
         for name, fn in methods.items():
             t = time.time()

@@ -544,26 +544,28 @@ class SyntheticStereo:
         self.scene_hw = tuple(scene_hw)
         self.maxdisp = maxdisp
         self.photometric = photometric
-        if not 0.0 <= antialias_mix <= 1.0:
-            raise ValueError(f"antialias_mix must be in [0, 1], got {antialias_mix}")
+        for name, share in (("antialias_mix", antialias_mix), ("detail_mix", detail_mix)):
+            if not 0.0 <= share <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {share}")
         self.antialias_mix = float(antialias_mix)
-        if not 0.0 <= detail_mix <= 1.0:
-            raise ValueError(f"detail_mix must be in [0, 1], got {detail_mix}")
         self.detail_mix = float(detail_mix)
+
+    @staticmethod
+    def _drawn(seed, share, salt):
+        """2 for a share `share` of the seeds (decided by the seed and `salt` alone), else 1."""
+        if share <= 0.0:
+            return 1
+        return 2 if np.random.default_rng([int(seed), salt]).random() < share else 1
 
     def antialias(self, seed):
         """The supersampling of the scene with this seed: 2 for a share antialias_mix of the
         seeds (decided by the seed alone), else 1."""
-        if self.antialias_mix <= 0.0:
-            return 1
-        return 2 if np.random.default_rng([int(seed), 11]).random() < self.antialias_mix else 1
+        return self._drawn(seed, self.antialias_mix, 11)
 
     def detail(self, seed):
         """The detail factor of the scene with this seed (generate's ``detail``): 2 for a share
         detail_mix of the seeds (decided by the seed alone, independently of antialias), else 1."""
-        if self.detail_mix <= 0.0:
-            return 1
-        return 2 if np.random.default_rng([int(seed), 13]).random() < self.detail_mix else 1
+        return self._drawn(seed, self.detail_mix, 13)
 
     def __len__(self):
         return self.length
