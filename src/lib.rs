@@ -4,6 +4,7 @@ pub mod datasets;
 pub mod device;
 pub mod engine;
 pub mod error;
+pub mod fusion;
 pub mod io;
 pub mod kernel;
 pub mod metrics;
