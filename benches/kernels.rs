@@ -5,7 +5,8 @@
 
 use std::time::Instant;
 
-use drnet_wgpu::kernel::Op;
+use drnet_wgpu::gpu::run;
+use drnet_wgpu::gpu::Op;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
 use drnet_wgpu::ops::{cost_volume, median, pool, regression, subpixel};
@@ -47,13 +48,13 @@ impl Bench<'_> {
 
     fn time(&self, name: &str, op: &Op) {
         let g = self.gpu;
-        g.run(&[op]).unwrap(); // warm-up: shader compile, first touch
+        run(g, &[op]).unwrap(); // warm-up: shader compile, first touch
         let mut times = Vec::new();
         let mut cpu = Vec::new();
         for _ in 0..self.runs {
             let c = cpu_seconds();
             let t = Instant::now();
-            g.run(&[op]).unwrap();
+            run(g, &[op]).unwrap();
             times.push(t.elapsed().as_secs_f64());
             cpu.push(cpu_seconds().zip(c).map(|(b, a)| b - a));
         }
@@ -118,11 +119,11 @@ impl Bench<'_> {
     /// Median wall time of `op` over `runs` runs after a warm-up run.
     fn median(&self, op: &Op) -> f64 {
         let g = self.gpu;
-        g.run(&[op]).unwrap();
+        run(g, &[op]).unwrap();
         let mut times: Vec<f64> = (0..self.runs)
             .map(|_| {
                 let t = Instant::now();
-                g.run(&[op]).unwrap();
+                run(g, &[op]).unwrap();
                 t.elapsed().as_secs_f64()
             })
             .collect();
@@ -192,7 +193,7 @@ impl Bench<'_> {
         dt.write(self.gpu, &d).unwrap();
         let (l, r) = (self.tensor(Shape::map(3, s.h, s.w), 6), self.tensor(Shape::map(3, s.h, s.w), 8));
         let out = Tensor::new(self.gpu, Shape::map(1, s.h, s.w), "refined").unwrap();
-        let op = subpixel::refine(self.gpu, drnet_wgpu::ops::elementwise::Chans::channel(&dt, 0).unwrap(), (&l).into(), (&r).into(),
+        let op = subpixel::refine(self.gpu, drnet_wgpu::gpu::Chans::channel(&dt, 0).unwrap(), (&l).into(), (&r).into(),
             drnet_wgpu::ops::image::IMAGENET_STD, &out, h, w).unwrap();
         let side = (2 * subpixel::RADIUS + 1) as f64;
         self.time_rate(name, &op, side * side * h as f64 * w as f64, "Gpixel/s");

@@ -4,18 +4,13 @@
 // Input: fL, fR, C channels each, 2D maps (D = 1). Output: 2C channels x P planes:
 //   channel c < C,  plane d: fL(c, y, x) - fR(c, y, x - d), 0 where x - d < 0
 //   channel C + c,  plane d: fR(c, y, x) - fL(c, y, x + d), 0 where x + d >= W
-// Layout (see src/tensor.rs): output group g at plane d in layer (out group + g) * P + d.
+// Layout (see src/gpu/tensor.rs): output group g at plane d in layer (out group + g) * P + d.
 //
 // One invocation = one output group og at one pixel, looping over the P planes (its fixed
 // operand is fetched once). When C is a multiple of four, output groups map to input
 // groups; otherwise each lane gathers its own channel.
 
-struct Params {
-    // W, H, planes P, C
-    size: vec4<u32>,
-    // fL group offset, fR group offset, output group offset, output groups
-    io: vec4<u32>,
-}
+// Params comes from src/ops/cost_volume.rs.
 
 @group(0) @binding(0) var fl: texture_3d<f32>;
 @group(0) @binding(1) var fr: texture_3d<f32>;

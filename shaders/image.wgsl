@@ -40,16 +40,7 @@ fn tap(t: Taps, k: i32, m: u32) -> vec2<f32> {
     return vec2<f32>(f32(clamp(i, 0, i32(m) - 1)), max(0.0, 1.0 - abs(f32(i) - t.c) / t.r));
 }
 
-struct Params {
-    // input w, h, format (0 = u8, 1 = f32), 0
-    src: vec4<u32>,
-    // output W, H, output group offset, 0
-    dst: vec4<u32>,
-    // the network's size w', h' (the resized image inside the output), 0, 0
-    fit: vec4<u32>,
-    mean: vec4<f32>,
-    stdev: vec4<f32>,
-}
+// Params, CropParams come from src/ops/image.rs.
 
 @group(0) @binding(1) var<uniform> p: Params;
 @group(0) @binding(2) var dst: texture_storage_3d<rgba32float, write>;
@@ -118,15 +109,6 @@ fn normalize_pad(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     store_normalized(x, y, resized(edge(x, y)));
-}
-
-struct CropParams {
-    // output w, h, channels, 0
-    size: vec4<u32>,
-    // first source channel, source region w', h', 0
-    src: vec4<u32>,
-    // gain, 0, 0, 0
-    gain: vec4<f32>,
 }
 
 @group(0) @binding(3) var src: texture_3d<f32>;

@@ -16,19 +16,9 @@
 // Inputs: D = one channel of a padded 2D map, G = the normalised padded 3-channel image
 // (layer = group); output: a 1-channel map of the padded size, its top-left w x h written.
 
-const MAX_N: u32 = 5u;
-const MAX_SAMPLES: u32 = 121u; // (2 MAX_N + 1)^2
+// MAX_N and MAX_SAMPLES = (2 MAX_N + 1)^2 come from src/ops/median.rs.
 
-struct Params {
-    // w, h, step, n
-    size: vec4<u32>,
-    // disparity channel, guide group, 0, 0
-    src: vec4<u32>,
-    // guide std (rgb), 1 / (2 sc^2)
-    scale: vec4<f32>,
-    // 1 / (2 ss^2), bracket width to stop at, 0, 0
-    space: vec4<f32>,
-}
+// Params comes from src/ops/median.rs.
 
 @group(0) @binding(0) var disp: texture_3d<f32>;
 @group(0) @binding(1) var guide: texture_3d<f32>;

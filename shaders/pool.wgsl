@@ -8,25 +8,17 @@
 // a clipped box is (pixels in x) * (pixels in y). The horizontal pass writes the sum over
 // the in-image x window; the vertical pass sums those and divides by nx * ny.
 //
-// Layout (see src/tensor.rs): rgba32float 3D textures, group g at depth z in layer g*D + z.
+// Layout (see src/gpu/tensor.rs): rgba32float 3D textures, group g at depth z in layer g*D + z.
 // Box passes: one invocation per texel (x, y, gid.z = group * D + z).
 
-struct Params {
-    // W, H, D, channels of the output view
-    size: vec4<u32>,
-    // input group offset, output group offset, radius (k / 2), 0
-    io: vec4<u32>,
-}
+// Params comes from src/ops/pool.rs.
 
 @group(0) @binding(0) var src: texture_3d<f32>;
 @group(0) @binding(1) var<uniform> p: Params;
 @group(0) @binding(2) var dst: texture_storage_3d<rgba32float, write>;
 @group(0) @binding(3) var<storage, read_write> means: array<vec4<f32>>;
 
-fn mask(v: vec4<f32>, og: u32, c: u32) -> vec4<f32> {
-    let ch = vec4<u32>(4u * og) + vec4<u32>(0u, 1u, 2u, 3u);
-    return select(vec4<f32>(0.0), v, ch < vec4<u32>(c));
-}
+// #include tensor
 
 @compute @workgroup_size(8, 8, 1)
 fn box_h(@builtin(global_invocation_id) gid: vec3<u32>) {

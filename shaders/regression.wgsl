@@ -21,18 +21,9 @@
 // -cost sample, per channel), renormalised there. The first walk over the N samples only
 // finds the mode (no exps); a second walk over the window's samples sums their softmax.
 //
-// Layout (see src/tensor.rs): input group g at plane k in layer (in group + g) * P + k.
+// Layout (see src/gpu/tensor.rs): input group g at plane k in layer (in group + g) * P + k.
 
-struct Params {
-    // w, h, P, input group offset
-    src: vec4<u32>,
-    // W, H, N, output group offset
-    dst: vec4<u32>,
-    // scale P / N, h / H, w / W, 0
-    scale: vec4<f32>,
-    // output channels, mode window on (1) / off (0), window radius, 0
-    c: vec4<u32>,
-}
+// Params comes from src/ops/regression.rs.
 
 @group(0) @binding(0) var cost: texture_3d<f32>;
 @group(0) @binding(1) var<uniform> p: Params;

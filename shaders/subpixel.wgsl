@@ -18,14 +18,7 @@
 // Inputs: D = one channel of a padded 2D map, GL/GR = the normalised padded 3-channel
 // images (layer = group); output: channel 0 of a padded 1-channel map (its top-left w x h).
 
-struct Params {
-    // w, h, window half-size r, disparity channel
-    size: vec4<u32>,
-    // image std (rgb), 0
-    scale: vec4<f32>,
-    // least curvature, least variance, 0, 0
-    gate: vec4<f32>,
-}
+// Params comes from src/ops/subpixel.rs.
 
 @group(0) @binding(0) var disp: texture_3d<f32>;
 @group(0) @binding(1) var gl: texture_3d<f32>;
@@ -33,7 +26,7 @@ struct Params {
 @group(0) @binding(3) var<uniform> p: Params;
 @group(0) @binding(4) var dst: texture_storage_3d<rgba32float, write>;
 
-const GREY = vec3<f32>(0.299, 0.587, 0.114);
+// GREY comes from src/ops/subpixel.rs.
 
 fn grey_l(x: i32, y: i32) -> f32 {
     return dot(textureLoad(gl, vec3<i32>(x, y, 0), 0).xyz * p.scale.xyz, GREY);

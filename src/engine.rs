@@ -17,18 +17,18 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use crate::device::Gpu;
+use crate::gpu::Gpu;
 use crate::io::RgbImage;
 use crate::error::{Error, Result};
 use crate::model::gpu::{GpuGraph, GpuWeights};
-use crate::kernel::Op;
+use crate::gpu::kernel::Op;
 use crate::model::{graph, Config, GraphOptions, Network, WeightFile};
-use crate::ops::elementwise::Chans;
+use crate::gpu::tensor::Chans;
 use crate::ops::median::{self, MedianFilter};
 use crate::ops::subpixel;
-use crate::ops::regression::Regression;
+use crate::spec::Regression;
 use crate::ops::image::{self as img_ops, CropFrom, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD};
-use crate::tensor::{Shape, Tensor};
+use crate::gpu::tensor::{Shape, Tensor};
 
 /// What to compute and read back beyond the left disparity (and occlusion).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -189,7 +189,7 @@ fn crop_from(fit: (u32, u32), w: u32, is_disparity: bool) -> CropFrom {
 }
 
 /// The graph's answer: the refined left disparity, or d3 (channel 0) without refinement.
-fn disparity_of(graph: &GpuGraph) -> Result<&crate::tensor::Tensor> {
+fn disparity_of(graph: &GpuGraph) -> Result<&crate::gpu::tensor::Tensor> {
     graph.output("disp_refined").or_else(|| graph.output("disp3")).ok_or_else(|| Error::Gpu("graph has no disparity output".into()))
 }
 

@@ -2,6 +2,7 @@
 
 mod common;
 use common::*;
+use drnet_wgpu::gpu::run;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
@@ -32,7 +33,7 @@ fn check(name: &str, s: Shape, cw: &ConvWeights, spec: ConvSpec, with_residual: 
     let rt = res.as_ref().map(|d| upload(so, d, "res"));
     let w = GpuConvWeights::new(g, cw).unwrap();
     let op = conv(g, (&input).into(), (&out).into(), &w, &spec, rt.as_ref().map(|t| t.into()), None).unwrap();
-    g.run(&[&op]).unwrap();
+    run(g, &[&op]).unwrap();
     assert_close(name, &out.read(g).unwrap(), &want, 1e-5);
 }
 
@@ -124,7 +125,7 @@ fn conv_into_and_from_channel_slices() {
     let out = poisoned(Shape::map(8, 6, 9), "cat");
     let w = GpuConvWeights::new(g, &cw).unwrap();
     let op = conv(g, input.slice(8, 8).unwrap(), out.slice(4, 4).unwrap(), &w, &spec, None, None).unwrap();
-    g.run(&[&op]).unwrap();
+    run(g, &[&op]).unwrap();
     let got = out.read(g).unwrap();
     assert_close("slice", &got[4 * 54..], &want, 1e-5);
     assert!(got[..4 * 54].iter().all(|v| v.is_nan()), "wrote outside its slice");
@@ -142,7 +143,7 @@ fn conv3d_hand_computed() {
     let input = upload(s, &x, "x");
     let out = poisoned(s, "y");
     let w = GpuConvWeights::new(g, &cw).unwrap();
-    g.run(&[&conv(g, (&input).into(), (&out).into(), &w, &spec, None, None).unwrap()]).unwrap();
+    run(g, &[&conv(g, (&input).into(), (&out).into(), &w, &spec, None, None).unwrap()]).unwrap();
     let y = out.read(g).unwrap();
     // centre: 1 + ... + 27 = 378; corner (0,0,0): 1+2+4+5 + 10+11+13+14 = 60
     assert_eq!(y[13], 378.5);

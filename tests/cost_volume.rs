@@ -2,6 +2,7 @@
 
 mod common;
 use common::*;
+use drnet_wgpu::gpu::run;
 use drnet_wgpu::ops::cost_volume::{cost_volume, out_shape};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
@@ -14,7 +15,7 @@ fn check(s: Shape, planes: u32) {
     assert_eq!(so, out_shape(s, planes));
     let (tl, tr) = (upload(s, &fl, "fl"), upload(s, &fr, "fr"));
     let out = poisoned(so, "cost");
-    g.run(&[&cost_volume(g, (&tl).into(), (&tr).into(), (&out).into()).unwrap()]).unwrap();
+    run(g, &[&cost_volume(g, (&tl).into(), (&tr).into(), (&out).into()).unwrap()]).unwrap();
     assert_close(&format!("cost volume {s} x {planes}"), &out.read(g).unwrap(), &want, 1e-5);
     if so.c % 4 != 0 {
         let t = out.read_texels(g).unwrap();
@@ -48,7 +49,7 @@ fn hand_computed() {
     let (fl, fr) = ([1.0f32, 2.0, 3.0, 4.0], [10.0f32, 20.0, 30.0, 40.0]);
     let (tl, tr) = (upload(s, &fl, "fl"), upload(s, &fr, "fr"));
     let out = poisoned(out_shape(s, 3), "cost");
-    g.run(&[&cost_volume(g, (&tl).into(), (&tr).into(), (&out).into()).unwrap()]).unwrap();
+    run(g, &[&cost_volume(g, (&tl).into(), (&tr).into(), (&out).into()).unwrap()]).unwrap();
     let got = out.read(g).unwrap();
     #[rustfmt::skip]
     let want = [
@@ -78,7 +79,7 @@ fn features_from_slices_and_rejects_bad_shapes() {
     let plane = 6 * 13;
     let (want, so) = reference::cost_volume::cost_volume(&a[4 * plane..], &b[..4 * plane], s4, 5);
     let out = poisoned(so, "cost");
-    g.run(&[&cost_volume(g, ta.slice(4, 4).unwrap(), tb.slice(0, 4).unwrap(), (&out).into()).unwrap()]).unwrap();
+    run(g, &[&cost_volume(g, ta.slice(4, 4).unwrap(), tb.slice(0, 4).unwrap(), (&out).into()).unwrap()]).unwrap();
     assert_close("slices", &out.read(g).unwrap(), &want, 1e-5);
     let bad = poisoned(Shape::new(16, 5, 6, 13), "bad");
     assert!(cost_volume(g, (&ta).into(), (&tb).into(), bad.slice(0, 8).unwrap()).is_err());

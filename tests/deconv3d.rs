@@ -2,7 +2,9 @@
 
 mod common;
 use common::*;
-use drnet_wgpu::ops::batchnorm::{fold_conv, fold_deconv, BatchNorm};
+use drnet_wgpu::gpu::run;
+use drnet_wgpu::model::fold::{fold_conv, fold_deconv};
+use drnet_wgpu::spec::BatchNorm;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
 use drnet_wgpu::reference;
@@ -42,7 +44,7 @@ fn check(name: &str, s: Shape, dw: &DeconvWeights, relu: bool, with_residual: bo
     let rt = res.as_ref().map(|d| upload(so, d, "res"));
     let w = GpuDeconvWeights::new(g, dw).unwrap();
     let op = deconv3d(g, (&input).into(), (&out).into(), &w, relu, rt.as_ref().map(|t| t.into()), None).unwrap();
-    g.run(&[&op]).unwrap();
+    run(g, &[&op]).unwrap();
     assert_close(name, &out.read(g).unwrap(), &want, 1e-5);
 }
 
@@ -68,7 +70,7 @@ fn deconv3d_hand_computed() {
     let so = dw.out_shape(s);
     let out = poisoned(so, "y");
     let w = GpuDeconvWeights::new(g, &dw).unwrap();
-    g.run(&[&deconv3d(g, (&input).into(), (&out).into(), &w, false, None, None).unwrap()]).unwrap();
+    run(g, &[&deconv3d(g, (&input).into(), (&out).into(), &w, false, None, None).unwrap()]).unwrap();
     let y = out.read(g).unwrap();
     let at = |z: usize, yy: usize, xx: usize| y[(z * 4 + yy) * 4 + xx];
     let k = |a: usize, b: usize, c: usize| (a * 9 + b * 3 + c + 1) as f32;
@@ -97,7 +99,7 @@ fn batchnorm_folding_equals_conv_then_bn() {
     let input = upload(s, &x, "x");
     let out = poisoned(so, "y");
     let w = GpuConvWeights::new(g, &folded).unwrap();
-    g.run(&[&conv(g, (&input).into(), (&out).into(), &w, &spec, None, None).unwrap()]).unwrap();
+    run(g, &[&conv(g, (&input).into(), (&out).into(), &w, &spec, None, None).unwrap()]).unwrap();
     assert_close("folded conv (GPU)", &out.read(g).unwrap(), &want, 1e-5);
 
     // transposed conv + BN

@@ -2,6 +2,7 @@
 
 mod common;
 use common::{assert_close, rng, uniform};
+use drnet_wgpu::gpu::run;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::{reference, AdapterChoice, Error, Gpu, GpuOptions, Shape, Tensor};
 
@@ -15,7 +16,7 @@ fn conv_case(gpu: &Gpu, s: Shape, seed: u64, cout: u32, dilation: u32) {
     let out = Tensor::new(gpu, so, "y").unwrap();
     out.poison(gpu);
     let w = GpuConvWeights::new(gpu, &cw).unwrap();
-    gpu.run(&[&conv(gpu, (&input).into(), (&out).into(), &w, &spec, None, None).unwrap()]).unwrap();
+    run(gpu, &[&conv(gpu, (&input).into(), (&out).into(), &w, &spec, None, None).unwrap()]).unwrap();
     assert_close("conv3d", &out.read(gpu).unwrap(), &want, 1e-5);
 }
 

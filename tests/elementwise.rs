@@ -2,7 +2,9 @@
 
 mod common;
 use common::*;
-use drnet_wgpu::ops::elementwise::{self as ew, Binary, Chans, Unary};
+use drnet_wgpu::gpu::run;
+use drnet_wgpu::gpu::Chans;
+use drnet_wgpu::ops::elementwise::{self as ew, Binary, Unary};
 use drnet_wgpu::reference::elementwise as r;
 use drnet_wgpu::Shape;
 
@@ -16,7 +18,7 @@ fn unary_and_binary_ops_on_whole_tensors() {
     for (i, s) in [Shape::map(3, 7, 13), Shape::map(1, 9, 11), Shape::new(6, 3, 5, 9), Shape::map(8, 17, 23)].into_iter().enumerate() {
         let (a, b) = (data(10 + i as u64, s), data(20 + i as u64, s));
         let (ta, tb) = (upload(s, &a, "a"), upload(s, &b, "b"));
-        let cases: Vec<(&str, Box<dyn Fn(&drnet_wgpu::Tensor) -> drnet_wgpu::kernel::Op>, Vec<f32>)> = vec![
+        let cases: Vec<(&str, Box<dyn Fn(&drnet_wgpu::Tensor) -> drnet_wgpu::gpu::Op>, Vec<f32>)> = vec![
             ("copy", Box::new(|o| ew::unary(g, Unary::Copy, (&ta).into(), o.into()).unwrap()), a.clone()),
             ("relu", Box::new(|o| ew::relu(g, (&ta).into(), o.into()).unwrap()), r::relu(&a)),
             ("sigmoid", Box::new(|o| ew::sigmoid(g, (&ta).into(), o.into()).unwrap()), r::sigmoid(&a)),
@@ -26,7 +28,7 @@ fn unary_and_binary_ops_on_whole_tensors() {
         ];
         for (name, make, want) in cases {
             let out = poisoned(s, "out");
-            g.run(&[&make(&out)]).unwrap();
+            run(g, &[&make(&out)]).unwrap();
             assert_close(&format!("{name} {s}"), &out.read(g).unwrap(), &want, 1e-5);
             // padding lanes of the last group are written as 0
             if s.c % 4 != 0 {
@@ -50,12 +52,12 @@ fn unaligned_channel_inputs() {
     let b = r::channels(&y, s6, 3, 3);
     let out = poisoned(s3, "out");
     let op = ew::abs_diff(g, Chans::new(&tx, 1, 3).unwrap(), Chans::new(&ty, 3, 3).unwrap(), (&out).into()).unwrap();
-    g.run(&[&op]).unwrap();
+    run(g, &[&op]).unwrap();
     assert_close("absdiff unaligned", &out.read(g).unwrap(), &r::abs_diff(&a, &b), 1e-5);
     // 5 channels from channel 1 of a 6-ch tensor: the second group's read clamps its layer
     let s5 = s6.with_c(5);
     let out = poisoned(s5, "out5");
-    g.run(&[&ew::unary(g, Unary::Copy, Chans::new(&tx, 1, 5).unwrap(), (&out).into()).unwrap()]).unwrap();
+    run(g, &[&ew::unary(g, Unary::Copy, Chans::new(&tx, 1, 5).unwrap(), (&out).into()).unwrap()]).unwrap();
     assert_close("copy 1..6", &out.read(g).unwrap(), &r::channels(&x, s6, 1, 5), 1e-5);
 }
 
@@ -78,7 +80,7 @@ fn refinement_output() {
         (&occ).into(),
     )
     .unwrap();
-    g.run(&[&op]).unwrap();
+    run(g, &[&op]).unwrap();
     let want_dref = r::add_relu(&r::channels(&d3, s2, 0, 1), &r::channels(&y, s2, 0, 1));
     assert_close("dref", &dref.read(g).unwrap(), &want_dref, 1e-5);
     assert_close("occlusion", &occ.read(g).unwrap(), &r::sigmoid(&r::channels(&y, s2, 1, 1)), 1e-5);
@@ -87,7 +89,7 @@ fn refinement_output() {
     let t3 = upload(s1, &vec![-3.0; s1.numel()], "m3");
     let t0 = upload(s1, &vec![0.0; s1.numel()], "zero");
     let op = ew::refine_output(g, (&t1).into(), (&t3).into(), (&t0).into(), (&dref).into(), (&occ).into()).unwrap();
-    g.run(&[&op]).unwrap();
+    run(g, &[&op]).unwrap();
     assert!(dref.read(g).unwrap().iter().all(|&v| v == 0.0));
     assert!(occ.read(g).unwrap().iter().all(|&v| v == 0.5));
 }
@@ -101,7 +103,7 @@ fn concat_any_alignment() {
     let (ep, il) = (data(50, s3), data(51, s3));
     let (tep, til) = (upload(s3, &ep, "ep"), upload(s3, &il, "il"));
     let out6 = poisoned(Shape::map(6, h, w), "cat6");
-    g.run(&[&ew::concat(g, &[(&tep).into(), (&til).into()], (&out6).into()).unwrap()]).unwrap();
+    run(g, &[&ew::concat(g, &[(&tep).into(), (&til).into()], (&out6).into()).unwrap()]).unwrap();
     assert_close("3+3", &out6.read(g).unwrap(), &r::concat(&[&ep, &il]), 1e-5);
 
     let s1 = Shape::map(1, h, w);
@@ -109,7 +111,7 @@ fn concat_any_alignment() {
     let (eg, d3) = (data(52, s1), data(53, s2));
     let (teg, td3) = (upload(s1, &eg, "eg"), upload(s2, &d3, "d3"));
     let out2 = poisoned(s2, "cat2");
-    g.run(&[&ew::concat(g, &[(&teg).into(), Chans::channel(&td3, 0).unwrap()], (&out2).into()).unwrap()]).unwrap();
+    run(g, &[&ew::concat(g, &[(&teg).into(), Chans::channel(&td3, 0).unwrap()], (&out2).into()).unwrap()]).unwrap();
     assert_close("1+1", &out2.read(g).unwrap(), &r::concat(&[&eg, &r::channels(&d3, s2, 0, 1)]), 1e-5);
 
     // five parts from three tensors, into channels 4..17 of a 17-ch tensor, 3D
@@ -126,7 +128,7 @@ fn concat_any_alignment() {
         Chans::new(&tc, 0, 3).unwrap(),
     ];
     let big = poisoned(s.with_c(17), "big");
-    g.run(&[&ew::concat(g, &parts, big.slice(4, 13).unwrap()).unwrap()]).unwrap();
+    run(g, &[&ew::concat(g, &parts, big.slice(4, 13).unwrap()).unwrap()]).unwrap();
     let want = r::concat(&[
         &r::channels(&a, s, 2, 3),
         &r::channels(&c, s9, 5, 4),

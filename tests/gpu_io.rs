@@ -6,6 +6,7 @@ use common::*;
 use std::path::Path;
 use std::sync::Arc;
 
+use drnet_wgpu::gpu::run;
 use drnet_wgpu::{Engine, Gpu, RgbImage};
 
 fn texture(gpu: &Gpu, w: u32, h: u32, rgba: &[u8]) -> wgpu::Texture {
@@ -37,7 +38,7 @@ fn read(gpu: &Gpu, b: &wgpu::Buffer) -> Vec<f32> {
     let mut enc = gpu.device.create_command_encoder(&Default::default());
     enc.copy_buffer_to_buffer(b, 0, &staging, 0, b.size());
     gpu.queue.submit([enc.finish()]);
-    bytemuck::cast_slice(&drnet_wgpu::tensor::map_read(gpu, &staging).unwrap()).to_vec()
+    bytemuck::cast_slice(&drnet_wgpu::gpu::tensor::map_read(gpu, &staging).unwrap()).to_vec()
 }
 
 #[test]
@@ -109,7 +110,7 @@ fn normalize_pad_from_a_texture() {
     let out = drnet_wgpu::Tensor::new(&gpu, drnet_wgpu::Shape::map(3, hp, wp), "input").unwrap();
     out.poison(&gpu);
     let op = normalize_pad_texture(&gpu, &tex.create_view(&Default::default()), w, h, (h, w), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap();
-    gpu.run(&[&op]).unwrap();
+    run(&gpu, &[&op]).unwrap();
     let unit = drnet_wgpu::reference::image::u8_to_unit(&rgb);
     let want = drnet_wgpu::reference::image::normalize_pad(&unit, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     assert_close("normalize_pad_texture", &out.read(&gpu).unwrap(), &want, 1e-6);
@@ -118,7 +119,7 @@ fn normalize_pad_from_a_texture() {
     let out = drnet_wgpu::Tensor::new(&gpu, drnet_wgpu::Shape::map(3, hp, wp), "input").unwrap();
     out.poison(&gpu);
     let op = normalize_pad_texture(&gpu, &tex.create_view(&Default::default()), w, h, (fh, fw), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap();
-    gpu.run(&[&op]).unwrap();
+    run(&gpu, &[&op]).unwrap();
     let resized = drnet_wgpu::reference::image::resize(&unit, 3, h, w, fh, fw);
     let want = drnet_wgpu::reference::image::normalize_pad(&resized, fh, fw, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     assert_close("normalize_pad_texture resized", &out.read(&gpu).unwrap(), &want, 1e-5);
@@ -127,7 +128,7 @@ fn normalize_pad_from_a_texture() {
 /// An application that already has a wgpu device and queue hands them to the engine.
 #[test]
 fn engine_on_the_applications_own_device() {
-    let adapter = drnet_wgpu::device::list_adapters().into_iter().next().expect("an adapter");
+    let adapter = drnet_wgpu::gpu::device::list_adapters().into_iter().next().expect("an adapter");
     let info = adapter.get_info();
     let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
         label: Some("the app's device"),

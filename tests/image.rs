@@ -3,7 +3,8 @@
 
 mod common;
 use common::*;
-use drnet_wgpu::ops::elementwise::Chans;
+use drnet_wgpu::gpu::run;
+use drnet_wgpu::gpu::Chans;
 use drnet_wgpu::ops::image::{crop, normalize_pad, padded_size, CropFrom, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD, PAD_MULTIPLE};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
@@ -31,7 +32,7 @@ fn normalize_pad_u8_and_f32() {
                 PixelFormat::RgbF32 => img.write_rgb_f32(g, &unit).unwrap(),
             }
             let out = poisoned(Shape::map(3, hp, wp), "input");
-            g.run(&[&normalize_pad(g, &img, (h, w), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap()]).unwrap();
+            run(g, &[&normalize_pad(g, &img, (h, w), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap()]).unwrap();
             let want = reference::image::normalize_pad(&vals, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
             assert_close(&format!("{fmt:?} {h}x{w} -> {hp}x{wp}"), &out.read(g).unwrap(), &want, 1e-5);
             assert!(out.read_texels(g).unwrap().iter().all(|t| t[3] == 0.0), "lane 3 not zero");
@@ -48,7 +49,7 @@ fn normalize_pad_hand_computed() {
     let img = ImageUpload::new(g, 2, 1, PixelFormat::Rgb8).unwrap();
     img.write_rgb8(g, &[255, 0, 51, 0, 255, 102]).unwrap();
     let out = poisoned(Shape::map(3, 2, 3), "input");
-    g.run(&[&normalize_pad(g, &img, (1, 2), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap()]).unwrap();
+    run(g, &[&normalize_pad(g, &img, (1, 2), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap()]).unwrap();
     let v = out.read(g).unwrap();
     let red0 = (1.0 - 0.485) / 0.229;
     let blue1 = (0.4 - 0.406) / 0.225;
@@ -70,7 +71,7 @@ fn crop_to_image_size() {
         let t = upload(s, &x, "padded");
         let out = CropOutput::new(g, c, h, w).unwrap();
         out.poison(g);
-        g.run(&[&crop(g, Chans::new(&t, begin, c).unwrap(), CropFrom::same(h, w), &out).unwrap()]).unwrap();
+        run(g, &[&crop(g, Chans::new(&t, begin, c).unwrap(), CropFrom::same(h, w), &out).unwrap()]).unwrap();
         let plane = (hp * wp) as usize;
         let want = reference::image::crop(&x[begin as usize * plane..(begin + c) as usize * plane], s.with_c(c), h, w);
         assert_close(&format!("crop {s} ch {begin}.. -> {h}x{w}"), &out.read(g).unwrap(), &want, 1e-5);
@@ -108,7 +109,7 @@ fn normalize_pad_resizes() {
         let img = ImageUpload::new(g, w, h, PixelFormat::RgbF32).unwrap();
         img.write_rgb_f32(g, &unit).unwrap();
         let out = poisoned(Shape::map(3, hp, wp), "input");
-        g.run(&[&normalize_pad(g, &img, (fh, fw), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap()]).unwrap();
+        run(g, &[&normalize_pad(g, &img, (fh, fw), (&out).into(), IMAGENET_MEAN, IMAGENET_STD).unwrap()]).unwrap();
         let resized = reference::image::resize(&unit, 3, h, w, fh, fw);
         let want = reference::image::normalize_pad(&resized, fh, fw, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
         assert_close(&format!("{h}x{w} resized to {fh}x{fw} -> {hp}x{wp}"), &out.read(g).unwrap(), &want, 1e-5);
@@ -141,7 +142,7 @@ fn crop_resizes_and_scales() {
         let t = upload(s, &x, "padded");
         let out = CropOutput::new(g, c, h, w).unwrap();
         out.poison(g);
-        g.run(&[&crop(g, Chans::new(&t, begin, c).unwrap(), CropFrom { fit: (fh, fw), gain }, &out).unwrap()]).unwrap();
+        run(g, &[&crop(g, Chans::new(&t, begin, c).unwrap(), CropFrom { fit: (fh, fw), gain }, &out).unwrap()]).unwrap();
         let plane = (hp * wp) as usize;
         let fitted = reference::image::crop(&x[begin as usize * plane..(begin + c) as usize * plane], s.with_c(c), fh, fw);
         let want: Vec<f32> = fitted

@@ -5,7 +5,8 @@
 
 mod common;
 use common::*;
-use drnet_wgpu::ops::elementwise::Chans;
+use drnet_wgpu::gpu::run;
+use drnet_wgpu::gpu::Chans;
 use drnet_wgpu::ops::image::{IMAGENET_MEAN as MEAN, IMAGENET_STD as STD};
 use drnet_wgpu::ops::median::{weighted_median, MedianFilter, BRACKET};
 use drnet_wgpu::reference;
@@ -50,7 +51,7 @@ fn run_gpu(rgb: &[f32], disp: &[f32], h: u32, w: u32, hp: u32, wp: u32, filter: 
     let td = upload(Shape::map(1, hp, wp), &dpad, "disp");
     let out = poisoned(Shape::map(1, hp, wp), "filtered");
     let op = weighted_median(g, Chans::channel(&td, 0).unwrap(), (&tg).into(), STD, &out, h, w, filter).unwrap();
-    g.run(&[&op]).unwrap();
+    run(g, &[&op]).unwrap();
     reference::image::crop(&out.read(g).unwrap(), out.shape, h, w)
 }
 

@@ -3,6 +3,7 @@
 
 mod common;
 use common::*;
+use drnet_wgpu::gpu::run;
 use drnet_wgpu::ops::pool::{avg_pool, global_avg_pool};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
@@ -13,7 +14,7 @@ fn check_avg(s: Shape, k: u32) {
     let want = reference::pool::avg_pool(&x, s, k);
     let input = upload(s, &x, "x");
     let out = poisoned(s, "y");
-    g.run(&[&avg_pool(g, (&input).into(), (&out).into(), k, None).unwrap()]).unwrap();
+    run(g, &[&avg_pool(g, (&input).into(), (&out).into(), k, None).unwrap()]).unwrap();
     assert_close(&format!("avg_pool k{k} {s}"), &out.read(g).unwrap(), &want, 1e-5);
 }
 
@@ -46,7 +47,7 @@ fn avg_pool_into_concat_slice() {
     let input = upload(s, &x, "x");
     let cat = poisoned(Shape::map(28, 9, 14), "cat");
     let op = avg_pool(g, (&input).into(), cat.slice(16, 12).unwrap(), 5, None).unwrap();
-    g.run(&[&op]).unwrap();
+    run(g, &[&op]).unwrap();
     let got = cat.read(g).unwrap();
     let plane = 9 * 14;
     assert_close("slice", &got[16 * plane..], &reference::pool::avg_pool(&x, s, 5), 1e-5);
@@ -63,7 +64,7 @@ fn avg_pool_hand_computed_borders() {
     let x: Vec<f32> = (0..9).map(|v| v as f32).collect();
     let input = upload(s, &x, "x");
     let out = poisoned(s, "y");
-    g.run(&[&avg_pool(g, (&input).into(), (&out).into(), 3, None).unwrap()]).unwrap();
+    run(g, &[&avg_pool(g, (&input).into(), (&out).into(), 3, None).unwrap()]).unwrap();
     let y = out.read(g).unwrap();
     assert!((y[4] - 4.0).abs() < 1e-6 && (y[0] - 2.0).abs() < 1e-6 && (y[1] - 2.5).abs() < 1e-6, "{y:?}");
     assert!((y[8] - 6.0).abs() < 1e-6, "{y:?}");
@@ -79,7 +80,7 @@ fn global_avg_pool_network_shape_and_offsets() {
             let x: Vec<f32> = uniform(&mut r, s.numel()).into_iter().map(|v| v + offset).collect();
             let input = upload(s, &x, "x");
             let out = poisoned(s, "y");
-            g.run(&[&global_avg_pool(g, (&input).into(), (&out).into()).unwrap()]).unwrap();
+            run(g, &[&global_avg_pool(g, (&input).into(), (&out).into()).unwrap()]).unwrap();
             assert_close(&format!("gap {s} +{offset}"), &out.read(g).unwrap(), &reference::pool::global_avg_pool(&x, s), 1e-5);
         }
     }
@@ -99,7 +100,7 @@ fn global_avg_pool_into_slice_hand_computed() {
     }
     let input = upload(s, &x, "x");
     let cat = poisoned(Shape::map(9, 6, 7), "cat");
-    g.run(&[&global_avg_pool(g, (&input).into(), cat.slice(4, 5).unwrap()).unwrap()]).unwrap();
+    run(g, &[&global_avg_pool(g, (&input).into(), cat.slice(4, 5).unwrap()).unwrap()]).unwrap();
     let got = cat.read(g).unwrap();
     for c in 0..5 {
         assert!(got[(4 + c) * 42..][..42].iter().all(|&v| (v - (c as f32 + 2.0)).abs() < 1e-5), "channel {c}");

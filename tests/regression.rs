@@ -3,6 +3,7 @@
 
 mod common;
 use common::*;
+use drnet_wgpu::gpu::run;
 use drnet_wgpu::ops::regression::{regression, Regression};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
@@ -15,7 +16,7 @@ fn check_with(s: Shape, maxdisp: u32, h: u32, w: u32, amplitude: f32, how: Regre
     let want = reference::regression::regression(&cost, s, maxdisp, h, w, how);
     let input = upload(s, &cost, "cost");
     let out = poisoned(Shape::map(s.c, h, w), "disp");
-    g.run(&[&regression(g, (&input).into(), (&out).into(), maxdisp, how).unwrap()]).unwrap();
+    run(g, &[&regression(g, (&input).into(), (&out).into(), maxdisp, how).unwrap()]).unwrap();
     assert_close(&format!("regression ({how}) {s} -> {maxdisp}x{h}x{w} (x{amplitude})"), &out.read(g).unwrap(), &want, 1e-5);
 }
 
@@ -48,7 +49,7 @@ fn uniform_cost_gives_middle() {
     let s = Shape::new(2, 48, 3, 5);
     let input = upload(s, &vec![0.7; s.numel()], "cost");
     let out = poisoned(Shape::map(2, 12, 20), "disp");
-    g.run(&[&regression(g, (&input).into(), (&out).into(), 192, SOFT).unwrap()]).unwrap();
+    run(g, &[&regression(g, (&input).into(), (&out).into(), 192, SOFT).unwrap()]).unwrap();
     for v in out.read(g).unwrap() {
         assert!((v - 95.5).abs() < 1e-3, "{v}");
     }
@@ -71,7 +72,7 @@ fn clear_minimum_hand_computed() {
     cost[(p as usize) * hw..(p as usize + 1) * hw].fill(-100.0);
     let input = upload(s, &cost, "cost");
     let out = poisoned(Shape::map(2, 4 * h, 4 * w), "disp");
-    g.run(&[&regression(g, (&input).into(), (&out).into(), 4 * p, SOFT).unwrap()]).unwrap();
+    run(g, &[&regression(g, (&input).into(), (&out).into(), 4 * p, SOFT).unwrap()]).unwrap();
     let got = out.read(g).unwrap();
     let n = (16 * h * w) as usize;
     let a = [100.0f64, 100.0, 87.5, 62.5, 37.5, 12.5];
@@ -98,7 +99,7 @@ fn into_slice_and_rejects_bad_shapes() {
     let input = upload(s, &cost, "cost");
     // output: channels 4..6 of a 6-channel map
     let out = poisoned(Shape::map(6, 12, 16), "cat");
-    g.run(&[&regression(g, (&input).into(), out.slice(4, 2).unwrap(), 16, SOFT).unwrap()]).unwrap();
+    run(g, &[&regression(g, (&input).into(), out.slice(4, 2).unwrap(), 16, SOFT).unwrap()]).unwrap();
     let got = out.read(g).unwrap();
     let plane = 12 * 16;
     assert_close("slice", &got[4 * plane..], &reference::regression::regression(&cost, s, 16, 12, 16, SOFT), 1e-5);
@@ -139,7 +140,7 @@ fn mode_window_picks_one_peak_hand_computed() {
     let input = upload(s, &cost, "cost");
     let run = |how| {
         let out = poisoned(Shape::map(1, 4 * h, 4 * w), "disp");
-        g.run(&[&regression(g, (&input).into(), (&out).into(), 4 * p, how).unwrap()]).unwrap();
+        run(g, &[&regression(g, (&input).into(), (&out).into(), 4 * p, how).unwrap()]).unwrap();
         out.read(g).unwrap()
     };
     let a = [12.5f64, 37.5, 62.5, 87.5, 87.5, 62.5, 37.5, 12.5];

@@ -44,14 +44,14 @@ fn reuse_at_alternating_sizes() {
         assert_eq!(ra.disparity, first_a.disparity);
         assert_eq!(ra.occlusion, first_a.occlusion);
         assert_eq!(rb.disparity, first_b.disparity);
-        let live = drnet_wgpu::tensor::live_texture_bytes();
+        let live = drnet_wgpu::gpu::tensor::live_texture_bytes();
         if peak == 0 {
             peak = live;
         }
         assert!(live <= peak, "tensor memory grew from {peak} to {live} bytes");
     }
     // the same size twice in a row reuses the recorded graph: no new textures
-    let before = drnet_wgpu::tensor::live_texture_bytes();
+    let before = drnet_wgpu::gpu::tensor::live_texture_bytes();
     engine.infer(&b.0, &b.1, &Default::default()).unwrap();
-    assert_eq!(drnet_wgpu::tensor::live_texture_bytes(), before);
+    assert_eq!(drnet_wgpu::gpu::tensor::live_texture_bytes(), before);
 }

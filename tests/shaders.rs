@@ -1,70 +1,125 @@
-//! Every WGSL file in `shaders/` parses and validates with naga, in every preprocessor
-//! variant (each combination of the `// #if NAME` defines it uses), and is registered in
-//! the shader table under its file name.
+//! Every registered shader composes (generated interface + includes + source), parses and
+//! validates with naga in every preprocessor variant; every shader file is registered; and
+//! naga's layout of every generated uniform struct is the Rust struct's `repr(C)` layout.
 
 use std::collections::BTreeSet;
 use std::path::Path;
 
-use drnet_wgpu::kernel::{preprocess, SHADERS};
+use drnet_wgpu::gpu::shader::INCLUDES;
+use drnet_wgpu::gpu::Shader;
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 
-/// The names the file's `// #if NAME` / `// #if !NAME` directives test.
+fn all_shaders() -> Vec<&'static Shader> {
+    drnet_wgpu::ops::SHADERS.to_vec()
+}
+
+/// The names the `// #if NAME` / `// #if !NAME` directives of `src` (and its includes) test.
 fn defines(src: &str) -> Vec<String> {
     let mut names = BTreeSet::new();
-    for line in src.lines() {
-        if let Some(cond) = line.trim_start().strip_prefix("// #if ") {
-            names.insert(cond.trim().trim_start_matches('!').trim().to_string());
+    for text in std::iter::once(src).chain(INCLUDES.iter().map(|(_, t)| *t)) {
+        for line in text.lines() {
+            if let Some(cond) = line.trim_start().strip_prefix("// #if ") {
+                names.insert(cond.trim().trim_start_matches('!').trim().to_string());
+            }
         }
     }
     names.into_iter().collect()
 }
 
-fn validate(name: &str, src: &str) -> Result<(), String> {
+fn validate(name: &str, src: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(src).map_err(|e| format!("{name}: parse error:\n{}", e.emit_to_string(src)))?;
     Validator::new(ValidationFlags::all(), Capabilities::all())
         .validate(&module)
         .map_err(|e| format!("{name}: validation error:\n{}", e.emit_to_string(src)))?;
-    Ok(())
+    Ok(module)
+}
+
+/// Every variant of `shader`, composed.
+fn variants(shader: &Shader) -> Vec<(String, String)> {
+    let names = defines(shader.source);
+    assert!(names.len() <= 8, "{}: {} defines, too many variants to check", shader.name, names.len());
+    (0..1u32 << names.len())
+        .map(|mask| {
+            let on: Vec<&str> = names.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, n)| n.as_str()).collect();
+            (format!("{} {on:?}", shader.name), shader.compose(&on).unwrap())
+        })
+        .collect()
 }
 
 #[test]
-fn every_shader_parses_and_validates() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "wgsl"))
-        .collect();
-    files.sort();
-    assert!(!files.is_empty(), "no shaders found in {}", dir.display());
+fn every_shader_variant_parses_and_validates() {
     let mut errors = Vec::new();
     let mut checked = 0;
-    for path in &files {
-        let stem = path.file_stem().unwrap().to_str().unwrap().to_string();
-        let src = std::fs::read_to_string(path).unwrap();
-        let names = defines(&src);
-        assert!(names.len() <= 8, "{stem}: {} defines, too many variants to check", names.len());
-        for mask in 0..1u32 << names.len() {
-            let on: Vec<&str> = names.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, n)| n.as_str()).collect();
-            let variant = format!("{stem} {on:?}");
-            if let Err(e) = validate(&variant, &preprocess(&src, &on)) {
+    for shader in all_shaders() {
+        for (variant, src) in variants(shader) {
+            if let Err(e) = validate(&variant, &src) {
                 errors.push(e);
             }
             checked += 1;
         }
-        match SHADERS.iter().find(|(n, _)| *n == stem) {
-            None => errors.push(format!("{stem}: not in kernel::SHADERS")),
-            Some((_, s)) if *s != src => errors.push(format!("{stem}: kernel::SHADERS holds a different text than the file")),
-            _ => {}
-        }
     }
+    assert!(checked > 0);
     assert!(errors.is_empty(), "{} of {checked} shader variants failed:\n{}", errors.len(), errors.join("\n"));
 }
 
 #[test]
-fn every_registered_shader_has_a_file() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
-    for (name, _) in SHADERS {
-        assert!(dir.join(format!("{name}.wgsl")).exists(), "kernel::SHADERS names '{name}' but shaders/{name}.wgsl does not exist");
+fn generated_structs_have_the_rust_layout() {
+    let mut checked = 0;
+    for shader in all_shaders() {
+        let iface = (shader.interface)();
+        let (_, src) = &variants(shader)[0];
+        let module = validate(shader.name, src).unwrap();
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        for (name, fields) in &iface.structs {
+            let (handle, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(*name)).unwrap_or_else(|| panic!("{}: no struct {name} in the module", shader.name));
+            let naga::TypeInner::Struct { members, span } = &ty.inner else { panic!("{name} is not a struct") };
+            assert_eq!(members.len(), fields.len(), "{}::{name}: member count", shader.name);
+            for (m, f) in members.iter().zip(fields) {
+                assert_eq!(m.name.as_deref(), Some(f.name), "{}::{name}: member order", shader.name);
+                assert_eq!(m.offset as usize, f.offset, "{}::{name}.{}: WGSL offset {} vs Rust {}", shader.name, f.name, m.offset, f.offset);
+                assert_eq!(layouter[m.ty].size as usize, f.size, "{}::{name}.{}: size", shader.name, f.name);
+            }
+            let rust_size: usize = fields.last().map_or(0, |f| f.offset + f.size);
+            assert_eq!(*span as usize, rust_size, "{}::{name}: WGSL struct size {span} vs Rust {rust_size}", shader.name);
+            let _ = handle;
+            checked += 1;
+        }
     }
+    assert!(checked >= 10, "only {checked} structs checked");
+}
+
+#[test]
+fn every_shader_file_is_registered() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let registered: BTreeSet<&str> = all_shaders().iter().map(|s| s.name).collect();
+    let mut files = BTreeSet::new();
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let name = e.unwrap().file_name().into_string().unwrap();
+        // shaders/NAME.wgsl, or the template shaders/NAME.wgsl.in the build script renders
+        if let Some(stem) = name.strip_suffix(".wgsl").or_else(|| name.strip_suffix(".wgsl.in")) {
+            files.insert(stem.to_string());
+        }
+    }
+    for f in &files {
+        assert!(registered.contains(f.as_str()), "shaders/{f}.wgsl is not registered in ops::SHADERS");
+    }
+    for r in &registered {
+        assert!(files.contains(*r), "ops::SHADERS names '{r}' but shaders/ has no such file");
+    }
+    for shader in all_shaders() {
+        let file = dir.join(format!("{}.wgsl", shader.name));
+        if file.exists() {
+            assert_eq!(std::fs::read_to_string(&file).unwrap(), shader.source, "{}: the registered text differs from the file", shader.name);
+        }
+    }
+}
+
+#[test]
+fn every_include_is_used_and_resolves() {
+    for (name, _) in INCLUDES {
+        let used = all_shaders().iter().any(|s| s.source.contains(&format!("// #include {name}")));
+        assert!(used, "include '{name}' is used by no shader");
+    }
+    assert!(drnet_wgpu::gpu::shader::preprocess("// #include nosuch\n", &[]).is_err());
 }

@@ -6,7 +6,8 @@
 
 mod common;
 use common::*;
-use drnet_wgpu::ops::elementwise::Chans;
+use drnet_wgpu::gpu::run;
+use drnet_wgpu::gpu::Chans;
 use drnet_wgpu::ops::image::{IMAGENET_MEAN as MEAN, IMAGENET_STD as STD};
 use drnet_wgpu::ops::subpixel::{refine, RADIUS};
 use drnet_wgpu::reference;
@@ -74,7 +75,7 @@ fn run_gpu(s: &Scene, h: u32, w: u32, hp: u32, wp: u32) -> Vec<f32> {
     let td = upload(Shape::map(3, hp, wp), &d3, "disp");
     let out = poisoned(Shape::map(1, hp, wp), "refined");
     let op = refine(g, Chans::channel(&td, 2).unwrap(), (&tl).into(), (&tr).into(), STD, &out, h, w).unwrap();
-    g.run(&[&op]).unwrap();
+    run(g, &[&op]).unwrap();
     let full = out.read(g).unwrap();
     (0..h).flat_map(|y| full[(y * wp) as usize..(y * wp + w) as usize].to_vec()).collect()
 }

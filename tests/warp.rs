@@ -2,7 +2,8 @@
 
 mod common;
 use common::*;
-use drnet_wgpu::ops::elementwise::Chans;
+use drnet_wgpu::gpu::run;
+use drnet_wgpu::gpu::Chans;
 use drnet_wgpu::ops::warp::warp;
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
@@ -34,11 +35,11 @@ fn image_and_disparity_maps() {
         let s2 = Shape::map(2, h, w);
         let (timg, td3) = (upload(s3, &img, "ir"), upload(s2, &d3, "d3"));
         let out = poisoned(s3, "warped");
-        g.run(&[&warp(g, (&timg).into(), Chans::channel(&td3, 0).unwrap(), (&out).into()).unwrap()]).unwrap();
+        run(g, &[&warp(g, (&timg).into(), Chans::channel(&td3, 0).unwrap(), (&out).into()).unwrap()]).unwrap();
         assert_close(&format!("image {h}x{w}"), &out.read(g).unwrap(), &reference::warp::warp(&img, s3, &dl), 1e-5);
         let s1 = Shape::map(1, h, w);
         let out1 = poisoned(s1, "warped dr");
-        g.run(&[&warp(g, Chans::channel(&td3, 1).unwrap(), Chans::channel(&td3, 0).unwrap(), (&out1).into()).unwrap()]).unwrap();
+        run(g, &[&warp(g, Chans::channel(&td3, 1).unwrap(), Chans::channel(&td3, 0).unwrap(), (&out1).into()).unwrap()]).unwrap();
         assert_close(&format!("disparity {h}x{w}"), &out1.read(g).unwrap(), &reference::warp::warp(&dr, s1, &dl), 1e-5);
     }
 }
@@ -54,7 +55,7 @@ fn unaligned_multi_group_input() {
     let (tx, td) = (upload(s8, &x, "x"), upload(Shape::map(1, h, w), &d, "d"));
     let s6 = Shape::map(6, h, w);
     let out = poisoned(s6, "out");
-    g.run(&[&warp(g, Chans::new(&tx, 1, 6).unwrap(), (&td).into(), (&out).into()).unwrap()]).unwrap();
+    run(g, &[&warp(g, Chans::new(&tx, 1, 6).unwrap(), (&td).into(), (&out).into()).unwrap()]).unwrap();
     let plane = (h * w) as usize;
     assert_close("1..7", &out.read(g).unwrap(), &reference::warp::warp(&x[plane..7 * plane], s6, &d), 1e-5);
 }
@@ -70,7 +71,7 @@ fn hand_computed() {
     let d = [0.0f32, 0.5, 1.25, -1.0, 3.0, 2.0, 9.0, 0.0];
     let (tx, td) = (upload(s, &x, "x"), upload(s, &d, "d"));
     let out = poisoned(s, "out");
-    g.run(&[&warp(g, (&tx).into(), (&td).into(), (&out).into()).unwrap()]).unwrap();
+    run(g, &[&warp(g, (&tx).into(), (&td).into(), (&out).into()).unwrap()]).unwrap();
     let want = [0.0f32, 5.0, 7.5, 30.0, 0.0, 0.0, 0.0, 30.0];
     assert_eq!(out.read(g).unwrap(), want);
     assert_eq!(reference::warp::warp(&x, s, &d), want);

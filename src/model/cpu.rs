@@ -4,7 +4,7 @@
 use crate::error::{Error, Result};
 use crate::model::graph::{Graph, Kind, Network, Slice};
 use crate::reference;
-use crate::tensor::Shape;
+use crate::spec::Shape;
 
 /// Every tensor's values (C, D, H, W order) after a CPU run.
 pub struct CpuRun {

@@ -4,16 +4,17 @@
 
 use std::collections::BTreeMap;
 
-use crate::device::Gpu;
+use crate::gpu::Gpu;
 use crate::error::{Error, Result};
-use crate::kernel::Op;
+use crate::gpu::kernel::Op;
 use crate::model::graph::{Graph, Kind, Network, Slice};
 use crate::model::plan::{plan, Plan};
 use crate::ops::conv::{conv, scratch_shape, GpuConvWeights};
 use crate::ops::deconv3d::{deconv3d, deconv_scratch_shape, GpuDeconvWeights};
-use crate::ops::elementwise::{self, Chans};
+use crate::gpu::tensor::Chans;
+use crate::ops::elementwise;
 use crate::ops::{cost_volume, pool, regression, warp};
-use crate::tensor::{Shape, Tensor, View};
+use crate::gpu::tensor::{Shape, Tensor, View};
 
 /// The network's weights on the device.
 pub struct GpuWeights {

@@ -13,10 +13,8 @@ use std::collections::BTreeMap;
 use crate::error::{Error, Result};
 use crate::model::config::Config;
 use crate::model::weights::WeightFile;
-use crate::ops::conv::{ConvSpec, ConvWeights};
-use crate::ops::deconv3d::DeconvWeights;
-use crate::ops::regression::Regression;
-use crate::tensor::Shape;
+use crate::spec::{ConvSpec, ConvWeights, DeconvWeights, Regression};
+use crate::spec::Shape;
 
 pub type Tid = usize;
 

@@ -3,6 +3,7 @@
 
 pub mod config;
 pub mod cpu;
+pub mod fold;
 pub mod gpu;
 pub mod graph;
 pub mod plan;

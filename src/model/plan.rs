@@ -9,7 +9,7 @@
 //! ratchet's and ggml's allocators do). A node never reads and writes one texture, since
 //! its inputs and outputs are all live at that node.
 
-use crate::tensor::Shape;
+use crate::spec::Shape;
 
 /// Where tensor `i` lives.
 #[derive(Clone, Debug)]

@@ -4,8 +4,8 @@
 
 use std::time::Instant;
 
-use crate::device::Gpu;
-use crate::kernel::Op;
+use crate::gpu::Gpu;
+use crate::gpu::kernel::Op;
 use crate::model::gpu::GpuGraph;
 
 /// One timed compute pass: a stage's ops, or one op.
@@ -86,7 +86,7 @@ pub fn run_once(gpu: &Gpu, units: &[Unit], ts: Option<&Timestamps>) -> crate::Re
             gpu.queue.submit([enc.finish()]);
             gpu.wait()?;
             let wall = start.elapsed().as_secs_f64() * 1e3;
-            let bytes = crate::tensor::map_read(gpu, &ts.readback)?;
+            let bytes = crate::gpu::tensor::map_read(gpu, &ts.readback)?;
             let ticks: Vec<u64> =
                 bytes.chunks_exact(8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8]))).collect();
             let ms = (0..units.len())

@@ -11,9 +11,9 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::model::config::Config;
-use crate::ops::batchnorm::{fold_conv, fold_deconv, BatchNorm};
-use crate::ops::conv::ConvWeights;
-use crate::ops::deconv3d::DeconvWeights;
+use crate::model::fold::{fold_conv, fold_deconv};
+use crate::spec::BatchNorm;
+use crate::spec::{ConvWeights, DeconvWeights};
 
 pub const FORMAT: &str = "drnet-wgpu";
 pub const FORMAT_VERSION: &str = "1";

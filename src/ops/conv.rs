@@ -4,76 +4,13 @@
 //! conv2d is conv3d with D = 1 and a 1-deep kernel, so both run the same WGSL: one pipeline
 //! (per output tile width) for every convolution of the network, hence one shader compile.
 
-use crate::device::Gpu;
+use crate::gpu::Gpu;
 use crate::error::{Error, Result};
-use crate::kernel::{groups, Dispatch, Op};
-use crate::tensor::{Shape, Tensor, View};
-
-/// Convolution weights on the CPU in PyTorch layout.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ConvWeights {
-    pub cout: u32,
-    pub cin: u32,
-    /// Kernel size (KD, KH, KW); (1, KH, KW) for 2D.
-    pub k: [u32; 3],
-    /// `cout x cin x KD x KH x KW`, row-major (PyTorch's Conv3d / Conv2d weight).
-    pub weight: Vec<f32>,
-    pub bias: Option<Vec<f32>>,
-}
-
-impl ConvWeights {
-    pub fn taps(&self) -> u32 {
-        self.k.iter().product()
-    }
-    pub fn w(&self, o: u32, i: u32, tap: u32) -> f32 {
-        self.weight[((o * self.cin + i) * self.taps() + tap) as usize]
-    }
-    pub fn check(&self) -> Result<()> {
-        let n = (self.cout * self.cin * self.taps()) as usize;
-        if self.weight.len() != n || self.bias.as_ref().is_some_and(|b| b.len() != self.cout as usize) {
-            return Err(Error::shape("conv weights", format!(
-                "{} weights / {:?} biases for {}x{}x{:?}", self.weight.len(),
-                self.bias.as_ref().map(|b| b.len()), self.cout, self.cin, self.k)));
-        }
-        Ok(())
-    }
-}
-
-/// Geometry and epilogue of a convolution. Per-axis values are (D, H, W).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ConvSpec {
-    pub stride: [u32; 3],
-    pub pad: [u32; 3],
-    pub dilation: [u32; 3],
-    pub relu: bool,
-}
-
-impl ConvSpec {
-    /// 2D: kernel `k`, "same" padding `dilation * (k / 2)`.
-    pub fn d2(k: u32, stride: u32, dilation: u32, relu: bool) -> ConvSpec {
-        let p = dilation * (k / 2);
-        ConvSpec { stride: [1, stride, stride], pad: [0, p, p], dilation: [1, dilation, dilation], relu }
-    }
-    /// 3D: kernel `k` in every axis, "same" padding.
-    pub fn d3(k: u32, stride: u32, dilation: u32, relu: bool) -> ConvSpec {
-        let p = dilation * (k / 2);
-        ConvSpec { stride: [stride; 3], pad: [p; 3], dilation: [dilation; 3], relu }
-    }
-    /// Output shape for an input of shape `s` and kernel size `k`.
-    pub fn out_shape(&self, s: Shape, cout: u32, k: [u32; 3]) -> Result<Shape> {
-        let dims = [s.d, s.h, s.w];
-        let mut o = [0u32; 3];
-        for a in 0..3 {
-            let span = self.dilation[a] * (k[a] - 1) + 1;
-            let padded = dims[a] + 2 * self.pad[a];
-            if padded < span || self.stride[a] == 0 {
-                return Err(Error::shape("conv", format!("input {s} too small for kernel {k:?}")));
-            }
-            o[a] = (padded - span) / self.stride[a] + 1;
-        }
-        Ok(Shape::new(cout, o[0], o[1], o[2]))
-    }
-}
+use crate::gpu::kernel::{groups, Dispatch, Op};
+use crate::gpu::shader::{Interface, Shader};
+use crate::gpu::tensor::{Shape, Tensor, View};
+use crate::{wgsl_consts, wgsl_struct};
+pub use crate::spec::conv::{ConvSpec, ConvWeights};
 
 /// Weights packed into 64 KiB uniform windows, one per (output tile, input chunk).
 pub struct GpuConvWeights {
@@ -92,8 +29,10 @@ pub struct GpuConvWeights {
     bias: Vec<f32>,
 }
 
-/// Most output channel groups one invocation computes (the shader's register tile).
-const MAX_OC4: u32 = 4;
+mod tile {
+    include!("conv_tile.rs");
+}
+use tile::MAX_OC4;
 const WINDOW: u64 = 64 << 10;
 const WINDOW_MATS: u32 = (WINDOW / 64) as u32;
 
@@ -176,27 +115,46 @@ impl GpuConvWeights {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    src: [u32; 4],
-    dst: [u32; 4],
-    ksize: [u32; 4],
-    stride: [u32; 4],
-    dil: [u32; 4],
-    pad: [i32; 4],
-    oc: [u32; 4],
-    ostep: [u32; 4],
-    ooff: [u32; 4],
-    bias: [[f32; 4]; 4],
+wgsl_struct! {
+    struct Params {
+        /// input W, H, D, first input layer of this chunk ((c4 offset + first group) * D)
+        src: [u32; 4],
+        /// output W, H, D, output channel groups of the op
+        dst: [u32; 4],
+        /// KW, KH, KD, taps (KW * KH * KD)
+        ksize: [u32; 4],
+        /// stride W, H, D, input channel groups in this chunk
+        stride: [u32; 4],
+        /// dilation W, H, D, flags
+        dil: [u32; 4],
+        /// padding W, H, D, 0
+        pad: [i32; 4],
+        /// first output group of this dispatch, group offset of the written texture,
+        /// group offset of the partial-sum texture, group offset of the residual texture
+        oc: [u32; 4],
+        /// output position = computed position * step + offset (step 1 except for the parity
+        /// classes of a transposed convolution); w: depth of the written tensor
+        ostep: [u32; 4],
+        ooff: [u32; 4],
+        bias: [[f32; 4]; 4],
+    }
 }
 
-const F_RELU: u32 = 1;
-const F_RESIDUAL: u32 = 2;
-const F_ACCUMULATE: u32 = 4;
-const F_BIAS: u32 = 8;
-const F_LAST: u32 = 16;
-const XT: u32 = 8;
+wgsl_consts! { CONSTS:
+    F_RELU: u32 = 1,
+    F_RESIDUAL: u32 = 2,
+    F_ACCUMULATE: u32 = 4,
+    F_BIAS: u32 = 8,
+    F_LAST: u32 = 16,
+    XT: u32 = tile::XT,
+}
+
+fn interface() -> Interface {
+    Interface::of::<Params>().constants(CONSTS)
+}
+
+/// The convolution kernel, rendered from `shaders/conv.wgsl.in` by the build script.
+pub static SHADER: Shader = Shader { name: "conv", source: include_str!(concat!(env!("OUT_DIR"), "/conv.wgsl")), interface };
 
 /// Scratch tensor a convolution needs for its partial sums, if it splits its input channels.
 pub fn scratch_shape(w: &GpuConvWeights, out: Shape) -> Option<Shape> {
@@ -254,8 +212,7 @@ pub(crate) fn encode_conv(
     // gain at OC4 = 4, so those keep the smaller pipeline)
     let row3 = w.k[2] == 3 && spec.dilation[2] == 1 && spec.stride[2] == 1 && w.oc4 < MAX_OC4;
     let constants = [("OC4", w.oc4 as f64), ("ROW3", if row3 { 1.0 } else { 0.0 })];
-    let pipeline = gpu.pipelines.get(gpu, "conv", defines, "main", &constants)?;
-    let dummy = gpu.pipelines.dummy(gpu)?;
+    let pipeline = gpu.pipeline(&SHADER, defines, "main", &constants)?;
     let taps = w.k.iter().product::<u32>();
     let cin4 = w.cin.div_ceil(4);
     let cout4 = w.cout.div_ceil(4);
@@ -295,11 +252,11 @@ pub(crate) fn encode_conv(
             let scratch = || scratch.expect("scratch checked by the caller");
             let (dst, dst_group) = if to_out { (output.tensor, output.group) } else { (scratch(), 0) };
             let (part, part_group) = if c == 0 {
-                (&*dummy, 0)
+                (gpu.placeholder(), 0)
             } else if to_out {
-                (scratch(), 0)
+                (&scratch().view, 0)
             } else {
-                (output.tensor, output.group)
+                (&output.tensor.view, output.group)
             };
             let params = Params {
                 src: [si.w, si.h, si.d, (input.group + g0) * si.d],
@@ -314,20 +271,16 @@ pub(crate) fn encode_conv(
                 bias,
             };
             let ubuf = gpu.uniform(&params, "conv params");
-            let res = residual.map_or(&*dummy, |r| r.tensor);
+            let res = residual.map_or(gpu.placeholder(), |r| &r.tensor.view);
             let off = w.offsets[(t * w.chunks + c) as usize];
             let bind_group = gpu.bind_group(&pipeline, &[
-                (0, wgpu::BindingResource::TextureView(&input.tensor.view)),
-                (1, wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &w.buffer,
-                    offset: off,
-                    size: std::num::NonZeroU64::new(WINDOW),
-                })),
-                (2, ubuf.as_entire_binding()),
-                (3, wgpu::BindingResource::TextureView(&dst.view)),
-                (4, wgpu::BindingResource::TextureView(&part.view)),
-                (5, wgpu::BindingResource::TextureView(&res.view)),
-            ]);
+                ("src", wgpu::BindingResource::TextureView(&input.tensor.view)),
+                ("w", wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &w.buffer, offset: off, size: std::num::NonZeroU64::new(WINDOW) })),
+                ("p", ubuf.as_entire_binding()),
+                ("dst", wgpu::BindingResource::TextureView(&dst.view)),
+                ("partial", wgpu::BindingResource::TextureView(part)),
+                ("residual", wgpu::BindingResource::TextureView(res)),
+            ])?;
             dispatches.push(Dispatch {
                 pipeline: pipeline.clone(),
                 bind_group,

@@ -6,18 +6,29 @@
 //! (0 where `x - d < 0`), channels `C..2C` are `fR(x) - fL(x + d)` (0 where `x + d >= W`),
 //! for `d = 0..P` (P = maxdisp / 4 in the network: 32 + 32 channels, 48 planes).
 
-use crate::device::Gpu;
+use crate::gpu::shader::{Interface, Shader};
+use crate::wgsl_struct;
+use crate::gpu::Gpu;
 use crate::error::{Error, Result};
-use crate::kernel::{groups, Dispatch, Op};
-use crate::ops::elementwise::{check_not_in_place, check_output};
-use crate::tensor::{Shape, View};
+use crate::gpu::kernel::{groups, Dispatch, Op};
+use crate::gpu::tensor::{check_not_in_place, check_output};
+use crate::gpu::tensor::{Shape, View};
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    size: [u32; 4],
-    io: [u32; 4],
+wgsl_struct! {
+    struct Params {
+        /// W, H, planes P, C
+        size: [u32; 4],
+        /// fL group offset, fR group offset, output group offset, output groups
+        io: [u32; 4],
+    }
 }
+
+fn interface() -> Interface {
+    Interface::of::<Params>()
+}
+
+/// `shaders/cost_volume.wgsl`.
+pub static SHADER: Shader = Shader { name: "cost_volume", source: include_str!("../../shaders/cost_volume.wgsl"), interface };
 
 /// Shape of the cost volume of `C`-channel maps of `h x w` with `planes` planes.
 pub fn out_shape(features: Shape, planes: u32) -> Shape {
@@ -36,15 +47,15 @@ pub fn cost_volume(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>)
     }
     check_output("cost_volume", output)?;
     check_not_in_place("cost_volume", output.tensor, &[left.tensor, right.tensor])?;
-    let pipeline = gpu.pipelines.get(gpu, "cost_volume", &[], "main", &[])?;
+    let pipeline = gpu.pipeline(&SHADER, &[], "main", &[])?;
     let params = Params { size: [so.w, so.h, so.d, sl.c], io: [left.group, right.group, output.group, so.c4()] };
     let ubuf = gpu.uniform(&params, "cost_volume params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        (0, wgpu::BindingResource::TextureView(&left.tensor.view)),
-        (1, wgpu::BindingResource::TextureView(&right.tensor.view)),
-        (2, ubuf.as_entire_binding()),
-        (3, wgpu::BindingResource::TextureView(&output.tensor.view)),
-    ]);
+        ("fl", wgpu::BindingResource::TextureView(&left.tensor.view)),
+        ("fr", wgpu::BindingResource::TextureView(&right.tensor.view)),
+        ("p", ubuf.as_entire_binding()),
+        ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
+    ])?;
     Ok(Op {
         name: format!("cost_volume {sl} x {} planes", so.d),
         kind: "cost_volume",

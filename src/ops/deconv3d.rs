@@ -10,39 +10,12 @@
 //! on the zeros a zero-insertion formulation would multiply, and the one tuned inner loop
 //! serves both ops.
 
-use crate::device::Gpu;
-use crate::error::{Error, Result};
-use crate::kernel::Op;
+use crate::gpu::Gpu;
+use crate::error::Result;
+use crate::gpu::kernel::Op;
 use crate::ops::conv::{check_shapes, encode_conv, scratch_for, scratch_shape, ConvSpec, ConvWeights, GpuConvWeights, Placement};
-use crate::tensor::{Shape, Tensor, View};
-
-/// Transposed-convolution weights in PyTorch layout: `cin x cout x 3 x 3 x 3`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct DeconvWeights {
-    pub cin: u32,
-    pub cout: u32,
-    pub weight: Vec<f32>,
-    pub bias: Option<Vec<f32>>,
-}
-
-impl DeconvWeights {
-    pub fn w(&self, i: u32, o: u32, kd: u32, kh: u32, kw: u32) -> f32 {
-        self.weight[((((i * self.cout + o) * 3 + kd) * 3 + kh) * 3 + kw) as usize]
-    }
-    pub fn check(&self) -> Result<()> {
-        if self.weight.len() != (self.cin * self.cout * 27) as usize
-            || self.bias.as_ref().is_some_and(|b| b.len() != self.cout as usize)
-        {
-            return Err(Error::shape("deconv3d weights", format!(
-                "{} weights for {}x{}x3x3x3", self.weight.len(), self.cin, self.cout)));
-        }
-        Ok(())
-    }
-    /// Output shape for input shape `s`: twice the size in D, H and W.
-    pub fn out_shape(&self, s: Shape) -> Shape {
-        Shape::new(self.cout, 2 * s.d, 2 * s.h, 2 * s.w)
-    }
-}
+use crate::gpu::tensor::{Shape, Tensor, View};
+pub use crate::spec::conv::DeconvWeights;
 
 /// Kernel taps of parity `p` along one axis, in the order the class convolution reads its
 /// inputs (input offset 0, then +1): p = 0 -> [1]; p = 1 -> [2, 0].

@@ -11,79 +11,12 @@
 //! shares those texels (e.g. `[Ep (3 ch), IL (3 ch)] -> 6 ch`). No op runs in place: an
 //! output tensor may not also be an input (wgpu forbids the texture being both).
 
-use crate::device::Gpu;
+use crate::gpu::Gpu;
 use crate::error::{Error, Result};
-use crate::kernel::{groups, Dispatch, Op};
-use crate::tensor::{Shape, Tensor, View};
-
-/// Channels `begin .. begin + c` of a tensor; `begin` need not be a multiple of four.
-#[derive(Clone, Copy)]
-pub struct Chans<'a> {
-    pub tensor: &'a Tensor,
-    pub begin: u32,
-    pub c: u32,
-}
-
-impl<'a> Chans<'a> {
-    pub fn new(tensor: &'a Tensor, begin: u32, c: u32) -> Result<Chans<'a>> {
-        if c == 0 || begin + c > tensor.shape.c {
-            return Err(Error::shape(
-                "Chans::new",
-                format!("channels {begin}..{} of '{}' ({})", begin + c, tensor.label, tensor.shape),
-            ));
-        }
-        Ok(Chans { tensor, begin, c })
-    }
-    /// One channel.
-    pub fn channel(tensor: &'a Tensor, ch: u32) -> Result<Chans<'a>> {
-        Chans::new(tensor, ch, 1)
-    }
-    pub fn shape(&self) -> Shape {
-        self.tensor.shape.with_c(self.c)
-    }
-    /// (first channel, texture layers) as the shaders take them.
-    pub(crate) fn uniform(&self) -> [u32; 4] {
-        [self.begin, self.tensor.shape.layers(), 0, 0]
-    }
-}
-
-impl<'a> From<View<'a>> for Chans<'a> {
-    fn from(v: View<'a>) -> Chans<'a> {
-        Chans { tensor: v.tensor, begin: 4 * v.group, c: v.c }
-    }
-}
-
-impl<'a> From<&'a Tensor> for Chans<'a> {
-    fn from(t: &'a Tensor) -> Chans<'a> {
-        Chans { tensor: t, begin: 0, c: t.shape.c }
-    }
-}
-
-/// Checks that `out` may be written texel-whole: a channel count that is not a multiple of
-/// four must end at the tensor's last channel (the lanes past it are zeroed).
-pub fn check_output(op: &str, out: View<'_>) -> Result<()> {
-    if !out.c.is_multiple_of(4) && 4 * out.group + out.c != out.tensor.shape.c {
-        return Err(Error::shape(
-            op,
-            format!(
-                "output channels {}..{} of '{}' ({}) share a texel with channels the op would zero",
-                4 * out.group,
-                4 * out.group + out.c,
-                out.tensor.label,
-                out.tensor.shape
-            ),
-        ));
-    }
-    Ok(())
-}
-
-/// Fails when `out` is the texture of one of `inputs` (wgpu forbids binding both).
-pub fn check_not_in_place(op: &str, out: &Tensor, inputs: &[&Tensor]) -> Result<()> {
-    if inputs.iter().any(|t| t.texture == out.texture) {
-        return Err(Error::InvalidArgument(format!("{op}: output '{}' is also an input; ops do not run in place", out.label)));
-    }
-    Ok(())
-}
+use crate::gpu::kernel::{groups, Dispatch, Op};
+use crate::gpu::shader::{Interface, Shader};
+use crate::gpu::tensor::{check_not_in_place, check_output, Chans, Tensor, View};
+use crate::{wgsl_consts, wgsl_struct};
 
 /// Element-wise op of one input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -103,21 +36,47 @@ pub enum Binary {
     AddRelu,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    size: [u32; 4],
-    io: [u32; 4],
-    a: [u32; 4],
-    b: [u32; 4],
+wgsl_struct! {
+    struct Params {
+        /// W, H, D, output channels
+        size: [u32; 4],
+        /// output group offset, mode, 0, 0
+        io: [u32; 4],
+        /// operand a: first channel, texture layers, 0, 0
+        a: [u32; 4],
+        /// operand b: first channel, texture layers, 0, 0
+        b: [u32; 4],
+    }
 }
 
-const M_COPY: u32 = 0;
-const M_RELU: u32 = 1;
-const M_SIGMOID: u32 = 2;
-const M_ADD: u32 = 3;
-const M_ABSDIFF: u32 = 4;
-const M_ADD_RELU: u32 = 5;
+wgsl_consts! { MODES:
+    M_COPY: u32 = 0,
+    M_RELU: u32 = 1,
+    M_SIGMOID: u32 = 2,
+    M_ADD: u32 = 3,
+    M_ABSDIFF: u32 = 4,
+    M_ADD_RELU: u32 = 5,
+}
+
+wgsl_struct! {
+    /// Output channel o (relative to the output view) comes from the part k with
+    /// `dst0_k <= o < dst0_k + n_k`: channel `src0_k + o - dst0_k` of source texture k.
+    struct ConcatParams {
+        /// W, H, D, output channels
+        size: [u32; 4],
+        /// output group offset, number of parts, 0, 0
+        io: [u32; 4],
+        /// parts: source texture index (0..3), first source channel, first output channel, count
+        part: [[u32; 4]; 8],
+    }
+}
+
+fn interface() -> Interface {
+    Interface::of::<Params>().and::<ConcatParams>().constants(MODES)
+}
+
+/// `shaders/elementwise.wgsl`.
+pub static SHADER: Shader = Shader { name: "elementwise", source: include_str!("../../shaders/elementwise.wgsl"), interface };
 
 fn dispatch_of(gpu: &Gpu, mode: u32, a: Chans<'_>, b: Chans<'_>, out: View<'_>) -> Result<Dispatch> {
     let so = out.shape();
@@ -128,20 +87,16 @@ fn dispatch_of(gpu: &Gpu, mode: u32, a: Chans<'_>, b: Chans<'_>, out: View<'_>) 
     }
     check_output("elementwise", out)?;
     check_not_in_place("elementwise", out.tensor, &[a.tensor, b.tensor])?;
-    let pipeline = gpu.pipelines.get(gpu, "elementwise", &[], "main", &[])?;
+    let pipeline = gpu.pipeline(&SHADER, &[], "main", &[])?;
     let params = Params { size: [so.w, so.h, so.d, so.c], io: [out.group, mode, 0, 0], a: a.uniform(), b: b.uniform() };
     let ubuf = gpu.uniform(&params, "elementwise params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        (0, wgpu::BindingResource::TextureView(&a.tensor.view)),
-        (1, wgpu::BindingResource::TextureView(&b.tensor.view)),
-        (2, ubuf.as_entire_binding()),
-        (3, wgpu::BindingResource::TextureView(&out.tensor.view)),
-    ]);
+        ("ta", wgpu::BindingResource::TextureView(&a.tensor.view)),
+        ("tb", wgpu::BindingResource::TextureView(&b.tensor.view)),
+        ("p", ubuf.as_entire_binding()),
+        ("dst", wgpu::BindingResource::TextureView(&out.tensor.view)),
+    ])?;
     Ok(Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), so.c4() * so.d] })
-}
-
-fn single(name: String, kind: &'static str, d: Dispatch) -> Op {
-    Op { name, kind, dispatches: vec![d], macs: 0, owned: Vec::new() }
 }
 
 /// `out = f(a)`.
@@ -152,7 +107,7 @@ pub fn unary(gpu: &Gpu, f: Unary, a: Chans<'_>, out: View<'_>) -> Result<Op> {
         Unary::Sigmoid => M_SIGMOID,
     };
     let d = dispatch_of(gpu, mode, a, a, out)?;
-    Ok(single(format!("{f:?} {}", out.shape()), "elementwise", d))
+    Ok(Op::single(format!("{f:?} {}", out.shape()), "elementwise", d))
 }
 
 /// `out = f(a, b)`.
@@ -163,7 +118,7 @@ pub fn binary(gpu: &Gpu, f: Binary, a: Chans<'_>, b: Chans<'_>, out: View<'_>) -
         Binary::AddRelu => M_ADD_RELU,
     };
     let d = dispatch_of(gpu, mode, a, b, out)?;
-    Ok(single(format!("{f:?} {}", out.shape()), "elementwise", d))
+    Ok(Op::single(format!("{f:?} {}", out.shape()), "elementwise", d))
 }
 
 pub fn relu(gpu: &Gpu, a: Chans<'_>, out: View<'_>) -> Result<Op> {
@@ -192,14 +147,6 @@ pub fn refine_output(
     let a = dispatch_of(gpu, M_ADD_RELU, dl, residual, dref)?;
     let b = dispatch_of(gpu, M_SIGMOID, logit, logit, occlusion)?;
     Ok(Op { name: format!("refine output {}", dref.shape()), kind: "elementwise", dispatches: vec![a, b], macs: 0, owned: Vec::new() })
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct ConcatParams {
-    size: [u32; 4],
-    io: [u32; 4],
-    part: [[u32; 4]; 8],
 }
 
 /// Most parts one [`concat`] takes, and most distinct source tensors.
@@ -239,21 +186,20 @@ pub fn concat(gpu: &Gpu, parts: &[Chans<'_>], out: View<'_>) -> Result<Op> {
         o += p.c;
     }
     check_not_in_place("concat", out.tensor, &sources)?;
-    let dummy = gpu.pipelines.dummy(gpu)?;
-    let src = |k: usize| sources.get(k).copied().unwrap_or(&*dummy);
-    let pipeline = gpu.pipelines.get(gpu, "elementwise", &[], "concat", &[])?;
+    let src = |k: usize| sources.get(k).map_or(gpu.placeholder(), |t| &t.view);
+    let pipeline = gpu.pipeline(&SHADER, &[], "concat", &[])?;
     let params = ConcatParams { size: [so.w, so.h, so.d, so.c], io: [out.group, parts.len() as u32, 0, 0], part: table };
     let ubuf = gpu.uniform(&params, "concat params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        (0, wgpu::BindingResource::TextureView(&src(0).view)),
-        (1, wgpu::BindingResource::TextureView(&src(1).view)),
-        (3, wgpu::BindingResource::TextureView(&out.tensor.view)),
-        (4, wgpu::BindingResource::TextureView(&src(2).view)),
-        (5, wgpu::BindingResource::TextureView(&src(3).view)),
-        (6, ubuf.as_entire_binding()),
-    ]);
+        ("ta", wgpu::BindingResource::TextureView(src(0))),
+        ("tb", wgpu::BindingResource::TextureView(src(1))),
+        ("dst", wgpu::BindingResource::TextureView(&out.tensor.view)),
+        ("s2", wgpu::BindingResource::TextureView(src(2))),
+        ("s3", wgpu::BindingResource::TextureView(src(3))),
+        ("q", ubuf.as_entire_binding()),
+    ])?;
     let d = Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), so.c4() * so.d] };
-    Ok(single(format!("concat {} parts -> {so}", parts.len()), "concat", d))
+    Ok(Op::single(format!("concat {} parts -> {so}", parts.len()), "concat", d))
 }
 
 /// Copies `src` into `out` (same channel count); any alignment of `src`.

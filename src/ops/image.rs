@@ -6,23 +6,14 @@
 //! enlarging, antialiased when shrinking; an exact copy at equal sizes). Kernel:
 //! `shaders/image.wgsl`; CPU reference: `reference::image`.
 
-use crate::device::Gpu;
+use crate::gpu::shader::{Interface, Shader};
+use crate::wgsl_struct;
+use crate::gpu::Gpu;
 use crate::error::{Error, Result};
-use crate::kernel::{groups, Dispatch, Op};
-use crate::ops::elementwise::{check_output, Chans};
-use crate::tensor::{map_read, Shape, View};
-
-/// ImageNet mean and standard deviation (RGB), as PSMNet and the reference model use.
-pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
-pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
-
-/// The network's default padding multiple.
-pub const PAD_MULTIPLE: u32 = 32;
-
-/// `(h, w)` rounded up to multiples of `multiple`.
-pub fn padded_size(h: u32, w: u32, multiple: u32) -> (u32, u32) {
-    (h.next_multiple_of(multiple), w.next_multiple_of(multiple))
-}
+use crate::gpu::kernel::{groups, Dispatch, Op};
+use crate::gpu::tensor::{check_output, Chans};
+use crate::gpu::tensor::{map_read, Shape, View};
+pub use crate::spec::image::{padded_size, IMAGENET_MEAN, IMAGENET_STD, PAD_MULTIPLE};
 
 /// Pixel format of uploaded images: interleaved RGB, row-major.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -94,14 +85,17 @@ impl ImageUpload {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    src: [u32; 4],
-    dst: [u32; 4],
-    fit: [u32; 4],
-    mean: [f32; 4],
-    std: [f32; 4],
+wgsl_struct! {
+    struct Params {
+        /// input w, h, format (0 = u8, 1 = f32), 0
+        src: [u32; 4],
+        /// output W, H, output group offset, 0
+        dst: [u32; 4],
+        /// the network's size w', h' (the resized image inside the output), 0, 0
+        fit: [u32; 4],
+        mean: [f32; 4],
+        stdev: [f32; 4],
+    }
 }
 
 /// Records `output = pad((resize(image, fit) - mean) / std)`: `output` is a 3-channel 2D map
@@ -114,7 +108,7 @@ pub fn normalize_pad(gpu: &Gpu, image: &ImageUpload, fit: (u32, u32), output: Vi
         return Err(Error::shape("normalize_pad", format!("output {so} for a {}x{} image resized to {}x{}: need 3 x H x W, H >= h', W >= w'", image.h, image.w, fit.0, fit.1)));
     }
     check_output("normalize_pad", output)?;
-    let pipeline = gpu.pipelines.get(gpu, "image", &[], "normalize_pad", &[])?;
+    let pipeline = gpu.pipeline(&SHADER, &[], "normalize_pad", &[])?;
     let format = match image.format {
         PixelFormat::Rgb8 => 0,
         PixelFormat::RgbF32 => 1,
@@ -124,14 +118,14 @@ pub fn normalize_pad(gpu: &Gpu, image: &ImageUpload, fit: (u32, u32), output: Vi
         dst: [so.w, so.h, output.group, 0],
         fit: [fit.1, fit.0, 0, 0],
         mean: [mean[0], mean[1], mean[2], 0.0],
-        std: [std[0], std[1], std[2], 1.0],
+        stdev: [std[0], std[1], std[2], 1.0],
     };
     let ubuf = gpu.uniform(&params, "normalize_pad params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        (0, image.buffer.as_entire_binding()),
-        (1, ubuf.as_entire_binding()),
-        (2, wgpu::BindingResource::TextureView(&output.tensor.view)),
-    ]);
+        ("pixels", image.buffer.as_entire_binding()),
+        ("p", ubuf.as_entire_binding()),
+        ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
+    ])?;
     Ok(Op {
         name: format!("normalize_pad {}x{} -> {}x{} in {so}", image.h, image.w, fit.0, fit.1),
         kind: "image",
@@ -161,20 +155,20 @@ pub fn normalize_pad_texture(
         return Err(Error::shape("normalize_pad_texture", format!("{w}x{h} texture resized to {}x{} into {so}: need 3 channels, 2D, output at least the resized size", fit.1, fit.0)));
     }
     check_output("normalize_pad_texture", output)?;
-    let pipeline = gpu.pipelines.get(gpu, "image", &["TEXTURE"], "normalize_pad", &[])?;
+    let pipeline = gpu.pipeline(&SHADER, &["TEXTURE"], "normalize_pad", &[])?;
     let params = Params {
         src: [w, h, 0, 0],
         dst: [so.w, so.h, output.group, 0],
         fit: [fit.1, fit.0, 0, 0],
         mean: [mean[0], mean[1], mean[2], 0.0],
-        std: [std[0], std[1], std[2], 1.0],
+        stdev: [std[0], std[1], std[2], 1.0],
     };
     let ubuf = gpu.uniform(&params, "normalize_pad_texture params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        (1, ubuf.as_entire_binding()),
-        (2, wgpu::BindingResource::TextureView(&output.tensor.view)),
-        (6, wgpu::BindingResource::TextureView(image)),
-    ]);
+        ("p", ubuf.as_entire_binding()),
+        ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
+        ("image_tex", wgpu::BindingResource::TextureView(image)),
+    ])?;
     Ok(Op {
         name: format!("normalize_pad_texture {w}x{h} -> {}x{} in {so}", fit.1, fit.0),
         kind: "image",
@@ -245,13 +239,23 @@ impl CropOutput {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CropParams {
-    size: [u32; 4],
-    src: [u32; 4],
-    gain: [f32; 4],
+wgsl_struct! {
+    struct CropParams {
+        /// output w, h, channels, 0
+        size: [u32; 4],
+        /// first source channel, source region w', h', 0
+        src: [u32; 4],
+        /// gain, 0, 0, 0
+        gain: [f32; 4],
+    }
 }
+
+fn interface() -> Interface {
+    Interface::of::<Params>().and::<CropParams>()
+}
+
+/// `shaders/image.wgsl`.
+pub static SHADER: Shader = Shader { name: "image", source: include_str!("../../shaders/image.wgsl"), interface };
 
 /// How [`crop`] reads a padded map: its top-left `fit = (h', w')` (the network's size),
 /// resized to the output's size and multiplied by `gain`.
@@ -277,14 +281,14 @@ pub fn crop(gpu: &Gpu, src: Chans<'_>, from: CropFrom, out: &CropOutput) -> Resu
     if ss.c != so.c || ss.d != 1 || fh == 0 || fw == 0 || ss.h < fh || ss.w < fw {
         return Err(Error::shape("crop", format!("source {ss} read at {fh}x{fw}, output {so}: need equal channels, 2D, source at least the read size")));
     }
-    let pipeline = gpu.pipelines.get(gpu, "image", &[], "crop", &[])?;
+    let pipeline = gpu.pipeline(&SHADER, &[], "crop", &[])?;
     let params = CropParams { size: [so.w, so.h, so.c, 0], src: [src.begin, fw, fh, 0], gain: [from.gain, 0.0, 0.0, 0.0] };
     let ubuf = gpu.uniform(&params, "crop params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        (3, wgpu::BindingResource::TextureView(&src.tensor.view)),
-        (4, ubuf.as_entire_binding()),
-        (5, out.buffer.as_entire_binding()),
-    ]);
+        ("src", wgpu::BindingResource::TextureView(&src.tensor.view)),
+        ("q", ubuf.as_entire_binding()),
+        ("out", out.buffer.as_entire_binding()),
+    ])?;
     Ok(Op {
         name: if (fh, fw) == (so.h, so.w) { format!("crop {ss} -> {so}") } else { format!("crop {ss} at {fh}x{fw} -> {so}") },
         kind: "image",

@@ -1,6 +1,5 @@
 //! The op library: one file per kernel, its WGSL in `shaders/` under the same name.
 
-pub mod batchnorm;
 pub mod conv;
 pub mod deconv3d;
 pub mod elementwise;
@@ -11,3 +10,16 @@ pub mod warp;
 pub mod image;
 pub mod median;
 pub mod subpixel;
+
+/// Every shader of the network's ops (validated in every variant by `tests/shaders.rs`).
+pub static SHADERS: &[&crate::gpu::Shader] = &[
+    &conv::SHADER,
+    &cost_volume::SHADER,
+    &elementwise::SHADER,
+    &image::SHADER,
+    &median::SHADER,
+    &pool::SHADER,
+    &regression::SHADER,
+    &subpixel::SHADER,
+    &warp::SHADER,
+];

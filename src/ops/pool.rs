@@ -7,18 +7,29 @@
 //! (a corner pixel of a 3x3 pool averages 4 pixels, not 9 with zeros). `k` must be odd.
 //! Both ops write into a [`View`], e.g. their slice of the 704-channel concatenation.
 
-use crate::device::Gpu;
+use crate::gpu::shader::{Interface, Shader};
+use crate::wgsl_struct;
+use crate::gpu::Gpu;
 use crate::error::{Error, Result};
-use crate::kernel::{groups, Dispatch, Op};
-use crate::ops::elementwise::{check_not_in_place, check_output};
-use crate::tensor::{Shape, Tensor, View};
+use crate::gpu::kernel::{groups, Dispatch, Op};
+use crate::gpu::tensor::{check_not_in_place, check_output};
+use crate::gpu::tensor::{Shape, Tensor, View};
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    size: [u32; 4],
-    io: [u32; 4],
+wgsl_struct! {
+    struct Params {
+        /// W, H, D, channels of the output view
+        size: [u32; 4],
+        /// input group offset, output group offset, radius (k / 2), 0
+        io: [u32; 4],
+    }
 }
+
+fn interface() -> Interface {
+    Interface::of::<Params>()
+}
+
+/// `shaders/pool.wgsl`.
+pub static SHADER: Shader = Shader { name: "pool", source: include_str!("../../shaders/pool.wgsl"), interface };
 
 fn check_same(op: &str, si: Shape, so: Shape) -> Result<()> {
     if si != so {
@@ -66,14 +77,14 @@ pub fn avg_pool(gpu: &Gpu, input: View<'_>, output: View<'_>, k: u32, scratch: O
         ("box_h", input.tensor, input.group, scratch, 0),
         ("box_v", scratch, 0, output.tensor, output.group),
     ] {
-        let pipeline = gpu.pipelines.get(gpu, "pool", &[], entry, &[])?;
+        let pipeline = gpu.pipeline(&SHADER, &[], entry, &[])?;
         let params = Params { size: [so.w, so.h, so.d, so.c], io: [src_group, dst_group, r, 0] };
         let ubuf = gpu.uniform(&params, "pool params");
         let bind_group = gpu.bind_group(&pipeline, &[
-            (0, wgpu::BindingResource::TextureView(&src.view)),
-            (1, ubuf.as_entire_binding()),
-            (2, wgpu::BindingResource::TextureView(&dst.view)),
-        ]);
+            ("src", wgpu::BindingResource::TextureView(&src.view)),
+            ("p", ubuf.as_entire_binding()),
+            ("dst", wgpu::BindingResource::TextureView(&dst.view)),
+        ])?;
         dispatches.push(Dispatch { pipeline, bind_group, workgroups: wg });
     }
     let name = format!("avg_pool {k}x{k} {si}");
@@ -104,18 +115,18 @@ pub fn global_avg_pool(gpu: &Gpu, input: View<'_>, output: View<'_>) -> Result<O
     });
     let params = Params { size: [so.w, so.h, 1, so.c], io: [input.group, output.group, 0, 0] };
     let ubuf = gpu.uniform(&params, "global_avg_pool params");
-    let reduce = gpu.pipelines.get(gpu, "pool", &[], "gap_reduce", &[])?;
+    let reduce = gpu.pipeline(&SHADER, &[], "gap_reduce", &[])?;
     let bg_reduce = gpu.bind_group(&reduce, &[
-        (0, wgpu::BindingResource::TextureView(&input.tensor.view)),
-        (1, ubuf.as_entire_binding()),
-        (3, means.as_entire_binding()),
-    ]);
-    let bcast = gpu.pipelines.get(gpu, "pool", &[], "gap_broadcast", &[])?;
+        ("src", wgpu::BindingResource::TextureView(&input.tensor.view)),
+        ("p", ubuf.as_entire_binding()),
+        ("means", means.as_entire_binding()),
+    ])?;
+    let bcast = gpu.pipeline(&SHADER, &[], "gap_broadcast", &[])?;
     let bg_bcast = gpu.bind_group(&bcast, &[
-        (1, ubuf.as_entire_binding()),
-        (2, wgpu::BindingResource::TextureView(&output.tensor.view)),
-        (3, means.as_entire_binding()),
-    ]);
+        ("p", ubuf.as_entire_binding()),
+        ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
+        ("means", means.as_entire_binding()),
+    ])?;
     let dispatches = vec![
         Dispatch { pipeline: reduce, bind_group: bg_reduce, workgroups: [si.c4(), 1, 1] },
         Dispatch { pipeline: bcast, bind_group: bg_bcast, workgroups: [groups(so.w, 8), groups(so.h, 8), so.c4()] },

@@ -11,42 +11,34 @@
 //! disparities near the most likely one, so a two-peaked distribution (a pixel at a depth
 //! edge, or a repeated texture) gives one of its peaks instead of a disparity between them.
 
-use crate::device::Gpu;
+use crate::gpu::shader::{Interface, Shader};
+use crate::wgsl_struct;
+use crate::gpu::Gpu;
 use crate::error::{Error, Result};
-use crate::kernel::{groups, Dispatch, Op};
-use crate::ops::elementwise::{check_not_in_place, check_output};
-use crate::tensor::View;
+use crate::gpu::kernel::{groups, Dispatch, Op};
+use crate::gpu::tensor::{check_not_in_place, check_output};
+use crate::gpu::tensor::View;
+pub use crate::spec::Regression;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    src: [u32; 4],
-    dst: [u32; 4],
-    scale: [f32; 4],
-    c: [u32; 4],
-}
-
-/// Which disparities the expectation of the regression runs over.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub enum Regression {
-    /// All of `0..maxdisp` (Eq. 1 of the paper).
-    #[default]
-    SoftArgmax,
-    /// Only `d` with `|d - d*| <= radius`, `d*` the most likely disparity (the first largest
-    /// `-up(cost)`), the softmax renormalised over them: "sub-pixel MAP" (Tulyakov et al.,
-    /// Practical Deep Stereo, NeurIPS 2018). `radius` 4 spans one cost-volume plane either
-    /// side at the network's x4 upsampling.
-    ModeWindow { radius: u32 },
-}
-
-impl std::fmt::Display for Regression {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Regression::SoftArgmax => write!(f, "soft-argmax"),
-            Regression::ModeWindow { radius } => write!(f, "mode window +-{radius}"),
-        }
+wgsl_struct! {
+    struct Params {
+        /// w, h, P, input group offset
+        src: [u32; 4],
+        /// W, H, N, output group offset
+        dst: [u32; 4],
+        /// scale P / N, h / H, w / W, 0
+        scale: [f32; 4],
+        /// output channels, mode window on (1) / off (0), window radius, 0
+        c: [u32; 4],
     }
 }
+
+fn interface() -> Interface {
+    Interface::of::<Params>()
+}
+
+/// `shaders/regression.wgsl`.
+pub static SHADER: Shader = Shader { name: "regression", source: include_str!("../../shaders/regression.wgsl"), interface };
 
 /// Records `output(c, 0, y, x) = sum_d d * softmax_d(-up(cost)(c, d, y, x))` for `d` in
 /// `0..maxdisp` (or the mode window of `how`), `up` = trilinear upsampling of `cost`
@@ -61,7 +53,7 @@ pub fn regression(gpu: &Gpu, cost: View<'_>, output: View<'_>, maxdisp: u32, how
     }
     check_output("regression", output)?;
     check_not_in_place("regression", output.tensor, &[cost.tensor])?;
-    let pipeline = gpu.pipelines.get(gpu, "regression", &[], "main", &[])?;
+    let pipeline = gpu.pipeline(&SHADER, &[], "main", &[])?;
     let scale = |i: u32, o: u32| i as f32 / o as f32;
     let params = Params {
         src: [si.w, si.h, si.d, cost.group],
@@ -74,10 +66,10 @@ pub fn regression(gpu: &Gpu, cost: View<'_>, output: View<'_>, maxdisp: u32, how
     };
     let ubuf = gpu.uniform(&params, "regression params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        (0, wgpu::BindingResource::TextureView(&cost.tensor.view)),
-        (1, ubuf.as_entire_binding()),
-        (2, wgpu::BindingResource::TextureView(&output.tensor.view)),
-    ]);
+        ("cost", wgpu::BindingResource::TextureView(&cost.tensor.view)),
+        ("p", ubuf.as_entire_binding()),
+        ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
+    ])?;
     Ok(Op {
         name: match how {
             Regression::SoftArgmax => format!("regression {si} -> {maxdisp}x{}x{}", so.h, so.w),

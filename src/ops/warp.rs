@@ -8,18 +8,29 @@
 //! 1 of d3) by the left disparity (channel 0 of d3): `x` and `disp` are [`Chans`], so they
 //! may start at any channel.
 
-use crate::device::Gpu;
+use crate::gpu::shader::{Interface, Shader};
+use crate::wgsl_struct;
+use crate::gpu::Gpu;
 use crate::error::{Error, Result};
-use crate::kernel::{groups, Dispatch, Op};
-use crate::ops::elementwise::{check_not_in_place, check_output, Chans};
-use crate::tensor::View;
+use crate::gpu::kernel::{groups, Dispatch, Op};
+use crate::gpu::tensor::{check_not_in_place, check_output, Chans};
+use crate::gpu::tensor::View;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    size: [u32; 4],
-    src: [u32; 4],
+wgsl_struct! {
+    struct Params {
+        /// W, H, output channels, output group offset
+        size: [u32; 4],
+        /// X: first channel, texture layers; D: channel, 0
+        src: [u32; 4],
+    }
 }
+
+fn interface() -> Interface {
+    Interface::of::<Params>()
+}
+
+/// `shaders/warp.wgsl`.
+pub static SHADER: Shader = Shader { name: "warp", source: include_str!("../../shaders/warp.wgsl"), interface };
 
 /// Records `output = W(x, disp)`; `disp` is one channel, all three are 2D maps of one size.
 pub fn warp(gpu: &Gpu, x: Chans<'_>, disp: Chans<'_>, output: View<'_>) -> Result<Op> {
@@ -29,15 +40,15 @@ pub fn warp(gpu: &Gpu, x: Chans<'_>, disp: Chans<'_>, output: View<'_>) -> Resul
     }
     check_output("warp", output)?;
     check_not_in_place("warp", output.tensor, &[x.tensor, disp.tensor])?;
-    let pipeline = gpu.pipelines.get(gpu, "warp", &[], "main", &[])?;
+    let pipeline = gpu.pipeline(&SHADER, &[], "main", &[])?;
     let params = Params { size: [so.w, so.h, so.c, output.group], src: [x.begin, x.tensor.shape.layers(), disp.begin, 0] };
     let ubuf = gpu.uniform(&params, "warp params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        (0, wgpu::BindingResource::TextureView(&x.tensor.view)),
-        (1, wgpu::BindingResource::TextureView(&disp.tensor.view)),
-        (2, ubuf.as_entire_binding()),
-        (3, wgpu::BindingResource::TextureView(&output.tensor.view)),
-    ]);
+        ("xt", wgpu::BindingResource::TextureView(&x.tensor.view)),
+        ("dt", wgpu::BindingResource::TextureView(&disp.tensor.view)),
+        ("p", ubuf.as_entire_binding()),
+        ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
+    ])?;
     Ok(Op {
         name: format!("warp {sx}"),
         kind: "warp",

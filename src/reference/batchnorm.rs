@@ -1,7 +1,7 @@
 //! Inference batch-norm, unfolded: the oracle that folding is tested against.
 
-use crate::ops::batchnorm::BatchNorm;
-use crate::tensor::Shape;
+use crate::spec::BatchNorm;
+use crate::spec::Shape;
 
 pub fn batchnorm(x: &[f32], s: Shape, bn: &BatchNorm) -> Vec<f32> {
     let per_c = (s.d * s.h * s.w) as usize;

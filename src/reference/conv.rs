@@ -1,8 +1,7 @@
 //! Plain convolution loops: conv2d/conv3d and transposed conv3d, f64 accumulation.
 
-use crate::ops::conv::{ConvSpec, ConvWeights};
-use crate::ops::deconv3d::DeconvWeights;
-use crate::tensor::Shape;
+use crate::spec::{ConvSpec, ConvWeights, DeconvWeights};
+use crate::spec::Shape;
 
 /// `relu?(conv(x) + bias + residual?)` for `x` of shape `s` in (C, D, H, W) order.
 pub fn conv(x: &[f32], s: Shape, cw: &ConvWeights, spec: &ConvSpec, residual: Option<&[f32]>) -> (Vec<f32>, Shape) {

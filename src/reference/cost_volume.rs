@@ -1,6 +1,6 @@
 //! Cost volume loops.
 
-use crate::tensor::Shape;
+use crate::spec::Shape;
 
 /// `fl`, `fr`: (C, 1, H, W). Returns (2C, planes, H, W): channel c of plane d is
 /// fL(c, y, x) - fR(c, y, x - d) (0 where x < d), channel C + c is

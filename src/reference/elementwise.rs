@@ -1,6 +1,6 @@
 //! Element-wise ops and channel slicing on (C, D, H, W) data, f64 arithmetic.
 
-use crate::tensor::Shape;
+use crate::spec::Shape;
 
 /// Channels `begin .. begin + c` of `x` (shape `s`).
 pub fn channels(x: &[f32], s: Shape, begin: u32, c: u32) -> Vec<f32> {

@@ -1,6 +1,6 @@
 //! Input normalisation / padding, resizing and output cropping loops.
 
-use crate::tensor::Shape;
+use crate::spec::Shape;
 
 /// The taps of one output sample when resizing `m` samples to `n` along an axis: output `x`
 /// sits at source position `c = (x + 0.5) m / n - 0.5` and takes the samples `i` with

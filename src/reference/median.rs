@@ -1,7 +1,7 @@
 //! Joint weighted median by its definition: gather the samples, sort them, walk the
 //! cumulative weight (f64) to half the total.
 
-use crate::ops::median::{MedianFilter, SIGMA_COLOR};
+use crate::spec::median::{MedianFilter, SIGMA_COLOR};
 
 /// `disp`: h x w; `rgb`: interleaved RGB in [0, 1] (3 h w). Returns the h x w filtered map:
 /// per pixel the smallest sample whose cumulative weight (samples sorted by value) reaches

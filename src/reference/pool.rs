@@ -1,6 +1,6 @@
 //! Average pooling loops, f64 accumulation.
 
-use crate::tensor::Shape;
+use crate::spec::Shape;
 
 /// `AvgPool2d(k, stride 1, padding k / 2, count_include_pad=False)` on every (c, d) plane:
 /// the mean over the in-image pixels of the k x k window centred on each pixel.

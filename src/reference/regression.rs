@@ -2,8 +2,8 @@
 //! pixel), softmax of -cost over d in f64, expectation (over the mode window, for
 //! `Regression::ModeWindow`).
 
-use crate::ops::regression::Regression;
-use crate::tensor::Shape;
+use crate::spec::Regression;
+use crate::spec::Shape;
 
 /// One axis of `F.interpolate(..., align_corners=False)`: (i0, i1, weight of i1) for output
 /// index `i` of `n_out` from `n_in`.

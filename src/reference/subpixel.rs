@@ -1,6 +1,6 @@
 //! Sub-pixel refinement by its definition (see `ops::subpixel`), with f64 window sums.
 
-use crate::ops::subpixel::{GREY, MIN_CURVATURE, MIN_VARIANCE, RADIUS};
+use crate::spec::subpixel::{GREY, MIN_CURVATURE, MIN_VARIANCE, RADIUS};
 
 /// `disp`: h x w; `left`, `right`: interleaved RGB in [0, 1] (3 h w). Returns the h x w
 /// refined map.

@@ -1,6 +1,6 @@
 //! Horizontal warp loop (the reference model's `warp`).
 
-use crate::tensor::Shape;
+use crate::spec::Shape;
 
 /// `x`: (C, 1, H, W) of shape `s`; `disp`: (1, 1, H, W). Returns X sampled at
 /// (y, x - disp(y, x)), bilinear in x, sample position clamped to [0, W - 1].

@@ -6,7 +6,11 @@
 //! `--adapter` flag: `auto`, `cpu`, a backend (`vulkan`, `metal`, `dx12`, `gl`) or any part of
 //! an adapter's name (`llvmpipe`, `nvidia`, ...).
 
+use std::sync::{Arc, OnceLock};
+
 use crate::error::{Error, Result};
+use crate::gpu::pipeline::{Pipeline, PipelineCache};
+use crate::gpu::shader::Shader;
 
 /// Environment variable read by [`AdapterChoice::from_env`].
 pub const ADAPTER_ENV: &str = "DRNET_ADAPTER";
@@ -83,7 +87,9 @@ pub struct Gpu {
     pub limits: wgpu::Limits,
     pub features: EngineFeatures,
     /// Pipelines built so far, shared by every op on this device.
-    pub pipelines: crate::kernel::PipelineCache,
+    pub pipelines: PipelineCache,
+    /// A 1x1x1 zero texture bound where a kernel's optional input is absent.
+    placeholder: OnceLock<wgpu::TextureView>,
 }
 
 /// A short human description of an adapter.
@@ -222,7 +228,7 @@ impl Gpu {
             ),
         };
         let limits = device.limits();
-        Gpu { device, queue, info, limits, features, pipelines: Default::default() }
+        Gpu { device, queue, info, limits, features, pipelines: Default::default(), placeholder: OnceLock::new() }
     }
 
     /// Whether kernels may use subgroup operations: the feature is on and subgroups have at
@@ -233,6 +239,49 @@ impl Gpu {
 
     pub fn describe(&self) -> String {
         describe(&self.info)
+    }
+
+    /// The pipeline of `entry` in `shader` (see [`PipelineCache::get`]).
+    pub fn pipeline(&self, shader: &'static Shader, defines: &[&'static str], entry: &'static str, constants: &[(&'static str, f64)]) -> Result<Arc<Pipeline>> {
+        self.pipelines.get(&self.device, shader, defines, entry, constants)
+    }
+
+    /// A bind group for group 0 of `pipeline` from (binding name, resource) pairs.
+    pub fn bind_group(&self, pipeline: &Pipeline, entries: &[(&str, wgpu::BindingResource<'_>)]) -> Result<wgpu::BindGroup> {
+        pipeline.bind_group(&self.device, entries)
+    }
+
+    /// A uniform buffer holding `value`.
+    pub fn uniform<T: bytemuck::Pod>(&self, value: &T, label: &str) -> wgpu::Buffer {
+        use wgpu::util::DeviceExt;
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::bytes_of(value),
+            usage: wgpu::BufferUsages::UNIFORM,
+        })
+    }
+
+    /// A 1x1x1 rgba32float texture of zeros, bound where a kernel's optional input is absent.
+    pub fn placeholder(&self) -> &wgpu::TextureView {
+        self.placeholder.get_or_init(|| {
+            use wgpu::util::DeviceExt;
+            let texture = self.device.create_texture_with_data(
+                &self.queue,
+                &wgpu::TextureDescriptor {
+                    label: Some("placeholder"),
+                    size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D3,
+                    format: wgpu::TextureFormat::Rgba32Float,
+                    usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                    view_formats: &[],
+                },
+                wgpu::util::TextureDataOrder::LayerMajor,
+                &[0u8; 16],
+            );
+            texture.create_view(&Default::default())
+        })
     }
 
     /// Blocks until all submitted work is done.

@@ -15,58 +15,12 @@
 //! concatenation, and consumers read a slice, with no copy. Channels past C in the last group
 //! are kept at zero by every kernel.
 
-use crate::device::Gpu;
 use crate::error::{Error, Result};
+use crate::gpu::device::Gpu;
+use crate::spec::shape::TEXEL_BYTES;
+pub use crate::spec::Shape;
 
 pub const FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
-const TEXEL_BYTES: u32 = 16;
-
-/// Logical shape (C, D, H, W) of a tensor. 2D maps have `d == 1`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
-pub struct Shape {
-    pub c: u32,
-    pub d: u32,
-    pub h: u32,
-    pub w: u32,
-}
-
-impl Shape {
-    pub const fn new(c: u32, d: u32, h: u32, w: u32) -> Shape {
-        Shape { c, d, h, w }
-    }
-    /// A 2D map of `c` channels.
-    pub const fn map(c: u32, h: u32, w: u32) -> Shape {
-        Shape { c, d: 1, h, w }
-    }
-    /// Channel groups of four.
-    pub const fn c4(&self) -> u32 {
-        self.c.div_ceil(4)
-    }
-    /// Texture layers.
-    pub const fn layers(&self) -> u32 {
-        self.c4() * self.d
-    }
-    pub const fn numel(&self) -> usize {
-        self.c as usize * self.d as usize * self.h as usize * self.w as usize
-    }
-    /// Device memory of the texture in bytes.
-    pub const fn bytes(&self) -> u64 {
-        self.layers() as u64 * self.h as u64 * self.w as u64 * TEXEL_BYTES as u64
-    }
-    pub fn with_c(self, c: u32) -> Shape {
-        Shape { c, ..self }
-    }
-}
-
-impl std::fmt::Display for Shape {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.d == 1 {
-            write!(f, "{}x{}x{}", self.c, self.h, self.w)
-        } else {
-            write!(f, "{}x{}x{}x{}", self.c, self.d, self.h, self.w)
-        }
-    }
-}
 
 static LIVE_TEXTURE_BYTES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
@@ -338,4 +292,73 @@ pub fn from_texels(s: Shape, t: &[[f32; 4]]) -> Vec<f32> {
         }
     }
     out
+}
+
+/// Channels `begin .. begin + c` of a tensor; `begin` need not be a multiple of four.
+#[derive(Clone, Copy)]
+pub struct Chans<'a> {
+    pub tensor: &'a Tensor,
+    pub begin: u32,
+    pub c: u32,
+}
+
+impl<'a> Chans<'a> {
+    pub fn new(tensor: &'a Tensor, begin: u32, c: u32) -> Result<Chans<'a>> {
+        if c == 0 || begin + c > tensor.shape.c {
+            return Err(Error::shape(
+                "Chans::new",
+                format!("channels {begin}..{} of '{}' ({})", begin + c, tensor.label, tensor.shape),
+            ));
+        }
+        Ok(Chans { tensor, begin, c })
+    }
+    /// One channel.
+    pub fn channel(tensor: &'a Tensor, ch: u32) -> Result<Chans<'a>> {
+        Chans::new(tensor, ch, 1)
+    }
+    pub fn shape(&self) -> Shape {
+        self.tensor.shape.with_c(self.c)
+    }
+    /// (first channel, texture layers) as the shaders take them.
+    pub(crate) fn uniform(&self) -> [u32; 4] {
+        [self.begin, self.tensor.shape.layers(), 0, 0]
+    }
+}
+
+impl<'a> From<View<'a>> for Chans<'a> {
+    fn from(v: View<'a>) -> Chans<'a> {
+        Chans { tensor: v.tensor, begin: 4 * v.group, c: v.c }
+    }
+}
+
+impl<'a> From<&'a Tensor> for Chans<'a> {
+    fn from(t: &'a Tensor) -> Chans<'a> {
+        Chans { tensor: t, begin: 0, c: t.shape.c }
+    }
+}
+
+/// Checks that `out` may be written texel-whole: a channel count that is not a multiple of
+/// four must end at the tensor's last channel (the lanes past it are zeroed).
+pub fn check_output(op: &str, out: View<'_>) -> Result<()> {
+    if !out.c.is_multiple_of(4) && 4 * out.group + out.c != out.tensor.shape.c {
+        return Err(Error::shape(
+            op,
+            format!(
+                "output channels {}..{} of '{}' ({}) share a texel with channels the op would zero",
+                4 * out.group,
+                4 * out.group + out.c,
+                out.tensor.label,
+                out.tensor.shape
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Fails when `out` is the texture of one of `inputs` (wgpu forbids binding both).
+pub fn check_not_in_place(op: &str, out: &Tensor, inputs: &[&Tensor]) -> Result<()> {
+    if inputs.iter().any(|t| t.texture == out.texture) {
+        return Err(Error::InvalidArgument(format!("{op}: output '{}' is also an input; ops do not run in place", out.label)));
+    }
+    Ok(())
 }
