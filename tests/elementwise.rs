@@ -12,13 +12,16 @@ fn data(seed: u64, s: Shape) -> Vec<f32> {
     uniform(&mut rng(seed), s.numel()).into_iter().map(|v| 4.0 * v).collect()
 }
 
+/// Records an op writing into the given output.
+type MakeOp<'a> = Box<dyn Fn(&drnet_wgpu::Tensor) -> drnet_wgpu::gpu::Op + 'a>;
+
 #[test]
 fn unary_and_binary_ops_on_whole_tensors() {
     let g = gpu();
     for (i, s) in [Shape::map(3, 7, 13), Shape::map(1, 9, 11), Shape::new(6, 3, 5, 9), Shape::map(8, 17, 23)].into_iter().enumerate() {
         let (a, b) = (data(10 + i as u64, s), data(20 + i as u64, s));
         let (ta, tb) = (upload(s, &a, "a"), upload(s, &b, "b"));
-        let cases: Vec<(&str, Box<dyn Fn(&drnet_wgpu::Tensor) -> drnet_wgpu::gpu::Op>, Vec<f32>)> = vec![
+        let cases: Vec<(&str, MakeOp, Vec<f32>)> = vec![
             ("copy", Box::new(|o| ew::unary(g, Unary::Copy, (&ta).into(), o.into()).unwrap()), a.clone()),
             ("relu", Box::new(|o| ew::relu(g, (&ta).into(), o.into()).unwrap()), r::relu(&a)),
             ("sigmoid", Box::new(|o| ew::sigmoid(g, (&ta).into(), o.into()).unwrap()), r::sigmoid(&a)),

@@ -82,7 +82,7 @@ impl Pose {
     /// TUM trajectory files. Fails on non-finite values or a zero quaternion.
     pub fn from_quaternion(t: [f64; 3], q: [f64; 4]) -> Result<Pose> {
         let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-        if !(n.is_finite() && n > 1e-12) || !t.iter().all(|v| v.is_finite()) {
+        if !(n.is_finite() && n > 1e-12 && t.iter().all(|v| v.is_finite())) {
             return Err(Error::InvalidArgument(format!("pose t {t:?} q {q:?}: need finite values and a non-zero quaternion")));
         }
         let [x, y, z, w] = [q[0] / n, q[1] / n, q[2] / n, q[3] / n];
