@@ -22,7 +22,7 @@ use crate::io::RgbImage;
 use crate::error::{Error, Result};
 use crate::model::gpu::{GpuGraph, GpuWeights};
 use crate::gpu::kernel::Op;
-use crate::model::{graph, Config, GraphOptions, Network, WeightFile};
+use crate::model::{graph, Config, GraphOptions, GraphOutput, Network, WeightFile};
 use crate::gpu::tensor::Chans;
 use crate::ops::median::{self, MedianFilter};
 use crate::ops::subpixel;
@@ -52,8 +52,8 @@ pub struct Output {
     pub occlusion: Option<Vec<f32>>,
     /// Right-view disparity (d3, channel 1), when asked for.
     pub disparity_right: Option<Vec<f32>>,
-    /// "disp1", "disp2", "disp3" (2 x H x W: left, right view), when asked for.
-    pub heads: BTreeMap<String, Vec<f32>>,
+    /// d1, d2, d3 (2 x H x W: left, right view), when asked for.
+    pub heads: BTreeMap<GraphOutput, Vec<f32>>,
 }
 
 impl Output {
@@ -114,11 +114,29 @@ fn answer_ops(gpu: &Gpu, graph: &GpuGraph, post: PostProcess, maps: (Option<&Ten
     Ok(ops)
 }
 
+/// A result read back from the device: a graph output, or the post-processed disparity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Readout {
+    Graph(GraphOutput),
+    PostProcessed,
+}
+
+/// What a recorded graph depends on: the input size and everything that changes the ops.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct GraphKey {
+    height: u32,
+    width: u32,
+    opts: GraphOptions,
+    post: PostProcess,
+    /// `f32::to_bits` of the scale.
+    scale: u32,
+}
+
 /// The recorded graph of one input size, with its upload buffers and the ops that move
 /// images in (resize to the network's size + normalise + pad) and results out (crop, resized
 /// back to the input size).
 struct Cached {
-    key: (u32, u32, GraphOptions, PostProcess, u32),
+    key: GraphKey,
     graph: GpuGraph,
     left: ImageUpload,
     right: ImageUpload,
@@ -129,16 +147,17 @@ struct Cached {
     /// (with `--subpixel`) and the median filter's (with `--median`).
     post_maps: (Option<Tensor>, Option<Tensor>),
     /// Every full-resolution output, cropped into a compact buffer (by the ops that write
-    /// it); with post-processing also "disp_post", the processed left disparity.
-    crops: BTreeMap<&'static str, (CropOutput, Vec<Op>)>,
+    /// it); with post-processing also the processed left disparity.
+    crops: BTreeMap<Readout, (CropOutput, Vec<Op>)>,
 }
 
 impl Cached {
     #[allow(clippy::too_many_arguments)]
-    fn new(gpu: &Gpu, weights: &GpuWeights, net: &Network, h: u32, w: u32, opts: GraphOptions, post: PostProcess, scale: f32) -> Result<Cached> {
-        let fit = network_size(h, w, scale);
-        let (hp, wp) = net.config.padded(fit.0, fit.1);
-        let graph = GpuGraph::new(gpu, weights, graph::build(net, hp, wp, opts)?)?;
+    fn new(gpu: &Gpu, weights: &GpuWeights, config: &Config, key: GraphKey) -> Result<Cached> {
+        let GraphKey { height: h, width: w, opts, post, scale } = key;
+        let fit = network_size(h, w, f32::from_bits(scale));
+        let (hp, wp) = config.padded(fit.0, fit.1);
+        let graph = GpuGraph::new(gpu, weights, graph::build(config, hp, wp, opts)?)?;
         let left = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
         let right = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
         let (tl, tr) = graph.inputs();
@@ -147,11 +166,11 @@ impl Cached {
             img_ops::normalize_pad(gpu, &right, fit, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
         ];
         let mut crops = BTreeMap::new();
-        for name in ["disp1", "disp2", "disp3", "disp_refined", "occlusion"] {
+        for name in [GraphOutput::Disp1, GraphOutput::Disp2, GraphOutput::Disp3, GraphOutput::DispRefined, GraphOutput::Occlusion] {
             if let Some(t) = graph.output(name) {
                 let out = CropOutput::new(gpu, t.shape.c, h, w)?;
-                let op = img_ops::crop(gpu, t.into(), crop_from(fit, w, name != "occlusion"), &out)?;
-                crops.insert(name, (out, vec![op]));
+                let op = img_ops::crop(gpu, t.into(), crop_from(fit, w, name != GraphOutput::Occlusion), &out)?;
+                crops.insert(Readout::Graph(name), (out, vec![op]));
             }
         }
         let map = |on: bool, label| -> Result<Option<Tensor>> {
@@ -164,9 +183,9 @@ impl Cached {
         if post.any() {
             let out = CropOutput::new(gpu, 1, h, w)?;
             let ops = answer_ops(gpu, &graph, post, (post_maps.0.as_ref(), post_maps.1.as_ref()), crop_from(fit, w, true), &out)?;
-            crops.insert("disp_post", (out, ops));
+            crops.insert(Readout::PostProcessed, (out, ops));
         }
-        Ok(Cached { key: (h, w, opts, post, scale.to_bits()), graph, left, right, upload, fit, post_maps, crops })
+        Ok(Cached { key, graph, left, right, upload, fit, post_maps, crops })
     }
 
     /// Device memory of the post-processing's maps.
@@ -190,7 +209,7 @@ fn crop_from(fit: (u32, u32), w: u32, is_disparity: bool) -> CropFrom {
 
 /// The graph's answer: the refined left disparity, or d3 (channel 0) without refinement.
 fn disparity_of(graph: &GpuGraph) -> Result<&crate::gpu::tensor::Tensor> {
-    graph.output("disp_refined").or_else(|| graph.output("disp3")).ok_or_else(|| Error::Gpu("graph has no disparity output".into()))
+    graph.output(GraphOutput::DispRefined).or_else(|| graph.output(GraphOutput::Disp3)).ok_or_else(|| Error::Gpu("graph has no disparity output".into()))
 }
 
 /// StereoDRNet on one device.
@@ -312,11 +331,12 @@ impl Engine {
     /// [`network_size`]`(h, w, scale)`), building it (and planning its
     /// memory) only when the size or options change.
     fn with_cached<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&Cached) -> Result<T>) -> Result<T> {
+        let key = GraphKey { height: h, width: w, opts, post: self.post, scale: self.scale.to_bits() };
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
-        if cache.as_ref().is_none_or(|c| c.key != (h, w, opts, self.post, self.scale.to_bits())) {
+        if cache.as_ref().is_none_or(|c| c.key != key) {
             // free the old graph's textures before allocating the new ones
             *cache = None;
-            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net, h, w, opts, self.post, self.scale)?);
+            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net.config, key)?);
         }
         f(cache.as_ref().unwrap())
     }
@@ -334,47 +354,55 @@ impl Engine {
     /// use beyond the graph's plan. For timing the whole answer (`drnet-wgpu bench`).
     pub fn with_graph_and_post<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&GpuGraph, &[Op], u64) -> Result<T>) -> Result<T> {
         self.with_cached(h, w, opts, |c| {
-            let ops = c.crops.get("disp_post").map_or(&[][..], |(_, ops)| ops.as_slice());
+            let ops = c.crops.get(&Readout::PostProcessed).map_or(&[][..], |(_, ops)| ops.as_slice());
             f(&c.graph, ops, c.post_bytes())
         })
     }
 
     /// Runs the graph with every head and the intermediates kept, and reads back `names`
     /// (graph outputs, at the padded size, uncropped): for parity tests and debugging.
-    pub fn trace(&self, left: &RgbImage, right: &RgbImage, names: &[&str]) -> Result<BTreeMap<String, (Shape, Vec<f32>)>> {
+    pub fn trace(&self, left: &RgbImage, right: &RgbImage, names: &[GraphOutput]) -> Result<BTreeMap<GraphOutput, (Shape, Vec<f32>)>> {
         let (h, w) = check_pair(left, right)?;
         let gpu = &self.gpu;
         self.with_cached(h, w, GraphOptions { all_heads: true, intermediates: true, ..self.graph_options() }, |c| {
             self.run(c, left, right, &[])?;
             let g = &c.graph;
             let mut out = BTreeMap::new();
-            for name in names {
+            for &name in names {
                 let t = g.output(name).ok_or_else(|| Error::InvalidArgument(format!("the graph has no output '{name}'")))?;
-                out.insert(name.to_string(), (t.shape, t.read(gpu)?));
+                out.insert(name, (t.shape, t.read(gpu)?));
             }
             Ok(out)
         })
     }
 
     /// Uploads the pair, runs the network and crops the outputs `crops` in one submission.
-    fn run(&self, c: &Cached, left: &RgbImage, right: &RgbImage, crops: &[&str]) -> Result<()> {
+    fn run(&self, c: &Cached, left: &RgbImage, right: &RgbImage, crops: &[Readout]) -> Result<()> {
         c.left.write_rgb_f32(&self.gpu, &left.data)?;
         c.right.write_rgb_f32(&self.gpu, &right.data)?;
+        let mut ops: Vec<&Op> = Vec::new();
+        for name in crops {
+            let (_, o) = c.crops.get(name).ok_or_else(|| Error::Gpu(format!("graph has no output {name:?}")))?;
+            ops.extend(o);
+        }
+        self.submit(&c.graph, c.upload.iter(), ops);
+        Ok(())
+    }
+
+    /// The one submission of a run: the ops that bring the pair in, the network, the ops that
+    /// take the results out.
+    fn submit<'a>(&self, graph: &GpuGraph, upload: impl IntoIterator<Item = &'a Op>, readout: impl IntoIterator<Item = &'a Op>) {
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            c.upload.iter().for_each(|op| op.encode(&mut pass));
+            upload.into_iter().for_each(|op| op.encode(&mut pass));
         }
-        c.graph.encode(&mut enc, None);
+        graph.encode(&mut enc, None);
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            for name in crops {
-                let (_, ops) = c.crops.get(name).ok_or_else(|| Error::Gpu(format!("graph has no output '{name}'")))?;
-                ops.iter().for_each(|op| op.encode(&mut pass));
-            }
+            readout.into_iter().for_each(|op| op.encode(&mut pass));
         }
         self.gpu.queue.submit([enc.finish()]);
-        Ok(())
     }
 
     /// The GPU-resident path: a stereo pair already in the application's 2D textures (`w x h`,
@@ -413,20 +441,10 @@ impl Engine {
             let mut crops = answer_ops(gpu, g, self.post, maps, crop_from(c.fit, w, true), &disp_out)?;
             if let Some(b) = occlusion {
                 let occ_out = CropOutput::from_buffer(b.clone(), 1, h, w)?;
-                let t = g.output("occlusion").ok_or_else(|| Error::Gpu("graph has no occlusion output".into()))?;
+                let t = g.output(GraphOutput::Occlusion).ok_or_else(|| Error::Gpu("graph has no occlusion output".into()))?;
                 crops.push(img_ops::crop(gpu, t.into(), crop_from(c.fit, w, false), &occ_out)?);
             }
-            let mut enc = gpu.device.create_command_encoder(&Default::default());
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                upload.iter().for_each(|op| op.encode(&mut pass));
-            }
-            g.encode(&mut enc, None);
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                crops.iter().for_each(|op| op.encode(&mut pass));
-            }
-            gpu.queue.submit([enc.finish()]);
+            self.submit(g, &upload, &crops);
             Ok(())
         })
     }
@@ -438,43 +456,44 @@ impl Engine {
         let gopts = GraphOptions { all_heads: opts.all_heads, ..self.graph_options() };
         // the answer: post-processed, refined, or channel 0 of d3
         let answer = match (self.post.any(), refine) {
-            (true, _) => "disp_post",
-            (false, true) => "disp_refined",
-            (false, false) => "disp3",
+            (true, _) => Readout::PostProcessed,
+            (false, true) => Readout::Graph(GraphOutput::DispRefined),
+            (false, false) => Readout::Graph(GraphOutput::Disp3),
         };
-        let mut wanted: Vec<&str> = vec![answer];
+        let d3 = Readout::Graph(GraphOutput::Disp3);
+        let mut wanted: Vec<Readout> = vec![answer];
         if refine {
-            wanted.push("occlusion");
+            wanted.push(Readout::Graph(GraphOutput::Occlusion));
         }
         if opts.right_disparity {
-            wanted.push("disp3");
+            wanted.push(d3);
         }
         if opts.all_heads {
-            wanted.extend(["disp1", "disp2", "disp3"]);
+            wanted.extend([GraphOutput::Disp1, GraphOutput::Disp2, GraphOutput::Disp3].map(Readout::Graph));
         }
         wanted.sort_unstable();
         wanted.dedup();
         self.with_cached(h, w, gopts, |c| {
             self.run(c, left, right, &wanted)?;
-            let read = |name: &str| c.crops[name].0.read(&self.gpu);
+            let read = |name: Readout| c.crops[&name].0.read(&self.gpu);
             let plane = (h * w) as usize;
-            let d3 = if wanted.contains(&"disp3") { Some(read("disp3")?) } else { None };
+            let d3 = if wanted.contains(&d3) { Some(read(d3)?) } else { None };
             let mut out = Output { width: w, height: h, ..Default::default() };
-            out.disparity = match answer {
-                "disp3" => d3.as_ref().unwrap()[..plane].to_vec(),
-                name => read(name)?,
+            out.disparity = match (answer, &d3) {
+                (Readout::Graph(GraphOutput::Disp3), Some(d3)) => d3[..plane].to_vec(),
+                (name, _) => read(name)?,
             };
             if refine {
-                out.occlusion = Some(read("occlusion")?);
+                out.occlusion = Some(read(Readout::Graph(GraphOutput::Occlusion))?);
             }
-            if opts.right_disparity {
-                out.disparity_right = Some(d3.as_ref().unwrap()[plane..].to_vec());
+            if let (true, Some(d3)) = (opts.right_disparity, &d3) {
+                out.disparity_right = Some(d3[plane..].to_vec());
             }
-            if opts.all_heads {
-                for k in ["disp1", "disp2"] {
-                    out.heads.insert(k.to_string(), read(k)?);
+            if let (true, Some(d3)) = (opts.all_heads, d3) {
+                for k in [GraphOutput::Disp1, GraphOutput::Disp2] {
+                    out.heads.insert(k, read(Readout::Graph(k))?);
                 }
-                out.heads.insert("disp3".to_string(), d3.clone().unwrap());
+                out.heads.insert(GraphOutput::Disp3, d3);
             }
             Ok(out)
         })

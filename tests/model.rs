@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use drnet_wgpu::model::{cpu, graph, GraphOptions, Network, WeightFile};
+use drnet_wgpu::model::{cpu, graph, GraphOptions, GraphOutput, Network, WeightFile};
 use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
 use drnet_wgpu::reference::image::normalize_pad;
 use drnet_wgpu::{Engine, InferOptions, Regression, RgbImage, Shape};
@@ -52,18 +52,18 @@ fn weights_path(case: &str) -> std::path::PathBuf {
 }
 
 /// Relative L2 bounds per output, against PyTorch in float64 (the weights are f16-exact).
-const BOUNDS: &[(&str, f64)] = &[
-    ("features_left", 1e-5),
-    ("features_right", 1e-5),
-    ("cost_volume", 1e-5),
-    ("cost1", 1e-5),
-    ("cost2", 1e-5),
-    ("cost3", 1e-5),
-    ("disp1", 1e-4),
-    ("disp2", 1e-4),
-    ("disp3", 1e-4),
-    ("disp_refined", 1e-4),
-    ("occlusion", 1e-4),
+const BOUNDS: &[(GraphOutput, f64)] = &[
+    (GraphOutput::FeaturesLeft, 1e-5),
+    (GraphOutput::FeaturesRight, 1e-5),
+    (GraphOutput::CostVolume, 1e-5),
+    (GraphOutput::Cost1, 1e-5),
+    (GraphOutput::Cost2, 1e-5),
+    (GraphOutput::Cost3, 1e-5),
+    (GraphOutput::Disp1, 1e-4),
+    (GraphOutput::Disp2, 1e-4),
+    (GraphOutput::Disp3, 1e-4),
+    (GraphOutput::DispRefined, 1e-4),
+    (GraphOutput::Occlusion, 1e-4),
 ];
 
 fn crop(x: &[f32], s: Shape, h: u32, w: u32) -> Vec<f32> {
@@ -75,13 +75,14 @@ fn check_case(case: &str, refine: bool) {
     let engine = Engine::from_file(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &weights_path(case)).unwrap();
     assert_eq!(engine.config().refinement, refine);
     let (left, right) = (g.image("left"), g.image("right"));
-    let names: Vec<&str> = BOUNDS.iter().map(|b| b.0).filter(|n| refine || !matches!(*n, "disp_refined" | "occlusion")).collect();
+    let names: Vec<GraphOutput> = BOUNDS.iter().map(|b| b.0).filter(|n| refine || !matches!(*n, GraphOutput::DispRefined | GraphOutput::Occlusion)).collect();
     let got = engine.trace(&left, &right, &names).unwrap();
     for (name, bound) in BOUNDS {
-        let Some((shape, data)) = got.get(*name) else { continue };
+        let Some((shape, data)) = got.get(name) else { continue };
         // full-resolution outputs are compared at the input size (the golden is cropped)
-        let data = if name.starts_with("disp") || *name == "occlusion" { crop(data, *shape, left.height as u32, left.width as u32) } else { data.clone() };
-        let e = rel_l2(&data, g.get(name));
+        let full = name.name().starts_with("disp") || *name == GraphOutput::Occlusion;
+        let data = if full { crop(data, *shape, left.height as u32, left.width as u32) } else { data.clone() };
+        let e = rel_l2(&data, g.get(name.name()));
         eprintln!("{case} {name}: relative L2 {e:.2e}");
         assert!(e < *bound, "{case} {name}: relative L2 {e:.3e} >= {bound:.0e}");
     }
@@ -94,8 +95,8 @@ fn check_case(case: &str, refine: bool) {
     }
     // every head and the right view through the public API
     let all = engine.infer(&left, &right, &InferOptions { all_heads: true, right_disparity: true }).unwrap();
-    for k in ["disp1", "disp2", "disp3"] {
-        assert_close(&format!("{case} infer {k}"), &all.heads[k], g.get(k), 1e-4);
+    for k in [GraphOutput::Disp1, GraphOutput::Disp2, GraphOutput::Disp3] {
+        assert_close(&format!("{case} infer {k}"), &all.heads[&k], g.get(k.name()), 1e-4);
     }
     let plane = left.width * left.height;
     assert_close(&format!("{case} right disparity"), all.disparity_right.as_ref().unwrap(), &g.get("disp3")[plane..], 1e-4);
@@ -122,25 +123,25 @@ fn gpu_vs_cpu_graph(regression: Regression) -> (Vec<f32>, Engine) {
     let (left, right) = (g.image("left"), g.image("right"));
     let (h, w) = (left.height as u32, left.width as u32);
     let (hp, wp) = net.config.padded(h, w);
-    let graph = graph::build(&net, hp, wp, GraphOptions { all_heads: true, intermediates: true, regression }).unwrap();
+    let graph = graph::build(&net.config, hp, wp, GraphOptions { all_heads: true, intermediates: true, regression }).unwrap();
     let l = normalize_pad(&left.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let r = normalize_pad(&right.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let run = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
     if regression == Regression::SoftArgmax {
         // CPU graph vs PyTorch
-        let e = rel_l2(&crop(run.output(&graph, "disp_refined").unwrap(), Shape::map(1, hp, wp), h, w), g.get("disp_refined"));
+        let e = rel_l2(&crop(run.output(&graph, GraphOutput::DispRefined).unwrap(), Shape::map(1, hp, wp), h, w), g.get("disp_refined"));
         assert!(e < 1e-4, "CPU graph vs PyTorch: {e:.3e}");
     }
     // GPU vs CPU on every output
     let engine = Engine::new(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &file).unwrap().with_regression(regression);
-    let names: Vec<&str> = graph.outputs.keys().copied().collect();
+    let names: Vec<GraphOutput> = graph.outputs.keys().copied().collect();
     let got = engine.trace(&left, &right, &names).unwrap();
     for name in names {
-        let e = rel_l2(&got[name].1, run.output(&graph, name).unwrap());
+        let e = rel_l2(&got[&name].1, run.output(&graph, name).unwrap());
         eprintln!("GPU vs CPU ({regression}) {name}: {e:.2e}");
         assert!(e < 1e-5, "GPU vs CPU graph ({regression}), {name}: relative L2 {e:.3e}");
     }
-    (run.output(&graph, "disp_refined").unwrap().to_vec(), engine)
+    (run.output(&graph, GraphOutput::DispRefined).unwrap().to_vec(), engine)
 }
 
 /// The GPU graph equals the CPU-reference graph, output by output.

@@ -2,7 +2,8 @@
 //! node the same graph the GPU runs, so a difference can be traced to its first layer.
 
 use crate::error::{Error, Result};
-use crate::model::graph::{Graph, Kind, Network, Slice};
+use crate::model::graph::{Graph, GraphOutput, Kind, Slice};
+use crate::model::Network;
 use crate::reference;
 use crate::spec::Shape;
 
@@ -12,7 +13,7 @@ pub struct CpuRun {
 }
 
 impl CpuRun {
-    pub fn output<'a>(&'a self, graph: &Graph, name: &str) -> Option<&'a [f32]> {
+    pub fn output<'a>(&'a self, graph: &Graph, name: GraphOutput) -> Option<&'a [f32]> {
         graph.output(name).map(|t| self.values[t].as_slice())
     }
 }

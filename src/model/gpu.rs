@@ -7,7 +7,8 @@ use std::collections::BTreeMap;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::Op;
-use crate::model::graph::{Graph, Kind, Network, Slice};
+use crate::model::graph::{Graph, GraphOutput, Kind, Slice};
+use crate::model::Network;
 use crate::model::plan::{plan, Plan};
 use crate::ops::conv::{conv, scratch_shape, GpuConvWeights};
 use crate::ops::deconv3d::{deconv3d, deconv_scratch_shape, GpuDeconvWeights};
@@ -136,7 +137,7 @@ impl GpuGraph {
         (&self.tensors[self.graph.left], &self.tensors[self.graph.right])
     }
 
-    pub fn output(&self, name: &str) -> Option<&Tensor> {
+    pub fn output(&self, name: GraphOutput) -> Option<&Tensor> {
         self.graph.output(name).map(|t| &self.tensors[t])
     }
 

@@ -12,9 +12,7 @@ use std::collections::BTreeMap;
 
 use crate::error::{Error, Result};
 use crate::model::config::Config;
-use crate::model::weights::WeightFile;
-use crate::spec::{ConvSpec, ConvWeights, DeconvWeights, Regression};
-use crate::spec::Shape;
+use crate::spec::{ConvSpec, Regression, Shape};
 
 pub type Tid = usize;
 
@@ -28,7 +26,7 @@ pub struct Slice {
 
 #[derive(Clone, Debug)]
 pub enum Kind {
-    /// inputs `[x]` or `[x, residual]`; `layer` names the folded weights in [`Network`].
+    /// inputs `[x]` or `[x, residual]`; `layer` names the folded weights in [`crate::model::Network`].
     Conv { layer: String, spec: ConvSpec },
     /// Transposed conv3d k3 s2 p1 op1 + BN + ReLU; inputs `[x]`.
     Deconv { layer: String },
@@ -67,11 +65,86 @@ pub struct TensorInfo {
     pub shape: Shape,
 }
 
-/// The network's layers with batch-norm folded in, loaded once from a weight file.
-pub struct Network {
-    pub config: Config,
-    pub convs: BTreeMap<String, ConvWeights>,
-    pub deconvs: BTreeMap<String, DeconvWeights>,
+/// A layer's weights as the graph needs them (the weight file is read against these).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layer {
+    /// `<name>.conv` (no bias) + `<name>.bn` when `bn`, else `<name>.weight` + `<name>.bias`;
+    /// `k` = (KD, KH, KW), KD = 0 for a 2D conv.
+    Conv { cout: u32, cin: u32, k: [u32; 3], bn: bool },
+    /// `<name>.conv` (ConvTranspose3d k3 s2) + `<name>.bn`.
+    Deconv { cin: u32, cout: u32 },
+}
+
+/// The graph's named results.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum GraphOutput {
+    /// The regressed disparity of head k (2 channels: left, right view).
+    Disp1,
+    Disp2,
+    Disp3,
+    /// The refinement's left disparity (1 channel).
+    DispRefined,
+    /// The refinement's occlusion probability (1 channel).
+    Occlusion,
+    /// With `intermediates`: the features (row 35), the cost volume (row 36), the head costs.
+    FeaturesLeft,
+    FeaturesRight,
+    CostVolume,
+    Cost1,
+    Cost2,
+    Cost3,
+}
+
+impl GraphOutput {
+    pub const ALL: [GraphOutput; 11] = [
+        GraphOutput::Disp1,
+        GraphOutput::Disp2,
+        GraphOutput::Disp3,
+        GraphOutput::DispRefined,
+        GraphOutput::Occlusion,
+        GraphOutput::FeaturesLeft,
+        GraphOutput::FeaturesRight,
+        GraphOutput::CostVolume,
+        GraphOutput::Cost1,
+        GraphOutput::Cost2,
+        GraphOutput::Cost3,
+    ];
+
+    /// The name PyTorch's reference and the golden files use.
+    pub fn name(self) -> &'static str {
+        match self {
+            GraphOutput::Disp1 => "disp1",
+            GraphOutput::Disp2 => "disp2",
+            GraphOutput::Disp3 => "disp3",
+            GraphOutput::DispRefined => "disp_refined",
+            GraphOutput::Occlusion => "occlusion",
+            GraphOutput::FeaturesLeft => "features_left",
+            GraphOutput::FeaturesRight => "features_right",
+            GraphOutput::CostVolume => "cost_volume",
+            GraphOutput::Cost1 => "cost1",
+            GraphOutput::Cost2 => "cost2",
+            GraphOutput::Cost3 => "cost3",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<GraphOutput> {
+        GraphOutput::ALL.into_iter().find(|o| o.name() == name)
+    }
+
+    /// The disparity of head `k` (1-3).
+    fn disp(k: u32) -> GraphOutput {
+        [GraphOutput::Disp1, GraphOutput::Disp2, GraphOutput::Disp3][k as usize - 1]
+    }
+
+    fn cost(k: u32) -> GraphOutput {
+        [GraphOutput::Cost1, GraphOutput::Cost2, GraphOutput::Cost3][k as usize - 1]
+    }
+}
+
+impl std::fmt::Display for GraphOutput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// What a graph computes beyond the final outputs.
@@ -91,10 +164,10 @@ pub struct Graph {
     /// Network inputs: normalised, padded left and right images (3 ch).
     pub left: Tid,
     pub right: Tid,
-    /// Named results: "disp1".."disp3" (2 ch: left, right view), "disp_refined",
-    /// "occlusion", and with `intermediates` "features_left", "features_right",
-    /// "cost_volume", "cost1".."cost3".
-    pub outputs: BTreeMap<&'static str, Tid>,
+    /// The results the options ask for.
+    pub outputs: BTreeMap<GraphOutput, Tid>,
+    /// The weights the nodes read, by layer name, in the order the graph first reads them.
+    pub layers: Vec<(String, Layer)>,
     /// Padded size the graph runs at.
     pub height: u32,
     pub width: u32,
@@ -104,29 +177,13 @@ impl Graph {
     pub fn shape(&self, t: Tid) -> Shape {
         self.tensors[t].shape
     }
-    pub fn output(&self, name: &str) -> Option<Tid> {
-        self.outputs.get(name).copied()
+    pub fn output(&self, name: GraphOutput) -> Option<Tid> {
+        self.outputs.get(&name).copied()
     }
 }
 
-/// The layers a build reads: already loaded, or being loaded from a file.
-enum Layers<'a> {
-    Loaded(&'a Network),
-    Loading { net: &'a mut Network, file: &'a WeightFile },
-}
-
-impl Layers<'_> {
-    fn net(&self) -> &Network {
-        match self {
-            Layers::Loaded(n) => n,
-            Layers::Loading { net, .. } => net,
-        }
-    }
-}
-
-struct Builder<'a> {
+struct Builder {
     g: Graph,
-    layers: Layers<'a>,
     config: Config,
     regression: Regression,
     stage: &'static str,
@@ -136,7 +193,7 @@ fn all(t: Tid, s: Shape) -> Slice {
     Slice { t, c0: 0, c: s.c }
 }
 
-impl Builder<'_> {
+impl Builder {
     fn tensor(&mut self, name: &str, shape: Shape) -> Slice {
         self.g.tensors.push(TensorInfo { name: name.to_string(), shape });
         all(self.g.tensors.len() - 1, shape)
@@ -150,35 +207,14 @@ impl Builder<'_> {
         self.g.nodes.push(Node { name, stage: self.stage, kind, inputs, outputs });
     }
 
-    /// Ensures conv layer `layer` is loaded (batch-norm folded when `bn`).
-    fn load_conv(&mut self, layer: &str, cout: u32, cin: u32, k: [u32; 3], bn: bool) -> Result<()> {
-        if let Some(w) = self.layers.net().convs.get(layer) {
-            let kk = [k[0].max(1), k[1], k[2]];
-            if w.cout != cout || w.cin != cin || w.k != kk {
-                return Err(Error::Weights(format!("layer '{layer}' loaded with another shape (graph bug)")));
-            }
-            return Ok(());
-        }
-        match &mut self.layers {
-            Layers::Loaded(_) => Err(Error::Weights(format!("layer '{layer}' is not loaded"))),
-            Layers::Loading { net, file } => {
-                let w = if bn { file.conv_bn(layer, cout, cin, k)? } else { file.conv_bias(layer, cout, cin, k)? };
-                net.convs.insert(layer.to_string(), w);
-                Ok(())
-            }
-        }
-    }
-
-    /// Ensures transposed-conv layer `layer` is loaded.
-    fn load_deconv(&mut self, layer: &str) -> Result<()> {
-        if self.layers.net().deconvs.contains_key(layer) {
-            return Ok(());
-        }
-        match &mut self.layers {
-            Layers::Loaded(_) => Err(Error::Weights(format!("layer '{layer}' is not loaded"))),
-            Layers::Loading { net, file } => {
-                let w = file.deconv_bn(layer, 32, 32)?;
-                net.deconvs.insert(layer.to_string(), w);
+    /// Declares the weights of `layer`; a layer read twice (the two views share the feature
+    /// extractor) must be read with the same shape.
+    fn layer(&mut self, name: &str, layer: Layer) -> Result<()> {
+        match self.g.layers.iter().find(|(n, _)| n == name) {
+            Some((_, old)) if *old != layer => Err(Error::Weights(format!("layer '{name}' declared as {old:?} and {layer:?} (graph bug)"))),
+            Some(_) => Ok(()),
+            None => {
+                self.g.layers.push((name.to_string(), layer));
                 Ok(())
             }
         }
@@ -198,7 +234,7 @@ impl Builder<'_> {
         bn: bool,
         residual: Option<Slice>,
     ) -> Result<()> {
-        self.load_conv(layer, out.c, x.c, k, bn)?;
+        self.layer(layer, Layer::Conv { cout: out.c, cin: x.c, k, bn })?;
         let mut inputs = vec![x];
         inputs.extend(residual);
         self.node(format!("{row} {layer}"), Kind::Conv { layer: layer.to_string(), spec }, inputs, vec![out]);
@@ -321,7 +357,7 @@ impl Builder<'_> {
         }
         let fused = self.conv3d(&format!("row {}", base + 5), &format!("{p}.conv{}", base + 5), cat, 1, 1, None)?;
         let layer = format!("{p}.deconv{}", base + 6);
-        self.load_deconv(&layer)?;
+        self.layer(&layer, Layer::Deconv { cin: 32, cout: 32 })?;
         let sf = self.shape(fused);
         let up = self.tensor(&layer, Shape::new(32, 2 * sf.d, 2 * sf.h, 2 * sf.w));
         self.node(format!("row {} {layer}", base + 6), Kind::Deconv { layer }, vec![fused], vec![up]);
@@ -389,19 +425,15 @@ impl Builder<'_> {
     }
 }
 
-/// Builds the graph for a padded `height x width` input.
-pub fn build(net: &Network, height: u32, width: u32, opts: GraphOptions) -> Result<Graph> {
-    build_with(Layers::Loaded(net), height, width, opts)
-}
-
-fn build_with(layers: Layers<'_>, height: u32, width: u32, opts: GraphOptions) -> Result<Graph> {
-    let cfg = layers.net().config.clone();
+/// Builds the graph of `config` for a padded `height x width` input.
+pub fn build(config: &Config, height: u32, width: u32, opts: GraphOptions) -> Result<Graph> {
+    let cfg = config.clone();
     if height == 0 || width == 0 || !height.is_multiple_of(cfg.pad_multiple) || !width.is_multiple_of(cfg.pad_multiple) {
         return Err(Error::InvalidArgument(format!(
             "graph size {width}x{height} is not a positive multiple of {}", cfg.pad_multiple)));
     }
-    let g = Graph { tensors: Vec::new(), nodes: Vec::new(), left: 0, right: 1, outputs: BTreeMap::new(), height, width };
-    let mut b = Builder { g, layers, config: cfg.clone(), regression: opts.regression, stage: "input" };
+    let g = Graph { tensors: Vec::new(), nodes: Vec::new(), left: 0, right: 1, outputs: BTreeMap::new(), layers: Vec::new(), height, width };
+    let mut b = Builder { g, config: cfg.clone(), regression: opts.regression, stage: "input" };
     let il = b.tensor("left image", Shape::map(3, height, width));
     let ir = b.tensor("right image", Shape::map(3, height, width));
     // rows 2-35, shared weights
@@ -435,42 +467,30 @@ fn build_with(layers: Layers<'_>, height: u32, width: u32, opts: GraphOptions) -
     let mut d3 = None;
     for (k, c) in &costs {
         let d = b.regression(*k, *c);
-        outputs.insert(["disp1", "disp2", "disp3"][*k as usize - 1], d.t);
+        outputs.insert(GraphOutput::disp(*k), d.t);
         if *k == 3 {
             d3 = Some(d);
         }
     }
     if cfg.refinement {
         let (dref, occ) = b.refinement(il, ir, d3.unwrap())?;
-        outputs.insert("disp_refined", dref.t);
-        outputs.insert("occlusion", occ.t);
+        outputs.insert(GraphOutput::DispRefined, dref.t);
+        outputs.insert(GraphOutput::Occlusion, occ.t);
     }
     if opts.intermediates {
-        outputs.insert("features_left", fl.t);
-        outputs.insert("features_right", fr.t);
-        outputs.insert("cost_volume", cost.t);
+        outputs.insert(GraphOutput::FeaturesLeft, fl.t);
+        outputs.insert(GraphOutput::FeaturesRight, fr.t);
+        outputs.insert(GraphOutput::CostVolume, cost.t);
         for (k, c) in &costs {
-            outputs.insert(["cost1", "cost2", "cost3"][*k as usize - 1], c.t);
+            outputs.insert(GraphOutput::cost(*k), c.t);
         }
     }
     b.g.outputs = outputs;
     Ok(b.g)
 }
 
-impl Network {
-    /// Loads and folds every layer the file's config needs; fails on anything missing,
-    /// misshapen or left over.
-    pub fn load(file: &WeightFile) -> Result<Network> {
-        let mut net = Network { config: file.config.clone(), convs: BTreeMap::new(), deconvs: BTreeMap::new() };
-        let m = file.config.pad_multiple;
-        build_with(Layers::Loading { net: &mut net, file }, m, m, GraphOptions { all_heads: true, ..Default::default() })?;
-        file.finish()?;
-        Ok(net)
-    }
-
-    /// Parameters of the loaded layers (after folding: biases included).
-    pub fn parameter_count(&self) -> usize {
-        self.convs.values().map(|c| c.weight.len() + c.bias.as_ref().map_or(0, |b| b.len())).sum::<usize>()
-            + self.deconvs.values().map(|c| c.weight.len() + c.bias.as_ref().map_or(0, |b| b.len())).sum::<usize>()
-    }
+/// Every layer the architecture of `config` reads (all heads: the weight file holds them).
+pub fn layers(config: &Config) -> Result<Vec<(String, Layer)>> {
+    let m = config.pad_multiple;
+    Ok(build(config, m, m, GraphOptions { all_heads: true, ..Default::default() })?.layers)
 }

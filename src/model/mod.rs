@@ -6,10 +6,12 @@ pub mod cpu;
 pub mod fold;
 pub mod gpu;
 pub mod graph;
+pub mod network;
 pub mod plan;
 pub mod profile;
 pub mod weights;
 
 pub use config::Config;
-pub use graph::{Graph, GraphOptions, Network};
+pub use graph::{Graph, GraphOptions, GraphOutput};
+pub use network::Network;
 pub use weights::WeightFile;

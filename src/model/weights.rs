@@ -11,9 +11,6 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::model::config::Config;
-use crate::model::fold::{fold_conv, fold_deconv};
-use crate::spec::BatchNorm;
-use crate::spec::{ConvWeights, DeconvWeights};
 
 pub const FORMAT: &str = "drnet-wgpu";
 pub const FORMAT_VERSION: &str = "1";
@@ -29,8 +26,8 @@ enum Source {
     Random(RefCell<u64>),
 }
 
-/// The tensors of a weight file, handed out by name to the graph builder, which states the
-/// shape it expects; [`WeightFile::finish`] then reports any tensor nobody asked for.
+/// The tensors of a weight file, handed out by name to [`crate::model::Network::load`], which
+/// states the shape it expects; [`WeightFile::finish`] then reports any tensor nobody asked for.
 pub struct WeightFile {
     pub config: Config,
     /// Free-form metadata of the file (besides format and config).
@@ -137,41 +134,6 @@ impl WeightFile {
         }
     }
 
-    fn bn(&self, prefix: &str, c: usize) -> Result<BatchNorm> {
-        Ok(BatchNorm {
-            weight: self.tensor(&format!("{prefix}.weight"), &[c])?,
-            bias: self.tensor(&format!("{prefix}.bias"), &[c])?,
-            running_mean: self.tensor(&format!("{prefix}.running_mean"), &[c])?,
-            running_var: self.tensor(&format!("{prefix}.running_var"), &[c])?,
-            eps: self.config.bn_eps,
-        })
-        .and_then(|bn| {
-            bn.affine().map_err(|e| err(format!("'{prefix}': {e}")))?;
-            Ok(bn)
-        })
-    }
-
-    /// `<name>.conv` (no bias) + `<name>.bn`, folded. `k` = (KD, KH, KW); KD = 0 for a 2D conv.
-    pub fn conv_bn(&self, name: &str, cout: u32, cin: u32, k: [u32; 3]) -> Result<ConvWeights> {
-        let weight = self.tensor(&format!("{name}.conv.weight"), &conv_shape(cout, cin, k))?;
-        let cw = ConvWeights { cout, cin, k: [k[0].max(1), k[1], k[2]], weight, bias: None };
-        fold_conv(&cw, &self.bn(&format!("{name}.bn"), cout as usize)?)
-    }
-
-    /// A conv with bias and no batch-norm: `<name>.weight`, `<name>.bias`.
-    pub fn conv_bias(&self, name: &str, cout: u32, cin: u32, k: [u32; 3]) -> Result<ConvWeights> {
-        let weight = self.tensor(&format!("{name}.weight"), &conv_shape(cout, cin, k))?;
-        let bias = self.tensor(&format!("{name}.bias"), &[cout as usize])?;
-        Ok(ConvWeights { cout, cin, k: [k[0].max(1), k[1], k[2]], weight, bias: Some(bias) })
-    }
-
-    /// `<name>.conv` (ConvTranspose3d, `cin x cout x 3 x 3 x 3`) + `<name>.bn`, folded.
-    pub fn deconv_bn(&self, name: &str, cin: u32, cout: u32) -> Result<DeconvWeights> {
-        let weight = self.tensor(&format!("{name}.conv.weight"), &[cin as usize, cout as usize, 3, 3, 3])?;
-        let dw = DeconvWeights { cin, cout, weight, bias: None };
-        fold_deconv(&dw, &self.bn(&format!("{name}.bn"), cout as usize)?)
-    }
-
     /// Fails if the file holds tensors the configuration does not use.
     pub fn finish(&self) -> Result<()> {
         if let Source::File(t) = &self.source {
@@ -196,14 +158,4 @@ impl WeightFile {
             Source::Random(_) => 0,
         }
     }
-}
-
-fn conv_shape(cout: u32, cin: u32, k: [u32; 3]) -> Vec<usize> {
-    let mut s = vec![cout as usize, cin as usize];
-    if k[0] > 0 {
-        s.push(k[0] as usize);
-    }
-    s.push(k[1] as usize);
-    s.push(k[2] as usize);
-    s
 }
