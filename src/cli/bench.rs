@@ -3,11 +3,11 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use drnet_wgpu::model::profile::{run_once, stage_units, units, Timestamps};
+use drnet_wgpu::model::profile::{run_once, stage_units, units, Timestamps, Unit};
 use drnet_wgpu::model::{Config, WeightFile};
 use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
 use drnet_wgpu::reference::image::normalize_pad;
-use drnet_wgpu::{io, Engine};
+use drnet_wgpu::{io, Engine, Gpu};
 use serde_json::json;
 
 use super::{check_out_file, median, mib, note, progress_bar, resolve_weights, spinner, CliError, CliResult};
@@ -78,9 +78,8 @@ pub struct Args {
     /// Write the results as JSON
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
-    /// Adapter: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
-    #[arg(long, value_name = "NAME")]
-    pub adapter: Option<String>,
+    #[command(flatten)]
+    pub device: super::DeviceArgs,
     #[command(flatten)]
     pub answer: super::AnswerArgs,
 }
@@ -151,6 +150,92 @@ fn print_table(title: &str, rows: &[Row], total_ms: f64, with_kind: bool) {
     say!("{:<width$}{kind} {:>11.2} {:>9.3} {:>9.2} {:>6.1}%", "sum", total_ms, macs as f64 / 1e9, gflops(macs, total_ms), 100.0);
 }
 
+/// The model to time: the weight file's, or the default architecture with seeded weights.
+fn model(args: &Args) -> CliResult<(WeightFile, String)> {
+    Ok(match &args.weights {
+        Some(p) => {
+            let p = resolve_weights(Some(p))?;
+            (WeightFile::open(&p)?, p.display().to_string())
+        }
+        None => {
+            let cfg = Config { refinement: !args.unrefined, maxdisp: args.maxdisp, ..Config::default() };
+            (WeightFile::random(cfg, args.seed)?, format!("seeded random weights (seed {})", args.seed))
+        }
+    })
+}
+
+/// The timed runs' figures: per unit, the ms of each run; the runs' totals and wall clocks.
+struct Timings {
+    per_unit: Vec<Vec<f64>>,
+    totals: Vec<f64>,
+    walls: Vec<f64>,
+}
+
+/// Runs the units `warmup + runs` times, with progress, keeping the timed runs' figures.
+fn time_runs(gpu: &Gpu, units: &[Unit], ts: Option<&Timestamps>, warmup: u32, runs: u32) -> drnet_wgpu::Result<Timings> {
+    let pb = progress_bar((warmup + runs) as u64, "bench");
+    let mut t = Timings { per_unit: vec![Vec::new(); units.len()], totals: Vec::new(), walls: Vec::new() };
+    for r in 0..warmup + runs {
+        let warm = r < warmup;
+        pb.set_message(if warm { "warm-up" } else { "timed run" });
+        let (ms, wall) = run_once(gpu, units, ts)?;
+        let total: f64 = ms.iter().sum();
+        let label = if warm { format!("warm-up {}/{warmup}", r + 1) } else { format!("run {}/{runs}", r + 1 - warmup) };
+        note(&pb, &format!("{label}: {total:.1} ms (wall {wall:.1} ms)"));
+        if !warm {
+            for (v, m) in t.per_unit.iter_mut().zip(&ms) {
+                v.push(*m);
+            }
+            t.totals.push(total);
+            t.walls.push(wall);
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    Ok(t)
+}
+
+/// One row per stage name (a stage can occur more than once, e.g. the two views' features),
+/// its time the median over runs of the run's sum for that stage.
+fn stage_rows(units: &[Unit], t: &Timings) -> Vec<Row> {
+    let mut rows: Vec<Row> = Vec::new();
+    let mut runs: Vec<Vec<f64>> = Vec::new();
+    for (u, ms) in units.iter().zip(&t.per_unit) {
+        let idx = match rows.iter().position(|r| r.stage == u.stage) {
+            Some(i) => i,
+            None => {
+                rows.push(Row { stage: u.stage, name: u.stage.to_string(), kind: "stage", ms: 0.0, macs: 0 });
+                runs.push(vec![0.0; t.totals.len()]);
+                rows.len() - 1
+            }
+        };
+        rows[idx].macs += u.macs;
+        for (acc, m) in runs[idx].iter_mut().zip(ms) {
+            *acc += m;
+        }
+    }
+    for (r, runs) in rows.iter_mut().zip(&runs) {
+        r.ms = median(runs);
+    }
+    rows
+}
+
+/// How the units are timed: GPU timestamps when the adapter has them (and enough queries),
+/// else the wall clock; the JSON name and the sentence for the header.
+fn timing_method(gpu: &Gpu, units: usize, wall_clock: bool) -> (Option<Timestamps>, &'static str, &'static str) {
+    let can_ts = gpu.features.timestamps && 2 * units as u32 <= wgpu::QUERY_SET_MAX_QUERIES;
+    let ts = (can_ts && !wall_clock).then(|| Timestamps::new(gpu, units));
+    let how = if ts.is_some() {
+        "GPU timestamps at each compute pass's begin and end"
+    } else if gpu.features.timestamps && !wall_clock {
+        "wall clock, each pass submitted alone (too many passes for one timestamp query set)"
+    } else {
+        "wall clock, each pass submitted alone and waited for"
+    };
+    let name = if ts.is_some() { "gpu-timestamps" } else { "wall-clock" };
+    (ts, name, how)
+}
+
 pub fn run(args: Args) -> CliResult<()> {
     if args.width == 0 || args.height == 0 {
         return Err(CliError::usage("--width and --height must be positive"));
@@ -161,17 +246,8 @@ pub fn run(args: Args) -> CliResult<()> {
     if let Some(j) = &args.json {
         check_out_file(j, "--json file")?;
     }
-    let (file, weights_desc) = match &args.weights {
-        Some(p) => {
-            let p = resolve_weights(Some(p))?;
-            (WeightFile::open(&p)?, p.display().to_string())
-        }
-        None => {
-            let cfg = Config { refinement: !args.unrefined, maxdisp: args.maxdisp, ..Config::default() };
-            (WeightFile::random(cfg, args.seed)?, format!("seeded random weights (seed {})", args.seed))
-        }
-    };
-    let gpu = super::open_gpu(args.adapter.as_deref())?;
+    let (file, weights_desc) = model(&args)?;
+    let gpu = args.device.open()?;
     let sp = spinner("loading weights");
     let engine = args.answer.apply(Engine::new(gpu.clone(), &file)?)?;
     let cfg = engine.config().clone();
@@ -199,80 +275,26 @@ pub fn run(args: Args) -> CliResult<()> {
         if !post_ops.is_empty() {
             units.extend(stage_units("post-processing", post_ops, args.per_layer));
         }
-        let can_ts = gpu.features.timestamps && 2 * units.len() as u32 <= wgpu::QUERY_SET_MAX_QUERIES;
-        let ts = (can_ts && !args.wall_clock).then(|| Timestamps::new(&gpu, units.len()));
-        let timing = if ts.is_some() { "gpu-timestamps" } else { "wall-clock" };
-        let how = if ts.is_some() {
-            "GPU timestamps at each compute pass's begin and end"
-        } else if gpu.features.timestamps && !args.wall_clock {
-            "wall clock, each pass submitted alone (too many passes for one timestamp query set)"
-        } else {
-            "wall clock, each pass submitted alone and waited for"
-        };
+        let (ts, timing, how) = timing_method(&gpu, units.len(), args.wall_clock);
         say!(
             "timing: {how}; {} warm-up + {} timed run(s), {} pass(es) per run; graph built in {build_ms:.0} ms",
             args.warmup,
             args.runs,
             units.len()
         );
-        let total_runs = args.warmup + args.runs;
-        let pb = progress_bar(total_runs as u64, "bench");
-        let mut per_unit: Vec<Vec<f64>> = vec![Vec::new(); units.len()];
-        let mut totals = Vec::new();
-        let mut walls = Vec::new();
-        for r in 0..total_runs {
-            let warm = r < args.warmup;
-            pb.set_message(if warm { "warm-up" } else { "timed run" });
-            let (ms, wall) = run_once(&gpu, &units, ts.as_ref())?;
-            let total: f64 = ms.iter().sum();
-            let label = if warm {
-                format!("warm-up {}/{}", r + 1, args.warmup)
-            } else {
-                format!("run {}/{}", r + 1 - args.warmup, args.runs)
-            };
-            note(&pb, &format!("{label}: {total:.1} ms (wall {wall:.1} ms)"));
-            if !warm {
-                for (v, m) in per_unit.iter_mut().zip(&ms) {
-                    v.push(*m);
-                }
-                totals.push(total);
-                walls.push(wall);
-            }
-            pb.inc(1);
-        }
-        pb.finish_and_clear();
+        let runs = time_runs(&gpu, &units, ts.as_ref(), args.warmup, args.runs)?;
         let layer_rows: Vec<Row> = units
             .iter()
-            .zip(&per_unit)
+            .zip(&runs.per_unit)
             .map(|(u, t)| Row { stage: u.stage, name: u.name.clone(), kind: u.kind, ms: median(t), macs: u.macs })
             .collect();
-        // stages (a stage name can occur more than once, e.g. the two views' features)
-        let mut stage_rows: Vec<Row> = Vec::new();
-        // per-run sums by stage name, so that a stage's median is taken over whole runs
-        let mut stage_runs: Vec<Vec<f64>> = Vec::new();
-        for (u, t) in units.iter().zip(&per_unit) {
-            let idx = match stage_rows.iter().position(|r| r.stage == u.stage) {
-                Some(i) => i,
-                None => {
-                    stage_rows.push(Row { stage: u.stage, name: u.stage.to_string(), kind: "stage", ms: 0.0, macs: 0 });
-                    stage_runs.push(vec![0.0; totals.len()]);
-                    stage_rows.len() - 1
-                }
-            };
-            stage_rows[idx].macs += u.macs;
-            for (acc, m) in stage_runs[idx].iter_mut().zip(t) {
-                *acc += m;
-            }
-        }
-        for (r, runs) in stage_rows.iter_mut().zip(&stage_runs) {
-            r.ms = median(runs);
-        }
-        let total_ms = median(&totals);
+        let stage_rows = stage_rows(&units, &runs);
+        let total_ms = median(&runs.totals);
         // shares are of the sum of the rows' medians (close to, not always equal to, the
         // median of the runs' totals)
         let stage_sum: f64 = stage_rows.iter().map(|r| r.ms).sum();
         let layer_sum: f64 = layer_rows.iter().map(|r| r.ms).sum();
-        let wall_ms = median(&walls);
+        let wall_ms = median(&runs.walls);
         let macs = g.macs();
         let act = g.activation_bytes();
         let wb = engine.weight_bytes();
@@ -321,8 +343,8 @@ pub fn run(args: Args) -> CliResult<()> {
             } else {
                 serde_json::Value::Null
             },
-            "run_ms": totals,
-            "run_wall_ms": walls,
+            "run_ms": runs.totals,
+            "run_wall_ms": runs.walls,
             "total_ms": total_ms,
             "wall_ms": wall_ms,
             "fps": if total_ms > 0.0 { 1e3 / total_ms } else { 0.0 },

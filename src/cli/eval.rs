@@ -1,16 +1,16 @@
 //! `drnet-wgpu eval`: accuracy on a stereo dataset (KITTI, Middlebury, ETH3D, SceneFlow, list).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::ValueEnum;
 use drnet_wgpu::datasets::{self, Layout};
 use drnet_wgpu::io::{self, FloatMap};
 use drnet_wgpu::metrics::{Accumulator, Metrics, BAD_THRESHOLDS};
-use drnet_wgpu::{Engine, InferOptions};
+use drnet_wgpu::InferOptions;
 use serde_json::json;
 
-use super::{check_out_file, flat_name, load_pair, note, out_line, prepare_out_dir, progress_bar, resolve_weights, CliError, CliResult};
+use super::{check_out_file, flat_name, load_pair, note, out_line, prepare_out_dir, progress_bar, CliError, CliResult};
 
 const ABOUT: &str = "Accuracy on a dataset: EPE, D1, bad-1/2/3/4, RMSE on All and Noc pixels";
 
@@ -73,12 +73,6 @@ pub struct Args {
     /// Dataset layout
     #[arg(long, value_enum, default_value = "auto")]
     pub layout: LayoutArg,
-    /// Weight file [default: weights/drnet-default.safetensors]
-    #[arg(long, value_name = "FILE")]
-    pub weights: Option<PathBuf>,
-    /// Adapter: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
-    #[arg(long, value_name = "NAME")]
-    pub adapter: Option<String>,
     /// Write the per-pair rows and the summary as JSON
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -95,7 +89,7 @@ pub struct Args {
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
     #[command(flatten)]
-    pub answer: super::AnswerArgs,
+    pub engine: super::EngineArgs,
 }
 
 /// The KITTI development kit's error colours: by the error relative to the D1 threshold,
@@ -147,16 +141,8 @@ fn line(name: &str, set: &str, m: &Metrics, name_w: usize) -> String {
     )
 }
 
-pub fn run(args: Args) -> CliResult<()> {
-    for (p, what) in [(&args.json, "--json file"), (&args.csv, "--csv file")] {
-        if let Some(p) = p {
-            check_out_file(p, what)?;
-        }
-    }
-    if let Some(d) = &args.save_dir {
-        prepare_out_dir(d)?;
-    }
-    let ds = datasets::discover(&args.dataset, args.layout.layout())?;
+/// The pairs to evaluate: the dataset's, filtered and limited; at least one with ground truth.
+fn select_pairs(args: &Args, ds: &datasets::Dataset) -> CliResult<Vec<datasets::Pair>> {
     let mut pairs: Vec<datasets::Pair> = ds.pairs.clone();
     if let Some(f) = &args.filter {
         pairs.retain(|p| p.name.contains(f.as_str()));
@@ -171,8 +157,7 @@ pub fn run(args: Args) -> CliResult<()> {
             ds.pairs.len()
         )));
     }
-    let with_gt = pairs.iter().filter(|p| p.gt.is_some()).count();
-    if with_gt == 0 {
+    if !pairs.iter().any(|p| p.gt.is_some()) {
         return Err(CliError::usage(format!(
             "{}: none of the {} pairs has a ground-truth disparity ({} layout)",
             args.dataset.display(),
@@ -180,34 +165,37 @@ pub fn run(args: Args) -> CliResult<()> {
             ds.layout
         )));
     }
-    let weights = resolve_weights(args.weights.as_deref())?;
-    let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let engine = args.answer.apply(Engine::from_file(gpu.clone(), &weights)?)?;
-    let cfg = engine.config().clone();
-    say!("dataset: {} ({} layout, {} pairs, {with_gt} with ground truth)", ds.root.display(), ds.layout, pairs.len());
-    say!("adapter: {}", gpu.describe());
-    say!(
-        "weights: {} (maxdisp {} from the weights' config); {}",
-        weights.display(),
-        cfg.maxdisp,
-        super::answer_desc(&engine)
-    );
-    say!(
-        "metrics: EPE and RMSE in px; D1 = % with error > 3 px and > 5% of gt (KITTI); bad-N = % with error > N px (N = {})",
-        BAD_THRESHOLDS.map(|t| t.to_string()).join(", ")
-    );
-    let name_w = pairs.iter().map(|p| p.name.chars().count()).max().unwrap_or(4).clamp(8, 40);
-    say!("{}", header(name_w));
+    Ok(pairs)
+}
+
+/// Writes a pair's disparity (KITTI PNG and colour), its ground truth's colour and the error map.
+fn save_pair(dir: &Path, name: &str, disparity: &[f32], gt: &FloatMap, noc: Option<&[bool]>) -> CliResult<()> {
+    let (w, h) = (gt.width, gt.height);
+    let stem = flat_name(name);
+    let disp = FloatMap::new(w, h, disparity.to_vec())?;
+    io::write_kitti_disparity(dir.join(format!("{stem}_disp.png")), &disp).map_err(CliError::output)?;
+    io::write_disparity_color(dir.join(format!("{stem}_disp_color.png")), &disp, gt.valid_range()).map_err(CliError::output)?;
+    io::write_disparity_color(dir.join(format!("{stem}_gt_color.png")), gt, gt.valid_range()).map_err(CliError::output)?;
+    let err = error_map_rgb(disparity, &gt.data, noc);
+    io::write_rgb8_png(dir.join(format!("{stem}_err.png")), w, h, &err).map_err(CliError::output)
+}
+
+/// What the pairs' loop gives: the metrics, the pairs skipped and the inference times.
+struct Evaluated {
+    acc: Accumulator,
+    skipped: Vec<String>,
+    times_ms: Vec<f64>,
+}
+
+/// Runs the engine on every pair and scores it, printing a row per pair.
+fn evaluate_pairs(args: &Args, engine: &drnet_wgpu::Engine, pairs: &[datasets::Pair], name_w: usize) -> CliResult<Evaluated> {
     let pb = progress_bar(pairs.len() as u64, "eval");
-    let mut acc = Accumulator::new();
-    let mut skipped = Vec::new();
-    let mut times = Vec::new();
-    let start = Instant::now();
-    for p in &pairs {
+    let mut e = Evaluated { acc: Accumulator::new(), skipped: Vec::new(), times_ms: Vec::new() };
+    for p in pairs {
         pb.set_message(p.name.clone());
         let Some(gt) = p.load_gt()? else {
             note(&pb, &format!("{}: no ground truth, skipped", p.name));
-            skipped.push(p.name.clone());
+            e.skipped.push(p.name.clone());
             pb.inc(1);
             continue;
         };
@@ -225,8 +213,8 @@ pub fn run(args: Args) -> CliResult<()> {
         let noc = p.load_noc_mask(w, h)?;
         let t = Instant::now();
         let out = engine.infer(&pair.left, &pair.right, &InferOptions::default())?;
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-        let row = acc.evaluate(p.name.clone(), &out.disparity, &gt.data, None, noc.as_deref())?.clone();
+        e.times_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        let row = e.acc.evaluate(p.name.clone(), &out.disparity, &gt.data, None, noc.as_deref())?.clone();
         let short: String = p.name.chars().take(name_w).collect();
         match &row.all {
             Some(m) => out_line(&pb, &line(&short, "all", m, name_w)),
@@ -236,19 +224,44 @@ pub fn run(args: Args) -> CliResult<()> {
             out_line(&pb, &line("", "noc", m, name_w));
         }
         if let Some(dir) = &args.save_dir {
-            let stem = flat_name(&p.name);
-            let disp = FloatMap::new(w, h, out.disparity.clone())?;
-            io::write_kitti_disparity(dir.join(format!("{stem}_disp.png")), &disp).map_err(CliError::output)?;
-            io::write_disparity_color(dir.join(format!("{stem}_disp_color.png")), &disp, gt.valid_range())
-                .map_err(CliError::output)?;
-            io::write_disparity_color(dir.join(format!("{stem}_gt_color.png")), &gt, gt.valid_range())
-                .map_err(CliError::output)?;
-            let err = error_map_rgb(&out.disparity, &gt.data, noc.as_deref());
-            io::write_rgb8_png(dir.join(format!("{stem}_err.png")), w, h, &err).map_err(CliError::output)?;
+            save_pair(dir, &p.name, &out.disparity, &gt, noc.as_deref())?;
         }
         pb.inc(1);
     }
     pb.finish_and_clear();
+    Ok(e)
+}
+
+pub fn run(args: Args) -> CliResult<()> {
+    for (p, what) in [(&args.json, "--json file"), (&args.csv, "--csv file")] {
+        if let Some(p) = p {
+            check_out_file(p, what)?;
+        }
+    }
+    if let Some(d) = &args.save_dir {
+        prepare_out_dir(d)?;
+    }
+    let ds = datasets::discover(&args.dataset, args.layout.layout())?;
+    let pairs = select_pairs(&args, &ds)?;
+    let with_gt = pairs.iter().filter(|p| p.gt.is_some()).count();
+    let (weights, gpu, engine) = args.engine.load()?;
+    let cfg = engine.config().clone();
+    say!("dataset: {} ({} layout, {} pairs, {with_gt} with ground truth)", ds.root.display(), ds.layout, pairs.len());
+    say!("adapter: {}", gpu.describe());
+    say!(
+        "weights: {} (maxdisp {} from the weights' config); {}",
+        weights.display(),
+        cfg.maxdisp,
+        super::answer_desc(&engine)
+    );
+    say!(
+        "metrics: EPE and RMSE in px; D1 = % with error > 3 px and > 5% of gt (KITTI); bad-N = % with error > N px (N = {})",
+        BAD_THRESHOLDS.map(|t| t.to_string()).join(", ")
+    );
+    let name_w = pairs.iter().map(|p| p.name.chars().count()).max().unwrap_or(4).clamp(8, 40);
+    say!("{}", header(name_w));
+    let start = Instant::now();
+    let Evaluated { acc, skipped, times_ms } = evaluate_pairs(&args, &engine, &pairs, name_w)?;
     let secs = start.elapsed().as_secs_f64();
     let summary = acc.summary();
     if acc.rows().is_empty() {
@@ -270,7 +283,7 @@ pub fn run(args: Args) -> CliResult<()> {
     if !skipped.is_empty() {
         say!("{} pair(s) without ground truth skipped", skipped.len());
     }
-    let mean_ms = if times.is_empty() { 0.0 } else { times.iter().sum::<f64>() / times.len() as f64 };
+    let mean_ms = if times_ms.is_empty() { 0.0 } else { times_ms.iter().sum::<f64>() / times_ms.len() as f64 };
     say!("time: {secs:.1} s, {mean_ms:.1} ms inference per pair on average");
     if let Some(path) = &args.json {
         let report = acc.report();

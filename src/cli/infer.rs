@@ -8,7 +8,7 @@ use clap::ValueEnum;
 use drnet_wgpu::io::{self, Camera, FloatMap, PlyFormat};
 use drnet_wgpu::{datasets, Engine, InferOptions};
 
-use super::{check_pair_headers, flat_name, load_pair, out_line, prepare_out_dir, progress_bar, resolve_weights, spinner, CliError, CliResult};
+use super::{check_pair_headers, flat_name, load_pair, out_line, prepare_out_dir, progress_bar, spinner, CliError, CliResult};
 
 const ABOUT: &str = "Disparity of rectified stereo pairs (and depth and a point cloud with --focal/--baseline)";
 
@@ -69,12 +69,6 @@ pub struct Args {
     /// List file: one pair per line, 'left right [gt]' (paths relative to the list file; gt ignored)
     #[arg(long, value_name = "FILE")]
     pub list: Option<PathBuf>,
-    /// Weight file [default: weights/drnet-default.safetensors]
-    #[arg(long, value_name = "FILE")]
-    pub weights: Option<PathBuf>,
-    /// Adapter: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
-    #[arg(long, value_name = "NAME")]
-    pub adapter: Option<String>,
     /// Output folder (created if needed)
     #[arg(long, short, value_name = "DIR", default_value = "out")]
     pub out: PathBuf,
@@ -98,7 +92,7 @@ pub struct Args {
     #[arg(long, value_name = "N")]
     pub maxdisp: Option<u32>,
     #[command(flatten)]
-    pub answer: super::AnswerArgs,
+    pub engine: super::EngineArgs,
 }
 
 /// A pair to run: its images and the stem of its output files.
@@ -346,9 +340,7 @@ pub fn run(args: Args) -> CliResult<()> {
 }
 
 fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Option<(f32, f32)>) -> CliResult<()> {
-    let weights = resolve_weights(args.weights.as_deref())?;
-    let gpu = super::open_gpu(args.adapter.as_deref())?;
-    let engine = args.answer.apply(Engine::from_file(gpu.clone(), &weights)?)?;
+    let (weights, gpu, engine) = args.engine.load()?;
     let cfg = engine.config().clone();
     if let Some(m) = args.maxdisp {
         if m != cfg.maxdisp {

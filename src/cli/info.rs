@@ -24,9 +24,8 @@ pub struct Args {
     /// Weight file to describe [default: weights/drnet-default.safetensors, when present]
     #[arg(long, value_name = "FILE")]
     pub weights: Option<PathBuf>,
-    /// Adapter to choose: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
-    #[arg(long, value_name = "NAME")]
-    pub adapter: Option<String>,
+    #[command(flatten)]
+    pub device: super::DeviceArgs,
 }
 
 fn yes(b: bool) -> &'static str {
@@ -131,13 +130,13 @@ fn print_weights(path: &Path) -> CliResult<()> {
 
 pub fn run(args: Args) -> CliResult<()> {
     say!("drnet-wgpu {}", env!("CARGO_PKG_VERSION"));
-    let choice_text = match (&args.adapter, std::env::var(drnet_wgpu::gpu::device::ADAPTER_ENV)) {
+    let choice_text = match (&args.device.adapter, std::env::var(drnet_wgpu::gpu::device::ADAPTER_ENV)) {
         (Some(a), _) => format!("--adapter {a}"),
         (None, Ok(v)) => format!("{}={v}", drnet_wgpu::gpu::device::ADAPTER_ENV),
         (None, Err(_)) => "auto".to_string(),
     };
     // the weight file is described even when no adapter can be opened
-    let adapters = print_adapters(&choice_text, args.adapter.as_deref());
+    let adapters = print_adapters(&choice_text, args.device.adapter.as_deref());
     match &args.weights {
         Some(p) => print_weights(&resolve_weights(Some(p))?)?,
         None => match resolve_weights(None) {

@@ -52,6 +52,45 @@ back, disparities in the input's pixels. Above 1 the network sees finer structur
 default weights do markedly better at 1.5: see weights/README.md); S times the largest disparity must stay \
 under the model's maxdisp, so S under 1 fits pairs with larger disparities. Costs about S^2 the time and memory";
 
+/// The device flag every subcommand takes.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DeviceArgs {
+    /// Adapter: auto, cpu, vulkan, metal, dx12, gl or part of its name [default: $DRNET_ADAPTER or auto]
+    #[arg(long, value_name = "NAME")]
+    pub adapter: Option<String>,
+}
+
+impl DeviceArgs {
+    /// Opens the device `--adapter` (else `DRNET_ADAPTER`, else auto) names.
+    pub fn open(&self) -> CliResult<Arc<Gpu>> {
+        let gpu = Gpu::new(&GpuOptions { adapter: adapter_choice(self.adapter.as_deref()), ..Default::default() })?;
+        Ok(Arc::new(gpu))
+    }
+}
+
+/// The flags of the subcommands that run a trained model (`infer`, `eval`): the weight file,
+/// the device and how the answer is made.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EngineArgs {
+    /// Weight file [default: weights/drnet-default.safetensors]
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+    #[command(flatten)]
+    pub answer: AnswerArgs,
+}
+
+impl EngineArgs {
+    /// The weight file, the device and the engine set up as the flags ask.
+    pub fn load(&self) -> CliResult<(PathBuf, Arc<Gpu>, Engine)> {
+        let weights = resolve_weights(self.weights.as_deref())?;
+        let gpu = self.device.open()?;
+        let engine = self.answer.apply(Engine::from_file(gpu.clone(), &weights)?)?;
+        Ok((weights, gpu, engine))
+    }
+}
+
 /// How the answer is made from the network (`infer`, `eval` and `bench` take the same flags):
 /// the scale, the regression and the optional post-processing.
 #[derive(clap::Args, Debug, Clone)]
@@ -189,12 +228,6 @@ pub fn adapter_choice(arg: Option<&str>) -> AdapterChoice {
         },
         None => AdapterChoice::from_env(),
     }
-}
-
-/// Opens the device.
-pub fn open_gpu(adapter: Option<&str>) -> CliResult<Arc<Gpu>> {
-    let gpu = Gpu::new(&GpuOptions { adapter: adapter_choice(adapter), ..Default::default() })?;
-    Ok(Arc::new(gpu))
 }
 
 /// Creates `dir` (and its parents) and checks that files can be written in it, so that a bad
