@@ -201,7 +201,7 @@ fn median_filter_in_infer() {
     let engine = Engine::new(gpu, &file).unwrap().with_median(Some(f));
     let out = engine.infer(&left, &right, &InferOptions::default()).unwrap();
     let want = drnet_wgpu::reference::median::weighted_median(&plain.disparity, &left.data, h, w, f);
-    let off = out.disparity.iter().zip(&want).filter(|(a, b)| !((*a - *b).abs() <= BRACKET)).count();
+    let off = out.disparity.iter().zip(&want).filter(|(a, b)| (*a - *b).is_nan() || (*a - *b).abs() > BRACKET).count();
     assert!(off * 200 <= want.len(), "infer with {f}: {off} of {} pixels differ from the reference", want.len());
     let moved = want.iter().zip(&plain.disparity).filter(|(a, b)| (*a - *b).abs() > 1e-6).count();
     assert!(moved * 10 > want.len(), "the filter hardly changed the answer ({moved} pixels)");
@@ -222,7 +222,7 @@ fn subpixel_refinement_in_infer() {
     for (median, want) in [(None, refined.clone()), (Some(f), weighted_median(&refined, &left.data, h, w, f))] {
         let engine = Engine::new(gpu.clone(), &file).unwrap().with_subpixel(true).with_median(median);
         let out = engine.infer(&left, &right, &InferOptions::default()).unwrap();
-        let off = out.disparity.iter().zip(&want).filter(|(a, b)| !((*a - *b).abs() <= 1e-3 + BRACKET)).count();
+        let off = out.disparity.iter().zip(&want).filter(|(a, b)| (*a - *b).is_nan() || (*a - *b).abs() > 1e-3 + BRACKET).count();
         assert!(off * 200 <= want.len(), "infer with refinement, {median:?}: {off} of {} pixels differ from the references", want.len());
         assert_eq!(out.occlusion, plain.occlusion, "the post-processing touches the disparity only");
     }
