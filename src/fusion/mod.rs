@@ -15,6 +15,7 @@
 //!   [-1, 1], positive in front of the surface, i.e. towards the camera), a weight and a colour.
 
 pub mod mesh;
+pub mod reference;
 
 pub use mesh::Mesh;
 
@@ -163,6 +164,13 @@ impl Pose {
             [r[2][0], r[2][1], r[2][2], self.t[2]],
             [0.0, 0.0, 0.0, 1.0],
         ]
+    }
+
+    /// The 4x4 matrix, row-major, each element rounded to f32: the form every f32 kernel of
+    /// the volume (CPU reference and GPU) applies a pose in. `T_cw` is `inverse()` (in f64)
+    /// then this, so both directions are rounded once.
+    pub fn matrix_f32(&self) -> [[f32; 4]; 4] {
+        self.matrix().map(|row| row.map(|v| v as f32))
     }
 
     /// Fails when a value is not finite or the rotation is not orthonormal (within 1e-6).

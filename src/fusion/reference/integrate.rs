@@ -1,0 +1,186 @@
+//! Allocation and projective TSDF integration of one depth frame.
+
+use crate::error::{Error, Result};
+use crate::fusion::{block_of, Intrinsics, Pose, TsdfParams};
+
+use super::volume::{block_voxel, Volume};
+use super::{transform, voxel_position, Camera32};
+
+/// One frame's per-pixel inputs, each row-major `width x height` of its [`Intrinsics`].
+#[derive(Clone, Copy, Debug)]
+pub struct DepthFrame<'a> {
+    /// Depth in metres along the camera's z; 0, non-finite or outside
+    /// `[depth_min, depth_max]` is invalid.
+    pub depth: &'a [f32],
+    /// Colour registered to the depth, RGB in [0, 1]. Without it voxel colours are left as
+    /// they are.
+    pub color: Option<&'a [[f32; 3]]>,
+    /// Per-pixel update weight; a pixel whose confidence is not finite or `<= 0` is skipped.
+    /// Without it every observation weighs 1.
+    pub confidence: Option<&'a [f32]>,
+}
+
+impl<'a> DepthFrame<'a> {
+    pub fn new(depth: &'a [f32]) -> DepthFrame<'a> {
+        DepthFrame { depth, color: None, confidence: None }
+    }
+
+    fn check(&self, k: &Intrinsics) -> Result<()> {
+        let n = k.width as usize * k.height as usize;
+        let mut bad = Vec::new();
+        if self.depth.len() != n {
+            bad.push(format!("depth has {} values", self.depth.len()));
+        }
+        if let Some(c) = self.color.filter(|c| c.len() != n) {
+            bad.push(format!("colour has {} pixels", c.len()));
+        }
+        if let Some(c) = self.confidence.filter(|c| c.len() != n) {
+            bad.push(format!("confidence has {} values", c.len()));
+        }
+        if bad.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::shape(
+                "fusion frame",
+                format!("{} for a {}x{} camera ({n} pixels)", bad.join(", "), k.width, k.height),
+            ))
+        }
+    }
+}
+
+/// What a frame's allocation did. `touched = (already allocated) + allocated + refused`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct AllocationReport {
+    /// Distinct blocks the frame's truncation bands cover.
+    pub touched: usize,
+    /// Blocks newly allocated.
+    pub allocated: usize,
+    /// New blocks not allocated because the volume held `block_budget` blocks: their part of
+    /// the surface is not fused (the caller must warn; nothing else is affected).
+    pub refused: usize,
+}
+
+/// What a frame's integration did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct IntegrationReport {
+    pub allocation: AllocationReport,
+    /// Voxels whose tsdf / weight / colour were updated.
+    pub voxels_updated: usize,
+}
+
+#[inline]
+pub(crate) fn valid_depth(d: f32, p: &TsdfParams) -> bool {
+    d.is_finite() && d >= p.depth_min && d <= p.depth_max && d > 0.0
+}
+
+/// The blocks a frame's truncation bands cover, in first-touch order: pixels in raster order
+/// (row by row), and per pixel its block box in `x`-fastest order (x, then y, then z).
+///
+/// Per pixel `(u, v)` with valid depth `d`: `p_c = (((u - cx) / fx) * d, ((v - cy) / fy) * d, d)`,
+/// `p_w = T_wc * p_c` ([`transform`], f32), and per axis `g_lo = floor((p_w - mu) / v)`,
+/// `g_hi = ceil((p_w + mu) / v)`, blocks `floor_div(g_lo, 8) ..= floor_div(g_hi, 8)`.
+pub fn touched_blocks(params: &TsdfParams, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<Vec<[i32; 3]>> {
+    k.validate()?;
+    pose.validate()?;
+    frame.check(k)?;
+    let cam = Camera32::from(k);
+    let t_wc = pose.matrix_f32();
+    let (v, mu) = (params.voxel_size, params.truncation);
+    let mut seen = super::volume::BlockMap::default();
+    let mut order = Vec::new();
+    for row in 0..cam.height {
+        for col in 0..cam.width {
+            let d = frame.depth[row * cam.width + col];
+            if !valid_depth(d, params) {
+                continue;
+            }
+            let ray = cam.ray(col as f32, row as f32);
+            let pw = transform(&t_wc, [ray[0] * d, ray[1] * d, d]);
+            let glo = pw.map(|x| ((x - mu) / v).floor() as i32);
+            let ghi = pw.map(|x| ((x + mu) / v).ceil() as i32);
+            let (klo, khi) = (block_of(glo), block_of(ghi));
+            for kz in klo[2]..=khi[2] {
+                for ky in klo[1]..=khi[1] {
+                    for kx in klo[0]..=khi[0] {
+                        if seen.insert([kx, ky, kz], ()).is_none() {
+                            order.push([kx, ky, kz]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(order)
+}
+
+/// Allocates the blocks of a frame's truncation bands ([`touched_blocks`]) under the budget
+/// ([`Volume::allocate_blocks`]: first-touch order, the later new blocks are refused).
+pub fn allocate(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<AllocationReport> {
+    let blocks = touched_blocks(volume.params(), frame, k, pose)?;
+    Ok(volume.allocate_blocks(blocks))
+}
+
+/// Allocates ([`allocate`]) then integrates one frame into every allocated block.
+///
+/// For every voxel `g` of every allocated block (in view or not), f32, in this order:
+/// `p_w = g * v`; `p_c = T_cw * p_w` (`T_cw` = `pose.inverse()` in f64, then f32); skip if
+/// `p_c.z <= 0`; `u = fx * p_c.x / p_c.z + cx`, `v' = fy * p_c.y / p_c.z + cy`;
+/// `ui = floor(u + 0.5)`, `vi = floor(v' + 0.5)`, skip unless inside the image; `d` =
+/// depth at `(ui, vi)`, skip unless valid; `w_obs` = confidence there (1 without a map), skip
+/// unless finite and `> 0`; `lambda = sqrt(1 + ((u - cx) / fx)^2 + ((v' - cy) / fy)^2)`;
+/// `sdf = (d - p_c.z) * lambda`, skip if `sdf < -mu`; `tsdf_obs = min(1, sdf / mu)`; then
+/// `tsdf = (tsdf * W + tsdf_obs * w_obs) / (W + w_obs)`, per colour channel
+/// `c = (c * W + c_obs * w_obs) / (W + w_obs)` (only with a colour image), and
+/// `W = min(W + w_obs, weight_cap)`.
+pub fn integrate(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<IntegrationReport> {
+    let allocation = allocate(volume, frame, k, pose)?;
+    let params = *volume.params();
+    let cam = Camera32::from(k);
+    let t_cw = pose.inverse().matrix_f32();
+    let (v, mu, cap) = (params.voxel_size, params.truncation, params.weight_cap);
+    let (w, h) = (cam.width as f32, cam.height as f32);
+    let mut voxels_updated = 0;
+    for (key, block) in volume.blocks_mut() {
+        for (i, vox) in block.voxels.iter_mut().enumerate() {
+            let pc = transform(&t_cw, voxel_position(block_voxel(key, i), v));
+            if pc[2] <= 0.0 {
+                continue;
+            }
+            let u = cam.fx * pc[0] / pc[2] + cam.cx;
+            let vv = cam.fy * pc[1] / pc[2] + cam.cy;
+            let (ui, vi) = ((u + 0.5).floor(), (vv + 0.5).floor());
+            // written so that NaN fails too
+            if !(ui >= 0.0 && ui < w && vi >= 0.0 && vi < h) {
+                continue;
+            }
+            let pix = vi as usize * cam.width + ui as usize;
+            let d = frame.depth[pix];
+            if !valid_depth(d, &params) {
+                continue;
+            }
+            let w_obs = frame.confidence.map_or(1.0, |c| c[pix]);
+            if !(w_obs.is_finite() && w_obs > 0.0) {
+                continue;
+            }
+            let (rx, ry) = ((u - cam.cx) / cam.fx, (vv - cam.cy) / cam.fy);
+            let lambda = (1.0 + rx * rx + ry * ry).sqrt();
+            let sdf = (d - pc[2]) * lambda;
+            if sdf < -mu {
+                continue;
+            }
+            let tsdf_obs = (sdf / mu).min(1.0);
+            let w_old = vox.weight;
+            let w_sum = w_old + w_obs;
+            vox.tsdf = (vox.tsdf * w_old + tsdf_obs * w_obs) / w_sum;
+            if let Some(color) = frame.color {
+                let c_obs = color[pix];
+                for (c, o) in vox.color.iter_mut().zip(c_obs) {
+                    *c = (*c * w_old + o * w_obs) / w_sum;
+                }
+            }
+            vox.weight = w_sum.min(cap);
+            voxels_updated += 1;
+        }
+    }
+    Ok(IntegrationReport { allocation, voxels_updated })
+}
