@@ -73,10 +73,16 @@ pub(crate) fn valid_depth(d: f32, p: &TsdfParams) -> bool {
     d.is_finite() && d >= p.depth_min && d <= p.depth_max && d > 0.0
 }
 
+#[inline]
+fn valid_weight(w: f32) -> bool {
+    w.is_finite() && w > 0.0
+}
+
 /// The blocks a frame's truncation bands cover, in first-touch order: pixels in raster order
 /// (row by row), and per pixel its block box in `x`-fastest order (x, then y, then z).
 ///
-/// Per pixel `(u, v)` with valid depth `d`: `p_c = (((u - cx) / fx) * d, ((v - cy) / fy) * d, d)`,
+/// Per pixel `(u, v)` with valid depth `d` (and, with a confidence map, a confidence that is
+/// finite and `> 0`: a pixel that integration skips allocates nothing): `p_c = (((u - cx) / fx) * d, ((v - cy) / fy) * d, d)`,
 /// `p_w = T_wc * p_c` ([`transform`], f32), and per axis `g_lo = floor((p_w - mu) / v)`,
 /// `g_hi = ceil((p_w + mu) / v)`, blocks `floor_div(g_lo, 8) ..= floor_div(g_hi, 8)`.
 pub fn touched_blocks(params: &TsdfParams, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<Vec<[i32; 3]>> {
@@ -90,8 +96,9 @@ pub fn touched_blocks(params: &TsdfParams, frame: &DepthFrame, k: &Intrinsics, p
     let mut order = Vec::new();
     for row in 0..cam.height {
         for col in 0..cam.width {
-            let d = frame.depth[row * cam.width + col];
-            if !valid_depth(d, params) {
+            let i = row * cam.width + col;
+            let d = frame.depth[i];
+            if !valid_depth(d, params) || !frame.confidence.is_none_or(|c| valid_weight(c[i])) {
                 continue;
             }
             let ray = cam.ray(col as f32, row as f32);
@@ -159,7 +166,7 @@ pub fn integrate(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: 
                 continue;
             }
             let w_obs = frame.confidence.map_or(1.0, |c| c[pix]);
-            if !(w_obs.is_finite() && w_obs > 0.0) {
+            if !valid_weight(w_obs) {
                 continue;
             }
             let (rx, ry) = ((u - cam.cx) / cam.fx, (vv - cam.cy) / cam.fy);
