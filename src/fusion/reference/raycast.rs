@@ -123,10 +123,13 @@ pub struct Hit {
 /// * No hit when `t` passes `t_end`. A `-` to `+` crossing (a surface seen from behind) is not
 ///   a hit, and neither is a first known sample `<= 0` (the march goes on past it).
 ///
-/// Every iteration moves `t` forward by at least `v / 16`, so the loop ends. Within a
-/// truncation band sampled by the camera that integrated it, a step from `F > 0` cannot jump
-/// the surface unless it is a `v` step (`0.8 F mu` leaves `0.2 F mu` in front), so the two
-/// samples bracketing a crossing are at most `v` apart and both unclamped when `mu > 2.8 v`.
+/// Every iteration moves `t` forward by at least `v / 16`, so the loop ends. Where `F * mu` is
+/// the distance along the ray (rays of the camera that integrated the band), a step of
+/// `0.8 F mu` leaves `0.2 F mu` in front of the surface, so only a `v` step can cross it: the
+/// two samples bracketing a hit are at most `v` apart, within `v` of the surface, and their
+/// cells' voxels within `v + sqrt(3) v < mu` of it (unclamped) when `mu >= 2.8 v`. Seen from
+/// elsewhere the band can be thinner along the ray than `0.8 mu`, and a thin surface can be
+/// stepped over, as in every TSDF raycaster; the rule trades that for speed in free space.
 pub fn raycast_pixel(volume: &Volume, cam: &Camera32, t_wc: &Mat4, u: f32, v: f32) -> Option<Hit> {
     let p = volume.params();
     let (vs, mu) = (p.voxel_size, p.truncation);
