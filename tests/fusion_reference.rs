@@ -488,6 +488,41 @@ fn a_plane_integrates_to_the_clamped_distance() {
     assert!(checked <= rep.voxels_updated && checked * 100 >= rep.voxels_updated * 99, "{checked} of {}", rep.voxels_updated);
 }
 
+/// Integration runs over the blocks the frame touches, not every allocated block: a plane at
+/// 0.8137 m, then one at 1.5 m seen from the same camera. The second frame's bands cover
+/// z in [1.46, 1.54] (blocks 18 and 19 at v = 1 cm), far from the first frame's blocks (9 and
+/// 10), which lie in its view in front of its surface: they keep their values bit for bit,
+/// and the second frame updates exactly the voxels of its own active blocks. The report's
+/// `active()` is the number of blocks integrated.
+#[test]
+fn integration_updates_only_the_blocks_the_frame_touches() {
+    let k = camera(64, 48, 50.0);
+    let n = 64 * 48;
+    let mut vol = Volume::new(params(0.01, 0.04, 1 << 20)).unwrap();
+    let (near, far) = (vec![0.8137f32; n], vec![1.5f32; n]);
+    let ra = integrate(&mut vol, &DepthFrame::new(&near), &k, &Pose::IDENTITY).unwrap();
+    assert_eq!(ra.allocation.active(), ra.allocation.touched);
+    let first: Vec<_> = vol.block_coords().into_iter().map(|b| (b, vol.block(b).unwrap().clone())).collect();
+    assert!(first.iter().all(|(b, _)| (9..=10).contains(&b[2])), "the first frame's blocks are at z 9 and 10");
+    let rb = integrate(&mut vol, &DepthFrame::new(&far), &k, &Pose::IDENTITY).unwrap();
+    assert_eq!((rb.allocation.allocated, rb.allocation.refused), (rb.allocation.touched, 0));
+    for (b, block) in &first {
+        let now = vol.block(*b).unwrap();
+        let same = block.voxels.iter().zip(&now.voxels).all(|(x, y)| x.tsdf.to_bits() == y.tsdf.to_bits() && x.weight == y.weight);
+        assert!(same, "block {b:?}, not touched by the second frame, changed");
+    }
+    // the second frame's blocks: every voxel with weight 1 was updated by it, and their count is
+    // the report's voxels_updated
+    let second: usize = vol
+        .blocks()
+        .filter(|(b, _)| b[2] >= 18)
+        .map(|(_, blk)| blk.voxels.iter().filter(|v| v.weight == 1.0).count())
+        .sum();
+    assert_eq!(vol.block_count(), first.len() + rb.allocation.allocated);
+    assert_eq!(second, rb.voxels_updated);
+    assert!(second > 1000);
+}
+
 /// Two frames with constant confidences w1, w2 and colours c1, c2, depths d1, d2: on the axis
 /// `tsdf = (o1 w1 + o2 w2) / (w1 + w2)`, `W = w1 + w2`, colour likewise. The f32 recursion
 /// (`(o1 w1) / w1`, then the weighted sum) is within 6 roundings of values <= 4 of the f64

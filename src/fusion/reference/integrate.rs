@@ -25,7 +25,8 @@ impl<'a> DepthFrame<'a> {
         DepthFrame { depth, color: None, confidence: None }
     }
 
-    fn check(&self, k: &Intrinsics) -> Result<()> {
+    /// Checks that every map has one value per pixel of `k`.
+    pub fn check(&self, k: &Intrinsics) -> Result<()> {
         let n = k.width as usize * k.height as usize;
         let mut bad = Vec::new();
         if self.depth.len() != n {
@@ -48,7 +49,8 @@ impl<'a> DepthFrame<'a> {
     }
 }
 
-/// What a frame's allocation did. `touched = (already allocated) + allocated + refused`.
+/// What a frame's allocation did. `touched = (already allocated) + allocated + refused`; the
+/// frame integrates the `touched - refused` blocks ([`AllocationReport::active`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct AllocationReport {
     /// Distinct blocks the frame's truncation bands cover.
@@ -58,6 +60,13 @@ pub struct AllocationReport {
     /// New blocks not allocated because the volume held `block_budget` blocks: their part of
     /// the surface is not fused (the caller must warn; nothing else is affected).
     pub refused: usize,
+}
+
+impl AllocationReport {
+    /// The blocks the frame integrates: those it touches that are allocated (existing or new).
+    pub fn active(&self) -> usize {
+        self.touched - self.refused
+    }
 }
 
 /// What a frame's integration did.
@@ -123,13 +132,23 @@ pub fn touched_blocks(params: &TsdfParams, frame: &DepthFrame, k: &Intrinsics, p
 /// Allocates the blocks of a frame's truncation bands ([`touched_blocks`]) under the budget
 /// ([`Volume::allocate_blocks`]: first-touch order, the later new blocks are refused).
 pub fn allocate(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<AllocationReport> {
-    let blocks = touched_blocks(volume.params(), frame, k, pose)?;
-    Ok(volume.allocate_blocks(blocks))
+    Ok(allocate_listed(volume, frame, k, pose)?.0)
 }
 
-/// Allocates ([`allocate`]) then integrates one frame into every allocated block.
+/// [`allocate`], and the blocks the frame then integrates (touched minus refused).
+fn allocate_listed(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<(AllocationReport, Vec<[i32; 3]>)> {
+    let blocks = touched_blocks(volume.params(), frame, k, pose)?;
+    Ok(volume.allocate_blocks_listed(blocks))
+}
+
+/// Allocates ([`allocate`]) then integrates one frame into the blocks it touches.
 ///
-/// For every voxel `g` of every allocated block (in view or not), f32, in this order:
+/// The frame updates only the blocks its allocation touched (new or existing; refused blocks
+/// do not exist), as Open3D's `VoxelBlockGrid` does: integration then costs in proportion to
+/// the frame, not to the model, and a block of the model the frame's bands do not reach is
+/// left as it is even when it is in view (its free space is not carved by this frame).
+///
+/// For every voxel `g` of every such block, f32, in this order:
 /// `p_w = g * v`; `p_c = T_cw * p_w` (`T_cw` = `pose.inverse()` in f64, then f32); skip if
 /// `p_c.z <= 0`; `u = fx * p_c.x / p_c.z + cx`, `v' = fy * p_c.y / p_c.z + cy`;
 /// `ui = floor(u + 0.5)`, `vi = floor(v' + 0.5)`, skip unless inside the image; `d` =
@@ -140,14 +159,15 @@ pub fn allocate(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: &
 /// `c = (c * W + c_obs * w_obs) / (W + w_obs)` (only with a colour image), and
 /// `W = min(W + w_obs, weight_cap)`.
 pub fn integrate(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<IntegrationReport> {
-    let allocation = allocate(volume, frame, k, pose)?;
+    let (allocation, active) = allocate_listed(volume, frame, k, pose)?;
     let params = *volume.params();
     let cam = Camera32::from(k);
     let t_cw = pose.inverse().matrix_f32();
     let (v, mu, cap) = (params.voxel_size, params.truncation, params.weight_cap);
     let (w, h) = (cam.width as f32, cam.height as f32);
     let mut voxels_updated = 0;
-    for (key, block) in volume.blocks_mut() {
+    for key in active {
+        let Some(block) = volume.block_mut(key) else { continue };
         for (i, vox) in block.voxels.iter_mut().enumerate() {
             let pc = transform(&t_cw, voxel_position(block_voxel(key, i), v));
             if pc[2] <= 0.0 {

@@ -7,7 +7,7 @@
 //!   [`BLOCK`](crate::fusion::BLOCK)^3 blocks of [`Voxel`]s (normalised TSDF, weight, RGB),
 //!   with the block budget of [`TsdfParams`](crate::fusion::TsdfParams).
 //! * [`integrate`]: per frame, block allocation over each pixel's truncation band, then the
-//!   projective TSDF update of every voxel of every allocated block.
+//!   projective TSDF update of every voxel of the blocks the frame touches.
 //! * [`raycast`]: trilinear sampling and the raycast of depth, vertex and normal maps (its doc
 //!   comment fixes the marching rule), and a shaded preview.
 //! * [`marching_cubes`]: an indexed mesh with shared vertices.

@@ -130,25 +130,35 @@ impl Volume {
     /// counted. Existing blocks are never touched. The counts do not depend on the order; which
     /// blocks are refused does (here: the later ones).
     pub fn allocate_blocks(&mut self, blocks: impl IntoIterator<Item = [i32; 3]>) -> AllocationReport {
+        self.allocate_blocks_listed(blocks).0
+    }
+
+    /// [`Self::allocate_blocks`], and the distinct requested blocks that are allocated after it
+    /// (already allocated or new, i.e. touched minus refused) in first-request order: the
+    /// blocks a frame integrates.
+    pub fn allocate_blocks_listed(&mut self, blocks: impl IntoIterator<Item = [i32; 3]>) -> (AllocationReport, Vec<[i32; 3]>) {
         let budget = self.params.block_budget as usize;
         let mut seen: BlockMap<()> = BlockMap::default();
         let mut report = AllocationReport::default();
+        let mut active = Vec::new();
         for k in blocks {
             if seen.insert(k, ()).is_some() {
                 continue;
             }
             report.touched += 1;
             if self.blocks.contains_key(&k) {
+                active.push(k);
                 continue;
             }
             if self.blocks.len() < budget {
                 self.blocks.insert(k, Block::new());
                 report.allocated += 1;
+                active.push(k);
             } else {
                 report.refused += 1;
             }
         }
-        report
+        (report, active)
     }
 
     /// Allocates every block holding a voxel `g` with `lo <= g * v <= hi` on all axes (world
@@ -202,8 +212,9 @@ impl Volume {
         self.blocks.iter().map(|(k, b)| (*k, &**b))
     }
 
-    pub(crate) fn blocks_mut(&mut self) -> impl Iterator<Item = ([i32; 3], &mut Block)> {
-        self.blocks.iter_mut().map(|(k, b)| (*k, &mut **b))
+    /// Block `k` for writing, when allocated.
+    pub fn block_mut(&mut self, k: [i32; 3]) -> Option<&mut Block> {
+        self.blocks.get_mut(&k).map(|b| &mut **b)
     }
 }
 
