@@ -12,159 +12,11 @@ use drnet_wgpu::fusion::reference::{
 use drnet_wgpu::fusion::{block_of, Intrinsics, Mesh, Pose, TsdfParams, BLOCK};
 use rand::{rngs::SmallRng, Rng, SeedableRng};
 
+mod common;
+use common::fusion::*;
+
 // ------------------------------------------------------------------------------ helpers
-
-fn params(v: f32, mu: f32, budget: u32) -> TsdfParams {
-    TsdfParams { voxel_size: v, truncation: mu, depth_min: 0.1, depth_max: 4.0, weight_cap: 100.0, block_budget: budget }
-}
-
-/// A camera whose optical axis passes through the centre of pixel `(w/2, h/2)`.
-fn camera(w: u32, h: u32, f: f64) -> Intrinsics {
-    Intrinsics { fx: f, fy: f, cx: (w / 2) as f64, cy: (h / 2) as f64, width: w, height: h }
-}
-
-fn translation(t: [f64; 3]) -> Pose {
-    Pose { t, ..Pose::IDENTITY }
-}
-
-type V3 = [f64; 3];
-
-fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-fn scale(a: V3, s: f64) -> V3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn cross(a: V3, b: V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-fn norm(a: V3) -> f64 {
-    dot(a, a).sqrt()
-}
-fn unit(a: V3) -> V3 {
-    scale(a, 1.0 / norm(a))
-}
-fn f64s(p: [f32; 3]) -> V3 {
-    p.map(|x| x as f64)
-}
-
-/// Camera-to-world pose of a camera at `eye` looking at `target`, image y along world +y as
-/// far as possible (OpenCV axes: x right, y down, z forward).
-fn look_at(eye: V3, target: V3) -> Pose {
-    let z = unit(sub(target, eye));
-    let x = unit(cross(z, [0.0, -1.0, 0.0]));
-    let y = cross(z, x);
-    Pose { r: [[x[0], y[0], z[0]], [x[1], y[1], z[1]], [x[2], y[2], z[2]]], t: eye }
-}
-
-/// Analytic primitives with exact ray intersection and exact signed distance.
-#[derive(Clone, Copy, Debug)]
-enum Shape {
-    /// Points with `n . p = c`, `n` unit, towards free space.
-    Plane { n: V3, c: f64 },
-    Sphere { c: V3, r: f64 },
-    /// Axis-aligned box.
-    Box { lo: V3, hi: V3 },
-}
-
-impl Shape {
-    /// The smallest `s > 0` with `o + s d` on the surface (seen from outside), and the unit
-    /// outward normal there.
-    fn intersect(&self, o: V3, d: V3) -> Option<(f64, V3)> {
-        match *self {
-            Shape::Plane { n, c } => {
-                let nd = dot(n, d);
-                let s = (c - dot(n, o)) / nd;
-                (nd < 0.0 && s > 0.0).then_some((s, n))
-            }
-            Shape::Sphere { c, r } => {
-                let oc = sub(o, c);
-                let (a, b, cc) = (dot(d, d), dot(oc, d), dot(oc, oc) - r * r);
-                let disc = b * b - a * cc;
-                if disc < 0.0 {
-                    return None;
-                }
-                let s = (-b - disc.sqrt()) / a;
-                (s > 0.0).then(|| (s, unit(sub(add(o, scale(d, s)), c))))
-            }
-            Shape::Box { lo, hi } => {
-                let (mut t0, mut t1, mut axis) = (f64::NEG_INFINITY, f64::INFINITY, 0);
-                for a in 0..3 {
-                    let (ta, tb) = ((lo[a] - o[a]) / d[a], (hi[a] - o[a]) / d[a]);
-                    let (ta, tb) = (ta.min(tb), ta.max(tb));
-                    if ta > t0 {
-                        t0 = ta;
-                        axis = a;
-                    }
-                    t1 = t1.min(tb);
-                }
-                if t0 > t1 || t0 <= 0.0 {
-                    return None;
-                }
-                let mut n = [0.0; 3];
-                n[axis] = if d[axis] > 0.0 { -1.0 } else { 1.0 };
-                Some((t0, n))
-            }
-        }
-    }
-
-    fn sdf(&self, p: V3) -> f64 {
-        match *self {
-            Shape::Plane { n, c } => dot(n, p) - c,
-            Shape::Sphere { c, r } => norm(sub(p, c)) - r,
-            Shape::Box { lo, hi } => {
-                let q = [0, 1, 2].map(|a| (p[a] - 0.5 * (lo[a] + hi[a])).abs() - 0.5 * (hi[a] - lo[a]));
-                norm(q.map(|x| x.max(0.0))) + q[0].max(q[1]).max(q[2]).min(0.0)
-            }
-        }
-    }
-}
-
-/// A procedural colour in world coordinates (view-independent), RGB in [0, 1].
-fn albedo(p: V3) -> [f32; 3] {
-    let s = |x: f64| (0.5 + 0.4 * (x * 23.0).sin()) as f32;
-    [s(p[0]), s(p[1] + 0.3), s(p[2] + 0.7)]
-}
-
-/// Depth (camera z), colour and the cosine between the surface normal and the viewing ray, per
-/// pixel centre (depth 0 where nothing is hit).
-struct Render {
-    depth: Vec<f32>,
-    color: Vec<[f32; 3]>,
-    cos: Vec<f64>,
-}
-
-fn render(scene: &[Shape], k: &Intrinsics, pose: &Pose) -> Render {
-    let n = (k.width * k.height) as usize;
-    let mut out = Render { depth: vec![0.0; n], color: vec![[0.0; 3]; n], cos: vec![0.0; n] };
-    for row in 0..k.height {
-        for col in 0..k.width {
-            let r = [(col as f64 - k.cx) / k.fx, (row as f64 - k.cy) / k.fy, 1.0];
-            let d = pose.rotate(r);
-            let hit = scene
-                .iter()
-                .filter_map(|s| s.intersect(pose.t, d))
-                .min_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
-            if let Some((s, nrm)) = hit {
-                let i = (row * k.width + col) as usize;
-                out.depth[i] = s as f32; // camera z = s because r.z = 1
-                out.color[i] = albedo(add(pose.t, scale(d, s)));
-                out.cos[i] = -dot(nrm, d) / norm(d);
-            }
-        }
-    }
-    out
-}
-
-fn scene_sdf(scene: &[Shape], p: V3) -> f64 {
-    scene.iter().map(|s| s.sdf(p)).fold(f64::INFINITY, f64::min)
-}
+// (the scene, cameras and vector helpers are in tests/common/fusion.rs)
 
 /// Every undirected edge used by exactly two triangles and every directed edge by exactly
 /// one (a closed, consistently wound surface); returns the number of edges.
@@ -382,29 +234,12 @@ fn the_block_budget_refuses_new_blocks_and_reports_them() {
     assert!(rb.voxels_updated > 0, "the blocks B got were integrated");
 }
 
-/// The hash the GPU volume plans to use: `(x * 73856093 ^ y * 19349669 ^ z * 83492791) mod
-/// capacity` on wrapping u32 products.
-fn gpu_hash(k: [i32; 3], capacity: u32) -> u32 {
-    ((k[0] as u32).wrapping_mul(73_856_093) ^ (k[1] as u32).wrapping_mul(19_349_669) ^ (k[2] as u32).wrapping_mul(83_492_791))
-        % capacity
-}
-
 /// Written against the volume's API so that the GPU volume can run the same test: 40 block
 /// coordinates that all fall in one bucket of a 4096-slot table (and 40 more in a second
 /// bucket) are allocated; every one is found, holds its own data, and no other block is.
 #[test]
 fn blocks_that_collide_in_the_hash_are_all_found() {
-    let capacity = 4096;
-    let mut buckets: HashMap<u32, Vec<[i32; 3]>> = HashMap::new();
-    for x in -24..24 {
-        for y in -24..24 {
-            for z in -24..24 {
-                buckets.entry(gpu_hash([x, y, z], capacity)).or_default().push([x, y, z]);
-            }
-        }
-    }
-    let mut full: Vec<_> = buckets.into_iter().filter(|(_, v)| v.len() >= 40).collect();
-    full.sort_by_key(|(h, _)| *h);
+    let full = colliding_buckets(4096);
     let keys: Vec<[i32; 3]> = full.iter().take(2).flat_map(|(_, v)| v[..40].iter().copied()).collect();
     assert_eq!(keys.len(), 80, "two buckets of 40 collisions each");
     let mut vol = Volume::new(params(0.01, 0.04, 80)).unwrap();
@@ -683,11 +518,6 @@ fn field(sdf: impl Fn(V3) -> f64, mu: f32) -> impl Fn([f32; 3]) -> Voxel {
     }
 }
 
-/// The ray of pixel (col, row) of a camera at the origin looking along +z.
-fn pixel_ray(k: &Intrinsics, col: usize, row: usize) -> V3 {
-    [(col as f64 - k.cx) / k.fx, (row as f64 - k.cy) / k.fy, 1.0]
-}
-
 /// A linear field (a tilted plane, unit normal m towards the camera) written into the volume:
 /// trilinear interpolation of a linear function is exact, and so is the secant between two
 /// samples of it, so depth, vertex and normal are exact up to f32 rounding. Rounding: ~1e-7 m
@@ -953,27 +783,6 @@ fn marching_cubes_makes_no_faces_through_unobserved_or_light_cells() {
 }
 
 // -------------------------------------------------------------------------- end to end
-
-/// A wall, a sphere and a box, pairwise at least 0.1 m apart, so the scene's signed distance
-/// `min_i sdf_i` is exact on both sides of every surface.
-fn analytic_scene() -> Vec<Shape> {
-    vec![
-        Shape::Plane { n: [0.0, 0.0, -1.0], c: -1.5 },
-        Shape::Sphere { c: [-0.2, 0.05, 1.0], r: 0.2 },
-        Shape::Box { lo: [0.1, -0.15, 0.85], hi: [0.4, 0.25, 1.2] },
-    ]
-}
-
-/// Five views on an arc (-30 .. 30 degrees) one metre from the scene's centre, a little above it.
-fn arc_poses() -> Vec<Pose> {
-    let target = [0.0, 0.05, 1.05];
-    (0..5)
-        .map(|i| {
-            let a = (-30.0 + 15.0 * i as f64).to_radians();
-            look_at(add(target, [a.sin(), -0.25, -a.cos()]), target)
-        })
-        .collect()
-}
 
 /// Five views of the wall, sphere and box (160x120, f = 140, v = 0.01, mu = 0.04, weight 1),
 /// exact poses and depths, meshed. Projective fusion guarantees this much for every vertex:

@@ -10,7 +10,7 @@ use drnet_wgpu::gpu::Shader;
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 
 fn all_shaders() -> Vec<&'static Shader> {
-    drnet_wgpu::ops::SHADERS.to_vec()
+    drnet_wgpu::ops::SHADERS.iter().chain(drnet_wgpu::fusion::SHADERS).copied().collect()
 }
 
 /// The names the `// #if NAME` / `// #if !NAME` directives of `src` (and its includes) test.
@@ -102,10 +102,10 @@ fn every_shader_file_is_registered() {
         }
     }
     for f in &files {
-        assert!(registered.contains(f.as_str()), "shaders/{f}.wgsl is not registered in ops::SHADERS");
+        assert!(registered.contains(f.as_str()), "shaders/{f}.wgsl is not registered in ops::SHADERS or fusion::SHADERS");
     }
     for r in &registered {
-        assert!(files.contains(*r), "ops::SHADERS names '{r}' but shaders/ has no such file");
+        assert!(files.contains(*r), "a SHADERS list names '{r}' but shaders/ has no such file");
     }
     for shader in all_shaders() {
         let file = dir.join(format!("{}.wgsl", shader.name));

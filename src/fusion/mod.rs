@@ -16,8 +16,13 @@
 
 pub mod mesh;
 pub mod reference;
+pub mod volume;
 
 pub use mesh::Mesh;
+pub use volume::{DeviceFrame, FrameReport, RaycastView, Volume, VolumeStats};
+
+/// Every shader of the fusion volume (validated in every variant by `tests/shaders.rs`).
+pub static SHADERS: &[&crate::gpu::Shader] = &[&volume::INTEGRATE_SHADER, &volume::RAYCAST_SHADER];
 
 use crate::error::{Error, Result};
 

@@ -19,6 +19,35 @@ pub struct Dispatch {
     pub workgroups: [u32; 3],
 }
 
+impl Dispatch {
+    /// Encodes the dispatch; one of zero workgroups (a no-op) sets nothing.
+    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
+        if self.workgroups.iter().all(|&n| n > 0) {
+            pass.set_pipeline(&self.pipeline.compute);
+            pass.set_bind_group(0, &self.bind_group, &[]);
+            pass.dispatch_workgroups(self.workgroups[0], self.workgroups[1], self.workgroups[2]);
+        }
+    }
+}
+
+/// One recorded dispatch whose workgroup counts an earlier kernel of the same submission
+/// writes: three u32 at `offset` in `args` (a buffer with `INDIRECT` usage). How a kernel runs
+/// over a number of items only the device knows (the fusion volume's blocks of a frame).
+pub struct IndirectDispatch {
+    pub pipeline: Arc<Pipeline>,
+    pub bind_group: wgpu::BindGroup,
+    pub args: wgpu::Buffer,
+    pub offset: u64,
+}
+
+impl IndirectDispatch {
+    pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
+        pass.set_pipeline(&self.pipeline.compute);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.dispatch_workgroups_indirect(&self.args, self.offset);
+    }
+}
+
 /// A recorded op: one or more dispatches, ready to encode any number of times.
 pub struct Op {
     /// Human name (the layer's name in a graph).
@@ -40,12 +69,7 @@ impl Op {
 
     pub fn encode(&self, pass: &mut wgpu::ComputePass<'_>) {
         for d in &self.dispatches {
-            // a dispatch of zero workgroups is a no-op, but set nothing for it
-            if d.workgroups.iter().all(|&n| n > 0) {
-                pass.set_pipeline(&d.pipeline.compute);
-                pass.set_bind_group(0, &d.bind_group, &[]);
-                pass.dispatch_workgroups(d.workgroups[0], d.workgroups[1], d.workgroups[2]);
-            }
+            d.encode(pass);
         }
     }
 

@@ -13,7 +13,7 @@ pub mod shader;
 pub mod tensor;
 
 pub use device::{AdapterChoice, EngineFeatures, Gpu, GpuOptions};
-pub use kernel::{groups, run, Dispatch, Op};
+pub use kernel::{groups, run, Dispatch, IndirectDispatch, Op};
 pub use pipeline::{Pipeline, PipelineCache};
 pub use shader::Shader;
 pub use tensor::{Chans, Shape, Tensor, View};

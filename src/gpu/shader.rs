@@ -38,7 +38,8 @@ impl Shader {
 }
 
 /// Shared WGSL helpers, by the name `// #include NAME` uses (`shaders/lib/NAME.wgsl`).
-pub const INCLUDES: &[(&str, &str)] = &[("tensor", include_str!("../../shaders/lib/tensor.wgsl"))];
+pub const INCLUDES: &[(&str, &str)] =
+    &[("tensor", include_str!("../../shaders/lib/tensor.wgsl")), ("fusion", include_str!("../../shaders/lib/fusion.wgsl"))];
 
 /// Resolves `src`'s directives (comment lines): `// #include NAME` (once per module; nested
 /// includes allowed), `// #if NAME`, `// #if !NAME`, `// #else`, `// #endif` (nestable).

@@ -142,53 +142,58 @@ impl Tensor {
     /// Reads every texel back, padding channels included, in layer/row/column order.
     pub fn read_texels(&self, gpu: &Gpu) -> Result<Vec<[f32; 4]>> {
         let s = self.shape;
-        let row = s.w * TEXEL_BYTES;
-        let padded_row = row.next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
-        let layer_bytes = padded_row as u64 * s.h as u64;
-        // Read in slabs of layers to bound the staging buffer.
-        let per_slab = ((64u64 << 20) / layer_bytes).max(1) as u32;
-        let mut out = Vec::with_capacity(s.layers() as usize * (s.h * s.w) as usize);
-        let mut z = 0;
-        while z < s.layers() {
-            let n = per_slab.min(s.layers() - z);
-            let size = layer_bytes * n as u64;
-            let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("readback"),
-                size,
-                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-                mapped_at_creation: false,
-            });
-            let mut enc = gpu.device.create_command_encoder(&Default::default());
-            enc.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &self.texture,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d { x: 0, y: 0, z },
-                    aspect: wgpu::TextureAspect::All,
-                },
-                wgpu::TexelCopyBufferInfo {
-                    buffer: &staging,
-                    layout: wgpu::TexelCopyBufferLayout {
-                        offset: 0,
-                        bytes_per_row: Some(padded_row),
-                        rows_per_image: Some(s.h),
-                    },
-                },
-                wgpu::Extent3d { width: s.w, height: s.h, depth_or_array_layers: n },
-            );
-            gpu.queue.submit([enc.finish()]);
-            let bytes = map_read(gpu, &staging)?;
-            for l in 0..n as usize {
-                for y in 0..s.h as usize {
-                    let start = l * layer_bytes as usize + y * padded_row as usize;
-                    let r: &[[f32; 4]] = bytemuck::cast_slice(&bytes[start..start + row as usize]);
-                    out.extend_from_slice(r);
-                }
-            }
-            z += n;
-        }
-        Ok(out)
+        let extent = wgpu::Extent3d { width: s.w, height: s.h, depth_or_array_layers: s.layers() };
+        let bytes = read_texture(gpu, &self.texture, TEXEL_BYTES, wgpu::Origin3d::ZERO, extent)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
+}
+
+/// Reads the `extent` region at `origin` of a 3D (or 2D) texture whose texels are
+/// `texel_bytes` bytes back, tightly packed in layer/row/column order. Blocks. Copies go
+/// through staging buffers of at most 64 MiB.
+pub fn read_texture(gpu: &Gpu, texture: &wgpu::Texture, texel_bytes: u32, origin: wgpu::Origin3d, extent: wgpu::Extent3d) -> Result<Vec<u8>> {
+    let (w, h, layers) = (extent.width, extent.height, extent.depth_or_array_layers);
+    let row = w * texel_bytes;
+    let padded_row = row.next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
+    let layer_bytes = padded_row as u64 * h as u64;
+    // Read in slabs of layers to bound the staging buffer.
+    let per_slab = ((64u64 << 20) / layer_bytes).max(1) as u32;
+    let mut out = Vec::with_capacity(layers as usize * h as usize * row as usize);
+    let mut z = 0;
+    while z < layers {
+        let n = per_slab.min(layers - z);
+        let size = layer_bytes * n as u64;
+        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        enc.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: origin.x, y: origin.y, z: origin.z + z },
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &staging,
+                layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(padded_row), rows_per_image: Some(h) },
+            },
+            wgpu::Extent3d { width: w, height: h, depth_or_array_layers: n },
+        );
+        gpu.queue.submit([enc.finish()]);
+        let bytes = map_read(gpu, &staging)?;
+        for l in 0..n as usize {
+            for y in 0..h as usize {
+                let start = l * layer_bytes as usize + y * padded_row as usize;
+                out.extend_from_slice(&bytes[start..start + row as usize]);
+            }
+        }
+        z += n;
+    }
+    Ok(out)
 }
 
 /// A channel slice of a tensor: `c` channels starting at channel `4 * group`. Kernels read

@@ -3,6 +3,8 @@
 
 use std::sync::OnceLock;
 
+pub mod fusion;
+
 use drnet_wgpu::{Gpu, Shape, Tensor};
 use rand::{rngs::SmallRng, Rng, SeedableRng};
 

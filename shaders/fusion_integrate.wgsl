@@ -1,0 +1,318 @@
+// One frame of the GPU volume (src/fusion/volume.rs), one submission, in this order:
+//   touch              per pixel: the pixel's inputs into the frame texture, and every block of
+//                      its truncation band (the CPU reference's block range) looked up in the
+//                      block table: a block found is stamped with the frame number (the first
+//                      stamp appends it to the active list); a block not found is put once in
+//                      the frame's candidate set.
+//   prepare_alloc      one invocation: the allocation's indirect workgroup counts.
+//   allocate           per candidate: a block index under the budget, the key inserted in the
+//                      block table, the block appended to the active list; else refused.
+//   prepare_integrate  one invocation: the integration's indirect workgroup counts.
+//   integrate          per voxel of the active blocks: the reference's projective update.
+// touch_list does touch's block part for a list of block keys (Volume::allocate_blocks).
+// Counters (C_*) are in `counts`; the frame's are cleared by the host before touch. The math is
+// the reference's, in f32 and in its order (docs/fusion.md).
+
+// FusionParams and the constants come from src/fusion/volume.rs.
+
+@group(0) @binding(0) var<uniform> p: FusionParams;
+@group(0) @binding(1) var<storage, read> depth_in: array<f32>;
+@group(0) @binding(2) var<storage, read> color_in: array<u32>;
+@group(0) @binding(3) var<storage, read> conf_in: array<f32>;
+// per pixel: depth bits, weight bits (0 = the pixel is not fused), RGBA8 colour, 0
+@group(0) @binding(4) var frame_out: texture_storage_2d<rgba32uint, write>;
+// block table: keys in [0, capacity), slot indices in [capacity, 2 capacity)
+@group(0) @binding(5) var<storage, read> table: array<u32>;
+@group(0) @binding(6) var<storage, read_write> stamps: array<atomic<u32>>;
+// the frame's candidate set: keys in [0, F), the candidate list in [F, 2 F)
+@group(0) @binding(7) var<storage, read_write> frame_tab: array<atomic<u32>>;
+@group(0) @binding(8) var<storage, read_write> active_list: array<u32>;
+@group(0) @binding(9) var<storage, read_write> counts: array<atomic<u32>>;
+@group(0) @binding(10) var<storage, read_write> table_rw: array<atomic<u32>>;
+@group(0) @binding(11) var<storage, read_write> block_keys: array<u32>;
+@group(0) @binding(12) var<storage, read_write> args: array<u32>;
+@group(0) @binding(13) var frame_in: texture_2d<u32>;
+@group(0) @binding(14) var tsdf: texture_storage_3d<r32float, read_write>;
+@group(0) @binding(15) var weight: texture_storage_3d<r32float, read_write>;
+@group(0) @binding(16) var color: texture_storage_3d<r32uint, read_write>;
+@group(0) @binding(17) var<storage, read> keys_in: array<u32>;
+
+// #include fusion
+
+// ------------------------------------------------------------------------------ touch
+
+// Block k is in this frame's band: stamp it, or make it a candidate.
+fn touch_block(k: vec3<i32>) {
+    let key = pack_key(k);
+    let mask = p.table.x;
+    let frame = p.frame.w;
+    var s = hash_slot(k, mask);
+    for (var i = 0u; i < MAX_PROBES; i++) {
+        let here = table[s];
+        if (here == key) {
+            if (atomicLoad(&stamps[s]) != frame) {
+                if (atomicExchange(&stamps[s], frame) != frame) {
+                    atomicAdd(&counts[C_TOUCHED], 1u);
+                    active_list[atomicAdd(&counts[C_ACTIVE], 1u)] = table[mask + 1u + s];
+                }
+            }
+            return;
+        }
+        if (here == 0u) {
+            break;
+        }
+        s = (s + 1u) & mask;
+    }
+    // not in the volume: once in the frame's candidate set
+    let fmask = p.table.z;
+    var f = hash_slot(k, fmask);
+    for (var i = 0u; i < MAX_PROBES; i++) {
+        if (atomicLoad(&frame_tab[f]) == key) {
+            return;
+        }
+        loop {
+            let r = atomicCompareExchangeWeak(&frame_tab[f], 0u, key);
+            if (r.exchanged) {
+                atomicAdd(&counts[C_TOUCHED], 1u);
+                let c = atomicAdd(&counts[C_CANDIDATES], 1u);
+                atomicStore(&frame_tab[fmask + 1u + c], key);
+                return;
+            }
+            if (r.old_value == key) {
+                return;
+            }
+            if (r.old_value != 0u) {
+                break;
+            }
+            // a weak exchange may fail spuriously: try the slot again
+        }
+        f = (f + 1u) & fmask;
+    }
+    atomicAdd(&counts[C_OVERFLOW], 1u);
+}
+
+fn valid_depth(d: f32) -> bool {
+    return finite(d) && d >= p.vol.z && d <= p.vol.w && d > 0.0;
+}
+
+fn valid_weight(w: f32) -> bool {
+    return finite(w) && w > 0.0;
+}
+
+// Pixels per invocation, along a row: a pixel whose block box lies in the previous pixel's
+// touches nothing new, so only the blocks outside it are looked up.
+const SEG: u32 = 8u;
+
+@compute @workgroup_size(8, 8, 1)
+fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let w = p.frame.x;
+    let row = gid.y;
+    let x0 = gid.x * SEG;
+    if (row >= p.frame.y || x0 >= w) {
+        return;
+    }
+    let v = p.vol.x;
+    let mu = p.vol.y;
+    let bias = i32(KEY_BIAS);
+    var prev_lo = vec3<i32>(1);
+    var prev_hi = vec3<i32>(0);
+    for (var i = 0u; i < SEG; i++) {
+        let col = x0 + i;
+        if (col >= w) {
+            break;
+        }
+        let pix = row * w + col;
+        let d = depth_in[pix];
+        var w_obs = 1.0;
+        if ((p.frame.z & F_CONFIDENCE) != 0u) {
+            w_obs = conf_in[pix];
+        }
+        var c = 0u;
+        if ((p.frame.z & F_COLOR) != 0u) {
+            c = color_in[pix];
+        }
+        let ok = valid_depth(d) && valid_weight(w_obs);
+        textureStore(frame_out, vec2<u32>(col, row), vec4<u32>(bitcast<u32>(select(0.0, d, ok)), bitcast<u32>(select(0.0, w_obs, ok)), c, 0u));
+        if (!ok) {
+            continue;
+        }
+        // p_c = (((u - cx) / fx) * d, ((v - cy) / fy) * d, d), p_w = T_wc p_c
+        let rx = (f32(col) - p.intr.z) / p.intr.x;
+        let ry = (f32(row) - p.intr.w) / p.intr.y;
+        let pw = transform(p.t_wc, vec3<f32>(rx * d, ry * d, d));
+        let glo = vec3<i32>(floor((pw - vec3<f32>(mu)) / v));
+        let ghi = vec3<i32>(ceil((pw + vec3<f32>(mu)) / v));
+        let klo = glo >> vec3<u32>(3u);
+        let khi = ghi >> vec3<u32>(3u);
+        // blocks outside the key range are never wrapped: clipped off, and the pixel counted
+        let lo = max(klo, vec3<i32>(-bias));
+        let hi = min(khi, vec3<i32>(bias - 1));
+        if (any(lo != klo) || any(hi != khi)) {
+            atomicAdd(&counts[C_OUT_OF_RANGE], 1u);
+        }
+        for (var kz = lo.z; kz <= hi.z; kz++) {
+            for (var ky = lo.y; ky <= hi.y; ky++) {
+                for (var kx = lo.x; kx <= hi.x; kx++) {
+                    let k = vec3<i32>(kx, ky, kz);
+                    if (all(k >= prev_lo) && all(k <= prev_hi)) {
+                        continue;
+                    }
+                    touch_block(k);
+                }
+            }
+        }
+        prev_lo = lo;
+        prev_hi = hi;
+    }
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn touch_list(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x + gid.y * 65535u * 64u;
+    if (i >= p.table.w) {
+        return;
+    }
+    touch_block(unpack_key(keys_in[i]));
+}
+
+// ---------------------------------------------------------------------------- allocate
+
+@compute @workgroup_size(1, 1, 1)
+fn prepare_alloc() {
+    let n = atomicLoad(&counts[C_CANDIDATES]);
+    args[0] = (n + 63u) / 64u;
+    args[1] = 1u;
+    args[2] = 1u;
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn allocate(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let c = gid.x;
+    if (c >= atomicLoad(&counts[C_CANDIDATES])) {
+        return;
+    }
+    let fmask = p.table.z;
+    let key = atomicLoad(&frame_tab[fmask + 1u + c]);
+    let budget = p.table.y;
+    if (atomicLoad(&counts[C_ALLOCATED]) >= budget) {
+        atomicAdd(&counts[C_REFUSED], 1u);
+        return;
+    }
+    let idx = atomicAdd(&counts[C_ALLOCATED], 1u);
+    if (idx >= budget) {
+        atomicAdd(&counts[C_REFUSED], 1u);
+        return;
+    }
+    // the candidates are distinct and none is in the table: the key takes the first empty slot
+    let mask = p.table.x;
+    var s = hash_slot(unpack_key(key), mask);
+    for (var i = 0u; i < MAX_PROBES; i++) {
+        loop {
+            let r = atomicCompareExchangeWeak(&table_rw[s], 0u, key);
+            if (r.exchanged) {
+                atomicStore(&table_rw[mask + 1u + s], idx);
+                atomicStore(&stamps[s], p.frame.w);
+                block_keys[idx] = key;
+                atomicAdd(&counts[C_NEW], 1u);
+                active_list[atomicAdd(&counts[C_ACTIVE], 1u)] = idx;
+                return;
+            }
+            if (r.old_value != 0u) {
+                break;
+            }
+        }
+        s = (s + 1u) & mask;
+    }
+    // no empty slot within MAX_PROBES: the block is refused and its index is lost
+    block_keys[idx] = 0u;
+    atomicAdd(&counts[C_OVERFLOW], 1u);
+    atomicAdd(&counts[C_LOST], 1u);
+    atomicAdd(&counts[C_REFUSED], 1u);
+}
+
+// --------------------------------------------------------------------------- integrate
+
+@compute @workgroup_size(1, 1, 1)
+fn prepare_integrate() {
+    // the allocation counter may have passed the budget while racing: clamp it
+    atomicMin(&counts[C_ALLOCATED], p.table.y);
+    let n = atomicLoad(&counts[C_ACTIVE]);
+    args[4] = min(n, 65535u);
+    args[5] = (n + 65534u) / 65535u;
+    args[6] = 1u;
+}
+
+var<workgroup> updated: atomic<u32>;
+
+// One workgroup per active block, each invocation a column of 8 voxels along z.
+@compute @workgroup_size(8, 8, 1)
+fn integrate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    let b = wid.x + wid.y * 65535u;
+    let live = b < atomicLoad(&counts[C_ACTIVE]);
+    if (li == 0u) {
+        atomicStore(&updated, 0u);
+    }
+    workgroupBarrier();
+    var n = 0u;
+    if (live) {
+        let idx = active_list[b];
+        let k = unpack_key(block_keys[idx]);
+        let origin = atlas_origin(idx);
+        let v = p.vol.x;
+        let mu = p.vol.y;
+        let fx = p.intr.x;
+        let fy = p.intr.y;
+        let cx = p.intr.z;
+        let cy = p.intr.w;
+        let wf = f32(p.frame.x);
+        let hf = f32(p.frame.y);
+        let with_color = (p.frame.z & F_COLOR) != 0u;
+        let gxy = k.xy * 8 + vec2<i32>(lid.xy);
+        for (var lz = 0u; lz < 8u; lz++) {
+            let g = vec3<i32>(gxy, k.z * 8 + i32(lz));
+            let pc = transform(p.t_cw, vec3<f32>(f32(g.x) * v, f32(g.y) * v, f32(g.z) * v));
+            if (pc.z <= 0.0) {
+                continue;
+            }
+            let u = fx * pc.x / pc.z + cx;
+            let vv = fy * pc.y / pc.z + cy;
+            let ui = floor(u + 0.5);
+            let vi = floor(vv + 0.5);
+            if (!(ui >= 0.0 && ui < wf && vi >= 0.0 && vi < hf)) {
+                continue;
+            }
+            let px = textureLoad(frame_in, vec2<i32>(i32(ui), i32(vi)), 0);
+            let w_obs = bitcast<f32>(px.y);
+            if (!(w_obs > 0.0)) {
+                continue;
+            }
+            let d = bitcast<f32>(px.x);
+            let rx = (u - cx) / fx;
+            let ry = (vv - cy) / fy;
+            let lambda = sqrt(1.0 + rx * rx + ry * ry);
+            let sdf = (d - pc.z) * lambda;
+            if (sdf < -mu) {
+                continue;
+            }
+            let obs = min(1.0, sdf / mu);
+            let t = origin + vec3<u32>(lid.xy, lz);
+            let w_old = textureLoad(weight, t).x;
+            let f_old = textureLoad(tsdf, t).x;
+            let w_sum = w_old + w_obs;
+            textureStore(tsdf, t, vec4<f32>((f_old * w_old + obs * w_obs) / w_sum, 0.0, 0.0, 0.0));
+            if (with_color) {
+                let c_old = unpack4x8unorm(textureLoad(color, t).x).xyz;
+                let c_obs = unpack4x8unorm(px.z).xyz;
+                let c = (c_old * w_old + c_obs * w_obs) / w_sum;
+                textureStore(color, t, vec4<u32>(pack4x8unorm(vec4<f32>(c, 1.0)), 0u, 0u, 0u));
+            }
+            textureStore(weight, t, vec4<f32>(min(w_sum, p.misc.x), 0.0, 0.0, 0.0));
+            n += 1u;
+        }
+    }
+    atomicAdd(&updated, n);
+    workgroupBarrier();
+    if (li == 0u && live) {
+        atomicAdd(&counts[C_VOXELS], atomicLoad(&updated));
+    }
+}
