@@ -43,27 +43,19 @@
 
 // Block k is in this frame's band: stamp it, or make it a candidate.
 fn touch_block(k: vec3<i32>) {
-    let key = pack_key(k);
-    let mask = p.table.x;
     let frame = p.frame.w;
-    var s = hash_slot(k, mask);
-    for (var i = 0u; i < MAX_PROBES; i++) {
-        let here = table[s];
-        if (here == key) {
-            if (atomicLoad(&stamps[s]) != frame) {
-                if (atomicExchange(&stamps[s], frame) != frame) {
-                    atomicAdd(&counts[C_TOUCHED], 1u);
-                    active_list[atomicAdd(&counts[C_ACTIVE], 1u)] = table[mask + 1u + s];
-                }
+    let s = table_slot(k);
+    if (s != NONE) {
+        if (atomicLoad(&stamps[s]) != frame) {
+            if (atomicExchange(&stamps[s], frame) != frame) {
+                atomicAdd(&counts[C_TOUCHED], 1u);
+                active_list[atomicAdd(&counts[C_ACTIVE], 1u)] = table[p.table.x + 1u + s];
             }
-            return;
         }
-        if (here == 0u) {
-            break;
-        }
-        s = (s + 1u) & mask;
+        return;
     }
     // not in the volume: once in the frame's candidate set
+    let key = pack_key(k);
     let fmask = p.table.z;
     var f = hash_slot(k, fmask);
     for (var i = 0u; i < MAX_PROBES; i++) {

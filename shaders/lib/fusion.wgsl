@@ -35,10 +35,11 @@ fn atlas_origin(s: u32) -> vec3<u32> {
     return vec3<u32>((s % ax) * 8u, ((s / ax) % ay) * 8u, (s / (ax * ay)) * 8u);
 }
 
-// The slot index of block k in the block table (keys in table[0 .. capacity), slot indices in
-// table[capacity .. 2 capacity)), or NONE. Linear probing from the hash, at most MAX_PROBES
-// slots, stopping at an empty one.
-fn lookup(k: vec3<i32>) -> u32 {
+// The block table slot holding block k (keys in table[0 .. capacity), block slot indices in
+// table[capacity .. 2 capacity)), or NONE: linear probing from the hash, at most MAX_PROBES
+// slots, stopping at an empty one (an insert takes the first empty slot and nothing is ever
+// removed, so a key is never behind an empty slot).
+fn table_slot(k: vec3<i32>) -> u32 {
     if (!key_in_range(k)) {
         return NONE;
     }
@@ -48,7 +49,7 @@ fn lookup(k: vec3<i32>) -> u32 {
     for (var i = 0u; i < MAX_PROBES; i++) {
         let here = table[s];
         if (here == key) {
-            return table[mask + 1u + s];
+            return s;
         }
         if (here == 0u) {
             return NONE;
@@ -56,6 +57,15 @@ fn lookup(k: vec3<i32>) -> u32 {
         s = (s + 1u) & mask;
     }
     return NONE;
+}
+
+// The atlas slot of block k, or NONE.
+fn lookup(k: vec3<i32>) -> u32 {
+    let s = table_slot(k);
+    if (s == NONE) {
+        return NONE;
+    }
+    return table[p.table.x + 1u + s];
 }
 
 // m * (q, 1) for a row-major rigid transform (three rows), each row ((m0 x + m1 y) + m2 z) + m3.

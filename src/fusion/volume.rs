@@ -940,15 +940,14 @@ impl Volume {
         if keys.is_empty() {
             return Ok(out);
         }
-        let [ax, ay, _] = self.atlas.blocks;
-        let slabs = (keys.len() as u32).div_ceil(ax * ay);
+        let ax = self.atlas.blocks[0];
         let e = BLOCK as u32;
-        let extent = wgpu::Extent3d { width: e * ax, height: e * ay, depth_or_array_layers: e * slabs };
+        let extent = self.used_extent(keys.len() as u32);
         let read = |t: &wgpu::Texture| -> Result<Vec<u32>> { Ok(bytemuck::pod_collect_to_vec(&read_texture(&self.gpu, t, 4, wgpu::Origin3d::ZERO, extent)?)) };
         let (tsdf, weight, color) = (read(&self.tsdf)?, read(&self.weight)?, read(&self.color)?);
         let coords: Vec<[i32; 3]> = keys.iter().filter(|&&k| k != 0).map(|&k| unpack_key(k)).collect();
         out.allocate_blocks(coords);
-        let (row, layer) = ((e * ax) as usize, (e * ax * e * ay) as usize);
+        let (row, layer) = ((e * ax) as usize, (e * ax * extent.height) as usize);
         for (s, &key) in keys.iter().enumerate() {
             if key == 0 {
                 continue;
@@ -965,6 +964,18 @@ impl Volume {
         Ok(out)
     }
 
+    /// The atlas region (from texel 0) holding slots `0 .. n`: whole rows of blocks in the
+    /// first slab while they fit in it, else whole slabs.
+    fn used_extent(&self, n: u32) -> wgpu::Extent3d {
+        let [ax, ay, _] = self.atlas.blocks;
+        let e = BLOCK as u32;
+        if n <= ax * ay {
+            wgpu::Extent3d { width: e * ax, height: e * n.div_ceil(ax), depth_or_array_layers: e }
+        } else {
+            wgpu::Extent3d { width: e * ax, height: e * ay, depth_or_array_layers: e * n.div_ceil(ax * ay) }
+        }
+    }
+
     /// A GPU volume holding `volume`'s blocks and voxels (colours rounded to 8 bits), e.g. an
     /// analytic field written on the CPU, to raycast.
     pub fn from_reference(gpu: Arc<Gpu>, volume: &reference::Volume) -> Result<Volume> {
@@ -975,11 +986,11 @@ impl Volume {
         if keys.is_empty() {
             return Ok(out);
         }
-        let [ax, ay, _] = out.atlas.blocks;
+        let ax = out.atlas.blocks[0];
         let e = BLOCK as u32;
-        let slabs = (keys.len() as u32).div_ceil(ax * ay);
-        let (row, layer) = ((e * ax) as usize, (e * ax * e * ay) as usize);
-        let n = layer * (e * slabs) as usize;
+        let extent = out.used_extent(keys.len() as u32);
+        let (row, layer) = ((e * ax) as usize, (e * ax * extent.height) as usize);
+        let n = layer * extent.depth_or_array_layers as usize;
         let (mut tsdf, mut weight, mut color) = (vec![0u32; n], vec![0u32; n], vec![0u32; n]);
         for (s, &key) in keys.iter().enumerate() {
             // a slot lost to a full table holds no block
@@ -994,12 +1005,11 @@ impl Volume {
                 }
             }
         }
-        let extent = wgpu::Extent3d { width: e * ax, height: e * ay, depth_or_array_layers: e * slabs };
         for (t, data) in [(&out.tsdf, &tsdf), (&out.weight, &weight), (&out.color, &color)] {
             out.gpu.queue.write_texture(
                 wgpu::TexelCopyTextureInfo { texture: t, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
                 bytemuck::cast_slice(data),
-                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * e * ax), rows_per_image: Some(e * ay) },
+                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * e * ax), rows_per_image: Some(extent.height) },
                 extent,
             );
         }
