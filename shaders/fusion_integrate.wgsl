@@ -1,9 +1,9 @@
 // One frame of the GPU volume (src/fusion/volume.rs), one submission, in this order:
-//   touch              per pixel: the pixel's inputs into the frame texture, and every block of
-//                      its truncation band (the CPU reference's block range) looked up in the
-//                      block table: a block found is stamped with the frame number (the first
-//                      stamp appends it to the active list); a block not found is put once in
-//                      the frame's candidate set.
+//   touch              per 8 x 8 tile of pixels: the pixels' inputs into the frame textures,
+//                      and every block of their truncation bands (the CPU reference's block
+//                      range) looked up once in the block table: a block found is stamped with
+//                      the frame number (the first stamp appends it to the active list); a block
+//                      not found is put once in the frame's candidate set.
 //   prepare_alloc      one invocation: the allocation's indirect workgroup counts.
 //   allocate           per candidate: a block index under the budget, the key inserted in the
 //                      block table, the block appended to the active list; else refused.
@@ -19,8 +19,11 @@
 @group(0) @binding(1) var<storage, read> depth_in: array<f32>;
 @group(0) @binding(2) var<storage, read> color_in: array<u32>;
 @group(0) @binding(3) var<storage, read> conf_in: array<f32>;
-// per pixel: depth bits, weight bits (0 = the pixel is not fused), RGBA8 colour, 0
-@group(0) @binding(4) var frame_out: texture_storage_2d<rgba32uint, write>;
+// the frame for integration, per pixel: depth (0 = the pixel is not fused), weight (read with a
+// confidence map only), RGBA8 colour (read with a colour image only)
+@group(0) @binding(4) var frame_depth_out: texture_storage_2d<r32float, write>;
+@group(0) @binding(18) var frame_weight_out: texture_storage_2d<r32float, write>;
+@group(0) @binding(19) var frame_color_out: texture_storage_2d<r32uint, write>;
 // block table: keys in [0, capacity), slot indices in [capacity, 2 capacity)
 @group(0) @binding(5) var<storage, read> table: array<u32>;
 @group(0) @binding(6) var<storage, read_write> stamps: array<atomic<u32>>;
@@ -31,7 +34,9 @@
 @group(0) @binding(10) var<storage, read_write> table_rw: array<atomic<u32>>;
 @group(0) @binding(11) var<storage, read_write> block_keys: array<u32>;
 @group(0) @binding(12) var<storage, read_write> args: array<u32>;
-@group(0) @binding(13) var frame_in: texture_2d<u32>;
+@group(0) @binding(13) var frame_depth: texture_storage_2d<r32float, read>;
+@group(0) @binding(20) var frame_weight: texture_storage_2d<r32float, read>;
+@group(0) @binding(21) var frame_color: texture_storage_2d<r32uint, read>;
 @group(0) @binding(14) var tsdf: texture_storage_3d<r32float, read_write>;
 @group(0) @binding(15) var weight: texture_storage_3d<r32float, read_write>;
 @group(0) @binding(16) var color: texture_storage_3d<r32uint, read_write>;
@@ -91,70 +96,150 @@ fn valid_weight(w: f32) -> bool {
     return finite(w) && w > 0.0;
 }
 
-// Pixels per invocation, along a row: a pixel whose block box lies in the previous pixel's
-// touches nothing new, so only the blocks outside it are looked up.
-const SEG: u32 = 8u;
+struct Box {
+    lo: vec3<i32>,
+    hi: vec3<i32>,
+}
 
+// The blocks of the truncation band of pixel (col, row) at depth d (the reference's range):
+// p_c = (((u - cx) / fx) * d, ((v - cy) / fy) * d, d), p_w = T_wc p_c, per axis
+// floor_div(floor((p_w - mu) / v), 8) ..= floor_div(ceil((p_w + mu) / v), 8).
+fn band(col: u32, row: u32, d: f32) -> Box {
+    let v = p.vol.x;
+    let mu = p.vol.y;
+    let rx = (f32(col) - p.intr.z) / p.intr.x;
+    let ry = (f32(row) - p.intr.w) / p.intr.y;
+    let pw = transform(p.t_wc, vec3<f32>(rx * d, ry * d, d));
+    let glo = vec3<i32>(floor((pw - vec3<f32>(mu)) / v));
+    let ghi = vec3<i32>(ceil((pw + vec3<f32>(mu)) / v));
+    return Box(glo >> vec3<u32>(3u), ghi >> vec3<u32>(3u));
+}
+
+// A box clipped to the key range: blocks outside it are never wrapped.
+fn clip(b: Box) -> Box {
+    let bias = i32(KEY_BIAS);
+    return Box(max(b.lo, vec3<i32>(-bias)), min(b.hi, vec3<i32>(bias - 1)));
+}
+
+// The pixel's depth when it is fused (valid depth and, with a confidence map, valid
+// confidence), else 0.
+fn fused_depth(pix: u32) -> f32 {
+    let d = depth_in[pix];
+    var w = 1.0;
+    if ((p.frame.z & F_CONFIDENCE) != 0u) {
+        w = conf_in[pix];
+    }
+    return select(0.0, d, valid_depth(d) && valid_weight(w));
+}
+
+// Pixels per invocation: a tile of TILE x TILE.
+const TILE: u32 = 8u;
+
+// One invocation per tile of pixels. Pass 1 writes the tile's frame textures and the bounding
+// box of its pixels' block boxes; when that box holds at most 128 blocks, pass 2 marks each
+// pixel's blocks in a 128-bit mask and every marked block is touched once. (Else, at a depth
+// discontinuity, each pixel touches the blocks of its box that are not in the previous pixel's.)
 @compute @workgroup_size(8, 8, 1)
 fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
     let w = p.frame.x;
-    let row = gid.y;
-    let x0 = gid.x * SEG;
-    if (row >= p.frame.y || x0 >= w) {
+    let x0 = gid.x * TILE;
+    let y0 = gid.y * TILE;
+    if (x0 >= w || y0 >= p.frame.y) {
         return;
     }
-    let v = p.vol.x;
-    let mu = p.vol.y;
-    let bias = i32(KEY_BIAS);
-    var prev_lo = vec3<i32>(1);
-    var prev_hi = vec3<i32>(0);
-    for (var i = 0u; i < SEG; i++) {
-        let col = x0 + i;
-        if (col >= w) {
-            break;
+    let x1 = min(x0 + TILE, w);
+    let y1 = min(y0 + TILE, p.frame.y);
+    let with_conf = (p.frame.z & F_CONFIDENCE) != 0u;
+    let with_color = (p.frame.z & F_COLOR) != 0u;
+    var lo = vec3<i32>(i32(KEY_BIAS));
+    var hi = vec3<i32>(-i32(KEY_BIAS));
+    for (var row = y0; row < y1; row++) {
+        for (var col = x0; col < x1; col++) {
+            let pix = row * w + col;
+            let at = vec2<u32>(col, row);
+            let d = fused_depth(pix);
+            textureStore(frame_depth_out, at, vec4<f32>(d, 0.0, 0.0, 0.0));
+            if (with_conf) {
+                textureStore(frame_weight_out, at, vec4<f32>(conf_in[pix], 0.0, 0.0, 0.0));
+            }
+            if (with_color) {
+                textureStore(frame_color_out, at, vec4<u32>(color_in[pix], 0u, 0u, 0u));
+            }
+            if (d > 0.0) {
+                let b = band(col, row, d);
+                let c = clip(b);
+                if (any(c.lo != b.lo) || any(c.hi != b.hi)) {
+                    atomicAdd(&counts[C_OUT_OF_RANGE], 1u);
+                }
+                lo = min(lo, c.lo);
+                hi = max(hi, c.hi);
+            }
         }
-        let pix = row * w + col;
-        let d = depth_in[pix];
-        var w_obs = 1.0;
-        if ((p.frame.z & F_CONFIDENCE) != 0u) {
-            w_obs = conf_in[pix];
-        }
-        var c = 0u;
-        if ((p.frame.z & F_COLOR) != 0u) {
-            c = color_in[pix];
-        }
-        let ok = valid_depth(d) && valid_weight(w_obs);
-        textureStore(frame_out, vec2<u32>(col, row), vec4<u32>(bitcast<u32>(select(0.0, d, ok)), bitcast<u32>(select(0.0, w_obs, ok)), c, 0u));
-        if (!ok) {
-            continue;
-        }
-        // p_c = (((u - cx) / fx) * d, ((v - cy) / fy) * d, d), p_w = T_wc p_c
-        let rx = (f32(col) - p.intr.z) / p.intr.x;
-        let ry = (f32(row) - p.intr.w) / p.intr.y;
-        let pw = transform(p.t_wc, vec3<f32>(rx * d, ry * d, d));
-        let glo = vec3<i32>(floor((pw - vec3<f32>(mu)) / v));
-        let ghi = vec3<i32>(ceil((pw + vec3<f32>(mu)) / v));
-        let klo = glo >> vec3<u32>(3u);
-        let khi = ghi >> vec3<u32>(3u);
-        // blocks outside the key range are never wrapped: clipped off, and the pixel counted
-        let lo = max(klo, vec3<i32>(-bias));
-        let hi = min(khi, vec3<i32>(bias - 1));
-        if (any(lo != klo) || any(hi != khi)) {
-            atomicAdd(&counts[C_OUT_OF_RANGE], 1u);
-        }
-        for (var kz = lo.z; kz <= hi.z; kz++) {
-            for (var ky = lo.y; ky <= hi.y; ky++) {
-                for (var kx = lo.x; kx <= hi.x; kx++) {
-                    let k = vec3<i32>(kx, ky, kz);
-                    if (all(k >= prev_lo) && all(k <= prev_hi)) {
-                        continue;
+    }
+    if (any(hi < lo)) {
+        return;
+    }
+    let ext = vec3<u32>(hi - lo) + vec3<u32>(1u);
+    if (ext.x * ext.y * ext.z <= 128u) {
+        var m0 = 0u;
+        var m1 = 0u;
+        var m2 = 0u;
+        var m3 = 0u;
+        for (var row = y0; row < y1; row++) {
+            for (var col = x0; col < x1; col++) {
+                let d = fused_depth(row * w + col);
+                if (d > 0.0) {
+                    let c = clip(band(col, row, d));
+                    for (var kz = c.lo.z; kz <= c.hi.z; kz++) {
+                        for (var ky = c.lo.y; ky <= c.hi.y; ky++) {
+                            for (var kx = c.lo.x; kx <= c.hi.x; kx++) {
+                                let q = vec3<u32>(vec3<i32>(kx, ky, kz) - lo);
+                                let i = q.x + ext.x * (q.y + ext.y * q.z);
+                                let bit = 1u << (i & 31u);
+                                let word = i >> 5u;
+                                m0 |= select(0u, bit, word == 0u);
+                                m1 |= select(0u, bit, word == 1u);
+                                m2 |= select(0u, bit, word == 2u);
+                                m3 |= select(0u, bit, word == 3u);
+                            }
+                        }
                     }
-                    touch_block(k);
                 }
             }
         }
-        prev_lo = lo;
-        prev_hi = hi;
+        for (var word = 0u; word < 4u; word++) {
+            var m = select(select(m3, m2, word == 2u), select(m1, m0, word == 0u), word < 2u);
+            loop {
+                if (m == 0u) {
+                    break;
+                }
+                let i = firstTrailingBit(m) + 32u * word;
+                m &= m - 1u;
+                let q = vec3<u32>(i % ext.x, (i / ext.x) % ext.y, i / (ext.x * ext.y));
+                touch_block(lo + vec3<i32>(q));
+            }
+        }
+        return;
+    }
+    var prev = Box(vec3<i32>(1), vec3<i32>(0));
+    for (var row = y0; row < y1; row++) {
+        for (var col = x0; col < x1; col++) {
+            let d = fused_depth(row * w + col);
+            if (d > 0.0) {
+                let c = clip(band(col, row, d));
+                for (var kz = c.lo.z; kz <= c.hi.z; kz++) {
+                    for (var ky = c.lo.y; ky <= c.hi.y; ky++) {
+                        for (var kx = c.lo.x; kx <= c.hi.x; kx++) {
+                            let k = vec3<i32>(kx, ky, kz);
+                            if (!(all(k >= prev.lo) && all(k <= prev.hi))) {
+                                touch_block(k);
+                            }
+                        }
+                    }
+                }
+                prev = c;
+            }
+        }
     }
 }
 
@@ -234,22 +319,24 @@ fn prepare_integrate() {
     args[6] = 1u;
 }
 
-var<workgroup> updated: atomic<u32>;
-
-// One workgroup per active block, each invocation a column of 8 voxels along z.
-@compute @workgroup_size(8, 8, 1)
-fn integrate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+// One workgroup per active block, each invocation a column of 8 voxels along z (lanes along x,
+// so a subgroup of 8 reads and writes 32 contiguous bytes of each atlas). Declared
+// one-dimensional because subgroup builtins require it.
+@compute @workgroup_size(64, 1, 1)
+fn integrate(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+// #if SUBGROUPS
+    @builtin(subgroup_invocation_id) sg_lane: u32,
+// #endif
+) {
     let b = wid.x + wid.y * 65535u;
     let live = b < atomicLoad(&counts[C_ACTIVE]);
-    if (li == 0u) {
-        atomicStore(&updated, 0u);
-    }
-    workgroupBarrier();
+    let lxy = vec2<u32>(li & 7u, li >> 3u);
     var n = 0u;
     if (live) {
         let idx = active_list[b];
         let k = unpack_key(block_keys[idx]);
-        let origin = atlas_origin(idx);
         let v = p.vol.x;
         let mu = p.vol.y;
         let fx = p.intr.x;
@@ -259,7 +346,8 @@ fn integrate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
         let wf = f32(p.frame.x);
         let hf = f32(p.frame.y);
         let with_color = (p.frame.z & F_COLOR) != 0u;
-        let gxy = k.xy * 8 + vec2<i32>(lid.xy);
+        let with_conf = (p.frame.z & F_CONFIDENCE) != 0u;
+        let gxy = k.xy * 8 + vec2<i32>(lxy);
         for (var lz = 0u; lz < 8u; lz++) {
             let g = vec3<i32>(gxy, k.z * 8 + i32(lz));
             let pc = transform(p.t_cw, vec3<f32>(f32(g.x) * v, f32(g.y) * v, f32(g.z) * v));
@@ -273,12 +361,15 @@ fn integrate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
             if (!(ui >= 0.0 && ui < wf && vi >= 0.0 && vi < hf)) {
                 continue;
             }
-            let px = textureLoad(frame_in, vec2<i32>(i32(ui), i32(vi)), 0);
-            let w_obs = bitcast<f32>(px.y);
-            if (!(w_obs > 0.0)) {
+            let at = vec2<i32>(i32(ui), i32(vi));
+            let d = textureLoad(frame_depth, at).x;
+            if (!(d > 0.0)) {
                 continue;
             }
-            let d = bitcast<f32>(px.x);
+            var w_obs = 1.0;
+            if (with_conf) {
+                w_obs = textureLoad(frame_weight, at).x;
+            }
             let rx = (u - cx) / fx;
             let ry = (vv - cy) / fy;
             let lambda = sqrt(1.0 + rx * rx + ry * ry);
@@ -287,14 +378,14 @@ fn integrate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
                 continue;
             }
             let obs = min(1.0, sdf / mu);
-            let t = origin + vec3<u32>(lid.xy, lz);
+            let t = voxel_texel(idx, vec3<u32>(lxy, lz));
             let w_old = textureLoad(weight, t).x;
             let f_old = textureLoad(tsdf, t).x;
             let w_sum = w_old + w_obs;
             textureStore(tsdf, t, vec4<f32>((f_old * w_old + obs * w_obs) / w_sum, 0.0, 0.0, 0.0));
             if (with_color) {
                 let c_old = unpack4x8unorm(textureLoad(color, t).x).xyz;
-                let c_obs = unpack4x8unorm(px.z).xyz;
+                let c_obs = unpack4x8unorm(textureLoad(frame_color, at).x).xyz;
                 let c = (c_old * w_old + c_obs * w_obs) / w_sum;
                 textureStore(color, t, vec4<u32>(pack4x8unorm(vec4<f32>(c, 1.0)), 0u, 0u, 0u));
             }
@@ -302,9 +393,15 @@ fn integrate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
             n += 1u;
         }
     }
-    atomicAdd(&updated, n);
-    workgroupBarrier();
-    if (li == 0u && live) {
-        atomicAdd(&counts[C_VOXELS], atomicLoad(&updated));
+    // the voxels updated: one atomic per subgroup where the device has them
+// #if SUBGROUPS
+    let total = subgroupAdd(n);
+    if (sg_lane == 0u && total > 0u) {
+        atomicAdd(&counts[C_VOXELS], total);
     }
+// #else
+    if (n > 0u) {
+        atomicAdd(&counts[C_VOXELS], n);
+    }
+// #endif
 }

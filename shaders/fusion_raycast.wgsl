@@ -55,9 +55,8 @@ fn cell_texels(g0: vec3<i32>) -> Cell {
     }
     if (all(l < vec3<u32>(7u))) {
         // the whole cell lies in one block
-        let base = atlas_origin(s0) + l;
         for (var c = 0u; c < 8u; c++) {
-            out.t[c] = base + vec3<u32>(corner(c));
+            out.t[c] = voxel_texel(s0, l + vec3<u32>(corner(c)));
         }
         out.ok = true;
         return out;
@@ -84,7 +83,7 @@ fn cell_texels(g0: vec3<i32>) -> Cell {
         let g = g0 + corner(c);
         let dk = (g >> vec3<u32>(3u)) - k;
         let code = u32(dk.x + 2 * dk.y + 4 * dk.z);
-        out.t[c] = atlas_origin(slots[code]) + vec3<u32>(g & vec3<i32>(7));
+        out.t[c] = voxel_texel(slots[code], vec3<u32>(g & vec3<i32>(7)));
     }
     out.ok = true;
     return out;

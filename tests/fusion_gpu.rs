@@ -415,12 +415,13 @@ fn bad_inputs_are_errors() {
 
     let err = Volume::new(device(), params(0.01, 0.04, 0)).err().unwrap().to_string();
     assert!(err.contains("block budget > 0"), "{err}");
-    // a device whose 3D textures reach 256 texels a side holds 32^3 = 32768 blocks
+    // a device whose 3D textures reach 256 texels a side holds 256 / 8 = 32 blocks a slice in
+    // 256 slices: 8192 blocks
     let limited = Arc::new(Gpu::new(&GpuOptions { max_texture_dimension_3d: Some(256), ..GpuOptions::default() }).unwrap());
-    let err = Volume::new(limited.clone(), params(0.01, 0.04, 40_000)).err().unwrap().to_string();
-    assert!(err.contains("max_texture_dimension_3d") && err.contains("32768 blocks"), "{err}");
-    let ok = Volume::new(limited, params(0.01, 0.04, 32_768)).unwrap();
-    assert_eq!(ok.atlas().blocks, [32, 32, 32]);
+    let err = Volume::new(limited.clone(), params(0.01, 0.04, 8193)).err().unwrap().to_string();
+    assert!(err.contains("max_texture_dimension_3d") && err.contains("8192 blocks"), "{err}");
+    let ok = Volume::new(limited, params(0.01, 0.04, 8192)).unwrap();
+    assert_eq!((ok.atlas().rows, ok.atlas().slices), (32, 256));
 }
 
 /// A frame given as the application's device buffers (f32 depth, RGBA8 colour, f32
@@ -511,4 +512,24 @@ fn end_to_end_an_analytic_scene_fuses_to_a_mesh_on_its_surfaces() {
     assert_eq!((back.width, back.height), (160, 120));
     let shaded = fref::preview(&view.read().unwrap(), PreviewMode::Shaded);
     assert!(shaded.iter().filter(|&&x| x > 0).count() > 160 * 120, "the preview shows the scene");
+}
+
+/// Without the optional device features (subgroups: the voxel count's reduction) a frame
+/// fuses to the same report and volume.
+#[test]
+fn without_optional_features_a_frame_fuses_the_same() {
+    let plain = Arc::new(Gpu::new(&GpuOptions { no_optional_features: true, ..GpuOptions::default() }).unwrap());
+    let k = camera(160, 120, 140.0);
+    let scene = analytic_scene();
+    let p = params(0.01, 0.04, 1 << 12);
+    let (mut a, mut b) = (Volume::new(device(), p).unwrap(), Volume::new(plain, p).unwrap());
+    let pose = arc_poses()[2];
+    let sf = SeededFrame::new(&scene, &k, &pose, 300);
+    let (ra, rb) = (a.integrate(&sf.frame(), &k, &pose).unwrap(), b.integrate(&sf.frame(), &k, &pose).unwrap());
+    assert_eq!(ra, rb);
+    let (va, vb) = (a.to_reference().unwrap(), b.to_reference().unwrap());
+    assert_eq!(va.block_coords(), vb.block_coords());
+    for blk in va.block_coords() {
+        assert_eq!(va.block(blk).unwrap(), vb.block(blk).unwrap(), "block {blk:?}");
+    }
 }

@@ -28,11 +28,11 @@ fn hash_slot(k: vec3<i32>, mask: u32) -> u32 {
     return ((u.x * 73856093u) ^ (u.y * 19349669u) ^ (u.z * 83492791u)) & mask;
 }
 
-// The first texel of block slot s in the atlas of ax x ay x az blocks.
-fn atlas_origin(s: u32) -> vec3<u32> {
-    let ax = p.atlas.x;
-    let ay = p.atlas.y;
-    return vec3<u32>((s % ax) * 8u, ((s / ax) % ay) * 8u, (s / (ax * ay)) * 8u);
+// The atlas texel of voxel l (local coordinates) of block slot s: slot s is a 64 x 8 tile in
+// slice s / rows, its z-layers side by side along x.
+fn voxel_texel(s: u32, l: vec3<u32>) -> vec3<u32> {
+    let rows = p.atlas.x;
+    return vec3<u32>(8u * l.z + l.x, 8u * (s % rows) + l.y, s / rows);
 }
 
 // The block table slot holding block k (keys in table[0 .. capacity), block slot indices in

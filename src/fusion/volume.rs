@@ -72,8 +72,8 @@ pub use consts::{KEY_BIAS, MAX_PROBES};
 
 /// Counters in the counts buffer; the frame's start at `C_TOUCHED`.
 const N_COUNTS: u64 = 10;
-/// Pixels one `touch` invocation walks along a row (`SEG` in the shader).
-const TOUCH_SEG: u32 = 8;
+/// A `touch` invocation's tile of pixels is TOUCH_TILE a side (`TILE` in the shader).
+const TOUCH_TILE: u32 = 8;
 /// The frame's candidate set has at least this many slots, at most `MAX_FRAME_SLOTS`.
 const MIN_FRAME_SLOTS: u32 = 4096;
 const MAX_FRAME_SLOTS: u32 = 1 << 18;
@@ -95,7 +95,7 @@ wgsl_struct! {
         frame: [u32; 4],
         /// block table capacity - 1, block budget, candidate set capacity - 1, keys in keys_in
         table: [u32; 4],
-        /// atlas blocks along x, y, z, 0
+        /// atlas blocks per slice, slices, 0, 0
         atlas: [u32; 4],
     }
 }
@@ -110,49 +110,63 @@ pub static INTEGRATE_SHADER: Shader =
 /// `shaders/fusion_raycast.wgsl`.
 pub static RAYCAST_SHADER: Shader = Shader { name: "fusion_raycast", source: include_str!("../../shaders/fusion_raycast.wgsl"), interface };
 
-/// How the blocks of a budget are laid out in the 3D texture atlases.
+/// How the blocks of a budget are laid out in the 3D texture atlases: block slot `s` is a tile
+/// of 64 x 8 texels in slice `s / rows`, rows `8 (s % rows) ..`; voxel `l` of the block is texel
+/// `(8 l.z + l.x, 8 (s % rows) + l.y, s / rows)`. A block's voxels are then one contiguous 2 KiB
+/// run of each texture where textures are linear in memory (CPU drivers), instead of 64 runs
+/// of 32 bytes in 64 pages for an 8^3 cube of texels; a GPU's tiled textures do not mind.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Atlas {
-    /// Blocks along x, y, z: slot `s` is at block position `(s % ax, (s / ax) % ay, s / (ax ay))`.
-    pub blocks: [u32; 3],
+    /// Blocks per slice (along y).
+    pub rows: u32,
+    /// Slices (texture depth).
+    pub slices: u32,
 }
 
+/// Texels a block takes along x (its 8 z-layers side by side).
+const TILE_W: u32 = (BLOCK * BLOCK) as u32;
+
 impl Atlas {
-    /// The smallest layout of at least `budget` blocks whose textures (8 texels a block a side)
-    /// fit in `max_dim` texels a side: `az = ceil(b / L^2)`, `ay = ceil(b / (L az))`,
-    /// `ax = ceil(b / (ay az))` with `L = max_dim / 8`.
+    /// The layout of at least `budget` blocks in textures of at most `max_dim` texels a side:
+    /// `rows = min(max_dim / 8, budget)`, `slices = ceil(budget / rows)`; at most
+    /// `max_dim / 8 * max_dim` blocks.
     pub fn for_budget(budget: u32, max_dim: u32) -> Result<Atlas> {
         let l = (max_dim / BLOCK as u32) as u64;
-        let b = budget as u64;
-        if b == 0 || l == 0 || b > l * l * l {
+        let (b, most) = (budget as u64, l * max_dim as u64);
+        if b == 0 || max_dim < TILE_W || b > most {
             return Err(Error::InvalidArgument(format!(
                 "a block budget of {budget} needs a voxel atlas of more than {max_dim} texels a side, this device's \
-                 max_texture_dimension_3d; at most {} blocks fit (about {} GiB): lower the block budget",
-                l * l * l,
-                (l * l * l * BLOCK_BYTES) >> 30
+                 max_texture_dimension_3d; at most {most} blocks fit (about {} GiB): lower the block budget",
+                (most * BLOCK_BYTES) >> 30
             )));
         }
-        let az = b.div_ceil(l * l);
-        let ay = b.div_ceil(l * az);
-        let ax = b.div_ceil(ay * az);
-        Ok(Atlas { blocks: [ax as u32, ay as u32, az as u32] })
+        let rows = b.min(l);
+        Ok(Atlas { rows: rows as u32, slices: b.div_ceil(rows) as u32 })
     }
 
     pub fn slots(&self) -> u64 {
-        self.blocks.iter().map(|&b| b as u64).product()
+        self.rows as u64 * self.slices as u64
     }
 
     /// Texture size in texels.
     pub fn extent(&self) -> wgpu::Extent3d {
-        let e = BLOCK as u32;
-        wgpu::Extent3d { width: e * self.blocks[0], height: e * self.blocks[1], depth_or_array_layers: e * self.blocks[2] }
+        wgpu::Extent3d { width: TILE_W, height: BLOCK as u32 * self.rows, depth_or_array_layers: self.slices }
     }
 
-    /// The first texel of slot `s`.
-    pub fn origin(&self, s: u32) -> [u32; 3] {
-        let [ax, ay, _] = self.blocks;
+    /// The texel of voxel `l` (local coordinates) of slot `s`.
+    pub fn texel(&self, s: u32, l: [u32; 3]) -> [u32; 3] {
+        [BLOCK as u32 * l[2] + l[0], BLOCK as u32 * (s % self.rows) + l[1], s / self.rows]
+    }
+
+    /// The region (from texel 0) holding slots `0 .. n`: the first slice's rows while they fit,
+    /// else whole slices.
+    pub fn used_extent(&self, n: u32) -> wgpu::Extent3d {
         let e = BLOCK as u32;
-        [(s % ax) * e, ((s / ax) % ay) * e, (s / (ax * ay)) * e]
+        if n <= self.rows {
+            wgpu::Extent3d { width: TILE_W, height: e * n, depth_or_array_layers: 1 }
+        } else {
+            wgpu::Extent3d { width: TILE_W, height: e * self.rows, depth_or_array_layers: n.div_ceil(self.rows) }
+        }
     }
 }
 
@@ -349,7 +363,8 @@ struct FrameInputs {
     depth: wgpu::Buffer,
     color: wgpu::Buffer,
     confidence: wgpu::Buffer,
-    texture_view: wgpu::TextureView,
+    /// the frame for integration: depth (0: not fused), weight, colour
+    textures: [wgpu::TextureView; 3],
     /// touch with the host-input buffers (all three bound; the flags say which are read)
     touch: wgpu::BindGroup,
     integrate: IndirectDispatch,
@@ -421,6 +436,14 @@ fn atlas_texture(gpu: &Gpu, atlas: &Atlas, format: wgpu::TextureFormat, label: &
     })
 }
 
+/// The index of voxel `i` (local linear index) of slot `s` in a read-back `extent` region.
+fn texel_index(atlas: &Atlas, extent: wgpu::Extent3d, s: u32, i: usize) -> usize {
+    let i = i as u32;
+    let e = BLOCK as u32;
+    let [x, y, z] = atlas.texel(s, [i % e, (i / e) % e, i / (e * e)]);
+    ((z * extent.height + y) * extent.width + x) as usize
+}
+
 fn b(buf: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
     buf.as_entire_binding()
 }
@@ -485,7 +508,8 @@ impl Volume {
         };
         let (frame_uniform, view_uniform) = (uniform("fusion frame params"), uniform("fusion view params"));
         let empty = storage_buffer(&gpu, "fusion absent input", 4, copy_dst);
-        let pipe = |entry| gpu.pipeline(&INTEGRATE_SHADER, &[], entry, &[]);
+        let defines: &[&'static str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
+        let pipe = |entry| gpu.pipeline(&INTEGRATE_SHADER, defines, entry, &[]);
         let pipelines = Pipelines {
             touch: pipe("touch")?,
             touch_list: pipe("touch_list")?,
@@ -583,7 +607,7 @@ impl Volume {
     }
 
     pub fn stats(&self) -> VolumeStats {
-        let frame_bytes = self.inputs.as_ref().map_or(0, |f| 28 * f.width as u64 * f.height as u64);
+        let frame_bytes = self.inputs.as_ref().map_or(0, |f| 24 * f.width as u64 * f.height as u64);
         VolumeStats {
             blocks: self.blocks,
             block_budget: self.params.block_budget as usize,
@@ -621,7 +645,7 @@ impl Volume {
             misc: [p.weight_cap, 0.0, 0.0, 0.0],
             frame: [k.width, k.height, flags, self.frame],
             table: [self.capacity - 1, p.block_budget, self.frame_capacity - 1, keys],
-            atlas: [self.atlas.blocks[0], self.atlas.blocks[1], self.atlas.blocks[2], 0],
+            atlas: [self.atlas.rows, self.atlas.slices, 0, 0],
         }
     }
 
@@ -648,18 +672,26 @@ impl Volume {
         let depth = storage_buffer(gpu, "fusion depth", 4 * n, copy_dst);
         let color = storage_buffer(gpu, "fusion colour", 4 * n, copy_dst);
         let confidence = storage_buffer(gpu, "fusion confidence", 4 * n, copy_dst);
-        let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("fusion frame"),
-            size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Uint,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::STORAGE_BINDING,
-            view_formats: &[],
-        });
-        let texture_view = texture.create_view(&Default::default());
-        let touch = self.touch_bind_group(&texture_view, &depth, &color, &confidence)?;
+        let texture = |format, label| {
+            gpu.device
+                .create_texture(&wgpu::TextureDescriptor {
+                    label: Some(label),
+                    size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format,
+                    usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::STORAGE_BINDING,
+                    view_formats: &[],
+                })
+                .create_view(&Default::default())
+        };
+        let textures = [
+            texture(wgpu::TextureFormat::R32Float, "fusion frame depth"),
+            texture(wgpu::TextureFormat::R32Float, "fusion frame weight"),
+            texture(wgpu::TextureFormat::R32Uint, "fusion frame colour"),
+        ];
+        let touch = self.touch_bind_group(&textures, &depth, &color, &confidence)?;
         let tv = wgpu::BindingResource::TextureView;
         let integrate = IndirectDispatch {
             bind_group: gpu.bind_group(&self.pipelines.integrate, &[
@@ -667,7 +699,9 @@ impl Volume {
                 ("counts", b(&self.counts)),
                 ("active_list", b(&self.active)),
                 ("block_keys", b(&self.block_keys)),
-                ("frame_in", tv(&texture_view)),
+                ("frame_depth", tv(&textures[0])),
+                ("frame_weight", tv(&textures[1])),
+                ("frame_color", tv(&textures[2])),
                 ("tsdf", tv(&self.views[0])),
                 ("weight", tv(&self.views[1])),
                 ("color", tv(&self.views[2])),
@@ -676,17 +710,20 @@ impl Volume {
             args: self.args.clone(),
             offset: 16,
         };
-        self.inputs = Some(FrameInputs { width: w, height: h, depth, color, confidence, texture_view, touch, integrate });
+        self.inputs = Some(FrameInputs { width: w, height: h, depth, color, confidence, textures, touch, integrate });
         Ok(())
     }
 
-    fn touch_bind_group(&self, frame: &wgpu::TextureView, depth: &wgpu::Buffer, color: &wgpu::Buffer, confidence: &wgpu::Buffer) -> Result<wgpu::BindGroup> {
+    fn touch_bind_group(&self, frame: &[wgpu::TextureView; 3], depth: &wgpu::Buffer, color: &wgpu::Buffer, confidence: &wgpu::Buffer) -> Result<wgpu::BindGroup> {
+        let tv = wgpu::BindingResource::TextureView;
         self.gpu.bind_group(&self.pipelines.touch, &[
             ("p", b(&self.frame_uniform)),
             ("depth_in", b(depth)),
             ("color_in", b(color)),
             ("conf_in", b(confidence)),
-            ("frame_out", wgpu::BindingResource::TextureView(frame)),
+            ("frame_depth_out", tv(&frame[0])),
+            ("frame_weight_out", tv(&frame[1])),
+            ("frame_color_out", tv(&frame[2])),
             ("table", b(&self.table)),
             ("stamps", b(&self.stamps)),
             ("frame_tab", b(&self.frame_tab)),
@@ -747,7 +784,7 @@ impl Volume {
         }
         self.frame_inputs(k.width, k.height)?;
         let inputs = self.inputs.as_ref().expect("frame inputs were just made");
-        let bg = self.touch_bind_group(&inputs.texture_view, frame.depth, frame.color.unwrap_or(&self.empty), frame.confidence.unwrap_or(&self.empty))?;
+        let bg = self.touch_bind_group(&inputs.textures, frame.depth, frame.color.unwrap_or(&self.empty), frame.confidence.unwrap_or(&self.empty))?;
         self.run_frame(Some(bg), k, pose, flags)
     }
 
@@ -762,7 +799,7 @@ impl Volume {
         let touch = Dispatch {
             pipeline: self.pipelines.touch.clone(),
             bind_group: touch_bg.clone(),
-            workgroups: [groups(k.width.div_ceil(TOUCH_SEG), 8), groups(k.height, 8), 1],
+            workgroups: [groups(k.width.div_ceil(TOUCH_TILE), 8), groups(k.height.div_ceil(TOUCH_TILE), 8), 1],
         };
         self.encode_stages(&mut enc, &touch, Some(&inputs.integrate));
         self.finish_frame(enc)
@@ -940,40 +977,23 @@ impl Volume {
         if keys.is_empty() {
             return Ok(out);
         }
-        let ax = self.atlas.blocks[0];
-        let e = BLOCK as u32;
-        let extent = self.used_extent(keys.len() as u32);
+        let extent = self.atlas.used_extent(keys.len() as u32);
         let read = |t: &wgpu::Texture| -> Result<Vec<u32>> { Ok(bytemuck::pod_collect_to_vec(&read_texture(&self.gpu, t, 4, wgpu::Origin3d::ZERO, extent)?)) };
         let (tsdf, weight, color) = (read(&self.tsdf)?, read(&self.weight)?, read(&self.color)?);
         let coords: Vec<[i32; 3]> = keys.iter().filter(|&&k| k != 0).map(|&k| unpack_key(k)).collect();
         out.allocate_blocks(coords);
-        let (row, layer) = ((e * ax) as usize, (e * ax * extent.height) as usize);
         for (s, &key) in keys.iter().enumerate() {
             if key == 0 {
                 continue;
             }
-            let [ox, oy, oz] = self.atlas.origin(s as u32).map(|o| o as usize);
             let block = out.block_mut(unpack_key(key)).expect("allocated above, under the same budget");
             for (i, vox) in block.voxels.iter_mut().enumerate() {
-                let (lx, ly, lz) = (i % 8, (i / 8) % 8, i / 64);
-                let t = (oz + lz) * layer + (oy + ly) * row + ox + lx;
+                let t = texel_index(&self.atlas, extent, s as u32, i);
                 let w = f32::from_bits(weight[t]);
                 *vox = if w > 0.0 { Voxel { tsdf: f32::from_bits(tsdf[t]), weight: w, color: unpack_rgb(color[t]) } } else { Voxel::EMPTY };
             }
         }
         Ok(out)
-    }
-
-    /// The atlas region (from texel 0) holding slots `0 .. n`: whole rows of blocks in the
-    /// first slab while they fit in it, else whole slabs.
-    fn used_extent(&self, n: u32) -> wgpu::Extent3d {
-        let [ax, ay, _] = self.atlas.blocks;
-        let e = BLOCK as u32;
-        if n <= ax * ay {
-            wgpu::Extent3d { width: e * ax, height: e * n.div_ceil(ax), depth_or_array_layers: e }
-        } else {
-            wgpu::Extent3d { width: e * ax, height: e * ay, depth_or_array_layers: e * n.div_ceil(ax * ay) }
-        }
     }
 
     /// A GPU volume holding `volume`'s blocks and voxels (colours rounded to 8 bits), e.g. an
@@ -986,18 +1006,14 @@ impl Volume {
         if keys.is_empty() {
             return Ok(out);
         }
-        let ax = out.atlas.blocks[0];
-        let e = BLOCK as u32;
-        let extent = out.used_extent(keys.len() as u32);
-        let (row, layer) = ((e * ax) as usize, (e * ax * extent.height) as usize);
-        let n = layer * extent.depth_or_array_layers as usize;
+        let extent = out.atlas.used_extent(keys.len() as u32);
+        let n = (extent.width * extent.height * extent.depth_or_array_layers) as usize;
         let (mut tsdf, mut weight, mut color) = (vec![0u32; n], vec![0u32; n], vec![0u32; n]);
         for (s, &key) in keys.iter().enumerate() {
             // a slot lost to a full table holds no block
             let Some(block) = (key != 0).then(|| volume.block(unpack_key(key))).flatten() else { continue };
-            let [ox, oy, oz] = out.atlas.origin(s as u32).map(|o| o as usize);
             for (i, vox) in block.voxels.iter().enumerate() {
-                let t = (oz + i / 64) * layer + (oy + (i / 8) % 8) * row + ox + i % 8;
+                let t = texel_index(&out.atlas, extent, s as u32, i);
                 if vox.weight > 0.0 {
                     tsdf[t] = vox.tsdf.to_bits();
                     weight[t] = vox.weight.to_bits();
@@ -1009,7 +1025,7 @@ impl Volume {
             out.gpu.queue.write_texture(
                 wgpu::TexelCopyTextureInfo { texture: t, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
                 bytemuck::cast_slice(data),
-                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * e * ax), rows_per_image: Some(extent.height) },
+                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * extent.width), rows_per_image: Some(extent.height) },
                 extent,
             );
         }
