@@ -181,7 +181,7 @@ fn main() {
     gpu.wait().unwrap();
     println!("raycast, first (shader compile included): {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let mut times = Vec::new();
-    for _ in 0..5 {
+    for _ in 0..arg(&args, "--raycasts", 5) {
         let t = Instant::now();
         vol.raycast_into(&mut view, &pose).unwrap();
         gpu.wait().unwrap();
@@ -189,6 +189,11 @@ fn main() {
     }
     let hits = view.read().unwrap().depth.iter().filter(|&&d| d > 0.0).count();
     println!("raycast one 640x480 view: median {:.1} ms ({hits} pixels hit)", median(&mut times));
+    let back = vol.to_reference().unwrap();
+    let t = Instant::now();
+    let maps = fref::raycast(&back, &k, &pose).unwrap();
+    let hits = maps.depth.iter().filter(|&&d| d > 0.0).count();
+    println!("  the CPU reference's raycast of the same view (one thread): {:.1} ms ({hits} pixels hit)", t.elapsed().as_secs_f64() * 1e3);
     }
     if want("mesh") {
 

@@ -25,7 +25,7 @@
 @group(0) @binding(18) var frame_weight_out: texture_storage_2d<r32float, write>;
 @group(0) @binding(19) var frame_color_out: texture_storage_2d<r32uint, write>;
 // block table: keys in [0, capacity), slot indices in [capacity, 2 capacity)
-@group(0) @binding(5) var<storage, read> table: array<u32>;
+@group(0) @binding(5) var table_tex: texture_storage_2d<r32uint, read>;
 @group(0) @binding(6) var<storage, read_write> stamps: array<atomic<u32>>;
 // the frame's candidate set: keys in [0, F), the candidate list in [F, 2 F)
 @group(0) @binding(7) var<storage, read_write> frame_tab: array<atomic<u32>>;
@@ -41,6 +41,7 @@
 @group(0) @binding(15) var weight: texture_storage_3d<r32float, read_write>;
 @group(0) @binding(16) var color: texture_storage_3d<r32uint, read_write>;
 @group(0) @binding(17) var<storage, read> keys_in: array<u32>;
+@group(0) @binding(22) var<storage, read_write> occupancy: array<atomic<u32>>;
 
 // #include fusion
 
@@ -54,7 +55,7 @@ fn touch_block(k: vec3<i32>) {
         if (atomicLoad(&stamps[s]) != frame) {
             if (atomicExchange(&stamps[s], frame) != frame) {
                 atomicAdd(&counts[C_TOUCHED], 1u);
-                active_list[atomicAdd(&counts[C_ACTIVE], 1u)] = table[p.table.x + 1u + s];
+                active_list[atomicAdd(&counts[C_ACTIVE], 1u)] = table(p.table.x + 1u + s);
             }
         }
         return;
@@ -290,6 +291,8 @@ fn allocate(@builtin(global_invocation_id) gid: vec3<u32>) {
                 atomicStore(&table_rw[mask + 1u + s], idx);
                 atomicStore(&stamps[s], p.frame.w);
                 block_keys[idx] = key;
+                let o = occupancy_bit(unpack_key(key));
+                atomicOr(&occupancy[o >> 5u], 1u << (o & 31u));
                 atomicAdd(&counts[C_NEW], 1u);
                 active_list[atomicAdd(&counts[C_ACTIVE], 1u)] = idx;
                 return;

@@ -1,7 +1,9 @@
 // The GPU volume's shared pieces (src/fusion/volume.rs): block keys, the hash, the block
 // atlas, lookups in the block table, and f32 transforms evaluated as the CPU reference does
 // (docs/fusion.md). Included with `// #include fusion`; the including shader declares
-// `table` (the block table, read-only) and `p` (FusionParams).
+// `table_tex` (the block table's copy as an r32uint texture, read-only: texel loads are
+// gathers on CPU drivers, divergent storage-buffer loads a loop over the lanes) and `p`
+// (FusionParams).
 
 // A block key packs block coordinates k (each in [-KEY_BIAS, KEY_BIAS)) into one u32:
 // KEY_VALID | (k.x + KEY_BIAS) | (k.y + KEY_BIAS) << 10 | (k.z + KEY_BIAS) << 20. 0 is an
@@ -21,6 +23,12 @@ fn unpack_key(key: u32) -> vec3<i32> {
     return vec3<i32>(b) - vec3<i32>(i32(KEY_BIAS));
 }
 
+// The occupancy bit of block k (in the key range): its superblock of 8^3 blocks.
+fn occupancy_bit(k: vec3<i32>) -> u32 {
+    let sb = vec3<u32>(k + vec3<i32>(i32(KEY_BIAS))) >> vec3<u32>(3u);
+    return sb.x + OCC_DIM * (sb.y + OCC_DIM * sb.z);
+}
+
 // (x * 73856093 ^ y * 19349669 ^ z * 83492791) mod capacity, on wrapping u32 products;
 // `mask` is capacity - 1 (a power of two).
 fn hash_slot(k: vec3<i32>, mask: u32) -> u32 {
@@ -35,8 +43,13 @@ fn voxel_texel(s: u32, l: vec3<u32>) -> vec3<u32> {
     return vec3<u32>(8u * l.z + l.x, 8u * (s % rows) + l.y, s / rows);
 }
 
-// The block table slot holding block k (keys in table[0 .. capacity), block slot indices in
-// table[capacity .. 2 capacity)), or NONE: linear probing from the hash, at most MAX_PROBES
+// Word i of the block table (keys in [0, capacity), block slot indices in [capacity,
+// 2 capacity)), TABLE_TEX_W words a row of its texture.
+fn table(i: u32) -> u32 {
+    return textureLoad(table_tex, vec2<u32>(i % TABLE_TEX_W, i / TABLE_TEX_W)).x;
+}
+
+// The block table slot holding block k, or NONE: linear probing from the hash, at most MAX_PROBES
 // slots, stopping at an empty one (an insert takes the first empty slot and nothing is ever
 // removed, so a key is never behind an empty slot).
 fn table_slot(k: vec3<i32>) -> u32 {
@@ -47,7 +60,7 @@ fn table_slot(k: vec3<i32>) -> u32 {
     let mask = p.table.x;
     var s = hash_slot(k, mask);
     for (var i = 0u; i < MAX_PROBES; i++) {
-        let here = table[s];
+        let here = table(s);
         if (here == key) {
             return s;
         }
@@ -65,7 +78,7 @@ fn lookup(k: vec3<i32>) -> u32 {
     if (s == NONE) {
         return NONE;
     }
-    return table[p.table.x + 1u + s];
+    return table(p.table.x + 1u + s);
 }
 
 // m * (q, 1) for a row-major rigid transform (three rows), each row ((m0 x + m1 y) + m2 z) + m3.

@@ -50,6 +50,12 @@ mod consts {
         NONE: u32 = u32::MAX,
         /// Longest probe sequence of the block table and the frame's candidate set.
         MAX_PROBES: u32 = 128,
+        /// Words a row of the block table's texture copy.
+        TABLE_TEX_W: u32 = 4096,
+        /// Occupancy: one bit per superblock of 8^3 blocks (128^3 of them cover the key range)
+        /// set when one of its blocks is allocated, so the raycast crosses empty space without
+        /// probing the block table. `OCC_DIM` superblocks an axis.
+        OCC_DIM: u32 = 128,
         F_COLOR: u32 = 1,
         F_CONFIDENCE: u32 = 2,
         // counters: the volume's (kept), then the frame's (cleared before each frame)
@@ -69,6 +75,9 @@ mod consts {
 }
 use consts::*;
 pub use consts::{KEY_BIAS, MAX_PROBES};
+
+/// Words of the occupancy bit set (`OCC_DIM^3` bits).
+const OCC_WORDS: u32 = OCC_DIM * OCC_DIM * OCC_DIM / 32;
 
 /// Counters in the counts buffer; the frame's start at `C_TOUCHED`.
 const N_COUNTS: u64 = 10;
@@ -390,6 +399,15 @@ pub struct Volume {
     color: wgpu::Texture,
     views: [wgpu::TextureView; 3],
     table: wgpu::Buffer,
+    /// The block table's copy that touch and the raycast read (refreshed before them when a
+    /// frame allocated blocks).
+    table_tex: wgpu::Texture,
+    table_view: wgpu::TextureView,
+    table_dirty: std::sync::atomic::AtomicBool,
+    /// The occupancy bit set, and its texture copy (kept with the table's).
+    occupancy: wgpu::Buffer,
+    occupancy_tex: wgpu::Texture,
+    occupancy_view: wgpu::TextureView,
     stamps: wgpu::Buffer,
     frame_tab: wgpu::Buffer,
     active: wgpu::Buffer,
@@ -434,6 +452,12 @@ fn atlas_texture(gpu: &Gpu, atlas: &Atlas, format: wgpu::TextureFormat, label: &
             | wgpu::TextureUsages::COPY_DST,
         view_formats: &[],
     })
+}
+
+/// The size of the texture copy of `words` words (a power of two), `TABLE_TEX_W` a row.
+fn words_extent(words: u32) -> wgpu::Extent3d {
+    let (width, height) = if words <= TABLE_TEX_W { (words, 1) } else { (TABLE_TEX_W, words / TABLE_TEX_W) };
+    wgpu::Extent3d { width, height, depth_or_array_layers: 1 }
 }
 
 /// The index of voxel `i` (local linear index) of slot `s` in a read-back `extent` region.
@@ -486,6 +510,29 @@ impl Volume {
         let views = [&tsdf, &weight, &color].map(|t| t.create_view(&Default::default()));
         let copy_dst = wgpu::BufferUsages::COPY_DST;
         let table = storage_buffer(&gpu, "fusion block table", table_bytes, copy_dst | wgpu::BufferUsages::COPY_SRC);
+        let table_tex = gpu.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("fusion block table copy"),
+            size: words_extent(2 * capacity),
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::R32Uint,
+            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        let table_view = table_tex.create_view(&Default::default());
+        let occupancy = storage_buffer(&gpu, "fusion occupancy", 4 * OCC_WORDS as u64, copy_dst | wgpu::BufferUsages::COPY_SRC);
+        let occupancy_tex = gpu.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("fusion occupancy copy"),
+            size: words_extent(OCC_WORDS),
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::R32Uint,
+            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        let occupancy_view = occupancy_tex.create_view(&Default::default());
         let stamps = storage_buffer(&gpu, "fusion stamps", 4 * capacity as u64, copy_dst);
         let frame_tab = storage_buffer(&gpu, "fusion candidates", 8 * frame_capacity as u64, copy_dst);
         let active = storage_buffer(&gpu, "fusion active blocks", 4 * budget as u64, copy_dst);
@@ -533,6 +580,7 @@ impl Volume {
                 ("stamps", b(&stamps)),
                 ("block_keys", b(&block_keys)),
                 ("active_list", b(&active)),
+                ("occupancy", b(&occupancy)),
             ])?,
             pipeline: pipelines.allocate.clone(),
             args: args.clone(),
@@ -554,6 +602,12 @@ impl Volume {
             color,
             views,
             table,
+            table_tex,
+            table_view,
+            table_dirty: false.into(),
+            occupancy,
+            occupancy_tex,
+            occupancy_view,
             stamps,
             frame_tab,
             active,
@@ -581,7 +635,7 @@ impl Volume {
         let atlas = Atlas::for_budget(budget, max_dim)?;
         let capacity = (2 * budget as u64).next_power_of_two().max(64);
         let frame_capacity = (2 * budget.min(MAX_FRAME_SLOTS / 2)).next_power_of_two().clamp(MIN_FRAME_SLOTS, MAX_FRAME_SLOTS) as u64;
-        Ok(atlas.slots() * BLOCK_BYTES + 12 * capacity + 8 * budget as u64 + 8 * frame_capacity + 4 * N_COUNTS + 32)
+        Ok(atlas.slots() * BLOCK_BYTES + 20 * capacity + 8 * budget as u64 + 8 * frame_capacity + 8 * OCC_WORDS as u64 + 4 * N_COUNTS + 32)
     }
 
     pub fn gpu(&self) -> &Arc<Gpu> {
@@ -613,7 +667,7 @@ impl Volume {
             block_budget: self.params.block_budget as usize,
             table_slots: self.capacity as usize,
             voxel_bytes: self.atlas.slots() * BLOCK_BYTES,
-            table_bytes: 12 * self.capacity as u64 + 8 * self.params.block_budget as u64 + 8 * self.frame_capacity as u64 + 4 * N_COUNTS,
+            table_bytes: 20 * self.capacity as u64 + 8 * self.params.block_budget as u64 + 8 * self.frame_capacity as u64 + 8 * OCC_WORDS as u64 + 4 * N_COUNTS,
             frame_bytes,
         }
     }
@@ -724,7 +778,7 @@ impl Volume {
             ("frame_depth_out", tv(&frame[0])),
             ("frame_weight_out", tv(&frame[1])),
             ("frame_color_out", tv(&frame[2])),
-            ("table", b(&self.table)),
+            ("table_tex", wgpu::BindingResource::TextureView(&self.table_view)),
             ("stamps", b(&self.stamps)),
             ("frame_tab", b(&self.frame_tab)),
             ("active_list", b(&self.active)),
@@ -791,6 +845,7 @@ impl Volume {
     fn run_frame(&mut self, touch: Option<wgpu::BindGroup>, k: &Intrinsics, pose: &Pose, flags: u32) -> Result<FrameReport> {
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
         self.next_frame(&mut enc);
+        self.sync_table(&mut enc);
         let params = self.uniforms(k, pose, flags, 0);
         self.gpu.queue.write_buffer(&self.frame_uniform, 0, bytemuck::bytes_of(&params));
         self.begin_frame(&mut enc);
@@ -803,6 +858,23 @@ impl Volume {
         };
         self.encode_stages(&mut enc, &touch, Some(&inputs.integrate));
         self.finish_frame(enc)
+    }
+
+    /// Brings the block table's texture copy up to date (after a frame that allocated blocks).
+    fn sync_table(&self, enc: &mut wgpu::CommandEncoder) {
+        if self.table_dirty.swap(false, std::sync::atomic::Ordering::Relaxed) {
+            for (buffer, texture, words) in [(&self.table, &self.table_tex, 2 * self.capacity), (&self.occupancy, &self.occupancy_tex, OCC_WORDS)] {
+                let extent = words_extent(words);
+                enc.copy_buffer_to_texture(
+                    wgpu::TexelCopyBufferInfo {
+                        buffer,
+                        layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * extent.width), rows_per_image: None },
+                    },
+                    wgpu::TexelCopyTextureInfo { texture, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
+                    extent,
+                );
+            }
+        }
     }
 
     /// Clears the frame's counters and candidate set.
@@ -852,6 +924,9 @@ impl Volume {
             None => None,
         };
         self.blocks = c[C_ALLOCATED as usize] as usize - c[C_LOST as usize] as usize;
+        if c[C_NEW as usize] > 0 {
+            self.table_dirty.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
         let at = |i: u32| c[i as usize] as usize;
         Ok(FrameReport {
             touched: at(C_TOUCHED),
@@ -883,6 +958,7 @@ impl Volume {
         gpu.queue.write_buffer(&keys_in, 0, bytemuck::cast_slice(&keys));
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         self.next_frame(&mut enc);
+        self.sync_table(&mut enc);
         let k = Intrinsics { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, width: 1, height: 1 };
         let params = self.uniforms(&k, &Pose::IDENTITY, 0, keys.len() as u32);
         gpu.queue.write_buffer(&self.frame_uniform, 0, bytemuck::bytes_of(&params));
@@ -890,7 +966,7 @@ impl Volume {
         let bind_group = gpu.bind_group(&self.pipelines.touch_list, &[
             ("p", b(&self.frame_uniform)),
             ("keys_in", b(&keys_in)),
-            ("table", b(&self.table)),
+            ("table_tex", wgpu::BindingResource::TextureView(&self.table_view)),
             ("stamps", b(&self.stamps)),
             ("frame_tab", b(&self.frame_tab)),
             ("active_list", b(&self.active)),
@@ -915,7 +991,8 @@ impl Volume {
         let tv = wgpu::BindingResource::TextureView;
         let bind_group = self.gpu.bind_group(&self.pipelines.raycast, &[
             ("p", self.view_uniform.as_entire_binding()),
-            ("table", self.table.as_entire_binding()),
+            ("table_tex", wgpu::BindingResource::TextureView(&self.table_view)),
+            ("occupancy_tex", tv(&self.occupancy_view)),
             ("tsdf", tv(&self.views[0])),
             ("weight", tv(&self.views[1])),
             ("color", tv(&self.views[2])),
@@ -925,6 +1002,7 @@ impl Volume {
         ])?;
         let d = Dispatch { pipeline: self.pipelines.raycast.clone(), bind_group, workgroups: [groups(k.width, 8), groups(k.height, 8), 1] };
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        self.sync_table(&mut enc);
         d.encode(&mut enc.begin_compute_pass(&Default::default()));
         self.gpu.queue.submit([enc.finish()]);
         view.origin = [params.t_wc[0][3], params.t_wc[1][3], params.t_wc[2][3]];
