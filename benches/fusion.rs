@@ -63,8 +63,9 @@ fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
 }
 
 /// The blocks the reference's allocation gives for views of the inside of a 5 x 5 x 3 m room
-/// (a box seen from within: floor, ceiling, four walls) at 1 cm: 24 views from the room's
-/// middle, 8 directions at 3 heights of gaze, 640x480, f = 525 (about 63 x 49 degrees).
+/// (a box seen from within: floor, ceiling, four walls) at 1 cm: 40 views from the room's
+/// middle, 8 directions at 5 heights of gaze (up to 69 degrees up and down, so the floor and
+/// ceiling are seen whole), 640x480, f = 525 (about 63 x 49 degrees).
 fn room_blocks() -> (usize, f64) {
     let (w, d, h) = (5.0, 5.0, 3.0);
     let k = camera(640, 480, 525.0);
@@ -73,7 +74,7 @@ fn room_blocks() -> (usize, f64) {
     let t = Instant::now();
     let centre = [w / 2.0, -h / 2.0, d / 2.0];
     for i in 0..8 {
-        for pitch in [-0.6f64, 0.0, 0.6] {
+        for pitch in [-1.2f64, -0.6, 0.0, 0.6, 1.2] {
             let a = i as f64 * std::f64::consts::FRAC_PI_4;
             let target = add(centre, [a.cos(), pitch.tan(), a.sin()]);
             let pose = look_at(centre, target);
@@ -229,7 +230,7 @@ fn main() {
         let bytes = blocks as u64 * 6144;
         let need = Volume::memory_for(blocks as u32, gpu.limits.max_texture_dimension_3d).unwrap();
         println!(
-            "room 5 x 5 x 3 m at 1 cm (24 views from its middle, reference allocation in {s:.1} s): {blocks} blocks, \
+            "room 5 x 5 x 3 m at 1 cm (40 views from its middle, reference allocation in {s:.1} s): {blocks} blocks, \
              voxels {:.0} MiB, volume with a budget of exactly that {:.0} MiB",
             bytes as f64 / 1048576.0,
             need as f64 / 1048576.0

@@ -69,10 +69,10 @@ fn quantised(c: &[[f32; 3]]) -> Vec<[f32; 3]> {
 /// per voxel `|tsdf - tsdf_ref| <= tol`, `|W - W_ref| <= tol * max(1, W_ref)`, colour within
 /// its per-voxel bound `color_bound` (the 8-bit storage, see the integration test), and the
 /// unobserved voxels identical. Returns (max tsdf error, max weight error, max colour error /
-/// its bound, voxels compared).
-fn compare(gpu: &fref::Volume, cpu: &fref::Volume, tol: f32, color_bound: &HashMap<([i32; 3], usize), f32>) -> (f32, f32, f32, usize) {
+/// its bound, voxels compared, voxels whose tsdf differs in any bit).
+fn compare(gpu: &fref::Volume, cpu: &fref::Volume, tol: f32, color_bound: &HashMap<([i32; 3], usize), f32>) -> (f32, f32, f32, usize, usize) {
     assert_eq!(gpu.block_coords(), cpu.block_coords(), "allocated blocks differ");
-    let (mut et, mut ew, mut ec, mut n) = (0.0f32, 0.0f32, 0.0f32, 0);
+    let (mut et, mut ew, mut ec, mut n, mut differ) = (0.0f32, 0.0f32, 0.0f32, 0, 0);
     for b in cpu.block_coords() {
         let (g, c) = (gpu.block(b).unwrap(), cpu.block(b).unwrap());
         for (i, (x, y)) in g.voxels.iter().zip(&c.voxels).enumerate() {
@@ -93,9 +93,10 @@ fn compare(gpu: &fref::Volume, cpu: &fref::Volume, tol: f32, color_bound: &HashM
             et = et.max(dt);
             ew = ew.max(dw);
             n += 1;
+            differ += (x.tsdf.to_bits() != y.tsdf.to_bits()) as usize;
         }
     }
-    (et, ew, ec, n)
+    (et, ew, ec, n, differ)
 }
 
 /// Per voxel (block, index), its weight.
@@ -160,8 +161,12 @@ fn allocation_and_integration_match_the_reference_voxel_for_voxel() {
         assert!(got.warning().is_none());
     }
     let back = vol.to_reference().unwrap();
-    let (et, ew, ec, n) = compare(&back, &cpu, 1e-5, &color_bound);
-    eprintln!("integration: {n} observed voxels in {} blocks; max |tsdf error| {et:.3e}, max |weight error| {ew:.3e}, max colour error {ec:.3} of its bound", cpu.block_count());
+    let (et, ew, ec, n, differ) = compare(&back, &cpu, 1e-5, &color_bound);
+    eprintln!(
+        "integration: {n} observed voxels in {} blocks; max |tsdf error| {et:.3e} ({differ} voxels not bit-identical), \
+         max |weight error| {ew:.3e}, max colour error {ec:.3} of its bound",
+        cpu.block_count()
+    );
     assert!(n > 100_000);
 }
 

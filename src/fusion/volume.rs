@@ -4,29 +4,34 @@
 //! The arithmetic is the CPU reference's ([`crate::fusion::reference`], `docs/fusion.md`), in
 //! f32 and in its order; `tests/fusion_gpu.rs` checks every kernel against it.
 //!
-//! **Storage.** Voxel `l` of block slot `s` is texel `o(s) + l` of three 3D textures, `o(s) =
-//! 8 ((s % AX), (s / AX) % AY, s / (AX AY))`, sized for the block budget at creation: tsdf
-//! `r32float`, weight `r32float`, colour `r32uint` (RGBA8, red in the low byte): 12 bytes a
-//! voxel. Textures are zero-initialised; a voxel of weight 0 is unobserved whatever its tsdf
-//! (the reference's new voxel holds tsdf 1, which the update never reads: `tsdf * 0`), so a new
-//! block needs no clearing. Colour is stored with 8 bits a channel after each update (as
+//! **Storage** (design and figures: `docs/fusion.md` part 2). Three 3D texture atlases sized
+//! for the block budget at creation: tsdf `r32float`, weight `r32float`, colour `r32uint` (RGBA8,
+//! red in the low byte): 12 bytes a voxel, 6 KiB a block. Block slot `s` is a 64 x 8 texel tile
+//! ([`Atlas`]), so a block is one contiguous run of each texture where textures are linear
+//! (CPU drivers). Textures are zero-initialised; a voxel of weight 0 is unobserved whatever its
+//! tsdf (the reference's new voxel holds tsdf 1, which the update never reads: `tsdf * 0`), so a
+//! new block needs no clearing. Colour is stored with 8 bits a channel after each update (as
 //! InfiniTAM and nvblox do): each update rounds to the nearest 1/255.
 //!
-//! **Block table.** Open addressing in one buffer: `capacity` (a power of two, at least twice the
-//! budget) packed keys, then `capacity` block indices; linear probing from
+//! **Block table.** Open addressing in one storage buffer: `capacity` (a power of two, at least
+//! twice the budget) packed keys, then `capacity` block slot indices; linear probing from
 //! `(x * 73856093 ^ y * 19349669 ^ z * 83492791) mod capacity` for at most [`MAX_PROBES`] slots.
 //! A key packs the block coordinates, each in `[-512, 512)`, into one u32 (10 bits an axis and a
 //! valid bit); blocks outside that range are clipped off the pixel's band and the pixel is
 //! counted ([`FrameReport::out_of_range_pixels`]), never wrapped. A per-slot frame stamp makes
-//! each touched block enter the frame's active list once.
+//! each touched block enter the frame's active list once. Lookups (touch, raycast) read an
+//! `r32uint` texture copy of the table, refreshed before them when a frame allocated blocks;
+//! an occupancy bit per superblock of 8^3 blocks lets the raycast cross empty space without
+//! probing.
 //!
-//! **A frame** (one submission, then its counters are read back): `touch` per pixel (the frame's
-//! inputs into a frame texture; every block of its band looked up: found blocks are stamped,
-//! missing ones enter the frame's candidate set once), `allocate` per candidate (a block index
-//! under the budget by `atomicAdd`, the key inserted by `atomicCompareExchangeWeak`; over budget:
-//! refused, counted), then `integrate` per voxel of the active blocks, dispatched indirectly
-//! from the counts the device wrote. Only allocated blocks ever enter the table (candidates are
-//! distinct and not in it), so it never holds more than the budget's keys.
+//! **A frame** (one submission, then its counters are read back): `touch` per 8 x 8 tile of
+//! pixels (the frame's inputs into r32 frame textures; every block of the tile's bands looked up
+//! once: found blocks are stamped, missing ones enter the frame's candidate set once),
+//! `allocate` per candidate (a block index under the budget by `atomicAdd`, the key inserted by
+//! `atomicCompareExchangeWeak`; over budget: refused, counted), then `integrate` per voxel of
+//! the active blocks, dispatched indirectly from the counts the device wrote. Only allocated
+//! blocks ever enter the table (candidates are distinct and not in it), so it never holds more
+//! than the budget's keys.
 
 use std::sync::Arc;
 use std::time::Instant;
