@@ -15,7 +15,6 @@ use drnet_wgpu::fusion::reference::{self as fref, DepthFrame, MeshParams};
 use drnet_wgpu::fusion::{Pose, RaycastView, TsdfParams, Volume};
 use drnet_wgpu::Gpu;
 
-#[allow(dead_code)]
 #[path = "../tests/common/fusion.rs"]
 mod scene;
 use scene::*;
@@ -235,5 +234,7 @@ fn main() {
             bytes as f64 / 1048576.0,
             need as f64 / 1048576.0
         );
+        let margin = Volume::memory_for(100_000, gpu.limits.max_texture_dimension_3d).unwrap();
+        println!("  a budget of 100,000 blocks (furniture, margin): {:.0} MiB", margin as f64 / 1048576.0);
     }
 }
