@@ -5,8 +5,10 @@
 //! the read back + CPU marching cubes time, memory; and the blocks a 5 x 5 x 3 m room takes at
 //! 1 cm (from the reference's allocation of views of it).
 //!
-//! `cargo bench --bench fusion [-- --frames N --voxel M --trunc VOXELS --room]`;
-//! `DRNET_ADAPTER` picks the adapter.
+//! `cargo bench --bench fusion [-- --frames N --voxel M --trunc VOXELS --budget BLOCKS
+//! --only integrate,raycast,mesh,cpu --no-color --room --dump DIR]`; `DRNET_ADAPTER` picks the
+//! adapter. `--dump DIR` writes the frames for `benches/open3d_tabletop.py` (the same frames
+//! fused by Open3D's `VoxelBlockGrid`).
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -96,6 +98,22 @@ fn room_blocks() -> (usize, f64) {
     (vol.block_count(), t.elapsed().as_secs_f64())
 }
 
+/// Writes the frames for another fusion system: `camera.txt` (fx fy cx cy width height),
+/// `poses.txt` (one camera-to-world 4x4 row-major matrix a line), `depth_NNN.f32` (row-major
+/// little-endian f32 metres, 0 = none) and `color_NNN.rgb` (row-major RGB8).
+fn dump(dir: &std::path::Path, k: &drnet_wgpu::fusion::Intrinsics, poses: &[Pose], views: &[Render]) {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(dir.join("camera.txt"), format!("{} {} {} {} {} {}\n", k.fx, k.fy, k.cx, k.cy, k.width, k.height)).unwrap();
+    let lines: Vec<String> = poses.iter().map(|p| p.matrix().iter().flatten().map(|x| format!("{x:.17}")).collect::<Vec<_>>().join(" ")).collect();
+    std::fs::write(dir.join("poses.txt"), lines.join("\n") + "\n").unwrap();
+    for (i, v) in views.iter().enumerate() {
+        let depth: Vec<u8> = v.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+        std::fs::write(dir.join(format!("depth_{i:03}.f32")), depth).unwrap();
+        let rgb: Vec<u8> = v.color.iter().flat_map(|c| c.map(|x| (x.clamp(0.0, 1.0) * 255.0).round() as u8)).collect();
+        std::fs::write(dir.join(format!("color_{i:03}.rgb")), rgb).unwrap();
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let frames: usize = arg(&args, "--frames", 30);
@@ -116,6 +134,11 @@ fn main() {
     let poses = orbit(frames);
     let views: Vec<Render> = poses.iter().map(|pose| render(&scene, &k, pose)).collect();
     println!("rendered {frames} frames in {:.1} s", t.elapsed().as_secs_f64());
+
+    if let Some(dir) = args.iter().position(|a| a == "--dump").and_then(|i| args.get(i + 1)) {
+        dump(std::path::Path::new(dir), &k, &poses, &views);
+        println!("wrote the frames to {dir} (for benches/open3d_tabletop.py)");
+    }
 
     let t = Instant::now();
     let mut vol = Volume::new(gpu.clone(), p).unwrap();
