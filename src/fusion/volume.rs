@@ -293,7 +293,7 @@ pub struct VolumeStats {
     pub voxel_bytes: u64,
     /// Block table, stamps, block list, active list, candidate set, counters.
     pub table_bytes: u64,
-    /// Per-frame inputs and the frame texture at the last frame's size.
+    /// Per-frame inputs and the frame textures at the last frame's size.
     pub frame_bytes: u64,
 }
 
@@ -369,7 +369,7 @@ struct Pipelines {
     raycast: Arc<Pipeline>,
 }
 
-/// Per-size frame resources: host-input buffers, the frame texture and the bind groups that
+/// Per-size frame resources: host-input buffers, the frame textures and the bind groups that
 /// use them.
 struct FrameInputs {
     width: u32,
