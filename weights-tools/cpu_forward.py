@@ -1,6 +1,6 @@
 """Time one forward pass of the full default StereoDRNet on the CPU and report peak memory.
 
-    python weights-tools/cpu_forward.py --width 960 --height 540 --threads 2
+    python3 weights-tools/cpu_forward.py --width 960 --height 540 --threads 2
 
 Weights are the default PyTorch initialisation (the timing does not depend on them); the
 input is a random RGB pair in [0, 1].  Prints wall time of the forward (torch.no_grad,
@@ -9,15 +9,12 @@ peak resident set size (resource.getrusage ru_maxrss).
 """
 import argparse
 import json
-import os
 import resource
-import sys
 import time
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from stereodrnet import StereoDRNet, StereoDRNetConfig, infer  # noqa: E402
+from drnet_tools.stereodrnet import StereoDRNet, StereoDRNetConfig, infer
 
 
 def main():

@@ -12,19 +12,19 @@ import sys
 
 from PIL import Image
 
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+from drnet_tools import REPO
 
 
 def main():
-    disp = Image.open(sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "out", "left_disp_color.png"))
-    tiles = [Image.open(os.path.join(ROOT, "samples", n)).convert("RGB") for n in ("left.png", "right.png")]
+    disp = Image.open(sys.argv[1] if len(sys.argv) > 1 else os.path.join(REPO, "out", "left_disp_color.png"))
+    tiles = [Image.open(os.path.join(REPO, "samples", n)).convert("RGB") for n in ("left.png", "right.png")]
     tiles.append(disp.convert("RGB"))
     w, h = tiles[0].size
     gap = 6
     fig = Image.new("RGB", (3 * w + 2 * gap, h), (255, 255, 255))
     for i, t in enumerate(tiles):
         fig.paste(t.resize((w, h)), (i * (w + gap), 0))
-    fig.save(os.path.join(ROOT, "docs", "sample.png"), optimize=True)
+    fig.save(os.path.join(REPO, "docs", "sample.png"), optimize=True)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import skimage.data
 from PIL import Image
 from skimage.transform import resize
 
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+from drnet_tools import REPO
 
 
 def main():
@@ -15,7 +15,7 @@ def main():
     h, w = left.shape[:2]
     for name, im in (("left", left), ("right", right)):
         small = (resize(im, (h // 2, w // 2), anti_aliasing=True) * 255).round().astype(np.uint8)
-        Image.fromarray(small).save(os.path.join(ROOT, "samples", f"{name}.png"), optimize=True)
+        Image.fromarray(small).save(os.path.join(REPO, "samples", f"{name}.png"), optimize=True)
 
 
 if __name__ == "__main__":

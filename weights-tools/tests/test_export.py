@@ -1,15 +1,13 @@
 import os
-import sys
 
 import pytest
 import torch
 from safetensors import safe_open
 
-HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, HERE)
-import export  # noqa: E402
-from export import export_model, export_state_dict, load_safetensors  # noqa: E402
-from stereodrnet import StereoDRNet, StereoDRNetConfig, infer  # noqa: E402
+import export as export_script
+from drnet_tools import evaluation
+from drnet_tools.export import export_model, export_state_dict, load_safetensors
+from drnet_tools.stereodrnet import StereoDRNet, StereoDRNetConfig, infer
 
 torch.set_num_threads(1)
 
@@ -90,7 +88,7 @@ def test_cli_dataparallel_checkpoint(tmp_path, wrap):
     cp = tmp_path / "ckpt.pt"
     torch.save(ckpt, cp)
     out = tmp_path / "out.safetensors"
-    export.main([str(cp), str(out)] + extra)
+    export_script.main([str(cp), str(out)] + extra)
     cfg, m2 = load_safetensors(str(out))
     assert cfg == CFG
     assert_same_state(m, m2)
@@ -101,7 +99,7 @@ def test_cli_config_json_string_in_checkpoint(tmp_path):
     cp = tmp_path / "ckpt.pt"
     torch.save({"model": m.state_dict(), "config": CFG.to_json()}, cp)
     out = tmp_path / "o.safetensors"
-    export.main([str(cp), str(out), "--half"])
+    export_script.main([str(cp), str(out), "--half"])
     cfg, _ = load_safetensors(str(out))
     assert cfg == CFG
 
@@ -110,7 +108,7 @@ def test_raw_state_dict_without_config_fails(tmp_path):
     cp = tmp_path / "ckpt.pt"
     torch.save(trained_like_model().state_dict(), cp)
     with pytest.raises(SystemExit):
-        export.main([str(cp), str(tmp_path / "o.safetensors")])
+        export_script.main([str(cp), str(tmp_path / "o.safetensors")])
 
 
 def test_mismatched_state_dict_rejected(tmp_path):
@@ -126,22 +124,20 @@ def test_mismatched_state_dict_rejected(tmp_path):
 def test_evaluate_runs_every_head():
     import numpy as np
 
-    import evaluate
-
     rng = np.random.default_rng(11)
     left, right = (rng.uniform(0, 1, (40, 70, 3)).astype(np.float32) for _ in range(2))  # not a multiple of 32
     m = trained_like_model()
-    heads = evaluate.run_heads(m, left, right)
-    assert list(heads) == list(evaluate.HEADS)
+    heads = evaluation.run_heads(m, left, right)
+    assert list(heads) == list(evaluation.HEADS)
     for d in heads.values():
         assert d.shape == (40, 70) and np.isfinite(d).all() and d.std() > 0
     assert len({float(d.mean()) for d in heads.values()}) == 4  # four different answers
-    np.testing.assert_array_equal(evaluate.run_network(m, left, right), heads["disp_refined"])
-    method = evaluate.NetworkMethod(m)
+    np.testing.assert_array_equal(evaluation.run_network(m, left, right), heads["disp_refined"])
+    method = evaluation.NetworkMethod(m)
     d, valid = method(left, right, 16)
-    assert valid is None and list(method.heads) == list(evaluate.HEADS)
+    assert valid is None and list(method.heads) == list(evaluation.HEADS)
     np.testing.assert_array_equal(d, heads["disp_refined"])
     flat = trained_like_model(StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1], refinement=False))
-    h = evaluate.run_heads(flat, left, right)
+    h = evaluation.run_heads(flat, left, right)
     assert "disp_refined" not in h
-    np.testing.assert_array_equal(evaluate.run_network(flat, left, right), h["disp3"])
+    np.testing.assert_array_equal(evaluation.run_network(flat, left, right), h["disp3"])

@@ -1,10 +1,5 @@
-import os
-import sys
-
-HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, HERE)
-from flops import count_macs  # noqa: E402
-from stereodrnet import StereoDRNetConfig  # noqa: E402
+from drnet_tools.flops import count_macs
+from drnet_tools.stereodrnet import StereoDRNetConfig
 
 
 def test_flops_960x540():

@@ -1,18 +1,15 @@
 import os
-import sys
 
 import pytest
 import torch
 from safetensors import safe_open
 from safetensors.torch import load_file
 
-HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, HERE)
-import golden  # noqa: E402
-from export import load_safetensors  # noqa: E402
-from stereodrnet import StereoDRNetConfig, infer  # noqa: E402
+from drnet_tools import REPO, golden
+from drnet_tools.export import load_safetensors
+from drnet_tools.stereodrnet import StereoDRNetConfig, infer
 
-DATA = os.path.join(os.path.dirname(HERE), "tests", "data")
+DATA = os.path.join(REPO, "tests", "data")
 NAMES = [c["name"] for c in golden.CASES]
 
 

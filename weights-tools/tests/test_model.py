@@ -1,12 +1,10 @@
 import os
-import sys
 
 import pytest
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import stereodrnet as sd  # noqa: E402
-from stereodrnet import StereoDRNet, StereoDRNetConfig, infer  # noqa: E402
+from drnet_tools import stereodrnet as sd
+from drnet_tools.stereodrnet import StereoDRNet, StereoDRNetConfig, infer
 
 torch.set_num_threads(1)
 

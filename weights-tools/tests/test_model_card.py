@@ -2,14 +2,13 @@
 fake run (no model is run)."""
 import json
 import os
-import sys
 
 import pytest
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, ".."))
+from drnet_tools import card as cardlib
+from drnet_tools import runlog
 
-import model_card as mc  # noqa: E402
+
 
 ARGS = {"ckpt_dir": "/some/where/run", "data": "synth", "data_root": None, "maxdisp": 96,
         "feature_blocks": [3, 15, 6], "no_refinement": False, "crop": [192, 320], "batch": 1, "lr": 0.001,
@@ -61,9 +60,9 @@ def _fake_run(d, steps=250, resume_at=None):
 
 def test_parse_and_window(tmp_path):
     _fake_run(str(tmp_path), 250)
-    rows = mc.read_csv_rows(str(tmp_path / "train_log.csv"))
+    rows = runlog.read_csv_rows(str(tmp_path / "train_log.csv"))
     assert rows[0]["step"] == 1 and isinstance(rows[0]["step"], int) and rows[0]["time"].startswith("2026")
-    bins = mc.window_table(rows, 100)
+    bins = runlog.window_table(rows, 100)
     assert [b["step"] for b in bins] == [100, 200, 250]
     assert [b["steps"] for b in bins] == [100, 100, 50]  # each row covers the steps since the previous
     # step-weighted mean: step 1 covers 1 step, step 10 covers 9, ...
@@ -72,76 +71,76 @@ def test_parse_and_window(tmp_path):
     assert bins[0]["epe"] == pytest.approx(sum(x["epe"] * wi for x, wi in zip(r, w)) / 100)
     assert bins[1]["hours"] == pytest.approx(2000 / 3600)
     assert bins[2]["bad3"] == pytest.approx(sum(90 - s / 10 for s in range(210, 251, 10)) / 5)
-    so = mc.parse_train_stdout(str(tmp_path / "train.log"))
+    so = runlog.parse_train_stdout(str(tmp_path / "train.log"))
     assert so["config"]["maxdisp"] == 96 and so["args"]["crop"] == [192, 320]
     assert so["saves"] == [66, 128] and so["starts"] == 1
-    v = mc.val_table(mc.read_csv_rows(str(tmp_path / "val_log.csv")), rows)
+    v = runlog.val_table(runlog.read_csv_rows(str(tmp_path / "val_log.csv")), rows)
     assert [x["step"] for x in v] == [50, 100, 150, 200, 250]
     assert v[0]["hours"] == pytest.approx(500 / 3600)
 
 
 def test_resume_dedupes_and_missing_logs(tmp_path):
     _fake_run(str(tmp_path), 200, resume_at=128)
-    rows = mc.read_csv_rows(str(tmp_path / "train_log.csv"))
-    d = mc.dedupe_steps(rows)
+    rows = runlog.read_csv_rows(str(tmp_path / "train_log.csv"))
+    d = runlog.dedupe_steps(rows)
     assert [r["step"] for r in d] == sorted({r["step"] for r in rows})
     assert all(r["loss"] == 999.0 for r in d if r["step"] > 128)  # the later log wins
-    assert mc.parse_train_stdout(str(tmp_path / "train.log"))["starts"] == 2
-    assert mc.read_csv_rows(str(tmp_path / "nope.csv")) == []
-    assert mc.parse_train_stdout(None)["args"] is None
-    assert mc.window_table([], 100) == []
+    assert runlog.parse_train_stdout(str(tmp_path / "train.log"))["starts"] == 2
+    assert runlog.read_csv_rows(str(tmp_path / "nope.csv")) == []
+    assert runlog.parse_train_stdout(None)["args"] is None
+    assert runlog.window_table([], 100) == []
 
 
 def test_precision_of_each_start_is_read(tmp_path):
     _fake_run(str(tmp_path), 200, resume_at=128)
-    so = mc.parse_train_stdout(str(tmp_path / "train.log"))
+    so = runlog.parse_train_stdout(str(tmp_path / "train.log"))
     assert [{k: r[k] for k in ("from_step", "amp", "channels_last")} for r in so["runs"]] == [
         {"from_step": 0, "amp": False, "channels_last": False}, {"from_step": 128, "amp": False, "channels_last": False}]
     assert all(r["dist_loss"] == 0.0 for r in so["runs"])
-    assert mc.precision_text(so["runs"]) == "float32"
+    assert runlog.precision_text(so["runs"]) == "float32"
     with open(tmp_path / "train.log", "a") as f:
         f.write("resuming from /some/where/run/ckpt_latest.pt at step 150\n")
         f.write(f"args {json.dumps(dict(ARGS, amp=True))}\n")
         f.write("resuming from /some/where/run/ckpt_latest.pt at step 170\n")
         f.write(f"args {json.dumps(dict(ARGS, amp=True, channels_last=True))}\n")
-    runs = mc.parse_train_stdout(str(tmp_path / "train.log"))["runs"]
+    runs = runlog.parse_train_stdout(str(tmp_path / "train.log"))["runs"]
     assert [r["from_step"] for r in runs] == [0, 128, 150, 170]
-    assert mc.precision_text(runs) == ("float32, then bfloat16 autocast (`--amp`) from step 150, then "
+    assert runlog.precision_text(runs) == ("float32, then bfloat16 autocast (`--amp`) from step 150, then "
                                        "channels-last weights (`--channels-last`) from step 170")
-    assert mc.precision_text(runs, upto=160) == "float32, then bfloat16 autocast (`--amp`) from step 150"
-    assert mc.precision_text(runs, upto=100) == "float32"
+    assert runlog.precision_text(runs, upto=160) == "float32, then bfloat16 autocast (`--amp`) from step 150"
+    assert runlog.precision_text(runs, upto=100) == "float32"
 
 
 def test_auto_window_and_fit():
     rows = [{"step": s} for s in range(10, 100_001, 10)]
-    w = mc.auto_window(rows, 100)
+    w = runlog.auto_window(rows, 100)
     assert 100_000 / w <= 30
     bins = [{"step": s, "epe": 50.0 * s ** -0.5} for s in (200, 400, 800, 1600)]
-    fit = mc.fit_power_law(bins, "epe", min_step=100)
+    fit = runlog.fit_power_law(bins, "epe", min_step=100)
     assert fit["b"] == pytest.approx(0.5) and fit["a"] == pytest.approx(50.0) and fit["r2"] == pytest.approx(1.0)
-    assert mc.steps_to(fit, 0.5) == pytest.approx(10_000)
-    assert mc.fit_power_law(bins[:2], "epe") is None
-    flat = mc.fit_power_law([{"step": s, "epe": 5.0} for s in (1, 2, 3)], "epe")
-    assert mc.steps_to(flat, 1.0) is None
+    assert runlog.steps_to(fit, 0.5) == pytest.approx(10_000)
+    assert runlog.fit_power_law(bins[:2], "epe") is None
+    flat = runlog.fit_power_law([{"step": s, "epe": 5.0} for s in (1, 2, 3)], "epe")
+    assert runlog.steps_to(flat, 1.0) is None
 
 
 def test_train_command_hides_paths():
-    cmd = mc.train_command(ARGS, DEFAULTS)
+    cmd = runlog.train_command(ARGS, DEFAULTS)
     assert cmd.startswith("python3 weights-tools/train.py --ckpt-dir DIR ")
     for part in ("--maxdisp 96", "--feature-blocks 3 15 6", "--crop 192 320", "--batch 1", "--lr 0.001",
                  "--warmup 20", "--clip-grad 10", "--val-every 50", "--keep-every 1000", "--threads 1"):
         assert part in cmd
     assert "/some" not in cmd and "--amp" not in cmd and "--lr-milestones" not in cmd
-    assert mc.train_command(dict(ARGS, amp=True, lr_milestones=[5000, 8000]), DEFAULTS).count("--amp") == 1
-    assert "--lr-milestones 5000 8000" in mc.train_command(dict(ARGS, lr_milestones=[5000, 8000]), DEFAULTS)
-    assert "--init-weights PATH" in mc.train_command(dict(ARGS, init_weights="/x/w.safetensors"), DEFAULTS)
-    s = mc.sanitize_args(dict(ARGS, export="/x/y.safetensors"))
+    assert runlog.train_command(dict(ARGS, amp=True, lr_milestones=[5000, 8000]), DEFAULTS).count("--amp") == 1
+    assert "--lr-milestones 5000 8000" in runlog.train_command(dict(ARGS, lr_milestones=[5000, 8000]), DEFAULTS)
+    assert "--init-weights PATH" in runlog.train_command(dict(ARGS, init_weights="/x/w.safetensors"), DEFAULTS)
+    s = runlog.sanitize_args(dict(ARGS, export="/x/y.safetensors"))
     assert s["ckpt_dir"] == "DIR" and s["export"] == "PATH"
 
 
 def test_render_card_without_model(tmp_path):
     _fake_run(str(tmp_path), 250)
-    tr = mc.build_training_section(str(tmp_path), __file__, {"train_step": "200"}, 100, None, "a test box",
+    tr = runlog.build_training_section(str(tmp_path), __file__, {"train_step": "200"}, 100, None, "a test box",
                                    DEFAULTS)
     assert tr["snapshot_step"] == 200 and tr["snapshot_hours"] == pytest.approx(2000 / 3600)
     assert tr["log_last_step"] == 250 and tr["mean_step_s"] == pytest.approx(10.0)
@@ -150,9 +149,9 @@ def test_render_card_without_model(tmp_path):
     res = {"StereoDRNet": {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=5.0, bad3=40.0, seconds=1.0)},
            "SGBM": {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=1.5, bad3=8.0, seconds=0.1),
                     "synth_density_before_fill": 90.0, "motorcycle_density_before_fill": 85.0}}
-    res[mc.WINDOWED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=4.5, bad3=30.0, seconds=1.0)}
-    res[mc.FILTERED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=4.25, bad3=29.0, seconds=1.0)}
-    res[mc.POLISHED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=1.4, bad3=7.5, seconds=1.0)}
+    res[cardlib.WINDOWED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=4.5, bad3=30.0, seconds=1.0)}
+    res[cardlib.FILTERED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=4.25, bad3=29.0, seconds=1.0)}
+    res[cardlib.POLISHED] = {"synth_all": m, "synth_noc": m, "motorcycle": dict(m, epe=1.4, bad3=7.5, seconds=1.0)}
     regions = {"occluded": dict(m, epe=20.0, n=10), "edges": dict(m, epe=4.0, n=30), "interior": dict(m, n=60)}
     for name in res:
         res[name]["motorcycle_regions"] = regions
@@ -166,7 +165,7 @@ def test_render_card_without_model(tmp_path):
             "evaluation": {"synth_count": 2, "synth_hw": [64, 128], "maxdisp": 96, "motorcycle_ndisp": 64,
                            "threads": 1, "results": res},
             "training": tr, "plot": False}
-    card["verdict"] = mc.verdict(card)
+    card["verdict"] = cardlib.verdict(card)
     assert "not reached" in card["verdict"][0]
     assert "EPE 1.40 px and bad-3 7.5 % on Motorcycle: it beats SGBM on both" in card["verdict"][1]
     assert "The network alone at the default scale does not." in card["verdict"][1]
@@ -175,21 +174,21 @@ def test_render_card_without_model(tmp_path):
     later = {"sha256": "1" * 64, "step": 400, "hours": 1.0, "motorcycle": {"epe": 5.5, "bad3": 41.0, "d1": 41.0},
              "synth_all": {"epe": 1.5, "bad3": 3.0, "d1": 2.0}}
     card["history"] = [later]
-    text = " ".join(mc.verdict(card))
+    text = " ".join(cardlib.verdict(card))
     b = tr["fit"]["b"]
     assert f"step 400: 5.50 px measured, {5.0 * 2 ** -b:.2f} predicted" in text, text
     assert "None is better than this file on Motorcycle or on the synthetic test set" in text
     card["history"] = [dict(later, motorcycle={"epe": 4.9, "bad3": 39.0, "d1": 39.0})]
-    text = " ".join(mc.verdict(card))
+    text = " ".join(cardlib.verdict(card))
     assert "step 400: 4.90 px measured" in text and "None is better" not in text
     card["history"] = [dict(later, step=100)]
-    assert "Snapshots of the same run after this one" not in " ".join(mc.verdict(card))
+    assert "Snapshots of the same run after this one" not in " ".join(cardlib.verdict(card))
     del card["history"]
     assert tr["dist_loss"] == []
     tr["dist_loss"] = [{"from_step": 100, "weight": 0.5, "sigma": 1.5, "stride": 2}]
     assert tr["antialias_mix"] == []
     tr["antialias_mix"] = [{"from_step": 200, "share": 0.5}]
-    md = mc.render_card(card)
+    md = cardlib.render_card(card)
     assert "From step 100, not in the paper: + 0.5 x (0.2 CE1 + 0.4 CE2 + 0.6 CE3)" in md
     assert "From step 200, 50 % of the training scenes were drawn with 2x2 supersampling" in md
     for s in ("| Motorcycle (All finite GT) | **this file** | 5.000 |", "| 250 | 0.69 |", "--ckpt-dir DIR",
@@ -215,27 +214,27 @@ def test_card_with_the_network_at_a_scale_and_aloe(tmp_path):
     real = lambda e, b: {"motorcycle": dict(m, epe=e, bad3=b), "aloe": dict(m, epe=e - 0.1, bad3=b - 1)}
     res = {"StereoDRNet": {"synth_all": m, "synth_noc": m, **real(1.7, 9.7)},
            "SGBM": {"synth_all": m, "synth_noc": m, **real(1.55, 8.7)},
-           mc.SCALED: real(1.28, 7.2), mc.SCALED_WINDOWED: real(1.27, 6.5),
-           **{f"StereoDRNet x{sc:g}": real(1.5 - sc / 10, 8.5) for sc in mc.SCALE_SWEEP}}
+           cardlib.SCALED: real(1.28, 7.2), cardlib.SCALED_WINDOWED: real(1.27, 6.5),
+           **{f"StereoDRNet x{sc:g}": real(1.5 - sc / 10, 8.5) for sc in cardlib.SCALE_SWEEP}}
     card = {"command": "c", "weights": {"file": "weights/x.safetensors", "bytes": 10, "sha256": "0" * 64,
                                         "metadata": {"dtype": "f16"}, "config": {"maxdisp": 96}, "tensor_elements": 5},
             "evaluation": {"synth_count": 2, "synth_hw": [64, 128], "maxdisp": 96, "motorcycle_ndisp": 64,
                            "threads": 1, "results": res},
             "training": {"snapshot_step": 100, "curve": [], "val": []}, "plot": False}
-    v = mc.verdict(card)
+    v = cardlib.verdict(card)
     assert "Status: reached with `--scale 1.5`.**" in v[0], v[0]
     assert "at `--scale 1.5`: EPE 1.28 px, bad-3 7.2 %" in v[0]
     assert "1.18 px / 6.2 % there (default scale 1.60 / 8.7; SGBM 1.45 / 7.7), so it beats SGBM" in v[1], v[1]
     assert not any("This is expected at step" in x for x in v)
-    table = mc.scale_table(res)
+    table = cardlib.scale_table(res)
     assert "| `--scale 1` (default) | 1.700 | 9.70 | 1.600 | 8.70 |" in table, table
     assert "| `--scale 1.5` | 1.280 | 7.20 | 1.180 | 6.20 |" in table
     assert "| OpenCV SGBM | 1.550 | 8.70 | 1.450 | 7.70 |" in table
     # a scale that does not beat SGBM: not reached
-    res[mc.SCALED] = real(1.6, 9.0)
-    assert "Status: not reached.**" in mc.verdict(card)[0]
+    res[cardlib.SCALED] = real(1.6, 9.0)
+    assert "Status: not reached.**" in cardlib.verdict(card)[0]
     card["verdict"] = v
-    md = mc.render_card(card)
+    md = cardlib.render_card(card)
     assert "| Aloe, third size (All finite GT) | this file, `--scale 1.5` |" in md
     assert "The network alone at the scales the card ran" in md
 
@@ -244,9 +243,9 @@ def test_batch_norm_freeze_is_read_and_fitted_after(tmp_path):
     _fake_run(str(tmp_path), 600)
     with open(tmp_path / "train.log", "a") as f:
         f.write("step 300: batch norms frozen, statistics averaged over 100 batches (284s)\n")
-    so = mc.parse_train_stdout(str(tmp_path / "train.log"))
+    so = runlog.parse_train_stdout(str(tmp_path / "train.log"))
     assert so["bn_frozen"] == {"step": 300, "batches": 100}
-    tr = mc.build_training_section(str(tmp_path), __file__, {"train_step": "600"}, 100, None, "a test box",
+    tr = runlog.build_training_section(str(tmp_path), __file__, {"train_step": "600"}, 100, None, "a test box",
                                    DEFAULTS)
     assert tr["bn_frozen"]["step"] == 300
     assert tr["fit"]["basis"] == "bins after the batch-norm freeze" and tr["fit"]["from_step"] > 300
@@ -256,15 +255,15 @@ def test_batch_norm_freeze_is_read_and_fitted_after(tmp_path):
             "evaluation": {"synth_count": 0, "synth_hw": [64, 128], "maxdisp": 96, "motorcycle_ndisp": 64,
                            "threads": 1, "results": {"StereoDRNet": {"motorcycle": m}, "SGBM": {"motorcycle": m}}},
             "training": tr, "plot": False}
-    card["verdict"] = mc.verdict(card)
-    assert "then frozen (`--freeze-bn-at`)" in mc.render_card(card)
+    card["verdict"] = cardlib.verdict(card)
+    assert "then frozen (`--freeze-bn-at`)" in cardlib.render_card(card)
 
 
 def test_antialias_starts_are_read():
     runs = [{"from_step": 0, "antialias_mix": 0.0}, {"from_step": 900, "antialias_mix": 0.5},
             {"from_step": 1200, "antialias_mix": 0.5}, {"from_step": 3000}]
-    assert mc.antialias_runs(runs, 2000) == [{"from_step": 900, "share": 0.5}]
-    assert mc.antialias_runs(runs) == [{"from_step": 900, "share": 0.5}, {"from_step": 3000, "share": 0.0}]
+    assert runlog.antialias_runs(runs, 2000) == [{"from_step": 900, "share": 0.5}]
+    assert runlog.antialias_runs(runs) == [{"from_step": 900, "share": 0.5}, {"from_step": 3000, "share": 0.0}]
 
 
 def test_dist_loss_starts_are_read():
@@ -272,15 +271,15 @@ def test_dist_loss_starts_are_read():
             {"from_step": 900, "dist_loss": 0.5, "dist_sigma": 1.5, "dist_stride": 2},
             {"from_step": 1200, "dist_loss": 0.5, "dist_sigma": 1.5, "dist_stride": 2},
             {"from_step": 3000, "dist_loss": 0.0}]
-    assert mc.dist_loss_runs(runs, 2000) == [{"from_step": 900, "weight": 0.5, "sigma": 1.5, "stride": 2}]
-    assert len(mc.dist_loss_runs(runs)) == 2 and mc.dist_loss_runs(runs)[1]["weight"] == 0.0
-    assert mc.dist_loss_runs(runs[:2]) == []
+    assert runlog.dist_loss_runs(runs, 2000) == [{"from_step": 900, "weight": 0.5, "sigma": 1.5, "stride": 2}]
+    assert len(runlog.dist_loss_runs(runs)) == 2 and runlog.dist_loss_runs(runs)[1]["weight"] == 0.0
+    assert runlog.dist_loss_runs(runs[:2]) == []
 
 
 def test_lr_segments_follow_the_log():
     rows = [{"step": s, "lr": 1e-3 * min(1.0, s / 20)} for s in (1, 10, 20)]
     rows += [{"step": s, "lr": 1e-3} for s in (30, 40)] + [{"step": s, "lr": 5e-4} for s in (50, 60)]
     rows += [{"step": 60, "lr": 2.5e-4}]  # a resumed run logs step 60 again: the later row wins
-    segs = mc.lr_segments(rows, warmup=20)
+    segs = runlog.lr_segments(rows, warmup=20)
     assert segs == [{"from": 1, "to": 20, "lr": None}, {"from": 21, "to": 40, "lr": 1e-3},
                     {"from": 41, "to": 50, "lr": 5e-4}, {"from": 51, "to": 60, "lr": 2.5e-4}]

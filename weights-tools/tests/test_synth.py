@@ -1,13 +1,8 @@
 """Tests of the synthetic stereo generator (weights-tools/synth.py)."""
-import os
-import sys
-
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
-import synth  # noqa: E402
+from drnet_tools import synth
 
 SEEDS = [0, 1, 2, 3, 11, 12]
 

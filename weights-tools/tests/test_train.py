@@ -1,18 +1,13 @@
 """Tests of the trainer (weights-tools/train.py) and the dataset readers."""
-import os
-import sys
 
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, ".."))
-
-stereodrnet = pytest.importorskip("stereodrnet")
-import datasets  # noqa: E402
-import train  # noqa: E402
+import train as train_script
+from drnet_tools import datasets, engine_ops, evaluation, metrics, stereodrnet
+from drnet_tools import training as train
 
 TINY = dict(maxdisp=16, refinement=True, feature_blocks=[1, 1, 1])
 
@@ -110,13 +105,13 @@ def test_train_main_resumes(tmp_path):
     args = ["--ckpt-dir", str(tmp_path), "--maxdisp", "16", "--feature-blocks", "1", "1", "1",
             "--crop", "32", "64", "--batch", "1", "--steps", "2", "--log-every", "1",
             "--val-every", "2", "--val-count", "1", "--threads", "1", "--warmup", "0"]
-    assert train.main(args) == 2
+    assert train_script.main(args) == 2
     assert (tmp_path / "ckpt_latest.pt").exists()
     assert (tmp_path / "train_log.csv").read_text().count("\n") == 3  # header + 2 rows
     assert (tmp_path / "val_log.csv").exists()
     args[args.index("--steps") + 1] = "3"
     # resumed with the CPU speed options: the checkpoint and the export stay the same format
-    assert train.main(args + ["--amp", "--channels-last"]) == 3
+    assert train_script.main(args + ["--amp", "--channels-last"]) == 3
     ck = torch.load(tmp_path / "ckpt_latest.pt", weights_only=False)
     assert ck["step"] == 3 and ck["config"]["maxdisp"] == 16
     train.export_weights(str(tmp_path / "ckpt_latest.pt"), str(tmp_path / "w.safetensors"), True)
@@ -128,11 +123,11 @@ def test_frozen_batch_norm_trains_as_it_infers(tmp_path):
             "--crop", "32", "64", "--batch", "1", "--steps", "2", "--log-every", "1",
             "--val-every", "0", "--threads", "1", "--warmup", "0", "--freeze-bn-at", "1",
             "--bn-recalib", "3"]
-    assert train.main(args) == 2
+    assert train_script.main(args) == 2
     ck2 = torch.load(tmp_path / "ckpt_latest.pt", weights_only=False)
     assert ck2["bn_frozen"]
     args[args.index("--steps") + 1] = "3"
-    assert train.main(args) == 3  # resumes frozen, without recalibrating again
+    assert train_script.main(args) == 3  # resumes frozen, without recalibrating again
     ck3 = torch.load(tmp_path / "ckpt_latest.pt", weights_only=False)
     stats = [k for k in ck3["model"] if k.endswith("running_mean") or k.endswith("running_var")]
     assert stats
@@ -231,77 +226,70 @@ def test_middlebury_layout(tmp_path):
 
 
 def test_export_from_checkpoint(tmp_path):
-    pytest.importorskip("export")
     args = ["--ckpt-dir", str(tmp_path), "--maxdisp", "16", "--feature-blocks", "1", "1", "1",
             "--crop", "32", "64", "--steps", "1", "--val-count", "0", "--threads", "1",
             "--export", str(tmp_path / "w.safetensors"), "--half"]
-    train.main(args)
-    import export
+    train_script.main(args)
+    from drnet_tools.export import load_safetensors
 
-    cfg, model = export.load_safetensors(str(tmp_path / "w.safetensors"))
+    cfg, model = load_safetensors(str(tmp_path / "w.safetensors"))
     assert cfg.maxdisp == 16
     # and a new run can start from it
     run2 = tmp_path / "run2"
-    train.main(["--ckpt-dir", str(run2), "--init-weights", str(tmp_path / "w.safetensors"), "--crop", "32", "64",
+    train_script.main(["--ckpt-dir", str(run2), "--init-weights", str(tmp_path / "w.safetensors"), "--crop", "32", "64",
                 "--steps", "1", "--val-count", "0", "--threads", "1"])
     ck = torch.load(run2 / "ckpt_latest.pt", weights_only=False)
     assert ck["config"]["maxdisp"] == 16
 
 
 def test_occlusion_and_edge_regions_from_gt():
-    import evaluate
-
     # a foreground step (disparity 6) right of a background at 2: background x = 3..5 match
     # right-image x 1..3, covered by the foreground (x' = 6 lands at 0); x = 2 lands on 0 too
     # (a tie, not counted); x = 0, 1 match outside the right image
     gt = np.array([[2.0] * 6 + [6.0] * 6], np.float64)
-    occ = evaluate.left_occlusion_from_gt(gt)
+    occ = metrics.left_occlusion_from_gt(gt)
     assert occ[0].tolist() == [True, True, False, True, True, True] + [False] * 6
     gt[0, 0] = np.inf
-    assert not evaluate.left_occlusion_from_gt(gt)[0, 0]
-    near = evaluate.disparity_edges_near(np.array([[2.0] * 6 + [6.0] * 6]), radius=1)
+    assert not metrics.left_occlusion_from_gt(gt)[0, 0]
+    near = metrics.disparity_edges_near(np.array([[2.0] * 6 + [6.0] * 6]), radius=1)
     assert near[0].tolist() == [False] * 4 + [True] * 4 + [False] * 4
     rng = np.random.default_rng(3)
     gt = np.full((20, 60), 5.0)
     gt[:, 30:] = 15.0
     gt[0, 40] = np.inf
-    reg = evaluate.region_metrics(gt + rng.normal(0, 1, gt.shape), gt)
+    reg = metrics.region_metrics(gt + rng.normal(0, 1, gt.shape), gt)
     assert sum(r["n"] for r in reg.values()) == np.isfinite(gt).sum()  # a partition of the known pixels
     assert all(r["n"] > 0 for r in reg.values())
 
 
 def test_plane_phase_metrics_see_pixel_locking():
-    import evaluate
-
     # plane k of a 4x-upsampled volume sits at 4k + 1.5
-    assert evaluate.plane_distance(np.array([1.5, 5.5, 3.5, 2.0, 0.0]), 4).tolist() == [0.0, 0.0, 2.0, 0.5, 1.5]
+    assert metrics.plane_distance(np.array([1.5, 5.5, 3.5, 2.0, 0.0]), 4).tolist() == [0.0, 0.0, 2.0, 0.5, 1.5]
     rng = np.random.default_rng(5)
     gt = rng.uniform(2.0, 60.0, (40, 50))
     gt[0, 0] = np.inf
-    fair = evaluate.plane_phase_metrics(gt + rng.normal(0, 0.2, gt.shape), gt)
+    fair = metrics.plane_phase_metrics(gt + rng.normal(0, 0.2, gt.shape), gt)
     assert all(abs(b["gt_share"] - 25.0) < 3 and abs(b["pred_share"] - 25.0) < 3 for b in fair)
     assert max(b["epe"] for b in fair) - min(b["epe"] for b in fair) < 0.03
     locked = np.round((gt - 1.5) / 4) * 4 + 1.5  # every prediction on a plane
-    ph = evaluate.plane_phase_metrics(locked, gt)
+    ph = metrics.plane_phase_metrics(locked, gt)
     assert ph[0]["pred_share"] == 100.0 and sum(b["pred_share"] for b in ph[1:]) == 0.0
     assert [b["epe"] for b in ph] == sorted(b["epe"] for b in ph) and ph[-1]["epe"] > 1.5
     assert sum(b["gt_share"] for b in ph) == pytest.approx(100.0)
     mask = np.zeros(gt.shape, bool)
     mask[:, :10] = True
-    assert sum(b["gt_share"] for b in evaluate.plane_phase_metrics(locked, gt, mask)) == pytest.approx(100.0)
+    assert sum(b["gt_share"] for b in metrics.plane_phase_metrics(locked, gt, mask)) == pytest.approx(100.0)
 
 
 def test_evaluate_metrics_and_hole_filling():
-    import evaluate
-
     gt = np.array([[10.0, 20.0, np.inf, 40.0]])
     pred = np.array([[10.5, 23.5, 0.0, 40.0]])
-    m = evaluate.metrics(pred, gt)
+    m = metrics.metrics(pred, gt)
     assert m["n"] == 3 and m["epe"] == pytest.approx(4.0 / 3)
     assert m["bad1"] == pytest.approx(100 / 3) and m["bad3"] == pytest.approx(100 / 3)
     assert m["d1"] == pytest.approx(100 / 3)  # 3.5 px > 3 and > 5 % of 20
     d = np.array([[5.0, -1.0, -1.0, 9.0, -1.0]], np.float32)
-    f = evaluate.fill_holes(d, d >= 0)
+    f = evaluation.fill_holes(d, d >= 0)
     assert f.tolist() == [[5.0, 5.0, 5.0, 9.0, 9.0]]
 
 
@@ -340,10 +328,8 @@ def test_sceneflow_and_kitti_layouts(tmp_path):
 
 
 def _median_by_definition(disp, img, radius):
-    """evaluate.weighted_median's definition as a plain loop (as reference::median in Rust)."""
-    import evaluate
-
-    step, n, ss = evaluate.median_grid(radius)
+    """engine_ops.weighted_median's definition as a plain loop (as reference::median in Rust)."""
+    step, n, ss = engine_ops.median_grid(radius)
     h, w = disp.shape
     out = np.zeros_like(disp)
     for y in range(h):
@@ -367,8 +353,6 @@ def _median_by_definition(disp, img, radius):
 
 
 def test_weighted_median_matches_its_definition_and_snaps_to_the_outline():
-    import evaluate
-
     rng = np.random.default_rng(5)
     h, w = 32, 40
     yy, xx = np.mgrid[0:h, 0:w]
@@ -378,23 +362,21 @@ def test_weighted_median_matches_its_definition_and_snaps_to_the_outline():
     spill = (yy - 16) ** 2 + (xx - 21) ** 2 < 100  # the disparity's disc 3 px right of the colour's
     disp = (np.where(spill, 30.0, 8.0) + rng.uniform(-2, 2, (h, w))).astype(np.float32)
     for radius in (1, 4, 7):
-        got = evaluate.weighted_median(disp, img, radius)
+        got = engine_ops.weighted_median(disp, img, radius)
         want = _median_by_definition(disp, img, radius)
         assert np.mean(np.abs(got - want) > 1e-6) < 0.01, radius
-    got = evaluate.weighted_median(disp, img, 7)
+    got = engine_ops.weighted_median(disp, img, 7)
     truth = np.where(fg, 30.0, 8.0)
     assert (np.abs(got - truth) > 5).sum() * 4 < (np.abs(disp - truth) > 5).sum()
-    assert evaluate.median_grid(10) == (2, 5, 7.0) and evaluate.median_grid(13)[:2] == (3, 4)
+    assert engine_ops.median_grid(10) == (2, 5, 7.0) and engine_ops.median_grid(13)[:2] == (3, 4)
 
 
 def _subpixel_by_definition(disp, left, right):
-    """evaluate.subpixel_refine's definition as a plain loop (as reference::subpixel in Rust)."""
-    import evaluate
-
-    g = np.asarray(evaluate.GREY)
+    """engine_ops.subpixel_refine's definition as a plain loop (as reference::subpixel in Rust)."""
+    g = np.asarray(engine_ops.GREY)
     L, R = left @ g, right @ g
     h, w = disp.shape
-    r = evaluate.SUBPIXEL_RADIUS
+    r = engine_ops.SUBPIXEL_RADIUS
     out = disp.astype(np.float64).copy()
 
     def samples(qx, qy, d):
@@ -423,7 +405,7 @@ def _subpixel_by_definition(disp, left, right):
             c = [1 - np.mean((ls - ls.mean()) * (ss[:, o] - ss[:, o].mean())) / np.sqrt(max(vl * ss[:, o].var(), 1e-8))
                  for o in range(3)]
             den = c[0] - 2 * c[1] + c[2]
-            if vl > evaluate.SUBPIXEL_TEXTURE and den > evaluate.SUBPIXEL_CURVATURE:
+            if vl > engine_ops.SUBPIXEL_TEXTURE and den > engine_ops.SUBPIXEL_CURVATURE:
                 out[y, x] = d + np.clip((c[0] - c[2]) / (2 * den), -1, 1)
     return out.astype(np.float32)
 
@@ -444,16 +426,14 @@ def _slanted_plane(seed, h, w):
 
 
 def test_subpixel_refine_matches_its_definition_and_sharpens():
-    import evaluate
-
     h, w = 24, 40
     left, right, truth = _slanted_plane(3, h, w)
     start = (truth + np.random.default_rng(4).uniform(-0.6, 0.6, (h, w))).astype(np.float32)
-    got = evaluate.subpixel_refine(start, left, right)
+    got = engine_ops.subpixel_refine(start, left, right)
     want = _subpixel_by_definition(start, left, right)
     assert np.mean(np.abs(got - want) > 1e-5) < 0.01
     assert np.mean(np.abs(got - start) > 1e-4) > 0.5  # it did something
-    r = evaluate.SUBPIXEL_RADIUS
+    r = engine_ops.SUBPIXEL_RADIUS
     flat, tex = slice(0, h // 4 - r), (slice(h // 4 + r, h - 2), slice(8, w - 8))
     assert np.array_equal(got[flat], start[flat])  # textureless: left alone
     before, after = np.abs(start - truth)[tex].mean(), np.abs(got - truth)[tex].mean()
@@ -461,33 +441,29 @@ def test_subpixel_refine_matches_its_definition_and_sharpens():
 
 
 def test_resize_is_the_engines():
-    """evaluate.resize: the engine's triangle filter (tests/image.rs: resize_hand_computed)."""
-    import evaluate
-
-    np.testing.assert_array_equal(evaluate.resize(np.array([[0.0, 3.0]]), 1, 4), [[0.0, 0.75, 2.25, 3.0]])
-    np.testing.assert_array_equal(evaluate.resize(np.array([[0.0, 4.0, 8.0, 12.0]]), 1, 2), [[2.5, 9.5]])
+    """engine_ops.resize: the engine's triangle filter (tests/image.rs: resize_hand_computed)."""
+    np.testing.assert_array_equal(engine_ops.resize(np.array([[0.0, 3.0]]), 1, 4), [[0.0, 0.75, 2.25, 3.0]])
+    np.testing.assert_array_equal(engine_ops.resize(np.array([[0.0, 4.0, 8.0, 12.0]]), 1, 2), [[2.5, 9.5]])
     x = np.random.default_rng(3).random((7, 9, 3)).astype(np.float32)
-    np.testing.assert_allclose(evaluate.resize(x, 7, 9), x, atol=1e-7)
+    np.testing.assert_allclose(engine_ops.resize(x, 7, 9), x, atol=1e-7)
     # a ramp halved: each output sample is the mean position of its two source pixels
     # (symmetric taps 1/4, 3/4, 3/4, 1/4), away from the clamped ends; enlarged 1.5 times it
     # is interpolated linearly between the pixel centres
     ramp = np.tile(np.arange(20, dtype=np.float32), (6, 1))
-    np.testing.assert_allclose(evaluate.resize(ramp, 6, 10)[:, 1:-1], np.tile(np.arange(1, 9) * 2 + 0.5, (6, 1)), atol=1e-5)
-    np.testing.assert_allclose(evaluate.resize(ramp, 6, 30)[:, 1:-1], np.tile((np.arange(1, 29) + 0.5) / 1.5 - 0.5, (6, 1)), atol=1e-5)
-    assert evaluate.network_size(500, 741, 1.5) == (750, 1112) and evaluate.network_size(5, 7, 1.0) == (5, 7)
-    assert evaluate.network_size(370, 427, 1.5) == (555, 641)  # 640.5 rounds up, as in the engine
+    np.testing.assert_allclose(engine_ops.resize(ramp, 6, 10)[:, 1:-1], np.tile(np.arange(1, 9) * 2 + 0.5, (6, 1)), atol=1e-5)
+    np.testing.assert_allclose(engine_ops.resize(ramp, 6, 30)[:, 1:-1], np.tile((np.arange(1, 29) + 0.5) / 1.5 - 0.5, (6, 1)), atol=1e-5)
+    assert engine_ops.network_size(500, 741, 1.5) == (750, 1112) and engine_ops.network_size(5, 7, 1.0) == (5, 7)
+    assert engine_ops.network_size(370, 427, 1.5) == (555, 641)  # 640.5 rounds up, as in the engine
 
 
 def test_aloe_pair_is_consistent():
     """The bundled Aloe pair at third size: the GT warps the right view onto the left (on
     pixels whose match is visible), far better than a disparity off by 2 px does."""
-    import evaluate
-
     left, right, gt = datasets.aloe()
     assert left.shape == right.shape == (370, 427, 3) and gt.shape == (370, 427)
     fin = np.isfinite(gt)
     assert 0.95 < fin.mean() < 0.98 and 14 < gt[fin].min() and gt[fin].max() < 71
-    occ = evaluate.left_occlusion_from_gt(gt)
+    occ = metrics.left_occlusion_from_gt(gt)
     h, w = gt.shape
     xs = np.arange(w)[None, :] - np.where(fin, gt, 0)
     ok = fin & ~occ & (xs >= 0)

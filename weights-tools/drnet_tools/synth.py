@@ -43,7 +43,7 @@ slight blur) can be switched off with ``photometric=False``.
 
 Deterministic: the same ``seed`` (and arguments) gives the same arrays.
 
-``python weights-tools/synth.py --out DIR --count 8`` writes sample pairs as PNG for a look.
+``python3 weights-tools/synth_preview.py --out DIR --count 8`` writes sample pairs as PNG for a look.
 """
 from __future__ import annotations
 
@@ -54,6 +54,12 @@ import cv2
 import numpy as np
 
 cv2.setNumThreads(1)
+
+# Seed ranges: training samples use seeds >= TRAIN_SEED_BASE (one per sample, in order),
+# validation uses VAL_SEED_BASE.., the model card's test set TEST_SEED_BASE.. (disjoint).
+TRAIN_SEED_BASE = 10_000_000
+VAL_SEED_BASE = 0
+TEST_SEED_BASE = 1_000_000
 
 # Photographs used for textures. The Middlebury "Motorcycle" pair is deliberately NOT used
 # (it is the evaluation target).
@@ -593,38 +599,3 @@ class SyntheticStereo:
             raise IndexError(i)
         return self.sample(self.base_seed + int(i))
 
-
-def _main():
-    import argparse
-    import os
-    import time
-
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default=None, help="folder for PNG previews")
-    p.add_argument("--count", type=int, default=4)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--height", type=int, default=256)
-    p.add_argument("--width", type=int, default=512)
-    p.add_argument("--maxdisp", type=float, default=192)
-    a = p.parse_args()
-    _photos()
-    for i in range(a.count):
-        t = time.time()
-        s = generate(a.seed + i, a.height, a.width, a.maxdisp)
-        dt = time.time() - t
-        print(f"seed {a.seed + i}: {dt * 1000:.0f} ms, disp {s['disp_left'].min():.1f}..{s['disp_left'].max():.1f}, "
-              f"occluded {s['occ_left'].mean() * 100:.1f} %")
-        if a.out:
-            os.makedirs(a.out, exist_ok=True)
-            dl = (s["disp_left"] / a.maxdisp * 255).astype(np.uint8)
-            dv = cv2.applyColorMap(dl, cv2.COLORMAP_JET)
-            dv[s["occ_left"]] = 0
-            top = np.concatenate([s["left"], s["right"]], 1)[:, :, ::-1] * 255
-            bot = np.concatenate([dv, cv2.applyColorMap((s["disp_right"] / a.maxdisp * 255).astype(np.uint8),
-                                                        cv2.COLORMAP_JET)], 1)
-            cv2.imwrite(os.path.join(a.out, f"pair_{a.seed + i:05d}.png"),
-                        np.concatenate([top.astype(np.uint8), bot], 0))
-
-
-if __name__ == "__main__":
-    _main()

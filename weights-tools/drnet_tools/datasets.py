@@ -25,12 +25,12 @@ from __future__ import annotations
 import glob
 import os
 import re
-import sys
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from . import REPO
+from .synth import lr_occlusion
 
 
 # ----------------------------------------------------------------------------- file formats
@@ -124,7 +124,7 @@ def motorcycle():
     return (left.astype(np.float32) / 255.0, right.astype(np.float32) / 255.0, disp)
 
 
-ALOE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "samples", "aloe")
+ALOE_DIR = os.path.join(REPO, "samples", "aloe")
 
 
 def aloe(k=3):
@@ -161,8 +161,6 @@ def aloe(k=3):
 
 def make_sample(left, right, disp_left, disp_right=None):
     """numpy arrays -> sample dict of numpy arrays (see module doc), full size."""
-    from synth import lr_occlusion
-
     H, W = disp_left.shape
     dl = np.asarray(disp_left, np.float32)
     if disp_right is not None:
