@@ -60,6 +60,7 @@ import torch
 import torch.nn.functional as F
 
 from . import synth
+from .metrics import metrics
 from .stereodrnet import StereoDRNet, StereoDRNetConfig, normalize
 from .synth import TRAIN_SEED_BASE, VAL_SEED_BASE
 
@@ -137,23 +138,14 @@ def final_left(out):
     return out["disp_refined"] if "disp_refined" in out else out["disp3"][:, 0:1]
 
 
-@torch.no_grad()
-def disparity_metrics(pred, gt, maxdisp=None, mask=None):
-    """EPE, bad-1/2/3 (%), D1 (%: error > 3 px and > 5 % of gt) over valid gt pixels."""
-    pred, gt = pred.float(), gt.float()
-    m = torch.isfinite(gt) & (gt >= 0)
-    if maxdisp is not None:
-        m &= gt < maxdisp
-    if mask is not None:
-        m &= mask
-    if not bool(m.any()):
-        return {"epe": float("nan"), "bad1": float("nan"), "bad2": float("nan"),
-                "bad3": float("nan"), "d1": float("nan"), "n": 0}
-    e = (pred[m] - gt[m]).abs()
-    g = gt[m]
-    return {"epe": float(e.mean()), "bad1": float((e > 1).float().mean() * 100),
-            "bad2": float((e > 2).float().mean() * 100), "bad3": float((e > 3).float().mean() * 100),
-            "d1": float(((e > 3) & (e > 0.05 * g)).float().mean() * 100), "n": int(m.sum())}
+def numpy_of(t):
+    """A tensor (any device, dtype, autograd) as a float32 numpy array, for metrics()."""
+    return t.detach().float().cpu().numpy()
+
+
+def tensor_metrics(pred, gt, maxdisp=None, mask=None):
+    """metrics.metrics() of torch tensors (the prediction, the gt and the optional bool mask)."""
+    return metrics(numpy_of(pred), numpy_of(gt), None if mask is None else mask.cpu().numpy(), maxdisp)
 
 
 # ----------------------------------------------------------------------------- data
@@ -241,11 +233,11 @@ def validate(model, vset, maxdisp, device):
         gt = s["disp_left"].to(device)
         noc = ~s["occ_left"].to(device)
         for name, m in (("all", None), ("noc", noc)):
-            r = disparity_metrics(final_left(out), gt, maxdisp, m)
+            r = tensor_metrics(final_left(out), gt, maxdisp, m)
             for k, v in r.items():
                 acc.setdefault(f"{name}_{k}", []).append(v)
         if "disp3" in out:
-            r = disparity_metrics(out["disp3"][:, 0:1], gt, maxdisp)
+            r = tensor_metrics(out["disp3"][:, 0:1], gt, maxdisp)
             acc.setdefault("d3_epe", []).append(r["epe"])
         if "occlusion" in out:
             occ = s["occ_left"].to(device)
@@ -559,7 +551,7 @@ def train(args):
             torch.nn.utils.clip_grad_norm_(model.parameters(), args.clip_grad)
         opt.step()
         step += 1
-        met = disparity_metrics(final_left(out).detach(), batch["disp_left"], maxdisp)
+        met = tensor_metrics(final_left(out), batch["disp_left"], maxdisp)
         dt = time.time() - t0
         terms["loss"] = float(loss.detach())
         terms["epe"], terms["bad3"] = met["epe"], met["bad3"]

@@ -26,9 +26,23 @@ def test_losses_and_metrics_on_perfect_prediction():
     assert terms["disp1"] == pytest.approx(0.0, abs=1e-6)
     assert terms["refined"] == pytest.approx(0.0, abs=1e-6)
     assert terms["occlusion"] < 1e-6
-    met = train.disparity_metrics(b["disp_left"] + 2.0, b["disp_left"], 16)
+    met = train.tensor_metrics(b["disp_left"] + 2.0, b["disp_left"], 16)
     assert met["epe"] == pytest.approx(2.0, abs=1e-5)
     assert met["bad1"] == pytest.approx(100.0) and met["bad3"] == pytest.approx(0.0)
+
+
+def test_training_metrics_are_the_evaluations():
+    """The trainer's logged and validation metrics are metrics.metrics() of its tensors (a
+    prediction with gradients, a mask, unknown and out-of-range ground truth)."""
+    b = _tiny_batch(1)
+    gt = b["disp_left"].clone()
+    gt[..., :3] = float("inf")
+    gt[..., 3:5] = 40.0  # beyond maxdisp 16
+    pred = (gt.nan_to_num(posinf=0.0) + torch.randn_like(gt) * 3).requires_grad_()
+    noc = ~b["occ_left"].bool()
+    got = train.tensor_metrics(pred, gt, 16, noc)
+    want = metrics.metrics(pred.detach().numpy(), gt.numpy(), noc.numpy(), 16)
+    assert got == want and 0 < got["n"] < gt.numel()
 
 
 def test_loss_masks_invalid_ground_truth():
