@@ -1,3 +1,4 @@
+"""The weight-file exporter (drnet_tools/export.py, weights-tools/export.py)."""
 import os
 
 import pytest
@@ -5,25 +6,10 @@ import torch
 from safetensors import safe_open
 
 import export as export_script
-from drnet_tools import evaluation
 from drnet_tools.export import export_model, export_state_dict, load_safetensors
 from drnet_tools.stereodrnet import StereoDRNet, StereoDRNetConfig, infer
 
-torch.set_num_threads(1)
-
-CFG = StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1])
-
-
-def trained_like_model(cfg=CFG):
-    torch.manual_seed(0)
-    m = StereoDRNet(cfg)
-    with torch.no_grad():
-        for k, v in m.state_dict().items():
-            if v.is_floating_point():
-                v.copy_(torch.randn_like(v) * 0.1 + (1.0 if "running_var" in k else 0.0))
-                if "running_var" in k:
-                    v.abs_()
-    return m.eval()
+CFG = StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1])  # the trained_like_model fixture's default
 
 
 def assert_same_state(a, b):
@@ -34,7 +20,7 @@ def assert_same_state(a, b):
         assert torch.equal(sa[k], sb[k]), k
 
 
-def test_round_trip_f32_exact(tmp_path):
+def test_round_trip_f32_exact(tmp_path, trained_like_model):
     m = trained_like_model()
     p = tmp_path / "w.safetensors"
     export_model(m, str(p))
@@ -56,14 +42,14 @@ def test_round_trip_f32_exact(tmp_path):
         assert torch.equal(a[k], b[k]), k
 
 
-def test_export_is_deterministic(tmp_path):
+def test_export_is_deterministic(tmp_path, trained_like_model):
     m = trained_like_model()
     export_model(m, str(tmp_path / "a.safetensors"))
     export_model(m, str(tmp_path / "b.safetensors"))
     assert (tmp_path / "a.safetensors").read_bytes() == (tmp_path / "b.safetensors").read_bytes()
 
 
-def test_f16_export_loads(tmp_path):
+def test_f16_export_loads(tmp_path, trained_like_model):
     m = trained_like_model()
     p = tmp_path / "w16.safetensors"
     export_model(m, str(p), half=True)
@@ -78,7 +64,7 @@ def test_f16_export_loads(tmp_path):
 
 
 @pytest.mark.parametrize("wrap", ["model", "state_dict", "raw"])
-def test_cli_dataparallel_checkpoint(tmp_path, wrap):
+def test_cli_dataparallel_checkpoint(tmp_path, wrap, trained_like_model):
     m = trained_like_model()
     sd = {"module." + k: v for k, v in m.state_dict().items()}
     if wrap == "raw":
@@ -94,7 +80,7 @@ def test_cli_dataparallel_checkpoint(tmp_path, wrap):
     assert_same_state(m, m2)
 
 
-def test_cli_config_json_string_in_checkpoint(tmp_path):
+def test_cli_config_json_string_in_checkpoint(tmp_path, trained_like_model):
     m = trained_like_model()
     cp = tmp_path / "ckpt.pt"
     torch.save({"model": m.state_dict(), "config": CFG.to_json()}, cp)
@@ -104,14 +90,14 @@ def test_cli_config_json_string_in_checkpoint(tmp_path):
     assert cfg == CFG
 
 
-def test_raw_state_dict_without_config_fails(tmp_path):
+def test_raw_state_dict_without_config_fails(tmp_path, trained_like_model):
     cp = tmp_path / "ckpt.pt"
     torch.save(trained_like_model().state_dict(), cp)
     with pytest.raises(SystemExit):
         export_script.main([str(cp), str(tmp_path / "o.safetensors")])
 
 
-def test_mismatched_state_dict_rejected(tmp_path):
+def test_mismatched_state_dict_rejected(tmp_path, trained_like_model):
     m = trained_like_model()
     other = StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 2])
     with pytest.raises(ValueError):
@@ -120,24 +106,3 @@ def test_mismatched_state_dict_rejected(tmp_path):
     with pytest.raises(ValueError):
         export_state_dict(m.state_dict(), norefine, str(tmp_path / "y.safetensors"))
 
-
-def test_evaluate_runs_every_head():
-    import numpy as np
-
-    rng = np.random.default_rng(11)
-    left, right = (rng.uniform(0, 1, (40, 70, 3)).astype(np.float32) for _ in range(2))  # not a multiple of 32
-    m = trained_like_model()
-    heads = evaluation.run_heads(m, left, right)
-    assert list(heads) == list(evaluation.HEADS)
-    for d in heads.values():
-        assert d.shape == (40, 70) and np.isfinite(d).all() and d.std() > 0
-    assert len({float(d.mean()) for d in heads.values()}) == 4  # four different answers
-    np.testing.assert_array_equal(evaluation.run_network(m, left, right), heads["disp_refined"])
-    method = evaluation.NetworkMethod(m)
-    d, valid = method(left, right, 16)
-    assert valid is None and list(method.heads) == list(evaluation.HEADS)
-    np.testing.assert_array_equal(d, heads["disp_refined"])
-    flat = trained_like_model(StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1], refinement=False))
-    h = evaluation.run_heads(flat, left, right)
-    assert "disp_refined" not in h
-    np.testing.assert_array_equal(evaluation.run_network(flat, left, right), h["disp3"])

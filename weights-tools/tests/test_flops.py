@@ -1,3 +1,4 @@
+"""Multiply-accumulate counts (drnet_tools/flops.py)."""
 from drnet_tools.flops import count_macs
 from drnet_tools.stereodrnet import StereoDRNetConfig
 

@@ -1,3 +1,4 @@
+"""The golden files of the Rust engine (drnet_tools/golden.py, tests/data/)."""
 import os
 
 import pytest

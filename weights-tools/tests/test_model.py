@@ -1,8 +1,10 @@
+"""The PyTorch reference StereoDRNet (drnet_tools/stereodrnet.py)."""
 import os
 
 import pytest
 import torch
 
+import weight_names as weight_names_script
 from drnet_tools import stereodrnet as sd
 from drnet_tools.stereodrnet import StereoDRNet, StereoDRNetConfig, infer
 
@@ -175,12 +177,15 @@ def test_warp_formula():
     assert torch.equal(s[..., 2:], x[..., :-2])
 
 
-def test_weight_names_file_up_to_date():
+def test_weight_names_file_up_to_date(capsys):
     path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                         "weight_names.txt")
     with open(path) as f:
-        lines = [l.strip() for l in f if l.strip() and not l.startswith("#")]
+        text = f.read()
+    lines = [l.strip() for l in text.split("\n") if l.strip() and not l.startswith("#")]
     assert lines == sd.weight_names()
+    weight_names_script.main([])  # the command that writes the file, header included
+    assert capsys.readouterr().out == text
 
 
 def test_conv_bn_children():

@@ -1,4 +1,4 @@
-"""Tests of the synthetic stereo generator (weights-tools/synth.py)."""
+"""The synthetic stereo generator (drnet_tools/synth.py)."""
 import numpy as np
 import pytest
 

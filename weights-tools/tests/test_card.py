@@ -1,13 +1,15 @@
-"""model_card.py: log parsing, binning, the train command and the card rendering on a tiny
-fake run (no model is run)."""
+"""The model card: reading a run's logs (drnet_tools/runlog.py: parsing, binning, the fit, the
+train command) and the card itself (drnet_tools/card.py and card_template.md) on a tiny fake
+run (no model is run), and the committed card regenerated from its own model_card.json."""
 import json
 import os
+import shutil
 
 import pytest
 
+import model_card as model_card_script
+from drnet_tools import REPO, runlog
 from drnet_tools import card as cardlib
-from drnet_tools import runlog
-
 
 
 ARGS = {"ckpt_dir": "/some/where/run", "data": "synth", "data_root": None, "maxdisp": 96,
@@ -283,3 +285,33 @@ def test_lr_segments_follow_the_log():
     segs = runlog.lr_segments(rows, warmup=20)
     assert segs == [{"from": 1, "to": 20, "lr": None}, {"from": 21, "to": 40, "lr": 1e-3},
                     {"from": 41, "to": 50, "lr": 5e-4}, {"from": 51, "to": 60, "lr": 2.5e-4}]
+
+
+def test_template_fragments_and_fill():
+    frags = cardlib.fragments()
+    assert {"card", "summary", "verdict_target", "regions"} <= set(frags)
+    assert frags["summary_windowed"].startswith("\n")  # a fragment keeps its leading blank line
+    assert "<!--" not in "".join(frags.values())
+    # a missing figure prints as '-'; a line that is only an empty block disappears
+    assert cardlib.fill("timing", threads=2, thread_word="threads", network_s=None, sgbm_s=float("nan")) == \
+        "* Time on Motorcycle on the evaluating machine (2 CPU threads): network - s, SGBM - s."
+    kept = cardlib.fill("summary", snapshot="A", step=1, hours=None, epe=1.0, bad3=2.0, sgbm_epe=3.0,
+                        sgbm_bad3=4.0, beats="beats", target="(t)", windowed="", filtered="", polished="", scaled="")
+    assert kept == "A (step 1, - h of training on the CPU described below). At the default scale, on Motorcycle " \
+                   "it gives EPE 1.00 px and bad-3 2.0 %, against OpenCV SGBM's 3.00 px and 4.0 %: it **beats SGBM** (t)."
+
+
+def test_committed_card_regenerates_unchanged(tmp_path):
+    """weights/README.md is what model_card.py writes from weights/model_card.json (figures and
+    training section reused): the template, the code and the committed card agree."""
+    pytest.importorskip("matplotlib")  # the card shows the learning-curve plot
+    shutil.copy(os.path.join(REPO, "weights", "model_card.json"), tmp_path)
+    model_card_script.main(["--weights", os.path.join(REPO, "weights", "drnet-default.safetensors"),
+                            "--reuse-training", "--reuse-eval", "--threads", "2", "--out-dir", str(tmp_path)])
+    with open(os.path.join(REPO, "weights", "README.md")) as f:
+        committed = f.read()
+    assert (tmp_path / "README.md").read_text() == committed
+    with open(os.path.join(REPO, "weights", "model_card.json")) as f:
+        old = json.load(f)
+    new = json.loads((tmp_path / "model_card.json").read_text())
+    assert new == old
