@@ -1,35 +1,70 @@
-"""The engine's operations around the network, in Python (drnet_tools/engine_ops.py)."""
+"""The engine's operations around the network, in Python (drnet_tools/engine_ops.py): their
+behaviour on made-up inputs, and their output against the engine's own (the drnet-wgpu
+binary, when it is built) on a seeded synthetic pair."""
+import os
+import subprocess
+
+import cv2
 import numpy as np
+import pytest
 
-from drnet_tools import engine_ops
+from drnet_tools import REPO, datasets, engine_ops, synth
 
-
-def _median_by_definition(disp, img, radius):
-    """engine_ops.weighted_median's definition as a plain loop (as reference::median in Rust)."""
-    step, n, ss = engine_ops.median_grid(radius)
-    h, w = disp.shape
-    out = np.zeros_like(disp)
-    for y in range(h):
-        for x in range(w):
-            s = []
-            for j in range(-n, n + 1):
-                for i in range(-n, n + 1):
-                    qy, qx = y + step * j, x + step * i
-                    if 0 <= qy < h and 0 <= qx < w:
-                        e2 = float(((img[qy, qx] - img[y, x]) ** 2).sum())
-                        wt = np.exp(-(e2 / (2 * 0.1 ** 2) + step * step * (i * i + j * j) / (2 * ss * ss)))
-                        s.append((disp[qy, qx], wt))
-            s.sort(key=lambda t: t[0])
-            half, acc = sum(t[1] for t in s) / 2, 0.0
-            for d, wt in s:
-                acc += wt
-                if acc >= half:
-                    out[y, x] = d
-                    break
-    return out
+ENGINE = os.environ.get("DRNET_WGPU_BIN") or os.path.join(REPO, "target", "release", "drnet-wgpu")
+WEIGHTS = os.path.join(REPO, "weights", "drnet-default.safetensors")
 
 
-def test_weighted_median_matches_its_definition_and_snaps_to_the_outline():
+@pytest.fixture(scope="module")
+def engine_maps(tmp_path_factory):
+    """The engine's disparity of a seeded 160x96 synthetic pair (8-bit PNGs) without
+    post-processing, with --subpixel and with --median 10; and the images as it read them
+    (RGB in [0, 1])."""
+    if not os.path.exists(ENGINE):
+        shown = ENGINE if os.environ.get("DRNET_WGPU_BIN") else "target/release/drnet-wgpu"
+        pytest.skip(f"{shown} is not built, so the Python copies of --subpixel and "
+                    "--median are not checked against the engine: run `cargo build --release` (or set "
+                    "DRNET_WGPU_BIN)")
+    d = tmp_path_factory.mktemp("engine")
+    s = synth.generate(4, 96, 160, 48)
+    images = {}
+    for view in ("left", "right"):
+        u8 = (np.clip(s[view], 0, 1) * 255 + 0.5).astype(np.uint8)
+        cv2.imwrite(str(d / f"{view}.png"), u8[:, :, ::-1])
+        images[view] = u8.astype(np.float32) / 255
+    runs = {"raw": [], "subpixel": ["--subpixel"], "median": ["--median", "10"]}
+    maps = {}
+    for name, flags in runs.items():
+        cmd = [ENGINE, "infer", str(d / "left.png"), str(d / "right.png"), "--weights", WEIGHTS,
+               "--out", str(d / name), "--outputs", "pfm", *flags]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, f"{' '.join(cmd)}: {r.stderr}"
+        maps[name] = datasets.read_pfm(str(d / name / "left_disp.pfm"))
+    return images, maps
+
+
+def test_subpixel_refine_is_the_engines(engine_maps):
+    """engine_ops.subpixel_refine of the engine's raw disparity against the engine's --subpixel
+    (float64 here, float32 there: a pixel whose texture or curvature sits on a threshold may
+    go the other way)."""
+    images, maps = engine_maps
+    want = maps["subpixel"]
+    got = engine_ops.subpixel_refine(maps["raw"], images["left"], images["right"])
+    assert got.shape == want.shape == (96, 160)
+    assert np.mean(np.abs(want - maps["raw"]) > 1e-4) > 0.05  # the stage did something
+    assert np.mean(np.abs(got - want) > 1e-3) < 0.002
+
+
+def test_weighted_median_is_the_engines(engine_maps):
+    """engine_ops.weighted_median of the engine's raw disparity against its --median 10 (the
+    engine bisects to 1/1024 px: where two samples lie closer it may answer the upper one)."""
+    images, maps = engine_maps
+    want = maps["median"]
+    got = engine_ops.weighted_median(maps["raw"], images["left"], 10)
+    assert np.mean(np.abs(want - maps["raw"]) > 1e-3) > 0.5  # the filter did something
+    assert np.mean(np.abs(got - want) > 1.0 / 1024 + 1e-5) < 0.002
+
+
+def test_weighted_median_snaps_to_the_outline():
     rng = np.random.default_rng(5)
     h, w = 32, 40
     yy, xx = np.mgrid[0:h, 0:w]
@@ -38,53 +73,10 @@ def test_weighted_median_matches_its_definition_and_snaps_to_the_outline():
     img = img.clip(0, 1).astype(np.float32)
     spill = (yy - 16) ** 2 + (xx - 21) ** 2 < 100  # the disparity's disc 3 px right of the colour's
     disp = (np.where(spill, 30.0, 8.0) + rng.uniform(-2, 2, (h, w))).astype(np.float32)
-    for radius in (1, 4, 7):
-        got = engine_ops.weighted_median(disp, img, radius)
-        want = _median_by_definition(disp, img, radius)
-        assert np.mean(np.abs(got - want) > 1e-6) < 0.01, radius
     got = engine_ops.weighted_median(disp, img, 7)
     truth = np.where(fg, 30.0, 8.0)
     assert (np.abs(got - truth) > 5).sum() * 4 < (np.abs(disp - truth) > 5).sum()
     assert engine_ops.median_grid(10) == (2, 5, 7.0) and engine_ops.median_grid(13)[:2] == (3, 4)
-
-
-def _subpixel_by_definition(disp, left, right):
-    """engine_ops.subpixel_refine's definition as a plain loop (as reference::subpixel in Rust)."""
-    g = np.asarray(engine_ops.GREY)
-    L, R = left @ g, right @ g
-    h, w = disp.shape
-    r = engine_ops.SUBPIXEL_RADIUS
-    out = disp.astype(np.float64).copy()
-
-    def samples(qx, qy, d):
-        xs = qx - d
-        x0 = int(np.floor(xs))
-        if x0 < 1 or x0 > w - 3:
-            return None
-        f = xs - x0
-        lin = lambda a: R[qy, a] * (1 - f) + R[qy, a + 1] * f
-        return [lin(x0 + 1), lin(x0), lin(x0 - 1)]  # o = -1, 0, +1
-
-    for y in range(h):
-        for x in range(w):
-            d = float(disp[y, x])
-            if samples(x, y, d) is None:
-                continue
-            ls, ss = [], []
-            for qy in range(max(y - r, 0), min(y + r, h - 1) + 1):
-                for qx in range(max(x - r, 0), min(x + r, w - 1) + 1):
-                    s = samples(qx, qy, d)
-                    if s is not None:
-                        ls.append(L[qy, qx])
-                        ss.append(s)
-            ls, ss = np.array(ls), np.array(ss)
-            vl = ls.var()
-            c = [1 - np.mean((ls - ls.mean()) * (ss[:, o] - ss[:, o].mean())) / np.sqrt(max(vl * ss[:, o].var(), 1e-8))
-                 for o in range(3)]
-            den = c[0] - 2 * c[1] + c[2]
-            if vl > engine_ops.SUBPIXEL_TEXTURE and den > engine_ops.SUBPIXEL_CURVATURE:
-                out[y, x] = d + np.clip((c[0] - c[2]) / (2 * den), -1, 1)
-    return out.astype(np.float32)
 
 
 def _slanted_plane(seed, h, w):
@@ -102,13 +94,11 @@ def _slanted_plane(seed, h, w):
     return left.astype(np.float32), right.astype(np.float32), (a + b * xx).astype(np.float32)
 
 
-def test_subpixel_refine_matches_its_definition_and_sharpens():
+def test_subpixel_refine_sharpens_and_leaves_flat_areas_alone():
     h, w = 24, 40
     left, right, truth = _slanted_plane(3, h, w)
     start = (truth + np.random.default_rng(4).uniform(-0.6, 0.6, (h, w))).astype(np.float32)
     got = engine_ops.subpixel_refine(start, left, right)
-    want = _subpixel_by_definition(start, left, right)
-    assert np.mean(np.abs(got - want) > 1e-5) < 0.01
     assert np.mean(np.abs(got - start) > 1e-4) > 0.5  # it did something
     r = engine_ops.SUBPIXEL_RADIUS
     flat, tex = slice(0, h // 4 - r), (slice(h // 4 + r, h - 2), slice(8, w - 8))
