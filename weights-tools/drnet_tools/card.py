@@ -33,7 +33,7 @@ def file_info(path):
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     with safe_open(path, framework="pt") as f:
-        meta = dict(f.metadata() or {})
+        meta = dict(sorted((f.metadata() or {}).items()))  # safetensors returns hash-map order
         n = sum(int(np.prod(f.get_slice(k).get_shape())) for k in f.keys())
     return {"file": display_path(path), "bytes": os.path.getsize(path), "sha256": h.hexdigest(),
             "metadata": meta, "config": json.loads(meta["config"]) if "config" in meta else None,
@@ -550,7 +550,7 @@ def history_md(hist):
 # ----------------------------------------------------------------------------- the files
 
 METHODS = {"StereoDRNet": "refined left disparity of the weight file (PyTorch reference, f32)",
-           "SGBM": "OpenCV StereoSGBM as in evaluate.sgbm(), holes filled"}
+           "SGBM": "OpenCV StereoSGBM as in evaluation.sgbm(), holes filled"}
 
 
 def write_card(out_dir, command, info, settings, threads, results, seconds, training):
