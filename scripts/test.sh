@@ -8,8 +8,8 @@ cd "$(dirname "$0")/.."
 
 cargo test --release --locked
 
-if python3 -c "import torch, numpy, safetensors, skimage" >/dev/null 2>&1; then
+if python3 -c "import torch, numpy, safetensors, skimage, cv2" >/dev/null 2>&1; then
     python3 -m pytest -q weights-tools/tests
 else
-    echo "test: PyTorch not installed; skipping weights-tools tests (pip install -r weights-tools/requirements.txt)"
+    echo "test: PyTorch or OpenCV not installed; skipping weights-tools tests (pip install -r weights-tools/requirements.txt)"
 fi
