@@ -26,10 +26,7 @@ def main():
     ap.add_argument("--skip-early-heads", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    base = StereoDRNetConfig().to_dict()
-    if args.config:
-        base.update(json.loads(args.config))
-    cfg = StereoDRNetConfig.from_dict(base)
+    cfg = StereoDRNetConfig.from_json(args.config) if args.config else StereoDRNetConfig()  # unset keys: defaults
     torch.manual_seed(0)
     model = StereoDRNet(cfg).eval()
     left = torch.rand(1, 3, args.height, args.width)

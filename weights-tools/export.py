@@ -5,7 +5,6 @@
 The format and the rules are in drnet_tools/export.py.
 """
 import argparse
-import json
 import os
 
 import torch
@@ -29,7 +28,7 @@ def main(argv=None):
         if os.path.exists(text):
             with open(text) as fh:
                 text = fh.read()
-        cfg = StereoDRNetConfig.from_dict(json.loads(text))
+        cfg = StereoDRNetConfig.from_json(text)
     if cfg is None:
         ap.error("the checkpoint carries no 'config'; pass --config JSON")
     export_state_dict(sd, cfg, args.output, half=args.half)

@@ -21,10 +21,7 @@ def main(argv=None):
     ap.add_argument("--skip-early-heads", action="store_true", help="heads 1, 2 skipped")
     ap.add_argument("--json", action="store_true", help="print JSON")
     args = ap.parse_args(argv)
-    base = StereoDRNetConfig().to_dict()
-    if args.config:
-        base.update(json.loads(args.config))
-    cfg = StereoDRNetConfig.from_dict(base)
+    cfg = StereoDRNetConfig.from_json(args.config) if args.config else StereoDRNetConfig()  # unset keys: defaults
     res = count_macs(cfg, args.width, args.height, args.skip_early_heads)
     if args.json:
         print(json.dumps(res if args.layers else res["totals"], indent=1))

@@ -165,14 +165,12 @@ def make_sample(left, right, disp_left, disp_right=None):
     dl = np.asarray(disp_left, np.float32)
     if disp_right is not None:
         dr = np.asarray(disp_right, np.float32)
-        both = np.isfinite(dl) & np.isfinite(dr)
         dl0 = np.where(np.isfinite(dl), dl, 0).astype(np.float32)
         dr0 = np.where(np.isfinite(dr), dr, 0).astype(np.float32)
         occ_l, occ_r = lr_occlusion(dl0, dr0)
         # occlusion is known where the left disparity and its match in the right are known
         xs = np.clip(np.rint(np.arange(W)[None, :] - dl0).astype(int), 0, W - 1)
         occ_valid = np.isfinite(dl) & np.isfinite(dr[np.arange(H)[:, None], xs])
-        del both
     else:
         dr = np.full((H, W), np.inf, np.float32)
         occ_l = np.zeros((H, W), bool)

@@ -7,7 +7,7 @@ from safetensors import safe_open
 
 import export as export_script
 from drnet_tools.export import export_model, export_state_dict, load_safetensors
-from drnet_tools.stereodrnet import StereoDRNet, StereoDRNetConfig, infer
+from drnet_tools.stereodrnet import StereoDRNetConfig, infer
 
 CFG = StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1])  # the trained_like_model fixture's default
 
