@@ -1,31 +1,15 @@
+"""The weight-file exporter (drnet_tools/export.py, weights-tools/export.py)."""
 import os
-import sys
 
 import pytest
 import torch
 from safetensors import safe_open
 
-HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, HERE)
-import export  # noqa: E402
-from export import export_model, export_state_dict, load_safetensors  # noqa: E402
-from stereodrnet import StereoDRNet, StereoDRNetConfig, infer  # noqa: E402
+import export as export_script
+from drnet_tools.export import export_model, export_state_dict, load_safetensors
+from drnet_tools.stereodrnet import StereoDRNetConfig, infer
 
-torch.set_num_threads(1)
-
-CFG = StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1])
-
-
-def trained_like_model(cfg=CFG):
-    torch.manual_seed(0)
-    m = StereoDRNet(cfg)
-    with torch.no_grad():
-        for k, v in m.state_dict().items():
-            if v.is_floating_point():
-                v.copy_(torch.randn_like(v) * 0.1 + (1.0 if "running_var" in k else 0.0))
-                if "running_var" in k:
-                    v.abs_()
-    return m.eval()
+CFG = StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1])  # the trained_like_model fixture's default
 
 
 def assert_same_state(a, b):
@@ -36,7 +20,7 @@ def assert_same_state(a, b):
         assert torch.equal(sa[k], sb[k]), k
 
 
-def test_round_trip_f32_exact(tmp_path):
+def test_round_trip_f32_exact(tmp_path, trained_like_model):
     m = trained_like_model()
     p = tmp_path / "w.safetensors"
     export_model(m, str(p))
@@ -58,14 +42,14 @@ def test_round_trip_f32_exact(tmp_path):
         assert torch.equal(a[k], b[k]), k
 
 
-def test_export_is_deterministic(tmp_path):
+def test_export_is_deterministic(tmp_path, trained_like_model):
     m = trained_like_model()
     export_model(m, str(tmp_path / "a.safetensors"))
     export_model(m, str(tmp_path / "b.safetensors"))
     assert (tmp_path / "a.safetensors").read_bytes() == (tmp_path / "b.safetensors").read_bytes()
 
 
-def test_f16_export_loads(tmp_path):
+def test_f16_export_loads(tmp_path, trained_like_model):
     m = trained_like_model()
     p = tmp_path / "w16.safetensors"
     export_model(m, str(p), half=True)
@@ -80,7 +64,7 @@ def test_f16_export_loads(tmp_path):
 
 
 @pytest.mark.parametrize("wrap", ["model", "state_dict", "raw"])
-def test_cli_dataparallel_checkpoint(tmp_path, wrap):
+def test_cli_dataparallel_checkpoint(tmp_path, wrap, trained_like_model):
     m = trained_like_model()
     sd = {"module." + k: v for k, v in m.state_dict().items()}
     if wrap == "raw":
@@ -90,30 +74,30 @@ def test_cli_dataparallel_checkpoint(tmp_path, wrap):
     cp = tmp_path / "ckpt.pt"
     torch.save(ckpt, cp)
     out = tmp_path / "out.safetensors"
-    export.main([str(cp), str(out)] + extra)
+    export_script.main([str(cp), str(out)] + extra)
     cfg, m2 = load_safetensors(str(out))
     assert cfg == CFG
     assert_same_state(m, m2)
 
 
-def test_cli_config_json_string_in_checkpoint(tmp_path):
+def test_cli_config_json_string_in_checkpoint(tmp_path, trained_like_model):
     m = trained_like_model()
     cp = tmp_path / "ckpt.pt"
     torch.save({"model": m.state_dict(), "config": CFG.to_json()}, cp)
     out = tmp_path / "o.safetensors"
-    export.main([str(cp), str(out), "--half"])
+    export_script.main([str(cp), str(out), "--half"])
     cfg, _ = load_safetensors(str(out))
     assert cfg == CFG
 
 
-def test_raw_state_dict_without_config_fails(tmp_path):
+def test_raw_state_dict_without_config_fails(tmp_path, trained_like_model):
     cp = tmp_path / "ckpt.pt"
     torch.save(trained_like_model().state_dict(), cp)
     with pytest.raises(SystemExit):
-        export.main([str(cp), str(tmp_path / "o.safetensors")])
+        export_script.main([str(cp), str(tmp_path / "o.safetensors")])
 
 
-def test_mismatched_state_dict_rejected(tmp_path):
+def test_mismatched_state_dict_rejected(tmp_path, trained_like_model):
     m = trained_like_model()
     other = StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 2])
     with pytest.raises(ValueError):
@@ -122,26 +106,3 @@ def test_mismatched_state_dict_rejected(tmp_path):
     with pytest.raises(ValueError):
         export_state_dict(m.state_dict(), norefine, str(tmp_path / "y.safetensors"))
 
-
-def test_evaluate_runs_every_head():
-    import numpy as np
-
-    import evaluate
-
-    rng = np.random.default_rng(11)
-    left, right = (rng.uniform(0, 1, (40, 70, 3)).astype(np.float32) for _ in range(2))  # not a multiple of 32
-    m = trained_like_model()
-    heads = evaluate.run_heads(m, left, right)
-    assert list(heads) == list(evaluate.HEADS)
-    for d in heads.values():
-        assert d.shape == (40, 70) and np.isfinite(d).all() and d.std() > 0
-    assert len({float(d.mean()) for d in heads.values()}) == 4  # four different answers
-    np.testing.assert_array_equal(evaluate.run_network(m, left, right), heads["disp_refined"])
-    method = evaluate.NetworkMethod(m)
-    d, valid = method(left, right, 16)
-    assert valid is None and list(method.heads) == list(evaluate.HEADS)
-    np.testing.assert_array_equal(d, heads["disp_refined"])
-    flat = trained_like_model(StereoDRNetConfig(maxdisp=16, feature_blocks=[1, 1, 1], refinement=False))
-    h = evaluate.run_heads(flat, left, right)
-    assert "disp_refined" not in h
-    np.testing.assert_array_equal(evaluate.run_network(flat, left, right), h["disp3"])

@@ -1,12 +1,12 @@
+"""The PyTorch reference StereoDRNet (drnet_tools/stereodrnet.py)."""
 import os
-import sys
 
 import pytest
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import stereodrnet as sd  # noqa: E402
-from stereodrnet import StereoDRNet, StereoDRNetConfig, infer  # noqa: E402
+import weight_names as weight_names_script
+from drnet_tools import stereodrnet as sd
+from drnet_tools.stereodrnet import StereoDRNet, StereoDRNetConfig, infer
 
 torch.set_num_threads(1)
 
@@ -177,12 +177,15 @@ def test_warp_formula():
     assert torch.equal(s[..., 2:], x[..., :-2])
 
 
-def test_weight_names_file_up_to_date():
+def test_weight_names_file_up_to_date(capsys):
     path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                         "weight_names.txt")
     with open(path) as f:
-        lines = [l.strip() for l in f if l.strip() and not l.startswith("#")]
+        text = f.read()
+    lines = [l.strip() for l in text.split("\n") if l.strip() and not l.startswith("#")]
     assert lines == sd.weight_names()
+    weight_names_script.main([])  # the command that writes the file, header included
+    assert capsys.readouterr().out == text
 
 
 def test_conv_bn_children():
