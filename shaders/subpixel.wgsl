@@ -1,6 +1,6 @@
 // Sub-pixel refinement of a disparity map by block matching around it (a classical polish
 // after the network; not in the paper). Rust side: src/ops/subpixel.rs; CPU reference:
-// reference::subpixel; Python mirror: evaluate.subpixel_refine.
+// reference::subpixel; Python mirror: engine_ops.subpixel_refine.
 //
 // Grey images L, R (0.299 r + 0.587 g + 0.114 b of the [0, 1] RGB; the network inputs times
 // std, whose mean only shifts grey and cancels in ZNCC). For output pixel p (inside w x h)

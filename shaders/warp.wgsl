@@ -1,5 +1,5 @@
 // Horizontal warp W(X, D)(y, x) = X(y, x - D(y, x)), bilinear in x, with the sample
-// position clamped to the border (weights-tools/stereodrnet.py `warp`):
+// position clamped to the border (weights-tools/drnet_tools/stereodrnet.py `warp`):
 //   xs = clamp(x - D, 0, W - 1); x0 = floor(xs); x1 = min(x0 + 1, W - 1); f = xs - x0;
 //   out = (1 - f) * X(y, x0) + f * X(y, x1).
 // Rust side: src/ops/warp.rs; CPU reference: reference::warp.

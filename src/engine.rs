@@ -195,7 +195,7 @@ impl Cached {
 }
 
 /// The network's size for an `h x w` input at `scale`: each side times the scale, rounded
-/// half away from zero, at least 1 px (`weights-tools/evaluate.py: network_size` mirrors it).
+/// half away from zero, at least 1 px (`weights-tools/drnet_tools/engine_ops.py: network_size` mirrors it).
 pub fn network_size(h: u32, w: u32, scale: f32) -> (u32, u32) {
     let side = |n: u32| ((n as f64 * scale as f64).round() as u32).max(1);
     (side(h), side(w))

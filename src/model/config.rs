@@ -1,5 +1,5 @@
 //! The model configuration, stored as JSON in the weight file's metadata (key `config`).
-//! Field for field the `StereoDRNetConfig` of `weights-tools/stereodrnet.py`.
+//! Field for field the `StereoDRNetConfig` of `weights-tools/drnet_tools/stereodrnet.py`.
 
 use serde::{Deserialize, Serialize};
 

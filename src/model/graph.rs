@@ -1,7 +1,7 @@
 //! StereoDRNet as a graph of the op library's kernels, built from the config, written to be
 //! read beside the paper's tables ("Full StereoDRNet architecture", "Refinement network";
 //! row numbers in the comments and node names). The decisions the paper leaves open are
-//! those of `weights-tools/stereodrnet.py` ("Readings of the paper", R1-R20).
+//! those of `weights-tools/drnet_tools/stereodrnet.py` ("Readings of the paper", R1-R20).
 //!
 //! The graph is backend-free: tensors are ids with shapes, nodes name a kind and their
 //! input/output channel slices. `model::gpu` runs it with the WGSL kernels after planning

@@ -16,7 +16,7 @@
 //! answer alone (or, where the costs happen to be convex, moves it by noise).
 //!
 //! Kernel: `shaders/subpixel.wgsl`; CPU reference: `reference::subpixel`; Python mirror:
-//! `weights-tools/evaluate.py: subpixel_refine`.
+//! `weights-tools/drnet_tools/engine_ops.py: subpixel_refine`.
 
 use crate::gpu::shader::{Constant, Interface, Shader};
 use crate::wgsl_struct;
