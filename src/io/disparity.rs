@@ -20,11 +20,12 @@
 //! * Point cloud ([`write_point_cloud_ply`]): PLY, binary little-endian or ASCII.
 
 use super::image::{to_u8, RgbImage};
-use super::{write_atomic, write_bytes_atomic};
+pub use super::ply::PlyFormat;
+use super::ply::write_points_ply;
+use super::write_bytes_atomic;
 use crate::error::{Error, Result};
 use image::codecs::png::PngEncoder;
 use image::{DynamicImage, ExtendedColorType, ImageEncoder};
-use std::io::Write;
 use std::path::Path;
 
 /// A single-channel float map (disparity in pixels, depth in metres, a probability), row-major
@@ -220,7 +221,7 @@ fn encode_png(path: &Path, w: usize, h: usize, buf: &[u8], color: ExtendedColorT
     Ok(out)
 }
 
-fn write_png16(path: &Path, w: usize, h: usize, values: &[u16]) -> Result<()> {
+pub(crate) fn write_png16(path: &Path, w: usize, h: usize, values: &[u16]) -> Result<()> {
     let bytes = encode_png(path, w, h, bytemuck::cast_slice(values), ExtendedColorType::L16)?;
     write_bytes_atomic(path, &bytes)
 }
@@ -411,13 +412,6 @@ pub fn write_rgb8_png(path: impl AsRef<Path>, width: usize, height: usize, rgb: 
 
 // ---------------------------------------------------------------------------- point cloud
 
-/// PLY encoding.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PlyFormat {
-    BinaryLittleEndian,
-    Ascii,
-}
-
 /// Writes a point cloud from a disparity: one vertex per valid pixel (invalid or zero
 /// disparity is skipped), at z = focal * baseline / (d + doffs), x = (u - cx) z / focal,
 /// y = (v - cy) z / focal, in metres in the left camera's frame (x right, y down, z
@@ -457,40 +451,8 @@ pub fn write_point_cloud_ply(
         }
     }
     let n = verts.len();
-    let fmt = match format {
-        PlyFormat::BinaryLittleEndian => "binary_little_endian",
-        PlyFormat::Ascii => "ascii",
-    };
-    let mut header = format!(
-        "ply\nformat {fmt} 1.0\ncomment drnet-wgpu point cloud, metres, left camera frame (x right, y down, z forward)\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
-    );
-    if color.is_some() {
-        header.push_str("property uchar red\nproperty uchar green\nproperty uchar blue\n");
-    }
-    header.push_str("end_header\n");
-    let with_color = color.is_some();
-    write_atomic(path, |w| {
-        w.write_all(header.as_bytes())?;
-        for (p, c) in &verts {
-            match format {
-                PlyFormat::BinaryLittleEndian => {
-                    for v in p {
-                        w.write_all(&v.to_le_bytes())?;
-                    }
-                    if with_color {
-                        w.write_all(c)?;
-                    }
-                }
-                PlyFormat::Ascii => {
-                    if with_color {
-                        writeln!(w, "{} {} {} {} {} {}", p[0], p[1], p[2], c[0], c[1], c[2])?;
-                    } else {
-                        writeln!(w, "{} {} {}", p[0], p[1], p[2])?;
-                    }
-                }
-            }
-        }
-        Ok(())
-    })?;
+    let positions: Vec<[f32; 3]> = verts.iter().map(|v| v.0).collect();
+    let colors: Vec<[u8; 3]> = if color.is_some() { verts.iter().map(|v| v.1).collect() } else { Vec::new() };
+    write_points_ply(path, &positions, &[], &colors, format, "drnet-wgpu point cloud, metres, left camera frame (x right, y down, z forward)")?;
     Ok(n)
 }

@@ -4,6 +4,8 @@
 //!   floats in [0, 1], and grey masks.
 //! * [`disparity`]: PFM and KITTI 16-bit PNG disparity, depth as 16-bit PNG (mm) or PFM,
 //!   colour-mapped disparity, occlusion probability and coloured PLY point clouds.
+//! * [`ply`]: binary PLY meshes and point clouds out, a tolerant PLY reader (what Open3D,
+//!   MeshLab and Blender write).
 //!
 //! Every writer goes through [`write_atomic`]: the bytes are written to a temporary file in
 //! the destination folder, which is renamed over the destination only once everything was
@@ -11,6 +13,7 @@
 
 pub mod disparity;
 pub mod image;
+pub mod ply;
 
 pub use self::disparity::{
     colorize_disparity, depth_mm_value, disparity_to_depth, encode_pfm, is_valid_disparity, kitti_value,
@@ -19,6 +22,7 @@ pub use self::disparity::{
     write_pfm_map, write_point_cloud_ply, write_rgb8_png, Camera, FloatMap, PfmImage, PlyFormat, TURBO,
 };
 pub use self::image::{check_same_size, load_gray8, load_rgb, RgbImage};
+pub use self::ply::{parse_ply, read_ply, write_mesh_ply, write_points_ply};
 
 use crate::error::{Error, Result};
 use std::fs::{File, OpenOptions};
