@@ -443,37 +443,10 @@ fn discover_scenes(root: &Path) -> Result<Vec<Pair>> {
 }
 
 /// Parses a Middlebury / ETH3D `calib.txt`: `cam0=[f 0 cx; 0 f cy; 0 0 1]`, `doffs=` (px,
-/// default 0) and `baseline=` (millimetres).
+/// default 0) and `baseline=` (millimetres), through
+/// [`crate::fusion::camera::parse_middlebury_calib`]; `None` when it is not usable.
 pub fn parse_middlebury_calib(text: &str) -> Option<Camera> {
-    let value = |key: &str| -> Option<&str> {
-        text.lines().find_map(|l| {
-            let (k, v) = l.split_once('=')?;
-            (k.trim() == key).then_some(v.trim())
-        })
-    };
-    let cam0: Vec<f64> = value("cam0")?
-        .trim_start_matches('[')
-        .trim_end_matches(']')
-        .split(|c: char| c.is_whitespace() || c == ';')
-        .filter(|t| !t.is_empty())
-        .map(|t| t.parse::<f64>())
-        .collect::<std::result::Result<_, _>>()
-        .ok()?;
-    if cam0.len() != 9 || cam0[0] <= 0.0 {
-        return None;
-    }
-    let baseline_mm: f64 = value("baseline")?.parse().ok()?;
-    if baseline_mm <= 0.0 {
-        return None;
-    }
-    let doffs: f64 = value("doffs").and_then(|v| v.parse().ok()).unwrap_or(0.0);
-    Some(Camera {
-        focal_px: cam0[0] as f32,
-        baseline_m: (baseline_mm / 1000.0) as f32,
-        cx: Some(cam0[2] as f32),
-        cy: Some(cam0[5] as f32),
-        doffs: doffs as f32,
-    })
+    crate::fusion::camera::parse_middlebury_calib(text).ok().map(|c| c.stereo_camera())
 }
 
 // ------------------------------------------------------------------------------ SceneFlow

@@ -82,7 +82,7 @@ pub(crate) fn to_u8(v: f32) -> u8 {
     }
 }
 
-fn open_image(path: &Path) -> Result<DynamicImage> {
+pub(crate) fn open_image(path: &Path) -> Result<DynamicImage> {
     let reader = image::ImageReader::open(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
     let reader = reader
         .with_guessed_format()
