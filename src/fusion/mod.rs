@@ -14,6 +14,9 @@
 //! * A voxel holds a truncated signed distance normalised by the truncation `mu` (in
 //!   [-1, 1], positive in front of the surface, i.e. towards the camera), a weight and a colour.
 
+pub mod camera;
+pub mod rgbd;
+pub mod trajectory;
 pub mod mesh;
 
 pub use mesh::Mesh;
