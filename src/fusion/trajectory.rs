@@ -5,7 +5,8 @@
 //! too); `#` starts a comment and blank lines are skipped. [`read_tum`] normalises each
 //! quaternion and fails, naming the file and the line, on a line with the wrong number of
 //! values, a value that is not a number, a non-finite value or a zero quaternion.
-//! [`write_tum`] prints every value in the shortest form that reads back exactly.
+//! [`write_tum`] prints every value in the shortest form that reads back exactly (Rust's
+//! `{:?}`: `1000.033333`, `0.5`, `5.2e-17`).
 //!
 //! The absolute trajectory error ([`ate`]) follows the TUM RGB-D benchmark's
 //! `evaluate_ate.py`: poses are matched by timestamp ([`associate`]), the estimated
@@ -75,7 +76,7 @@ pub fn format_tum(traj: &[StampedPose]) -> String {
     for p in traj {
         let t = p.pose.t;
         let q = p.pose.quaternion();
-        s.push_str(&format!("{} {} {} {} {} {} {} {}\n", p.timestamp, t[0], t[1], t[2], q[0], q[1], q[2], q[3]));
+        s.push_str(&format!("{:?} {:?} {:?} {:?} {:?} {:?} {:?} {:?}\n", p.timestamp, t[0], t[1], t[2], q[0], q[1], q[2], q[3]));
     }
     s
 }
@@ -128,6 +129,7 @@ pub fn associate(a: &[f64], b: &[f64], max_dt: f64) -> Vec<(usize, usize)> {
 
 /// Eigen-decomposition of a small symmetric matrix by cyclic Jacobi rotations: the
 /// eigenvalues and the eigenvectors as the columns of the returned matrix.
+#[allow(clippy::needless_range_loop)] // the rotations read as the textbook writes them
 fn jacobi_eigen<const N: usize>(mut a: [[f64; N]; N]) -> ([f64; N], [[f64; N]; N]) {
     let mut v = [[0.0; N]; N];
     for (i, row) in v.iter_mut().enumerate() {
