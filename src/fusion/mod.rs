@@ -15,9 +15,11 @@
 //!   [-1, 1], positive in front of the surface, i.e. towards the camera), a weight and a colour.
 
 pub mod camera;
-pub mod rgbd;
-pub mod trajectory;
+pub mod geom;
 pub mod mesh;
+pub mod rgbd;
+pub mod synthetic;
+pub mod trajectory;
 
 pub use mesh::Mesh;
 
