@@ -17,6 +17,7 @@
 pub mod camera;
 pub mod geom;
 pub mod mesh;
+pub mod metrics;
 pub mod rgbd;
 pub mod synthetic;
 pub mod trajectory;
