@@ -4,7 +4,7 @@
 use drnet_wgpu::fusion::geom::{add, dot, norm, scale, sub};
 use drnet_wgpu::fusion::metrics::{sample_surface, surface_area, TriangleBvh};
 use drnet_wgpu::fusion::synthetic::{
-    default_intrinsics, look_at, table_orbit, table_scene, write_sequence, Object, Pattern, Scene, Solid, Texture,
+    default_intrinsics, look_at, table_orbit, table_scene, write_sequence, Object, Pattern, Scene, Solid, Texture, TABLE_ORIGIN,
 };
 use drnet_wgpu::fusion::{Intrinsics, Pose};
 use std::f64::consts::PI;
@@ -118,6 +118,8 @@ fn cylinder_and_turned_box_hits_by_hand() {
 fn closest_point_hand_cases_and_signed_distance() {
     let s = table_scene();
     let check = |p: [f64; 3], want: [f64; 3], d: f64, sd: f64| {
+        // the points below are relative to the table top's centre
+        let (p, want) = (add(p, TABLE_ORIGIN), add(want, TABLE_ORIGIN));
         let c = s.closest_point(p);
         assert!(norm(sub(c.point, want)) < 1e-12, "{p:?}: {:?} vs {want:?}", c.point);
         assert!((c.distance - d).abs() < 1e-12, "{p:?}: {} vs {d}", c.distance);
@@ -208,7 +210,7 @@ fn ground_truth_mesh_is_within_its_bound_and_winds_outwards() {
         }
         let front = add(cen, scale(n, 1e-4 / norm(n)));
         if s.signed_distance(front) <= 0.0 {
-            let contact = [0.0, 0.12].iter().any(|z| (cen[2] - z).abs() < 1e-3);
+            let contact = [0.0, 0.12].iter().any(|z| (cen[2] - TABLE_ORIGIN[2] - z).abs() < 1e-3);
             assert!(contact, "triangle {t:?} at {cen:?} faces into a solid");
             under += 1;
         }
@@ -237,7 +239,7 @@ fn closest_point_agrees_with_the_mesh_everywhere_near_the_scene() {
     let bvh = TriangleBvh::from_mesh(&gt.mesh);
     let mut g = rng(19);
     for _ in 0..3000 {
-        let p = [g.gen_range(-0.6..0.6), g.gen_range(-0.5..0.5), g.gen_range(-0.01..0.3)];
+        let p = add(TABLE_ORIGIN, [g.gen_range(-0.6..0.6), g.gen_range(-0.5..0.5), g.gen_range(-0.01..0.3)]);
         let c = s.closest_point(p);
         assert!((norm(sub(p, c.point)) - c.distance).abs() < 1e-12);
         assert!(s.closest_point(c.point).distance < 1e-12);
@@ -297,7 +299,7 @@ fn the_default_path_is_smooth_and_keeps_the_objects_in_view() {
 #[test]
 fn scenes_that_make_no_sense_are_refused() {
     let mut s = table_scene();
-    s.objects[2].solid = Solid::Box { center: [-0.15, 0.08, 0.06], yaw: 0.0, half: [0.05; 3] };
+    s.objects[2].solid = Solid::Box { center: add(TABLE_ORIGIN, [-0.15, 0.08, 0.06]), yaw: 0.0, half: [0.05; 3] };
     assert!(s.validate().unwrap_err().to_string().contains("overlap"));
     let bad = one(Solid::Sphere { center: [0.0; 3], radius: -1.0 });
     assert!(bad.validate().is_err());

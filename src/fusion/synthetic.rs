@@ -367,6 +367,16 @@ impl Patch {
 // ------------------------------------------------------------------------------------ scene
 
 impl Scene {
+    /// The scene moved by `d`.
+    pub fn translated(mut self, d: V3) -> Scene {
+        for o in self.objects.iter_mut() {
+            match &mut o.solid {
+                Solid::Box { center, .. } | Solid::Sphere { center, .. } | Solid::Cylinder { center, .. } => *center = add(*center, d),
+            }
+        }
+        self
+    }
+
     /// Checks the solids' values, the support, and that no two objects overlap.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidArgument(format!("synthetic scene: {m}")));
@@ -870,8 +880,15 @@ fn tex(a: [f64; 3], b: [f64; 3], period: f64, pattern: Pattern) -> Texture {
     Texture { a, b, period, pattern }
 }
 
-/// The default scene: a table top (1.0 x 0.8 x 0.04 m, its top at z = 0) with a box, a
-/// cube, an upright cylinder and a sphere standing on it and a small ball on the box.
+/// Where [`table_scene`] and [`table_orbit`] put the centre of the table top: off the voxel
+/// lattice of every usual voxel size (1, 2, 4, 5, 10 mm), so no face of the scene lies on a
+/// lattice plane (a face on a lattice plane is a special case for marching cubes, not what
+/// real data gives a benchmark).
+pub const TABLE_ORIGIN: V3 = [0.00061, -0.00043, 0.00037];
+
+/// The default scene: a table top (1.0 x 0.8 x 0.04 m, its top at height
+/// `TABLE_ORIGIN[2]`) with a box, a cube, an upright cylinder and a sphere standing on it
+/// and a small ball on the box. Positions below are relative to [`TABLE_ORIGIN`].
 pub fn table_scene() -> Scene {
     let obj = |name: &str, solid, texture| Object { name: name.to_string(), solid, texture };
     Scene {
@@ -909,13 +926,14 @@ pub fn table_scene() -> Scene {
         ],
         support: Some(0),
     }
+    .translated(TABLE_ORIGIN)
 }
 
 /// The default path for [`table_scene`]: once around the table, 0.7-1.0 m out and 0.3-0.6 m
 /// above the objects, so they are 0.6-1.5 m from the camera.
 pub fn table_orbit() -> Orbit {
     Orbit {
-        target: [0.0, 0.0, 0.06],
+        target: add(TABLE_ORIGIN, [0.0, 0.0, 0.06]),
         radius: 0.85,
         radius_wobble: 0.15,
         height: 0.45,
