@@ -23,6 +23,7 @@ memory.volume_bytes, mesh.path (each optional).
 """
 
 import argparse
+import bisect
 import json
 import os
 import subprocess
@@ -69,7 +70,15 @@ def read_list(path):
 
 def associate(a, b, max_dt=0.02):
     """TUM associate.py: closest pairs first, each timestamp used once; sorted by a."""
-    cand = sorted((abs(ta - tb), i, j) for i, ta in enumerate(a) for j, tb in enumerate(b) if abs(ta - tb) <= max_dt)
+    order = sorted(range(len(b)), key=lambda j: (b[j], j))
+    sb = [b[j] for j in order]
+    cand = []
+    for i, ta in enumerate(a):
+        k = bisect.bisect_left(sb, ta - max_dt)
+        while k < len(sb) and sb[k] <= ta + max_dt:
+            cand.append((abs(ta - sb[k]), i, order[k]))
+            k += 1
+    cand.sort()
     used_a, used_b, out = set(), set(), []
     for _, i, j in cand:
         if i not in used_a and j not in used_b:
