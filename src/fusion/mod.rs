@@ -14,8 +14,14 @@
 //! * A voxel holds a truncated signed distance normalised by the truncation `mu` (in
 //!   [-1, 1], positive in front of the surface, i.e. towards the camera), a weight and a colour.
 
+pub mod camera;
+pub mod geom;
 pub mod mesh;
+pub mod metrics;
 pub mod reference;
+pub mod rgbd;
+pub mod synthetic;
+pub mod trajectory;
 
 pub use mesh::Mesh;
 
