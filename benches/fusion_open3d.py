@@ -4,7 +4,7 @@ t.geometry.VoxelBlockGrid (CPU) and score its mesh with our metrics, beside ours
 
 Setup (once):  pip install open3d-cpu numpy      (Debian also needs: apt-get install libusb-1.0-0)
 Data:          cargo run --release --example synth_rgbd -- SEQ          (640x480, 120 frames)
-Scorer:        cargo build --release --example eval_mesh
+Scorer:        cargo build --release   (drnet-wgpu eval-mesh)
 Run:           python3 benches/fusion_open3d.py SEQ --voxel 0.002 --truncation 0.008
 
 Open3D gets what our fusion gets: the same depth PNGs and depth scale (camera.txt), the same
@@ -13,8 +13,8 @@ intrinsics, the same camera-to-world poses (groundtruth.txt, associated by times
 (trunc_voxel_multiplier = truncation / voxel), on 2 CPU threads (OMP_NUM_THREADS, set before
 Open3D loads). Images are read before the clock starts. Printed: ms per frame for block
 activation (compute_unique_block_coordinates) and integration, ms to extract the mesh, the
-volume's size, and the mesh's figures from our scorer (examples/eval_mesh, --json: the same
-code the project's eval-mesh runs) against the folder's gt_mesh.ply.
+volume's size, and the mesh's figures from our scorer (`drnet-wgpu eval-mesh --json`)
+against the folder's gt_mesh.ply.
 
 With --ours-json FILE (the output of `drnet-wgpu fuse SEQ ... --json`) the two are printed
 side by side; its mesh is scored the same way (--ours-mesh, else the JSON's mesh.path).
@@ -28,6 +28,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -50,7 +51,7 @@ def parse_args():
     p.add_argument("--tau", type=float, default=0.005, help="precision/recall threshold, metres (default 0.005)")
     p.add_argument("--out", default=None, help="Open3D mesh PLY to write (default SEQ/open3d_mesh.ply)")
     p.add_argument("--gt", default=None, help="ground-truth mesh (default SEQ/gt_mesh.ply)")
-    p.add_argument("--scorer", default=os.path.join(REPO, "target", "release", "examples", "eval_mesh"), help="our eval_mesh binary")
+    p.add_argument("--scorer", default=os.path.join(REPO, "target", "release", "drnet-wgpu"), help="our drnet-wgpu binary (its eval-mesh scores both meshes)")
     p.add_argument("--ours-json", default=None, help="JSON printed by `drnet-wgpu fuse ... --json`, for the side-by-side table")
     p.add_argument("--ours-mesh", default=None, help="our fused mesh (default: mesh.path in --ours-json)")
     p.add_argument("--json", default=None, help="write the figures to this JSON file")
@@ -115,12 +116,15 @@ def pose_matrix(np, v):
 
 def score(scorer, mesh, gt, tau, threads):
     if not os.path.exists(scorer):
-        sys.exit(f"error: {scorer} not found; build it with: cargo build --release --example eval_mesh")
-    cmd = [scorer, mesh, gt, "--tau", str(tau), "--threads", str(threads), "--json"]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        sys.exit(f"error: scoring {mesh} failed: {r.stderr.strip()}")
-    return json.loads(r.stdout)
+        sys.exit(f"error: {scorer} not found; build it with: cargo build --release")
+    with tempfile.TemporaryDirectory() as d:
+        out = os.path.join(d, "metrics.json")
+        cmd = [scorer, "eval-mesh", mesh, gt, "--tau", str(tau), "--threads", str(threads), "--json", out]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            sys.exit(f"error: scoring {mesh} failed: {r.stderr.strip()}")
+        with open(out) as f:
+            return json.load(f)
 
 
 def stats(ms):

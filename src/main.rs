@@ -1,4 +1,5 @@
-//! `drnet-wgpu`: StereoDRNet stereo depth on the command line (infer, bench, eval, info).
+//! `drnet-wgpu`: StereoDRNet stereo depth and fusion on the command line (infer, bench, eval,
+//! eval-mesh, info).
 
 mod cli;
 
@@ -28,6 +29,8 @@ enum Command {
     Infer(cli::infer::Args),
     Bench(cli::bench::Args),
     Eval(cli::eval::Args),
+    #[command(name = "eval-mesh")]
+    EvalMesh(cli::eval_mesh::Args),
     Info(cli::info::Args),
 }
 
@@ -38,6 +41,7 @@ fn main() {
         Command::Infer(a) => cli::infer::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Eval(a) => cli::eval::run(a),
+        Command::EvalMesh(a) => cli::eval_mesh::run(a),
         Command::Info(a) => cli::info::run(a),
     };
     if let Err(e) = result {

@@ -229,7 +229,7 @@ fn info_lists_adapters_limits_and_the_weight_file() {
 
 #[test]
 fn help_has_examples_for_every_subcommand() {
-    for sub in ["infer", "bench", "eval", "info"] {
+    for sub in ["infer", "bench", "eval", "eval-mesh", "info"] {
         let stdout = ok(&run(&[&sub, &"--help"]));
         assert!(stdout.contains("Examples:"), "{sub} --help:\n{stdout}");
         assert!(stdout.contains(&format!("drnet-wgpu {sub}")), "{sub} --help:\n{stdout}");
