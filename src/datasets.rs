@@ -444,9 +444,9 @@ fn discover_scenes(root: &Path) -> Result<Vec<Pair>> {
 
 /// Parses a Middlebury / ETH3D `calib.txt`: `cam0=[f 0 cx; 0 f cy; 0 0 1]`, `doffs=` (px,
 /// default 0) and `baseline=` (millimetres), through
-/// [`crate::fusion::camera::parse_middlebury_calib`]; `None` when it is not usable.
+/// [`crate::io::calib::parse_middlebury_calib`]; `None` when it is not usable.
 pub fn parse_middlebury_calib(text: &str) -> Option<Camera> {
-    crate::fusion::camera::parse_middlebury_calib(text).ok().map(|c| c.stereo_camera())
+    crate::io::calib::parse_middlebury_calib(text).ok().map(|c| c.stereo_camera())
 }
 
 // ------------------------------------------------------------------------------ SceneFlow

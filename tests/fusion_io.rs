@@ -199,7 +199,7 @@ fn middlebury_calib_parses_and_explains() {
     assert_eq!((c.fx, c.fy, c.cx, c.cy, c.doffs), (3997.684, 3997.684, 1176.728, 1011.728, 131.111));
     assert!((c.baseline - 0.193001).abs() < 1e-15);
     assert_eq!((c.width, c.height, c.ndisp), (Some(2964), Some(1988), Some(280)));
-    let k = c.intrinsics().unwrap();
+    let k = camera::calib_intrinsics(&c).unwrap();
     assert_eq!((k.width, k.height, k.fx), (2964, 1988, 3997.684));
     let cam = c.stereo_camera();
     assert_eq!((cam.focal_px, cam.cx, cam.doffs), (3997.684f32, Some(1176.728f32), 131.111f32));
@@ -219,7 +219,7 @@ fn middlebury_calib_parses_and_explains() {
         assert!(e.contains(needle), "'{e}' should contain '{needle}'");
     }
     let no_size = camera::parse_middlebury_calib("cam0=[1 0 2; 0 1 3; 0 0 1]\nbaseline=3\n").unwrap();
-    assert!(no_size.intrinsics().is_err());
+    assert!(camera::calib_intrinsics(&no_size).is_err());
 }
 
 // --------------------------------------------------------------------------- trajectory

@@ -16,14 +16,13 @@
 
 pub mod camera;
 pub mod geom;
-pub mod mesh;
 pub mod metrics;
 pub mod reference;
 pub mod rgbd;
 pub mod synthetic;
 pub mod trajectory;
 
-pub use mesh::Mesh;
+pub use crate::io::Mesh;
 
 use crate::error::{Error, Result};
 

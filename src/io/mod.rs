@@ -4,15 +4,18 @@
 //!   floats in [0, 1], and grey masks.
 //! * [`disparity`]: PFM and KITTI 16-bit PNG disparity, depth as 16-bit PNG (mm) or PFM,
 //!   colour-mapped disparity, occlusion probability and coloured PLY point clouds.
-//! * [`ply`]: binary PLY meshes and point clouds out, a tolerant PLY reader (what Open3D,
-//!   MeshLab and Blender write).
+//! * [`ply`]: binary PLY meshes ([`Mesh`]) and point clouds out, a tolerant PLY reader (what
+//!   Open3D, MeshLab and Blender write).
+//! * [`calib`]: Middlebury / ETH3D `calib.txt`.
 //!
 //! Every writer goes through [`write_atomic`]: the bytes are written to a temporary file in
 //! the destination folder, which is renamed over the destination only once everything was
 //! written, so a failed or interrupted write never leaves a half-written output file.
 
+pub mod calib;
 pub mod disparity;
 pub mod image;
+pub mod mesh;
 pub mod ply;
 
 pub use self::disparity::{
@@ -21,6 +24,7 @@ pub use self::disparity::{
     write_depth_png_mm, write_disparity_color, write_kitti_disparity, write_occlusion_png, write_pfm,
     write_pfm_map, write_point_cloud_ply, write_rgb8_png, Camera, FloatMap, PfmImage, PlyFormat, TURBO,
 };
+pub use self::mesh::Mesh;
 pub use self::image::{check_same_size, load_gray8, load_rgb, RgbImage};
 pub use self::ply::{parse_ply, read_ply, write_mesh_ply, write_points_ply};
 

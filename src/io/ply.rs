@@ -17,7 +17,7 @@
 
 use super::write_atomic;
 use crate::error::{Error, Result};
-use crate::fusion::Mesh;
+use crate::io::Mesh;
 use std::io::Write;
 use std::path::Path;
 
