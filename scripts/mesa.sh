@@ -1,0 +1,124 @@
+#!/usr/bin/env bash
+# Runs a command on a chosen Mesa lavapipe (the CPU Vulkan driver) without touching the
+# system's driver.
+#
+#   scripts/mesa.sh system -- cargo test --release --test pool   # the installed lavapipe
+#   scripts/mesa.sh 25 -- cargo test --release --test pool       # Debian bookworm-backports Mesa 25
+#   eval "$(scripts/mesa.sh 25)"                                 # export the variables into this shell
+#
+# `25` downloads mesa-vulkan-drivers and libdrm2 from Debian bookworm-backports with a private
+# apt configuration (its own package lists and cache; `apt-get download` installs nothing, and
+# neither the system's apt state nor its driver changes), unpacks them with `dpkg-deb -x` into
+# $DRNET_MESA_DIR/<version> (default target/mesa/25) and points the Vulkan loader at a copy of the
+# package's lvp_icd.json whose library_path is the unpacked libvulkan_lvp.so. A later call reuses
+# the unpacked driver. It needs a Debian 12 (bookworm) system with its Mesa's dependencies
+# installed (scripts/setup.sh installs Debian's mesa-vulkan-drivers, which brings them).
+# MESA_BACKPORTS_VERSION=25.0.7-2~bpo12+1 asks for that exact package version (the default is
+# what bookworm-backports has now, which must be a 25.x).
+#
+# `system` selects the installed lavapipe (Debian 12: Mesa 22.3.6) as the only Vulkan driver.
+#
+# Either way the command runs with VK_ICD_FILENAMES / VK_DRIVER_FILES naming that driver's ICD
+# file alone, so no other driver on the machine is picked by mistake. Any failure (no network,
+# the package gone from backports, a different major version) stops with an error: nothing is
+# skipped silently.
+set -euo pipefail
+
+die() { echo "mesa.sh: $*" >&2; exit 1; }
+
+usage() {
+    sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//' >&2
+    exit 2
+}
+
+[ $# -ge 1 ] || usage
+which="$1"
+shift
+if [ $# -gt 0 ]; then
+    [ "$1" = "--" ] || usage
+    shift
+fi
+
+root="$(cd "$(dirname "$0")/.." && pwd)"
+
+system_icd() {
+    local f
+    for f in /usr/share/vulkan/icd.d/lvp_icd.*.json /etc/vulkan/icd.d/lvp_icd.*.json \
+             /usr/share/vulkan/icd.d/lvp_icd.json; do
+        if [ -f "$f" ]; then echo "$f"; return 0; fi
+    done
+    return 1
+}
+
+# Downloads and unpacks the backports driver into $1 (once); prints nothing.
+unpack_backports() {
+    local dir="$1" apt="$1/apt" debs="$1/debs" unpacked="$1/root"
+    if [ -f "$dir/ok" ]; then return 0; fi
+    command -v apt-get >/dev/null && command -v dpkg-deb >/dev/null \
+        || die "needs apt-get and dpkg-deb (a Debian 12 system)"
+    rm -rf "$dir"
+    mkdir -p "$apt/lists/partial" "$apt/cache/archives/partial" "$debs" "$unpacked"
+    local keyring=/usr/share/keyrings/debian-archive-keyring.gpg
+    [ -f "$keyring" ] || die "$keyring missing (apt-get install debian-archive-keyring)"
+    echo "deb [signed-by=$keyring] http://deb.debian.org/debian bookworm-backports main" \
+        >"$apt/sources.list"
+    local opts=(
+        -o "Dir::Etc::SourceList=$apt/sources.list" -o "Dir::Etc::SourceParts=$apt/none"
+        -o "Dir::State::Lists=$apt/lists" -o "Dir::Cache=$apt/cache"
+        -o "APT::Sandbox::User=$(id -un)" -q
+    )
+    echo "mesa.sh: fetching bookworm-backports package lists" >&2
+    apt-get "${opts[@]}" update >"$apt/update.log" 2>&1 \
+        || { cat "$apt/update.log" >&2; die "apt-get update of bookworm-backports failed"; }
+    local want="mesa-vulkan-drivers/bookworm-backports"
+    if [ -n "${MESA_BACKPORTS_VERSION:-}" ]; then want="mesa-vulkan-drivers=$MESA_BACKPORTS_VERSION"; fi
+    (cd "$debs" && apt-get "${opts[@]}" download "$want" libdrm2/bookworm-backports) >&2 \
+        || die "apt-get download $want libdrm2/bookworm-backports failed"
+    local deb
+    for deb in "$debs"/*.deb; do dpkg-deb -x "$deb" "$unpacked"; done
+    local version
+    version="$(dpkg-deb -f "$debs"/mesa-vulkan-drivers_*.deb Version)"
+    case "$version" in
+        25.*) ;;
+        *) die "bookworm-backports has mesa-vulkan-drivers $version, not a 25.x (set MESA_BACKPORTS_VERSION)" ;;
+    esac
+    local lib
+    lib="$(find "$unpacked" -name libvulkan_lvp.so | head -n 1)"
+    [ -n "$lib" ] || die "no libvulkan_lvp.so in the unpacked packages"
+    local icd_in
+    icd_in="$(find "$unpacked" -name 'lvp_icd*.json' | head -n 1)"
+    [ -n "$icd_in" ] || die "no lvp_icd.json in the unpacked packages"
+    sed "s|\"library_path\": *\"[^\"]*\"|\"library_path\": \"$lib\"|" "$icd_in" >"$dir/lvp_icd.json"
+    grep -q "\"library_path\": \"$lib\"" "$dir/lvp_icd.json" || die "could not rewrite library_path in $icd_in"
+    echo "$version" >"$dir/version"
+    echo "$(dirname "$lib")" >"$dir/libdir"
+    touch "$dir/ok"
+    echo "mesa.sh: Mesa $version lavapipe unpacked in $dir" >&2
+}
+
+case "$which" in
+    system)
+        icd="$(system_icd)" || die "no installed lavapipe ICD file (apt-get install mesa-vulkan-drivers)"
+        exports=("VK_ICD_FILENAMES=$icd" "VK_DRIVER_FILES=$icd")
+        label="installed lavapipe ($icd)"
+        ;;
+    25)
+        dir="${DRNET_MESA_DIR:-$root/target/mesa}/25"
+        unpack_backports "$dir"
+        libdir="$(cat "$dir/libdir")"
+        exports=(
+            "VK_ICD_FILENAMES=$dir/lvp_icd.json" "VK_DRIVER_FILES=$dir/lvp_icd.json"
+            "LD_LIBRARY_PATH=$libdir${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+        )
+        label="Mesa $(cat "$dir/version") lavapipe from bookworm-backports ($dir)"
+        ;;
+    -h|--help) usage ;;
+    *) die "unknown driver '$which' (system or 25)" ;;
+esac
+
+if [ $# -eq 0 ]; then
+    for e in "${exports[@]}"; do printf 'export %s=%q\n' "${e%%=*}" "${e#*=}"; done
+    exit 0
+fi
+echo "mesa.sh: running on the $label: $*" >&2
+exec env "${exports[@]}" "$@"
