@@ -11,6 +11,7 @@ pub mod metrics;
 pub mod model;
 pub mod ops;
 pub mod reference;
+pub mod selfcheck;
 pub mod tensor;
 
 pub use device::{AdapterChoice, Gpu, GpuOptions};

@@ -76,6 +76,9 @@ fn print_adapters(choice_text: &str, adapter: Option<&str>) -> CliResult<()> {
         yes(f.timestamps),
         yes(f.timestamps_in_passes)
     );
+    // every kernel once against the CPU's answers: a driver computing wrong results is named here
+    let report = gpu.self_check()?;
+    say!("self-check: {report}");
     Ok(())
 }
 

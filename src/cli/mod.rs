@@ -138,7 +138,11 @@ impl From<Error> for CliError {
             | Error::Image { .. }
             | Error::Dataset { .. }
             | Error::TensorTooLarge { .. } => EXIT_USAGE,
-            Error::NoAdapter { .. } | Error::RequestDevice { .. } | Error::AdapterTooWeak { .. } | Error::Gpu(_) => {
+            Error::NoAdapter { .. }
+            | Error::RequestDevice { .. }
+            | Error::AdapterTooWeak { .. }
+            | Error::Gpu(_)
+            | Error::SelfCheck { .. } => {
                 EXIT_FAILURE
             }
         };
@@ -191,9 +195,12 @@ pub fn adapter_choice(arg: Option<&str>) -> AdapterChoice {
     }
 }
 
-/// Opens the device.
+/// Opens the device and runs its self-check (every kernel once on tiny inputs against the
+/// CPU's answers; about 0.3 s on lavapipe once its shaders are compiled), so a driver that
+/// computes wrong results stops the command with an error instead of giving wrong depth.
 pub fn open_gpu(adapter: Option<&str>) -> CliResult<Arc<Gpu>> {
     let gpu = Gpu::new(&GpuOptions { adapter: adapter_choice(adapter), ..Default::default() })?;
+    gpu.self_check()?;
     Ok(Arc::new(gpu))
 }
 
