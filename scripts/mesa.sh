@@ -19,7 +19,8 @@
 # `system` selects the installed lavapipe (Debian 12: Mesa 22.3.6) as the only Vulkan driver.
 #
 # Either way the command runs with VK_ICD_FILENAMES / VK_DRIVER_FILES naming that driver's ICD
-# file alone, so no other driver on the machine is picked by mistake. Any failure (no network,
+# file alone, so no other driver on the machine is picked by mistake, and with a Mesa shader
+# cache of its own (MESA_SHADER_CACHE_DIR, unless set: target/mesa/cache/<driver>-<vector width>). Any failure (no network,
 # the package gone from backports, a different major version) stops with an error: nothing is
 # skipped silently.
 set -euo pipefail
@@ -115,6 +116,16 @@ case "$which" in
     -h|--help) usage ;;
     *) die "unknown driver '$which' (system or 25)" ;;
 esac
+
+# A shader cache of its own per driver and vector width: Mesa's llvmpipe reuses machine code
+# compiled at another LP_NATIVE_VECTOR_WIDTH from its disk cache (its key leaves the width out),
+# and a cache shared with other runs or machines is state a reproduction should not depend on.
+# (Mesa 22 does not create missing parent folders: it disables its cache instead.)
+if [ -z "${MESA_SHADER_CACHE_DIR:-}" ]; then
+    cache="${DRNET_MESA_DIR:-$root/target/mesa}/cache/$which-${LP_NATIVE_VECTOR_WIDTH:-default}"
+    mkdir -p "$cache"
+    exports+=("MESA_SHADER_CACHE_DIR=$cache")
+fi
 
 if [ $# -eq 0 ]; then
     for e in "${exports[@]}"; do printf 'export %s=%q\n' "${e%%=*}" "${e#*=}"; done

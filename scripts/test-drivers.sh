@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Runs the Rust suite on more than one Vulkan driver, one after the other:
+#   system      the installed lavapipe (Debian 12: Mesa 22.3.6), 256-bit vectors (8-lane subgroups)
+#   25          Debian bookworm-backports' Mesa 25 lavapipe, unpacked by scripts/mesa.sh
+#   25@512      the same at LP_NATIVE_VECTOR_WIDTH=512 (16-lane subgroups); needs AVX-512, and
+#               is skipped with a message on a CPU without it
+# Each run uses a Mesa shader cache of its own (scripts/mesa.sh), so no run reuses another's
+# compiled code. Every configuration runs even when one fails; the script fails if any did.
+#
+#   bash scripts/test-drivers.sh              # all three
+#   bash scripts/test-drivers.sh 25 25@512    # some of them
+#
+# It needs what scripts/setup.sh installs, plus network access to deb.debian.org for the
+# backports packages (a failed download fails the script) and SPIRV-Tools (installed here
+# when missing, for the SPIR-V validation in tests/drivers.rs).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+# shellcheck source=setup.sh
+. scripts/setup.sh
+
+if ! command -v spirv-val >/dev/null 2>&1; then
+    echo "test-drivers: installing spirv-tools (spirv-val) for tests/drivers.rs"
+    sudo_if_needed apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive sudo_if_needed apt-get install -y -qq spirv-tools >/dev/null
+fi
+
+configs=("$@")
+if [ ${#configs[@]} -eq 0 ]; then configs=(system 25 25@512); fi
+
+# fetch and unpack the backports driver first, so a download failure shows before any build
+for c in "${configs[@]}"; do
+    case "$c" in 25|25@*) scripts/mesa.sh 25 -- true; break ;; esac
+done
+
+cargo test --release --locked --no-run
+cargo build --release --locked
+
+has_avx512() { grep -qw avx512f /proc/cpuinfo 2>/dev/null; }
+
+results=()
+failed=0
+for c in "${configs[@]}"; do
+    driver="${c%@*}"
+    width=""
+    if [ "$c" != "$driver" ]; then width="${c#*@}"; fi
+    if [ "$width" = 512 ] && ! has_avx512; then
+        echo "test-drivers: $c skipped: this CPU has no AVX-512 (llvmpipe's 512-bit vectors need it)"
+        results+=("$c: skipped (no AVX-512)")
+        continue
+    fi
+    env_width=()
+    if [ -n "$width" ]; then env_width=("LP_NATIVE_VECTOR_WIDTH=$width"); fi
+    echo "=== test-drivers: $c"
+    env "${env_width[@]}" scripts/mesa.sh "$driver" -- ./target/release/drnet-wgpu info \
+        | grep -E '^  0: |^self-check' || true
+    start=$(date +%s)
+    if env "${env_width[@]}" scripts/mesa.sh "$driver" -- cargo test --release --locked --no-fail-fast; then
+        results+=("$c: passed ($(( $(date +%s) - start )) s)")
+    else
+        results+=("$c: FAILED ($(( $(date +%s) - start )) s)")
+        failed=1
+    fi
+done
+
+echo "=== test-drivers: summary"
+for r in "${results[@]}"; do echo "  $r"; done
+exit "$failed"
