@@ -62,9 +62,13 @@ pub struct DeviceArgs {
 }
 
 impl DeviceArgs {
-    /// Opens the device `--adapter` (else `DRNET_ADAPTER`, else auto) names.
+    /// Opens the device `--adapter` (else `DRNET_ADAPTER`, else auto) names and runs its
+    /// self-check (every kernel once on tiny inputs against the CPU's answers; about 0.3 s on
+    /// lavapipe once its shaders are compiled), so a driver that computes wrong results stops
+    /// the command with an error instead of giving wrong depth.
     pub fn open(&self) -> CliResult<Arc<Gpu>> {
         let gpu = Gpu::new(&GpuOptions { adapter: adapter_choice(self.adapter.as_deref()), ..Default::default() })?;
+        gpu.self_check()?;
         Ok(Arc::new(gpu))
     }
 }
@@ -178,7 +182,11 @@ impl From<Error> for CliError {
             | Error::Image { .. }
             | Error::Dataset { .. }
             | Error::TensorTooLarge { .. } => EXIT_USAGE,
-            Error::NoAdapter { .. } | Error::RequestDevice { .. } | Error::AdapterTooWeak { .. } | Error::Gpu(_) => {
+            Error::NoAdapter { .. }
+            | Error::RequestDevice { .. }
+            | Error::AdapterTooWeak { .. }
+            | Error::Gpu(_)
+            | Error::SelfCheck { .. } => {
                 EXIT_FAILURE
             }
         };
