@@ -51,7 +51,7 @@ fn spirv_of_every_entry_point_validates() {
     let options = spv_options();
     let mut errors = Vec::new();
     let mut checked = 0;
-    for shader in drnet_wgpu::ops::SHADERS {
+    for shader in drnet_wgpu::ops::SHADERS.iter().chain(drnet_wgpu::fusion::SHADERS) {
         let name = shader.name;
         for (mask, on) in shader.variants().into_iter().enumerate() {
             let text = shader.compose(&on).unwrap();

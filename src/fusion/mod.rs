@@ -21,8 +21,13 @@ pub mod reference;
 pub mod rgbd;
 pub mod synthetic;
 pub mod trajectory;
+pub mod volume;
 
 pub use crate::io::Mesh;
+pub use volume::{DeviceFrame, FrameReport, RaycastView, Volume, VolumeStats};
+
+/// Every shader of the fusion volume (validated in every variant by `tests/shaders.rs`).
+pub static SHADERS: &[&crate::gpu::Shader] = &[&volume::INTEGRATE_SHADER, &volume::RAYCAST_SHADER];
 
 use crate::error::{Error, Result};
 
