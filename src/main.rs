@@ -1,5 +1,5 @@
 //! `drnet-wgpu`: StereoDRNet stereo depth and fusion on the command line (infer, bench, eval,
-//! eval-mesh, info).
+//! fuse, eval-mesh, info).
 
 mod cli;
 
@@ -10,6 +10,8 @@ Examples:
   drnet-wgpu infer left.png right.png --out out --focal 721.5 --baseline 0.54
   drnet-wgpu bench --width 960 --height 540
   drnet-wgpu eval datasets/kitti2015 --layout kitti2015 --json kitti.json
+  drnet-wgpu fuse rgbd_sequence --voxel 0.01 --out fused
+  drnet-wgpu eval-mesh fused/mesh.ply gt_mesh.ply
   drnet-wgpu info
 
 The adapter is chosen with --adapter or the DRNET_ADAPTER environment variable (auto, cpu,
@@ -17,7 +19,7 @@ vulkan, metal, dx12, gl, or part of an adapter's name); RUST_LOG=info shows more
 Exit codes: 0 success, 2 bad usage or input, 1 any other failure.";
 
 #[derive(Parser, Debug)]
-#[command(name = "drnet-wgpu", version, about = "StereoDRNet stereo depth on any GPU (wgpu, hand-written WGSL)",
+#[command(name = "drnet-wgpu", version, about = "StereoDRNet stereo depth and TSDF fusion on any GPU (wgpu, hand-written WGSL)",
           after_help = EXAMPLES, propagate_version = true)]
 struct Cli {
     #[command(subcommand)]
@@ -29,6 +31,7 @@ enum Command {
     Infer(cli::infer::Args),
     Bench(cli::bench::Args),
     Eval(cli::eval::Args),
+    Fuse(cli::fuse::Args),
     #[command(name = "eval-mesh")]
     EvalMesh(cli::eval_mesh::Args),
     Info(cli::info::Args),
@@ -41,6 +44,7 @@ fn main() {
         Command::Infer(a) => cli::infer::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Eval(a) => cli::eval::run(a),
+        Command::Fuse(a) => cli::fuse::run(a),
         Command::EvalMesh(a) => cli::eval_mesh::run(a),
         Command::Info(a) => cli::info::run(a),
     };

@@ -16,6 +16,7 @@ macro_rules! say {
 pub mod bench;
 pub mod eval;
 pub mod eval_mesh;
+pub mod fuse;
 pub mod info;
 pub mod infer;
 

@@ -1,0 +1,287 @@
+//! `drnet-wgpu fuse`: a TUM-layout RGB-D folder with known poses fused into a TSDF volume on
+//! the GPU, meshed, written as PLY; ms per stage, frames per second and memory.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use drnet_wgpu::fusion::reference::{DepthFrame, MeshParams, PreviewMode};
+use drnet_wgpu::fusion::rgbd::{RgbdOptions, RgbdSequence};
+use drnet_wgpu::fusion::trajectory::{write_tum, StampedPose};
+use drnet_wgpu::fusion::{TsdfParams, Volume};
+use drnet_wgpu::io::{self, PlyFormat};
+use serde_json::json;
+
+use super::{check_out_file, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
+
+const ABOUT: &str = "Fuse an RGB-D sequence with known poses into a TSDF volume on the GPU and write its mesh (PLY)";
+
+const LONG_ABOUT: &str = "\
+Fuses a TUM RGB-D folder (rgb.txt, depth.txt, 16-bit depth PNGs, groundtruth.txt or --poses,
+camera.txt with fx fy cx cy width height [depth_scale] [baseline]) into a sparse TSDF volume
+on the GPU: 8^3-voxel blocks found through a GPU hash table, allocated for each frame's
+truncation band, projective integration with a running weighted average (weight capped), colour
+averaged with the same weights. Then the volume is raycast from the last pose (a shaded preview)
+and meshed by marching cubes (shared vertices, TSDF-gradient normals, colours).
+
+Writes OUT/mesh.ply (binary; x y z nx ny nz red green blue, triangle faces), OUT/preview.png,
+OUT/trajectory.txt (the poses fused, TUM format), with --points OUT/points.ply (the mesh's
+vertices as a point cloud) and with --json FILE the run's figures. The block budget bounds the
+memory (printed before any work); when a frame needs more blocks than remain, its new blocks
+are not fused and a warning says how many.";
+
+const EXAMPLES: &str = "\
+Examples:
+  cargo run --release --example synth_rgbd -- seq        (a synthetic 640x480 sequence with its ground truth)
+  drnet-wgpu fuse seq --voxel 0.004 --out fused
+  drnet-wgpu eval-mesh fused/mesh.ply seq/gt_mesh.ply
+  drnet-wgpu fuse rgbd_dataset_freiburg1_xyz --voxel 0.01 --truncation 0.04 --depth-max 3 --json fuse.json";
+
+#[derive(clap::Args, Debug)]
+#[command(about = ABOUT, long_about = LONG_ABOUT, after_help = EXAMPLES)]
+pub struct Args {
+    /// The sequence folder (TUM RGB-D layout)
+    pub sequence: PathBuf,
+    /// Output folder (created if needed)
+    #[arg(long, short, value_name = "DIR", default_value = "out")]
+    pub out: PathBuf,
+    /// Voxel edge, metres
+    #[arg(long, value_name = "M", default_value_t = 0.01)]
+    pub voxel: f32,
+    /// Truncation distance mu, metres [default: 4 voxels]
+    #[arg(long, value_name = "M")]
+    pub truncation: Option<f32>,
+    /// Depths under this (metres) are not fused
+    #[arg(long, value_name = "M", default_value_t = 0.1)]
+    pub depth_min: f32,
+    /// Depths over this (metres) are not fused; also the raycast's range
+    #[arg(long, value_name = "M", default_value_t = 4.0)]
+    pub depth_max: f32,
+    /// The running weight's cap (the model can still change after this many observations)
+    #[arg(long, value_name = "W", default_value_t = 64.0)]
+    pub weight_cap: f32,
+    /// Most blocks of 8^3 voxels the volume holds (bounds its memory)
+    #[arg(long, value_name = "N", default_value_t = 65536)]
+    pub blocks: u32,
+    /// Voxels with a weight under this are not meshed
+    #[arg(long, value_name = "W", default_value_t = 0.0)]
+    pub min_weight: f32,
+    /// Camera file [default: SEQUENCE/camera.txt]
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
+    /// TUM trajectory (camera-to-world) instead of SEQUENCE/groundtruth.txt
+    #[arg(long, value_name = "FILE")]
+    pub poses: Option<PathBuf>,
+    /// Depth PNG units per metre, instead of the camera file's (TUM: 5000)
+    #[arg(long, value_name = "S")]
+    pub depth_scale: Option<f64>,
+    /// Largest timestamp difference when associating depth, colour and poses (seconds)
+    #[arg(long, value_name = "S", default_value_t = 0.02)]
+    pub max_dt: f64,
+    /// Fuse every N-th frame
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub every: usize,
+    /// Fuse at most N frames
+    #[arg(long, value_name = "N")]
+    pub limit: Option<usize>,
+    /// Ignore the colour images (grey mesh)
+    #[arg(long)]
+    pub no_color: bool,
+    /// Also write the mesh's vertices as a point cloud (points.ply)
+    #[arg(long)]
+    pub points: bool,
+    /// Write the run's figures as JSON
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    #[command(flatten)]
+    pub device: super::DeviceArgs,
+}
+
+impl Args {
+    fn params(&self) -> CliResult<TsdfParams> {
+        let p = TsdfParams {
+            voxel_size: self.voxel,
+            truncation: self.truncation.unwrap_or(4.0 * self.voxel),
+            depth_min: self.depth_min,
+            depth_max: self.depth_max,
+            weight_cap: self.weight_cap,
+            block_budget: self.blocks,
+        };
+        p.validate().map_err(|e| CliError::usage(e.to_string()))?;
+        Ok(p)
+    }
+}
+
+/// Median of the figures, 0 when there are none.
+fn median_ms(v: &[f64]) -> f64 {
+    super::median(v)
+}
+
+pub fn run(args: Args) -> CliResult<()> {
+    let params = args.params()?;
+    if args.every == 0 {
+        return Err(CliError::usage("--every must be at least 1"));
+    }
+    if !(args.min_weight.is_finite() && args.min_weight >= 0.0) {
+        return Err(CliError::usage(format!("--min-weight {}: need a weight >= 0", args.min_weight)));
+    }
+    if let Some(j) = &args.json {
+        check_out_file(j, "--json file")?;
+    }
+    let opts = RgbdOptions {
+        camera: args.camera.clone(),
+        poses: args.poses.clone(),
+        depth_scale: args.depth_scale,
+        max_dt: args.max_dt,
+        require_poses: true,
+    };
+    let seq = RgbdSequence::open(&args.sequence, &opts)?;
+    let picked: Vec<usize> = (0..seq.len()).step_by(args.every).take(args.limit.unwrap_or(usize::MAX)).collect();
+    if picked.is_empty() {
+        return Err(CliError::usage(format!("{}: no frames to fuse", args.sequence.display())));
+    }
+    let k = seq.camera.intrinsics;
+    prepare_out_dir(&args.out)?;
+    let gpu = args.device.open()?;
+    let need = Volume::memory_for(params.block_budget, gpu.limits.max_texture_dimension_3d)?;
+    say!("sequence: {} ({} frames, fusing {}; {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1})", seq.root.display(), seq.len(), picked.len(), k.width, k.height, k.fx, k.fy, k.cx, k.cy);
+    say!("adapter: {}", gpu.describe());
+    say!(
+        "volume: voxel {} mm, truncation {} mm, depth {}-{} m, weight cap {}, budget {} blocks ({} of voxels and tables)",
+        params.voxel_size * 1e3,
+        params.truncation * 1e3,
+        params.depth_min,
+        params.depth_max,
+        params.weight_cap,
+        params.block_budget,
+        mib(need)
+    );
+    let mut volume = Volume::new(gpu.clone(), params)?;
+    volume.set_profiling(true);
+
+    let pb = progress_bar(picked.len() as u64, "fuse");
+    let (mut load_ms, mut frame_ms, mut stage_ms) = (Vec::new(), Vec::new(), Vec::new());
+    let mut fused: Vec<StampedPose> = Vec::new();
+    let (mut refused, mut warned) = (0usize, 0usize);
+    let start = Instant::now();
+    let mut last_pose = None;
+    for (n, &i) in picked.iter().enumerate() {
+        let t = Instant::now();
+        let f = seq.frame(i)?;
+        load_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        let pose = f.pose.ok_or_else(|| CliError::usage(format!("{}: frame {i} has no pose", args.sequence.display())))?;
+        let color: Option<&[[f32; 3]]> = match (&f.color, args.no_color) {
+            (Some(c), false) => Some(bytemuck::cast_slice(&c.data)),
+            _ => None,
+        };
+        let frame = DepthFrame { depth: &f.depth.data, color, confidence: None };
+        let t = Instant::now();
+        let report = volume.integrate(&frame, &k, &pose)?;
+        frame_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        if let Some(s) = report.stage_ms {
+            stage_ms.push(s);
+        }
+        refused += report.refused;
+        if let Some(w) = report.warning() {
+            warned += 1;
+            if warned <= 5 {
+                note(&pb, &format!("warning: frame {i} (t = {:.3}): {w}", f.timestamp));
+            }
+        }
+        fused.push(StampedPose { timestamp: f.timestamp, pose });
+        last_pose = Some(pose);
+        let secs = start.elapsed().as_secs_f64();
+        pb.set_message(format!("fuse {:.1} frames/s, {} blocks", (n + 1) as f64 / secs, report.blocks));
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let fuse_secs = start.elapsed().as_secs_f64();
+    if warned > 5 {
+        say!("warning: {warned} frames were not fused whole ({refused} blocks refused in all; see the first 5 above)");
+    }
+
+    // a raycast from the last pose: the preview, and the raycast's time
+    let last_pose = last_pose.expect("at least one frame was fused");
+    let t = Instant::now();
+    let maps = volume.raycast(&k, &last_pose)?;
+    let raycast_ms = t.elapsed().as_secs_f64() * 1e3;
+    let preview = args.out.join("preview.png");
+    drnet_wgpu::fusion::reference::write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
+
+    let (mesh, [read_s, mesh_s]) = volume.extract_mesh_timed(&MeshParams { min_weight: args.min_weight })?;
+    let mesh_path = args.out.join("mesh.ply");
+    io::ply::write_mesh_ply(&mesh_path, &mesh, PlyFormat::BinaryLittleEndian).map_err(CliError::output)?;
+    if args.points {
+        let comment = "vertices of the fused mesh (drnet-wgpu fuse)";
+        io::ply::write_points_ply(args.out.join("points.ply"), &mesh.positions, &mesh.normals, &mesh.colors, PlyFormat::BinaryLittleEndian, comment)
+            .map_err(CliError::output)?;
+    }
+    let traj = args.out.join("trajectory.txt");
+    write_tum(&traj, &fused).map_err(CliError::output)?;
+
+    let stats = volume.stats();
+    let frames = fused.len();
+    let fps = frames as f64 / fuse_secs;
+    let med = |k: usize| median_ms(&stage_ms.iter().map(|s| s[k]).collect::<Vec<_>>());
+    say!();
+    say!("fused {frames} frames in {fuse_secs:.2} s ({fps:.2} frames/s)");
+    say!("  load a frame (PNG decode)      {:>9.2} ms median", median_ms(&load_ms));
+    say!("  integrate (upload + GPU + wait){:>9.2} ms median per frame", median_ms(&frame_ms));
+    if !stage_ms.is_empty() {
+        say!("    on the device: touch {:.2} + allocate {:.2} + integrate {:.2} ms (median, GPU timestamps)", med(0), med(1), med(2));
+    }
+    say!("  raycast one {}x{} view       {:>9.2} ms", k.width, k.height, raycast_ms);
+    say!("  mesh: read back {:.0} ms + marching cubes {:.0} ms", read_s * 1e3, mesh_s * 1e3);
+    say!(
+        "volume: {} of {} blocks ({:.1} %), device memory {} (voxels {} + tables {} + frame {})",
+        stats.blocks,
+        stats.block_budget,
+        100.0 * stats.blocks as f64 / stats.block_budget.max(1) as f64,
+        mib(stats.total_bytes()),
+        mib(stats.voxel_bytes),
+        mib(stats.table_bytes),
+        mib(stats.frame_bytes)
+    );
+    say!("mesh: {} vertices, {} triangles", mesh.vertex_count(), mesh.triangle_count());
+    say!("wrote {}, {}, {}", mesh_path.display(), preview.display(), traj.display());
+    if let Some(path) = &args.json {
+        let stage = |k: usize| if stage_ms.is_empty() { serde_json::Value::Null } else { med(k).into() };
+        let j = json!({
+            "sequence": seq.root.display().to_string(),
+            "frames": frames,
+            "frames_in_sequence": seq.len(),
+            "frames_not_fused_whole": warned,
+            "width": k.width,
+            "height": k.height,
+            "device": gpu.describe(),
+            "backend": format!("{:?}", gpu.info.backend),
+            "params": {
+                "voxel_size_m": params.voxel_size,
+                "truncation_m": params.truncation,
+                "depth_min_m": params.depth_min,
+                "depth_max_m": params.depth_max,
+                "weight_cap": params.weight_cap,
+                "block_budget": params.block_budget,
+                "min_weight": args.min_weight,
+            },
+            "ms_per_frame": {
+                "load": median_ms(&load_ms),
+                "integrate": median_ms(&frame_ms),
+                "device_touch": stage(0),
+                "device_allocate": stage(1),
+                "device_integrate": stage(2),
+                "raycast": raycast_ms,
+            },
+            "mesh_ms": (read_s + mesh_s) * 1e3,
+            "mesh_readback_ms": read_s * 1e3,
+            "mesh_marching_cubes_ms": mesh_s * 1e3,
+            "frames_per_s": fps,
+            "blocks": {"allocated": stats.blocks, "budget": stats.block_budget, "not_allocated": refused},
+            "memory": {"volume_bytes": stats.voxel_bytes + stats.table_bytes, "device_peak_bytes": stats.total_bytes()},
+            "mesh": {"path": mesh_path.display().to_string(), "vertices": mesh.vertex_count(), "triangles": mesh.triangle_count()},
+        });
+        let text = serde_json::to_string_pretty(&j).map_err(|e| CliError::failure(e.to_string()))?;
+        io::write_bytes_atomic(path, text.as_bytes()).map_err(CliError::output)?;
+        say!("wrote {}", path.display());
+    }
+    Ok(())
+}
