@@ -21,6 +21,7 @@ pub mod metrics;
 pub mod model;
 pub mod ops;
 pub mod reference;
+pub mod selfcheck;
 pub mod spec;
 
 pub use engine::{Engine, InferOptions, Output};

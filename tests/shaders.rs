@@ -13,19 +13,6 @@ fn all_shaders() -> Vec<&'static Shader> {
     drnet_wgpu::ops::SHADERS.iter().chain(drnet_wgpu::fusion::SHADERS).copied().collect()
 }
 
-/// The names the `// #if NAME` / `// #if !NAME` directives of `src` (and its includes) test.
-fn defines(src: &str) -> Vec<String> {
-    let mut names = BTreeSet::new();
-    for text in std::iter::once(src).chain(INCLUDES.iter().map(|(_, t)| *t)) {
-        for line in text.lines() {
-            if let Some(cond) = line.trim_start().strip_prefix("// #if ") {
-                names.insert(cond.trim().trim_start_matches('!').trim().to_string());
-            }
-        }
-    }
-    names.into_iter().collect()
-}
-
 fn validate(name: &str, src: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(src).map_err(|e| format!("{name}: parse error:\n{}", e.emit_to_string(src)))?;
     Validator::new(ValidationFlags::all(), Capabilities::all())
@@ -36,14 +23,9 @@ fn validate(name: &str, src: &str) -> Result<naga::Module, String> {
 
 /// Every variant of `shader`, composed.
 fn variants(shader: &Shader) -> Vec<(String, String)> {
-    let names = defines(shader.source);
-    assert!(names.len() <= 8, "{}: {} defines, too many variants to check", shader.name, names.len());
-    (0..1u32 << names.len())
-        .map(|mask| {
-            let on: Vec<&str> = names.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, n)| n.as_str()).collect();
-            (format!("{} {on:?}", shader.name), shader.compose(&on).unwrap())
-        })
-        .collect()
+    let all = shader.variants();
+    assert!(all.len() <= 256, "{}: {} variants, too many to check", shader.name, all.len());
+    all.iter().map(|on| (format!("{} {on:?}", shader.name), shader.compose(on).unwrap())).collect()
 }
 
 #[test]

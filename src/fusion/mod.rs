@@ -14,11 +14,16 @@
 //! * A voxel holds a truncated signed distance normalised by the truncation `mu` (in
 //!   [-1, 1], positive in front of the surface, i.e. towards the camera), a weight and a colour.
 
-pub mod mesh;
+pub mod camera;
+pub mod geom;
+pub mod metrics;
 pub mod reference;
+pub mod rgbd;
+pub mod synthetic;
+pub mod trajectory;
 pub mod volume;
 
-pub use mesh::Mesh;
+pub use crate::io::Mesh;
 pub use volume::{DeviceFrame, FrameReport, RaycastView, Volume, VolumeStats};
 
 /// Every shader of the fusion volume (validated in every variant by `tests/shaders.rs`).

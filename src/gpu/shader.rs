@@ -35,6 +35,24 @@ impl Shader {
         let body = preprocess(self.source, defines).map_err(|e| Error::Gpu(format!("shader '{}': {e}", self.name)))?;
         Ok(format!("// ---- generated from the Rust side of '{}'\n{}// ---- shaders/{}.wgsl\n{body}", self.name, (self.interface)().wgsl(), self.name))
     }
+
+    /// Every combination of the names its `// #if NAME` / `// #if !NAME` directives (and its
+    /// includes') test: the variants a device may compile, for tests that check them all.
+    pub fn variants(&self) -> Vec<Vec<&'static str>> {
+        let mut names: Vec<&'static str> = Vec::new();
+        for text in std::iter::once(self.source).chain(INCLUDES.iter().map(|(_, t)| *t)) {
+            for line in text.lines() {
+                if let Some(cond) = line.trim_start().strip_prefix("// #if ") {
+                    let n = cond.trim().trim_start_matches('!').trim();
+                    if !names.contains(&n) {
+                        names.push(n);
+                    }
+                }
+            }
+        }
+        names.sort_unstable();
+        (0..1u32 << names.len()).map(|mask| names.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, n)| *n).collect()).collect()
+    }
 }
 
 /// Shared WGSL helpers, by the name `// #include NAME` uses (`shaders/lib/NAME.wgsl`).
