@@ -1,14 +1,14 @@
-//! Speed and memory of the GPU fusion volume on a tabletop-sized analytic scene (a table top
-//! with spheres and boxes on it, rendered exactly at 640x480, f = 525, by the tests' renderer)
-//! seen along an orbit: ms per frame to allocate + integrate (wall clock of the whole
+//! Speed and memory of the GPU fusion volume on the synthetic table scene
+//! (`fusion::synthetic::table_scene`, the scene `examples/synth_rgbd.rs` writes; 640x480,
+//! f = 525, along `table_orbit`): ms per frame to allocate + integrate (wall clock of the whole
 //! submission with its upload and report, and device time per stage), ms to raycast one view,
 //! the read back + CPU marching cubes time, memory; and the blocks a 5 x 5 x 3 m room takes at
 //! 1 cm (from the reference's allocation of views of it).
 //!
 //! `cargo bench --bench fusion [-- --frames N --voxel M --trunc VOXELS --budget BLOCKS
-//! --only integrate,raycast,mesh,cpu --no-color --room --dump DIR]`; `DRNET_ADAPTER` picks the
-//! adapter. `--dump DIR` writes the frames for `benches/open3d_tabletop.py` (the same frames
-//! fused by Open3D's `VoxelBlockGrid`).
+//! --only integrate,raycast,mesh,cpu --no-color --room]`; `DRNET_ADAPTER` picks the adapter.
+//! Side by side with Open3D on the same frames: `synth_rgbd` writes them as a TUM folder,
+//! `drnet-wgpu fuse --json` and `benches/fusion_open3d.py` fuse it (see docs/fusion.md).
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -17,32 +17,8 @@ use drnet_wgpu::fusion::reference::{self as fref, DepthFrame, MeshParams};
 use drnet_wgpu::fusion::{Pose, RaycastView, TsdfParams, Volume};
 use drnet_wgpu::Gpu;
 
-#[path = "../tests/common/fusion.rs"]
-mod scene;
-use scene::*;
-
-/// A 1.2 x 0.8 m table top (world y down, as the cameras' image y) with two spheres and two
-/// boxes on it.
-fn tabletop() -> Vec<Shape> {
-    vec![
-        Shape::Box { lo: [-0.6, 0.0, -0.4], hi: [0.6, 0.05, 0.4] },
-        Shape::Sphere { c: [0.0, -0.08, 0.0], r: 0.08 },
-        Shape::Sphere { c: [0.17, -0.05, 0.12], r: 0.05 },
-        Shape::Box { lo: [-0.25, -0.12, -0.05], hi: [-0.1, 0.0, 0.08] },
-        Shape::Box { lo: [0.06, -0.06, -0.22], hi: [0.24, 0.0, -0.1] },
-    ]
-}
-
-/// `n` views on a circle of radius 0.7 m, 0.45 m above the table, over a half turn, looking at
-/// the objects.
-fn orbit(n: usize) -> Vec<Pose> {
-    (0..n)
-        .map(|i| {
-            let a = std::f64::consts::PI * (i as f64 / n.max(2) as f64 - 0.5);
-            look_at([0.7 * a.sin(), -0.45, -0.7 * a.cos()], [0.0, -0.04, 0.0])
-        })
-        .collect()
-}
+use drnet_wgpu::fusion::geom::add;
+use drnet_wgpu::fusion::synthetic::{default_intrinsics, look_at, table_orbit, table_scene, View};
 
 /// User + system CPU time of this process (Linux), in seconds: with other jobs on the machine,
 /// a CPU adapter's work per CPU-second tells changes apart better than the wall clock.
@@ -69,22 +45,23 @@ fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
 /// ceiling are seen whole), 640x480, f = 525 (about 63 x 49 degrees).
 fn room_blocks() -> (usize, f64) {
     let (w, d, h) = (5.0, 5.0, 3.0);
-    let k = camera(640, 480, 525.0);
+    let k = default_intrinsics(640, 480);
     let p = TsdfParams { voxel_size: 0.01, truncation: 0.04, depth_min: 0.1, depth_max: 8.0, weight_cap: 64.0, block_budget: 1 << 22 };
     let mut vol = fref::Volume::new(p).unwrap();
     let t = Instant::now();
-    let centre = [w / 2.0, -h / 2.0, d / 2.0];
+    // world z up: the room is [0, w] x [0, d] x [0, h]
+    let centre = [w / 2.0, d / 2.0, h / 2.0];
     for i in 0..8 {
         for pitch in [-1.2f64, -0.6, 0.0, 0.6, 1.2] {
             let a = i as f64 * std::f64::consts::FRAC_PI_4;
-            let target = add(centre, [a.cos(), pitch.tan(), a.sin()]);
-            let pose = look_at(centre, target);
+            let target = add(centre, [a.cos(), a.sin(), pitch.tan()]);
+            let pose = look_at(centre, target, [0.0, 0.0, 1.0]).unwrap();
             let mut depth = vec![0.0f32; 640 * 480];
             for row in 0..480 {
                 for col in 0..640 {
-                    let dir = pose.rotate(pixel_ray(&k, col, row));
-                    // exit distance from inside the box [0, w] x [-h, 0] x [0, d]
-                    let (lo, hi) = ([0.0, -h, 0.0], [w, 0.0, d]);
+                    let dir = pose.rotate([(col as f64 - k.cx) / k.fx, (row as f64 - k.cy) / k.fy, 1.0]);
+                    // exit distance from inside the box
+                    let (lo, hi) = ([0.0, 0.0, 0.0], [w, d, h]);
                     let s = (0..3)
                         .filter(|&a| dir[a] != 0.0)
                         .map(|a| ((if dir[a] > 0.0 { hi[a] } else { lo[a] }) - centre[a]) / dir[a])
@@ -98,22 +75,6 @@ fn room_blocks() -> (usize, f64) {
     (vol.block_count(), t.elapsed().as_secs_f64())
 }
 
-/// Writes the frames for another fusion system: `camera.txt` (fx fy cx cy width height),
-/// `poses.txt` (one camera-to-world 4x4 row-major matrix a line), `depth_NNN.f32` (row-major
-/// little-endian f32 metres, 0 = none) and `color_NNN.rgb` (row-major RGB8).
-fn dump(dir: &std::path::Path, k: &drnet_wgpu::fusion::Intrinsics, poses: &[Pose], views: &[Render]) {
-    std::fs::create_dir_all(dir).unwrap();
-    std::fs::write(dir.join("camera.txt"), format!("{} {} {} {} {} {}\n", k.fx, k.fy, k.cx, k.cy, k.width, k.height)).unwrap();
-    let lines: Vec<String> = poses.iter().map(|p| p.matrix().iter().flatten().map(|x| format!("{x:.17}")).collect::<Vec<_>>().join(" ")).collect();
-    std::fs::write(dir.join("poses.txt"), lines.join("\n") + "\n").unwrap();
-    for (i, v) in views.iter().enumerate() {
-        let depth: Vec<u8> = v.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
-        std::fs::write(dir.join(format!("depth_{i:03}.f32")), depth).unwrap();
-        let rgb: Vec<u8> = v.color.iter().flat_map(|c| c.map(|x| (x.clamp(0.0, 1.0) * 255.0).round() as u8)).collect();
-        std::fs::write(dir.join(format!("color_{i:03}.rgb")), rgb).unwrap();
-    }
-}
-
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let frames: usize = arg(&args, "--frames", 30);
@@ -125,20 +86,16 @@ fn main() {
     let color = !args.iter().any(|a| a == "--no-color");
     let gpu = Arc::new(Gpu::from_env().expect("a wgpu adapter"));
     println!("adapter: {}", gpu.describe());
-    let k = camera(640, 480, 525.0);
-    let p = TsdfParams { voxel_size: voxel, truncation: trunc * voxel, depth_min: 0.1, depth_max: 2.0, weight_cap: 64.0, block_budget: budget };
-    println!("scene: tabletop, {frames} views 640x480 f 525 on a half orbit at 0.7 m; voxel {} mm, truncation {} mm, budget {budget} blocks", voxel * 1e3, p.truncation * 1e3);
+    let k = default_intrinsics(640, 480);
+    let p = TsdfParams { voxel_size: voxel, truncation: trunc * voxel, depth_min: 0.1, depth_max: 3.0, weight_cap: 64.0, block_budget: budget };
+    println!("scene: the synthetic table, {frames} views 640x480 f 525 along its orbit; voxel {} mm, truncation {} mm, budget {budget} blocks", voxel * 1e3, p.truncation * 1e3);
 
-    let scene = tabletop();
+    let scene = table_scene();
     let t = Instant::now();
-    let poses = orbit(frames);
-    let views: Vec<Render> = poses.iter().map(|pose| render(&scene, &k, pose)).collect();
+    let poses: Vec<Pose> = table_orbit().poses(frames, 30.0, 0.0).unwrap().into_iter().map(|s| s.pose).collect();
+    let views: Vec<View> = poses.iter().map(|pose| scene.render(&k, pose)).collect();
+    let colors: Vec<&[[f32; 3]]> = views.iter().map(|v| bytemuck::cast_slice(&v.color.data)).collect();
     println!("rendered {frames} frames in {:.1} s", t.elapsed().as_secs_f64());
-
-    if let Some(dir) = args.iter().position(|a| a == "--dump").and_then(|i| args.get(i + 1)) {
-        dump(std::path::Path::new(dir), &k, &poses, &views);
-        println!("wrote the frames to {dir} (for benches/open3d_tabletop.py)");
-    }
 
     let t = Instant::now();
     let mut vol = Volume::new(gpu.clone(), p).unwrap();
@@ -148,7 +105,7 @@ fn main() {
     let mut cpu_s = 0.0;
     let (mut active, mut voxels) = (0usize, 0usize);
     for (i, (view, pose)) in views.iter().zip(&poses).enumerate() {
-        let frame = DepthFrame { color: color.then_some(&view.color[..]), ..DepthFrame::new(&view.depth) };
+        let frame = DepthFrame { color: color.then_some(colors[i]), ..DepthFrame::new(&view.depth.data) };
         let (t, c) = (Instant::now(), cpu_seconds());
         let rep = vol.integrate(&frame, &k, pose).unwrap();
         let ms = t.elapsed().as_secs_f64() * 1e3;
@@ -229,7 +186,7 @@ fn main() {
         mesh.vertex_count(),
         mesh.triangle_count()
     );
-    let errs: Vec<f64> = mesh.positions.iter().map(|q| scene_sdf(&scene, f64s(*q)).abs()).collect();
+    let errs: Vec<f64> = mesh.positions.iter().map(|q| scene.signed_distance(q.map(f64::from)).abs()).collect();
     let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64).sqrt();
     println!("mesh vs the exact scene: rms |sdf| at the vertices {:.3} mm", rms * 1e3);
     }
@@ -238,8 +195,8 @@ fn main() {
     // the CPU reference (one thread) on the same frames, for scale
     let mut cpu = fref::Volume::new(p).unwrap();
     let mut times = Vec::new();
-    for (view, pose) in views.iter().zip(&poses).take(4) {
-        let frame = DepthFrame { color: Some(&view.color), ..DepthFrame::new(&view.depth) };
+    for (i, (view, pose)) in views.iter().zip(&poses).enumerate().take(4) {
+        let frame = DepthFrame { color: Some(colors[i]), ..DepthFrame::new(&view.depth.data) };
         let t = Instant::now();
         fref::integrate(&mut cpu, &frame, &k, pose).unwrap();
         times.push(t.elapsed().as_secs_f64() * 1e3);
