@@ -4,7 +4,11 @@
 set -euo pipefail
 
 have_vulkan_icd() {
-    ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json 2>/dev/null | grep -q .
+    # (a loop, not `ls | grep`: under pipefail an empty second folder failed the pipeline)
+    for f in /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json; do
+        [ -e "$f" ] && return 0
+    done
+    return 1
 }
 
 sudo_if_needed() {
