@@ -10,6 +10,12 @@ pub enum Error {
     #[error("no GPU adapter found (searched: {searched}). {hint}")]
     NoAdapter { searched: String, hint: String },
 
+    /// Adapters were found but none is the one asked for (`--adapter` / `DRNET_ADAPTER`):
+    /// bad usage, unlike [`Error::NoAdapter`] (none at all).
+    #[error("no adapter matches '{wanted}' (found: {found}); choose one with --adapter or DRNET_ADAPTER: auto, cpu, \
+             vulkan, metal, dx12, gl, or part of one of these names (`drnet-wgpu info` lists them)")]
+    AdapterNotFound { wanted: String, found: String },
+
     #[error("could not create a device on adapter '{adapter}': {source}")]
     RequestDevice {
         adapter: String,
@@ -29,6 +35,22 @@ pub enum Error {
         layers: u32,
         limit: u32,
     },
+
+    /// A run needs more device memory than the device (or the cap the user set) gives:
+    /// found from the memory plan before anything is allocated.
+    #[error("{what} needs {} {of}, over {limit} ({}); {hint}", mib(*.need_bytes), mib(*.limit_bytes))]
+    OutOfMemory { what: String, need_bytes: u64, of: String, limit: String, limit_bytes: u64, hint: String },
+
+    /// The device refused an allocation or a command (caught through wgpu's error scopes or
+    /// its uncaptured-error handler instead of aborting the process).
+    #[error("the device failed while {what}: {detail}")]
+    Device { what: String, detail: String },
+
+    /// The device was lost (a driver reset, the GPU removed, `Device::destroy`): its
+    /// results are gone and it takes no more work.
+    #[error("the device '{adapter}' was lost ({reason}): the results of this run are lost; run it again (a new process \
+             opens a new device); if it happens again, update the driver or choose another adapter with --adapter")]
+    DeviceLost { adapter: String, reason: String },
 
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
@@ -64,8 +86,30 @@ pub enum Error {
     Dataset { path: PathBuf, message: String },
 }
 
+/// Bytes in MiB with one decimal (in GiB with two from 1 GiB), as the messages give them.
+pub fn mib(b: u64) -> String {
+    let m = b as f64 / (1024.0 * 1024.0);
+    if m >= 1024.0 {
+        format!("{:.2} GiB", m / 1024.0)
+    } else {
+        format!("{m:.1} MiB")
+    }
+}
+
 impl Error {
     pub fn shape(op: &str, what: impl Into<String>) -> Self {
         Error::Shape { op: op.to_string(), what: what.into() }
+    }
+
+    /// The same error with `context` (a file, a layer) put before its message, once: a
+    /// message-only variant keeps its kind and its prefix ("weights: ") is not repeated.
+    pub fn context(self, context: impl std::fmt::Display) -> Error {
+        match self {
+            Error::Weights(m) => Error::Weights(format!("{context}: {m}")),
+            Error::InvalidArgument(m) => Error::InvalidArgument(format!("{context}: {m}")),
+            Error::Gpu(m) => Error::Gpu(format!("{context}: {m}")),
+            Error::Shape { op, what } => Error::Shape { op: format!("{context}: {op}"), what },
+            e => e,
+        }
     }
 }

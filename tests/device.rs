@@ -24,9 +24,12 @@ fn conv_case(gpu: &Gpu, s: Shape, seed: u64, cout: u32, dilation: u32) {
 fn unknown_adapter_is_an_error_that_says_what_to_do() {
     let opts = GpuOptions { adapter: AdapterChoice::Name("no-such-adapter-xyz".into()), ..Default::default() };
     match Gpu::new(&opts) {
-        Err(Error::NoAdapter { searched, hint }) => {
-            assert!(searched.contains("no-such-adapter-xyz"), "{searched}");
-            assert!(hint.contains("mesa-vulkan-drivers"), "{hint}");
+        // adapters exist (the tests run on one): the choice is bad usage, and the message
+        // lists them instead of telling to install a driver
+        Err(e @ Error::AdapterNotFound { .. }) => {
+            let m = e.to_string();
+            assert!(m.contains("no-such-adapter-xyz") && m.contains("0: ") && m.contains("drnet-wgpu info"), "{m}");
+            assert!(!m.contains("mesa-vulkan-drivers"), "{m}");
         }
         Err(e) => panic!("unexpected error {e}"),
         Ok(g) => panic!("found adapter {}", g.describe()),

@@ -182,14 +182,16 @@ impl From<Error> for CliError {
             | Error::Io { .. }
             | Error::Image { .. }
             | Error::Dataset { .. }
-            | Error::TensorTooLarge { .. } => EXIT_USAGE,
+            | Error::TensorTooLarge { .. }
+            | Error::OutOfMemory { .. }
+            | Error::AdapterNotFound { .. } => EXIT_USAGE,
             Error::NoAdapter { .. }
             | Error::RequestDevice { .. }
             | Error::AdapterTooWeak { .. }
             | Error::Gpu(_)
-            | Error::SelfCheck { .. } => {
-                EXIT_FAILURE
-            }
+            | Error::Device { .. }
+            | Error::DeviceLost { .. }
+            | Error::SelfCheck { .. } => EXIT_FAILURE,
         };
         CliError { code, message: one_line(&e.to_string()) }
     }
@@ -375,10 +377,8 @@ pub fn note(pb: &ProgressBar, line: &str) {
     });
 }
 
-/// Bytes as MiB with one decimal.
-pub fn mib(b: u64) -> String {
-    format!("{:.1} MiB", b as f64 / (1024.0 * 1024.0))
-}
+/// Bytes as MiB (GiB from 10 GiB) with one decimal, as the library's messages give them.
+pub use drnet_wgpu::error::mib;
 
 /// A file name made of a pair name (folders flattened with '_').
 pub fn flat_name(name: &str) -> String {

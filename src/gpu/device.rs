@@ -6,9 +6,10 @@
 //! `--adapter` flag: `auto`, `cpu`, a backend (`vulkan`, `metal`, `dx12`, `gl`) or any part of
 //! an adapter's name (`llvmpipe`, `nvidia`, ...).
 
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::error::{Error, Result};
+use crate::gpu::memory::{DeviceMemory, MemoryNeed};
 use crate::gpu::pipeline::{Pipeline, PipelineCache};
 use crate::gpu::shader::Shader;
 
@@ -42,6 +43,17 @@ impl std::str::FromStr for AdapterChoice {
             "gl" | "gles" | "opengl" => AdapterChoice::Backend(wgpu::Backends::GL),
             _ => AdapterChoice::Name(l),
         })
+    }
+}
+
+impl std::fmt::Display for AdapterChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            AdapterChoice::Auto => f.write_str("auto"),
+            AdapterChoice::Cpu => f.write_str("cpu"),
+            AdapterChoice::Backend(b) => write!(f, "{}", format!("{b:?}").to_ascii_lowercase()),
+            AdapterChoice::Name(n) => f.write_str(n),
+        }
     }
 }
 
@@ -90,6 +102,17 @@ pub struct Gpu {
     pub pipelines: PipelineCache,
     /// A 1x1x1 zero texture bound where a kernel's optional input is absent.
     placeholder: OnceLock<wgpu::TextureView>,
+    /// What the device can give (see [`crate::gpu::memory`]).
+    memory: DeviceMemory,
+    /// Errors outside an error scope and the device's loss, once [`Gpu::catch_errors`] is on.
+    faults: Arc<Faults>,
+}
+
+/// What the device reported outside an error scope ([`Gpu::catch_errors`]).
+#[derive(Default)]
+struct Faults {
+    uncaptured: Mutex<Vec<String>>,
+    lost: Mutex<Option<String>>,
 }
 
 /// A short human description of an adapter.
@@ -134,18 +157,15 @@ pub fn list_adapters() -> Vec<wgpu::Adapter> {
 }
 
 fn no_adapter(choice: &AdapterChoice, seen: &[wgpu::AdapterInfo]) -> Error {
-    let searched = if seen.is_empty() {
-        "Vulkan, Metal, DX12 and GL: none reported an adapter".to_string()
-    } else {
-        let names: Vec<String> = seen.iter().map(describe).collect();
-        format!("wanted {choice:?}; found {}", names.join(", "))
-    };
+    if !seen.is_empty() {
+        // adapters exist: the choice named none of them (bad usage, not a missing driver)
+        let names: Vec<String> = seen.iter().enumerate().map(|(i, a)| format!("{i}: {}", describe(a))).collect();
+        return Error::AdapterNotFound { wanted: choice.to_string(), found: names.join(", ") };
+    }
     Error::NoAdapter {
-        searched,
+        searched: "Vulkan, Metal, DX12 and GL: none reported an adapter".to_string(),
         hint: "On a machine without a GPU install Mesa's CPU Vulkan driver (Debian/Ubuntu: \
-               `apt-get install mesa-vulkan-drivers`), or pick another adapter with \
-               --adapter / DRNET_ADAPTER (auto, cpu, vulkan, metal, dx12, gl, or part of a name; \
-               `drnet-wgpu info` lists them)."
+               `apt-get install mesa-vulkan-drivers`)."
             .to_string(),
     }
 }
@@ -212,11 +232,15 @@ impl Gpu {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|source| Error::RequestDevice { adapter: describe(&info), source })?;
-        Ok(Self::from_device(device, queue, info))
+        let gpu = Self::from_device(device, queue, info);
+        gpu.catch_errors();
+        Ok(gpu)
     }
 
     /// Wraps a device and queue the application already has. The engine uses the optional
-    /// features the device was created with and respects its limits.
+    /// features the device was created with and respects its limits. The device keeps the
+    /// application's uncaptured-error handler and lost callback (the engine's allocations are
+    /// checked through error scopes either way); [`Gpu::catch_errors`] installs the engine's.
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Gpu {
         let f = device.features();
         let features = EngineFeatures {
@@ -228,7 +252,130 @@ impl Gpu {
             ),
         };
         let limits = device.limits();
-        Gpu { device, queue, info, limits, features, pipelines: Default::default(), placeholder: OnceLock::new() }
+        let memory = DeviceMemory {
+            max_allocation: limits.max_buffer_size,
+            device_heap: vulkan_device_heap(&device),
+            host_memory: info.device_type == wgpu::DeviceType::Cpu,
+        };
+        Gpu { device, queue, info, limits, features, pipelines: Default::default(), placeholder: OnceLock::new(), memory, faults: Default::default() }
+    }
+
+    /// Makes wgpu's errors outside an error scope and the device's loss values instead of a
+    /// panic (wgpu's default handler aborts the process): they are kept and returned by
+    /// [`Gpu::check`] (which [`Gpu::wait`] calls) as [`Error::Device`] and
+    /// [`Error::DeviceLost`]. [`Gpu::new`] devices have it on; it replaces the handler and
+    /// lost callback of a device from [`Gpu::from_device`].
+    pub fn catch_errors(&self) {
+        let faults = self.faults.clone();
+        self.device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            log::error!("wgpu: {e}");
+            let mut v = faults.uncaptured.lock().unwrap_or_else(|p| p.into_inner());
+            if v.len() < 16 {
+                v.push(one_line(&e.to_string()));
+            }
+        }));
+        let faults = self.faults.clone();
+        self.device.set_device_lost_callback(move |reason, message| {
+            let what = if message.is_empty() { format!("{reason:?}") } else { format!("{reason:?}: {message}") };
+            *faults.lost.lock().unwrap_or_else(|p| p.into_inner()) = Some(what);
+        });
+    }
+
+    /// Why the device was lost, if it was (with [`Gpu::catch_errors`] on).
+    pub fn lost(&self) -> Option<String> {
+        self.faults.lost.lock().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    /// [`Error::DeviceLost`] once the device is lost; else the first error wgpu reported
+    /// outside an error scope since the last check ([`Gpu::catch_errors`]), as
+    /// [`Error::Device`].
+    pub fn check(&self) -> Result<()> {
+        if let Some(reason) = self.lost() {
+            return Err(Error::DeviceLost { adapter: self.describe(), reason });
+        }
+        let errors = std::mem::take(&mut *self.faults.uncaptured.lock().unwrap_or_else(|p| p.into_inner()));
+        match errors.first() {
+            Some(e) => Err(Error::Device { what: "running".into(), detail: e.clone() }),
+            None => Ok(()),
+        }
+    }
+
+    /// Runs `f` (which creates resources or records and submits work) inside wgpu error scopes
+    /// for out-of-memory, validation and internal errors, and returns what they caught as an
+    /// [`Error::Device`] naming `what` ("allocating the graph for 960x544"), so a device that
+    /// refuses an allocation is an error value and never a panic. An error `f` returns itself
+    /// comes first. The scopes belong to this thread (wgpu's error scopes are thread-local).
+    pub fn scoped<T>(&self, what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let internal = self.device.push_error_scope(wgpu::ErrorFilter::Internal);
+        let result = f();
+        // popped in reverse order of pushing
+        let caught = [internal.pop(), validation.pop(), oom.pop()].map(pollster::block_on);
+        let result = result?;
+        self.check_lost()?;
+        // the out-of-memory error first: a failed allocation causes validation errors after it
+        match caught.into_iter().rev().flatten().next() {
+            None => Ok(result),
+            Some(e) => {
+                let detail = match &e {
+                    wgpu::Error::OutOfMemory { .. } => format!(
+                        "out of device memory on '{}' (run at a smaller size or --scale, use weights with a \
+                         smaller maxdisp, or a device with more memory)",
+                        self.describe()
+                    ),
+                    e => one_line(&e.to_string()),
+                };
+                Err(Error::Device { what: what.to_string(), detail })
+            }
+        }
+    }
+
+    fn check_lost(&self) -> Result<()> {
+        match self.lost() {
+            Some(reason) => Err(Error::DeviceLost { adapter: self.describe(), reason }),
+            None => Ok(()),
+        }
+    }
+
+    /// What the device can give ([`crate::gpu::memory`]).
+    pub fn memory(&self) -> &DeviceMemory {
+        &self.memory
+    }
+
+    /// Checks that `need` fits: its largest allocation under the device's largest, its total
+    /// under `cap` (a limit the user set) and under what the device has
+    /// ([`DeviceMemory::available`]; on a device with a fixed heap less `in_use`, the bytes
+    /// this process holds besides `need`). Else [`Error::OutOfMemory`] naming the need, the
+    /// limit and `hint` (what to do), before anything is allocated.
+    pub fn check_memory(&self, need: &MemoryNeed, in_use: u64, cap: Option<u64>, hint: &str) -> Result<()> {
+        let fail = |need_bytes: u64, of: String, limit: String, limit_bytes: u64| {
+            Err(Error::OutOfMemory { what: need.what.clone(), need_bytes, of, limit, limit_bytes, hint: hint.to_string() })
+        };
+        let (largest_what, largest) = &need.largest;
+        if *largest > self.memory.max_allocation {
+            return fail(
+                *largest,
+                format!("in one allocation for its {largest_what}"),
+                format!("the largest single allocation of '{}'", self.describe()),
+                self.memory.max_allocation,
+            );
+        }
+        let total = need.bytes();
+        let of = format!("of device memory ({})", need.parts_text());
+        if let Some(c) = cap {
+            if total > c {
+                return fail(total, of, "the memory cap set (--max-memory)".into(), c);
+            }
+        }
+        if let Some((avail, limit)) = self.memory.available() {
+            // host memory available now already excludes what this process holds
+            let avail = if self.memory.host_memory { avail } else { avail.saturating_sub(in_use) };
+            if total > avail {
+                return fail(total, of, limit, avail);
+            }
+        }
+        Ok(())
     }
 
     /// Whether kernels may use subgroup operations: the feature is on and subgroups have at
@@ -284,12 +431,30 @@ impl Gpu {
         })
     }
 
-    /// Blocks until all submitted work is done.
+    /// Blocks until all submitted work is done; then [`Gpu::check`]: a lost device or an
+    /// error wgpu reported outside a scope is an error here.
     pub fn wait(&self) -> Result<()> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map(|_| ())
-            .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))
+            .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
+        self.check()
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// The largest device-local heap of a Vulkan device, as its driver reports it.
+fn vulkan_device_heap(device: &wgpu::Device) -> Option<u64> {
+    // SAFETY: the raw handles are only read (one property query); nothing is destroyed
+    unsafe {
+        let hal = device.as_hal::<wgpu::hal::api::Vulkan>()?;
+        let props = hal.shared_instance().raw_instance().get_physical_device_memory_properties(hal.raw_physical_device());
+        let n = (props.memory_heap_count as usize).min(props.memory_heaps.len());
+        // VK_MEMORY_HEAP_DEVICE_LOCAL_BIT
+        props.memory_heaps[..n].iter().filter(|h| h.flags.as_raw() & 1 != 0).map(|h| h.size).max()
     }
 }
 

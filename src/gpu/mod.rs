@@ -1,19 +1,21 @@
 //! The device floor every GPU subsystem (the network's ops, the fusion volume) stands on:
-//! the adapter and device ([`device`]), shader sources and their interfaces ([`shader`]),
+//! the adapter and device ([`device`]), what its memory can hold ([`memory`]), shader sources and their interfaces ([`shader`]),
 //! the pipeline cache ([`pipeline`]), tensors stored as textures ([`tensor`]) and the
 //! recorded form of a kernel launch ([`kernel`]). Nothing here knows the network.
 //!
-//! Layers, each using only those before it: `shader` -> `pipeline` -> `device` -> `tensor`
-//! -> `kernel`.
+//! Layers, each using only those before it: `shader` -> `pipeline` -> `memory` -> `device`
+//! -> `tensor` -> `kernel`.
 
 pub mod device;
 pub mod kernel;
+pub mod memory;
 pub mod pipeline;
 pub mod shader;
 pub mod tensor;
 
 pub use device::{AdapterChoice, EngineFeatures, Gpu, GpuOptions};
 pub use kernel::{groups, run, Dispatch, IndirectDispatch, Op};
+pub use memory::{DeviceMemory, MemoryNeed};
 pub use pipeline::{Pipeline, PipelineCache};
 pub use shader::Shader;
 pub use tensor::{Chans, Shape, Tensor, View};

@@ -51,7 +51,8 @@ pub struct Tensor {
 
 impl Tensor {
     /// Creates an uninitialised tensor. Fails with [`Error::TensorTooLarge`] when the texture
-    /// would exceed the device's 3D texture limit.
+    /// would exceed the device's 3D texture limit, and with [`Error::Device`] when the device
+    /// refuses the allocation (out of memory).
     pub fn new(gpu: &Gpu, shape: Shape, label: &str) -> Result<Tensor> {
         let limit = gpu.limits.max_texture_dimension_3d;
         if shape.numel() == 0 {
@@ -67,20 +68,24 @@ impl Tensor {
                 limit,
             });
         }
-        let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some(label),
-            size: extent(shape),
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D3,
-            format: FORMAT,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING
-                | wgpu::TextureUsages::STORAGE_BINDING
-                | wgpu::TextureUsages::COPY_SRC
-                | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
-        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        let what = format!("allocating tensor '{label}' ({shape}, {})", crate::error::mib(shape.bytes()));
+        let (texture, view) = gpu.scoped(&what, || {
+            let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: extent(shape),
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D3,
+                format: FORMAT,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING
+                    | wgpu::TextureUsages::STORAGE_BINDING
+                    | wgpu::TextureUsages::COPY_SRC
+                    | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            });
+            let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+            Ok((texture, view))
+        })?;
         LIVE_TEXTURE_BYTES.fetch_add(shape.bytes(), std::sync::atomic::Ordering::Relaxed);
         let allocation = std::sync::Arc::new(Allocation(shape.bytes()));
         Ok(Tensor { shape, texture, view, label: label.to_string(), allocation })
@@ -163,12 +168,14 @@ pub fn read_texture(gpu: &Gpu, texture: &wgpu::Texture, texel_bytes: u32, origin
     while z < layers {
         let n = per_slab.min(layers - z);
         let size = layer_bytes * n as u64;
-        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size,
-            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-            mapped_at_creation: false,
-        });
+        let staging = gpu.scoped("allocating a readback buffer", || {
+            Ok(gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("readback"),
+                size,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            }))
+        })?;
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         enc.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {

@@ -48,12 +48,14 @@ impl ImageUpload {
                 gpu.limits.max_storage_buffer_binding_size
             )));
         }
-        let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("image upload"),
-            size: bytes,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let buffer = gpu.scoped(&format!("allocating the upload buffer of a {w}x{h} image"), || {
+            Ok(gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("image upload"),
+                size: bytes,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }))
+        })?;
         Ok(ImageUpload { w, h, format, buffer })
     }
 
@@ -191,12 +193,14 @@ impl CropOutput {
         if bytes == 0 || bytes > gpu.limits.max_storage_buffer_binding_size {
             return Err(Error::InvalidArgument(format!("crop output {shape}: {bytes} bytes (binding limit {})", gpu.limits.max_storage_buffer_binding_size)));
         }
-        let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("crop output"),
-            size: bytes,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let buffer = gpu.scoped(&format!("allocating the output buffer {shape}"), || {
+            Ok(gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("crop output"),
+                size: bytes,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }))
+        })?;
         Ok(CropOutput { shape, buffer })
     }
 
@@ -226,15 +230,18 @@ impl CropOutput {
 
     /// Reads the values back in (C, h, w) order. Blocks.
     pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
-        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("crop readback"),
-            size: 4 * self.shape.numel() as u64,
-            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-            mapped_at_creation: false,
-        });
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(&self.buffer, 0, &staging, 0, 4 * self.shape.numel() as u64);
-        gpu.queue.submit([enc.finish()]);
+        let staging = gpu.scoped("reading an output back", || {
+            let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("crop readback"),
+                size: 4 * self.shape.numel() as u64,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            });
+            let mut enc = gpu.device.create_command_encoder(&Default::default());
+            enc.copy_buffer_to_buffer(&self.buffer, 0, &staging, 0, 4 * self.shape.numel() as u64);
+            gpu.queue.submit([enc.finish()]);
+            Ok(staging)
+        })?;
         Ok(bytemuck::cast_slice(&map_read(gpu, &staging)?).to_vec())
     }
 }

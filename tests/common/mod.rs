@@ -3,6 +3,7 @@
 
 use std::sync::OnceLock;
 
+pub mod cli;
 pub mod fusion;
 
 use drnet_wgpu::{Gpu, Shape, Tensor};
