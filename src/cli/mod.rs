@@ -295,17 +295,10 @@ impl LoadedPair {
     }
 }
 
-/// An image's size from its header, without decoding it.
+/// An image's size from its header, without decoding it, checked against the size limits
+/// ([`io::image_size`]).
 pub fn image_size(path: &Path) -> CliResult<(u32, u32)> {
-    let bad = |m: String| CliError::from(Error::Image { path: path.to_path_buf(), message: m });
-    let reader = image::ImageReader::open(path)
-        .map_err(|e| CliError::from(Error::Io { path: path.to_path_buf(), source: e }))?
-        .with_guessed_format()
-        .map_err(|e| CliError::from(Error::Io { path: path.to_path_buf(), source: e }))?;
-    if reader.format().is_none() {
-        return Err(bad("not a PNG or JPEG image (unrecognised file contents)".into()));
-    }
-    reader.into_dimensions().map_err(|e| bad(format!("cannot read image header: {e}")))
+    Ok(io::image_size(path)?)
 }
 
 /// Checks, from the headers only, that both images of a pair can be read and have one size:

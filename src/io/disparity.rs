@@ -102,8 +102,17 @@ pub struct PfmImage {
 /// Reads a PFM file, in either byte order.
 pub fn read_pfm(path: impl AsRef<Path>) -> Result<PfmImage> {
     let path = path.as_ref();
-    let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
-    parse_pfm(&bytes).map_err(|m| image_err(path, format!("not a valid PFM file: {m}")))
+    let io_err = |e| Error::Io { path: path.to_path_buf(), source: e };
+    // a file larger than the largest image's data is refused before it is read
+    let len = std::fs::metadata(path).map_err(io_err)?.len();
+    let most = 12 * super::image::MAX_IMAGE_PIXELS + 256;
+    if len > most {
+        return Err(image_err(path, format!("{len} bytes, over the largest PFM this reads ({most} bytes: {} Mpx of colour)", super::image::MAX_IMAGE_PIXELS as f64 / 1e6)));
+    }
+    let bytes = std::fs::read(path).map_err(io_err)?;
+    let img = parse_pfm(&bytes).map_err(|m| image_err(path, format!("not a valid PFM file: {m}")))?;
+    super::image::check_image_size(path, img.width as u32, img.height as u32)?;
+    Ok(img)
 }
 
 /// Parses PFM bytes (see [`read_pfm`]).
@@ -234,12 +243,7 @@ fn write_png8(path: &Path, w: usize, h: usize, values: &[u8], color: ExtendedCol
 /// Reads a KITTI disparity PNG (16-bit grey, value / 256; 0 becomes `+inf`, invalid).
 pub fn read_kitti_disparity(path: impl AsRef<Path>) -> Result<FloatMap> {
     let path = path.as_ref();
-    let img = image::ImageReader::open(path)
-        .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?
-        .with_guessed_format()
-        .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?
-        .decode()
-        .map_err(|e| image_err(path, format!("cannot decode image: {e}")))?;
+    let img = super::image::open_image(path)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     let raw = match img {
         DynamicImage::ImageLuma16(b) => b.into_raw(),

@@ -82,7 +82,32 @@ pub(crate) fn to_u8(v: f32) -> u8 {
     }
 }
 
-pub(crate) fn open_image(path: &Path) -> Result<DynamicImage> {
+/// The largest image side any reader here decodes, in pixels.
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+/// The most pixels any reader here decodes (64 Mi px: an 8K frame is 33 Mpx); as RGB floats
+/// such an image takes 768 MiB of host memory.
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 26;
+
+/// Checks an image's size, read from its header, against [`MAX_IMAGE_SIDE`] and
+/// [`MAX_IMAGE_PIXELS`]: a larger one is refused before any of it is decoded.
+pub fn check_image_size(path: &Path, w: u32, h: u32) -> Result<()> {
+    let px = w as u64 * h as u64;
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE || px > MAX_IMAGE_PIXELS {
+        return Err(Error::Image {
+            path: path.to_path_buf(),
+            message: format!(
+                "the image is {w}x{h} ({:.1} Mpx), over the largest this reads ({MAX_IMAGE_SIDE} px a side, {:.1} Mpx; \
+                 decoded as floats it would take {}); scale it down first",
+                px as f64 / 1e6,
+                MAX_IMAGE_PIXELS as f64 / 1e6,
+                crate::error::mib(px * 12)
+            ),
+        });
+    }
+    Ok(())
+}
+
+fn reader(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
     let reader = image::ImageReader::open(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
     let reader = reader
         .with_guessed_format()
@@ -93,6 +118,32 @@ pub(crate) fn open_image(path: &Path) -> Result<DynamicImage> {
             message: "not a PNG or JPEG image (unrecognised file contents)".into(),
         });
     }
+    Ok(reader)
+}
+
+/// An image's (width, height) from its header, without decoding it, checked against the
+/// size limits ([`check_image_size`]).
+pub fn image_size(path: impl AsRef<Path>) -> Result<(u32, u32)> {
+    let path = path.as_ref();
+    let (w, h) = reader(path)?.into_dimensions().map_err(|e| Error::Image {
+        path: path.to_path_buf(),
+        message: format!("cannot read image header: {e}"),
+    })?;
+    check_image_size(path, w, h)?;
+    Ok((w, h))
+}
+
+/// Decodes an image whose header passed [`image_size`] (with the decoder held to the same
+/// limits, in case the header is not what the decoder then reads).
+pub(crate) fn open_image(path: &Path) -> Result<DynamicImage> {
+    image_size(path)?;
+    let mut reader = reader(path)?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    // 16-bit RGBA, the widest format these files hold
+    limits.max_alloc = Some(MAX_IMAGE_PIXELS * 8);
+    reader.limits(limits);
     reader.decode().map_err(|e| Error::Image {
         path: path.to_path_buf(),
         message: format!("cannot decode image: {e}"),
