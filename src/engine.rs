@@ -230,7 +230,7 @@ pub const SCALE_RANGE: std::ops::RangeInclusive<f32> = 0.25..=4.0;
 impl Engine {
     /// Loads a weight file (see `weights-tools/export.py`) onto `gpu`.
     pub fn from_file(gpu: Arc<Gpu>, path: &Path) -> Result<Engine> {
-        Engine::new(gpu, &WeightFile::open(path)?)
+        Engine::new(gpu, &WeightFile::open(path)?).map_err(crate::model::weights::in_file(path))
     }
 
     pub fn from_bytes(gpu: Arc<Gpu>, bytes: &[u8]) -> Result<Engine> {

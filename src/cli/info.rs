@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use drnet_wgpu::gpu::device::{describe, list_adapters};
+use drnet_wgpu::model::weights::in_file;
 use drnet_wgpu::model::{Network, WeightFile};
 use drnet_wgpu::{Gpu, GpuOptions};
 
@@ -96,8 +97,8 @@ fn dtypes(bytes: &[u8]) -> BTreeMap<String, (usize, u64)> {
 
 fn print_weights(path: &Path) -> CliResult<()> {
     let bytes = std::fs::read(path).map_err(|e| CliError::usage(format!("{}: {e}", path.display())))?;
-    let file = WeightFile::from_bytes(&bytes).map_err(|e| CliError::usage(format!("{}: {e}", path.display())))?;
-    let net = Network::load(&file).map_err(|e| CliError::usage(format!("{}: {e}", path.display())))?;
+    let file = WeightFile::from_bytes(&bytes).map_err(in_file(path))?;
+    let net = Network::load(&file).map_err(in_file(path))?;
     let c = &file.config;
     say!("weights: {}", path.display());
     let types: Vec<String> =

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::model::config::Config;
 use crate::model::fold::{fold_conv, fold_deconv};
 use crate::model::graph::{self, Layer};
@@ -61,7 +61,7 @@ fn batchnorm(file: &WeightFile, prefix: &str, c: usize) -> Result<BatchNorm> {
         running_var: file.tensor(&format!("{prefix}.running_var"), &[c])?,
         eps: file.config.bn_eps,
     };
-    bn.affine().map_err(|e| Error::Weights(format!("'{prefix}': {e}")))?;
+    bn.affine().map_err(|e| e.context(format!("'{prefix}'")))?;
     Ok(bn)
 }
 

@@ -42,13 +42,19 @@ fn err(m: impl Into<String>) -> Error {
     Error::Weights(m.into())
 }
 
+/// Puts the weight file's path before a weights error (once): for the errors of reading
+/// `path`, then of loading its network.
+pub fn in_file(path: &Path) -> impl Fn(Error) -> Error + '_ {
+    move |e| match e {
+        Error::Weights(_) => e.context(path.display()),
+        e => e,
+    }
+}
+
 impl WeightFile {
     pub fn open(path: &Path) -> Result<WeightFile> {
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-        Self::from_bytes(&bytes).map_err(|e| match e {
-            Error::Weights(m) => err(format!("{}: {m}", path.display())),
-            e => e,
-        })
+        Self::from_bytes(&bytes).map_err(in_file(path))
     }
 
     pub fn from_bytes(bytes: &[u8]) -> Result<WeightFile> {
