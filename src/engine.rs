@@ -17,6 +17,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
+use crate::gpu::memory::MemoryNeed;
 use crate::gpu::Gpu;
 use crate::io::RgbImage;
 use crate::error::{Error, Result};
@@ -196,10 +197,15 @@ impl Cached {
 
 /// The network's size for an `h x w` input at `scale`: each side times the scale, rounded
 /// half away from zero, at least 1 px (`weights-tools/drnet_tools/engine_ops.py: network_size` mirrors it).
+/// A side past `u32::MAX` saturates; [`Engine::check_size`] refuses such sizes first.
 pub fn network_size(h: u32, w: u32, scale: f32) -> (u32, u32) {
     let side = |n: u32| ((n as f64 * scale as f64).round() as u32).max(1);
     (side(h), side(w))
 }
+
+/// The largest image side the engine takes (before any device limit): sizes and byte counts
+/// of every buffer stay far from integer overflow.
+pub const MAX_SIDE: u32 = 1 << 20;
 
 /// How a network output of size `fit` goes back to an image `w` px wide: resized, and
 /// disparities (`is_disparity`) multiplied by `w / w'` as they scale with the image.
@@ -221,6 +227,7 @@ pub struct Engine {
     regression: Regression,
     post: PostProcess,
     scale: f32,
+    max_memory: Option<u64>,
     pub metadata: BTreeMap<String, String>,
 }
 
@@ -248,6 +255,7 @@ impl Engine {
             regression: Regression::default(),
             post: PostProcess::default(),
             scale: 1.0,
+            max_memory: None,
             metadata: file.metadata.clone(),
         })
     }
@@ -304,6 +312,110 @@ impl Engine {
         self.scale
     }
 
+    /// The same engine refusing a run whose device memory (the weights, the graph's planned
+    /// activations, its upload and output buffers) would exceed `bytes` (CLI: `--max-memory`),
+    /// with [`Error::OutOfMemory`] before anything is allocated. Without a cap the device's
+    /// own limits apply (see [`crate::gpu::memory`]).
+    pub fn with_max_memory(mut self, bytes: Option<u64>) -> Engine {
+        self.max_memory = bytes;
+        self
+    }
+
+    pub fn max_memory(&self) -> Option<u64> {
+        self.max_memory
+    }
+
+    /// The network's size `(h', w')` and padded size `(hp, wp)` for an `h x w` input at the
+    /// engine's scale, or why there is none (empty, or past [`MAX_SIDE`]).
+    pub fn sizes(&self, h: u32, w: u32) -> Result<((u32, u32), (u32, u32))> {
+        self.sizes_at(h, w, self.scale)
+    }
+
+    fn sizes_at(&self, h: u32, w: u32, scale: f32) -> Result<((u32, u32), (u32, u32))> {
+        if h == 0 || w == 0 {
+            return Err(Error::InvalidArgument(format!("empty image ({w}x{h})")));
+        }
+        if h > MAX_SIDE || w > MAX_SIDE {
+            return Err(Error::InvalidArgument(format!("a {w}x{h} image is over the largest side the engine takes ({MAX_SIDE} px)")));
+        }
+        let fit = network_size(h, w, scale);
+        Ok((fit, self.net.config.padded(fit.0, fit.1)))
+    }
+
+    /// What a run on an `h x w` pair with graph options `opts` holds on the device, from the
+    /// memory plan, without allocating: the weights (already there), the activations, the
+    /// image uploads, the post-processing's maps and the output buffers.
+    pub fn memory_need(&self, h: u32, w: u32, opts: GraphOptions) -> Result<MemoryNeed> {
+        self.need_at(h, w, opts, self.scale)
+    }
+
+    fn need_at(&self, h: u32, w: u32, opts: GraphOptions, scale: f32) -> Result<MemoryNeed> {
+        let (_, (hp, wp)) = self.sizes_at(h, w, scale)?;
+        let graph = graph::build(&self.net.config, hp, wp, opts)?;
+        let (plan, largest_name, largest) = GpuGraph::memory_plan(&self.gpu, &self.weights, &graph)?;
+        let scaled = if scale != 1.0 { format!(" at scale {scale}") } else { String::new() };
+        let mut need = MemoryNeed::new(format!("a {w}x{h} pair{scaled} (network at {wp}x{hp})"));
+        let largest_weights = self.weights.convs.values().map(|c| c.bytes()).max().unwrap_or(0);
+        need.add("weights", self.weight_bytes(), "weight buffer", largest_weights);
+        need.add("activations", plan.bytes(), largest_name, largest);
+        let image = 4 * 3 * w as u64 * h as u64;
+        need.add("image uploads", 2 * image, "image upload", image);
+        let map = 16 * hp as u64 * wp as u64;
+        let maps = self.post.subpixel as u64 + self.post.median.is_some() as u64;
+        need.add("post-processing maps", maps * map, "post-processing map", map);
+        // the crops of every output the graph keeps (d3: 2 channels, the refined disparity
+        // and occlusion: 1 each, heads 1-2 with all_heads, the post-processed answer), and
+        // the largest one's readback buffer
+        let plane = 4 * w as u64 * h as u64;
+        let refine = self.net.config.refinement as u64;
+        let crops = plane * (2 + 2 * refine + 4 * opts.all_heads as u64 + self.post.any() as u64);
+        need.add("output buffers", crops + 2 * plane, "output buffer", 2 * plane);
+        Ok(need)
+    }
+
+    /// Checks, before anything is allocated, that a run on an `h x w` pair fits: the sizes
+    /// (see [`Engine::sizes`]), the device's texture limits and its memory (the weights and
+    /// what [`Engine::memory_need`] adds, under the device's memory, its largest allocation
+    /// and the engine's cap). The error says what would fit: a smaller scale, a smaller
+    /// maxdisp, a device with more memory. [`Engine::infer`] checks this itself; call it to
+    /// refuse a large input before decoding it.
+    pub fn check_size(&self, h: u32, w: u32) -> Result<()> {
+        let opts = self.graph_options();
+        // a cached graph of another size goes before the new one is built
+        let freed = {
+            let cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+            cache.as_ref().filter(|c| (c.key.height, c.key.width, c.key.opts) != (h, w, opts)).map_or(0, |c| c.graph.activation_bytes() + c.post_bytes())
+        };
+        self.check_need(h, w, opts, freed)
+    }
+
+    /// [`Engine::check_size`] for graph options `opts`, with `freed` bytes of this process's
+    /// tensors (a cached graph that goes before the new one is built) available again.
+    fn check_need(&self, h: u32, w: u32, opts: GraphOptions, freed: u64) -> Result<()> {
+        let need = self.memory_need(h, w, opts)?;
+        // the other tensors this process holds (on a device with a fixed heap they count)
+        let in_use = crate::gpu::tensor::live_texture_bytes().saturating_sub(freed);
+        let fits = |n: &MemoryNeed| self.gpu.check_memory(n, in_use, self.max_memory, "").is_ok();
+        if fits(&need) {
+            return Ok(());
+        }
+        // what would fit: the largest smaller scale among a few
+        let smaller = [0.75f32, 0.5, 0.375, 0.25]
+            .iter()
+            .map(|f| (f * self.scale * 1000.0).round() / 1000.0)
+            .filter(|s| SCALE_RANGE.contains(s))
+            .find_map(|s| self.need_at(h, w, opts, s).ok().filter(|n| fits(n)).map(|n| (s, n.bytes())));
+        let mut hint = match smaller {
+            Some((s, b)) => format!("run the network at a smaller scale (--scale {s}, Engine::with_scale: about {} in all)", crate::error::mib(b)),
+            None => "run the network at a smaller scale (--scale, Engine::with_scale)".to_string(),
+        };
+        hint += &format!(", with weights of a smaller maxdisp (these: {}), or on a GPU with more memory", self.net.config.maxdisp);
+        if self.max_memory.is_some() {
+            hint += ", or raise --max-memory";
+        }
+        self.gpu.check_memory(&need, in_use, self.max_memory, &hint)
+    }
+
     /// The options of the graph `infer` runs (this engine's regression, no extra heads):
     /// what to pass to [`Engine::with_graph`] to build or drive that same graph.
     pub fn graph_options(&self) -> GraphOptions {
@@ -336,7 +448,9 @@ impl Engine {
         if cache.as_ref().is_none_or(|c| c.key != key) {
             // free the old graph's textures before allocating the new ones
             *cache = None;
-            *cache = Some(Cached::new(&self.gpu, &self.weights, &self.net.config, key)?);
+            self.check_need(h, w, opts, 0)?;
+            let what = format!("allocating the graph for a {w}x{h} pair");
+            *cache = Some(self.gpu.scoped(&what, || Cached::new(&self.gpu, &self.weights, &self.net.config, key))?);
         }
         f(cache.as_ref().unwrap())
     }
@@ -385,24 +499,27 @@ impl Engine {
             let (_, o) = c.crops.get(name).ok_or_else(|| Error::Gpu(format!("graph has no output {name:?}")))?;
             ops.extend(o);
         }
-        self.submit(&c.graph, c.upload.iter(), ops);
-        Ok(())
+        self.submit(&c.graph, c.upload.iter(), ops)
     }
 
     /// The one submission of a run: the ops that bring the pair in, the network, the ops that
-    /// take the results out.
-    fn submit<'a>(&self, graph: &GpuGraph, upload: impl IntoIterator<Item = &'a Op>, readout: impl IntoIterator<Item = &'a Op>) {
-        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            upload.into_iter().for_each(|op| op.encode(&mut pass));
-        }
-        graph.encode(&mut enc, None);
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            readout.into_iter().for_each(|op| op.encode(&mut pass));
-        }
-        self.gpu.queue.submit([enc.finish()]);
+    /// take the results out (errors the device reports on it, a lost device included, are
+    /// values).
+    fn submit<'a>(&self, graph: &GpuGraph, upload: impl IntoIterator<Item = &'a Op>, readout: impl IntoIterator<Item = &'a Op>) -> Result<()> {
+        self.gpu.scoped("running the network", || {
+            let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                upload.into_iter().for_each(|op| op.encode(&mut pass));
+            }
+            graph.encode(&mut enc, None);
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                readout.into_iter().for_each(|op| op.encode(&mut pass));
+            }
+            self.gpu.queue.submit([enc.finish()]);
+            Ok(())
+        })
     }
 
     /// The GPU-resident path: a stereo pair already in the application's 2D textures (`w x h`,
@@ -444,8 +561,7 @@ impl Engine {
                 let t = g.output(GraphOutput::Occlusion).ok_or_else(|| Error::Gpu("graph has no occlusion output".into()))?;
                 crops.push(img_ops::crop(gpu, t.into(), crop_from(c.fit, w, false), &occ_out)?);
             }
-            self.submit(g, &upload, &crops);
-            Ok(())
+            self.submit(g, &upload, &crops)
         })
     }
 

@@ -252,9 +252,10 @@ pub fn run(args: Args) -> CliResult<()> {
     let engine = args.answer.apply(Engine::new(gpu.clone(), &file)?)?;
     let cfg = engine.config().clone();
     let (w, h) = (args.width, args.height);
-    // the network's size (the input's, or resized by --scale)
-    let (fh, fw) = drnet_wgpu::engine::network_size(h, w, engine.scale());
-    let (hp, wp) = cfg.padded(fh, fw);
+    // the network's size (the input's, or resized by --scale), and a check that the run fits
+    // the device's memory and limits before anything is allocated
+    let ((fh, fw), (hp, wp)) = engine.sizes(h, w)?;
+    engine.check_size(h, w)?;
     let model_desc = if cfg.refinement { "full model with refinement" } else { "model without refinement" };
     say!(
         "drnet-wgpu bench: {w}x{h} (network at {wp}x{hp}), maxdisp {}, {model_desc}, {weights_desc}, {}",

@@ -109,6 +109,37 @@ pub struct AnswerArgs {
     pub subpixel: bool,
     #[arg(long, value_name = "PX", help = MEDIAN_HELP)]
     pub median: Option<u32>,
+    #[arg(long, value_name = "SIZE", value_parser = parse_size, help = MAX_MEMORY_HELP)]
+    pub max_memory: Option<u64>,
+}
+
+/// Help of the subcommands' `--max-memory`.
+pub const MAX_MEMORY_HELP: &str = "Refuse, before any work, a run whose device memory (weights, activations, \
+buffers) would exceed SIZE (bytes, or with a unit: 800M, 4G, 1.5GiB); without it the device's own limits apply \
+(on a CPU adapter the host memory available)";
+
+/// A byte count: a number, optionally followed by K, M, G or T (powers of 1024; "B", "iB"
+/// and "MB"-style suffixes are read the same).
+pub fn parse_size(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let split = t.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let v: f64 = num.parse().map_err(|_| format!("'{s}' is not a size (a number with an optional K, M, G or T)"))?;
+    let unit = unit.trim().to_ascii_uppercase();
+    let unit = unit.trim_end_matches('B').trim_end_matches('I');
+    let mul = match unit {
+        "" => 1u64,
+        "K" => 1 << 10,
+        "M" => 1 << 20,
+        "G" => 1 << 30,
+        "T" => 1 << 40,
+        _ => return Err(format!("'{s}': unknown unit (K, M, G or T)")),
+    };
+    let b = v * mul as f64;
+    if !(b.is_finite() && b >= 1.0 && b < u64::MAX as f64) {
+        return Err(format!("'{s}' is not a positive size"));
+    }
+    Ok(b as u64)
 }
 
 impl AnswerArgs {
@@ -120,7 +151,7 @@ impl AnswerArgs {
         };
         let median = self.median.map(|r| MedianFilter::new(r).map_err(|e| CliError::usage(format!("--median: {e}")))).transpose()?;
         let engine = engine.with_scale(self.scale).map_err(|e| CliError::usage(format!("--scale: {e}")))?;
-        Ok(engine.with_regression(regression).with_subpixel(self.subpixel).with_median(median))
+        Ok(engine.with_regression(regression).with_subpixel(self.subpixel).with_median(median).with_max_memory(self.max_memory))
     }
 }
 

@@ -60,8 +60,16 @@ fn lookup<'a, T>(m: &'a BTreeMap<String, T>, layer: &str) -> Result<&'a T> {
     m.get(layer).ok_or_else(|| Error::Weights(format!("layer '{layer}' has no device weights")))
 }
 
-impl GpuGraph {
-    pub fn new(gpu: &Gpu, weights: &GpuWeights, graph: Graph) -> Result<GpuGraph> {
+/// A graph's memory: every tensor's shape (the graph's, then the scratch tensors of the nodes
+/// that need one), the lifetime-based plan and which node owns which scratch tensor.
+struct Layout {
+    shapes: Vec<Shape>,
+    scratch: Vec<Option<usize>>,
+    plan: Plan,
+}
+
+impl Layout {
+    fn of(weights: &GpuWeights, graph: &Graph) -> Result<Layout> {
         let n = graph.nodes.len();
         let mut shapes: Vec<Shape> = graph.tensors.iter().map(|t| t.shape).collect();
         let mut live: Vec<Option<(usize, usize)>> = vec![None; shapes.len()];
@@ -104,9 +112,50 @@ impl GpuGraph {
             .map(|(t, l)| l.ok_or_else(|| Error::Gpu(format!("tensor '{}' is never used (graph bug)", graph.tensors[t].name))))
             .collect::<Result<_>>()?;
         let plan = plan(&shapes, &live);
+        Ok(Layout { shapes, scratch, plan })
+    }
+
+    /// The name of physical texture `i`: its largest tenant's (ties: the first), so an error
+    /// about it names a tensor of the graph.
+    fn texture_name(&self, graph: &Graph, i: usize) -> String {
+        let name = |t: usize| graph.tensors.get(t).map_or("scratch", |x| x.name.as_str());
+        let tenant = (0..self.shapes.len()).filter(|&t| self.plan.slot[t] == i).max_by_key(|&t| (self.shapes[t].bytes(), std::cmp::Reverse(t)));
+        match tenant {
+            Some(t) => format!("texture {i} ({})", name(t)),
+            None => format!("texture {i}"),
+        }
+    }
+}
+
+impl GpuGraph {
+    /// The memory plan of `graph` with `weights`, without allocating anything: what
+    /// [`GpuGraph::new`] will allocate ([`Plan::bytes`]) and its largest texture (name,
+    /// bytes), for checking that a run fits before it starts. A planned texture past the
+    /// device's 3D texture limit is the [`Error::TensorTooLarge`] that allocating it would be.
+    pub fn memory_plan(gpu: &Gpu, weights: &GpuWeights, graph: &Graph) -> Result<(Plan, String, u64)> {
+        let layout = Layout::of(weights, graph)?;
+        let limit = gpu.limits.max_texture_dimension_3d;
+        let mut largest = (0, 0);
+        for (i, &(w, h, layers)) in layout.plan.textures.iter().enumerate() {
+            let s = Shape::new(4 * layers, 1, h, w);
+            if w > limit || h > limit || layers > limit {
+                return Err(Error::TensorTooLarge { label: layout.texture_name(graph, i), shape: s.to_string(), w, h, layers, limit });
+            }
+            if s.bytes() > largest.1 {
+                largest = (i, s.bytes());
+            }
+        }
+        let name = layout.texture_name(graph, largest.0);
+        Ok((layout.plan, name, largest.1))
+    }
+
+    pub fn new(gpu: &Gpu, weights: &GpuWeights, graph: Graph) -> Result<GpuGraph> {
+        let layout = Layout::of(weights, &graph)?;
+        let names: Vec<String> = (0..layout.plan.textures.len()).map(|i| layout.texture_name(&graph, i)).collect();
+        let Layout { shapes, scratch, plan } = layout;
         let mut physical = Vec::with_capacity(plan.textures.len());
         for (i, &(w, h, layers)) in plan.textures.iter().enumerate() {
-            physical.push(Tensor::new(gpu, Shape::new(4 * layers, 1, h, w), &format!("texture {i}"))?);
+            physical.push(Tensor::new(gpu, Shape::new(4 * layers, 1, h, w), &names[i])?);
         }
         let tensors: Vec<Tensor> = shapes
             .iter()
