@@ -10,7 +10,7 @@ use drnet_wgpu::metrics::{Accumulator, Metrics, BAD_THRESHOLDS};
 use drnet_wgpu::InferOptions;
 use serde_json::json;
 
-use super::{check_out_file, flat_name, load_pair, note, out_line, prepare_out_dir, progress_bar, CliError, CliResult};
+use super::{check_out_file, check_pair_headers, ensure_out_dir, flat_name, load_pair, note, out_line, prepare_out_dir, progress_bar, CliError, CliResult};
 
 const ABOUT: &str = "Accuracy on a dataset: EPE, D1, bad-1/2/3/4, RMSE on All and Noc pixels";
 
@@ -170,6 +170,7 @@ fn select_pairs(args: &Args, ds: &datasets::Dataset) -> CliResult<Vec<datasets::
 
 /// Writes a pair's disparity (KITTI PNG and colour), its ground truth's colour and the error map.
 fn save_pair(dir: &Path, name: &str, disparity: &[f32], gt: &FloatMap, noc: Option<&[bool]>) -> CliResult<()> {
+    ensure_out_dir(dir)?;
     let (w, h) = (gt.width, gt.height);
     let stem = flat_name(name);
     let disp = FloatMap::new(w, h, disparity.to_vec())?;
@@ -244,7 +245,16 @@ pub fn run(args: Args) -> CliResult<()> {
     let ds = datasets::discover(&args.dataset, args.layout.layout())?;
     let pairs = select_pairs(&args, &ds)?;
     let with_gt = pairs.iter().filter(|p| p.gt.is_some()).count();
+    // every image's header read (and its size checked) before the device and the weights
+    let mut sizes = std::collections::BTreeSet::new();
+    for p in pairs.iter().filter(|p| p.gt.is_some()) {
+        sizes.insert(check_pair_headers(&p.left, &p.right)?);
+    }
     let (weights, gpu, engine) = args.engine.load()?;
+    // and every size fits the device before any pair is decoded
+    for &(w, h) in &sizes {
+        engine.check_size(h, w)?;
+    }
     let cfg = engine.config().clone();
     say!("dataset: {} ({} layout, {} pairs, {with_gt} with ground truth)", ds.root.display(), ds.layout, pairs.len());
     say!("adapter: {}", gpu.describe());
@@ -266,6 +276,14 @@ pub fn run(args: Args) -> CliResult<()> {
     let summary = acc.summary();
     if acc.rows().is_empty() {
         return Err(CliError::usage("no pair could be evaluated"));
+    }
+    if summary.all.is_none() {
+        return Err(CliError::usage(format!(
+            "{}: no valid ground-truth pixel in any of the {} pairs evaluated (every ground-truth value is 0, \
+             infinite or not a number), so there is nothing to score: check the ground-truth files and --layout",
+            args.dataset.display(),
+            acc.rows().len()
+        )));
     }
     say!();
     say!("summary over {} pairs ({} with a non-occluded mask), pixel-weighted:", summary.pairs, summary.noc_pairs);

@@ -11,7 +11,10 @@ use drnet_wgpu::fusion::{TsdfParams, Volume};
 use drnet_wgpu::io::{self, PlyFormat};
 use serde_json::json;
 
-use super::{check_out_file, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
+use drnet_wgpu::gpu::memory::MemoryNeed;
+use drnet_wgpu::gpu::tensor::live_texture_bytes;
+
+use super::{check_out_file, ensure_out_dir, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
 
 const ABOUT: &str = "Fuse an RGB-D sequence with known poses into a TSDF volume on the GPU and write its mesh (PLY)";
 
@@ -155,7 +158,10 @@ pub fn run(args: Args) -> CliResult<()> {
         params.block_budget,
         mib(need)
     );
-    let mut volume = Volume::new(gpu.clone(), params)?;
+    let mut vol_need = MemoryNeed::new(format!("a fusion volume of {} blocks", params.block_budget));
+    vol_need.add("voxels, tables and frame", need, "volume", 0);
+    gpu.check_memory(&vol_need, live_texture_bytes(), None, "lower --blocks or use a larger --voxel")?;
+    let mut volume = gpu.scoped("allocating the fusion volume", || Volume::new(gpu.clone(), params))?;
     volume.set_profiling(true);
 
     let pb = progress_bar(picked.len() as u64, "fuse");
@@ -204,6 +210,7 @@ pub fn run(args: Args) -> CliResult<()> {
     let t = Instant::now();
     let maps = volume.raycast(&k, &last_pose)?;
     let raycast_ms = t.elapsed().as_secs_f64() * 1e3;
+    ensure_out_dir(&args.out)?;
     let preview = args.out.join("preview.png");
     drnet_wgpu::fusion::reference::write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
 

@@ -8,7 +8,7 @@ use clap::ValueEnum;
 use drnet_wgpu::io::{self, Camera, FloatMap, PlyFormat};
 use drnet_wgpu::{datasets, Engine, InferOptions};
 
-use super::{check_pair_headers, flat_name, load_pair, out_line, prepare_out_dir, progress_bar, spinner, CliError, CliResult};
+use super::{check_pair_headers, ensure_out_dir, flat_name, load_pair, note, out_line, prepare_out_dir, progress_bar, spinner, CliError, CliResult};
 
 const ABOUT: &str = "Disparity of rectified stereo pairs (and depth and a point cloud with --focal/--baseline)";
 
@@ -101,6 +101,8 @@ pub struct PairSpec {
     pub stem: String,
     pub left: PathBuf,
     pub right: PathBuf,
+    /// (width, height) from the images' headers, once checked.
+    pub size: (u32, u32),
 }
 
 fn is_image(p: &Path) -> bool {
@@ -145,7 +147,7 @@ fn dir_pairs(left_dir: &Path, right_dir: &Path) -> CliResult<Vec<PairSpec>> {
                     r.display()
                 )));
             }
-            Ok(PairSpec { stem: stem_of(&l), left: l, right: r })
+            Ok(PairSpec { stem: stem_of(&l), left: l, right: r, size: (0, 0) })
         })
         .collect()
 }
@@ -153,7 +155,7 @@ fn dir_pairs(left_dir: &Path, right_dir: &Path) -> CliResult<Vec<PairSpec>> {
 /// The pairs the arguments name, with unique output stems.
 pub fn pairs(args: &Args) -> CliResult<Vec<PairSpec>> {
     let pairs = if let (Some(l), Some(r)) = (&args.left, &args.right) {
-        vec![PairSpec { stem: stem_of(l), left: l.clone(), right: r.clone() }]
+        vec![PairSpec { stem: stem_of(l), left: l.clone(), right: r.clone(), size: (0, 0) }]
     } else if let (Some(l), Some(r)) = (&args.left_dir, &args.right_dir) {
         dir_pairs(l, r)?
     } else if let Some(list) = &args.list {
@@ -161,17 +163,18 @@ pub fn pairs(args: &Args) -> CliResult<Vec<PairSpec>> {
         if v.is_empty() {
             return Err(CliError::usage(format!("{}: the list file names no pairs", list.display())));
         }
-        v.into_iter().map(|p| PairSpec { stem: flat_name(&p.name), left: p.left, right: p.right }).collect()
+        v.into_iter().map(|p| PairSpec { stem: flat_name(&p.name), left: p.left, right: p.right, size: (0, 0) }).collect()
     } else {
         return Err(CliError::usage("give LEFT and RIGHT images, --left-dir and --right-dir, or --list FILE"));
     };
-    for p in &pairs {
+    let mut pairs = pairs;
+    for p in &mut pairs {
         for (what, f) in [("left image", &p.left), ("right image", &p.right)] {
             if !f.exists() {
                 return Err(CliError::usage(format!("{what} '{}' does not exist", f.display())));
             }
         }
-        check_pair_headers(&p.left, &p.right)?;
+        p.size = check_pair_headers(&p.left, &p.right)?;
     }
     let mut seen = BTreeSet::new();
     for p in &pairs {
@@ -227,6 +230,16 @@ fn camera(args: &Args) -> CliResult<Option<Camera>> {
             if !(b.is_finite() && b > 0.0) {
                 return Err(CliError::usage(format!("--baseline must be a positive number of metres, got {b}")));
             }
+            // depth = focal x baseline / disparity must be a float for every disparity the
+            // outputs hold (1/256 px, the KITTI PNG's step, to 65535/256 px)
+            let fb = f as f64 * b as f64;
+            let (near, far) = (fb / (65535.0 / 256.0), fb * 256.0);
+            if !(near >= f32::MIN_POSITIVE as f64 && far <= f32::MAX as f64) {
+                return Err(CliError::usage(format!(
+                    "--focal {f:e} x --baseline {b:e} gives depths from {near:.3e} to {far:.3e} m, which do not fit a \
+                     float: give the focal length in pixels and the baseline in metres"
+                )));
+            }
             Ok(Some(Camera::new(f, b)))
         }
         _ => Ok(None),
@@ -250,6 +263,8 @@ struct PairReport {
     infer_ms: f64,
     range: Option<(f32, f32)>,
     written: Vec<String>,
+    /// What the outputs lack (no valid depth, saturated depths), for a warning.
+    warnings: Vec<String>,
 }
 
 struct Job<'a> {
@@ -264,7 +279,7 @@ struct Job<'a> {
 fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
     let pair = load_pair(&p.left, &p.right)?;
     let (w, h) = (pair.width(), pair.height());
-    let (hp, wp) = job.engine.config().padded(h as u32, w as u32);
+    let (_, (hp, wp)) = job.engine.sizes(h as u32, w as u32)?;
     let t = Instant::now();
     job.engine.with_graph(h as u32, w as u32, job.engine.graph_options(), |_| Ok(()))?;
     let build_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -272,9 +287,14 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
     let out = job.engine.infer(&pair.left, &pair.right, &InferOptions::default())?;
     let infer_ms = t.elapsed().as_secs_f64() * 1e3;
     let disp = FloatMap::new(w, h, out.disparity)?;
+    ensure_out_dir(job.out)?;
     let path = |suffix: &str| job.out.join(format!("{}{suffix}", p.stem));
     let mut written = Vec::new();
+    let mut warnings = Vec::new();
     let mut range = disp.valid_range();
+    if range.is_none() {
+        warnings.push("no pixel has a valid disparity: every output map is empty".to_string());
+    }
     for k in job.kinds {
         match k {
             OutputKind::Disp => {
@@ -303,6 +323,16 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
             OutputKind::Depth => {
                 if let Some(cam) = &job.cam {
                     let depth = io::disparity_to_depth(&disp, cam);
+                    let valid = depth.data.iter().filter(|z| z.is_finite()).count();
+                    let far = depth.data.iter().filter(|z| z.is_finite() && **z > 65.535).count();
+                    if valid == 0 {
+                        warnings.push("no pixel has a valid depth: the depth maps are empty".to_string());
+                    } else if far > 0 {
+                        warnings.push(format!(
+                            "{far} of {valid} depths are beyond 65.535 m and saturate in the 16-bit depth PNG (the PFM holds them; \
+                             check that --focal is in pixels and --baseline in metres)"
+                        ));
+                    }
                     let f = path("_depth.png");
                     io::write_depth_png_mm(&f, &depth).map_err(CliError::output)?;
                     written.push(format!("{} (16-bit depth, mm)", f.display()));
@@ -317,26 +347,24 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
                     let n = io::write_point_cloud_ply(&f, &disp, Some(&pair.left), cam, job.ply)
                         .map_err(CliError::output)?;
                     written.push(format!("{} ({n} points)", f.display()));
+                    if n == 0 {
+                        warnings.push("the point cloud has no point (no valid depth)".to_string());
+                    }
                 }
             }
         }
     }
-    Ok(PairReport { width: w, height: h, padded: (wp, hp), build_ms, infer_ms, range, written })
+    Ok(PairReport { width: w, height: h, padded: (wp, hp), build_ms, infer_ms, range, written, warnings })
 }
 
 pub fn run(args: Args) -> CliResult<()> {
     let pairs = pairs(&args)?;
     let cam = camera(&args)?;
     let crange = color_range(&args)?;
-    let created = !args.out.exists();
+    // checked, not created: the folder is made when the first output is written, so a run
+    // that fails before (no adapter, bad weights) leaves nothing behind and removes nothing
     prepare_out_dir(&args.out)?;
-    let result = run_into(&args, pairs, cam, crange);
-    if result.is_err() && created {
-        // a failure before anything was written (no adapter, bad weights) leaves no empty
-        // folder behind; remove_dir only removes an empty one
-        let _ = std::fs::remove_dir(&args.out);
-    }
-    result
+    run_into(&args, pairs, cam, crange)
 }
 
 fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Option<(f32, f32)>) -> CliResult<()> {
@@ -353,6 +381,11 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
         }
     }
     let kinds = output_kinds(args, cfg.refinement)?;
+    // every size the pairs have fits the device (memory, texture limits) before any is decoded
+    let sizes: BTreeSet<(u32, u32)> = pairs.iter().map(|p| p.size).collect();
+    for (w, h) in sizes {
+        engine.check_size(h, w)?;
+    }
     say!("adapter: {}", gpu.describe());
     say!(
         "weights: {} (maxdisp {} from the weights' config, {}); {}",
@@ -393,6 +426,9 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
             for f in &r.written {
                 out_line(&pb, &format!("  wrote {f}"));
             }
+        }
+        for w in &r.warnings {
+            note(&pb, &format!("warning: {}: {w}", p.stem));
         }
         pb.inc(1);
     }

@@ -273,23 +273,52 @@ pub fn adapter_choice(arg: Option<&str>) -> AdapterChoice {
     }
 }
 
-/// Creates `dir` (and its parents) and checks that files can be written in it, so that a bad
-/// output folder is reported before any work is done.
+/// Checks that output folder `dir` can be made and written, so that a bad output folder is
+/// reported before any work is done, without creating it: [`ensure_out_dir`] creates it when
+/// the first output is written. So a run that fails before then leaves nothing behind and
+/// never removes a folder (another run may be writing into it).
 pub fn prepare_out_dir(dir: &Path) -> CliResult<()> {
     if dir.exists() && !dir.is_dir() {
         return Err(CliError::failure(format!("output folder '{}' exists and is not a folder", dir.display())));
     }
-    std::fs::create_dir_all(dir)
-        .map_err(|e| CliError::failure(format!("cannot create output folder '{}': {e}", dir.display())))?;
-    let probe = dir.join(format!("{}write-test-{}", io::TEMP_PREFIX, std::process::id()));
+    // the folder, or the nearest folder above it that exists, must take new files
+    let mut probe_dir = dir;
+    while !probe_dir.exists() {
+        match probe_dir.parent() {
+            Some(p) if !p.as_os_str().is_empty() => probe_dir = p,
+            _ => {
+                probe_dir = Path::new(".");
+                break;
+            }
+        }
+    }
+    if !probe_dir.is_dir() {
+        return Err(CliError::failure(format!(
+            "cannot create output folder '{}': '{}' is not a folder",
+            dir.display(),
+            probe_dir.display()
+        )));
+    }
+    let probe = probe_dir.join(format!("{}write-test-{}", io::TEMP_PREFIX, std::process::id()));
     match OpenOptions::new().write(true).create_new(true).open(&probe) {
         Ok(f) => {
             drop(f);
             let _ = std::fs::remove_file(&probe);
             Ok(())
         }
-        Err(e) => Err(CliError::failure(format!("output folder '{}' cannot be written: {e}", dir.display()))),
+        Err(e) if probe_dir == dir => Err(CliError::failure(format!("output folder '{}' cannot be written: {e}", dir.display()))),
+        Err(e) => Err(CliError::failure(format!(
+            "cannot create output folder '{}': '{}' cannot be written: {e}",
+            dir.display(),
+            probe_dir.display()
+        ))),
     }
+}
+
+/// Creates output folder `dir` (and its parents) if it is not there: called right before an
+/// output is written (idempotent, so runs writing into one folder do not race).
+pub fn ensure_out_dir(dir: &Path) -> CliResult<()> {
+    std::fs::create_dir_all(dir).map_err(|e| CliError::failure(format!("cannot create output folder '{}': {e}", dir.display())))
 }
 
 /// Checks that the folder of an output file (e.g. `--json FILE`) exists and can be written.

@@ -5,6 +5,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
+/// The largest `pad_multiple` a config may ask for (the network needs a multiple of 8; more
+/// only pads inputs with more copied rows).
+pub const MAX_PAD_MULTIPLE: u32 = 1024;
+/// The largest `maxdisp` a config may ask for (the cost volume has maxdisp / 4 planes, and
+/// the 3D texture limit of GPUs is 2048 or more layers).
+pub const MAX_MAXDISP: u32 = 4096;
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
@@ -75,8 +82,11 @@ impl Config {
         if self.refine_dilations.contains(&0) {
             return bad("refine_dilations must be positive".into());
         }
-        if self.pad_multiple == 0 || !self.pad_multiple.is_multiple_of(8) {
-            return bad(format!("pad_multiple must be a multiple of 8, got {}", self.pad_multiple));
+        if self.pad_multiple == 0 || !self.pad_multiple.is_multiple_of(8) || self.pad_multiple > MAX_PAD_MULTIPLE {
+            return bad(format!("pad_multiple must be a multiple of 8 from 8 to {MAX_PAD_MULTIPLE}, got {}", self.pad_multiple));
+        }
+        if self.maxdisp > MAX_MAXDISP {
+            return bad(format!("maxdisp must be at most {MAX_MAXDISP}, got {}", self.maxdisp));
         }
         if !(self.bn_eps > 0.0 && self.bn_eps.is_finite()) {
             return bad(format!("bn_eps must be positive, got {}", self.bn_eps));
