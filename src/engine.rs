@@ -392,7 +392,8 @@ impl Engine {
     /// [`Engine::check_size`] for graph options `opts`, with `freed` bytes of this process's
     /// tensors (a cached graph that goes before the new one is built) available again.
     fn check_need(&self, h: u32, w: u32, opts: GraphOptions, freed: u64) -> Result<()> {
-        let need = self.memory_need(h, w, opts)?;
+        let mut need = self.memory_need(h, w, opts)?;
+        need.freed = freed;
         // the other tensors this process holds (on a device with a fixed heap they count)
         let in_use = crate::gpu::tensor::live_texture_bytes().saturating_sub(freed);
         let fits = |n: &MemoryNeed| self.gpu.check_memory(n, in_use, self.max_memory, "").is_ok();
@@ -404,7 +405,10 @@ impl Engine {
             .iter()
             .map(|f| (f * self.scale * 1000.0).round() / 1000.0)
             .filter(|s| SCALE_RANGE.contains(s))
-            .find_map(|s| self.need_at(h, w, opts, s).ok().filter(|n| fits(n)).map(|n| (s, n.bytes())));
+            .find_map(|s| {
+                let n = MemoryNeed { freed, ..self.need_at(h, w, opts, s).ok()? };
+                fits(&n).then(|| (s, n.bytes()))
+            });
         let mut hint = match smaller {
             Some((s, b)) => format!("run the network at a smaller scale (--scale {s}, Engine::with_scale: about {} in all)", crate::error::mib(b)),
             None => "run the network at a smaller scale (--scale, Engine::with_scale)".to_string(),

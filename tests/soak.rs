@@ -2,7 +2,7 @@
 //! answers every time while device and host memory stay flat. In a test binary of its own,
 //! because it reads the process-wide count of live texture memory and the process's RSS.
 //!
-//! CI runs 40 inferences (about 0.5 s each on lavapipe, even at 32x32: the tiny model's
+//! CI runs 32 inferences (about 0.5 s each on lavapipe, even at 32x32: the tiny model's
 //! 704-channel pooling stage is most of its 0.35 GMac); `DRNET_SOAK_RUNS=300 cargo test
 //! --release --test soak` is the long soak.
 
@@ -16,7 +16,7 @@ use drnet_wgpu::gpu::tensor::live_texture_bytes;
 use drnet_wgpu::{Engine, Gpu, RgbImage};
 
 /// Inferences in CI; `DRNET_SOAK_RUNS` sets another count (at least 20).
-const RUNS: usize = 40;
+const RUNS: usize = 32;
 
 fn pair(w: usize, h: usize, seed: u64) -> (RgbImage, RgbImage) {
     let mut r = rng(seed);

@@ -268,7 +268,7 @@ impl Gpu {
     pub fn catch_errors(&self) {
         let faults = self.faults.clone();
         self.device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
-            log::error!("wgpu: {e}");
+            log::info!("wgpu (returned as an error by the next check): {e}");
             let mut v = faults.uncaptured.lock().unwrap_or_else(|p| p.into_inner());
             if v.len() < 16 {
                 v.push(one_line(&e.to_string()));
@@ -345,8 +345,9 @@ impl Gpu {
 
     /// Checks that `need` fits: its largest allocation under the device's largest, its total
     /// under `cap` (a limit the user set) and under what the device has
-    /// ([`DeviceMemory::available`]; on a device with a fixed heap less `in_use`, the bytes
-    /// this process holds besides `need`). Else [`Error::OutOfMemory`] naming the need, the
+    /// ([`DeviceMemory::available`]: on a device with a fixed heap less `in_use`, the bytes
+    /// this process holds besides `need` once `need.freed` is freed; host memory gets
+    /// `need.freed` back). Else [`Error::OutOfMemory`] naming the need, the
     /// limit and `hint` (what to do), before anything is allocated.
     pub fn check_memory(&self, need: &MemoryNeed, in_use: u64, cap: Option<u64>, hint: &str) -> Result<()> {
         let fail = |need_bytes: u64, of: String, limit: String, limit_bytes: u64| {
@@ -369,8 +370,9 @@ impl Gpu {
             }
         }
         if let Some((avail, limit)) = self.memory.available() {
-            // host memory available now already excludes what this process holds
-            let avail = if self.memory.host_memory { avail } else { avail.saturating_sub(in_use) };
+            // host memory available now already excludes what this process holds, and gets
+            // back what the work frees first
+            let avail = if self.memory.host_memory { avail.saturating_add(need.freed) } else { avail.saturating_sub(in_use) };
             if total > avail {
                 return fail(total, of, limit, avail);
             }

@@ -51,6 +51,8 @@ pub struct MemoryNeed {
     pub parts: Vec<(String, u64)>,
     /// The largest single allocation among them: (what, bytes).
     pub largest: (String, u64),
+    /// Bytes the work frees before it allocates (a graph it replaces): available again then.
+    pub freed: u64,
 }
 
 impl MemoryNeed {
