@@ -134,7 +134,7 @@ fn info_lists_adapters_limits_and_the_weight_file() {
     let stdout = ok(&run(&[&"info", &"--weights", &weights]));
     for want in [
         "adapters found", "chosen", "max_texture_dimension_3d", "max_buffer_size", "max_storage_buffer_binding_size",
-        "max_uniform_buffer_binding_size", "max_compute_invocations_per_workgroup", "shader f16", "subgroups",
+        "max_uniform_buffer_binding_size", "max_compute_invocations_per_workgroup", "largest allocation", "shader f16", "subgroups",
         "timestamps", "maxdisp          32", "refinement       yes", "parameters", "size on disk", "f16",
     ] {
         assert!(stdout.contains(want), "'{want}' missing:\n{stdout}");

@@ -61,6 +61,14 @@ fn print_adapters(choice_text: &str, adapter: Option<&str>) -> CliResult<()> {
     );
     say!("  max_uniform_buffer_binding_size       {}", l.max_uniform_buffer_binding_size);
     say!("  max_compute_invocations_per_workgroup {}", l.max_compute_invocations_per_workgroup);
+    let m = gpu.memory();
+    say!("memory:");
+    say!("  largest allocation                    {}", mib(m.max_allocation));
+    say!("  device-local heap (driver)            {}", m.device_heap.map_or("not reported".to_string(), mib));
+    if m.host_memory {
+        let avail = drnet_wgpu::gpu::memory::host_available_bytes().map_or("not known".to_string(), mib);
+        say!("  host memory available now             {avail} (a CPU adapter allocates host memory: runs are checked against this, not its heap)");
+    }
     let f = &gpu.features;
     say!("features used:");
     say!("  shader f16   {}", yes(f.shader_f16));
