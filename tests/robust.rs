@@ -320,7 +320,7 @@ fn two_runs_into_one_folder_keep_each_others_work() {
         };
         // a run that fails (its weights are junk) while two good runs write into the same
         // fresh folder, one of them the same names as the failed one
-        let mut bad = cmd(&l, &r, &junk).spawn().unwrap();
+        let mut bad = cmd(&l, &r, &junk).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
         std::thread::sleep(std::time::Duration::from_millis(50 * round));
         let good_a = cmd(&l, &r, &weights).output().unwrap();
         let good_b = cmd(&l2, &r2, &weights).output().unwrap();
