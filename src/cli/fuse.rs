@@ -11,8 +11,6 @@ use drnet_wgpu::fusion::{TsdfParams, Volume};
 use drnet_wgpu::io::{self, PlyFormat};
 use serde_json::json;
 
-use drnet_wgpu::gpu::memory::MemoryNeed;
-use drnet_wgpu::gpu::tensor::live_texture_bytes;
 
 use super::{check_out_file, ensure_out_dir, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
 
@@ -158,10 +156,7 @@ pub fn run(args: Args) -> CliResult<()> {
         params.block_budget,
         mib(need)
     );
-    let mut vol_need = MemoryNeed::new(format!("a fusion volume of {} blocks", params.block_budget));
-    vol_need.add("voxels, tables and frame", need, "volume", 0);
-    gpu.check_memory(&vol_need, live_texture_bytes(), None, "lower --blocks or use a larger --voxel")?;
-    let mut volume = gpu.scoped("allocating the fusion volume", || Volume::new(gpu.clone(), params))?;
+    let mut volume = Volume::new(gpu.clone(), params)?;
     volume.set_profiling(true);
 
     let pb = progress_bar(picked.len() as u64, "fuse");

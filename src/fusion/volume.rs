@@ -41,7 +41,8 @@ use crate::fusion::reference::{self, AllocationReport, Camera32, DepthFrame, Mes
 use crate::fusion::{Intrinsics, Mesh, Pose, TsdfParams, BLOCK, BLOCK_VOXELS};
 use crate::gpu::kernel::{groups, Dispatch, IndirectDispatch};
 use crate::gpu::shader::{Interface, Shader};
-use crate::gpu::tensor::{map_read, read_texture};
+use crate::gpu::memory::MemoryNeed;
+use crate::gpu::tensor::{live_texture_bytes, map_read, read_texture};
 use crate::gpu::{Gpu, Pipeline, Shape, Tensor};
 use crate::wgsl_struct;
 
@@ -488,6 +489,15 @@ impl Volume {
     pub fn new(gpu: Arc<Gpu>, params: TsdfParams) -> Result<Volume> {
         params.validate()?;
         let atlas = Atlas::for_budget(params.block_budget, gpu.limits.max_texture_dimension_3d)?;
+        let mut need = MemoryNeed::new(format!("a fusion volume of {} blocks", params.block_budget));
+        let bytes = Volume::memory_for(params.block_budget, gpu.limits.max_texture_dimension_3d)?;
+        need.add("voxels, tables and frame", bytes, "voxel atlas", atlas.slots() * BLOCK_BYTES / 3);
+        gpu.check_memory(&need, live_texture_bytes(), None, "lower the block budget (fuse --blocks) or use larger voxels")?;
+        gpu.scoped("allocating the fusion volume", || Volume::allocate(gpu.clone(), params, atlas))
+    }
+
+    /// The device resources of [`Volume::new`], once its memory was checked.
+    fn allocate(gpu: Arc<Gpu>, params: TsdfParams, atlas: Atlas) -> Result<Volume> {
         let budget = params.block_budget;
         let capacity = (2 * budget as u64).next_power_of_two().max(64);
         if capacity > 1 << 30 {
@@ -502,16 +512,9 @@ impl Volume {
                 gpu.limits.max_storage_buffer_binding_size
             )));
         }
-        let scope = gpu.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let tsdf = atlas_texture(&gpu, &atlas, wgpu::TextureFormat::R32Float, "fusion tsdf");
         let weight = atlas_texture(&gpu, &atlas, wgpu::TextureFormat::R32Float, "fusion weight");
         let color = atlas_texture(&gpu, &atlas, wgpu::TextureFormat::R32Uint, "fusion colour");
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(Error::Gpu(format!(
-                "could not allocate the volume's voxel atlases ({} MiB for {budget} blocks): {e}; lower the block budget",
-                (atlas.slots() * BLOCK_BYTES) >> 20
-            )));
-        }
         let views = [&tsdf, &weight, &color].map(|t| t.create_view(&Default::default()));
         let copy_dst = wgpu::BufferUsages::COPY_DST;
         let table = storage_buffer(&gpu, "fusion block table", table_bytes, copy_dst | wgpu::BufferUsages::COPY_SRC);
