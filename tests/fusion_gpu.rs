@@ -478,17 +478,9 @@ fn end_to_end_an_analytic_scene_fuses_to_a_mesh_on_its_surfaces() {
     let bound = (mu + v) as f64 + 0.71 * d_max * r_max / 140.0;
     let (mesh, [read_s, mesh_s]) = vol.extract_mesh_timed(&MeshParams::default()).unwrap();
     let want = fref::marching_cubes(&cpu, &MeshParams::default());
-    let mut errs: Vec<f64> = mesh.positions.iter().map(|p| scene_sdf(&scene, f64s(*p)).abs()).collect();
-    for (p, e) in mesh.positions.iter().zip(&errs) {
-        assert!(*e <= bound, "vertex {p:?} is {e} m off the scene (bound {bound})");
-    }
-    for (i, shape) in scene.iter().enumerate() {
-        let near = mesh.positions.iter().filter(|p| shape.sdf(f64s(**p)).abs() < 0.5 * v as f64).count();
-        assert!(near > 2000, "primitive {i} has {near} vertices on it");
-    }
+    let errs = check_mesh_on_scene(&mesh, &scene, bound, v);
     let close = |a: usize, b: usize| a.abs_diff(b) * 1000 <= b;
     assert!(close(mesh.vertex_count(), want.vertex_count()) && close(mesh.triangle_count(), want.triangle_count()));
-    errs.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let pct = |q: f64| errs[((errs.len() - 1) as f64 * q) as usize];
     eprintln!(
         "end to end on the GPU: {} blocks, {} vertices, {} triangles (reference {} / {}); |sdf| at the vertices: median {:.2e}, \

@@ -474,6 +474,21 @@ fn texel_index(atlas: &Atlas, extent: wgpu::Extent3d, s: u32, i: usize) -> usize
     ((z * extent.height + y) * extent.width + x) as usize
 }
 
+/// A 2D `r32uint` texture of `words` texels ([`words_extent`]) that a buffer is copied into,
+/// for kernels that read it as a texture (cheaper than a storage buffer on CPU drivers).
+fn words_texture(gpu: &Gpu, label: &str, words: u32) -> wgpu::Texture {
+    gpu.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: words_extent(words),
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::R32Uint,
+        usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    })
+}
+
 fn b(buf: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
     buf.as_entire_binding()
 }
@@ -518,28 +533,10 @@ impl Volume {
         let views = [&tsdf, &weight, &color].map(|t| t.create_view(&Default::default()));
         let copy_dst = wgpu::BufferUsages::COPY_DST;
         let table = storage_buffer(&gpu, "fusion block table", table_bytes, copy_dst | wgpu::BufferUsages::COPY_SRC);
-        let table_tex = gpu.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("fusion block table copy"),
-            size: words_extent(2 * capacity),
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::R32Uint,
-            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
+        let table_tex = words_texture(&gpu, "fusion block table copy", 2 * capacity);
         let table_view = table_tex.create_view(&Default::default());
         let occupancy = storage_buffer(&gpu, "fusion occupancy", 4 * OCC_WORDS as u64, copy_dst | wgpu::BufferUsages::COPY_SRC);
-        let occupancy_tex = gpu.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("fusion occupancy copy"),
-            size: words_extent(OCC_WORDS),
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::R32Uint,
-            usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
+        let occupancy_tex = words_texture(&gpu, "fusion occupancy copy", OCC_WORDS);
         let occupancy_view = occupancy_tex.create_view(&Default::default());
         let stamps = storage_buffer(&gpu, "fusion stamps", 4 * capacity as u64, copy_dst);
         let frame_tab = storage_buffer(&gpu, "fusion candidates", 8 * frame_capacity as u64, copy_dst);

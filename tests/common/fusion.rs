@@ -210,3 +210,19 @@ pub fn colliding_buckets(capacity: u32) -> Vec<(u32, Vec<[i32; 3]>)> {
     full.sort_by_key(|(h, _)| *h);
     full
 }
+
+/// The distances of a fused mesh's vertices to `scene`, sorted, after checking that every vertex
+/// is within `bound` of it and that each primitive got at least 2000 vertices within half a
+/// voxel `v` (so no part of the scene is missing).
+pub fn check_mesh_on_scene(mesh: &drnet_wgpu::fusion::Mesh, scene: &[Shape], bound: f64, v: f32) -> Vec<f64> {
+    let mut errs: Vec<f64> = mesh.positions.iter().map(|p| scene_sdf(scene, f64s(*p)).abs()).collect();
+    for (p, e) in mesh.positions.iter().zip(&errs) {
+        assert!(*e <= bound, "vertex {p:?} is {e} m off the scene (bound {bound})");
+    }
+    for (i, shape) in scene.iter().enumerate() {
+        let near = mesh.positions.iter().filter(|p| shape.sdf(f64s(**p)).abs() < 0.5 * v as f64).count();
+        assert!(near > 2000, "primitive {i} has {near} vertices on it");
+    }
+    errs.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    errs
+}
