@@ -362,6 +362,16 @@ fn extreme_camera_and_empty_ground_truth_are_refused() {
         fails(&o, 2, "do not fit a float");
         nothing_done(&o, &out);
     }
+    // representable but implausible cameras: the outputs are written, with a warning saying
+    // the 16-bit depth PNG saturates (far) or reads tiny depths as 1 mm (near)
+    for (f, b, warning) in [("1e9", "1", "beyond 65.535 m"), ("1e-9", "1", "under 0.5 mm")] {
+        let o = run(&[&"infer", &l, &r, &"--weights", &tiny_weights(), &"--out", &out, &"--focal", &f, &"--baseline", &b, &"--outputs", &"depth"]);
+        ok(&o);
+        let err = text(&o.stderr);
+        assert!(err.contains("warning: ") && err.contains(warning), "expected a warning '{warning}' in:\n{err}");
+        assert!(out.join("l_depth.png").is_file() && out.join("l_depth.pfm").is_file(), "depth maps written");
+        std::fs::remove_dir_all(&out).unwrap();
+    }
     // a weight file whose config asks for a pad multiple of 2^31
     let bytes = std::fs::read(tiny_weights()).unwrap();
     let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;

@@ -325,13 +325,17 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
                     let depth = io::disparity_to_depth(&disp, cam);
                     let valid = depth.data.iter().filter(|z| z.is_finite()).count();
                     let far = depth.data.iter().filter(|z| z.is_finite() && **z > 65.535).count();
+                    let near = depth.data.iter().filter(|z| z.is_finite() && **z < 0.0005).count();
                     if valid == 0 {
                         warnings.push("no pixel has a valid depth: the depth maps are empty".to_string());
-                    } else if far > 0 {
-                        warnings.push(format!(
-                            "{far} of {valid} depths are beyond 65.535 m and saturate in the 16-bit depth PNG (the PFM holds them; \
-                             check that --focal is in pixels and --baseline in metres)"
-                        ));
+                    }
+                    for (n, what) in [(far, "beyond 65.535 m and saturate"), (near, "under 0.5 mm and read as 1 mm")] {
+                        if n > 0 {
+                            warnings.push(format!(
+                                "{n} of {valid} depths are {what} in the 16-bit depth PNG (the PFM holds them; \
+                                 check that --focal is in pixels and --baseline in metres)"
+                            ));
+                        }
                     }
                     let f = path("_depth.png");
                     io::write_depth_png_mm(&f, &depth).map_err(CliError::output)?;
