@@ -19,6 +19,7 @@ pub mod geom;
 pub mod metrics;
 pub mod reference;
 pub mod rgbd;
+pub mod stereo;
 pub mod synthetic;
 pub mod tracking;
 pub mod trajectory;
@@ -28,7 +29,7 @@ pub use crate::io::Mesh;
 pub use volume::{DeviceFrame, FrameReport, RaycastView, Volume, VolumeStats};
 
 /// Every shader of the fusion volume (validated in every variant by `tests/shaders.rs`).
-pub static SHADERS: &[&crate::gpu::Shader] = &[&volume::INTEGRATE_SHADER, &volume::RAYCAST_SHADER, &tracking::ICP_SHADER];
+pub static SHADERS: &[&crate::gpu::Shader] = &[&volume::INTEGRATE_SHADER, &volume::RAYCAST_SHADER, &tracking::ICP_SHADER, &stereo::STEREO_SHADER];
 
 use crate::error::{Error, Result};
 

@@ -1,0 +1,140 @@
+// Depth and fusion weights from a stereo network's output (src/fusion/stereo.rs), on the device:
+// `depth` turns the left disparity into depth z = fx B / (d + doffs), 0 where the pixel is not
+// fused (disparity not finite, <= 0 or over the maximum, depth out of range, occluded);
+// `weight` gives each fused pixel its update weight, the product of the switched-on terms:
+// 1 - occlusion probability, and the cosine between the depth map's normal and the pixel's ray;
+// `pack_color` packs the left image into the volume's RGBA8 colour input. The CPU reference
+// (fusion::stereo::reference) evaluates the same f32 expressions in the same order.
+
+// StereoUniforms and the F_* flags come from src/fusion/stereo.rs.
+
+@group(0) @binding(0) var<uniform> p: StereoUniforms;
+@group(0) @binding(1) var<storage, read> disparity: array<f32>;
+@group(0) @binding(2) var<storage, read> occlusion: array<f32>;
+@group(0) @binding(3) var<storage, read_write> depth_out: array<f32>;
+@group(0) @binding(4) var<storage, read> depth_in: array<f32>;
+@group(0) @binding(5) var<storage, read_write> weight_out: array<f32>;
+@group(0) @binding(6) var left: texture_2d<f32>;
+@group(0) @binding(7) var<storage, read_write> color_out: array<u32>;
+
+fn finite(x: f32) -> bool {
+    return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
+}
+
+fn has(flag: u32) -> bool {
+    return (p.size.z & flag) != 0u;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn depth(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= p.size.x || gid.y >= p.size.y) {
+        return;
+    }
+    let i = gid.y * p.size.x + gid.x;
+    let d = disparity[i];
+    var z = 0.0;
+    if (finite(d) && d > 0.0 && d <= p.stereo.z) {
+        z = p.stereo.x / (d + p.stereo.y);
+        if (!(finite(z) && z >= p.range.x && z <= p.range.y)) {
+            z = 0.0;
+        }
+    }
+    if (has(F_OCCLUSION_MASK)) {
+        let o = occlusion[i];
+        if (!(finite(o) && o <= p.stereo.w)) {
+            z = 0.0;
+        }
+    }
+    depth_out[i] = z;
+}
+
+// The camera-frame point of pixel (x, y) at depth z.
+fn point(x: i32, y: i32, z: f32) -> vec3<f32> {
+    return vec3<f32>((f32(x) - p.intr.z) / p.intr.x * z, (f32(y) - p.intr.w) / p.intr.y * z, z);
+}
+
+fn depth_at(x: i32, y: i32) -> f32 {
+    if (x < 0 || y < 0 || x >= i32(p.size.x) || y >= i32(p.size.y)) {
+        return 0.0;
+    }
+    return depth_in[u32(y) * p.size.x + u32(x)];
+}
+
+struct Diff {
+    ok: bool,
+    v: vec3<f32>,
+}
+
+// The difference of the points either side of (x, y) along (sx, sy): central where both
+// neighbours have depth, else one-sided.
+fn diff(x: i32, y: i32, sx: i32, sy: i32, c: vec3<f32>) -> Diff {
+    var out: Diff;
+    let zp = depth_at(x + sx, y + sy);
+    let zm = depth_at(x - sx, y - sy);
+    out.ok = true;
+    if (zp > 0.0 && zm > 0.0) {
+        out.v = point(x + sx, y + sy, zp) - point(x - sx, y - sy, zm);
+    } else if (zp > 0.0) {
+        out.v = point(x + sx, y + sy, zp) - c;
+    } else if (zm > 0.0) {
+        out.v = c - point(x - sx, y - sy, zm);
+    } else {
+        out.ok = false;
+    }
+    return out;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn weight(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= p.size.x || gid.y >= p.size.y) {
+        return;
+    }
+    let i = gid.y * p.size.x + gid.x;
+    let z = depth_in[i];
+    var w = 0.0;
+    if (z > 0.0) {
+        w = 1.0;
+        if (has(F_OCCLUSION_WEIGHT)) {
+            let o = occlusion[i];
+            if (finite(o)) {
+                w = w * (1.0 - clamp(o, 0.0, 1.0));
+            } else {
+                w = 0.0;
+            }
+        }
+        if (has(F_ANGLE_WEIGHT)) {
+            let x = i32(gid.x);
+            let y = i32(gid.y);
+            let c = point(x, y, z);
+            let dx = diff(x, y, 1, 0, c);
+            let dy = diff(x, y, 0, 1, c);
+            if (dx.ok && dy.ok) {
+                let a = dy.v;
+                let b = dx.v;
+                let n = vec3<f32>(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
+                let nl = sqrt(n.x * n.x + n.y * n.y + n.z * n.z);
+                let r = vec3<f32>((f32(x) - p.intr.z) / p.intr.x, (f32(y) - p.intr.w) / p.intr.y, 1.0);
+                let rl = sqrt(r.x * r.x + r.y * r.y + r.z * r.z);
+                if (nl > 0.0) {
+                    w = w * (abs(n.x * r.x + n.y * r.y + n.z * r.z) / (nl * rl));
+                } else {
+                    w = 0.0;
+                }
+            } else {
+                w = 0.0;
+            }
+        }
+    }
+    weight_out[i] = w;
+}
+
+// round(255 clamp(c, 0, 1)) per channel (halves away from zero, as Rust's round), red in the low byte, alpha 255 (fusion::volume::pack_rgb).
+@compute @workgroup_size(8, 8, 1)
+fn pack_color(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= p.size.x || gid.y >= p.size.y) {
+        return;
+    }
+    let c = textureLoad(left, vec2<u32>(gid.x, gid.y), 0);
+    let q = vec3<u32>(floor(clamp(c.rgb, vec3<f32>(0.0), vec3<f32>(1.0)) * 255.0 + 0.5));
+    color_out[gid.y * p.size.x + gid.x] = q.x | (q.y << 8u) | (q.z << 16u) | (255u << 24u);
+}

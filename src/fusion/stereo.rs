@@ -1,0 +1,399 @@
+//! Depth and fusion weights from a stereo network's disparity and occlusion, on the device
+//! (`shaders/fusion_stereo.wgsl`), so the network's output reaches the volume without a
+//! readback ([`StereoDepth::run`] reads the buffers [`crate::Engine::infer_gpu`] writes and
+//! fills the volume's [`DeviceFrame`]).
+//!
+//! **Depth**: `z = fx B / (d + doffs)` (metres; `B` the baseline, `doffs` Middlebury's
+//! principal-point offset between the views, 0 for a rectified pair with one principal point).
+//! A pixel is not fused (depth 0) when `d` is not finite, `d <= 0` or `d >`
+//! [`DepthParams::max_disparity`] (what the network can answer: its `maxdisp` at the network's
+//! scale, less a margin where the soft-argmax is truncated), when `z` is outside the depth
+//! range, or, with [`DepthParams::occlusion_mask`], when the occlusion probability is over the
+//! threshold (or not finite).
+//!
+//! **Weight** of a fused pixel: the product of the terms switched on, 1 with none:
+//! * occlusion ([`DepthParams::occlusion_weight`]): `1 - clamp(p, 0, 1)`;
+//! * view angle ([`DepthParams::angle_weight`]): `|n . r| / (|n| |r|)`, the cosine between the
+//!   depth map's normal `n = cross(dY, dX)` and the pixel's ray `r = ((x - cx) / fx, (y - cy) /
+//!   fy, 1)`, where `dX`, `dY` are the differences of the camera-frame points either side
+//!   (central where both neighbours have depth, else one-sided; weight 0 with neither, or for a
+//!   zero normal). KinectFusion weights by the same cosine; the paper stresses the normals of
+//!   the refined disparity as what makes this weight meaningful.
+//!
+//! [`reference`] is the CPU version of both kernels.
+
+use std::sync::Arc;
+
+use crate::error::{Error, Result};
+use crate::fusion::reference::Camera32;
+use crate::fusion::{DeviceFrame, Intrinsics};
+use crate::gpu::kernel::{groups, Dispatch};
+use crate::gpu::shader::{Interface, Shader};
+use crate::gpu::tensor::map_read;
+use crate::gpu::{Gpu, Pipeline};
+use crate::wgsl_struct;
+
+mod consts {
+    crate::wgsl_consts! { FLAGS:
+        F_OCCLUSION_MASK: u32 = 1,
+        F_OCCLUSION_WEIGHT: u32 = 2,
+        F_ANGLE_WEIGHT: u32 = 4,
+    }
+}
+use consts::*;
+
+wgsl_struct! {
+    /// The uniforms of the stereo depth kernels.
+    pub(crate) struct StereoUniforms {
+        /// fx, fy, cx, cy
+        intr: [f32; 4],
+        /// fx * baseline, doffs, max disparity, occlusion threshold
+        stereo: [f32; 4],
+        /// depth min, depth max, 0, 0
+        range: [f32; 4],
+        /// width, height, flags (F_*), 0
+        size: [u32; 4],
+    }
+}
+
+fn interface() -> Interface {
+    Interface::of::<StereoUniforms>().constants(FLAGS)
+}
+
+/// `shaders/fusion_stereo.wgsl`: depth, weight, pack_color.
+pub static STEREO_SHADER: Shader = Shader { name: "fusion_stereo", source: include_str!("../../shaders/fusion_stereo.wgsl"), interface };
+
+/// How disparity becomes depth and weight (see the module documentation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthParams {
+    /// Stereo baseline, metres.
+    pub baseline: f64,
+    /// Disparity offset between the views' principal points (Middlebury `doffs`), pixels.
+    pub doffs: f64,
+    /// Depths outside `[depth_min, depth_max]` (metres) are not fused.
+    pub depth_min: f32,
+    pub depth_max: f32,
+    /// Disparities over this (pixels of the image) are not fused.
+    pub max_disparity: f32,
+    /// Pixels whose occlusion probability is over this are not fused (`None`: no mask).
+    pub occlusion_mask: Option<f32>,
+    /// Weight by `1 - occlusion probability`.
+    pub occlusion_weight: bool,
+    /// Weight by the cosine of the view angle.
+    pub angle_weight: bool,
+}
+
+impl DepthParams {
+    /// The paper's configuration: occluded pixels (probability over 0.5) not fused, both weights on.
+    pub fn new(baseline: f64, depth_min: f32, depth_max: f32, max_disparity: f32) -> DepthParams {
+        DepthParams { baseline, doffs: 0.0, depth_min, depth_max, max_disparity, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true }
+    }
+
+    /// Whether the occlusion map is read.
+    pub fn uses_occlusion(&self) -> bool {
+        self.occlusion_mask.is_some() || self.occlusion_weight
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let p = self;
+        let ok = p.baseline.is_finite()
+            && p.baseline > 0.0
+            && p.doffs.is_finite()
+            && p.depth_min.is_finite()
+            && p.depth_min >= 0.0
+            && p.depth_max.is_finite()
+            && p.depth_max > p.depth_min
+            && p.max_disparity.is_finite()
+            && p.max_disparity > 0.0
+            && p.occlusion_mask.is_none_or(|t| (0.0..=1.0).contains(&t));
+        if !ok {
+            return Err(Error::InvalidArgument(format!(
+                "stereo depth parameters {p:?}: need a positive baseline, a finite doffs, 0 <= depth min < depth max, a positive maximum disparity and an occlusion threshold in [0, 1]"
+            )));
+        }
+        Ok(())
+    }
+
+    fn flags(&self) -> u32 {
+        let mut f = 0;
+        if self.occlusion_mask.is_some() {
+            f |= F_OCCLUSION_MASK;
+        }
+        if self.occlusion_weight {
+            f |= F_OCCLUSION_WEIGHT;
+        }
+        if self.angle_weight {
+            f |= F_ANGLE_WEIGHT;
+        }
+        f
+    }
+
+    fn uniforms(&self, k: &Intrinsics) -> StereoUniforms {
+        let c = Camera32::from(k);
+        StereoUniforms {
+            intr: [c.fx, c.fy, c.cx, c.cy],
+            stereo: [(k.fx * self.baseline) as f32, self.doffs as f32, self.max_disparity, self.occlusion_mask.unwrap_or(1.0)],
+            range: [self.depth_min, self.depth_max, 0.0, 0.0],
+            size: [k.width, k.height, self.flags(), 0],
+        }
+    }
+}
+
+struct Pipelines {
+    depth: Arc<Pipeline>,
+    weight: Arc<Pipeline>,
+    pack: Arc<Pipeline>,
+}
+
+/// The device buffers of one frame size: the network's outputs in (disparity, occlusion) and
+/// the volume's frame out (depth, weight, colour), and the kernels between them.
+pub struct StereoDepth {
+    gpu: Arc<Gpu>,
+    k: Intrinsics,
+    pipelines: Pipelines,
+    uniform: wgpu::Buffer,
+    /// f32 left disparity, `width * height` (what [`crate::Engine::infer_gpu`] writes).
+    pub disparity: wgpu::Buffer,
+    /// f32 occlusion probability, `width * height`.
+    pub occlusion: wgpu::Buffer,
+    /// f32 depth (metres, 0: not fused), for [`DeviceFrame::depth`] and the tracker.
+    pub depth: wgpu::Buffer,
+    /// f32 update weight (0: not fused).
+    pub weight: wgpu::Buffer,
+    /// RGBA8 colour of the left image.
+    pub color: wgpu::Buffer,
+    readback: wgpu::Buffer,
+}
+
+fn b(x: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
+    x.as_entire_binding()
+}
+
+fn storage(gpu: &Gpu, label: &str, size: u64) -> wgpu::Buffer {
+    gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: size.max(16),
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    })
+}
+
+impl StereoDepth {
+    /// Buffers and kernels for frames with the left camera's intrinsics `k`.
+    pub fn new(gpu: Arc<Gpu>, k: &Intrinsics) -> Result<StereoDepth> {
+        k.validate()?;
+        let bytes = 4 * k.width as u64 * k.height as u64;
+        if bytes > gpu.limits.max_storage_buffer_binding_size {
+            return Err(Error::InvalidArgument(format!("a {}x{} frame is over this device's max_storage_buffer_binding_size", k.width, k.height)));
+        }
+        let pipe = |entry| gpu.pipeline(&STEREO_SHADER, &[], entry, &[]);
+        let pipelines = Pipelines { depth: pipe("depth")?, weight: pipe("weight")?, pack: pipe("pack_color")? };
+        let uniform = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("stereo depth params"),
+            size: std::mem::size_of::<StereoUniforms>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let readback = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("stereo depth readback"),
+            size: bytes.max(16),
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        Ok(StereoDepth {
+            disparity: storage(&gpu, "stereo disparity", bytes),
+            occlusion: storage(&gpu, "stereo occlusion", bytes),
+            depth: storage(&gpu, "stereo depth", bytes),
+            weight: storage(&gpu, "stereo weight", bytes),
+            color: storage(&gpu, "stereo colour", bytes),
+            gpu,
+            k: *k,
+            pipelines,
+            uniform,
+            readback,
+        })
+    }
+
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.k
+    }
+
+    /// Device memory of the buffers.
+    pub fn bytes(&self) -> u64 {
+        5 * 4 * self.k.width as u64 * self.k.height as u64
+    }
+
+    /// Writes host disparity (and occlusion) into the input buffers.
+    pub fn upload(&self, disparity: &[f32], occlusion: Option<&[f32]>) -> Result<()> {
+        let n = (self.k.width * self.k.height) as usize;
+        if disparity.len() != n || occlusion.is_some_and(|o| o.len() != n) {
+            return Err(Error::shape("stereo depth", format!("{} disparities and {:?} occlusion values for a {}x{} frame", disparity.len(), occlusion.map(|o| o.len()), self.k.width, self.k.height)));
+        }
+        self.gpu.queue.write_buffer(&self.disparity, 0, bytemuck::cast_slice(disparity));
+        if let Some(o) = occlusion {
+            self.gpu.queue.write_buffer(&self.occlusion, 0, bytemuck::cast_slice(o));
+        }
+        Ok(())
+    }
+
+    /// Writes host RGB (in [0, 1], row-major, 3 values a pixel) into the colour buffer.
+    pub fn upload_color(&self, rgb: &[f32]) -> Result<()> {
+        let n = (self.k.width * self.k.height) as usize;
+        if rgb.len() != 3 * n {
+            return Err(Error::shape("stereo colour", format!("{} values for a {}x{} RGB image", rgb.len(), self.k.width, self.k.height)));
+        }
+        let packed: Vec<u32> = rgb.chunks_exact(3).map(|c| crate::fusion::volume::pack_rgb([c[0], c[1], c[2]])).collect();
+        self.gpu.queue.write_buffer(&self.color, 0, bytemuck::cast_slice(&packed));
+        Ok(())
+    }
+
+    /// Depth and weight from the disparity (and occlusion) buffers, and with `left` (a 2D
+    /// float-sampleable texture of the frame's size) the colour: one submission, no readback.
+    pub fn run(&self, params: &DepthParams, left: Option<&wgpu::TextureView>) -> Result<()> {
+        params.validate()?;
+        let u = params.uniforms(&self.k);
+        self.gpu.queue.write_buffer(&self.uniform, 0, bytemuck::bytes_of(&u));
+        let wg = [groups(self.k.width, 8), groups(self.k.height, 8), 1];
+        let depth = Dispatch {
+            pipeline: self.pipelines.depth.clone(),
+            bind_group: self.gpu.bind_group(&self.pipelines.depth, &[("p", b(&self.uniform)), ("disparity", b(&self.disparity)), ("occlusion", b(&self.occlusion)), ("depth_out", b(&self.depth))])?,
+            workgroups: wg,
+        };
+        let weight = Dispatch {
+            pipeline: self.pipelines.weight.clone(),
+            bind_group: self.gpu.bind_group(&self.pipelines.weight, &[("p", b(&self.uniform)), ("occlusion", b(&self.occlusion)), ("depth_in", b(&self.depth)), ("weight_out", b(&self.weight))])?,
+            workgroups: wg,
+        };
+        let pack = match left {
+            Some(view) => Some(Dispatch {
+                pipeline: self.pipelines.pack.clone(),
+                bind_group: self.gpu.bind_group(&self.pipelines.pack, &[("p", b(&self.uniform)), ("left", wgpu::BindingResource::TextureView(view)), ("color_out", b(&self.color))])?,
+                workgroups: wg,
+            }),
+            None => None,
+        };
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        depth.encode(&mut enc.begin_compute_pass(&Default::default()));
+        weight.encode(&mut enc.begin_compute_pass(&Default::default()));
+        if let Some(p) = &pack {
+            p.encode(&mut enc.begin_compute_pass(&Default::default()));
+        }
+        self.gpu.queue.submit([enc.finish()]);
+        Ok(())
+    }
+
+    /// The volume's frame: depth, colour (when `color`) and weight.
+    pub fn device_frame(&self, color: bool) -> DeviceFrame<'_> {
+        DeviceFrame { depth: &self.depth, color: color.then_some(&self.color), confidence: Some(&self.weight) }
+    }
+
+    /// Reads one of this object's buffers back (`width * height` values of 4 bytes). Blocks.
+    pub fn read(&self, which: &wgpu::Buffer) -> Result<Vec<u32>> {
+        let size = 4 * self.k.width as u64 * self.k.height as u64;
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(which, 0, &self.readback, 0, size);
+        self.gpu.queue.submit([enc.finish()]);
+        let bytes = map_read(&self.gpu, &self.readback)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes[..size as usize]))
+    }
+
+    /// Reads an f32 buffer back.
+    pub fn read_f32(&self, which: &wgpu::Buffer) -> Result<Vec<f32>> {
+        Ok(self.read(which)?.into_iter().map(f32::from_bits).collect())
+    }
+
+    /// Fills every buffer with NaN bits (tests: every element must then be written).
+    pub fn poison(&self) {
+        let n = (self.k.width * self.k.height) as usize;
+        let nan = vec![f32::NAN; n];
+        for b in [&self.depth, &self.weight, &self.color] {
+            self.gpu.queue.write_buffer(b, 0, bytemuck::cast_slice(&nan));
+        }
+    }
+}
+
+/// The CPU version of the kernels: the same f32 expressions in the same order.
+pub mod reference {
+    use super::*;
+
+    /// Depth from disparity (see the module documentation); `occlusion` is read only with the mask.
+    pub fn depth(disparity: &[f32], occlusion: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
+        let u = p.uniforms(k);
+        let (fb, doffs, maxd, thr) = (u.stereo[0], u.stereo[1], u.stereo[2], u.stereo[3]);
+        disparity
+            .iter()
+            .enumerate()
+            .map(|(i, &d)| {
+                let mut z = 0.0f32;
+                if d.is_finite() && d > 0.0 && d <= maxd {
+                    z = fb / (d + doffs);
+                    if !(z.is_finite() && z >= p.depth_min && z <= p.depth_max) {
+                        z = 0.0;
+                    }
+                }
+                if p.occlusion_mask.is_some() {
+                    let o = occlusion.map_or(f32::NAN, |o| o[i]);
+                    if !(o.is_finite() && o <= thr) {
+                        z = 0.0;
+                    }
+                }
+                z
+            })
+            .collect()
+    }
+
+    /// Weights of the depth map `depth` (see the module documentation).
+    pub fn weight(depth: &[f32], occlusion: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
+        let c = Camera32::from(k);
+        let (w, h) = (c.width as i32, c.height as i32);
+        let at = |x: i32, y: i32| if x < 0 || y < 0 || x >= w || y >= h { 0.0 } else { depth[(y * w + x) as usize] };
+        let point = |x: i32, y: i32, z: f32| [(x as f32 - c.cx) / c.fx * z, (y as f32 - c.cy) / c.fy * z, z];
+        let sub = |a: [f32; 3], b: [f32; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let diff = |x: i32, y: i32, sx: i32, sy: i32, ctr: [f32; 3]| -> Option<[f32; 3]> {
+            let (zp, zm) = (at(x + sx, y + sy), at(x - sx, y - sy));
+            if zp > 0.0 && zm > 0.0 {
+                Some(sub(point(x + sx, y + sy, zp), point(x - sx, y - sy, zm)))
+            } else if zp > 0.0 {
+                Some(sub(point(x + sx, y + sy, zp), ctr))
+            } else if zm > 0.0 {
+                Some(sub(ctr, point(x - sx, y - sy, zm)))
+            } else {
+                None
+            }
+        };
+        let mut out = vec![0.0f32; depth.len()];
+        for y in 0..h {
+            for x in 0..w {
+                let i = (y * w + x) as usize;
+                let z = depth[i];
+                if !(z > 0.0) {
+                    continue;
+                }
+                let mut wt = 1.0f32;
+                if p.occlusion_weight {
+                    let o = occlusion.map_or(f32::NAN, |o| o[i]);
+                    wt = if o.is_finite() { wt * (1.0 - o.clamp(0.0, 1.0)) } else { 0.0 };
+                }
+                if p.angle_weight {
+                    let ctr = point(x, y, z);
+                    wt = match (diff(x, y, 1, 0, ctr), diff(x, y, 0, 1, ctr)) {
+                        (Some(b), Some(a)) => {
+                            let n = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+                            let nl = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                            let r = [(x as f32 - c.cx) / c.fx, (y as f32 - c.cy) / c.fy, 1.0];
+                            let rl = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+                            if nl > 0.0 {
+                                wt * ((n[0] * r[0] + n[1] * r[1] + n[2] * r[2]).abs() / (nl * rl))
+                            } else {
+                                0.0
+                            }
+                        }
+                        _ => 0.0,
+                    };
+                }
+                out[i] = wt;
+            }
+        }
+        out
+    }
+}

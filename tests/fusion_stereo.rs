@@ -1,0 +1,190 @@
+//! The stereo depth kernels (`fusion::stereo`): depth from disparity and the fusion weights from
+//! the occlusion probability and the view angle, on the GPU against the CPU reference for every
+//! combination of the switches, on seeded disparities with every kind of invalid value, plus
+//! hand-computed cases. `cargo test --release --test fusion_stereo -- --nocapture` prints the
+//! measured errors.
+
+use std::sync::{Arc, OnceLock};
+
+use drnet_wgpu::fusion::stereo::{reference as sref, DepthParams, StereoDepth};
+use drnet_wgpu::fusion::Intrinsics;
+use drnet_wgpu::Gpu;
+use rand::{rngs::SmallRng, Rng, SeedableRng};
+
+fn device() -> Arc<Gpu> {
+    static GPU: OnceLock<Arc<Gpu>> = OnceLock::new();
+    GPU.get_or_init(|| match Gpu::from_env() {
+        Ok(g) => Arc::new(g),
+        Err(e) => panic!("tests need a wgpu adapter: {e}"),
+    })
+    .clone()
+}
+
+fn k() -> Intrinsics {
+    Intrinsics { fx: 262.5, fy: 261.0, cx: 47.3, cy: 35.8, width: 97, height: 71 }
+}
+
+/// A smooth disparity field (a tilted plane plus a bump, 5-60 px) with seeded noise, 4 % of the
+/// pixels invalid (NaN, inf, 0, negative, over the maximum), and an occlusion map in [0, 1] with
+/// values either side of the threshold and 1 % NaN.
+fn seeded(seed: u64) -> (Vec<f32>, Vec<f32>) {
+    let k = k();
+    let mut rng = SmallRng::seed_from_u64(seed);
+    let bad = [f32::NAN, f32::INFINITY, 0.0, -3.0, 200.0];
+    let (mut d, mut o) = (Vec::new(), Vec::new());
+    for y in 0..k.height {
+        for x in 0..k.width {
+            let (fx, fy) = (x as f32 / k.width as f32, y as f32 / k.height as f32);
+            let bump = 25.0 * (-((fx - 0.6).powi(2) + (fy - 0.4).powi(2)) * 30.0).exp();
+            let v = 5.0 + 30.0 * fx + 10.0 * fy + bump + rng.gen_range(-0.3f32..0.3);
+            d.push(if rng.gen_bool(0.04) { bad[rng.gen_range(0..bad.len())] } else { v });
+            o.push(if rng.gen_bool(0.01) { f32::NAN } else { rng.gen_range(0.0f32..1.0).powi(3) });
+        }
+    }
+    (d, o)
+}
+
+fn params(mask: bool, occ_w: bool, angle_w: bool) -> DepthParams {
+    DepthParams {
+        baseline: 0.12,
+        doffs: 0.25,
+        depth_min: 0.5,
+        depth_max: 5.0,
+        max_disparity: 90.0,
+        occlusion_mask: mask.then_some(0.5),
+        occlusion_weight: occ_w,
+        angle_weight: angle_w,
+    }
+}
+
+/// Every combination of the three switches, GPU against the reference: every output written
+/// (poisoned first), the fused set identical, depth to 2 ulp (one division, which Vulkan allows
+/// 2.5 ulp), weights to 1e-5 (a product of an occlusion term and a cosine of normalised cross
+/// products whose square roots and divisions are each within a few ulp).
+#[test]
+fn depth_and_weight_kernels_match_the_reference() {
+    let gpu = device();
+    let k = k();
+    let (disp, occ) = seeded(5);
+    let sd = StereoDepth::new(gpu, &k).unwrap();
+    sd.upload(&disp, Some(&occ)).unwrap();
+    for combo in 0..8 {
+        let p = params(combo & 1 != 0, combo & 2 != 0, combo & 4 != 0);
+        sd.poison();
+        sd.run(&p, None).unwrap();
+        let got_d = sd.read_f32(&sd.depth).unwrap();
+        let got_w = sd.read_f32(&sd.weight).unwrap();
+        let want_d = sref::depth(&disp, Some(&occ), &k, &p);
+        let want_w = sref::weight(&want_d, Some(&occ), &k, &p);
+        let (mut ed, mut ew, mut fused, mut weighted_below_1) = (0.0f32, 0.0f32, 0, 0);
+        for i in 0..disp.len() {
+            assert!(got_d[i].is_finite() && got_w[i].is_finite(), "combo {combo} pixel {i}: not written ({} {})", got_d[i], got_w[i]);
+            assert_eq!(got_d[i] > 0.0, want_d[i] > 0.0, "combo {combo} pixel {i}: depth {} vs {}", got_d[i], want_d[i]);
+            assert_eq!(got_w[i] > 0.0, want_w[i] > 0.0, "combo {combo} pixel {i}: weight {} vs {}", got_w[i], want_w[i]);
+            if want_d[i] > 0.0 {
+                fused += 1;
+                ed = ed.max((got_d[i] - want_d[i]).abs() / want_d[i]);
+            }
+            ew = ew.max((got_w[i] - want_w[i]).abs());
+            weighted_below_1 += (want_w[i] > 0.0 && want_w[i] < 0.999) as usize;
+        }
+        println!("mask {} occlusion weight {} angle weight {}: {fused} fused, {weighted_below_1} weighted under 1; depth {ed:.2e} relative, weight {ew:.2e}", combo & 1, (combo >> 1) & 1, (combo >> 2) & 1);
+        assert!(fused > disp.len() / 3, "combo {combo}: only {fused} fused");
+        assert!(ed <= 2.5e-7, "combo {combo}: depth {ed}");
+        assert!(ew < 1e-5, "combo {combo}: weight {ew}");
+        assert_eq!(weighted_below_1 > 0, combo & 6 != 0, "combo {combo}: a weight term on must weight");
+    }
+}
+
+/// Hand-computed values: z = fx B / (d + doffs); each rule that drops a pixel; a plane facing
+/// the camera gets the view-angle weight of its cosine with each ray, a tilted one less.
+#[test]
+fn hand_computed_cases() {
+    let k = Intrinsics { fx: 500.0, fy: 500.0, cx: 2.0, cy: 2.0, width: 5, height: 5 };
+    let p = DepthParams { baseline: 0.1, doffs: 0.0, depth_min: 0.5, depth_max: 4.0, max_disparity: 80.0, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true };
+    // 25 px -> 2 m; 10 px -> 5 m (over the range); 90 px over the maximum; 0.6 occluded
+    let mut disp = vec![25.0f32; 25];
+    let mut occ = vec![0.2f32; 25];
+    disp[0] = 10.0;
+    disp[1] = 90.0;
+    occ[2] = 0.6;
+    let z = sref::depth(&disp, Some(&occ), &k, &p);
+    assert_eq!(z[12], 2.0);
+    assert_eq!(&z[..3], &[0.0, 0.0, 0.0]);
+    let p_doffs = DepthParams { doffs: 25.0, ..p };
+    assert_eq!(sref::depth(&[25.0], Some(&[0.0]), &Intrinsics { width: 1, height: 1, ..k }, &p_doffs)[0], 1.0);
+    // a fronto-parallel plane at 2 m: the centre pixel's ray is the normal: weight (1 - 0.2) * 1
+    let flat = vec![2.0f32; 25];
+    let w = sref::weight(&flat, Some(&occ), &k, &p);
+    assert!((w[12] - 0.8).abs() < 1e-6, "{}", w[12]);
+    // the pixel one to the right: cos = 1 / sqrt(1 + (1/500)^2)
+    let want = 0.8 / (1.0f32 + 1.0 / 250000.0).sqrt();
+    assert!((w[13] - want).abs() < 1e-6, "{} vs {want}", w[13]);
+    // a plane tilted by 60 degrees about the y axis (z = 2 + tan(60) x): cos about 0.5
+    let tilted: Vec<f32> = (0..25)
+        .map(|i| {
+            let u = (i % 5) as f32 - 2.0;
+            // z (1 - tan60 u / fx) = 2 solves z = 2 + tan60 * x with x = u z / fx
+            2.0 / (1.0 - 3f32.sqrt() * u / 500.0)
+        })
+        .collect();
+    let p_angle = DepthParams { occlusion_weight: false, occlusion_mask: None, ..p };
+    let w = sref::weight(&tilted, None, &k, &p_angle);
+    assert!((w[12] - 0.5).abs() < 1e-3, "{}", w[12]);
+    // no weights: 1 wherever there is depth
+    let p_none = DepthParams { occlusion_weight: false, angle_weight: false, occlusion_mask: None, ..p };
+    assert!(sref::weight(&tilted, None, &k, &p_none).iter().all(|&w| w == 1.0));
+    // an isolated pixel has no normal: not fused with the view-angle weight
+    let mut lone = vec![0.0f32; 25];
+    lone[12] = 2.0;
+    assert_eq!(sref::weight(&lone, None, &k, &p_angle)[12], 0.0);
+}
+
+#[test]
+fn bad_input_is_an_error() {
+    let gpu = device();
+    let sd = StereoDepth::new(gpu, &k()).unwrap();
+    assert!(sd.upload(&[1.0; 10], None).is_err());
+    assert!(sd.upload_color(&[0.5; 10]).is_err());
+    let bad = DepthParams { baseline: -0.1, ..params(true, true, true) };
+    assert!(sd.run(&bad, None).is_err());
+    let bad = DepthParams { occlusion_mask: Some(1.5), ..params(true, true, true) };
+    assert!(sd.run(&bad, None).is_err());
+}
+
+/// The left image's colour packed on the device as the volume packs it on the host.
+#[test]
+fn colour_is_packed_as_the_volume_packs_it() {
+    let gpu = device();
+    let k = k();
+    let mut rng = SmallRng::seed_from_u64(9);
+    let n = (k.width * k.height) as usize;
+    // values on and between the 8-bit levels, and out of [0, 1]
+    let rgba: Vec<f32> = (0..4 * n).map(|_| rng.gen_range(-0.1f32..1.1)).collect();
+    let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("left"),
+        size: wgpu::Extent3d { width: k.width, height: k.height, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    gpu.queue.write_texture(
+        wgpu::TexelCopyTextureInfo { texture: &texture, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
+        bytemuck::cast_slice(&rgba),
+        wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(16 * k.width), rows_per_image: Some(k.height) },
+        texture.size(),
+    );
+    let sd = StereoDepth::new(gpu, &k).unwrap();
+    let (disp, occ) = seeded(1);
+    sd.upload(&disp, Some(&occ)).unwrap();
+    sd.poison();
+    sd.run(&params(true, true, true), Some(&texture.create_view(&Default::default()))).unwrap();
+    let got = sd.read(&sd.color).unwrap();
+    for i in 0..n {
+        let want = drnet_wgpu::fusion::volume::pack_rgb([rgba[4 * i], rgba[4 * i + 1], rgba[4 * i + 2]]);
+        assert_eq!(got[i], want, "pixel {i}");
+    }
+}
