@@ -1,5 +1,5 @@
 //! `drnet-wgpu`: StereoDRNet stereo depth and fusion on the command line (infer, bench, eval,
-//! fuse, eval-mesh, info).
+//! fuse, reconstruct, eval-mesh, info).
 
 mod cli;
 
@@ -11,6 +11,7 @@ Examples:
   drnet-wgpu bench --width 960 --height 540
   drnet-wgpu eval datasets/kitti2015 --layout kitti2015 --json kitti.json
   drnet-wgpu fuse rgbd_sequence --voxel 0.01 --out fused
+  drnet-wgpu reconstruct stereo_video --voxel 0.02 --out recon
   drnet-wgpu eval-mesh fused/mesh.ply gt_mesh.ply
   drnet-wgpu info
 
@@ -32,6 +33,7 @@ enum Command {
     Bench(cli::bench::Args),
     Eval(cli::eval::Args),
     Fuse(cli::fuse::Args),
+    Reconstruct(cli::reconstruct::Args),
     #[command(name = "eval-mesh")]
     EvalMesh(cli::eval_mesh::Args),
     Info(cli::info::Args),
@@ -45,6 +47,7 @@ fn main() {
         Command::Bench(a) => cli::bench::run(a),
         Command::Eval(a) => cli::eval::run(a),
         Command::Fuse(a) => cli::fuse::run(a),
+        Command::Reconstruct(a) => cli::reconstruct::run(a),
         Command::EvalMesh(a) => cli::eval_mesh::run(a),
         Command::Info(a) => cli::info::run(a),
     };

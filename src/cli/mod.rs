@@ -19,6 +19,7 @@ pub mod eval_mesh;
 pub mod fuse;
 pub mod info;
 pub mod infer;
+pub mod reconstruct;
 
 use std::fs::OpenOptions;
 use std::path::{Path, PathBuf};

@@ -17,8 +17,10 @@
 pub mod camera;
 pub mod geom;
 pub mod metrics;
+pub mod reconstruction;
 pub mod reference;
 pub mod rgbd;
+pub mod sequence;
 pub mod stereo;
 pub mod synthetic;
 pub mod tracking;
@@ -26,6 +28,7 @@ pub mod trajectory;
 pub mod volume;
 
 pub use crate::io::Mesh;
+pub use reconstruction::{FrameOutcome, Reconstruction, ReconstructionParams};
 pub use volume::{DeviceFrame, FrameReport, RaycastView, Volume, VolumeStats};
 
 /// Every shader of the fusion volume (validated in every variant by `tests/shaders.rs`).

@@ -366,7 +366,7 @@ pub mod reference {
             for x in 0..w {
                 let i = (y * w + x) as usize;
                 let z = depth[i];
-                if !(z > 0.0) {
+                if z.is_nan() || z <= 0.0 {
                     continue;
                 }
                 let mut wt = 1.0f32;

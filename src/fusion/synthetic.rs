@@ -47,6 +47,10 @@ pub enum Solid {
     Sphere { center: V3, radius: f64 },
     /// A capped cylinder with its axis along z.
     Cylinder { center: V3, radius: f64, half_height: f64 },
+    /// A room: everything outside a box turned by `yaw` about z, seen from inside (the camera is
+    /// in the box). Its surface is the box's six faces with their normals pointing into the
+    /// room; as a support, objects rest on its floor.
+    Room { center: V3, yaw: f64, half: V3 },
 }
 
 /// A texture's pattern; `s` below is a smooth function of the world point in [-1, 1].
@@ -58,6 +62,11 @@ pub enum Pattern {
     Checker3,
     /// Bands across x + y, waved.
     Stripes,
+    /// One colour, `a` (no texture at all).
+    Plain,
+    /// A smooth, non-repeating texture: three waves in different directions and scales (about
+    /// the period), for surfaces such as wood or paint that stereo matching can hold on to.
+    Noise,
 }
 
 /// Colour `a + (b - a) * m`, `m = 0.5 + 0.5 * tanh(4 s)` (soft edges, so pixel sampling
@@ -78,6 +87,13 @@ impl Texture {
             Pattern::Checker2 => (k * p[0]).sin() * (k * p[1]).sin(),
             Pattern::Checker3 => (k * p[0]).sin() * (k * p[1]).sin() * (k * p[2] + 0.5).sin(),
             Pattern::Stripes => (k * (p[0] + p[1]) + 0.8 * (3.0 * k * (p[0] - p[1])).sin()).sin(),
+            Pattern::Plain => return self.a,
+            Pattern::Noise => {
+                let w = |a: f64, b: f64, c: f64, f: f64, ph: f64| (k * f * (a * p[0] + b * p[1] + c * p[2]) + ph).sin();
+                let base = w(1.0, 0.61, 0.37, 1.0, 0.0) + w(-0.71, 1.3, 0.53, 1.73, 1.3) + w(0.43, -0.89, 1.1, 2.91, 0.7);
+                // a finer grain on top, warped by the coarse waves
+                (base + 0.7 * w(0.83, 0.29, -1.2, 5.3, 2.0 * base)) / 2.5
+            }
         };
         let m = 0.5 + 0.5 * (4.0 * s).tanh();
         [0, 1, 2].map(|c| self.a[c] + (self.b[c] - self.a[c]) * m)
@@ -176,6 +192,26 @@ impl Solid {
                 }
                 (tn <= tf && tn > 0.0).then(|| (tn, rz(yaw, n)))
             }
+            Solid::Room { center, yaw, half } => {
+                // the ray must start inside the box; it meets the nearest face it leaves through
+                let q0 = rz(-yaw, sub(o, center));
+                if (0..3).any(|k| q0[k].abs() >= half[k]) {
+                    return None;
+                }
+                let qd = rz(-yaw, d);
+                let mut best: Option<(f64, V3)> = None;
+                for k in 0..3 {
+                    if qd[k] == 0.0 {
+                        continue;
+                    }
+                    let wall = half[k].copysign(qd[k]);
+                    let t = (wall - q0[k]) / qd[k];
+                    if t > 0.0 && best.is_none_or(|b| t < b.0) {
+                        best = Some((t, scale(e(k), -qd[k].signum())));
+                    }
+                }
+                best.map(|(t, n)| (t, rz(yaw, n)))
+            }
             Solid::Sphere { center, radius } => {
                 let oc = sub(o, center);
                 let a = dot(d, d);
@@ -240,12 +276,16 @@ impl Solid {
                 let q = sub(p, center);
                 q[0] * q[0] + q[1] * q[1] < radius * radius && q[2].abs() < half_height
             }
+            Solid::Room { center, yaw, half } => {
+                let q = rz(-yaw, sub(p, center));
+                (0..3).any(|k| q[k].abs() > half[k])
+            }
         }
     }
 
     fn bottom(&self) -> f64 {
         match *self {
-            Solid::Box { center, half, .. } => center[2] - half[2],
+            Solid::Box { center, half, .. } | Solid::Room { center, half, .. } => center[2] - half[2],
             Solid::Sphere { center, radius } => center[2] - radius,
             Solid::Cylinder { center, half_height, .. } => center[2] - half_height,
         }
@@ -253,7 +293,7 @@ impl Solid {
 
     fn check(&self) -> std::result::Result<(), String> {
         let (vals, sizes): (Vec<f64>, Vec<f64>) = match *self {
-            Solid::Box { center, yaw, half } => ([&center[..], &[yaw], &half[..]].concat(), half.to_vec()),
+            Solid::Box { center, yaw, half } | Solid::Room { center, yaw, half } => ([&center[..], &[yaw], &half[..]].concat(), half.to_vec()),
             Solid::Sphere { center, radius } => ([&center[..], &[radius]].concat(), vec![radius]),
             Solid::Cylinder { center, radius, half_height } => ([&center[..], &[radius, half_height]].concat(), vec![radius, half_height]),
         };
@@ -371,7 +411,7 @@ impl Scene {
     pub fn translated(mut self, d: V3) -> Scene {
         for o in self.objects.iter_mut() {
             match &mut o.solid {
-                Solid::Box { center, .. } | Solid::Sphere { center, .. } | Solid::Cylinder { center, .. } => *center = add(*center, d),
+                Solid::Box { center, .. } | Solid::Sphere { center, .. } | Solid::Cylinder { center, .. } | Solid::Room { center, .. } => *center = add(*center, d),
             }
         }
         self
@@ -392,8 +432,8 @@ impl Scene {
             }
         }
         if let Some(s) = self.support {
-            if !matches!(self.objects.get(s).map(|o| o.solid), Some(Solid::Box { .. })) {
-                return bad(format!("support {s} is not a box of the scene"));
+            if !matches!(self.objects.get(s).map(|o| o.solid), Some(Solid::Box { .. } | Solid::Room { .. })) {
+                return bad(format!("support {s} is not a box or room of the scene"));
             }
         }
         // overlap: a point well inside one solid inside another (sampled along the axes)
@@ -410,8 +450,12 @@ impl Scene {
     /// Whether object `i` rests on the support (see the module doc).
     fn rests(&self, i: usize) -> bool {
         let Some(s) = self.support else { return false };
-        let Solid::Box { center, half, .. } = self.objects[s].solid else { return false };
-        i != s && (self.objects[i].solid.bottom() - (center[2] + half[2])).abs() < 1e-9
+        let top = match self.objects[s].solid {
+            Solid::Box { center, half, .. } => center[2] + half[2],
+            Solid::Room { center, half, .. } => center[2] - half[2],
+            _ => return false,
+        };
+        i != s && (self.objects[i].solid.bottom() - top).abs() < 1e-9
     }
 
     /// The scene surface as analytic patches.
@@ -431,6 +475,20 @@ impl Scene {
                             let c = add(center, scale(n, half[k]));
                             let (u, v) = (rz(yaw, e(ku)), rz(yaw, e(kv)));
                             let holes = if k == 2 && sign > 0.0 && self.support == Some(i) { self.footprints(i, c, u, v, yaw) } else { Vec::new() };
+                            out.push(Patch::Rect { c, u, v, n, hu: half[ku], hv: half[kv], holes, object: i });
+                        }
+                    }
+                }
+                Solid::Room { center, yaw, half } => {
+                    for k in 0..3 {
+                        for sign in [1.0, -1.0] {
+                            // the face at sign * half[k] along axis k, its normal into the room
+                            let n = rz(yaw, scale(e(k), -sign));
+                            let (ku, kv) = if sign > 0.0 { ((k + 2) % 3, (k + 1) % 3) } else { ((k + 1) % 3, (k + 2) % 3) };
+                            let c = add(center, rz(yaw, scale(e(k), sign * half[k])));
+                            let (u, v) = (rz(yaw, e(ku)), rz(yaw, e(kv)));
+                            let floor = k == 2 && sign < 0.0 && self.support == Some(i);
+                            let holes = if floor { self.footprints(i, c, u, v, yaw) } else { Vec::new() };
                             out.push(Patch::Rect { c, u, v, n, hu: half[ku], hv: half[kv], holes, object: i });
                         }
                     }
@@ -460,7 +518,7 @@ impl Scene {
             match o.solid {
                 Solid::Box { center, yaw: y, half } => holes.push(Hole::Rect { c: uv(center), yaw: y - yaw, half: [half[0], half[1]] }),
                 Solid::Cylinder { center, radius, .. } => holes.push(Hole::Disc { c: uv(center), r: radius }),
-                Solid::Sphere { .. } => {} // touches in one point
+                Solid::Sphere { .. } | Solid::Room { .. } => {} // a sphere touches in one point
             }
         }
         holes
@@ -675,6 +733,16 @@ fn probe_points(s: &Solid) -> Vec<V3> {
         }
         Solid::Sphere { center, radius } => (center, [radius * 0.9; 3]),
         Solid::Cylinder { center, radius, half_height } => (center, [radius * 0.9, radius * 0.9, half_height * 0.9]),
+        Solid::Room { center, yaw, half } => {
+            // just outside each face: inside the room's solid
+            let mut p = Vec::new();
+            for (k, h) in half.iter().enumerate() {
+                for sgn in [-1.02, 1.02] {
+                    p.push(add(center, rz(yaw, scale(e(k), sgn * h))));
+                }
+            }
+            return p;
+        }
     };
     let mut p = vec![c];
     for (k, x) in ext.iter().enumerate() {
@@ -1040,6 +1108,366 @@ pub fn write_sequence(
         depth_min_m: if zmin.is_finite() { zmin } else { 0.0 },
         depth_max_m: zmax,
         valid_fraction: valid as f64 / (poses.len() as f64 * k.width as f64 * k.height as f64),
+    };
+    let json = serde_json::to_string_pretty(&info).map_err(|e| Error::InvalidArgument(format!("synthetic.json: {e}")))?;
+    write_bytes_atomic(&dir.join("synthetic.json"), format!("{json}\n").as_bytes())?;
+    Ok(info)
+}
+
+// ---------------------------------------------------------------------------- stereo video
+
+/// The world direction towards the light of the stereo renderings' shading.
+pub const LIGHT_DIR: V3 = [0.32, -0.45, 0.83];
+/// Share of the colour a surface facing away from the light keeps.
+pub const AMBIENT: f64 = 0.55;
+
+/// How stereo frames are rendered ([`Scene::render_stereo`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct StereoRender {
+    /// Colour samples per pixel side (the colour is their mean, so edges are antialiased as a
+    /// camera's are); depth, disparity, normals and occlusion are the pixel centre's.
+    pub supersample: u32,
+    /// Lambertian shading under a light from [`LIGHT_DIR`]: `colour (AMBIENT + (1 - AMBIENT)
+    /// max(0, n . l))`, the same in both views (no specular light, so the views agree).
+    pub shading: bool,
+    /// Standard deviation of the Gaussian noise added to each view's colour (units of [0, 1]),
+    /// seeded by `seed`, the frame and the view.
+    pub noise: f64,
+    pub seed: u64,
+}
+
+impl Default for StereoRender {
+    fn default() -> Self {
+        StereoRender { supersample: 2, shading: true, noise: 1.5 / 255.0, seed: 1 }
+    }
+}
+
+/// One rendered stereo frame with its exact ground truth (row-major, row 0 at the top).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StereoFrame {
+    /// The left view: depth (z), colour, camera-frame normals, object ids.
+    pub left: View,
+    pub right: RgbImage,
+    /// Left-view disparity `fx B / z` in pixels; 0 where nothing is hit.
+    pub disparity: FloatMap,
+    /// 1 where the left pixel's surface point is not seen by the right camera (hidden behind
+    /// something, or outside its image) or nothing is hit; 0 where it is seen.
+    pub occlusion: Vec<u8>,
+}
+
+/// The right camera of a rectified rig: the left camera moved by `baseline` metres along its
+/// x axis (same intrinsics and orientation).
+pub fn right_pose(left: &Pose, baseline: f64) -> Pose {
+    Pose { r: left.r, t: left.apply([baseline, 0.0, 0.0]) }
+}
+
+/// A standard normal sample from two uniform ones (Box-Muller).
+fn gauss(rng: &mut super::geom::SplitMix64) -> f64 {
+    let u1 = rng.next_f64().max(1e-300);
+    let u2 = rng.next_f64();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+impl Scene {
+    /// The colour seen along the ray `o + s d` (black where nothing is hit), shaded as `opts` asks.
+    fn ray_color(&self, o: V3, d: V3, opts: &StereoRender) -> [f64; 3] {
+        let Some((s, n, i)) = self.intersect(o, d) else { return [0.0; 3] };
+        let c = self.objects[i].texture.color(add(o, scale(d, s)));
+        if !opts.shading {
+            return c;
+        }
+        let l = normalize(LIGHT_DIR);
+        let f = AMBIENT + (1.0 - AMBIENT) * dot(n, l).max(0.0);
+        c.map(|v| v * f)
+    }
+
+    /// The colour image from `pose`, supersampled and shaded as `opts` asks, with its noise
+    /// (seeded by `seed`).
+    pub fn render_color(&self, k: &Intrinsics, pose: &Pose, opts: &StereoRender, seed: u64) -> RgbImage {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let ss = opts.supersample.max(1) as usize;
+        let mut data = vec![0.0f32; 3 * w * h];
+        let mut rng = super::geom::SplitMix64(seed);
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = [0.0f64; 3];
+                for sy in 0..ss {
+                    for sx in 0..ss {
+                        let u = x as f64 + (sx as f64 + 0.5) / ss as f64 - 0.5;
+                        let v = y as f64 + (sy as f64 + 0.5) / ss as f64 - 0.5;
+                        let d = pose.rotate([(u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0]);
+                        let c = self.ray_color(pose.t, d, opts);
+                        for ch in 0..3 {
+                            acc[ch] += c[ch];
+                        }
+                    }
+                }
+                let i = 3 * (y * w + x);
+                for ch in 0..3 {
+                    let noise = if opts.noise > 0.0 { opts.noise * gauss(&mut rng) } else { 0.0 };
+                    data[i + ch] = (acc[ch] / (ss * ss) as f64 + noise).clamp(0.0, 1.0) as f32;
+                }
+            }
+        }
+        RgbImage { width: w, height: h, data }
+    }
+
+    /// A rectified stereo frame: the left camera at `pose`, the right one `baseline` metres to
+    /// its right ([`right_pose`]), both with intrinsics `k`; `frame` seeds the noise.
+    pub fn render_stereo(&self, k: &Intrinsics, baseline: f64, pose: &Pose, opts: &StereoRender, frame: u64) -> StereoFrame {
+        let mut left = self.render(k, pose);
+        let seed = |view: u64| opts.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ frame.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ view;
+        left.color = self.render_color(k, pose, opts, seed(1));
+        let rp = right_pose(pose, baseline);
+        let right = self.render_color(k, &rp, opts, seed(2));
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut disparity = vec![0.0f32; w * h];
+        let mut occlusion = vec![1u8; w * h];
+        let inv_r = rp.inverse();
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let z = left.depth.data[i] as f64;
+                if z <= 0.0 {
+                    continue;
+                }
+                disparity[i] = (k.fx * baseline / z) as f32;
+                let p = pose.apply(k.unproject(x as f64, y as f64, z));
+                let pr = inv_r.apply(p);
+                let Some([ur, _]) = k.project(pr) else { continue };
+                if ur < -0.5 || ur > w as f64 - 0.5 {
+                    continue;
+                }
+                let d = sub(p, rp.t);
+                let seen = self.intersect(rp.t, d).is_none_or(|(s, _, _)| s >= 1.0 - 1e-6);
+                occlusion[i] = (!seen) as u8;
+            }
+        }
+        StereoFrame { left, right, disparity: FloatMap { width: w, height: h, data: disparity }, occlusion }
+    }
+}
+
+/// Where [`room_scene`] puts its floor's centre: off the voxel lattice of the usual voxel sizes
+/// (see [`TABLE_ORIGIN`]).
+pub const ROOM_ORIGIN: V3 = [0.00071, -0.00053, 0.00029];
+
+/// A furnished room (4.6 x 4.0 x 2.6 m, floor at height `ROOM_ORIGIN[2]`) for stereo video:
+/// nearly textureless walls (a faint paint texture), a striped rug (a repeated pattern), a
+/// table on four thin legs with a ball, a vase and a cube on it, a textureless cabinet, a
+/// shelf with a fine checker (repeated), a ball and a bin on the floor, and a floor lamp
+/// (a thin pole on a base under a round shade). Positions below are relative to
+/// [`ROOM_ORIGIN`]; the table top's centre is [`ROOM_TABLE`].
+pub fn room_scene() -> Scene {
+    let obj = |name: &str, solid, texture| Object { name: name.to_string(), solid, texture };
+    let mut objects = vec![
+        obj(
+            "room",
+            Solid::Room { center: [0.0, 0.0, 1.3], yaw: 0.0, half: [2.3, 2.0, 1.3] },
+            tex([0.78, 0.76, 0.72], [0.86, 0.84, 0.8], 0.35, Pattern::Noise),
+        ),
+        obj("rug", Solid::Box { center: [0.9, -0.65, 0.005], yaw: 0.2, half: [0.8, 0.5, 0.005] }, tex([0.55, 0.12, 0.1], [0.9, 0.8, 0.6], 0.06, Pattern::Stripes)),
+        obj("table", Solid::Box { center: [ROOM_TABLE[0], ROOM_TABLE[1], 0.74], yaw: 0.1, half: [0.6, 0.35, 0.02] }, tex([0.45, 0.28, 0.14], [0.7, 0.5, 0.3], 0.15, Pattern::Noise)),
+        obj("table ball", Solid::Sphere { center: [-0.55, 0.35, 0.84], radius: 0.08 }, tex([0.1, 0.35, 0.7], [0.9, 0.9, 0.95], 0.04, Pattern::Checker3)),
+        obj("vase", Solid::Cylinder { center: [0.05, 0.2, 0.88], radius: 0.05, half_height: 0.12 }, tex([0.1, 0.5, 0.3], [0.85, 0.9, 0.75], 0.03, Pattern::Stripes)),
+        obj("cube", Solid::Box { center: [0.2, 0.47, 0.82], yaw: 0.5, half: [0.06; 3] }, tex([0.8, 0.15, 0.1], [0.95, 0.85, 0.2], 0.02, Pattern::Checker3)),
+        obj("cabinet", Solid::Box { center: [-1.6, -1.3, 0.45], yaw: 0.0, half: [0.5, 0.25, 0.45] }, tex([0.62, 0.64, 0.66], [0.62, 0.64, 0.66], 1.0, Pattern::Plain)),
+        obj("shelf", Solid::Box { center: [1.3, 1.6, 0.8], yaw: 0.0, half: [0.6, 0.18, 0.8] }, tex([0.2, 0.15, 0.1], [0.85, 0.75, 0.55], 0.08, Pattern::Checker3)),
+        obj("ball", Solid::Sphere { center: [0.6, 1.0, 0.18], radius: 0.18 }, tex([0.9, 0.5, 0.05], [0.2, 0.2, 0.2], 0.07, Pattern::Checker3)),
+        obj("bin", Solid::Cylinder { center: [-1.5, 1.0, 0.2], radius: 0.14, half_height: 0.2 }, tex([0.3, 0.3, 0.35], [0.6, 0.65, 0.7], 0.1, Pattern::Noise)),
+        obj("lamp base", Solid::Cylinder { center: [1.9, 0.3, 0.015], radius: 0.16, half_height: 0.015 }, tex([0.15, 0.15, 0.15], [0.3, 0.3, 0.3], 0.05, Pattern::Noise)),
+        obj("lamp pole", Solid::Cylinder { center: [1.9, 0.3, 0.73], radius: 0.012, half_height: 0.7 }, tex([0.7, 0.7, 0.72], [0.4, 0.4, 0.42], 0.05, Pattern::Stripes)),
+        obj("lamp shade", Solid::Sphere { center: [1.9, 0.3, 1.55], radius: 0.12 }, tex([0.95, 0.9, 0.75], [0.8, 0.7, 0.5], 0.05, Pattern::Noise)),
+    ];
+    // the table's legs: thin cylinders from the floor to the top's underside, 6 cm in from its corners
+    let (c, s) = (0.1f64.cos(), 0.1f64.sin());
+    for (n, (sx, sy)) in [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)].into_iter().enumerate() {
+        let (lx, ly) = (sx * 0.54, sy * 0.29);
+        let center = [ROOM_TABLE[0] + c * lx - s * ly, ROOM_TABLE[1] + s * lx + c * ly, 0.36];
+        objects.push(obj(&format!("table leg {}", n + 1), Solid::Cylinder { center, radius: 0.022, half_height: 0.36 }, tex([0.25, 0.2, 0.15], [0.4, 0.3, 0.2], 0.05, Pattern::Noise)));
+    }
+    Scene { objects, support: Some(0) }.translated(ROOM_ORIGIN)
+}
+
+/// The centre of [`room_scene`]'s table top (x, y relative to [`ROOM_ORIGIN`]; the top is at
+/// height 0.76).
+pub const ROOM_TABLE: [f64; 2] = [-0.2, 0.3];
+
+/// A handheld camera: a smooth [`Orbit`] plus a small, smooth shake (three incommensurate waves
+/// per axis) of the camera position (`shake` metres) and of the point it looks at
+/// (`look_shake` metres), as a hand holding a camera moves it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Handheld {
+    pub orbit: Orbit,
+    pub shake: f64,
+    pub look_shake: f64,
+}
+
+impl Handheld {
+    /// The same arc without the orbit's wobbles and the shake: a steady camera, for short
+    /// sequences (the wobbles run their cycles over the whole path, so over a few frames they
+    /// would jump).
+    pub fn steady(self) -> Handheld {
+        Handheld { orbit: Orbit { radius_wobble: 0.0, height_wobble: 0.0, look_wobble: 0.0, ..self.orbit }, shake: 0.0, look_shake: 0.0 }
+    }
+
+    pub fn pose(&self, s: f64) -> Result<Pose> {
+        let base = self.orbit.pose(s)?;
+        let tau = 2.0 * std::f64::consts::PI;
+        let wave = |ph: f64| ((tau * 2.3 * s + ph).sin() + 0.6 * (tau * 5.1 * s + 2.0 * ph).sin() + 0.3 * (tau * 9.7 * s + 3.0 * ph).sin()) / 1.9;
+        let eye = add(base.t, [self.shake * wave(0.3), self.shake * wave(1.9), self.shake * wave(4.1)]);
+        let fwd = base.rotate([0.0, 0.0, 1.0]);
+        let dist = norm(sub(self.orbit.target, base.t));
+        let target = add(add(base.t, scale(fwd, dist)), [self.look_shake * wave(2.7), self.look_shake * wave(5.3), self.look_shake * wave(0.9)]);
+        look_at(eye, target, [0.0, 0.0, 1.0])
+    }
+
+    /// `frames` poses evenly along the path, timestamped at `fps` from `t0` (microseconds).
+    pub fn poses(&self, frames: usize, fps: f64, t0: f64) -> Result<Vec<StampedPose>> {
+        (0..frames)
+            .map(|i| {
+                let s = if frames > 1 { i as f64 / (frames - 1) as f64 } else { 0.0 };
+                Ok(StampedPose { timestamp: ((t0 + i as f64 / fps) * 1e6).round() / 1e6, pose: self.pose(s)? })
+            })
+            .collect()
+    }
+}
+
+/// The default path through [`room_scene`]: a `sweep` (radians) of an arc 1.5 m around the
+/// table at 1.45-1.6 m height (a standing person's camera), looking at the table, with a 1 cm
+/// shake. The table is then 1.1-2 m away and the walls 2-4 m.
+pub fn room_path(sweep: f64) -> Handheld {
+    let target = add(ROOM_ORIGIN, [ROOM_TABLE[0], ROOM_TABLE[1], 0.76]);
+    Handheld {
+        orbit: Orbit {
+            target,
+            radius: 1.5,
+            radius_wobble: 0.08,
+            height: 0.75,
+            height_wobble: 0.05,
+            start: -1.75 - sweep / 2.0 + 0.35,
+            sweep,
+            look_wobble: 0.05,
+        },
+        shake: 0.01,
+        look_shake: 0.02,
+    }
+}
+
+/// What [`write_stereo_sequence`] wrote (also `synthetic.json` in the folder).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StereoSequenceInfo {
+    pub frames: usize,
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub baseline_m: f64,
+    pub render: StereoRender,
+    pub objects: Vec<String>,
+    pub gt_mesh: String,
+    pub gt_triangles: usize,
+    pub gt_error_bound_m: f64,
+    /// Depth and disparity over all frames' hit pixels: smallest, largest, and the 1st / 99th
+    /// percentiles.
+    pub depth_m: [f64; 4],
+    pub disparity_px: [f64; 4],
+    /// Share of the hit pixels occluded in the right view (or outside it).
+    pub occluded_fraction: f64,
+    /// Share of pixels with a hit.
+    pub valid_fraction: f64,
+}
+
+/// Renders `poses` of `scene` as a rectified stereo video with intrinsics `k` and `baseline`
+/// and writes the folder `drnet-wgpu reconstruct` reads ([`super::sequence`]): `left/` and
+/// `right/` (8-bit PNG, `NNNNNN.png`), `camera.txt` (with the baseline), `poses.txt` (TUM, the
+/// left camera), and the ground truth: `gt/depth/NNNNNN.pfm` (z in metres, inf where nothing
+/// is hit), `gt/disparity/NNNNNN.pfm` (pixels, inf where none), `gt/occlusion/NNNNNN.png` (255
+/// where the right camera does not see the point), `gt/normal/NNNNNN.pfm` (camera-frame unit
+/// normals, 3 channels, NaN where none), `gt_mesh.ply` (tessellated within `tolerance` metres)
+/// and `synthetic.json`. `progress(done, total)` after each frame.
+#[allow(clippy::too_many_arguments)]
+pub fn write_stereo_sequence(
+    dir: impl AsRef<Path>,
+    scene: &Scene,
+    k: &Intrinsics,
+    baseline: f64,
+    poses: &[StampedPose],
+    opts: &StereoRender,
+    tolerance: f64,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<StereoSequenceInfo> {
+    use crate::io::disparity::{write_pfm, PfmImage};
+    let dir = dir.as_ref();
+    k.validate()?;
+    scene.validate()?;
+    if poses.is_empty() {
+        return Err(Error::InvalidArgument("a sequence needs at least one pose".into()));
+    }
+    if !(baseline.is_finite() && baseline > 0.0) {
+        return Err(Error::InvalidArgument(format!("baseline {baseline}: must be positive")));
+    }
+    let io = |p: &Path, e: std::io::Error| Error::Io { path: p.to_path_buf(), source: e };
+    for sub in ["left", "right", "gt/depth", "gt/disparity", "gt/occlusion", "gt/normal"] {
+        std::fs::create_dir_all(dir.join(sub)).map_err(|e| io(&dir.join(sub), e))?;
+    }
+    let gt = scene.ground_truth_mesh(tolerance, 0.05)?;
+    write_mesh_ply(dir.join("gt_mesh.ply"), &gt.mesh, PlyFormat::BinaryLittleEndian)?;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let (mut depths, mut disps) = (Vec::new(), Vec::new());
+    let mut occluded = 0usize;
+    let to8 = |img: &RgbImage| -> Vec<u8> { img.data.iter().map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect() };
+    let inf_for_zero = |v: &[f32]| -> Vec<f32> { v.iter().map(|&x| if x > 0.0 { x } else { f32::INFINITY }).collect() };
+    for (i, sp) in poses.iter().enumerate() {
+        let f = scene.render_stereo(k, baseline, &sp.pose, opts, i as u64);
+        let name = format!("{i:06}");
+        write_rgb8_png(dir.join("left").join(format!("{name}.png")), w, h, &to8(&f.left.color))?;
+        write_rgb8_png(dir.join("right").join(format!("{name}.png")), w, h, &to8(&f.right))?;
+        let pfm = |data: Vec<f32>, channels| PfmImage { width: w, height: h, channels, data };
+        write_pfm(dir.join("gt/depth").join(format!("{name}.pfm")), &pfm(inf_for_zero(&f.left.depth.data), 1))?;
+        write_pfm(dir.join("gt/disparity").join(format!("{name}.pfm")), &pfm(inf_for_zero(&f.disparity.data), 1))?;
+        write_pfm(dir.join("gt/normal").join(format!("{name}.pfm")), &pfm(f.left.normal.iter().flatten().copied().collect(), 3))?;
+        let occ: Vec<u8> = f.occlusion.iter().flat_map(|&o| [o * 255; 3]).collect();
+        write_rgb8_png(dir.join("gt/occlusion").join(format!("{name}.png")), w, h, &occ)?;
+        for (j, &z) in f.left.depth.data.iter().enumerate() {
+            if z > 0.0 {
+                depths.push(z as f64);
+                disps.push(f.disparity.data[j] as f64);
+                occluded += f.occlusion[j] as usize;
+            }
+        }
+        progress(i + 1, poses.len());
+    }
+    write_tum(dir.join("poses.txt"), poses)?;
+    write_camera_file(dir.join("camera.txt"), &CameraFile { intrinsics: *k, depth_scale: super::camera::DEFAULT_DEPTH_SCALE, baseline: Some(baseline) })?;
+    let stats = |v: &mut Vec<f64>| -> [f64; 4] {
+        if v.is_empty() {
+            return [0.0; 4];
+        }
+        v.sort_by(f64::total_cmp);
+        let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
+        [v[0], v[v.len() - 1], q(0.01), q(0.99)]
+    };
+    let hits = depths.len();
+    let info = StereoSequenceInfo {
+        frames: poses.len(),
+        width: k.width,
+        height: k.height,
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+        baseline_m: baseline,
+        render: *opts,
+        objects: scene.objects.iter().map(|o| o.name.clone()).collect(),
+        gt_mesh: "gt_mesh.ply".into(),
+        gt_triangles: gt.mesh.triangle_count(),
+        gt_error_bound_m: gt.error_bound,
+        depth_m: stats(&mut depths),
+        disparity_px: stats(&mut disps),
+        occluded_fraction: occluded as f64 / hits.max(1) as f64,
+        valid_fraction: hits as f64 / (poses.len() * w * h) as f64,
     };
     let json = serde_json::to_string_pretty(&info).map_err(|e| Error::InvalidArgument(format!("synthetic.json: {e}")))?;
     write_bytes_atomic(&dir.join("synthetic.json"), format!("{json}\n").as_bytes())?;

@@ -41,6 +41,9 @@ use crate::gpu::tensor::map_read;
 use crate::gpu::{Gpu, Pipeline, Shape, Tensor};
 use crate::wgsl_struct;
 
+/// A map's texels (4 channels a pixel), row-major.
+pub type Texels = Vec<[f32; 4]>;
+
 /// Pyramid levels.
 pub const LEVELS: usize = 3;
 /// Values summed per iteration (see [`Sums`]).
@@ -234,6 +237,7 @@ pub struct Sums {
 
 impl Sums {
     /// From the kernels' 32 values (see `shaders/fusion_icp.wgsl`).
+    #[allow(clippy::needless_range_loop)] // a symmetric matrix reads best by its indices
     pub fn unpack(v: &[f64; N_SUMS]) -> Sums {
         let mut a = [[0.0; 6]; 6];
         let mut k = 0;
@@ -270,7 +274,7 @@ pub const MIN_PIVOT: f64 = 1e-4;
 /// value is not finite.
 pub fn solve(s: &Sums) -> Option<[f64; 6]> {
     let (l, d, pivot) = factor(s)?;
-    if !(pivot > MIN_PIVOT) {
+    if pivot.is_nan() || pivot <= MIN_PIVOT {
         return None;
     }
     let mut y = [0.0f64; 6];
@@ -302,6 +306,7 @@ pub fn conditioning(s: &Sums) -> f64 {
 
 /// The Cholesky factor of the Jacobi-scaled `a`, the scaling and the smallest pivot; the
 /// factorisation stops (pivot 0) at the first non-positive pivot.
+#[allow(clippy::needless_range_loop)] // Cholesky as the textbook writes it
 fn factor(s: &Sums) -> Option<([[f64; 6]; 6], [f64; 6], f64)> {
     let a = &s.a;
     if !(0..6).all(|i| a[i][i].is_finite() && a[i][i] > 0.0) || !s.b.iter().all(|v| v.is_finite()) {
@@ -317,7 +322,7 @@ fn factor(s: &Sums) -> Option<([[f64; 6]; 6], [f64; 6], f64)> {
                 sum -= l[i][k] * l[j][k];
             }
             if i == j {
-                if !(sum > 0.0) {
+                if sum.is_nan() || sum <= 0.0 {
                     return Some((l, d, 0.0));
                 }
                 pivot = pivot.min(sum);
@@ -609,7 +614,7 @@ impl Tracker {
     }
 
     /// Level `l`'s maps read back: (depth, vertex texels, normal texels). Blocks.
-    pub fn read_level(&self, l: usize) -> Result<(Vec<f32>, Vec<[f32; 4]>, Vec<[f32; 4]>)> {
+    pub fn read_level(&self, l: usize) -> Result<(Vec<f32>, Texels, Texels)> {
         let level = &self.levels[l];
         Ok((level.depth.read(&self.gpu)?, level.vertex.read_texels(&self.gpu)?, level.normal.read_texels(&self.gpu)?))
     }
@@ -925,7 +930,7 @@ pub mod reference {
     /// The whole tracking of one frame on the CPU: pyramid, maps, the ICP loop.
     pub fn track(depth: &[f32], k: &Intrinsics, model: &HostModel, initial: &Pose, p: &IcpParams) -> Result<TrackReport> {
         let ks = pyramid_intrinsics(k)?;
-        let maps: Vec<(Vec<[f32; 4]>, Vec<[f32; 4]>)> = pyramid(depth, k, p)?.iter().zip(&ks).map(|(d, kl)| vertex_normal(d, kl)).collect();
+        let maps: Vec<(Texels, Texels)> = pyramid(depth, k, p)?.iter().zip(&ks).map(|(d, kl)| vertex_normal(d, kl)).collect();
         run_icp(p, initial, |l, est| Ok(reduce(l, &maps[l].0, &maps[l].1, model, est, p)))
     }
 }

@@ -1,0 +1,464 @@
+//! `drnet-wgpu reconstruct`: a stereo video (or an RGB-D sequence) into a mesh and a trajectory:
+//! the network's depth and occlusion per frame, ICP tracking against the model, TSDF fusion on
+//! the GPU, marching cubes; frames per second and ms per stage.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use drnet_wgpu::fusion::reconstruction::{FrameOutcome, PairTextures, StageMs};
+use drnet_wgpu::fusion::reference::{MeshParams, PreviewMode};
+use drnet_wgpu::fusion::rgbd::{write_depth_png, RgbdOptions, RgbdSequence};
+use drnet_wgpu::fusion::sequence::{StereoOptions, StereoSequence};
+use drnet_wgpu::fusion::stereo::DepthParams;
+use drnet_wgpu::fusion::tracking::IcpParams;
+use drnet_wgpu::fusion::trajectory::{ate, write_tum, StampedPose, DEFAULT_MAX_DT};
+use drnet_wgpu::fusion::{Intrinsics, Pose, Reconstruction, ReconstructionParams, TsdfParams};
+use drnet_wgpu::io::{self, FloatMap, PlyFormat, RgbImage};
+use serde_json::json;
+
+use super::{answer_desc, check_out_file, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
+
+const ABOUT: &str = "Reconstruct a stereo video (or an RGB-D sequence) into a mesh and a camera trajectory: network depth, ICP tracking, TSDF fusion on the GPU";
+
+const LONG_ABOUT: &str = "\
+Turns a rectified stereo video into a 3D model as the paper's system does: per frame the network's
+refined disparity and occlusion map become depth (z = fx B / (d + doffs)) and fusion weights
+(1 - occlusion probability, times the cosine between the depth map's normal and the ray; occluded
+pixels, over the network's maximum disparity or outside the depth range are not fused), all on the
+GPU; the camera is tracked by KinectFusion's point-to-plane ICP against the model raycast from the
+previous pose (3-level pyramid, 10/5/4 iterations, distance and normal-angle gates); the frame is
+fused into a sparse TSDF volume. A frame that fails to track is reported and skipped.
+
+The SEQUENCE folder holds left/ and right/ (PNG or JPEG, paired by file name), camera.txt (fx fy cx
+cy width height baseline, metres) or Middlebury calib.txt, and optionally poses.txt (TUM, one line
+per frame in name order). With --rgbd it is a TUM RGB-D folder instead (rgb.txt, depth.txt,
+camera.txt, optionally groundtruth.txt) and the depth comes from the camera.
+
+The camera is tracked unless --use-poses fuses at the folder's poses (or --poses FILE). When the
+folder has poses, tracking starts from the first frame's pose, so the trajectory and the mesh are
+in the poses' world, and the trajectory error (ATE) is reported.
+
+Writes OUT/mesh.ply (binary; x y z nx ny nz red green blue), OUT/trajectory.txt (TUM, the fused
+frames), OUT/preview.png (the model shaded from the last pose), with --save-depth
+OUT/depth/NAME.png (16-bit, 5000 per metre, 0 = not fused) and with --json FILE the run's figures.";
+
+const EXAMPLES: &str = "\
+Examples:
+  cargo run --release --example synth_stereo -- room        (a synthetic stereo video with its ground truth)
+  drnet-wgpu reconstruct room --voxel 0.02 --out recon
+  drnet-wgpu eval-mesh recon/mesh.ply room/gt_mesh.ply --tau 0.02
+  drnet-wgpu reconstruct room --use-poses --no-occlusion-weight --no-angle-weight --out plain
+  drnet-wgpu reconstruct rgbd_dataset_freiburg1_xyz --rgbd --voxel 0.01 --json tracked.json";
+
+#[derive(clap::Args, Debug)]
+#[command(about = ABOUT, long_about = LONG_ABOUT, after_help = EXAMPLES)]
+pub struct Args {
+    /// The sequence folder (a stereo video; with --rgbd a TUM RGB-D folder)
+    pub sequence: PathBuf,
+    /// Output folder (created if needed)
+    #[arg(long, short, value_name = "DIR", default_value = "out")]
+    pub out: PathBuf,
+    /// The folder is a TUM RGB-D sequence: fuse the camera's depth (no network)
+    #[arg(long)]
+    pub rgbd: bool,
+    /// Fuse at the folder's poses (poses.txt / groundtruth.txt, or --poses) instead of tracking
+    #[arg(long)]
+    pub use_poses: bool,
+    /// TUM trajectory (camera-to-world) instead of the folder's
+    #[arg(long, value_name = "FILE")]
+    pub poses: Option<PathBuf>,
+    /// Camera file [default: SEQUENCE/camera.txt, else SEQUENCE/calib.txt]
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
+    /// Voxel edge, metres
+    #[arg(long, value_name = "M", default_value_t = 0.01)]
+    pub voxel: f32,
+    /// Truncation distance mu, metres [default: 4 voxels]
+    #[arg(long, value_name = "M")]
+    pub truncation: Option<f32>,
+    /// Depths under this (metres) are not fused
+    #[arg(long, value_name = "M", default_value_t = 0.1)]
+    pub depth_min: f32,
+    /// Depths over this (metres) are not fused; also the raycast's range
+    #[arg(long, value_name = "M", default_value_t = 4.0)]
+    pub depth_max: f32,
+    /// The running weight's cap
+    #[arg(long, value_name = "W", default_value_t = 64.0)]
+    pub weight_cap: f32,
+    /// Most blocks of 8^3 voxels the volume holds (bounds its memory)
+    #[arg(long, value_name = "N", default_value_t = 65536)]
+    pub blocks: u32,
+    /// Voxels with a weight under this are not meshed
+    #[arg(long, value_name = "W", default_value_t = 0.0)]
+    pub min_weight: f32,
+    /// ICP distance gate at the finest level, metres [default: 10 mm, or 2.5 voxels when larger]
+    #[arg(long, value_name = "M")]
+    pub icp_distance: Option<f32>,
+    /// ICP normal-angle gate, degrees
+    #[arg(long, value_name = "DEG", default_value_t = 20.0)]
+    pub icp_angle: f32,
+    /// Start tracking each frame from a constant-velocity prediction instead of the previous pose
+    #[arg(long)]
+    pub constant_velocity: bool,
+    /// Disparities over this (pixels) are not fused [default: 95 % of the model's maxdisp / scale]
+    #[arg(long, value_name = "PX")]
+    pub max_disparity: Option<f32>,
+    /// Pixels whose occlusion probability is over this are not fused
+    #[arg(long, value_name = "P", default_value_t = 0.5)]
+    pub occlusion_threshold: f32,
+    /// Fuse occluded pixels too (no occlusion mask)
+    #[arg(long)]
+    pub no_occlusion_mask: bool,
+    /// Do not weight by 1 - occlusion probability
+    #[arg(long)]
+    pub no_occlusion_weight: bool,
+    /// Do not weight by the cosine of the view angle
+    #[arg(long)]
+    pub no_angle_weight: bool,
+    /// Depth PNG units per metre (--rgbd), instead of the camera file's
+    #[arg(long, value_name = "S")]
+    pub depth_scale: Option<f64>,
+    /// Largest timestamp difference when associating (--rgbd) and matching the trajectory (s)
+    #[arg(long, value_name = "S", default_value_t = DEFAULT_MAX_DT)]
+    pub max_dt: f64,
+    /// Use every N-th frame
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub every: usize,
+    /// Use at most N frames
+    #[arg(long, value_name = "N")]
+    pub limit: Option<usize>,
+    /// Ignore the colour (grey mesh)
+    #[arg(long)]
+    pub no_color: bool,
+    /// Write each frame's fused depth as OUT/depth/NAME.png (16-bit, 5000 per metre)
+    #[arg(long)]
+    pub save_depth: bool,
+    /// Write the run's figures as JSON
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    #[command(flatten)]
+    pub engine: super::EngineArgs,
+}
+
+/// The frames to run, whichever kind of folder.
+enum Input {
+    Stereo(StereoSequence),
+    Rgbd(RgbdSequence),
+}
+
+impl Input {
+    fn len(&self) -> usize {
+        match self {
+            Input::Stereo(s) => s.len(),
+            Input::Rgbd(s) => s.len(),
+        }
+    }
+    fn intrinsics(&self) -> Intrinsics {
+        match self {
+            Input::Stereo(s) => s.camera.intrinsics,
+            Input::Rgbd(s) => s.camera.intrinsics,
+        }
+    }
+    fn root(&self) -> &Path {
+        match self {
+            Input::Stereo(s) => &s.root,
+            Input::Rgbd(s) => &s.root,
+        }
+    }
+    fn ground_truth(&self) -> Vec<StampedPose> {
+        match self {
+            Input::Stereo(s) => s.ground_truth(),
+            Input::Rgbd(s) => s.trajectory(),
+        }
+    }
+    /// Frame `i`'s name (for saved depth), timestamp and pose.
+    fn meta(&self, i: usize) -> (String, f64, Option<Pose>) {
+        match self {
+            Input::Stereo(s) => {
+                let f = &s.frames[i];
+                (Path::new(&f.name).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default(), f.timestamp, f.pose)
+            }
+            Input::Rgbd(s) => {
+                let f = &s.frames[i];
+                (format!("{:.6}", f.timestamp), f.timestamp, f.pose)
+            }
+        }
+    }
+}
+
+impl Args {
+    fn tsdf(&self) -> CliResult<TsdfParams> {
+        let p = TsdfParams {
+            voxel_size: self.voxel,
+            truncation: self.truncation.unwrap_or(4.0 * self.voxel),
+            depth_min: self.depth_min,
+            depth_max: self.depth_max,
+            weight_cap: self.weight_cap,
+            block_budget: self.blocks,
+        };
+        p.validate().map_err(|e| CliError::usage(e.to_string()))?;
+        Ok(p)
+    }
+
+    fn icp(&self, tsdf: &TsdfParams) -> CliResult<IcpParams> {
+        let base = IcpParams::for_voxel(tsdf.voxel_size);
+        let p = IcpParams {
+            distance_gate: self.icp_distance.unwrap_or(base.distance_gate),
+            angle_gate_deg: self.icp_angle,
+            depth_min: tsdf.depth_min,
+            depth_max: tsdf.depth_max,
+            ..base
+        };
+        p.validate().map_err(|e| CliError::usage(format!("--icp-distance / --icp-angle: {e}")))?;
+        Ok(p)
+    }
+
+    fn check(&self) -> CliResult<()> {
+        if self.every == 0 {
+            return Err(CliError::usage("--every must be at least 1"));
+        }
+        if !(self.min_weight.is_finite() && self.min_weight >= 0.0) {
+            return Err(CliError::usage(format!("--min-weight {}: need a weight >= 0", self.min_weight)));
+        }
+        if !(0.0..=1.0).contains(&self.occlusion_threshold) {
+            return Err(CliError::usage(format!("--occlusion-threshold {}: need a probability in [0, 1]", self.occlusion_threshold)));
+        }
+        if self.max_disparity.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
+            return Err(CliError::usage("--max-disparity must be a positive number of pixels"));
+        }
+        if self.rgbd && (self.no_occlusion_mask || self.no_occlusion_weight || self.no_angle_weight || self.max_disparity.is_some()) {
+            return Err(CliError::usage("--rgbd fuses the camera's depth: the network's flags (--max-disparity, --no-occlusion-*, --no-angle-weight) do not apply"));
+        }
+        if !self.rgbd && self.depth_scale.is_some() {
+            return Err(CliError::usage("--depth-scale is for --rgbd sequences"));
+        }
+        Ok(())
+    }
+}
+
+fn stage_median(frames: &[FrameOutcome], f: impl Fn(&StageMs) -> f64) -> f64 {
+    super::median(&frames.iter().filter(|o| o.fused() || o.tracking.is_some()).map(|o| f(&o.ms)).collect::<Vec<_>>())
+}
+
+pub fn run(args: Args) -> CliResult<()> {
+    args.check()?;
+    let tsdf = args.tsdf()?;
+    let icp = args.icp(&tsdf)?;
+    if let Some(j) = &args.json {
+        check_out_file(j, "--json file")?;
+    }
+    let input = if args.rgbd {
+        let opts = RgbdOptions { camera: args.camera.clone(), poses: args.poses.clone(), depth_scale: args.depth_scale, max_dt: args.max_dt, require_poses: args.use_poses };
+        Input::Rgbd(RgbdSequence::open(&args.sequence, &opts)?)
+    } else {
+        Input::Stereo(StereoSequence::open(&args.sequence, &StereoOptions { camera: args.camera.clone(), poses: args.poses.clone() })?)
+    };
+    let picked: Vec<usize> = (0..input.len()).step_by(args.every).take(args.limit.unwrap_or(usize::MAX)).collect();
+    if picked.is_empty() {
+        return Err(CliError::usage(format!("{}: no frames to reconstruct", args.sequence.display())));
+    }
+    let gt = input.ground_truth();
+    if args.use_poses && gt.len() < input.len() {
+        return Err(CliError::usage(format!("--use-poses: {} has poses for {} of {} frames (give poses.txt, groundtruth.txt or --poses)", input.root().display(), gt.len(), input.len())));
+    }
+    let k = input.intrinsics();
+    prepare_out_dir(&args.out)?;
+    if args.save_depth {
+        prepare_out_dir(&args.out.join("depth"))?;
+    }
+
+    // the device, and the network for stereo
+    let (gpu, engine) = if args.rgbd {
+        (args.engine.device.open()?, None)
+    } else {
+        let (weights, gpu, engine) = args.engine.load()?;
+        say!("weights: {} (maxdisp {}, refinement {}; {})", weights.display(), engine.config().maxdisp, engine.config().refinement, answer_desc(&engine));
+        (gpu, Some(engine))
+    };
+    let mut depth = DepthParams::new(1.0, tsdf.depth_min, tsdf.depth_max, 1.0);
+    if let (Input::Stereo(s), Some(e)) = (&input, &engine) {
+        let refine = e.config().refinement;
+        depth = DepthParams {
+            baseline: s.camera.baseline,
+            doffs: s.camera.doffs,
+            max_disparity: args.max_disparity.unwrap_or(0.95 * e.config().maxdisp as f32 / e.scale()),
+            occlusion_mask: (!args.no_occlusion_mask && refine).then_some(args.occlusion_threshold),
+            occlusion_weight: !args.no_occlusion_weight && refine,
+            angle_weight: !args.no_angle_weight,
+            ..depth
+        };
+        if !(refine || args.no_occlusion_mask && args.no_occlusion_weight) {
+            say!("note: the model has no refinement, so no occlusion map: fusing without the occlusion mask and weight");
+        }
+    }
+    let params = ReconstructionParams { tsdf, icp, depth, color: !args.no_color, constant_velocity: args.constant_velocity };
+    let mut rec = Reconstruction::new(gpu.clone(), &k, params)?;
+    rec.set_timing(true);
+    let tracking = !args.use_poses;
+    say!("sequence: {} ({} frames, using {}; {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1})", input.root().display(), input.len(), picked.len(), k.width, k.height, k.fx, k.fy, k.cx, k.cy);
+    if let Input::Stereo(s) = &input {
+        say!(
+            "stereo: baseline {} m, doffs {} px; fused: disparity up to {:.1} px, depth {}-{} m, occlusion mask {}, weights: occlusion {}, view angle {}",
+            s.camera.baseline,
+            s.camera.doffs,
+            depth.max_disparity,
+            tsdf.depth_min,
+            tsdf.depth_max,
+            depth.occlusion_mask.map_or("off".to_string(), |t| format!("> {t}")),
+            if depth.occlusion_weight { "on" } else { "off" },
+            if depth.angle_weight { "on" } else { "off" }
+        );
+    }
+    say!("adapter: {}", gpu.describe());
+    say!(
+        "volume: voxel {} mm, truncation {} mm, weight cap {}, budget {} blocks; {}",
+        tsdf.voxel_size * 1e3,
+        tsdf.truncation * 1e3,
+        tsdf.weight_cap,
+        tsdf.block_budget,
+        if tracking {
+            format!("tracking: ICP gates {:.0} mm (x2 a coarser level) / {} degrees, {}", icp.distance_gate * 1e3, icp.angle_gate_deg, if gt.is_empty() { "the first frame defines the world" } else { "starting from the first frame's pose" })
+        } else {
+            "fused at the given poses".to_string()
+        }
+    );
+
+    let textures = engine.as_ref().map(|_| PairTextures::new(&gpu, k.width, k.height));
+    let pb = progress_bar(picked.len() as u64, "reconstruct");
+    let mut load_ms = Vec::new();
+    let (mut warned, mut skipped) = (0usize, 0usize);
+    let start = Instant::now();
+    for (n, &i) in picked.iter().enumerate() {
+        let (name, timestamp, gt_pose) = input.meta(i);
+        // the poses given: all of them with --use-poses, else the first (when there are poses)
+        let pose = if args.use_poses || (n == 0 && tracking) { gt_pose } else { None };
+        let t = Instant::now();
+        let out = match &input {
+            Input::Stereo(s) => {
+                let (l, r) = s.load(i)?;
+                load_ms.push(t.elapsed().as_secs_f64() * 1e3);
+                let tex = textures.as_ref().expect("stereo input has textures");
+                tex.write(&gpu, &l, &r)?;
+                rec.add_stereo_frame(engine.as_ref().expect("stereo input has an engine"), &tex.left_view, &tex.right_view, timestamp, pose)?
+            }
+            Input::Rgbd(s) => {
+                let f = s.frame(i)?;
+                load_ms.push(t.elapsed().as_secs_f64() * 1e3);
+                let rgb = f.color.as_ref().map(|c: &RgbImage| c.data.as_slice());
+                rec.add_depth_frame(&f.depth.data, rgb, timestamp, pose)?
+            }
+        };
+        if args.save_depth {
+            let d = rec.stereo().read_f32(&rec.stereo().depth)?;
+            let map = FloatMap { width: k.width as usize, height: k.height as usize, data: d };
+            write_depth_png(args.out.join("depth").join(format!("{name}.png")), &map, 5000.0).map_err(CliError::output)?;
+        }
+        if let Some(f) = out.failure() {
+            skipped += 1;
+            note(&pb, &format!("frame {i} ({name}) not tracked, skipped: {f}"));
+        }
+        if let Some(w) = out.fusion.and_then(|r| r.warning()) {
+            warned += 1;
+            if warned <= 5 {
+                note(&pb, &format!("warning: frame {i} ({name}): {w}"));
+            }
+        }
+        let state = match (out.tracking, out.failure()) {
+            (Some(t), None) => format!("tracking ok ({} inliers, {:.1} mm rms)", t.inliers, t.rmse * 1e3),
+            (Some(_), Some(_)) => format!("tracking LOST ({skipped} skipped)"),
+            (None, _) => if tracking { "first frame".to_string() } else { "given pose".to_string() },
+        };
+        let secs = start.elapsed().as_secs_f64();
+        pb.set_message(format!("{:.2} frames/s, {state}", (n + 1) as f64 / secs));
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+
+    let frames = rec.frames().to_vec();
+    let fused = frames.iter().filter(|f| f.fused()).count();
+    let last = rec.pose().ok_or_else(|| CliError::failure("no frame was fused"))?;
+    let preview = args.out.join("preview.png");
+    let maps = rec.raycast(&k, &last)?;
+    drnet_wgpu::fusion::reference::write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
+    let t = Instant::now();
+    let mesh = rec.mesh(&MeshParams { min_weight: args.min_weight })?;
+    let mesh_ms = t.elapsed().as_secs_f64() * 1e3;
+    let mesh_path = args.out.join("mesh.ply");
+    io::ply::write_mesh_ply(&mesh_path, &mesh, PlyFormat::BinaryLittleEndian).map_err(CliError::output)?;
+    let trajectory = rec.trajectory();
+    let traj_path = args.out.join("trajectory.txt");
+    write_tum(&traj_path, &trajectory).map_err(CliError::output)?;
+    let ate = if tracking && !gt.is_empty() && trajectory.len() >= 3 { Some(ate(&trajectory, &gt, args.max_dt)?) } else { None };
+
+    let med = |f: fn(&StageMs) -> f64| stage_median(&frames, f);
+    say!();
+    say!("{} frames: {fused} fused, {skipped} skipped (not tracked), in {secs:.2} s ({:.3} frames/s)", frames.len(), frames.len() as f64 / secs);
+    say!("  load a pair / frame        {:>10.2} ms median", super::median(&load_ms));
+    if engine.is_some() {
+        say!("  network                    {:>10.2} ms", med(|s| s.network));
+    }
+    say!("  depth and weights          {:>10.2} ms", med(|s| s.depth));
+    if tracking {
+        say!("  tracking (ICP)             {:>10.2} ms", med(|s| s.tracking));
+    }
+    say!("  integration                {:>10.2} ms", med(|s| s.integrate));
+    say!("  raycast                    {:>10.2} ms", med(|s| s.raycast));
+    say!("  mesh (read back + marching cubes) {:.0} ms", mesh_ms);
+    if let Some(a) = &ate {
+        say!("trajectory error (ATE, {} poses): RMSE {:.2} cm, max {:.2} cm", a.pairs, a.rmse * 100.0, a.max * 100.0);
+    }
+    let stats = rec.volume().stats();
+    say!("volume: {} of {} blocks, device memory {} (reconstruction {})", stats.blocks, stats.block_budget, mib(stats.total_bytes()), mib(rec.device_bytes()));
+    say!("mesh: {} vertices, {} triangles", mesh.vertex_count(), mesh.triangle_count());
+    say!("wrote {}, {}, {}", mesh_path.display(), traj_path.display(), preview.display());
+    if let Some(path) = &args.json {
+        let skipped_list: Vec<serde_json::Value> = frames
+            .iter()
+            .filter_map(|f| f.failure().map(|e| json!({"frame": picked[f.index], "timestamp": f.timestamp, "reason": e.to_string()})))
+            .collect();
+        let j = json!({
+            "sequence": input.root().display().to_string(),
+            "kind": if args.rgbd { "rgbd" } else { "stereo" },
+            "frames": frames.len(),
+            "fused": fused,
+            "skipped": skipped_list,
+            "tracking": tracking,
+            "width": k.width,
+            "height": k.height,
+            "device": gpu.describe(),
+            "params": {
+                "voxel_size_m": tsdf.voxel_size,
+                "truncation_m": tsdf.truncation,
+                "depth_min_m": tsdf.depth_min,
+                "depth_max_m": tsdf.depth_max,
+                "weight_cap": tsdf.weight_cap,
+                "block_budget": tsdf.block_budget,
+                "icp_distance_gate_m": icp.distance_gate,
+                "icp_angle_gate_deg": icp.angle_gate_deg,
+                "max_disparity_px": depth.max_disparity,
+                "occlusion_mask": depth.occlusion_mask,
+                "occlusion_weight": depth.occlusion_weight,
+                "angle_weight": depth.angle_weight,
+            },
+            "ms_per_frame": {
+                "load": super::median(&load_ms),
+                "network": med(|s| s.network),
+                "depth": med(|s| s.depth),
+                "tracking": med(|s| s.tracking),
+                "integrate": med(|s| s.integrate),
+                "raycast": med(|s| s.raycast),
+            },
+            "frames_per_s": frames.len() as f64 / secs,
+            "mesh_ms": mesh_ms,
+            "ate": ate,
+            "mesh": {"path": mesh_path.display().to_string(), "vertices": mesh.vertex_count(), "triangles": mesh.triangle_count()},
+            "trajectory": traj_path.display().to_string(),
+            "memory": {"device_bytes": rec.device_bytes(), "blocks": stats.blocks},
+        });
+        let text = serde_json::to_string_pretty(&j).map_err(|e| CliError::failure(e.to_string()))?;
+        io::write_bytes_atomic(path, text.as_bytes()).map_err(CliError::output)?;
+        say!("wrote {}", path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,387 @@
+//! The whole pipeline an application feeds frames to: a [`Reconstruction`] turns stereo pairs
+//! (through the network, [`crate::Engine::infer_gpu`]), disparity maps or depth maps into a TSDF
+//! volume, tracking the camera with ICP against the model when no pose is given, and gives the
+//! raycast preview, the trajectory or the mesh at any time.
+//!
+//! Per frame, on the device and without a readback of the images: the network's disparity and
+//! occlusion into depth and weights ([`super::stereo`]), tracking ([`super::tracking`]) against
+//! the model raycast from the previous fused pose, integration ([`super::Volume`]), the raycast
+//! from the new pose (the next frame's model maps, and the preview). The first frame defines the
+//! world (its pose is the given one, or the identity). A frame that fails to track is reported
+//! ([`FrameOutcome::tracking`]) and skipped: nothing of it reaches the volume, and the next frame
+//! is tracked against the same model from the last good pose.
+//!
+//! ```no_run
+//! use std::sync::Arc;
+//! use drnet_wgpu::fusion::reconstruction::{Reconstruction, ReconstructionParams};
+//! use drnet_wgpu::fusion::stereo::DepthParams;
+//! use drnet_wgpu::fusion::{Intrinsics, TsdfParams};
+//! # fn frames() -> Vec<(wgpu::TextureView, wgpu::TextureView)> { unimplemented!() }
+//! let gpu = Arc::new(drnet_wgpu::Gpu::new(&Default::default())?);
+//! let engine = drnet_wgpu::Engine::from_file(gpu.clone(), "weights/drnet-default.safetensors".as_ref())?;
+//! let k = Intrinsics { fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5, width: 320, height: 240 };
+//! let params = ReconstructionParams::new(TsdfParams { voxel_size: 0.01, truncation: 0.04, ..Default::default() }, DepthParams::new(0.1, 0.3, 4.0, 92.0));
+//! let mut rec = Reconstruction::new(gpu, &k, params)?;
+//! for (i, (left, right)) in frames().iter().enumerate() {
+//!     let out = rec.add_stereo_frame(&engine, left, right, i as f64 / 30.0, None)?;
+//!     if let Some(f) = out.failure() { eprintln!("frame {i} skipped: {f}"); }
+//! }
+//! let mesh = rec.mesh(&Default::default())?;
+//! # Ok::<(), drnet_wgpu::Error>(())
+//! ```
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::engine::Engine;
+use crate::error::{Error, Result};
+use crate::fusion::reference::{MeshParams, RaycastMaps};
+use crate::fusion::stereo::{DepthParams, StereoDepth};
+use crate::fusion::tracking::{IcpParams, ModelMaps, TrackFailure, TrackReport, Tracker};
+use crate::fusion::trajectory::StampedPose;
+use crate::fusion::{DeviceFrame, FrameReport, Intrinsics, Mesh, Pose, RaycastView, TsdfParams, Volume};
+use crate::gpu::Gpu;
+use crate::io::RgbImage;
+
+/// Everything a reconstruction is set up with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReconstructionParams {
+    pub tsdf: TsdfParams,
+    pub icp: IcpParams,
+    /// How stereo frames' disparity becomes depth and weights.
+    pub depth: DepthParams,
+    /// Fuse the left image's colour.
+    pub color: bool,
+    /// Start each frame's tracking from the previous pose moved by the last frame-to-frame
+    /// motion (constant velocity) instead of the previous pose (KinectFusion's).
+    pub constant_velocity: bool,
+}
+
+impl ReconstructionParams {
+    /// The volume's parameters, the depth conversion, ICP for the voxel size
+    /// ([`IcpParams::for_voxel`]) over the volume's depth range, colour on.
+    pub fn new(tsdf: TsdfParams, depth: DepthParams) -> ReconstructionParams {
+        let icp = IcpParams { depth_min: tsdf.depth_min, depth_max: tsdf.depth_max, ..IcpParams::for_voxel(tsdf.voxel_size) };
+        ReconstructionParams { tsdf, icp, depth, color: true, constant_velocity: false }
+    }
+}
+
+/// Wall-clock milliseconds of a frame's stages (each waits for the device when
+/// [`Reconstruction::set_timing`] is on; 0 for a stage that did not run).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StageMs {
+    /// The network (stereo frames).
+    pub network: f64,
+    /// Disparity to depth and weights, or the depth upload.
+    pub depth: f64,
+    pub tracking: f64,
+    pub integrate: f64,
+    pub raycast: f64,
+}
+
+impl StageMs {
+    pub fn total(&self) -> f64 {
+        self.network + self.depth + self.tracking + self.integrate + self.raycast
+    }
+}
+
+/// What one frame did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameOutcome {
+    /// The frame's number (0 for the first frame given).
+    pub index: usize,
+    pub timestamp: f64,
+    /// The pose it was fused at; `None` when it was skipped.
+    pub pose: Option<Pose>,
+    /// The tracking, when the frame was tracked (no pose given, not the first frame).
+    pub tracking: Option<TrackReport>,
+    /// The volume's report, when the frame was fused.
+    pub fusion: Option<FrameReport>,
+    pub ms: StageMs,
+}
+
+impl FrameOutcome {
+    /// Why the frame was skipped, if it was.
+    pub fn failure(&self) -> Option<TrackFailure> {
+        self.tracking.and_then(|t| t.failure)
+    }
+
+    pub fn fused(&self) -> bool {
+        self.fusion.is_some()
+    }
+}
+
+/// A frame's depth on the device, in one of the forms a reconstruction takes.
+enum Depth<'a> {
+    /// The reconstruction's own buffers: depth, with the stereo kernels' weights or none, with
+    /// colour or not.
+    Own { color: bool, weight: bool },
+    /// The application's buffers.
+    Device(DeviceFrame<'a>),
+}
+
+/// A reconstruction in progress (see the module documentation).
+pub struct Reconstruction {
+    gpu: Arc<Gpu>,
+    k: Intrinsics,
+    params: ReconstructionParams,
+    volume: Volume,
+    tracker: Tracker,
+    stereo: StereoDepth,
+    view: RaycastView,
+    /// The last fused pose and the one before it.
+    last: Option<Pose>,
+    before_last: Option<Pose>,
+    frames: Vec<FrameOutcome>,
+    timing: bool,
+}
+
+impl Reconstruction {
+    /// A reconstruction of frames with (left camera) intrinsics `k` on `gpu` (the application's
+    /// device through [`Gpu::from_device`], or one of its own).
+    pub fn new(gpu: Arc<Gpu>, k: &Intrinsics, params: ReconstructionParams) -> Result<Reconstruction> {
+        k.validate()?;
+        params.depth.validate()?;
+        let volume = Volume::new(gpu.clone(), params.tsdf)?;
+        let tracker = Tracker::new(gpu.clone(), k, params.icp)?;
+        let stereo = StereoDepth::new(gpu.clone(), k)?;
+        let view = RaycastView::new(gpu.clone(), k)?;
+        Ok(Reconstruction { gpu, k: *k, params, volume, tracker, stereo, view, last: None, before_last: None, frames: Vec::new(), timing: false })
+    }
+
+    /// Waits for the device after each stage so [`FrameOutcome::ms`] splits the time by stage
+    /// (costs a little overlap between them).
+    pub fn set_timing(&mut self, on: bool) {
+        self.timing = on;
+    }
+
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.k
+    }
+
+    pub fn params(&self) -> &ReconstructionParams {
+        &self.params
+    }
+
+    pub fn volume(&self) -> &Volume {
+        &self.volume
+    }
+
+    pub fn gpu(&self) -> &Arc<Gpu> {
+        &self.gpu
+    }
+
+    /// The stereo kernels' buffers (the last frame's depth, weight and colour).
+    pub fn stereo(&self) -> &StereoDepth {
+        &self.stereo
+    }
+
+    /// Every frame given so far, fused or skipped.
+    pub fn frames(&self) -> &[FrameOutcome] {
+        &self.frames
+    }
+
+    /// The poses of the fused frames (camera-to-world), for a TUM trajectory.
+    pub fn trajectory(&self) -> Vec<StampedPose> {
+        self.frames.iter().filter_map(|f| f.pose.map(|pose| StampedPose { timestamp: f.timestamp, pose })).collect()
+    }
+
+    /// The last fused pose.
+    pub fn pose(&self) -> Option<Pose> {
+        self.last
+    }
+
+    /// Device memory of the volume, the tracker's pyramid, the stereo buffers and the model maps.
+    pub fn device_bytes(&self) -> u64 {
+        self.volume.stats().total_bytes() + self.tracker.bytes() + self.stereo.bytes() + 3 * crate::gpu::Shape::map(4, self.k.height, self.k.width).bytes()
+    }
+
+    /// A stereo pair in the application's textures (2D, the intrinsics' size, float-sampleable,
+    /// RGB in [0, 1]; `engine` on the same device): the network writes disparity and occlusion
+    /// into this reconstruction's buffers, the kernels make depth and weights, then the frame is
+    /// tracked (unless `pose` is given) and fused. Nothing is read back but small reports.
+    pub fn add_stereo_frame(&mut self, engine: &Engine, left: &wgpu::TextureView, right: &wgpu::TextureView, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
+        if !Arc::ptr_eq(engine.gpu(), &self.gpu) {
+            return Err(Error::InvalidArgument("reconstruction: the engine is on another device than the reconstruction".into()));
+        }
+        let refine = engine.config().refinement;
+        if self.params.depth.uses_occlusion() && !refine {
+            return Err(Error::InvalidArgument(
+                "the model has no refinement and so no occlusion map: turn the occlusion mask and weight off for it".into(),
+            ));
+        }
+        let mut ms = StageMs::default();
+        let t = Instant::now();
+        let occlusion = refine.then_some(&self.stereo.occlusion);
+        engine.infer_gpu(left, right, self.k.width, self.k.height, &self.stereo.disparity, occlusion)?;
+        self.wait()?;
+        ms.network = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        self.stereo.run(&self.params.depth, self.params.color.then_some(left))?;
+        self.wait()?;
+        ms.depth = t.elapsed().as_secs_f64() * 1e3;
+        self.process(Depth::Own { color: self.params.color, weight: true }, timestamp, pose, ms)
+    }
+
+    /// A frame's disparity (and occlusion, and RGB in [0, 1] 3 values a pixel) from the host:
+    /// the same depth and weight kernels, then as [`Reconstruction::add_stereo_frame`].
+    pub fn add_disparity_frame(&mut self, disparity: &[f32], occlusion: Option<&[f32]>, rgb: Option<&[f32]>, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
+        if self.params.depth.uses_occlusion() && occlusion.is_none() {
+            return Err(Error::InvalidArgument("reconstruction: the occlusion mask or weight is on but the frame has no occlusion map".into()));
+        }
+        let mut ms = StageMs::default();
+        let t = Instant::now();
+        self.stereo.upload(disparity, occlusion)?;
+        let color = self.params.color && rgb.is_some();
+        if let (true, Some(c)) = (color, rgb) {
+            self.stereo.upload_color(c)?;
+        }
+        self.stereo.run(&self.params.depth, None)?;
+        self.wait()?;
+        ms.depth = t.elapsed().as_secs_f64() * 1e3;
+        self.process(Depth::Own { color, weight: true }, timestamp, pose, ms)
+    }
+
+    /// A depth frame from the host (metres, 0 = none, row-major; RGB in [0, 1] 3 values a
+    /// pixel): fused with weight 1 a pixel, tracked unless `pose` is given.
+    pub fn add_depth_frame(&mut self, depth: &[f32], rgb: Option<&[f32]>, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
+        let n = (self.k.width * self.k.height) as usize;
+        if depth.len() != n {
+            return Err(Error::shape("reconstruction depth frame", format!("{} depth values for a {}x{} frame", depth.len(), self.k.width, self.k.height)));
+        }
+        let mut ms = StageMs::default();
+        let t = Instant::now();
+        self.gpu.queue.write_buffer(&self.stereo.depth, 0, bytemuck::cast_slice(depth));
+        let color = self.params.color && rgb.is_some();
+        if let (true, Some(c)) = (color, rgb) {
+            self.stereo.upload_color(c)?;
+        }
+        ms.depth = t.elapsed().as_secs_f64() * 1e3;
+        self.process(Depth::Own { color, weight: false }, timestamp, pose, ms)
+    }
+
+    /// A depth frame in the application's buffers ([`DeviceFrame`], the intrinsics' size).
+    pub fn add_device_frame(&mut self, frame: DeviceFrame, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
+        self.process(Depth::Device(frame), timestamp, pose, StageMs::default())
+    }
+
+    fn wait(&self) -> Result<()> {
+        if self.timing {
+            self.gpu.wait()?;
+        }
+        Ok(())
+    }
+
+    fn process(&mut self, depth: Depth, timestamp: f64, pose: Option<Pose>, mut ms: StageMs) -> Result<FrameOutcome> {
+        if let Some(p) = &pose {
+            p.validate()?;
+        }
+        let index = self.frames.len();
+        let frame = match depth {
+            Depth::Own { color, weight } => DeviceFrame {
+                depth: &self.stereo.depth,
+                color: color.then_some(&self.stereo.color),
+                confidence: weight.then_some(&self.stereo.weight),
+            },
+            Depth::Device(f) => f,
+        };
+        let mut tracking = None;
+        let fuse_pose = match (pose, self.last) {
+            (Some(p), _) => p,
+            (None, None) => Pose::IDENTITY,
+            (None, Some(last)) => {
+                let t = Instant::now();
+                let initial = match (self.params.constant_velocity, self.before_last) {
+                    (true, Some(b)) => last.compose(&b.inverse().compose(&last)),
+                    _ => last,
+                };
+                self.tracker.set_frame_device(frame.depth)?;
+                let report = self.tracker.track(&ModelMaps::from_view(&self.view, &last), &initial)?;
+                ms.tracking = t.elapsed().as_secs_f64() * 1e3;
+                tracking = Some(report);
+                if !report.tracked() {
+                    let out = FrameOutcome { index, timestamp, pose: None, tracking, fusion: None, ms };
+                    self.frames.push(out);
+                    return Ok(out);
+                }
+                report.pose
+            }
+        };
+        let t = Instant::now();
+        let report = self.volume.integrate_device(&frame, &self.k, &fuse_pose)?;
+        ms.integrate = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        self.volume.raycast_into(&mut self.view, &fuse_pose)?;
+        self.wait()?;
+        ms.raycast = t.elapsed().as_secs_f64() * 1e3;
+        self.before_last = self.last;
+        self.last = Some(fuse_pose);
+        let out = FrameOutcome { index, timestamp, pose: Some(fuse_pose), tracking, fusion: Some(report), ms };
+        self.frames.push(out);
+        Ok(out)
+    }
+
+    /// The model maps raycast from the last fused pose (on the device; the next frame is tracked
+    /// against them): bind them, or read them back ([`RaycastView::read`]).
+    pub fn preview(&self) -> &RaycastView {
+        &self.view
+    }
+
+    /// A raycast of the model from any pose, read back.
+    pub fn raycast(&self, k: &Intrinsics, pose: &Pose) -> Result<RaycastMaps> {
+        self.volume.raycast(k, pose)
+    }
+
+    /// The mesh of the model so far (read back and meshed on the CPU).
+    pub fn mesh(&self, params: &MeshParams) -> Result<Mesh> {
+        self.volume.extract_mesh(params)
+    }
+}
+
+/// A stereo pair's textures on a device, for callers whose images are on the host (the
+/// command line): 2D `rgba32float`, written from [`RgbImage`]s.
+pub struct PairTextures {
+    pub width: u32,
+    pub height: u32,
+    pub left: wgpu::Texture,
+    pub right: wgpu::Texture,
+    pub left_view: wgpu::TextureView,
+    pub right_view: wgpu::TextureView,
+}
+
+impl PairTextures {
+    pub fn new(gpu: &Gpu, width: u32, height: u32) -> PairTextures {
+        let make = |label| {
+            gpu.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: wgpu::TextureFormat::Rgba32Float,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            })
+        };
+        let (left, right) = (make("left image"), make("right image"));
+        let (left_view, right_view) = (left.create_view(&Default::default()), right.create_view(&Default::default()));
+        PairTextures { width, height, left, right, left_view, right_view }
+    }
+
+    /// Uploads both images (each the textures' size).
+    pub fn write(&self, gpu: &Gpu, left: &RgbImage, right: &RgbImage) -> Result<()> {
+        for (img, tex) in [(left, &self.left), (right, &self.right)] {
+            if (img.width as u32, img.height as u32) != (self.width, self.height) {
+                return Err(Error::shape("stereo pair textures", format!("a {}x{} image for {}x{} textures", img.width, img.height, self.width, self.height)));
+            }
+            let rgba: Vec<f32> = img.data.chunks_exact(3).flat_map(|c| [c[0], c[1], c[2], 1.0]).collect();
+            gpu.queue.write_texture(
+                wgpu::TexelCopyTextureInfo { texture: tex, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
+                bytemuck::cast_slice(&rgba),
+                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(16 * self.width), rows_per_image: Some(self.height) },
+                tex.size(),
+            );
+        }
+        Ok(())
+    }
+}

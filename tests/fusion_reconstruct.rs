@@ -1,0 +1,125 @@
+//! The reconstruction pipeline (`fusion::Reconstruction`): a stereo pair on the device through
+//! the network into depth and weights equal to the CPU reference of the host path, and a
+//! depth video tracked and fused, with a frame that fails to track reported and skipped
+//! (nothing of it reaches the volume or the model maps). `cargo test --release --test
+//! fusion_reconstruct -- --nocapture` prints the figures.
+
+use std::path::Path;
+use std::sync::{Arc, OnceLock};
+
+use drnet_wgpu::fusion::reconstruction::PairTextures;
+use drnet_wgpu::fusion::stereo::{reference as sref, DepthParams};
+use drnet_wgpu::fusion::synthetic::{default_intrinsics, look_at, room_path, room_scene, StereoRender, ROOM_ORIGIN};
+use drnet_wgpu::fusion::tracking::{pose_distance, TrackFailure};
+use drnet_wgpu::fusion::trajectory::ate;
+use drnet_wgpu::fusion::{Reconstruction, ReconstructionParams, TsdfParams};
+use drnet_wgpu::{Engine, Gpu, InferOptions};
+
+fn device() -> Arc<Gpu> {
+    static GPU: OnceLock<Arc<Gpu>> = OnceLock::new();
+    GPU.get_or_init(|| match Gpu::from_env() {
+        Ok(g) => Arc::new(g),
+        Err(e) => panic!("tests need a wgpu adapter: {e}"),
+    })
+    .clone()
+}
+
+fn tsdf(v: f32) -> TsdfParams {
+    TsdfParams { voxel_size: v, truncation: 4.0 * v, depth_min: 0.1, depth_max: 8.0, weight_cap: 64.0, block_budget: 1 << 15 }
+}
+
+/// A stereo pair through `add_stereo_frame` (textures in, the network writing into the
+/// reconstruction's buffers, the depth and weight kernels, no readback) gives the depth and
+/// weights the CPU reference computes from the host path's disparity and occlusion
+/// (`Engine::infer`): the same fused pixels, depth to 2 ulp, weights to 1e-5 (see
+/// tests/fusion_stereo.rs). The tiny test weights (maxdisp 32) at 64x48 keep it quick; their
+/// disparities are not meaningful, only equal.
+#[test]
+fn a_stereo_frame_on_the_device_equals_the_host_path() {
+    let gpu = device();
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny_refine.weights.safetensors");
+    let engine = Engine::from_file(gpu.clone(), &weights).unwrap();
+    let k = default_intrinsics(64, 48);
+    let pose = room_path(0.1).pose(0.0).unwrap();
+    let frame = room_scene().render_stereo(&k, 0.2, &pose, &StereoRender::default(), 0);
+    let depth = DepthParams { baseline: 0.2, doffs: 0.0, depth_min: 0.05, depth_max: 50.0, max_disparity: 30.0, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true };
+    let mut rec = Reconstruction::new(gpu.clone(), &k, ReconstructionParams::new(tsdf(0.05), depth)).unwrap();
+    let tex = PairTextures::new(&gpu, k.width, k.height);
+    tex.write(&gpu, &frame.left.color, &frame.right).unwrap();
+    rec.stereo().poison();
+    let out = rec.add_stereo_frame(&engine, &tex.left_view, &tex.right_view, 0.0, Some(pose)).unwrap();
+    let got_d = rec.stereo().read_f32(&rec.stereo().depth).unwrap();
+    let got_w = rec.stereo().read_f32(&rec.stereo().weight).unwrap();
+    let host = engine.infer(&frame.left.color, &frame.right, &InferOptions::default()).unwrap();
+    let want_d = sref::depth(&host.disparity, host.occlusion.as_deref(), &k, &depth);
+    let want_w = sref::weight(&want_d, host.occlusion.as_deref(), &k, &depth);
+    let (mut fused, mut ed, mut ew) = (0, 0.0f32, 0.0f32);
+    for i in 0..want_d.len() {
+        assert!(got_d[i].is_finite() && got_w[i].is_finite(), "pixel {i} not written");
+        assert_eq!(got_d[i] > 0.0, want_d[i] > 0.0, "pixel {i}");
+        if want_d[i] > 0.0 {
+            fused += 1;
+            ed = ed.max((got_d[i] - want_d[i]).abs() / want_d[i]);
+        }
+        ew = ew.max((got_w[i] - want_w[i]).abs());
+    }
+    println!("device path vs host path: {fused} of {} pixels fused, depth {ed:.2e} relative, weight {ew:.2e}; {} voxels updated", want_d.len(), out.fusion.unwrap().voxels_updated);
+    assert!(fused > 100, "only {fused} pixels fused: the test proves little");
+    assert!(ed <= 2.5e-7 && ew < 1e-5);
+    assert!(out.fused() && out.fusion.unwrap().voxels_updated > 0);
+    assert!(out.tracking.is_none(), "a given pose is not tracked");
+}
+
+/// A depth video (exact depth of the room along a steady arc, 2.2 cm and 1.4 degrees a frame)
+/// is tracked from the first frame's pose; one frame in the middle is a view from elsewhere
+/// (the ceiling, from 1.5 m away) that cannot be matched to the model: it is reported as not
+/// tracked, nothing of it is fused (the volume's blocks and the model maps stay as they were),
+/// and the next frame is tracked against the model from the last good pose. Bound on the
+/// trajectory: exact depth leaves the association's nearest-pixel error, under 0.1 mm a frame
+/// at this resolution (tests/fusion_tracking.rs), and the model's own error (a fraction of a
+/// 2 cm voxel, about 1 mm) which each frame's alignment inherits: 3 mm ATE with margin.
+#[test]
+fn a_depth_video_is_tracked_and_a_lost_frame_skipped() {
+    let gpu = device();
+    let k = default_intrinsics(128, 96);
+    let scene = room_scene();
+    let poses = room_path(0.1).steady().poses(6, 30.0, 0.0).unwrap();
+    let params = ReconstructionParams::new(tsdf(0.02), DepthParams::new(0.1, 0.1, 8.0, 90.0));
+    let mut rec = Reconstruction::new(gpu, &k, params).unwrap();
+    let mut fused_poses = Vec::new();
+    for (i, sp) in poses.iter().enumerate() {
+        let view = scene.render(&k, &sp.pose);
+        let pose = (i == 0).then_some(sp.pose);
+        let out = rec.add_depth_frame(&view.depth.data, Some(&view.color.data), sp.timestamp, pose).unwrap();
+        assert!(out.fused(), "frame {i}: {:?}", out.failure());
+        fused_poses.push(*sp);
+        if i == 2 {
+            // the lost frame
+            let blocks = rec.volume().block_count();
+            let before = rec.preview().read().unwrap();
+            let away = look_at([ROOM_ORIGIN[0] - 1.5, ROOM_ORIGIN[1] + 1.2, 1.0], [ROOM_ORIGIN[0] - 1.4, ROOM_ORIGIN[1] + 1.3, 2.6], [1.0, 0.0, 0.0]).unwrap();
+            let other = scene.render(&k, &away);
+            let lost = rec.add_depth_frame(&other.depth.data, None, sp.timestamp + 0.01, None).unwrap();
+            println!("lost frame: {}", lost.failure().map(|f| f.to_string()).unwrap_or_default());
+            assert!(matches!(lost.failure(), Some(TrackFailure::TooFewInliers { .. } | TrackFailure::TooFar { .. } | TrackFailure::Degenerate { .. })), "{:?}", lost.tracking);
+            assert!(lost.pose.is_none() && lost.fusion.is_none());
+            assert_eq!(rec.volume().block_count(), blocks);
+            let after = rec.preview().read().unwrap();
+            assert!(before.depth.iter().zip(&after.depth).all(|(a, b)| a.to_bits() == b.to_bits()), "the model maps changed");
+        }
+    }
+    assert_eq!(rec.frames().len(), 7);
+    let traj = rec.trajectory();
+    assert_eq!(traj.len(), 6, "the lost frame is not in the trajectory");
+    let a = ate(&traj, &fused_poses, 0.005).unwrap();
+    let worst = traj.iter().zip(&fused_poses).map(|(e, g)| pose_distance(&e.pose, &g.pose)).fold((0.0f64, 0.0f64), |m, d| (m.0.max(d.0), m.1.max(d.1)));
+    println!("tracked 6 of 7 frames: ATE {:.2} mm (max {:.2} mm); largest pose error {:.2} mm, {:.3} degrees", a.rmse * 1e3, a.max * 1e3, worst.0 * 1e3, worst.1);
+    assert!(a.rmse < 3e-3 && worst.0 < 5e-3 && worst.1 < 0.3, "{a:?} {worst:?}");
+    // the mesh lies on the room's surfaces (exact distances): the bulk within a fraction of a voxel
+    let mesh = rec.mesh(&Default::default()).unwrap();
+    let mut d: Vec<f64> = mesh.positions.iter().map(|p| scene.closest_point(p.map(|v| v as f64)).distance).collect();
+    d.sort_by(f64::total_cmp);
+    let (med, p90) = (d[d.len() / 2], d[d.len() * 9 / 10]);
+    println!("mesh: {} vertices, distance to the room's surface median {:.2} mm, 90 % {:.2} mm", d.len(), med * 1e3, p90 * 1e3);
+    assert!(med < 2e-3 && p90 < 1e-2, "median {med}, 90 % {p90}");
+}
