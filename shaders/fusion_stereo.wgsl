@@ -2,7 +2,8 @@
 // `depth` turns the left disparity into depth z = fx B / (d + doffs), 0 where the pixel is not
 // fused (disparity not finite, <= 0 or over the maximum, depth out of range, occluded);
 // `weight` gives each fused pixel its update weight, the product of the switched-on terms:
-// 1 - occlusion probability, and the cosine between the depth map's normal and the pixel's ray;
+// 1 - occlusion probability, and the cosine between the depth map's normal (a normal map made
+// from it, the tracker's: KinectFusion's normals of the bilateral-filtered depth) and the ray;
 // `pack_color` packs the left image into the volume's RGBA8 colour input. The CPU reference
 // (fusion::stereo::reference) evaluates the same f32 expressions in the same order.
 
@@ -16,6 +17,7 @@
 @group(0) @binding(5) var<storage, read_write> weight_out: array<f32>;
 @group(0) @binding(6) var left: texture_2d<f32>;
 @group(0) @binding(7) var<storage, read_write> color_out: array<u32>;
+@group(0) @binding(8) var normals: texture_3d<f32>;
 
 fn finite(x: f32) -> bool {
     return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
@@ -48,42 +50,6 @@ fn depth(@builtin(global_invocation_id) gid: vec3<u32>) {
     depth_out[i] = z;
 }
 
-// The camera-frame point of pixel (x, y) at depth z.
-fn point(x: i32, y: i32, z: f32) -> vec3<f32> {
-    return vec3<f32>((f32(x) - p.intr.z) / p.intr.x * z, (f32(y) - p.intr.w) / p.intr.y * z, z);
-}
-
-fn depth_at(x: i32, y: i32) -> f32 {
-    if (x < 0 || y < 0 || x >= i32(p.size.x) || y >= i32(p.size.y)) {
-        return 0.0;
-    }
-    return depth_in[u32(y) * p.size.x + u32(x)];
-}
-
-struct Diff {
-    ok: bool,
-    v: vec3<f32>,
-}
-
-// The difference of the points either side of (x, y) along (sx, sy): central where both
-// neighbours have depth, else one-sided.
-fn diff(x: i32, y: i32, sx: i32, sy: i32, c: vec3<f32>) -> Diff {
-    var out: Diff;
-    let zp = depth_at(x + sx, y + sy);
-    let zm = depth_at(x - sx, y - sy);
-    out.ok = true;
-    if (zp > 0.0 && zm > 0.0) {
-        out.v = point(x + sx, y + sy, zp) - point(x - sx, y - sy, zm);
-    } else if (zp > 0.0) {
-        out.v = point(x + sx, y + sy, zp) - c;
-    } else if (zm > 0.0) {
-        out.v = c - point(x - sx, y - sy, zm);
-    } else {
-        out.ok = false;
-    }
-    return out;
-}
-
 @compute @workgroup_size(8, 8, 1)
 fn weight(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= p.size.x || gid.y >= p.size.y) {
@@ -103,23 +69,12 @@ fn weight(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (has(F_ANGLE_WEIGHT)) {
-            let x = i32(gid.x);
-            let y = i32(gid.y);
-            let c = point(x, y, z);
-            let dx = diff(x, y, 1, 0, c);
-            let dy = diff(x, y, 0, 1, c);
-            if (dx.ok && dy.ok) {
-                let a = dy.v;
-                let b = dx.v;
-                let n = vec3<f32>(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
-                let nl = sqrt(n.x * n.x + n.y * n.y + n.z * n.z);
-                let r = vec3<f32>((f32(x) - p.intr.z) / p.intr.x, (f32(y) - p.intr.w) / p.intr.y, 1.0);
+            // the normal map's normal (unit, camera frame; w = 1 where there is one) and the ray
+            let n = textureLoad(normals, vec3<u32>(gid.x, gid.y, 0u), 0);
+            if (n.w > 0.0) {
+                let r = vec3<f32>((f32(gid.x) - p.intr.z) / p.intr.x, (f32(gid.y) - p.intr.w) / p.intr.y, 1.0);
                 let rl = sqrt(r.x * r.x + r.y * r.y + r.z * r.z);
-                if (nl > 0.0) {
-                    w = w * (abs(n.x * r.x + n.y * r.y + n.z * r.z) / (nl * rl));
-                } else {
-                    w = 0.0;
-                }
+                w = w * (abs(n.x * r.x + n.y * r.y + n.z * r.z) / rl);
             } else {
                 w = 0.0;
             }

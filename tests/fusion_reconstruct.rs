@@ -52,7 +52,10 @@ fn a_stereo_frame_on_the_device_equals_the_host_path() {
     let got_w = rec.stereo().read_f32(&rec.stereo().weight).unwrap();
     let host = engine.infer(&frame.left.color, &frame.right, &InferOptions::default()).unwrap();
     let want_d = sref::depth(&host.disparity, host.occlusion.as_deref(), &k, &depth);
-    let want_w = sref::weight(&want_d, host.occlusion.as_deref(), &k, &depth);
+    // the view-angle weight's normals: the tracker's normal map of this depth (its pyramid's
+    // agreement with the reference is tests/fusion_tracking.rs's)
+    let normals = rec.tracker().read_level(0).unwrap().2;
+    let want_w = sref::weight(&want_d, Some(&normals), host.occlusion.as_deref(), &k, &depth);
     let (mut fused, mut ed, mut ew) = (0, 0.0f32, 0.0f32);
     for i in 0..want_d.len() {
         assert!(got_d[i].is_finite() && got_w[i].is_finite(), "pixel {i} not written");

@@ -7,6 +7,7 @@
 use std::sync::{Arc, OnceLock};
 
 use drnet_wgpu::fusion::stereo::{reference as sref, DepthParams, StereoDepth};
+use drnet_wgpu::fusion::tracking::{IcpParams, Tracker};
 use drnet_wgpu::fusion::Intrinsics;
 use drnet_wgpu::Gpu;
 use rand::{rngs::SmallRng, Rng, SeedableRng};
@@ -59,23 +60,28 @@ fn params(mask: bool, occ_w: bool, angle_w: bool) -> DepthParams {
 
 /// Every combination of the three switches, GPU against the reference: every output written
 /// (poisoned first), the fused set identical, depth to 2 ulp (one division, which Vulkan allows
-/// 2.5 ulp), weights to 1e-5 (a product of an occlusion term and a cosine of normalised cross
-/// products whose square roots and divisions are each within a few ulp).
+/// 2.5 ulp), weights to 1e-5 (a product of an occlusion term and a cosine whose square root and
+/// division are each within a few ulp). The view-angle weight's normals are the tracker's normal
+/// map of the depth (read back for the reference).
 #[test]
 fn depth_and_weight_kernels_match_the_reference() {
     let gpu = device();
     let k = k();
     let (disp, occ) = seeded(5);
-    let sd = StereoDepth::new(gpu, &k).unwrap();
+    let sd = StereoDepth::new(gpu.clone(), &k).unwrap();
+    let mut tracker = Tracker::new(gpu, &k, IcpParams { depth_min: 0.5, depth_max: 5.0, ..IcpParams::default() }).unwrap();
     sd.upload(&disp, Some(&occ)).unwrap();
     for combo in 0..8 {
         let p = params(combo & 1 != 0, combo & 2 != 0, combo & 4 != 0);
         sd.poison();
-        sd.run(&p, None).unwrap();
+        sd.run_depth(&p, None).unwrap();
+        tracker.set_frame_device(&sd.depth).unwrap();
+        sd.run_weight(&p, Some(tracker.normal_map())).unwrap();
         let got_d = sd.read_f32(&sd.depth).unwrap();
         let got_w = sd.read_f32(&sd.weight).unwrap();
+        let normals = tracker.read_level(0).unwrap().2;
         let want_d = sref::depth(&disp, Some(&occ), &k, &p);
-        let want_w = sref::weight(&want_d, Some(&occ), &k, &p);
+        let want_w = sref::weight(&want_d, Some(&normals), Some(&occ), &k, &p);
         let (mut ed, mut ew, mut fused, mut weighted_below_1) = (0.0f32, 0.0f32, 0, 0);
         for i in 0..disp.len() {
             assert!(got_d[i].is_finite() && got_w[i].is_finite(), "combo {combo} pixel {i}: not written ({} {})", got_d[i], got_w[i]);
@@ -96,8 +102,8 @@ fn depth_and_weight_kernels_match_the_reference() {
     }
 }
 
-/// Hand-computed values: z = fx B / (d + doffs); each rule that drops a pixel; a plane facing
-/// the camera gets the view-angle weight of its cosine with each ray, a tilted one less.
+/// Hand-computed values: z = fx B / (d + doffs); each rule that drops a pixel; the view-angle
+/// weight is the cosine between a pixel's normal and its ray, 0 without a normal.
 #[test]
 fn hand_computed_cases() {
     let k = Intrinsics { fx: 500.0, fy: 500.0, cx: 2.0, cy: 2.0, width: 5, height: 5 };
@@ -113,31 +119,26 @@ fn hand_computed_cases() {
     assert_eq!(&z[..3], &[0.0, 0.0, 0.0]);
     let p_doffs = DepthParams { doffs: 25.0, ..p };
     assert_eq!(sref::depth(&[25.0], Some(&[0.0]), &Intrinsics { width: 1, height: 1, ..k }, &p_doffs)[0], 1.0);
-    // a fronto-parallel plane at 2 m: the centre pixel's ray is the normal: weight (1 - 0.2) * 1
+    // a fronto-parallel plane: the centre pixel's ray is the normal: weight (1 - 0.2) * 1
     let flat = vec![2.0f32; 25];
-    let w = sref::weight(&flat, Some(&occ), &k, &p);
+    let facing = vec![[0.0, 0.0, -1.0, 1.0]; 25];
+    let w = sref::weight(&flat, Some(&facing), Some(&occ), &k, &p);
     assert!((w[12] - 0.8).abs() < 1e-6, "{}", w[12]);
     // the pixel one to the right: cos = 1 / sqrt(1 + (1/500)^2)
     let want = 0.8 / (1.0f32 + 1.0 / 250000.0).sqrt();
     assert!((w[13] - want).abs() < 1e-6, "{} vs {want}", w[13]);
-    // a plane tilted by 60 degrees about the y axis (z = 2 + tan(60) x): cos about 0.5
-    let tilted: Vec<f32> = (0..25)
-        .map(|i| {
-            let u = (i % 5) as f32 - 2.0;
-            // z (1 - tan60 u / fx) = 2 solves z = 2 + tan60 * x with x = u z / fx
-            2.0 / (1.0 - 3f32.sqrt() * u / 500.0)
-        })
-        .collect();
+    // a plane turned by 60 degrees: cos 0.5 at the centre
+    let turned = vec![[3f32.sqrt() / 2.0, 0.0, -0.5, 1.0]; 25];
     let p_angle = DepthParams { occlusion_weight: false, occlusion_mask: None, ..p };
-    let w = sref::weight(&tilted, None, &k, &p_angle);
-    assert!((w[12] - 0.5).abs() < 1e-3, "{}", w[12]);
+    let w = sref::weight(&flat, Some(&turned), None, &k, &p_angle);
+    assert!((w[12] - 0.5).abs() < 1e-6, "{}", w[12]);
     // no weights: 1 wherever there is depth
     let p_none = DepthParams { occlusion_weight: false, angle_weight: false, occlusion_mask: None, ..p };
-    assert!(sref::weight(&tilted, None, &k, &p_none).iter().all(|&w| w == 1.0));
-    // an isolated pixel has no normal: not fused with the view-angle weight
-    let mut lone = vec![0.0f32; 25];
-    lone[12] = 2.0;
-    assert_eq!(sref::weight(&lone, None, &k, &p_angle)[12], 0.0);
+    assert!(sref::weight(&flat, None, None, &k, &p_none).iter().all(|&w| w == 1.0));
+    // no normal: not fused with the view-angle weight
+    let mut some = facing.clone();
+    some[12][3] = 0.0;
+    assert_eq!(sref::weight(&flat, Some(&some), None, &k, &p_angle)[12], 0.0);
 }
 
 #[test]
@@ -147,9 +148,14 @@ fn bad_input_is_an_error() {
     assert!(sd.upload(&[1.0; 10], None).is_err());
     assert!(sd.upload_color(&[0.5; 10]).is_err());
     let bad = DepthParams { baseline: -0.1, ..params(true, true, true) };
-    assert!(sd.run(&bad, None).is_err());
+    assert!(sd.run_depth(&bad, None).is_err());
     let bad = DepthParams { occlusion_mask: Some(1.5), ..params(true, true, true) };
-    assert!(sd.run(&bad, None).is_err());
+    assert!(sd.run_depth(&bad, None).is_err());
+    // the view-angle weight needs a normal map, of the frame's size
+    assert!(sd.run_weight(&params(true, true, true), None).unwrap_err().to_string().contains("normal map"));
+    let small = drnet_wgpu::Tensor::new(&device(), drnet_wgpu::Shape::map(4, 3, 3), "small").unwrap();
+    assert!(sd.run_weight(&params(true, true, true), Some(&small)).is_err());
+    assert!(sd.run_weight(&params(true, true, false), None).is_ok());
 }
 
 /// The left image's colour packed on the device as the volume packs it on the host.
@@ -181,7 +187,7 @@ fn colour_is_packed_as_the_volume_packs_it() {
     let (disp, occ) = seeded(1);
     sd.upload(&disp, Some(&occ)).unwrap();
     sd.poison();
-    sd.run(&params(true, true, true), Some(&texture.create_view(&Default::default()))).unwrap();
+    sd.run_depth(&params(true, true, true), Some(&texture.create_view(&Default::default()))).unwrap();
     let got = sd.read(&sd.color).unwrap();
     for i in 0..n {
         let want = drnet_wgpu::fusion::volume::pack_rgb([rgba[4 * i], rgba[4 * i + 1], rgba[4 * i + 2]]);

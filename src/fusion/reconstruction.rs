@@ -72,7 +72,8 @@ impl ReconstructionParams {
 pub struct StageMs {
     /// The network (stereo frames).
     pub network: f64,
-    /// Disparity to depth and weights, or the depth upload.
+    /// Disparity to depth and weights (with the view-angle weight also the tracker's pyramid of
+    /// the depth, which tracking then reuses), or the depth upload.
     pub depth: f64,
     pub tracking: f64,
     pub integrate: f64,
@@ -134,6 +135,8 @@ pub struct Reconstruction {
     before_last: Option<Pose>,
     frames: Vec<FrameOutcome>,
     timing: bool,
+    /// The tracker's pyramid is this frame's (made for the stereo weights).
+    pyramid_ready: bool,
 }
 
 impl Reconstruction {
@@ -146,7 +149,7 @@ impl Reconstruction {
         let tracker = Tracker::new(gpu.clone(), k, params.icp)?;
         let stereo = StereoDepth::new(gpu.clone(), k)?;
         let view = RaycastView::new(gpu.clone(), k)?;
-        Ok(Reconstruction { gpu, k: *k, params, volume, tracker, stereo, view, last: None, before_last: None, frames: Vec::new(), timing: false })
+        Ok(Reconstruction { gpu, k: *k, params, volume, tracker, stereo, view, last: None, before_last: None, frames: Vec::new(), timing: false, pyramid_ready: false })
     }
 
     /// Waits for the device after each stage so [`FrameOutcome::ms`] splits the time by stage
@@ -169,6 +172,11 @@ impl Reconstruction {
 
     pub fn gpu(&self) -> &Arc<Gpu> {
         &self.gpu
+    }
+
+    /// The tracker (its pyramid and normal map are the last frame's).
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
     }
 
     /// The stereo kernels' buffers (the last frame's depth, weight and colour).
@@ -217,8 +225,8 @@ impl Reconstruction {
         self.wait()?;
         ms.network = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
-        self.stereo.run(&self.params.depth, self.params.color.then_some(left))?;
-        self.wait()?;
+        self.stereo.run_depth(&self.params.depth, self.params.color.then_some(left))?;
+        self.stereo_weights()?;
         ms.depth = t.elapsed().as_secs_f64() * 1e3;
         self.process(Depth::Own { color: self.params.color, weight: true }, timestamp, pose, ms)
     }
@@ -236,8 +244,8 @@ impl Reconstruction {
         if let (true, Some(c)) = (color, rgb) {
             self.stereo.upload_color(c)?;
         }
-        self.stereo.run(&self.params.depth, None)?;
-        self.wait()?;
+        self.stereo.run_depth(&self.params.depth, None)?;
+        self.stereo_weights()?;
         ms.depth = t.elapsed().as_secs_f64() * 1e3;
         self.process(Depth::Own { color, weight: true }, timestamp, pose, ms)
     }
@@ -265,6 +273,20 @@ impl Reconstruction {
         self.process(Depth::Device(frame), timestamp, pose, StageMs::default())
     }
 
+    /// The stereo depth's weights; with the view-angle weight first the tracker's pyramid of
+    /// the depth (its normal map is the weight's; tracking then reuses it, and its time counts
+    /// as the depth stage's).
+    fn stereo_weights(&mut self) -> Result<()> {
+        if self.params.depth.angle_weight {
+            self.tracker.set_frame_device(&self.stereo.depth)?;
+            self.pyramid_ready = true;
+            self.stereo.run_weight(&self.params.depth, Some(self.tracker.normal_map()))?;
+        } else {
+            self.stereo.run_weight(&self.params.depth, None)?;
+        }
+        self.wait()
+    }
+
     fn wait(&self) -> Result<()> {
         if self.timing {
             self.gpu.wait()?;
@@ -277,6 +299,7 @@ impl Reconstruction {
             p.validate()?;
         }
         let index = self.frames.len();
+        let pyramid_ready = std::mem::take(&mut self.pyramid_ready);
         let frame = match depth {
             Depth::Own { color, weight } => DeviceFrame {
                 depth: &self.stereo.depth,
@@ -295,7 +318,9 @@ impl Reconstruction {
                     (true, Some(b)) => last.compose(&b.inverse().compose(&last)),
                     _ => last,
                 };
-                self.tracker.set_frame_device(frame.depth)?;
+                if !pyramid_ready {
+                    self.tracker.set_frame_device(frame.depth)?;
+                }
                 let report = self.tracker.track(&ModelMaps::from_view(&self.view, &last), &initial)?;
                 ms.tracking = t.elapsed().as_secs_f64() * 1e3;
                 tracking = Some(report);

@@ -13,12 +13,14 @@
 //!
 //! **Weight** of a fused pixel: the product of the terms switched on, 1 with none:
 //! * occlusion ([`DepthParams::occlusion_weight`]): `1 - clamp(p, 0, 1)`;
-//! * view angle ([`DepthParams::angle_weight`]): `|n . r| / (|n| |r|)`, the cosine between the
-//!   depth map's normal `n = cross(dY, dX)` and the pixel's ray `r = ((x - cx) / fx, (y - cy) /
-//!   fy, 1)`, where `dX`, `dY` are the differences of the camera-frame points either side
-//!   (central where both neighbours have depth, else one-sided; weight 0 with neither, or for a
-//!   zero normal). KinectFusion weights by the same cosine; the paper stresses the normals of
-//!   the refined disparity as what makes this weight meaningful.
+//! * view angle ([`DepthParams::angle_weight`]): `|n . r| / |r|`, the cosine between the depth
+//!   map's unit normal `n` and the pixel's ray `r = ((x - cx) / fx, (y - cy) / fy, 1)`; weight 0
+//!   where the normal map has no normal. The normal map is KinectFusion's, made by the tracker
+//!   from the bilateral-filtered depth ([`crate::fusion::tracking::Tracker::normal_map`], the
+//!   cross product of the differences to the right and lower neighbours): unfiltered, a
+//!   disparity's sub-pixel noise turns per-pixel normals into noise at a few metres.
+//!   KinectFusion weights by the same cosine; the paper stresses the normals of the refined
+//!   disparity as what makes this weight meaningful.
 //!
 //! [`reference`] is the CPU version of both kernels.
 
@@ -30,7 +32,7 @@ use crate::fusion::{DeviceFrame, Intrinsics};
 use crate::gpu::kernel::{groups, Dispatch};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::tensor::map_read;
-use crate::gpu::{Gpu, Pipeline};
+use crate::gpu::{Gpu, Pipeline, Tensor};
 use crate::wgsl_struct;
 
 mod consts {
@@ -247,9 +249,10 @@ impl StereoDepth {
         Ok(())
     }
 
-    /// Depth and weight from the disparity (and occlusion) buffers, and with `left` (a 2D
-    /// float-sampleable texture of the frame's size) the colour: one submission, no readback.
-    pub fn run(&self, params: &DepthParams, left: Option<&wgpu::TextureView>) -> Result<()> {
+    /// Depth from the disparity (and occlusion) buffers, and with `left` (a 2D float-sampleable
+    /// texture of the frame's size) the colour: one submission, no readback. The weights follow
+    /// ([`StereoDepth::run_weight`]) once the depth's normal map is made.
+    pub fn run_depth(&self, params: &DepthParams, left: Option<&wgpu::TextureView>) -> Result<()> {
         params.validate()?;
         let u = params.uniforms(&self.k);
         self.gpu.queue.write_buffer(&self.uniform, 0, bytemuck::bytes_of(&u));
@@ -257,11 +260,6 @@ impl StereoDepth {
         let depth = Dispatch {
             pipeline: self.pipelines.depth.clone(),
             bind_group: self.gpu.bind_group(&self.pipelines.depth, &[("p", b(&self.uniform)), ("disparity", b(&self.disparity)), ("occlusion", b(&self.occlusion)), ("depth_out", b(&self.depth))])?,
-            workgroups: wg,
-        };
-        let weight = Dispatch {
-            pipeline: self.pipelines.weight.clone(),
-            bind_group: self.gpu.bind_group(&self.pipelines.weight, &[("p", b(&self.uniform)), ("occlusion", b(&self.occlusion)), ("depth_in", b(&self.depth)), ("weight_out", b(&self.weight))])?,
             workgroups: wg,
         };
         let pack = match left {
@@ -274,10 +272,41 @@ impl StereoDepth {
         };
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
         depth.encode(&mut enc.begin_compute_pass(&Default::default()));
-        weight.encode(&mut enc.begin_compute_pass(&Default::default()));
         if let Some(p) = &pack {
             p.encode(&mut enc.begin_compute_pass(&Default::default()));
         }
+        self.gpu.queue.submit([enc.finish()]);
+        Ok(())
+    }
+
+    /// The weights of the depth [`StereoDepth::run_depth`] made, with the view-angle term from
+    /// `normals` (a 4-channel `height x width` map of unit camera-frame normals, `w` = 1 where
+    /// there is one: [`crate::fusion::tracking::Tracker::normal_map`] of this depth), which the
+    /// view-angle weight needs. One submission, no readback.
+    pub fn run_weight(&self, params: &DepthParams, normals: Option<&Tensor>) -> Result<()> {
+        params.validate()?;
+        let s = crate::gpu::Shape::map(4, self.k.height, self.k.width);
+        let normals = match normals {
+            Some(t) if t.shape == s => &t.view,
+            Some(t) => return Err(Error::shape("stereo weights", format!("a {} normal map for a {s} frame", t.shape))),
+            None if params.angle_weight => return Err(Error::InvalidArgument("the view-angle weight needs the depth's normal map".into())),
+            None => self.gpu.placeholder(),
+        };
+        let u = params.uniforms(&self.k);
+        self.gpu.queue.write_buffer(&self.uniform, 0, bytemuck::bytes_of(&u));
+        let weight = Dispatch {
+            pipeline: self.pipelines.weight.clone(),
+            bind_group: self.gpu.bind_group(&self.pipelines.weight, &[
+                ("p", b(&self.uniform)),
+                ("occlusion", b(&self.occlusion)),
+                ("depth_in", b(&self.depth)),
+                ("weight_out", b(&self.weight)),
+                ("normals", wgpu::BindingResource::TextureView(normals)),
+            ])?,
+            workgroups: [groups(self.k.width, 8), groups(self.k.height, 8), 1],
+        };
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        weight.encode(&mut enc.begin_compute_pass(&Default::default()));
         self.gpu.queue.submit([enc.finish()]);
         Ok(())
     }
@@ -342,57 +371,34 @@ pub mod reference {
             .collect()
     }
 
-    /// Weights of the depth map `depth` (see the module documentation).
-    pub fn weight(depth: &[f32], occlusion: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
+    /// Weights of the depth map `depth` with its normal map `normals` (texels, `w` = 1 where
+    /// there is a normal; needed for the view-angle weight) (see the module documentation).
+    pub fn weight(depth: &[f32], normals: Option<&[[f32; 4]]>, occlusion: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
         let c = Camera32::from(k);
-        let (w, h) = (c.width as i32, c.height as i32);
-        let at = |x: i32, y: i32| if x < 0 || y < 0 || x >= w || y >= h { 0.0 } else { depth[(y * w + x) as usize] };
-        let point = |x: i32, y: i32, z: f32| [(x as f32 - c.cx) / c.fx * z, (y as f32 - c.cy) / c.fy * z, z];
-        let sub = |a: [f32; 3], b: [f32; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-        let diff = |x: i32, y: i32, sx: i32, sy: i32, ctr: [f32; 3]| -> Option<[f32; 3]> {
-            let (zp, zm) = (at(x + sx, y + sy), at(x - sx, y - sy));
-            if zp > 0.0 && zm > 0.0 {
-                Some(sub(point(x + sx, y + sy, zp), point(x - sx, y - sy, zm)))
-            } else if zp > 0.0 {
-                Some(sub(point(x + sx, y + sy, zp), ctr))
-            } else if zm > 0.0 {
-                Some(sub(ctr, point(x - sx, y - sy, zm)))
-            } else {
-                None
-            }
-        };
+        let w = c.width;
         let mut out = vec![0.0f32; depth.len()];
-        for y in 0..h {
-            for x in 0..w {
-                let i = (y * w + x) as usize;
-                let z = depth[i];
-                if z.is_nan() || z <= 0.0 {
-                    continue;
-                }
-                let mut wt = 1.0f32;
-                if p.occlusion_weight {
-                    let o = occlusion.map_or(f32::NAN, |o| o[i]);
-                    wt = if o.is_finite() { wt * (1.0 - o.clamp(0.0, 1.0)) } else { 0.0 };
-                }
-                if p.angle_weight {
-                    let ctr = point(x, y, z);
-                    wt = match (diff(x, y, 1, 0, ctr), diff(x, y, 0, 1, ctr)) {
-                        (Some(b), Some(a)) => {
-                            let n = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-                            let nl = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                            let r = [(x as f32 - c.cx) / c.fx, (y as f32 - c.cy) / c.fy, 1.0];
-                            let rl = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
-                            if nl > 0.0 {
-                                wt * ((n[0] * r[0] + n[1] * r[1] + n[2] * r[2]).abs() / (nl * rl))
-                            } else {
-                                0.0
-                            }
-                        }
-                        _ => 0.0,
-                    };
-                }
-                out[i] = wt;
+        for (i, o) in out.iter_mut().enumerate() {
+            let z = depth[i];
+            if z.is_nan() || z <= 0.0 {
+                continue;
             }
+            let mut wt = 1.0f32;
+            if p.occlusion_weight {
+                let o = occlusion.map_or(f32::NAN, |o| o[i]);
+                wt = if o.is_finite() { wt * (1.0 - o.clamp(0.0, 1.0)) } else { 0.0 };
+            }
+            if p.angle_weight {
+                let n = normals.map_or([0.0; 4], |n| n[i]);
+                wt = if n[3] > 0.0 {
+                    let (x, y) = ((i % w) as f32, (i / w) as f32);
+                    let r = [(x - c.cx) / c.fx, (y - c.cy) / c.fy, 1.0];
+                    let rl = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+                    wt * ((n[0] * r[0] + n[1] * r[1] + n[2] * r[2]).abs() / rl)
+                } else {
+                    0.0
+                };
+            }
+            *o = wt;
         }
         out
     }

@@ -613,6 +613,13 @@ impl Tracker {
         Ok(())
     }
 
+    /// Level 0's normal map (camera frame, towards the camera, `w` = 1 where there is a normal):
+    /// KinectFusion's normals of the bilateral-filtered depth of the frame last set, on the
+    /// device (the stereo kernels' view-angle weight reads it).
+    pub fn normal_map(&self) -> &Tensor {
+        &self.levels[0].normal
+    }
+
     /// Level `l`'s maps read back: (depth, vertex texels, normal texels). Blocks.
     pub fn read_level(&self, l: usize) -> Result<(Vec<f32>, Texels, Texels)> {
         let level = &self.levels[l];
