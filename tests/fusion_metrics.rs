@@ -216,3 +216,75 @@ fn bad_metric_inputs_are_errors() {
     let d = TempDir::new("metre");
     assert!(matches!(evaluate(d.join("r.ply"), d.join("g.ply"), &opts(0.01)), Err(drnet_wgpu::Error::Io { .. })));
 }
+
+/// The plane 0.5 x - z + 2 = 0 (turned about 27 degrees about y) seen by a 48x36 camera: its exact
+/// depth and its unit normal, facing the camera.
+fn tilted_plane() -> (Vec<f32>, Vec<[f32; 3]>, drnet_wgpu::fusion::Intrinsics) {
+    let k = drnet_wgpu::fusion::Intrinsics { fx: 40.0, fy: 40.0, cx: 23.5, cy: 17.5, width: 48, height: 36 };
+    let depth = (0..48 * 36).map(|i| (2.0 / (1.0 - 0.5 * ((i % 48) as f64 - k.cx) / k.fx)) as f32).collect();
+    let l = 1.25f32.sqrt();
+    (depth, vec![[0.5 / l, 0.0, -1.0 / l]; 48 * 36], k)
+}
+
+/// The normal error of a depth map: the exact depth of a plane gives its normal (filtered or
+/// not), seeded noise gives a larger error that the filter lowers, a mask restricts the pixels,
+/// wrong sizes are errors.
+#[test]
+fn normal_error_of_a_depth_map() {
+    use drnet_wgpu::fusion::metrics::normal_error;
+    use drnet_wgpu::fusion::tracking::IcpParams;
+    let (depth, gt, k) = tilted_plane();
+    let filter = IcpParams { depth_min: 0.3, depth_max: 5.0, ..IcpParams::default() };
+    let raw = normal_error(&depth, &gt, &k, None, None).unwrap();
+    let filtered = normal_error(&depth, &gt, &k, None, Some(&filter)).unwrap();
+    // the last column and row have no right / lower neighbour
+    assert_eq!(raw.pixels, 47 * 35);
+    println!("exact plane: raw {raw:?}, filtered {filtered:?}");
+    assert!(raw.mean_deg < 0.01 && raw.within_10_deg == 1.0, "{raw:?}");
+    // the filter's window is cut at the image's edge, which bends the depth there: the median
+    // stays near 0, the outermost pixels are off
+    assert!(filtered.median_deg < 0.05 && filtered.within_10_deg > 0.95, "{filtered:?}");
+    let mut r = rng(7);
+    let noisy: Vec<f32> = depth.iter().map(|z| z + 0.01 * r.gen_range(-1.0f32..1.0)).collect();
+    let raw_n = normal_error(&noisy, &gt, &k, None, None).unwrap();
+    let filtered_n = normal_error(&noisy, &gt, &k, None, Some(&filter)).unwrap();
+    println!("1 cm noise: raw {raw_n:?}, filtered {filtered_n:?}");
+    assert!(raw_n.mean_deg > 5.0 && filtered_n.mean_deg < raw_n.mean_deg, "{raw_n:?} {filtered_n:?}");
+    let left_half: Vec<bool> = (0..depth.len()).map(|i| i % 48 < 24).collect();
+    assert_eq!(normal_error(&depth, &gt, &k, Some(&left_half), None).unwrap().pixels, 24 * 35);
+    let mut no_gt = gt.clone();
+    no_gt[0] = [f32::NAN; 3];
+    assert_eq!(normal_error(&depth, &no_gt, &k, None, None).unwrap().pixels, 47 * 35 - 1);
+    assert_eq!(normal_error(&vec![0.0; depth.len()], &gt, &k, None, None).unwrap().pixels, 0);
+    assert!(normal_error(&depth[1..], &gt, &k, None, None).is_err());
+    assert!(normal_error(&depth, &gt, &k, Some(&left_half[1..]), None).is_err());
+}
+
+/// The part of a mesh a view saw: a square in front of the camera is kept, the same square
+/// behind it (hidden) and one behind the camera are not, nor is anything past `depth_max`.
+#[test]
+fn visible_part_keeps_what_a_view_saw() {
+    use drnet_wgpu::fusion::metrics::visible_part;
+    use drnet_wgpu::fusion::Pose;
+    let k = drnet_wgpu::fusion::Intrinsics { fx: 40.0, fy: 40.0, cx: 23.5, cy: 17.5, width: 48, height: 36 };
+    // the camera looks along +z from (0.5, 0.5, 0): the unit square at z = 2 fills its middle
+    let pose = Pose { t: [0.5, 0.5, 0.0], ..Pose::IDENTITY };
+    let front = square(0.0, 1.0, 2.0, 4);
+    let depth: Vec<f32> = (0..48 * 36)
+        .map(|i| {
+            let (x, y) = (((i % 48) as f64 - k.cx) / k.fx * 2.0, ((i / 48) as f64 - k.cy) / k.fy * 2.0);
+            if x.abs() <= 0.5 && y.abs() <= 0.5 { 2.0 } else { 0.0 }
+        })
+        .collect();
+    let mut scene = front.clone();
+    for (z, _) in [(3.0, "hidden"), (-2.0, "behind the camera")] {
+        let m = square(0.0, 1.0, z, 4);
+        let base = scene.positions.len() as u32;
+        scene.positions.extend(&m.positions);
+        scene.triangles.extend(m.triangles.iter().map(|t| t.map(|i| i + base)));
+    }
+    let seen = visible_part(&scene, &[(&depth, pose)], &k, 0.01, 5.0);
+    assert_eq!(seen.triangles, front.triangles, "only the front square");
+    assert_eq!(seen.positions.len(), scene.positions.len(), "vertices are kept, faces selected");
+    assert!(visible_part(&scene, &[(&depth, pose)], &k, 0.01, 1.5).triangles.is_empty());
+}

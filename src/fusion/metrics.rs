@@ -386,3 +386,79 @@ pub fn evaluate(recon_path: impl AsRef<Path>, gt_path: impl AsRef<Path>, opts: &
     let gt = crate::io::read_ply(gt_path.as_ref())?;
     evaluate_meshes(&recon, &gt, opts)
 }
+
+// ------------------------------------------------------------------------ depth-map figures
+
+/// The surface-normal error of one depth map (StereoDRNet's supplementary metric): normals
+/// from the depth as KinectFusion makes them (the bilateral filter of
+/// [`super::tracking::IcpParams`], then the cross product of the differences to the right and
+/// lower neighbours, [`super::tracking::reference::vertex_normal`]) against the ground truth's,
+/// in degrees.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct NormalError {
+    pub mean_deg: f64,
+    pub median_deg: f64,
+    /// Share of the compared pixels within 10 degrees.
+    pub within_10_deg: f64,
+    /// Pixels compared: a normal from the depth, a finite ground-truth normal, and in the mask.
+    pub pixels: usize,
+}
+
+/// [`NormalError`] of `depth` (metres, 0 = none, `k`'s size) against camera-frame unit normals
+/// `gt` (NaN where none), over the pixels where `mask` (when given) is true; `filter` is the
+/// bilateral filter applied first (KinectFusion's; `None`: the raw depth's normals).
+pub fn normal_error(depth: &[f32], gt: &[[f32; 3]], k: &super::Intrinsics, mask: Option<&[bool]>, filter: Option<&super::tracking::IcpParams>) -> Result<NormalError> {
+    let n = (k.width * k.height) as usize;
+    if depth.len() != n || gt.len() != n || mask.is_some_and(|m| m.len() != n) {
+        return Err(Error::InvalidArgument(format!("normal error: maps of {} / {} / {:?} pixels for a {}x{} camera", depth.len(), gt.len(), mask.map(|m| m.len()), k.width, k.height)));
+    }
+    let filtered = filter.map(|p| super::tracking::reference::bilateral(depth, k.width as usize, k.height as usize, p));
+    let (_, normals) = super::tracking::reference::vertex_normal(filtered.as_deref().unwrap_or(depth), k);
+    let mut err: Vec<f64> = Vec::new();
+    for i in 0..n {
+        let (c, g) = (normals[i], gt[i]);
+        if c[3] == 0.0 || !g.iter().all(|v| v.is_finite()) || mask.is_some_and(|m| !m[i]) {
+            continue;
+        }
+        let d = (c[0] as f64 * g[0] as f64 + c[1] as f64 * g[1] as f64 + c[2] as f64 * g[2] as f64).clamp(-1.0, 1.0);
+        err.push(d.acos().to_degrees());
+    }
+    if err.is_empty() {
+        return Ok(NormalError { mean_deg: f64::NAN, median_deg: f64::NAN, within_10_deg: 0.0, pixels: 0 });
+    }
+    let mean = err.iter().sum::<f64>() / err.len() as f64;
+    let within = err.iter().filter(|e| **e <= 10.0).count() as f64 / err.len() as f64;
+    err.sort_by(f64::total_cmp);
+    Ok(NormalError { mean_deg: mean, median_deg: err[err.len() / 2], within_10_deg: within, pixels: err.len() })
+}
+
+/// The part of a ground-truth mesh some view saw: the triangles with a corner or the centroid
+/// visible in one of `views` (exact depth, 0 where none; intrinsics `k`; camera-to-world pose)
+/// within `tolerance` metres of that view's depth at the nearest pixel, at a depth up to
+/// `depth_max`. Scores against it measure completeness over what a reconstruction could have
+/// seen.
+pub fn visible_part(gt: &Mesh, views: &[(&[f32], super::Pose)], k: &super::Intrinsics, tolerance: f64, depth_max: f64) -> Mesh {
+    let (w, h) = (k.width as i64, k.height as i64);
+    let inv: Vec<(super::Pose, &[f32])> = views.iter().map(|(d, p)| (p.inverse(), *d)).collect();
+    let seen = |p: V3| {
+        inv.iter().any(|(t_cw, depth)| {
+            let q = t_cw.apply(p);
+            let Some([u, v]) = k.project(q) else { return false };
+            let (ui, vi) = ((u + 0.5).floor() as i64, (v + 0.5).floor() as i64);
+            if ui < 0 || vi < 0 || ui >= w || vi >= h {
+                return false;
+            }
+            let z = depth[(vi * w + ui) as usize] as f64;
+            z > 0.0 && z <= depth_max && (q[2] - z).abs() <= tolerance
+        })
+    };
+    let mut keep = Vec::new();
+    for t in &gt.triangles {
+        let p = t.map(|i| to_f64(gt.positions[i as usize]));
+        let c = scale([p[0][0] + p[1][0] + p[2][0], p[0][1] + p[1][1] + p[2][1], p[0][2] + p[1][2] + p[2][2]], 1.0 / 3.0);
+        if seen(c) || p.iter().any(|q| seen(*q)) {
+            keep.push(*t);
+        }
+    }
+    Mesh { triangles: keep, ..gt.clone() }
+}
