@@ -16,7 +16,7 @@ use drnet_wgpu::fusion::{Intrinsics, Pose, Reconstruction, ReconstructionParams,
 use drnet_wgpu::io::{self, FloatMap, PlyFormat, RgbImage};
 use serde_json::json;
 
-use super::{answer_desc, check_out_file, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
+use super::{answer_desc, check_out_file, ensure_out_dir, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
 
 const ABOUT: &str = "Reconstruct a stereo video (or an RGB-D sequence) into a mesh and a camera trajectory: network depth, ICP tracking, TSDF fusion on the GPU";
 
@@ -351,6 +351,7 @@ pub fn run(args: Args) -> CliResult<()> {
         if args.save_depth {
             let d = rec.stereo().read_f32(&rec.stereo().depth)?;
             let map = FloatMap { width: k.width as usize, height: k.height as usize, data: d };
+            ensure_out_dir(&args.out.join("depth"))?;
             write_depth_png(args.out.join("depth").join(format!("{name}.png")), &map, 5000.0).map_err(CliError::output)?;
         }
         if let Some(f) = out.failure() {
@@ -380,6 +381,7 @@ pub fn run(args: Args) -> CliResult<()> {
     let last = rec.pose().ok_or_else(|| CliError::failure("no frame was fused"))?;
     let preview = args.out.join("preview.png");
     let maps = rec.raycast(&k, &last)?;
+    ensure_out_dir(&args.out)?;
     drnet_wgpu::fusion::reference::write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
     let t = Instant::now();
     let mesh = rec.mesh(&MeshParams { min_weight: args.min_weight })?;
