@@ -7,7 +7,7 @@
 #   scripts/experiment.sh [OUT] [FRAMES] [WIDTH] [HEIGHT]      (default: out/experiment 30 384 288)
 #
 # The defaults are the run in docs/reconstruction.md. On lavapipe (2 cores, other jobs running) it
-# took 17 minutes: the network 20 s a frame (cached in OUT/network/ for a second run), the 16
+# took 14-16 minutes: the network 20 s a frame (cached in OUT/network/ for a second run), the 16
 # fusion runs 10-24 s each. Outputs: OUT/results.md (the tables), results.json, meshes.png (the
 # figure, docs/reconstruction.png), meshes/*.ply, previews/*.png; the sequence in OUT/seq.
 set -euo pipefail
