@@ -1,7 +1,10 @@
 //! Renders `shaders/conv.wgsl.in` into the convolution kernel: its register tile
 //! (4 x OC4 output channels x XT x positions, `src/ops/conv_tile.rs`) is unrolled here because
-//! WGSL cannot keep an indexed array in registers. The result is written to `OUT_DIR` (never
-//! committed, so it cannot go stale) and included by `src/ops/conv.rs`.
+//! WGSL cannot keep an indexed array in registers; the same tile serves the direct convolution
+//! and the Winograd convolution's batched GEMM. Renders `shaders/winograd.wgsl.in` too: the
+//! Winograd input and output transforms (`src/ops/winograd_mats.rs`), written out as
+//! straight-line code. The results are written to `OUT_DIR` (never committed, so they cannot go
+//! stale) and included by `src/ops/conv.rs` and `src/ops/winograd.rs`.
 
 use std::fmt::Write as _;
 
@@ -10,6 +13,11 @@ mod tile {
     include!("src/ops/conv_tile.rs");
 }
 use tile::{MAX_OC4 as GROUPS, XT};
+
+#[allow(dead_code)]
+mod wino {
+    include!("src/ops/winograd_mats.rs");
+}
 
 /// Groups j are computed when OC4 > cond(j): 0 always, 1 when OC4 >= 2, 2-3 when OC4 >= 4.
 fn cond(j: u32) -> u32 {
@@ -33,6 +41,27 @@ fn acc_decl() -> String {
 fn loads(ind: usize) -> String {
     let lines: Vec<String> = (0..XT).map(|i| format!("{}let v{i} = ld(xb + {i} * sw, yi, layer, ok);", sp(ind))).collect();
     lines.join("\n")
+}
+
+/// The batched GEMM's loads: XT positions 8 apart (8 lanes load 8 consecutive vec4s), always
+/// in range.
+fn gemm_loads(ind: usize) -> String {
+    let lines: Vec<String> = (0..XT).map(|i| format!("{}let v{i} = vin[at + {}u];", sp(ind), 8 * i)).collect();
+    lines.join("\n")
+}
+
+/// The batched GEMM's stores: group j of the tile into its layer, when the layer has it.
+fn gemm_fin() -> String {
+    let blocks = (0..GROUPS)
+        .map(|j| {
+            let ind = if cond(j) > 0 { 8 } else { 4 };
+            let mut lines = vec![format!("{}if (oc0 + {j}u < cout4) {{", sp(ind))];
+            lines.extend((0..XT).map(|i| format!("{}mout[out + {j}u * VW * VH + {}u] = a{j}{i};", sp(ind + 4), 8 * i)));
+            lines.push(format!("{}}}", sp(ind)));
+            (j, lines)
+        })
+        .collect();
+    guarded(blocks, 4).join("\n")
 }
 
 /// a_ji += m_j * input i: v_i (one tap's loads), or u_(i + shift) (a row window).
@@ -119,18 +148,149 @@ fn fin() -> String {
     guarded(blocks, 4).join("\n")
 }
 
-fn main() {
-    let template = "shaders/conv.wgsl.in";
+/// `sum_k c[k] * x[k]` over the non-zero coefficients, as WGSL.
+fn combo(c: &[f64], x: &[String]) -> String {
+    let mut s = String::new();
+    for (&c, x) in c.iter().zip(x) {
+        if c == 0.0 {
+            continue;
+        }
+        let term = if c.abs() == 1.0 { x.clone() } else { format!("{:?} * {x}", c.abs()) };
+        if s.is_empty() {
+            s = if c < 0.0 { format!("-{term}") } else { term };
+        } else {
+            s = format!("{s} {} {term}", if c < 0.0 { "-" } else { "+" });
+        }
+    }
+    if s.is_empty() {
+        "vec4<f32>(0.0)".into()
+    } else {
+        s
+    }
+}
+
+/// Applies `mats[a]` (rows x n_a) along each axis a (D, H, W) of the n_d x n_h x n_w values
+/// named `{src}_{z}_{y}_{x}`, one axis after the other (W, then H, then D), into variables
+/// `{dst}_{z}_{y}_{x}`; returns the code and the output extents.
+fn separable(mats: [&[Vec<f64>]; 3], src: &str, dst: &str, n: [usize; 3], ind: usize) -> (Vec<String>, [usize; 3]) {
+    let mut code = Vec::new();
+    let mut cur = n;
+    let mut name = src.to_string();
+    for (step, axis) in [2usize, 1, 0].into_iter().enumerate() {
+        let rows = mats[axis].len();
+        let mut next = cur;
+        next[axis] = rows;
+        let out = if step == 2 { dst.to_string() } else { format!("{dst}{step}") };
+        for z in 0..next[0] {
+            for y in 0..next[1] {
+                for x in 0..next[2] {
+                    let o = [z, y, x];
+                    let r = o[axis];
+                    let xs: Vec<String> = (0..cur[axis])
+                        .map(|k| {
+                            let mut i = o;
+                            i[axis] = k;
+                            format!("{name}_{}_{}_{}", i[0], i[1], i[2])
+                        })
+                        .collect();
+                    code.push(format!("{}let {out}_{z}_{y}_{x} = {};", sp(ind), combo(&mats[axis][r], &xs)));
+                }
+            }
+        }
+        name = out;
+        cur = next;
+    }
+    (code, cur)
+}
+
+/// The input and output transforms of one variant (see shaders/winograd.wgsl.in).
+fn wino_entries(suffix: &str, tile_m: [u32; 3]) -> String {
+    let axes = tile_m.map(wino::axis);
+    let alpha = [0, 1, 2].map(|a| axes[a].alpha() as usize);
+    let m = tile_m.map(|v| v as usize);
+    let total = alpha.iter().product::<usize>();
+    let tile = format!("vec3<u32>({}u, {}u, {}u)", m[2], m[1], m[0]);
+    let mut s = String::new();
+    // input transform: one tile of one input channel group
+    let _ = writeln!(s, "@compute @workgroup_size(64, 1, 1)\nfn in_{suffix}(@builtin(global_invocation_id) gid: vec3<u32>) {{");
+    let _ = writeln!(s, "    let groups = p.slab.y;\n    let blk = gid.z / groups;\n    let g = gid.z % groups;");
+    let _ = writeln!(s, "    let t = p.slab.x + blk * (VW * VH) + gid.y * VW + gid.x;\n    if (t >= p.tiles.w) {{\n        return;\n    }}");
+    let _ = writeln!(s, "    let i0 = vec3<i32>(tile_origin(t, {tile})) - p.pad.xyz;");
+    let _ = writeln!(s, "    let dl = vec3<i32>(p.dil.xyz);\n    let base = p.src.w + g * p.src.z;");
+    for z in 0..alpha[0] {
+        for y in 0..alpha[1] {
+            for x in 0..alpha[2] {
+                let _ = writeln!(s, "    let d_{z}_{y}_{x} = ld(i0 + dl * vec3<i32>({x}, {y}, {z}), base);");
+            }
+        }
+    }
+    let (code, _) = separable([&axes[0].bt, &axes[1].bt, &axes[2].bt], "d", "v", alpha, 4);
+    s.push_str(&code.join("\n"));
+    let _ = writeln!(s, "\n    let lo = blk * {total}u * groups + g;\n    let at = gid.y * VW + gid.x;");
+    for z in 0..alpha[0] {
+        for y in 0..alpha[1] {
+            for x in 0..alpha[2] {
+                let xi = (z * alpha[1] + y) * alpha[2] + x;
+                let _ = writeln!(s, "    vbuf[(lo + {xi}u * groups) * VW * VH + at] = v_{z}_{y}_{x};");
+            }
+        }
+    }
+    s.push_str("}\n\n");
+    // output transform: one tile of one output channel group
+    let _ = writeln!(s, "@compute @workgroup_size(64, 1, 1)\nfn out_{suffix}(@builtin(global_invocation_id) gid: vec3<u32>) {{");
+    let _ = writeln!(s, "    let groups = p.slab.y;\n    let blk = gid.z / groups;\n    let og = gid.z % groups;");
+    let _ = writeln!(s, "    let t = p.slab.x + blk * (VW * VH) + gid.y * VW + gid.x;\n    if (t >= p.tiles.w) {{\n        return;\n    }}");
+    let _ = writeln!(s, "    let o0 = tile_origin(t, {tile});\n    let lo = blk * {total}u * groups + og;\n    let at = gid.y * VW + gid.x;");
+    for z in 0..alpha[0] {
+        for y in 0..alpha[1] {
+            for x in 0..alpha[2] {
+                let xi = (z * alpha[1] + y) * alpha[2] + x;
+                let _ = writeln!(s, "    let m_{z}_{y}_{x} = mbuf[(lo + {xi}u * groups) * VW * VH + at];");
+            }
+        }
+    }
+    let (code, _) = separable([&axes[0].at, &axes[1].at, &axes[2].at], "m", "y", alpha, 4);
+    s.push_str(&code.join("\n"));
+    s.push('\n');
+    for z in 0..m[0] {
+        for y in 0..m[1] {
+            for x in 0..m[2] {
+                let _ = writeln!(s, "    emit(o0 + p.dil.xyz * vec3<u32>({x}u, {y}u, {z}u), og, y_{z}_{y}_{x});");
+            }
+        }
+    }
+    s.push_str("}\n");
+    s
+}
+
+/// Renders `template` (replacing each placeholder) into OUT_DIR/`name`.
+fn render(template: &str, name: &str, parts: &[(&str, String)]) {
     println!("cargo::rerun-if-changed={template}");
-    println!("cargo::rerun-if-changed=src/ops/conv_tile.rs");
-    let mut t = std::fs::read_to_string(template).expect("read shaders/conv.wgsl.in");
-    for (k, v) in [("{{ACC}}", acc_decl()), ("{{LOADS}}", loads(20)), ("{{TAP}}", tap(20, None)), ("{{FIN}}", fin()), ("{{ROW3}}", row3(20))] {
+    let mut t = std::fs::read_to_string(template).unwrap_or_else(|e| panic!("read {template}: {e}"));
+    for (k, v) in parts {
         assert!(t.contains(k), "{template}: no placeholder {k}");
-        t = t.replace(k, &v);
+        t = t.replace(k, v);
     }
     assert!(!t.contains("{{"), "{template}: an unknown placeholder is left");
     let mut out = String::new();
-    let _ = write!(out, "// GENERATED at build time by build.rs from shaders/conv.wgsl.in: edit those, not this.\n{t}");
-    let path = std::path::Path::new(&std::env::var("OUT_DIR").expect("OUT_DIR")).join("conv.wgsl");
-    std::fs::write(&path, out).expect("write conv.wgsl");
+    let _ = write!(out, "// GENERATED at build time by build.rs from {template}: edit those, not this.\n{t}");
+    let path = std::path::Path::new(&std::env::var("OUT_DIR").expect("OUT_DIR")).join(name);
+    std::fs::write(&path, out).unwrap_or_else(|e| panic!("write {name}: {e}"));
+}
+
+fn main() {
+    println!("cargo::rerun-if-changed=src/ops/conv_tile.rs");
+    println!("cargo::rerun-if-changed=src/ops/winograd_mats.rs");
+    render("shaders/conv.wgsl.in", "conv.wgsl", &[
+        ("{{ACC}}", acc_decl()),
+        ("{{LOADS}}", loads(20)),
+        ("{{TAP}}", tap(20, None)),
+        ("{{FIN}}", fin()),
+        ("{{ROW3}}", row3(20)),
+        ("{{GEMM_LOADS}}", gemm_loads(8)),
+        ("{{GEMM_TAP}}", tap(8, None)),
+        ("{{GEMM_FIN}}", gemm_fin()),
+    ]);
+    let entries: Vec<String> = wino::VARIANTS.iter().map(|(suffix, m)| wino_entries(suffix, *m)).collect();
+    render("shaders/winograd.wgsl.in", "winograd.wgsl", &[("{{ENTRIES}}", entries.join("\n"))]);
 }

@@ -1,7 +1,11 @@
 //! Per-kernel speed at the network's own shapes for a 960x540 input (padded to 960x544,
-//! maxdisp 192). Prints time and GFLOP/s (2 x multiply-accumulates) per kernel.
+//! maxdisp 192). Prints time and GFLOP/s (2 x multiply-accumulates of the direct convolution,
+//! so a Winograd row's figure is its effective rate) per kernel. Each convolution is timed with
+//! the direct kernel and with every Winograd variant that computes it; `*` marks the engine's
+//! pick.
 //!
-//! `cargo bench --bench kernels [-- FILTER] [--runs N]`; `DRNET_ADAPTER` picks the adapter.
+//! `cargo bench --bench kernels [-- FILTER] [--runs N] [--split]`; `DRNET_ADAPTER` picks the
+//! adapter; `--split` also times a Winograd convolution's three kernels apart.
 
 use std::time::Instant;
 
@@ -9,7 +13,7 @@ use drnet_wgpu::gpu::run;
 use drnet_wgpu::gpu::Op;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
-use drnet_wgpu::ops::{cost_volume, median, pool, regression, subpixel};
+use drnet_wgpu::ops::{cost_volume, median, pool, regression, subpixel, winograd};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 
 /// User + system CPU time of this process (Linux), in seconds.
@@ -26,6 +30,8 @@ struct Bench<'a> {
     gpu: &'a Gpu,
     filter: Option<String>,
     runs: usize,
+    split: bool,
+    slabs: std::sync::Arc<winograd::Slabs>,
 }
 
 fn seeded(n: usize, seed: u32) -> Vec<f32> {
@@ -69,7 +75,7 @@ impl Bench<'_> {
         } else {
             String::new()
         };
-        println!("{name:<44} {:>10.1} ms {:>8.2} GMac {:>8.1} GFLOP/s{extra}", t * 1e3, op.macs as f64 / 1e9, gflops);
+        println!("{name:<56} {:>10.1} ms {:>8.2} GMac {:>8.1} GFLOP/s{extra}", t * 1e3, op.macs as f64 / 1e9, gflops);
     }
 
     fn tensor(&self, s: Shape, seed: u32) -> Tensor {
@@ -95,10 +101,9 @@ impl Bench<'_> {
         self.time(name, &op);
     }
 
+    /// A convolution with the direct kernel, then with each Winograd variant that computes it
+    /// (rows named `NAME [VARIANT]`; the one the engine picks is marked with a `*`).
     fn conv(&self, name: &str, s: Shape, cout: u32, k: [u32; 3], spec: ConvSpec) {
-        if !self.wanted(name) {
-            return;
-        }
         let g = self.gpu;
         let taps: u32 = k.iter().product();
         let cw = ConvWeights {
@@ -108,12 +113,47 @@ impl Bench<'_> {
             weight: seeded((cout * s.c * taps) as usize, 7).iter().map(|v| v * 0.05).collect(),
             bias: None,
         };
-        let w = GpuConvWeights::new(g, &cw).unwrap();
-        let x = self.tensor(s, 1);
-        let so = spec.out_shape(s, cout, k).unwrap();
-        let y = Tensor::new(g, so, "y").unwrap();
-        let op = conv(g, (&x).into(), (&y).into(), &w, &spec, None, None).unwrap();
-        self.time(name, &op);
+        let picked = winograd::choose(&cw, &spec, &self.slabs);
+        let mut algos = vec![(None, format!("{name} [direct]{}", if picked.is_none() { "*" } else { "" }))];
+        for v in winograd::Variant::ALL {
+            if winograd::unsupported(&cw, &spec, v, &self.slabs).is_none() {
+                algos.push((Some(v), format!("{name} [{v}]{}", if picked == Some(v) { "*" } else { "" })));
+            }
+        }
+        for (algo, name) in algos {
+            if !self.wanted(&name) {
+                continue;
+            }
+            let w = match algo {
+                Some(v) => GpuConvWeights::winograd(g, &cw, &spec, v, &self.slabs).unwrap(),
+                None => GpuConvWeights::new(g, &cw).unwrap(),
+            };
+            let x = self.tensor(s, 1);
+            let so = spec.out_shape(s, cout, k).unwrap();
+            let y = Tensor::new(g, so, "y").unwrap();
+            let op = conv(g, (&x).into(), (&y).into(), &w, &spec, None, None).unwrap();
+            self.time(&name, &op);
+            if algo.is_some() && self.split {
+                self.split_stages(op);
+            }
+        }
+    }
+
+    /// A Winograd convolution's three kernels timed apart (`--split`): input transform, GEMM,
+    /// output transform.
+    fn split_stages(&self, op: Op) {
+        let Op { dispatches, owned, .. } = op;
+        let mut parts: Vec<(&str, Vec<drnet_wgpu::gpu::kernel::Dispatch>)> = vec![("in", Vec::new()), ("gemm", Vec::new()), ("out", Vec::new())];
+        for d in dispatches {
+            let i = if d.pipeline.label.contains(":in_") { 0 } else if d.pipeline.label.contains(":gemm") { 1 } else { 2 };
+            parts[i].1.push(d);
+        }
+        for (stage, dispatches) in parts {
+            let n = dispatches.len();
+            let part = Op { name: stage.into(), kind: "conv", dispatches, macs: 0, owned: Vec::new() };
+            self.time_rate(&format!("    {stage} ({n} dispatches)"), &part, 0.0, "");
+        }
+        drop(owned);
     }
 
     /// Median wall time of `op` over `runs` runs after a warm-up run.
@@ -134,7 +174,7 @@ impl Bench<'_> {
     /// For kernels where MACs make no sense: time and a rate of `amount` `unit`s per second.
     fn time_rate(&self, name: &str, op: &Op, amount: f64, unit: &str) {
         let t = self.median(op);
-        println!("{name:<44} {:>10.1} ms {:>8.2} {unit}", t * 1e3, amount / t / 1e9);
+        println!("{name:<56} {:>10.1} ms {:>8.2} {unit}", t * 1e3, amount / t / 1e9);
     }
 
     /// Cost volume of two C-channel h x w maps with `planes` planes; rate: GB/s of texels
@@ -215,9 +255,12 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let mut filter = None;
     let mut runs = 3;
+    let mut split = false;
     let mut i = 0;
     while i < args.len() {
-        if args[i] == "--runs" {
+        if args[i] == "--split" {
+            split = true;
+        } else if args[i] == "--runs" {
             runs = args[i + 1].parse().expect("--runs N");
             i += 1;
         } else {
@@ -230,7 +273,8 @@ fn main() {
         std::process::exit(1)
     });
     println!("adapter: {}", gpu.describe());
-    let b = Bench { gpu: &gpu, filter, runs };
+    let slabs = std::sync::Arc::new(winograd::Slabs::new(&gpu).unwrap());
+    let b = Bench { gpu: &gpu, filter, runs, split, slabs };
     let (d4, h4, w4) = (48, 136, 240);
     let (d8, h8, w8) = (24, 68, 120);
     let k3 = [3, 3, 3];
@@ -243,7 +287,10 @@ fn main() {
     b.conv("conv3d 96->32 24x68x120", Shape::new(96, d8, h8, w8), 32, k3, ConvSpec::d3(3, 1, 1, true));
     b.deconv("deconv3d 32->32 24x68x120->48x136x240", Shape::new(32, d8, h8, w8), 32);
     b.conv("conv3d head 32->2 48x136x240", Shape::new(32, d4, h4, w4), 2, k3, ConvSpec::d3(3, 1, 1, false));
+    b.conv("conv2d 32->32 272x480", Shape::map(32, 2 * h4, 2 * w4), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+    b.conv("conv2d 64->64 136x240", Shape::map(64, h4, w4), 64, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 128->128 136x240", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+    b.conv("conv2d 128->128 136x240 dil 15", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 15, true));
     b.conv("conv2d 704->128 136x240", Shape::map(704, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 32->32 544x960", Shape::map(32, 544, 960), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 32->2 544x960 (refinement row 14)", Shape::map(32, 544, 960), 2, [1, 3, 3], ConvSpec::d2(3, 1, 1, false));

@@ -11,6 +11,7 @@ use crate::model::graph::{Graph, GraphOutput, Kind, Slice};
 use crate::model::Network;
 use crate::model::plan::{plan, Plan};
 use crate::ops::conv::{conv, scratch_shape, GpuConvWeights};
+use crate::ops::winograd::Slabs;
 use crate::ops::deconv3d::{deconv3d, deconv_scratch_shape, GpuDeconvWeights};
 use crate::gpu::tensor::Chans;
 use crate::ops::elementwise;
@@ -21,23 +22,45 @@ use crate::gpu::tensor::{Shape, Tensor, View};
 pub struct GpuWeights {
     pub convs: BTreeMap<String, GpuConvWeights>,
     pub deconvs: BTreeMap<String, GpuDeconvWeights>,
+    /// The slab buffers every Winograd layer works in.
+    pub slabs: std::sync::Arc<Slabs>,
 }
 
 impl GpuWeights {
+    /// Each convolution packed for the algorithm it runs with (direct or Winograd, which
+    /// depends on the layer's geometry: [`GpuConvWeights::for_spec`]).
     pub fn new(gpu: &Gpu, net: &Network) -> Result<GpuWeights> {
+        // the layers' geometry does not depend on the input size: read it off the smallest graph
+        let m = net.config.pad_multiple;
+        let opts = crate::model::graph::GraphOptions { all_heads: true, ..Default::default() };
+        let specs: BTreeMap<String, crate::spec::ConvSpec> = crate::model::graph::build(&net.config, m, m, opts)?
+            .nodes
+            .into_iter()
+            .filter_map(|n| match n.kind {
+                Kind::Conv { layer, spec } => Some((layer, spec)),
+                _ => None,
+            })
+            .collect();
+        let slabs = std::sync::Arc::new(Slabs::new(gpu)?);
         let mut convs = BTreeMap::new();
         for (name, w) in &net.convs {
-            convs.insert(name.clone(), GpuConvWeights::new(gpu, w)?);
+            let packed = match specs.get(name) {
+                Some(spec) => GpuConvWeights::for_spec(gpu, w, spec, &slabs)?,
+                None => GpuConvWeights::new(gpu, w)?,
+            };
+            convs.insert(name.clone(), packed);
         }
         let mut deconvs = BTreeMap::new();
         for (name, w) in &net.deconvs {
             deconvs.insert(name.clone(), GpuDeconvWeights::new(gpu, w)?);
         }
-        Ok(GpuWeights { convs, deconvs })
+        Ok(GpuWeights { convs, deconvs, slabs })
     }
 
+    /// Device memory of the weights, and of the Winograd slabs when a layer uses them.
     pub fn bytes(&self) -> u64 {
-        self.convs.values().map(|w| w.bytes()).sum::<u64>() + self.deconvs.values().map(|w| w.bytes()).sum::<u64>()
+        let slabs = if self.convs.values().any(|w| w.winograd.is_some()) { self.slabs.bytes() } else { 0 };
+        self.convs.values().map(|w| w.bytes()).sum::<u64>() + self.deconvs.values().map(|w| w.bytes()).sum::<u64>() + slabs
     }
 }
 

@@ -9,10 +9,12 @@ use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::tensor::{Shape, Tensor, View};
+use crate::ops::winograd::{self, Variant};
 use crate::{wgsl_consts, wgsl_struct};
 pub use crate::spec::conv::{ConvSpec, ConvWeights};
 
-/// Weights packed into 64 KiB uniform windows, one per (output tile, input chunk).
+/// Weights packed into 64 KiB uniform windows, one per (output tile, input chunk), or
+/// transformed for a Winograd convolution (`winograd`; see [`crate::ops::winograd`]).
 pub struct GpuConvWeights {
     pub cout: u32,
     pub cin: u32,
@@ -23,20 +25,36 @@ pub struct GpuConvWeights {
     pub chunk_groups: u32,
     pub chunks: u32,
     pub tiles: u32,
-    buffer: wgpu::Buffer,
-    /// Byte offset of window (tile, chunk), tile-major.
-    offsets: Vec<u64>,
-    bias: Vec<f32>,
+    /// The Winograd algorithm the weights are transformed for; None: the direct convolution.
+    pub winograd: Option<Variant>,
+    /// The Winograd convolution's slab buffers (shared by the layers of a network).
+    pub(crate) slabs: Option<std::sync::Arc<winograd::Slabs>>,
+    pub(crate) buffer: wgpu::Buffer,
+    /// Byte offset of window (tile, chunk), tile-major (Winograd: (tile, tap window), then
+    /// the bias window).
+    pub(crate) offsets: Vec<u64>,
+    pub(crate) bias: Vec<f32>,
 }
 
 mod tile {
     include!("conv_tile.rs");
 }
-use tile::MAX_OC4;
-const WINDOW: u64 = 64 << 10;
-const WINDOW_MATS: u32 = (WINDOW / 64) as u32;
+pub(crate) use tile::MAX_OC4;
+pub(crate) const WINDOW: u64 = 64 << 10;
+pub(crate) const WINDOW_MATS: u32 = (WINDOW / 64) as u32;
 
 impl GpuConvWeights {
+    /// The weights of `cw` for the algorithm the engine picks for `spec` on this device
+    /// ([`winograd::choose`]): Winograd where it applies and pays (running in `slabs`), else
+    /// direct.
+    pub fn for_spec(gpu: &Gpu, cw: &ConvWeights, spec: &ConvSpec, slabs: &std::sync::Arc<winograd::Slabs>) -> Result<GpuConvWeights> {
+        match winograd::choose(cw, spec, slabs) {
+            Some(v) => GpuConvWeights::winograd(gpu, cw, spec, v, slabs),
+            None => GpuConvWeights::new(gpu, cw),
+        }
+    }
+
+    /// The weights packed for the direct convolution.
     pub fn new(gpu: &Gpu, cw: &ConvWeights) -> Result<GpuConvWeights> {
         cw.check()?;
         let taps = cw.taps();
@@ -103,13 +121,16 @@ impl GpuConvWeights {
             chunk_groups,
             chunks,
             tiles,
+            winograd: None,
+            slabs: None,
             buffer,
             offsets,
             bias,
         })
     }
 
-    /// Device memory of the packed weights.
+    /// Device memory of the packed weights (not counting the slabs a Winograd convolution
+    /// shares with others).
     pub fn bytes(&self) -> u64 {
         self.buffer.size()
     }
@@ -150,15 +171,16 @@ wgsl_consts! { CONSTS:
 }
 
 fn interface() -> Interface {
-    Interface::of::<Params>().constants(CONSTS)
+    Interface::of::<Params>().and::<winograd::GemmParams>().constants(CONSTS).constants(winograd::WINO_CONSTS)
 }
 
 /// The convolution kernel, rendered from `shaders/conv.wgsl.in` by the build script.
 pub static SHADER: Shader = Shader { name: "conv", source: include_str!(concat!(env!("OUT_DIR"), "/conv.wgsl")), interface };
 
-/// Scratch tensor a convolution needs for its partial sums, if it splits its input channels.
+/// Scratch tensor a convolution needs for its partial sums, if it splits its input channels
+/// (a Winograd convolution needs none: its slabs come with its weights).
 pub fn scratch_shape(w: &GpuConvWeights, out: Shape) -> Option<Shape> {
-    (w.chunks > 1).then_some(out.with_c(w.cout))
+    (w.winograd.is_none() && w.chunks > 1).then_some(out.with_c(w.cout))
 }
 
 /// Where a kernel run computes and writes: the computed grid (D, H, W) and how grid positions
@@ -309,7 +331,8 @@ pub(crate) fn check_shapes(op: &str, si: Shape, cin: u32, so: Shape, want: Shape
 ///
 /// `input`, `output` and `residual` may be channel slices of larger tensors. When the weights
 /// are split into several input chunks a scratch tensor of [`scratch_shape`] is needed: pass
-/// one (to share memory between layers) or `None` to let the op own one.
+/// one (to share memory between layers) or `None` to let the op own one. Weights packed for a
+/// Winograd convolution ([`GpuConvWeights::winograd`]) run it.
 pub fn conv(
     gpu: &Gpu,
     input: View<'_>,
@@ -324,13 +347,27 @@ pub fn conv(
     let want = if si.c == w.cin { spec.out_shape(si, w.cout, w.k)? } else { so };
     check_shapes("conv", si, w.cin, so, want, residual)?;
     let mut owned = Vec::new();
-    let scratch = scratch_for(gpu, scratch_shape(w, so), scratch, &mut owned)?;
-    let at = Placement { grid: [so.d, so.h, so.w], step: [1; 3], offset: [0; 3] };
     let mut dispatches = Vec::new();
-    encode_conv(gpu, input, output, w, spec, &at, residual, scratch, &mut dispatches)?;
+    match w.winograd {
+        Some(v) => {
+            if let Some(why) = winograd::unsupported_spec(spec, v) {
+                return Err(Error::InvalidArgument(format!("conv: weights packed for {v}, but {why}")));
+            }
+            let slabs = w.slabs.as_deref().expect("Winograd weights carry their slabs");
+            winograd::encode(gpu, input, output, w, v, spec, residual, slabs, &mut dispatches)?;
+        }
+        None => {
+            let scratch = scratch_for(gpu, scratch_shape(w, so), scratch, &mut owned)?;
+            let at = Placement { grid: [so.d, so.h, so.w], step: [1; 3], offset: [0; 3] };
+            encode_conv(gpu, input, output, w, spec, &at, residual, scratch, &mut dispatches)?;
+        }
+    }
     let taps = w.k.iter().product::<u32>() as u64;
     Ok(Op {
-        name: format!("conv {si} k{:?} -> {so}", w.k),
+        name: match w.winograd {
+            Some(v) => format!("conv {si} k{:?} -> {so} winograd {v}", w.k),
+            None => format!("conv {si} k{:?} -> {so}", w.k),
+        },
         kind: "conv",
         dispatches,
         macs: w.cout as u64 * w.cin as u64 * taps * (so.d * so.h * so.w) as u64,

@@ -10,6 +10,7 @@ pub mod warp;
 pub mod image;
 pub mod median;
 pub mod subpixel;
+pub mod winograd;
 
 /// Every shader of the network's ops (validated in every variant by `tests/shaders.rs`).
 pub static SHADERS: &[&crate::gpu::Shader] = &[
@@ -22,4 +23,5 @@ pub static SHADERS: &[&crate::gpu::Shader] = &[
     &regression::SHADER,
     &subpixel::SHADER,
     &warp::SHADER,
+    &winograd::SHADER,
 ];
