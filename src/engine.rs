@@ -355,8 +355,7 @@ impl Engine {
         let (plan, largest_name, largest) = GpuGraph::memory_plan(&self.gpu, &self.weights, &graph)?;
         let scaled = if scale != 1.0 { format!(" at scale {scale}") } else { String::new() };
         let mut need = MemoryNeed::new(format!("a {w}x{h} pair{scaled} (network at {wp}x{hp})"));
-        let largest_weights = self.weights.convs.values().map(|c| c.bytes()).max().unwrap_or(0);
-        need.add("weights", self.weight_bytes(), "weight buffer", largest_weights);
+        need.add("weights", self.weight_bytes(), "weight buffer", self.weights.largest_buffer());
         need.add("activations", plan.bytes(), largest_name, largest);
         let image = 4 * 3 * w as u64 * h as u64;
         need.add("image uploads", 2 * image, "image upload", image);

@@ -22,8 +22,8 @@ use crate::gpu::tensor::{Shape, Tensor, View};
 pub struct GpuWeights {
     pub convs: BTreeMap<String, GpuConvWeights>,
     pub deconvs: BTreeMap<String, GpuDeconvWeights>,
-    /// The slab buffers every Winograd layer works in.
-    pub slabs: std::sync::Arc<Slabs>,
+    /// The slab buffers every Winograd layer works in (None when no layer is Winograd).
+    pub slabs: Option<std::sync::Arc<Slabs>>,
 }
 
 impl GpuWeights {
@@ -54,13 +54,20 @@ impl GpuWeights {
         for (name, w) in &net.deconvs {
             deconvs.insert(name.clone(), GpuDeconvWeights::new(gpu, w)?);
         }
+        let slabs = convs.values().any(|w| w.winograd.is_some()).then_some(slabs);
         Ok(GpuWeights { convs, deconvs, slabs })
     }
 
-    /// Device memory of the weights, and of the Winograd slabs when a layer uses them.
+    /// Device memory of the weights and of the Winograd slabs.
     pub fn bytes(&self) -> u64 {
-        let slabs = if self.convs.values().any(|w| w.winograd.is_some()) { self.slabs.bytes() } else { 0 };
+        let slabs = self.slabs.as_ref().map_or(0, |s| s.bytes());
         self.convs.values().map(|w| w.bytes()).sum::<u64>() + self.deconvs.values().map(|w| w.bytes()).sum::<u64>() + slabs
+    }
+
+    /// The largest of these buffers.
+    pub fn largest_buffer(&self) -> u64 {
+        let slabs = self.slabs.as_ref().map_or(0, |s| s.largest_buffer());
+        self.convs.values().map(|w| w.bytes()).chain(self.deconvs.values().map(|w| w.bytes())).fold(slabs, u64::max)
     }
 }
 

@@ -185,6 +185,10 @@ impl Slabs {
         self.v.size() + self.m.size()
     }
 
+    pub fn largest_buffer(&self) -> u64 {
+        self.v.size().max(self.m.size())
+    }
+
     /// Blocks of tiles one slab holds for `cin4` -> `cout4` channel groups at `taps` taps.
     fn blocks(&self, cin4: u32, cout4: u32, taps: u32) -> u32 {
         let per_block = |groups: u32| groups as u64 * taps as u64 * BLOCK as u64 * 16;
