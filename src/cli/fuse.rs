@@ -7,7 +7,7 @@ use std::time::Instant;
 use drnet_wgpu::fusion::reference::{DepthFrame, MeshParams, PreviewMode};
 use drnet_wgpu::fusion::rgbd::{RgbdOptions, RgbdSequence};
 use drnet_wgpu::fusion::trajectory::{write_tum, StampedPose};
-use drnet_wgpu::fusion::{TsdfParams, Volume};
+use drnet_wgpu::fusion::Volume;
 use drnet_wgpu::io::{self, PlyFormat};
 use serde_json::json;
 
@@ -45,27 +45,8 @@ pub struct Args {
     /// Output folder (created if needed)
     #[arg(long, short, value_name = "DIR", default_value = "out")]
     pub out: PathBuf,
-    /// Voxel edge, metres
-    #[arg(long, value_name = "M", default_value_t = 0.01)]
-    pub voxel: f32,
-    /// Truncation distance mu, metres [default: 4 voxels]
-    #[arg(long, value_name = "M")]
-    pub truncation: Option<f32>,
-    /// Depths under this (metres) are not fused
-    #[arg(long, value_name = "M", default_value_t = 0.1)]
-    pub depth_min: f32,
-    /// Depths over this (metres) are not fused; also the raycast's range
-    #[arg(long, value_name = "M", default_value_t = 4.0)]
-    pub depth_max: f32,
-    /// The running weight's cap (the model can still change after this many observations)
-    #[arg(long, value_name = "W", default_value_t = 64.0)]
-    pub weight_cap: f32,
-    /// Most blocks of 8^3 voxels the volume holds (bounds its memory)
-    #[arg(long, value_name = "N", default_value_t = 65536)]
-    pub blocks: u32,
-    /// Voxels with a weight under this are not meshed
-    #[arg(long, value_name = "W", default_value_t = 0.0)]
-    pub min_weight: f32,
+    #[command(flatten)]
+    pub volume: super::VolumeArgs,
     /// Camera file [default: SEQUENCE/camera.txt]
     #[arg(long, value_name = "FILE")]
     pub camera: Option<PathBuf>,
@@ -97,33 +78,15 @@ pub struct Args {
     pub device: super::DeviceArgs,
 }
 
-impl Args {
-    fn params(&self) -> CliResult<TsdfParams> {
-        let p = TsdfParams {
-            voxel_size: self.voxel,
-            truncation: self.truncation.unwrap_or(4.0 * self.voxel),
-            depth_min: self.depth_min,
-            depth_max: self.depth_max,
-            weight_cap: self.weight_cap,
-            block_budget: self.blocks,
-        };
-        p.validate().map_err(|e| CliError::usage(e.to_string()))?;
-        Ok(p)
-    }
-}
-
 /// Median of the figures, 0 when there are none.
 fn median_ms(v: &[f64]) -> f64 {
     super::median(v)
 }
 
 pub fn run(args: Args) -> CliResult<()> {
-    let params = args.params()?;
+    let params = args.volume.params()?;
     if args.every == 0 {
         return Err(CliError::usage("--every must be at least 1"));
-    }
-    if !(args.min_weight.is_finite() && args.min_weight >= 0.0) {
-        return Err(CliError::usage(format!("--min-weight {}: need a weight >= 0", args.min_weight)));
     }
     if let Some(j) = &args.json {
         check_out_file(j, "--json file")?;
@@ -209,7 +172,7 @@ pub fn run(args: Args) -> CliResult<()> {
     let preview = args.out.join("preview.png");
     drnet_wgpu::fusion::reference::write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
 
-    let (mesh, [read_s, mesh_s]) = volume.extract_mesh_timed(&MeshParams { min_weight: args.min_weight })?;
+    let (mesh, [read_s, mesh_s]) = volume.extract_mesh_timed(&MeshParams { min_weight: args.volume.min_weight })?;
     let mesh_path = args.out.join("mesh.ply");
     io::ply::write_mesh_ply(&mesh_path, &mesh, PlyFormat::BinaryLittleEndian).map_err(CliError::output)?;
     if args.points {
@@ -263,7 +226,7 @@ pub fn run(args: Args) -> CliResult<()> {
                 "depth_max_m": params.depth_max,
                 "weight_cap": params.weight_cap,
                 "block_budget": params.block_budget,
-                "min_weight": args.min_weight,
+                "min_weight": args.volume.min_weight,
             },
             "ms_per_frame": {
                 "load": median_ms(&load_ms),

@@ -27,6 +27,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use drnet_wgpu::error::Error;
+use drnet_wgpu::fusion::TsdfParams;
 use drnet_wgpu::ops::median::MedianFilter;
 use drnet_wgpu::{io, AdapterChoice, Engine, Gpu, GpuOptions, Regression, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -112,6 +113,51 @@ pub struct AnswerArgs {
     pub median: Option<u32>,
     #[arg(long, value_name = "SIZE", value_parser = parse_size, help = MAX_MEMORY_HELP)]
     pub max_memory: Option<u64>,
+}
+
+/// The TSDF volume's flags (`fuse` and `reconstruct` take the same).
+#[derive(clap::Args, Debug, Clone)]
+pub struct VolumeArgs {
+    /// Voxel edge, metres
+    #[arg(long, value_name = "M", default_value_t = 0.01)]
+    pub voxel: f32,
+    /// Truncation distance mu, metres [default: 4 voxels]
+    #[arg(long, value_name = "M")]
+    pub truncation: Option<f32>,
+    /// Depths under this (metres) are not fused
+    #[arg(long, value_name = "M", default_value_t = 0.1)]
+    pub depth_min: f32,
+    /// Depths over this (metres) are not fused; also the raycast's range
+    #[arg(long, value_name = "M", default_value_t = 4.0)]
+    pub depth_max: f32,
+    /// The running weight's cap (the model can still change after this many observations)
+    #[arg(long, value_name = "W", default_value_t = 64.0)]
+    pub weight_cap: f32,
+    /// Most blocks of 8^3 voxels the volume holds (bounds its memory)
+    #[arg(long, value_name = "N", default_value_t = 65536)]
+    pub blocks: u32,
+    /// Voxels with a weight under this are not meshed
+    #[arg(long, value_name = "W", default_value_t = 0.0)]
+    pub min_weight: f32,
+}
+
+impl VolumeArgs {
+    /// The volume's parameters, checked (bad values are usage errors).
+    pub fn params(&self) -> CliResult<TsdfParams> {
+        let p = TsdfParams {
+            voxel_size: self.voxel,
+            truncation: self.truncation.unwrap_or(4.0 * self.voxel),
+            depth_min: self.depth_min,
+            depth_max: self.depth_max,
+            weight_cap: self.weight_cap,
+            block_budget: self.blocks,
+        };
+        p.validate().map_err(|e| CliError::usage(e.to_string()))?;
+        if !(self.min_weight.is_finite() && self.min_weight >= 0.0) {
+            return Err(CliError::usage(format!("--min-weight {}: need a weight >= 0", self.min_weight)));
+        }
+        Ok(p)
+    }
 }
 
 /// Help of the subcommands' `--max-memory`.

@@ -70,27 +70,8 @@ pub struct Args {
     /// Camera file [default: SEQUENCE/camera.txt, else SEQUENCE/calib.txt]
     #[arg(long, value_name = "FILE")]
     pub camera: Option<PathBuf>,
-    /// Voxel edge, metres
-    #[arg(long, value_name = "M", default_value_t = 0.01)]
-    pub voxel: f32,
-    /// Truncation distance mu, metres [default: 4 voxels]
-    #[arg(long, value_name = "M")]
-    pub truncation: Option<f32>,
-    /// Depths under this (metres) are not fused
-    #[arg(long, value_name = "M", default_value_t = 0.1)]
-    pub depth_min: f32,
-    /// Depths over this (metres) are not fused; also the raycast's range
-    #[arg(long, value_name = "M", default_value_t = 4.0)]
-    pub depth_max: f32,
-    /// The running weight's cap
-    #[arg(long, value_name = "W", default_value_t = 64.0)]
-    pub weight_cap: f32,
-    /// Most blocks of 8^3 voxels the volume holds (bounds its memory)
-    #[arg(long, value_name = "N", default_value_t = 65536)]
-    pub blocks: u32,
-    /// Voxels with a weight under this are not meshed
-    #[arg(long, value_name = "W", default_value_t = 0.0)]
-    pub min_weight: f32,
+    #[command(flatten)]
+    pub volume: super::VolumeArgs,
     /// ICP distance gate at the finest level, metres [default: 10 mm, or 2.5 voxels when larger]
     #[arg(long, value_name = "M")]
     pub icp_distance: Option<f32>,
@@ -187,18 +168,6 @@ impl Input {
 }
 
 impl Args {
-    fn tsdf(&self) -> CliResult<TsdfParams> {
-        let p = TsdfParams {
-            voxel_size: self.voxel,
-            truncation: self.truncation.unwrap_or(4.0 * self.voxel),
-            depth_min: self.depth_min,
-            depth_max: self.depth_max,
-            weight_cap: self.weight_cap,
-            block_budget: self.blocks,
-        };
-        p.validate().map_err(|e| CliError::usage(e.to_string()))?;
-        Ok(p)
-    }
 
     fn icp(&self, tsdf: &TsdfParams) -> CliResult<IcpParams> {
         let base = IcpParams::for_voxel(tsdf.voxel_size);
@@ -216,9 +185,6 @@ impl Args {
     fn check(&self) -> CliResult<()> {
         if self.every == 0 {
             return Err(CliError::usage("--every must be at least 1"));
-        }
-        if !(self.min_weight.is_finite() && self.min_weight >= 0.0) {
-            return Err(CliError::usage(format!("--min-weight {}: need a weight >= 0", self.min_weight)));
         }
         if !(0.0..=1.0).contains(&self.occlusion_threshold) {
             return Err(CliError::usage(format!("--occlusion-threshold {}: need a probability in [0, 1]", self.occlusion_threshold)));
@@ -242,7 +208,7 @@ fn stage_median(frames: &[FrameOutcome], f: impl Fn(&StageMs) -> f64) -> f64 {
 
 pub fn run(args: Args) -> CliResult<()> {
     args.check()?;
-    let tsdf = args.tsdf()?;
+    let tsdf = args.volume.params()?;
     let icp = args.icp(&tsdf)?;
     if let Some(j) = &args.json {
         check_out_file(j, "--json file")?;
@@ -384,7 +350,7 @@ pub fn run(args: Args) -> CliResult<()> {
     ensure_out_dir(&args.out)?;
     drnet_wgpu::fusion::reference::write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
     let t = Instant::now();
-    let mesh = rec.mesh(&MeshParams { min_weight: args.min_weight })?;
+    let mesh = rec.mesh(&MeshParams { min_weight: args.volume.min_weight })?;
     let mesh_ms = t.elapsed().as_secs_f64() * 1e3;
     let mesh_path = args.out.join("mesh.ply");
     io::ply::write_mesh_ply(&mesh_path, &mesh, PlyFormat::BinaryLittleEndian).map_err(CliError::output)?;
