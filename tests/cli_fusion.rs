@@ -1,32 +1,13 @@
 //! The fusion subcommands end to end: eval-mesh scores meshes with exact answers and writes
 //! its JSON; bad input gives one `error:` line and exit code 2.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
 use drnet_wgpu::fusion::Mesh;
 use drnet_wgpu::io::{ply::write_mesh_ply, PlyFormat};
 
-const BIN: &str = env!("CARGO_BIN_EXE_drnet-wgpu");
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-fusion-{name}"));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
-    Command::new(BIN).args(args).output().expect("run drnet-wgpu")
-}
-
-fn fails(o: &Output, code: i32, needle: &str) {
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(code), "stderr: {err}");
-    assert!(err.starts_with("error:") && err.trim_end().lines().count() == 1, "not one error line: {err}");
-    assert!(err.contains(needle), "'{needle}' missing from: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-}
+mod common;
+use common::cli::{fails, run, temp_dir};
 
 /// An axis-aligned cube of half-side `h` centred at `c`, wound outwards.
 fn cube(c: [f32; 3], h: f32) -> Mesh {

@@ -4,32 +4,13 @@
 //! one error line with exit code 2. `cargo test --release --test cli_reconstruct -- --nocapture`
 //! prints the figures.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
 use drnet_wgpu::fusion::synthetic::{default_intrinsics, room_path, room_scene, write_sequence, write_stereo_sequence, StereoRender};
 use drnet_wgpu::io::read_pfm_map;
 
-const BIN: &str = env!("CARGO_BIN_EXE_drnet-wgpu");
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-reconstruct-{name}"));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
-    Command::new(BIN).args(args).output().expect("run drnet-wgpu")
-}
-
-fn fails(o: &Output, code: i32, needle: &str) {
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(code), "stderr: {err}");
-    assert!(err.starts_with("error:") && err.trim_end().lines().count() == 1, "not one error line: {err}");
-    assert!(err.contains(needle), "'{needle}' missing from: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-}
+mod common;
+use common::cli::{fails, run, temp_dir};
 
 /// The room along a steady 6-degree arc (2.2 cm a frame), 128x96, a 0.4 m baseline: disparities
 /// 11-32 px, inside what the default weights answer well.
