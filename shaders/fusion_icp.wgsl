@@ -156,23 +156,7 @@ fn vertex_normal(@builtin(global_invocation_id) gid: vec3<u32>) {
     textureStore(out_normal, vec3<u32>(gid.x, gid.y, 0u), n);
 }
 
-// Rows of a 3x4 rigid transform applied to a point / a direction, as the CPU reference's
-// `transform` / `rotate`: ((m0 x + m1 y) + m2 z) + m3.
-fn xform(m: array<vec4<f32>, 3>, q: vec3<f32>) -> vec3<f32> {
-    return vec3<f32>(
-        m[0].x * q.x + m[0].y * q.y + m[0].z * q.z + m[0].w,
-        m[1].x * q.x + m[1].y * q.y + m[1].z * q.z + m[1].w,
-        m[2].x * q.x + m[2].y * q.y + m[2].z * q.z + m[2].w,
-    );
-}
-
-fn rot(m: array<vec4<f32>, 3>, q: vec3<f32>) -> vec3<f32> {
-    return vec3<f32>(
-        m[0].x * q.x + m[0].y * q.y + m[0].z * q.z,
-        m[1].x * q.x + m[1].y * q.y + m[1].z * q.z,
-        m[2].x * q.x + m[2].y * q.y + m[2].z * q.z,
-    );
-}
+// #include rigid
 
 fn cross3(a: vec3<f32>, b: vec3<f32>) -> vec3<f32> {
     return vec3<f32>(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
@@ -196,9 +180,9 @@ fn accumulate(i: u32) {
         return;
     }
     acc[7].z += 1.0;
-    let pw = xform(p.t_est, fv.xyz);
-    let nw = rot(p.t_est, fnr.xyz);
-    let pm = xform(p.t_model, pw);
+    let pw = transform(p.t_est, fv.xyz);
+    let nw = rotate(p.t_est, fnr.xyz);
+    let pm = transform(p.t_model, pw);
     if (pm.z <= 0.0) {
         return;
     }
