@@ -93,3 +93,18 @@ impl Drop for TempDir {
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
+
+/// Seeded convolution weights of `cout` x `cin` x `k`, scaled by 1 / sqrt(fan-in), with an
+/// optional seeded bias.
+pub fn conv_weights(seed: u64, cout: u32, cin: u32, k: [u32; 3], bias: bool) -> drnet_wgpu::ops::conv::ConvWeights {
+    let mut r = rng(seed);
+    let n = (cout * cin * k.iter().product::<u32>()) as usize;
+    let scale = 1.0 / ((cin * k.iter().product::<u32>()) as f32).sqrt();
+    drnet_wgpu::ops::conv::ConvWeights {
+        cout,
+        cin,
+        k,
+        weight: uniform(&mut r, n).into_iter().map(|v| v * scale).collect(),
+        bias: bias.then(|| uniform(&mut r, cout as usize)),
+    }
+}
