@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use drnet_wgpu::fusion::reference::{DepthFrame, MeshParams, PreviewMode};
 use drnet_wgpu::fusion::rgbd::{RgbdOptions, RgbdSequence};
-use drnet_wgpu::fusion::trajectory::{write_tum, StampedPose};
+use drnet_wgpu::fusion::trajectory::{write_tum, StampedPose, DEFAULT_MAX_DT};
 use drnet_wgpu::fusion::Volume;
 use drnet_wgpu::io::{self, PlyFormat};
 use serde_json::json;
@@ -57,14 +57,10 @@ pub struct Args {
     #[arg(long, value_name = "S")]
     pub depth_scale: Option<f64>,
     /// Largest timestamp difference when associating depth, colour and poses (seconds)
-    #[arg(long, value_name = "S", default_value_t = 0.02)]
+    #[arg(long, value_name = "S", default_value_t = DEFAULT_MAX_DT)]
     pub max_dt: f64,
-    /// Fuse every N-th frame
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    pub every: usize,
-    /// Fuse at most N frames
-    #[arg(long, value_name = "N")]
-    pub limit: Option<usize>,
+    #[command(flatten)]
+    pub frames: super::FrameArgs,
     /// Ignore the colour images (grey mesh)
     #[arg(long)]
     pub no_color: bool,
@@ -85,9 +81,7 @@ fn median_ms(v: &[f64]) -> f64 {
 
 pub fn run(args: Args) -> CliResult<()> {
     let params = args.volume.params()?;
-    if args.every == 0 {
-        return Err(CliError::usage("--every must be at least 1"));
-    }
+    args.frames.check()?;
     if let Some(j) = &args.json {
         check_out_file(j, "--json file")?;
     }
@@ -99,7 +93,7 @@ pub fn run(args: Args) -> CliResult<()> {
         require_poses: true,
     };
     let seq = RgbdSequence::open(&args.sequence, &opts)?;
-    let picked: Vec<usize> = (0..seq.len()).step_by(args.every).take(args.limit.unwrap_or(usize::MAX)).collect();
+    let picked = args.frames.pick(seq.len());
     if picked.is_empty() {
         return Err(CliError::usage(format!("{}: no frames to fuse", args.sequence.display())));
     }

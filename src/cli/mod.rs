@@ -160,6 +160,32 @@ impl VolumeArgs {
     }
 }
 
+/// Which frames of a sequence a command uses (`fuse` and `reconstruct` take the same).
+#[derive(clap::Args, Debug, Clone)]
+pub struct FrameArgs {
+    /// Use every N-th frame
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub every: usize,
+    /// Use at most N frames
+    #[arg(long, value_name = "N")]
+    pub limit: Option<usize>,
+}
+
+impl FrameArgs {
+    /// A step of 0 is a usage error (checked before any file is read).
+    pub fn check(&self) -> CliResult<()> {
+        if self.every == 0 {
+            return Err(CliError::usage("--every must be at least 1"));
+        }
+        Ok(())
+    }
+
+    /// The indices of the frames used, of `n`.
+    pub fn pick(&self, n: usize) -> Vec<usize> {
+        (0..n).step_by(self.every.max(1)).take(self.limit.unwrap_or(usize::MAX)).collect()
+    }
+}
+
 /// Help of the subcommands' `--max-memory`.
 pub const MAX_MEMORY_HELP: &str = "Refuse, before any work, a run whose device memory (weights, activations, \
 buffers) would exceed SIZE (bytes, or with a unit: 800M, 4G, 1.5GiB); without it the device's own limits apply \

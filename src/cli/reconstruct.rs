@@ -102,12 +102,8 @@ pub struct Args {
     /// Largest timestamp difference when associating (--rgbd) and matching the trajectory (s)
     #[arg(long, value_name = "S", default_value_t = DEFAULT_MAX_DT)]
     pub max_dt: f64,
-    /// Use every N-th frame
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    pub every: usize,
-    /// Use at most N frames
-    #[arg(long, value_name = "N")]
-    pub limit: Option<usize>,
+    #[command(flatten)]
+    pub frames: super::FrameArgs,
     /// Ignore the colour (grey mesh)
     #[arg(long)]
     pub no_color: bool,
@@ -183,9 +179,7 @@ impl Args {
     }
 
     fn check(&self) -> CliResult<()> {
-        if self.every == 0 {
-            return Err(CliError::usage("--every must be at least 1"));
-        }
+        self.frames.check()?;
         if !(0.0..=1.0).contains(&self.occlusion_threshold) {
             return Err(CliError::usage(format!("--occlusion-threshold {}: need a probability in [0, 1]", self.occlusion_threshold)));
         }
@@ -219,7 +213,7 @@ pub fn run(args: Args) -> CliResult<()> {
     } else {
         Input::Stereo(StereoSequence::open(&args.sequence, &StereoOptions { camera: args.camera.clone(), poses: args.poses.clone() })?)
     };
-    let picked: Vec<usize> = (0..input.len()).step_by(args.every).take(args.limit.unwrap_or(usize::MAX)).collect();
+    let picked = args.frames.pick(input.len());
     if picked.is_empty() {
         return Err(CliError::usage(format!("{}: no frames to reconstruct", args.sequence.display())));
     }
