@@ -9,7 +9,8 @@ use std::sync::{Arc, OnceLock};
 use drnet_wgpu::fusion::stereo::{reference as sref, DepthParams, StereoDepth};
 use drnet_wgpu::fusion::tracking::{IcpParams, Tracker};
 use drnet_wgpu::fusion::Intrinsics;
-use drnet_wgpu::Gpu;
+use drnet_wgpu::fusion::reconstruction::PairTextures;
+use drnet_wgpu::{Gpu, RgbImage};
 use rand::{rngs::SmallRng, Rng, SeedableRng};
 
 fn device() -> Arc<Gpu> {
@@ -166,31 +167,19 @@ fn colour_is_packed_as_the_volume_packs_it() {
     let mut rng = SmallRng::seed_from_u64(9);
     let n = (k.width * k.height) as usize;
     // values on and between the 8-bit levels, and out of [0, 1]
-    let rgba: Vec<f32> = (0..4 * n).map(|_| rng.gen_range(-0.1f32..1.1)).collect();
-    let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("left"),
-        size: wgpu::Extent3d { width: k.width, height: k.height, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-        view_formats: &[],
-    });
-    gpu.queue.write_texture(
-        wgpu::TexelCopyTextureInfo { texture: &texture, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
-        bytemuck::cast_slice(&rgba),
-        wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(16 * k.width), rows_per_image: Some(k.height) },
-        texture.size(),
-    );
+    let rgb: Vec<f32> = (0..3 * n).map(|_| rng.gen_range(-0.1f32..1.1)).collect();
+    let image = RgbImage::new(k.width as usize, k.height as usize, rgb).unwrap();
+    let pair = PairTextures::new(&gpu, k.width, k.height);
+    pair.write(&gpu, &image, &image).unwrap();
     let sd = StereoDepth::new(gpu, &k).unwrap();
     let (disp, occ) = seeded(1);
     sd.upload(&disp, Some(&occ)).unwrap();
     sd.poison();
-    sd.run_depth(&params(true, true, true), Some(&texture.create_view(&Default::default()))).unwrap();
+    sd.run_depth(&params(true, true, true), Some(&pair.left_view)).unwrap();
     let got = sd.read(&sd.color).unwrap();
-    for i in 0..n {
-        let want = drnet_wgpu::fusion::volume::pack_rgb([rgba[4 * i], rgba[4 * i + 1], rgba[4 * i + 2]]);
-        assert_eq!(got[i], want, "pixel {i}");
+    assert!(got.len() >= n, "{} packed pixels for {n}", got.len());
+    for (i, (g, c)) in got.iter().zip(image.data.chunks_exact(3)).enumerate() {
+        let want = drnet_wgpu::fusion::volume::pack_rgb([c[0], c[1], c[2]]);
+        assert_eq!(*g, want, "pixel {i}");
     }
 }
