@@ -113,7 +113,9 @@ impl Bench<'_> {
             weight: seeded((cout * s.c * taps) as usize, 7).iter().map(|v| v * 0.05).collect(),
             bias: None,
         };
-        let picked = winograd::choose(&cw, &spec, &self.slabs);
+        // the refinement's rows come after the disparity regression (winograd::Role)
+        let role = if name.contains("refinement") { winograd::Role::AfterRegression } else { winograd::Role::BeforeRegression };
+        let picked = winograd::choose(&cw, &spec, &self.slabs, role);
         let mut algos = vec![(None, format!("{name} [direct]{}", if picked.is_none() { "*" } else { "" }))];
         for v in winograd::Variant::ALL {
             if winograd::unsupported(&cw, &spec, v, &self.slabs).is_none() {
@@ -292,7 +294,7 @@ fn main() {
     b.conv("conv2d 128->128 136x240", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 128->128 136x240 dil 15", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 15, true));
     b.conv("conv2d 704->128 136x240", Shape::map(704, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
-    b.conv("conv2d 32->32 544x960", Shape::map(32, 544, 960), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+    b.conv("conv2d 32->32 544x960 (refinement)", Shape::map(32, 544, 960), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 32->2 544x960 (refinement row 14)", Shape::map(32, 544, 960), 2, [1, 3, 3], ConvSpec::d2(3, 1, 1, false));
     b.cost_volume("cost volume 32ch 136x240 -> 64x48x136x240", Shape::map(32, h4, w4), d4);
     let cost = Shape::new(2, d4, h4, w4);

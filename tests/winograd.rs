@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use drnet_wgpu::gpu::run;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
-use drnet_wgpu::ops::winograd::{choose, Slabs, Variant};
+use drnet_wgpu::ops::winograd::{choose, Role, Slabs, Variant};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
 use std::sync::{Arc, OnceLock};
@@ -140,7 +140,7 @@ fn slabs_of_one_block_cover_a_volume() {
     // slabs too small for one block are refused
     let small = Arc::new(Slabs::with_sizes(gpu(), 1 << 20, 1 << 20).unwrap());
     assert!(GpuConvWeights::winograd(gpu(), &cw, &ConvSpec::d3(3, 1, 1, true), Variant::F2x2x2, &small).is_err());
-    assert_eq!(choose(&cw, &ConvSpec::d3(3, 1, 1, true), &small), None);
+    assert_eq!(choose(&cw, &ConvSpec::d3(3, 1, 1, true), &small, Role::BeforeRegression), None);
 }
 
 #[test]
@@ -156,16 +156,21 @@ fn which_layers_take_winograd() {
     let s = slabs();
     let d3 = ConvSpec::d3(3, 1, 1, true);
     let d2 = ConvSpec::d2(3, 1, 1, true);
-    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &d3, s), Some(Variant::F2x2x2));
-    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &ConvSpec::d3(3, 1, 4, true), s), Some(Variant::F2x2x2));
-    assert_eq!(choose(&conv_weights(1, 128, 128, [1, 3, 3], false), &d2, s), Some(Variant::F2x2));
-    assert_eq!(choose(&conv_weights(1, 128, 704, [1, 3, 3], false), &d2, s), Some(Variant::F2x2));
+    const B: Role = Role::BeforeRegression;
+    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &d3, s, B), Some(Variant::F2x2x2));
+    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &ConvSpec::d3(3, 1, 4, true), s, B), Some(Variant::F2x2x2));
+    assert_eq!(choose(&conv_weights(1, 128, 128, [1, 3, 3], false), &d2, s, B), Some(Variant::F2x2));
+    assert_eq!(choose(&conv_weights(1, 128, 704, [1, 3, 3], false), &d2, s, B), Some(Variant::F2x2));
     // the direct kernel: stride 2, the 2-channel heads, tiny inputs, 1x1 convs
-    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &ConvSpec::d3(3, 2, 1, true), s), None);
-    assert_eq!(choose(&conv_weights(1, 32, 32, [1, 3, 3], false), &ConvSpec::d2(3, 2, 1, true), s), None);
-    assert_eq!(choose(&conv_weights(1, 2, 32, [3, 3, 3], false), &d3, s), None);
-    assert_eq!(choose(&conv_weights(1, 16, 6, [1, 3, 3], false), &d2, s), None);
-    assert_eq!(choose(&conv_weights(1, 32, 128, [1, 1, 1], false), &ConvSpec::d2(1, 1, 1, false), s), None);
+    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &ConvSpec::d3(3, 2, 1, true), s, B), None);
+    assert_eq!(choose(&conv_weights(1, 32, 32, [1, 3, 3], false), &ConvSpec::d2(3, 2, 1, true), s, B), None);
+    assert_eq!(choose(&conv_weights(1, 2, 32, [3, 3, 3], false), &d3, s, B), None);
+    assert_eq!(choose(&conv_weights(1, 16, 6, [1, 3, 3], false), &d2, s, B), None);
+    assert_eq!(choose(&conv_weights(1, 32, 128, [1, 1, 1], false), &ConvSpec::d2(1, 1, 1, false), s, B), None);
+    // after the regression (the refinement network): F(4x4, 3x3)
+    assert_eq!(choose(&conv_weights(1, 32, 32, [1, 3, 3], false), &d2, s, Role::AfterRegression), Some(Variant::F4x4));
+    assert_eq!(choose(&conv_weights(1, 32, 32, [1, 3, 3], false), &ConvSpec::d2(3, 1, 8, true), s, Role::AfterRegression), Some(Variant::F4x4));
+    assert_eq!(choose(&conv_weights(1, 2, 32, [1, 3, 3], false), &d2, s, Role::AfterRegression), None);
 }
 
 #[test]

@@ -7,11 +7,11 @@ use std::collections::BTreeMap;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::Op;
-use crate::model::graph::{Graph, GraphOutput, Kind, Slice};
+use crate::model::graph::{Graph, GraphOutput, Kind, Slice, REFINEMENT};
 use crate::model::Network;
 use crate::model::plan::{plan, Plan};
 use crate::ops::conv::{conv, scratch_shape, GpuConvWeights};
-use crate::ops::winograd::Slabs;
+use crate::ops::winograd::{Role, Slabs};
 use crate::ops::deconv3d::{deconv3d, deconv_scratch_shape, GpuDeconvWeights};
 use crate::gpu::tensor::Chans;
 use crate::ops::elementwise;
@@ -28,16 +28,20 @@ pub struct GpuWeights {
 
 impl GpuWeights {
     /// Each convolution packed for the algorithm it runs with (direct or Winograd, which
-    /// depends on the layer's geometry: [`GpuConvWeights::for_spec`]).
+    /// depends on the layer's geometry and on whether it comes after the disparity
+    /// regression: [`GpuConvWeights::for_spec`]).
     pub fn new(gpu: &Gpu, net: &Network) -> Result<GpuWeights> {
         // the layers' geometry does not depend on the input size: read it off the smallest graph
         let m = net.config.pad_multiple;
         let opts = crate::model::graph::GraphOptions { all_heads: true, ..Default::default() };
-        let specs: BTreeMap<String, crate::spec::ConvSpec> = crate::model::graph::build(&net.config, m, m, opts)?
+        let specs: BTreeMap<String, (crate::spec::ConvSpec, Role)> = crate::model::graph::build(&net.config, m, m, opts)?
             .nodes
             .into_iter()
             .filter_map(|n| match n.kind {
-                Kind::Conv { layer, spec } => Some((layer, spec)),
+                Kind::Conv { layer, spec } => {
+                    let role = if n.stage == REFINEMENT { Role::AfterRegression } else { Role::BeforeRegression };
+                    Some((layer, (spec, role)))
+                }
                 _ => None,
             })
             .collect();
@@ -45,7 +49,7 @@ impl GpuWeights {
         let mut convs = BTreeMap::new();
         for (name, w) in &net.convs {
             let packed = match specs.get(name) {
-                Some(spec) => GpuConvWeights::for_spec(gpu, w, spec, &slabs)?,
+                Some((spec, role)) => GpuConvWeights::for_spec(gpu, w, spec, *role, &slabs)?,
                 None => GpuConvWeights::new(gpu, w)?,
             };
             convs.insert(name.clone(), packed);

@@ -48,6 +48,9 @@ pub enum Kind {
     RefineOutput,
 }
 
+/// The refinement network's stage name (the convolutions after the disparity regression).
+pub const REFINEMENT: &str = "refinement";
+
 #[derive(Clone, Debug)]
 pub struct Node {
     /// The table row(s) and module name, e.g. "row 34 pool.conv34".
@@ -385,7 +388,7 @@ impl Builder {
 
     /// The refinement network (Table "Refinement network"), full resolution.
     fn refinement(&mut self, il: Slice, ir: Slice, d3: Slice) -> Result<(Slice, Slice)> {
-        self.stage = "refinement";
+        self.stage = REFINEMENT;
         let (h, w) = (self.g.height, self.g.width);
         let dl = Slice { t: d3.t, c0: 0, c: 1 };
         let dr = Slice { t: d3.t, c0: 1, c: 1 };

@@ -44,11 +44,11 @@ pub(crate) const WINDOW: u64 = 64 << 10;
 pub(crate) const WINDOW_MATS: u32 = (WINDOW / 64) as u32;
 
 impl GpuConvWeights {
-    /// The weights of `cw` for the algorithm the engine picks for `spec` on this device
-    /// ([`winograd::choose`]): Winograd where it applies and pays (running in `slabs`), else
-    /// direct.
-    pub fn for_spec(gpu: &Gpu, cw: &ConvWeights, spec: &ConvSpec, slabs: &std::sync::Arc<winograd::Slabs>) -> Result<GpuConvWeights> {
-        match winograd::choose(cw, spec, slabs) {
+    /// The weights of `cw` for the algorithm the engine picks for `spec` at `role` in the
+    /// network ([`winograd::choose`]): Winograd where it applies and pays (running in
+    /// `slabs`), else direct.
+    pub fn for_spec(gpu: &Gpu, cw: &ConvWeights, spec: &ConvSpec, role: winograd::Role, slabs: &std::sync::Arc<winograd::Slabs>) -> Result<GpuConvWeights> {
+        match winograd::choose(cw, spec, slabs, role) {
             Some(v) => GpuConvWeights::winograd(gpu, cw, spec, v, slabs),
             None => GpuConvWeights::new(gpu, cw),
         }

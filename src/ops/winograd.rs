@@ -31,7 +31,7 @@ mod mats {
 }
 use mats::VARIANTS;
 
-/// The Winograd algorithms the engine has.
+/// The Winograd algorithms the engine has: F(m x m (x m), 3 x 3 (x 3)) for m = 2, 4.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Variant {
     /// F(2x2x2, 3x3x3), for 3x3x3 convolutions.
@@ -44,16 +44,29 @@ pub enum Variant {
     F4x4x4,
 }
 
+/// Entry points of each variant's transforms, in the order of `mats::VARIANTS`.
+const ENTRIES: [(&str, &str); 4] = [("in_f2_3d", "out_f2_3d"), ("in_f2_2d", "out_f2_2d"), ("in_f4_2d", "out_f4_2d"), ("in_f4_3d", "out_f4_3d")];
+
 impl Variant {
     pub const ALL: [Variant; 4] = [Variant::F2x2x2, Variant::F4x4x4, Variant::F2x2, Variant::F4x4];
 
-    fn rendered(self) -> &'static (&'static str, [u32; 3]) {
-        &VARIANTS[match self {
+    /// Its index in `mats::VARIANTS` and `ENTRIES`.
+    fn index(self) -> usize {
+        match self {
             Variant::F2x2x2 => 0,
             Variant::F2x2 => 1,
             Variant::F4x4 => 2,
             Variant::F4x4x4 => 3,
-        }]
+        }
+    }
+
+    /// The variant of `m` outputs a tile along each spanned axis for kernel size `k`.
+    pub fn of(k: [u32; 3], m: u32) -> Option<Variant> {
+        if k != [3, 3, 3] && k != [1, 3, 3] {
+            return None;
+        }
+        let tile = k.map(|k| if k == 1 { 1 } else { m });
+        Variant::ALL.into_iter().find(|v| v.tile() == tile)
     }
 
     fn axes(self) -> [mats::Axis; 3] {
@@ -67,7 +80,7 @@ impl Variant {
 
     /// Outputs per tile along (D, H, W).
     pub fn tile(self) -> [u32; 3] {
-        self.rendered().1
+        VARIANTS[self.index()].1
     }
 
     /// Transformed taps: multiplies per tile and channel pair.
@@ -76,27 +89,19 @@ impl Variant {
     }
 
     fn entry(self, kind: &str) -> &'static str {
-        match (kind, self) {
-            ("in", Variant::F2x2x2) => "in_f2_3d",
-            ("in", Variant::F2x2) => "in_f2_2d",
-            ("in", Variant::F4x4) => "in_f4_2d",
-            ("in", Variant::F4x4x4) => "in_f4_3d",
-            (_, Variant::F2x2x2) => "out_f2_3d",
-            (_, Variant::F2x2) => "out_f2_2d",
-            (_, Variant::F4x4) => "out_f4_2d",
-            (_, Variant::F4x4x4) => "out_f4_3d",
-        }
+        let (i, o) = ENTRIES[self.index()];
+        if kind == "in" { i } else { o }
     }
 }
 
 impl std::fmt::Display for Variant {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Variant::F2x2x2 => "F(2x2x2,3x3x3)",
-            Variant::F2x2 => "F(2x2,3x3)",
-            Variant::F4x4 => "F(4x4,3x3)",
-            Variant::F4x4x4 => "F(4x4x4,3x3x3)",
-        })
+        let [d, h, w] = self.tile();
+        if d == 1 {
+            write!(f, "F({h}x{w},3x3)")
+        } else {
+            write!(f, "F({d}x{h}x{w},3x3x3)")
+        }
     }
 }
 
@@ -233,30 +238,43 @@ fn gemm_oc4(cout4: u32) -> u32 {
     [4, 2, 1].into_iter().find(|&t| t <= crate::ops::conv::MAX_OC4 && t <= cout4).unwrap_or(1)
 }
 
+/// Where in the network a convolution sits, as far as its float error matters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// Before the disparity regression: its error reaches the soft-argmax over the cost
+    /// volume, which amplifies it (feature extraction, pooling, cost filtering).
+    BeforeRegression,
+    /// After it (the refinement network): its error adds to the outputs directly.
+    AfterRegression,
+}
+
 /// The algorithm the engine runs a convolution with: a Winograd variant where one applies and
 /// pays (measured on lavapipe: docs/performance.md), else None (the direct kernel). By default
-/// F(2x2x2, 3x3x3) and F(2x2, 3x3), whose outputs agree with the direct convolution as closely
-/// as the direct one does with PyTorch. `DRNET_WINOGRAD=off` runs every layer with the direct
-/// kernel; `DRNET_WINOGRAD=f4` prefers F(4x4x4, 3x3x3) and F(4x4, 3x3): faster, but about four
-/// times the float error, over the bounds the network is tested to against PyTorch.
-pub fn choose(cw: &ConvWeights, spec: &ConvSpec, slabs: &Slabs) -> Option<Variant> {
-    let mode = std::env::var("DRNET_WINOGRAD").unwrap_or_default();
-    if mode == "off" {
-        return None;
-    }
+/// F(2x2x2, 3x3x3) and F(2x2, 3x3) before the disparity regression, whose outputs agree with
+/// the direct convolution as closely as the direct one does with PyTorch, and F(4x4, 3x3) in
+/// the refinement network after it, where its larger float error leaves the network's outputs
+/// as close to PyTorch's as F(2) does (docs/performance.md has the figures).
+/// `DRNET_WINOGRAD=off` runs every layer with the direct kernel, `f2` every layer with F(2),
+/// `f4` every layer with F(4) (faster, but over the bounds the network is tested to against
+/// PyTorch upstream of the regression).
+pub fn choose(cw: &ConvWeights, spec: &ConvSpec, slabs: &Slabs, role: Role) -> Option<Variant> {
+    let m = match (std::env::var("DRNET_WINOGRAD").unwrap_or_default().as_str(), role) {
+        ("off", _) => return None,
+        ("f2", _) => 2,
+        ("f4", _) | (_, Role::AfterRegression) => 4,
+        _ => 2,
+    };
+    choose_m(cw, spec, slabs, m)
+}
+
+/// The Winograd variant of `m` outputs a tile per axis for this convolution, falling back to
+/// F(2) where that one cannot run it (None: the direct kernel).
+pub fn choose_m(cw: &ConvWeights, spec: &ConvSpec, slabs: &Slabs, m: u32) -> Option<Variant> {
     // tiny channel counts: the transforms' loads and stores outweigh the multiplies saved
     if cw.cin < 16 || cw.cout < 16 {
         return None;
     }
-    let f4 = mode == "f4";
-    let candidates: &[Variant] = match cw.k {
-        [3, 3, 3] if f4 => &[Variant::F4x4x4, Variant::F2x2x2],
-        [3, 3, 3] => &[Variant::F2x2x2],
-        [1, 3, 3] if f4 => &[Variant::F4x4, Variant::F2x2],
-        [1, 3, 3] => &[Variant::F2x2],
-        _ => &[],
-    };
-    candidates.iter().copied().find(|&v| unsupported(cw, spec, v, slabs).is_none())
+    [m, 2].into_iter().filter_map(|m| Variant::of(cw.k, m)).find(|&v| unsupported(cw, spec, v, slabs).is_none())
 }
 
 /// The weights transformed for `variant`, U[xi][o][i] = (G g GT)[xi], in f64.

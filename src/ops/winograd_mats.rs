@@ -68,14 +68,16 @@ pub fn toom_cook(m: usize, points: &[f64]) -> Axis {
 }
 
 /// The transform of `m` outputs a tile along one axis: no transform (an axis of kernel size 1),
-/// F(2, 3) at points 0, 1, -1, or F(4, 3) at 0, 1, -1, 1/2, -1/2 (these points give F(4, 3) a
-/// smaller float error than Lavin & Gray's 0, 1, -1, 2, -2: Barabasz et al. 2020, "Error analysis
-/// and improving the accuracy of Winograd convolution for deep neural networks").
+/// F(2, 3) at points 0, 1, -1, or F(4, 3) at 0, 3/4, -3/4, 3/2, -3/2. The F(4, 3) points were
+/// searched for the smallest float32 error of a 2D layer (64 channels, ReLU inputs) among
+/// symmetric dyadic pairs: it is half that of the points 0, 1, -1, 1/2, -1/2 that Barabasz et
+/// al. 2020 recommend ("Error analysis and improving the accuracy of Winograd convolution for
+/// deep neural networks") and of Lavin & Gray's 0, 1, -1, 2, -2 (docs/performance.md).
 pub fn axis(m: u32) -> Axis {
     match m {
         1 => Axis { m: 1, bt: vec![vec![1.0]], g: vec![[1.0, 0.0, 0.0]], at: vec![vec![1.0]] },
         2 => toom_cook(2, &[0.0, 1.0, -1.0]),
-        4 => toom_cook(4, &[0.0, 1.0, -1.0, 0.5, -0.5]),
+        4 => toom_cook(4, &[0.0, 0.75, -0.75, 1.5, -1.5]),
         _ => panic!("no F({m}, 3)"),
     }
 }
