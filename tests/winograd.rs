@@ -59,8 +59,8 @@ fn check(name: &str, s: Shape, cw: &ConvWeights, spec: ConvSpec, variant: Varian
 }
 
 #[test]
-fn f2x2x2_and_f4x4x4_the_cost_filter_shapes() {
-    for variant in [Variant::F2x2x2, Variant::F4x4x4] {
+fn f2x2x2_f2x4x4_and_f4x4x4_the_cost_filter_shapes() {
+    for variant in [Variant::F2x2x2, Variant::F2x4x4, Variant::F4x4x4] {
         // rows 37-38, the D/8 blocks' dilations 1, 2, 4 (odd sizes, partial tiles), the
         // 96-channel fusion row
         check("64->32", Shape::new(64, 6, 9, 14), &conv_weights(1, 32, 64, [3, 3, 3], false), ConvSpec::d3(3, 1, 1, true), variant, false);
@@ -73,8 +73,8 @@ fn f2x2x2_and_f4x4x4_the_cost_filter_shapes() {
 }
 
 #[test]
-fn f2x2x2_and_f4x4x4_odd_channels_bias_and_tiny_volumes() {
-    for variant in [Variant::F2x2x2, Variant::F4x4x4] {
+fn f2x2x2_f2x4x4_and_f4x4x4_odd_channels_bias_and_tiny_volumes() {
+    for variant in [Variant::F2x2x2, Variant::F2x4x4, Variant::F4x4x4] {
         // 18 -> 20 channels: partial input and output groups, a second output tile half used
         check("18->20 bias", Shape::new(18, 3, 5, 7), &conv_weights(6, 20, 18, [3, 3, 3], true), ConvSpec::d3(3, 1, 1, false), variant, true);
         check("16->30 1x1x1", Shape::new(16, 1, 1, 1), &conv_weights(7, 30, 16, [3, 3, 3], true), ConvSpec::d3(3, 1, 1, true), variant, false);
@@ -137,6 +137,8 @@ fn slabs_of_one_block_cover_a_volume() {
     check_with("32->32 slabs", Shape::new(32, 7, 30, 40), &cw, ConvSpec::d3(3, 1, 1, true), Variant::F2x2x2, true, &one_block(32, 32, 64));
     // 9 x 40 x 70 outputs at F(4x4x4): 3 x 10 x 18 = 540 tiles, two slabs
     check_with("32->32 slabs", Shape::new(32, 9, 40, 70), &cw, ConvSpec::d3(3, 1, 2, true), Variant::F4x4x4, false, &one_block(32, 32, 216));
+    // the same at F(2x4x4): 6 x 10 x 18 = 1080 tiles, three slabs
+    check_with("32->32 slabs", Shape::new(32, 9, 40, 70), &cw, ConvSpec::d3(3, 1, 2, true), Variant::F2x4x4, true, &one_block(32, 32, 144));
     // slabs too small for one block are refused
     let small = Arc::new(Slabs::with_sizes(gpu(), 1 << 20, 1 << 20).unwrap());
     assert!(GpuConvWeights::winograd(gpu(), &cw, &ConvSpec::d3(3, 1, 1, true), Variant::F2x2x2, &small).is_err());
@@ -157,8 +159,9 @@ fn which_layers_take_winograd() {
     let d3 = ConvSpec::d3(3, 1, 1, true);
     let d2 = ConvSpec::d2(3, 1, 1, true);
     const B: Role = Role::BeforeRegression;
-    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &d3, s, B), Some(Variant::F2x2x2));
-    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &ConvSpec::d3(3, 1, 4, true), s, B), Some(Variant::F2x2x2));
+    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &d3, s, B), Some(Variant::F2x4x4));
+    assert_eq!(choose(&conv_weights(1, 32, 32, [3, 3, 3], false), &ConvSpec::d3(3, 1, 4, true), s, B), Some(Variant::F2x4x4));
+    assert_eq!(choose(&conv_weights(1, 32, 96, [3, 3, 3], false), &d3, s, B), Some(Variant::F2x4x4));
     assert_eq!(choose(&conv_weights(1, 128, 128, [1, 3, 3], false), &d2, s, B), Some(Variant::F2x2));
     assert_eq!(choose(&conv_weights(1, 128, 704, [1, 3, 3], false), &d2, s, B), Some(Variant::F2x2));
     // the direct kernel: stride 2, the 2-channel heads, tiny inputs, 1x1 convs

@@ -31,7 +31,8 @@ mod mats {
 }
 use mats::VARIANTS;
 
-/// The Winograd algorithms the engine has: F(m x m (x m), 3 x 3 (x 3)) for m = 2, 4.
+/// The Winograd algorithms the engine has: F(m x m (x m), 3 x 3 (x 3)) for m = 2, 4, and
+/// F(2x4x4, 3x3x3) (F(2, 3) along the depth, F(4, 3) along the height and width).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Variant {
     /// F(2x2x2, 3x3x3), for 3x3x3 convolutions.
@@ -42,13 +43,15 @@ pub enum Variant {
     F4x4,
     /// F(4x4x4, 3x3x3), for 3x3x3 convolutions.
     F4x4x4,
+    /// F(2x4x4, 3x3x3), for 3x3x3 convolutions: 144 multiplies for 32 outputs (F(2x2x2): 256).
+    F2x4x4,
 }
 
 /// Entry points of each variant's transforms, in the order of `mats::VARIANTS`.
-const ENTRIES: [(&str, &str); 4] = [("in_f2_3d", "out_f2_3d"), ("in_f2_2d", "out_f2_2d"), ("in_f4_2d", "out_f4_2d"), ("in_f4_3d", "out_f4_3d")];
+const ENTRIES: [(&str, &str); 5] = [("in_f2_3d", "out_f2_3d"), ("in_f2_2d", "out_f2_2d"), ("in_f4_2d", "out_f4_2d"), ("in_f4_3d", "out_f4_3d"), ("in_f244_3d", "out_f244_3d")];
 
 impl Variant {
-    pub const ALL: [Variant; 4] = [Variant::F2x2x2, Variant::F4x4x4, Variant::F2x2, Variant::F4x4];
+    pub const ALL: [Variant; 5] = [Variant::F2x2x2, Variant::F2x4x4, Variant::F4x4x4, Variant::F2x2, Variant::F4x4];
 
     /// Its index in `mats::VARIANTS` and `ENTRIES`.
     fn index(self) -> usize {
@@ -57,16 +60,8 @@ impl Variant {
             Variant::F2x2 => 1,
             Variant::F4x4 => 2,
             Variant::F4x4x4 => 3,
+            Variant::F2x4x4 => 4,
         }
-    }
-
-    /// The variant of `m` outputs a tile along each spanned axis for kernel size `k`.
-    pub fn of(k: [u32; 3], m: u32) -> Option<Variant> {
-        if k != [3, 3, 3] && k != [1, 3, 3] {
-            return None;
-        }
-        let tile = k.map(|k| if k == 1 { 1 } else { m });
-        Variant::ALL.into_iter().find(|v| v.tile() == tile)
     }
 
     fn axes(self) -> [mats::Axis; 3] {
@@ -249,32 +244,35 @@ pub enum Role {
 }
 
 /// The algorithm the engine runs a convolution with: a Winograd variant where one applies and
-/// pays (measured on lavapipe: docs/performance.md), else None (the direct kernel). By default
-/// F(2x2x2, 3x3x3) and F(2x2, 3x3) before the disparity regression, whose outputs agree with
-/// the direct convolution as closely as the direct one does with PyTorch, and F(4x4, 3x3) in
-/// the refinement network after it, where its larger float error leaves the network's outputs
-/// as close to PyTorch's as F(2) does (docs/performance.md has the figures).
-/// `DRNET_WINOGRAD=off` runs every layer with the direct kernel, `f2` every layer with F(2),
-/// `f4` every layer with F(4) (faster, but over the bounds the network is tested to against
-/// PyTorch upstream of the regression).
+/// pays (measured on lavapipe: docs/performance.md), else None (the direct kernel).
+///
+/// By default, before the disparity regression, F(2x4x4, 3x3x3) for the 3x3x3 convolutions and
+/// F(2x2, 3x3) for the 3x3 ones; after it (the refinement network), F(4x4, 3x3). These keep the
+/// network's outputs within the bounds it is tested to against PyTorch and against the CPU
+/// reference graph: the larger float error of F(4, 3) is benign along two axes of the cost
+/// filtering and after the regression, but not on the 2D feature maps the cost volume is built
+/// from (docs/performance.md has the measurements). `DRNET_WINOGRAD=off` runs every layer with
+/// the direct kernel, `f2` every layer with F(2), `f4` every layer with F(4) (faster, and over
+/// those bounds).
 pub fn choose(cw: &ConvWeights, spec: &ConvSpec, slabs: &Slabs, role: Role) -> Option<Variant> {
-    let m = match (std::env::var("DRNET_WINOGRAD").unwrap_or_default().as_str(), role) {
-        ("off", _) => return None,
-        ("f2", _) => 2,
-        ("f4", _) | (_, Role::AfterRegression) => 4,
-        _ => 2,
-    };
-    choose_m(cw, spec, slabs, m)
-}
-
-/// The Winograd variant of `m` outputs a tile per axis for this convolution, falling back to
-/// F(2) where that one cannot run it (None: the direct kernel).
-pub fn choose_m(cw: &ConvWeights, spec: &ConvSpec, slabs: &Slabs, m: u32) -> Option<Variant> {
     // tiny channel counts: the transforms' loads and stores outweigh the multiplies saved
     if cw.cin < 16 || cw.cout < 16 {
         return None;
     }
-    [m, 2].into_iter().filter_map(|m| Variant::of(cw.k, m)).find(|&v| unsupported(cw, spec, v, slabs).is_none())
+    use Variant::*;
+    let mode = std::env::var("DRNET_WINOGRAD").unwrap_or_default();
+    // anything else is the default
+    let mode = ["off", "f2", "f4"].into_iter().find(|&m| m == mode).unwrap_or("");
+    let candidates: &[Variant] = match (cw.k, mode, role) {
+        (_, "off", _) => &[],
+        ([3, 3, 3], "f2", _) => &[F2x2x2],
+        ([3, 3, 3], "f4", _) => &[F4x4x4, F2x2x2],
+        ([3, 3, 3], _, _) => &[F2x4x4, F2x2x2],
+        ([1, 3, 3], "f2", _) | ([1, 3, 3], "", Role::BeforeRegression) => &[F2x2],
+        ([1, 3, 3], _, _) => &[F4x4, F2x2],
+        _ => &[],
+    };
+    candidates.iter().copied().find(|&v| unsupported(cw, spec, v, slabs).is_none())
 }
 
 /// The weights transformed for `variant`, U[xi][o][i] = (G g GT)[xi], in f64.
