@@ -9,6 +9,7 @@ against the float64 direct convolution, next to the float32 direct convolution's
 
     python3 benches/winograd_points.py            # the named point sets
     python3 benches/winograd_points.py --search   # every symmetric dyadic pair for F(4, 3)
+    python3 benches/winograd_points.py --block 16 # the GEMM summing 16 channels at a time
 
 Needs numpy. Seeded: every run prints the same figures.
 """
@@ -47,8 +48,9 @@ def toom_cook(m, points):
     return np.array(bt), np.array(g), np.array(at)
 
 
-def errors(m, points, c=64, k=32, tiles=300, seed=0):
-    """(Winograd, direct) relative L2 errors of one layer in float32."""
+def errors(m, points, c=64, k=32, tiles=300, seed=0, block=0):
+    """(Winograd, direct) relative L2 errors of one layer in float32; `block` > 0: the GEMM
+    sums `block` channels at a time into a fresh partial sum, then adds it to the total."""
     rng = np.random.default_rng(seed)
     bt, g, at = toom_cook(m, points)
     a = m + 2
@@ -64,11 +66,19 @@ def errors(m, points, c=64, k=32, tiles=300, seed=0):
     v = np.einsum("tcay,by->tcab", t, bt.astype(F)).astype(F)
     # the GEMM: one mat4x4 x vec4 (four channels) a step, added to the accumulator
     acc = np.zeros((tiles, k, a, a), F)
+    part = np.zeros_like(acc)
     for c0 in range(0, c, 4):
         s = np.zeros_like(acc)
         for ch in range(c0, c0 + 4):
             s = (s + (u[None, :, ch] * v[:, ch][:, None]).astype(F)).astype(F)
-        acc = (acc + s).astype(F)
+        if block:
+            part = (part + s).astype(F)
+            if (c0 + 4) % block == 0:
+                acc = (acc + part).astype(F)
+                part[:] = 0
+        else:
+            acc = (acc + s).astype(F)
+    acc = (acc + part).astype(F)
     t = np.einsum("ia,tkab->tkib", at.astype(F), acc).astype(F)
     y = np.einsum("tkib,jb->tkij", t, at.astype(F)).astype(F)
     direct = np.zeros((tiles, k, m, m), F)
@@ -83,6 +93,7 @@ def errors(m, points, c=64, k=32, tiles=300, seed=0):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--search", action="store_true", help="every symmetric dyadic pair 0, +-a, +-b for F(4, 3)")
+    ap.add_argument("--block", type=int, default=0, help="the GEMM sums this many channels into a fresh partial sum at a time (0: one running sum, as the engine)")
     args = ap.parse_args()
     if args.search:
         vals = [0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1, 1.25, 1.5, 1.75, 2, 2.5, 3]
@@ -97,7 +108,7 @@ def main():
         ("F(4,3) at 0, 3/4, -3/4, 3/2, -3/2 (the engine's)", 4, [0, 0.75, -0.75, 1.5, -1.5]),
     ]
     for name, m, pts in sets:
-        e, direct = errors(m, pts)
+        e, direct = errors(m, pts, block=args.block)
         print(f"{name:52s} Winograd {e:.2e}   direct {direct:.2e}")
 
 

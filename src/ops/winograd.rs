@@ -1,7 +1,8 @@
 //! Winograd convolution (Lavin & Gray 2016) of the 3x3x3 and 3x3 stride-1 convolutions:
-//! F(2x2x2, 3x3x3) does 64 multiplies for 8 outputs (216 direct), F(4x4, 3x3) 36 for 16 (144),
-//! F(2x2, 3x3) 16 for 4 (36). CPU reference: `reference::conv` (the same convolution; the
-//! tests compare the two).
+//! F(2x4x4, 3x3x3) does 144 multiplies for 32 outputs (864 direct), F(2x2x2, 3x3x3) 64 for 8
+//! (216), F(4x4x4, 3x3x3) 216 for 64 (1728), F(4x4, 3x3) 36 for 16 (144), F(2x2, 3x3) 16 for 4
+//! (36). Which one a layer runs: [`choose`]. CPU reference: `reference::conv` (the same
+//! convolution; the tests compare the two).
 //!
 //! Three kernels per slab of tiles, in the batched-GEMM form:
 //! 1. input transform (`shaders/winograd.wgsl.in`, `in_*`): per tile and input channel group,
