@@ -71,8 +71,9 @@ pub fn toom_cook(m: usize, points: &[f64]) -> Axis {
 /// F(2, 3) at points 0, 1, -1, or F(4, 3) at 0, 3/4, -3/4, 3/2, -3/2. The F(4, 3) points were
 /// searched for the smallest float32 error of a 2D layer (64 channels, ReLU inputs) among
 /// symmetric dyadic pairs (benches/winograd_points.py): it is half that of the points 0, 1,
-/// -1, 1/2, -1/2 that Barabasz et al. 2020 recommend ("Error analysis and improving the accuracy of Winograd convolution for
-/// deep neural networks") and of Lavin & Gray's 0, 1, -1, 2, -2 (docs/performance.md).
+/// -1, 1/2, -1/2 that Barabasz et al. 2020 recommend ("Error analysis and improving the
+/// accuracy of Winograd convolution for deep neural networks") and of Lavin & Gray's 0, 1, -1,
+/// 2, -2 (docs/performance.md).
 pub fn axis(m: u32) -> Axis {
     match m {
         1 => Axis { m: 1, bt: vec![vec![1.0]], g: vec![[1.0, 0.0, 0.0]], at: vec![vec![1.0]] },
