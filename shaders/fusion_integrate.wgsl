@@ -13,9 +13,12 @@
 // Counters (C_*) are in `counts`; the frame's are cleared by the host before touch. The math is
 // the reference's, in f32 and in its order (docs/fusion.md).
 
-// FusionParams and the constants come from src/fusion/volume.rs.
+// FusionParams and the constants come from src/fusion/volume.rs. They are read from a storage
+// buffer, not a uniform one: lavapipe (Mesa 22.3) specialises a kernel on the uniform values its
+// branches read and compiles it again each time it is bound, which cost the touch pass about
+// 190 ms a frame (docs/fusion.md).
 
-@group(0) @binding(0) var<uniform> p: FusionParams;
+@group(0) @binding(0) var<storage, read> p: FusionParams;
 @group(0) @binding(1) var<storage, read> depth_in: array<f32>;
 @group(0) @binding(2) var<storage, read> color_in: array<u32>;
 @group(0) @binding(3) var<storage, read> conf_in: array<f32>;
@@ -350,10 +353,13 @@ fn integrate(
         let hf = f32(p.frame.y);
         let with_color = (p.frame.z & F_COLOR) != 0u;
         let with_conf = (p.frame.z & F_CONFIDENCE) != 0u;
+        // read once: p is a storage buffer, and a storage load costs more than the math here
+        let t_cw = p.t_cw;
+        let w_cap = p.misc.x;
         let gxy = k.xy * 8 + vec2<i32>(lxy);
         for (var lz = 0u; lz < 8u; lz++) {
             let g = vec3<i32>(gxy, k.z * 8 + i32(lz));
-            let pc = transform(p.t_cw, vec3<f32>(f32(g.x) * v, f32(g.y) * v, f32(g.z) * v));
+            let pc = transform(t_cw, vec3<f32>(f32(g.x) * v, f32(g.y) * v, f32(g.z) * v));
             if (pc.z <= 0.0) {
                 continue;
             }
@@ -392,7 +398,7 @@ fn integrate(
                 let c = (c_old * w_old + c_obs * w_obs) / w_sum;
                 textureStore(color, t, vec4<u32>(pack4x8unorm(vec4<f32>(c, 1.0)), 0u, 0u, 0u));
             }
-            textureStore(weight, t, vec4<f32>(min(w_sum, p.misc.x), 0.0, 0.0, 0.0));
+            textureStore(weight, t, vec4<f32>(min(w_sum, w_cap), 0.0, 0.0, 0.0));
             n += 1u;
         }
     }
