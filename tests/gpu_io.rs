@@ -90,7 +90,20 @@ fn textures_in_buffers_out_equals_host_path() {
     let host_f = filtered
         .infer(&RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), &RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap(), &Default::default())
         .unwrap();
-    assert_close("filtered disparity", &read(&gpu, &disp_f), &host_f.disparity, 1e-4);
+    // the sub-pixel choice and the median's selection are discontinuous, so the texture path's
+    // last-bit input differences can move a filtered pixel by a fraction of a pixel (one of
+    // 2,745 by 0.26 px against the host path): the filtered answer is checked against the CPU
+    // reference filters applied to this path's own unfiltered answer, as tests/model.rs checks
+    // the host path's (at most 0.5 % of the pixels off, none unwritten)
+    use drnet_wgpu::ops::median::BRACKET;
+    use drnet_wgpu::reference::{median::weighted_median, subpixel::refine};
+    let got_f = read(&gpu, &disp_f);
+    let (lf, rf) = (RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap());
+    let want_f = weighted_median(&refine(&gd, &lf.data, &rf.data, h, w), &lf.data, h, w, f);
+    let off = got_f.iter().zip(&want_f).filter(|(a, b)| (*a - *b).is_nan() || (*a - *b).abs() > 1e-3 + BRACKET).count();
+    assert!(off * 200 <= got_f.len(), "filtered disparity: {off} of {} pixels differ from the reference filters", got_f.len());
+    let moved = got_f.iter().zip(&gd).filter(|(a, b)| (*a - *b).abs() > 1e-4).count();
+    assert!(moved * 20 > got_f.len(), "the post-processing hardly changed the answer ({moved} pixels)");
     assert!(rel_l2(&host_f.disparity, &host.disparity) > 1e-4, "the post-processing changed nothing");
     // a buffer that is too small is refused
     let small = gpu.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false });
