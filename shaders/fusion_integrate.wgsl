@@ -92,8 +92,23 @@ fn touch_block(k: vec3<i32>) {
     atomicAdd(&counts[C_OVERFLOW], 1u);
 }
 
-fn valid_depth(d: f32) -> bool {
-    return finite(d) && d >= p.vol.z && d <= p.vol.w && d > 0.0;
+// The parameters the touch pass reads per pixel, read from p once per invocation (p is a
+// storage buffer, and a storage load costs more than the math here).
+struct TouchParams {
+    /// voxel size, truncation, depth min, depth max
+    vol: vec4<f32>,
+    /// fx, fy, cx, cy
+    intr: vec4<f32>,
+    t_wc: array<vec4<f32>, 3>,
+    with_conf: bool,
+}
+
+fn touch_params() -> TouchParams {
+    return TouchParams(p.vol, p.intr, p.t_wc, (p.frame.z & F_CONFIDENCE) != 0u);
+}
+
+fn valid_depth(d: f32, tp: TouchParams) -> bool {
+    return finite(d) && d >= tp.vol.z && d <= tp.vol.w && d > 0.0;
 }
 
 fn valid_weight(w: f32) -> bool {
@@ -108,12 +123,12 @@ struct Box {
 // The blocks of the truncation band of pixel (col, row) at depth d (the reference's range):
 // p_c = (((u - cx) / fx) * d, ((v - cy) / fy) * d, d), p_w = T_wc p_c, per axis
 // floor_div(floor((p_w - mu) / v), 8) ..= floor_div(ceil((p_w + mu) / v), 8).
-fn band(col: u32, row: u32, d: f32) -> Box {
-    let v = p.vol.x;
-    let mu = p.vol.y;
-    let rx = (f32(col) - p.intr.z) / p.intr.x;
-    let ry = (f32(row) - p.intr.w) / p.intr.y;
-    let pw = transform(p.t_wc, vec3<f32>(rx * d, ry * d, d));
+fn band(col: u32, row: u32, d: f32, tp: TouchParams) -> Box {
+    let v = tp.vol.x;
+    let mu = tp.vol.y;
+    let rx = (f32(col) - tp.intr.z) / tp.intr.x;
+    let ry = (f32(row) - tp.intr.w) / tp.intr.y;
+    let pw = transform(tp.t_wc, vec3<f32>(rx * d, ry * d, d));
     let glo = vec3<i32>(floor((pw - vec3<f32>(mu)) / v));
     let ghi = vec3<i32>(ceil((pw + vec3<f32>(mu)) / v));
     return Box(glo >> vec3<u32>(3u), ghi >> vec3<u32>(3u));
@@ -127,13 +142,13 @@ fn clip(b: Box) -> Box {
 
 // The pixel's depth when it is fused (valid depth and, with a confidence map, valid
 // confidence), else 0.
-fn fused_depth(pix: u32) -> f32 {
+fn fused_depth(pix: u32, tp: TouchParams) -> f32 {
     let d = depth_in[pix];
     var w = 1.0;
-    if ((p.frame.z & F_CONFIDENCE) != 0u) {
+    if (tp.with_conf) {
         w = conf_in[pix];
     }
-    return select(0.0, d, valid_depth(d) && valid_weight(w));
+    return select(0.0, d, valid_depth(d, tp) && valid_weight(w));
 }
 
 // Pixels per invocation: a tile of TILE x TILE.
@@ -153,7 +168,8 @@ fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let x1 = min(x0 + TILE, w);
     let y1 = min(y0 + TILE, p.frame.y);
-    let with_conf = (p.frame.z & F_CONFIDENCE) != 0u;
+    let tp = touch_params();
+    let with_conf = tp.with_conf;
     let with_color = (p.frame.z & F_COLOR) != 0u;
     var lo = vec3<i32>(i32(KEY_BIAS));
     var hi = vec3<i32>(-i32(KEY_BIAS));
@@ -161,7 +177,7 @@ fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
         for (var col = x0; col < x1; col++) {
             let pix = row * w + col;
             let at = vec2<u32>(col, row);
-            let d = fused_depth(pix);
+            let d = fused_depth(pix, tp);
             textureStore(frame_depth_out, at, vec4<f32>(d, 0.0, 0.0, 0.0));
             if (with_conf) {
                 textureStore(frame_weight_out, at, vec4<f32>(conf_in[pix], 0.0, 0.0, 0.0));
@@ -170,7 +186,7 @@ fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
                 textureStore(frame_color_out, at, vec4<u32>(color_in[pix], 0u, 0u, 0u));
             }
             if (d > 0.0) {
-                let b = band(col, row, d);
+                let b = band(col, row, d, tp);
                 let c = clip(b);
                 if (any(c.lo != b.lo) || any(c.hi != b.hi)) {
                     atomicAdd(&counts[C_OUT_OF_RANGE], 1u);
@@ -191,9 +207,9 @@ fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
         var m3 = 0u;
         for (var row = y0; row < y1; row++) {
             for (var col = x0; col < x1; col++) {
-                let d = fused_depth(row * w + col);
+                let d = fused_depth(row * w + col, tp);
                 if (d > 0.0) {
-                    let c = clip(band(col, row, d));
+                    let c = clip(band(col, row, d, tp));
                     for (var kz = c.lo.z; kz <= c.hi.z; kz++) {
                         for (var ky = c.lo.y; ky <= c.hi.y; ky++) {
                             for (var kx = c.lo.x; kx <= c.hi.x; kx++) {
@@ -228,9 +244,9 @@ fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
     var prev = Box(vec3<i32>(1), vec3<i32>(0));
     for (var row = y0; row < y1; row++) {
         for (var col = x0; col < x1; col++) {
-            let d = fused_depth(row * w + col);
+            let d = fused_depth(row * w + col, tp);
             if (d > 0.0) {
-                let c = clip(band(col, row, d));
+                let c = clip(band(col, row, d, tp));
                 for (var kz = c.lo.z; kz <= c.hi.z; kz++) {
                     for (var ky = c.lo.y; ky <= c.hi.y; ky++) {
                         for (var kx = c.lo.x; kx <= c.hi.x; kx++) {
