@@ -169,6 +169,12 @@ fn combo(c: &[f64], x: &[String]) -> String {
     }
 }
 
+/// The cells [z, y, x] of an n_d x n_h x n_w grid, x fastest (so a cell's index in the
+/// iteration is (z n_h + y) n_w + x).
+fn cells(n: [usize; 3]) -> impl Iterator<Item = [usize; 3]> {
+    (0..n[0]).flat_map(move |z| (0..n[1]).flat_map(move |y| (0..n[2]).map(move |x| [z, y, x])))
+}
+
 /// Applies `mats[a]` (rows x n_a) along each axis a (D, H, W) of the n_d x n_h x n_w values
 /// named `{src}_{z}_{y}_{x}`, one axis after the other (W, then H, then D), into variables
 /// `{dst}_{z}_{y}_{x}`; returns the code and the output extents.
@@ -181,21 +187,16 @@ fn separable(mats: [&[Vec<f64>]; 3], src: &str, dst: &str, n: [usize; 3], ind: u
         let mut next = cur;
         next[axis] = rows;
         let out = if step == 2 { dst.to_string() } else { format!("{dst}{step}") };
-        for z in 0..next[0] {
-            for y in 0..next[1] {
-                for x in 0..next[2] {
-                    let o = [z, y, x];
-                    let r = o[axis];
-                    let xs: Vec<String> = (0..cur[axis])
-                        .map(|k| {
-                            let mut i = o;
-                            i[axis] = k;
-                            format!("{name}_{}_{}_{}", i[0], i[1], i[2])
-                        })
-                        .collect();
-                    code.push(format!("{}let {out}_{z}_{y}_{x} = {};", sp(ind), combo(&mats[axis][r], &xs)));
-                }
-            }
+        for o in cells(next) {
+            let xs: Vec<String> = (0..cur[axis])
+                .map(|k| {
+                    let mut i = o;
+                    i[axis] = k;
+                    format!("{name}_{}_{}_{}", i[0], i[1], i[2])
+                })
+                .collect();
+            let [z, y, x] = o;
+            code.push(format!("{}let {out}_{z}_{y}_{x} = {};", sp(ind), combo(&mats[axis][o[axis]], &xs)));
         }
         name = out;
         cur = next;
@@ -204,7 +205,7 @@ fn separable(mats: [&[Vec<f64>]; 3], src: &str, dst: &str, n: [usize; 3], ind: u
 }
 
 /// The input and output transforms of one variant (see shaders/winograd.wgsl.in).
-fn wino_entries(suffix: &str, tile_m: [u32; 3]) -> String {
+fn wino_entries(in_entry: &str, out_entry: &str, tile_m: [u32; 3]) -> String {
     let axes = tile_m.map(wino::axis);
     let alpha = [0, 1, 2].map(|a| axes[a].alpha() as usize);
     let m = tile_m.map(|v| v as usize);
@@ -212,52 +213,34 @@ fn wino_entries(suffix: &str, tile_m: [u32; 3]) -> String {
     let tile = format!("vec3<u32>({}u, {}u, {}u)", m[2], m[1], m[0]);
     let mut s = String::new();
     // input transform: one tile of one input channel group
-    let _ = writeln!(s, "@compute @workgroup_size(64, 1, 1)\nfn in_{suffix}(@builtin(global_invocation_id) gid: vec3<u32>) {{");
+    let _ = writeln!(s, "@compute @workgroup_size(64, 1, 1)\nfn {in_entry}(@builtin(global_invocation_id) gid: vec3<u32>) {{");
     let _ = writeln!(s, "    let groups = p.slab.y;\n    let blk = gid.z / groups;\n    let g = gid.z % groups;");
     let _ = writeln!(s, "    let t = p.slab.x + blk * (VW * VH) + gid.y * VW + gid.x;\n    if (t >= p.tiles.w) {{\n        return;\n    }}");
     let _ = writeln!(s, "    let i0 = vec3<i32>(tile_origin(t, {tile})) - p.pad.xyz;");
     let _ = writeln!(s, "    let dl = vec3<i32>(p.dil.xyz);\n    let base = p.src.w + g * p.src.z;");
-    for z in 0..alpha[0] {
-        for y in 0..alpha[1] {
-            for x in 0..alpha[2] {
-                let _ = writeln!(s, "    let d_{z}_{y}_{x} = ld(i0 + dl * vec3<i32>({x}, {y}, {z}), base);");
-            }
-        }
+    for [z, y, x] in cells(alpha) {
+        let _ = writeln!(s, "    let d_{z}_{y}_{x} = ld(i0 + dl * vec3<i32>({x}, {y}, {z}), base);");
     }
     let (code, _) = separable([&axes[0].bt, &axes[1].bt, &axes[2].bt], "d", "v", alpha, 4);
     s.push_str(&code.join("\n"));
     let _ = writeln!(s, "\n    let lo = blk * {total}u * groups + g;\n    let at = gid.y * VW + gid.x;");
-    for z in 0..alpha[0] {
-        for y in 0..alpha[1] {
-            for x in 0..alpha[2] {
-                let xi = (z * alpha[1] + y) * alpha[2] + x;
-                let _ = writeln!(s, "    vbuf[(lo + {xi}u * groups) * VW * VH + at] = v_{z}_{y}_{x};");
-            }
-        }
+    for (xi, [z, y, x]) in cells(alpha).enumerate() {
+        let _ = writeln!(s, "    vbuf[(lo + {xi}u * groups) * VW * VH + at] = v_{z}_{y}_{x};");
     }
     s.push_str("}\n\n");
     // output transform: one tile of one output channel group
-    let _ = writeln!(s, "@compute @workgroup_size(64, 1, 1)\nfn out_{suffix}(@builtin(global_invocation_id) gid: vec3<u32>) {{");
+    let _ = writeln!(s, "@compute @workgroup_size(64, 1, 1)\nfn {out_entry}(@builtin(global_invocation_id) gid: vec3<u32>) {{");
     let _ = writeln!(s, "    let groups = p.slab.y;\n    let blk = gid.z / groups;\n    let og = gid.z % groups;");
     let _ = writeln!(s, "    let t = p.slab.x + blk * (VW * VH) + gid.y * VW + gid.x;\n    if (t >= p.tiles.w) {{\n        return;\n    }}");
     let _ = writeln!(s, "    let o0 = tile_origin(t, {tile});\n    let lo = blk * {total}u * groups + og;\n    let at = gid.y * VW + gid.x;");
-    for z in 0..alpha[0] {
-        for y in 0..alpha[1] {
-            for x in 0..alpha[2] {
-                let xi = (z * alpha[1] + y) * alpha[2] + x;
-                let _ = writeln!(s, "    let m_{z}_{y}_{x} = mbuf[(lo + {xi}u * groups) * VW * VH + at];");
-            }
-        }
+    for (xi, [z, y, x]) in cells(alpha).enumerate() {
+        let _ = writeln!(s, "    let m_{z}_{y}_{x} = mbuf[(lo + {xi}u * groups) * VW * VH + at];");
     }
     let (code, _) = separable([&axes[0].at, &axes[1].at, &axes[2].at], "m", "y", alpha, 4);
     s.push_str(&code.join("\n"));
     s.push('\n');
-    for z in 0..m[0] {
-        for y in 0..m[1] {
-            for x in 0..m[2] {
-                let _ = writeln!(s, "    emit(o0 + p.dil.xyz * vec3<u32>({x}u, {y}u, {z}u), og, y_{z}_{y}_{x});");
-            }
-        }
+    for [z, y, x] in cells(m) {
+        let _ = writeln!(s, "    emit(o0 + p.dil.xyz * vec3<u32>({x}u, {y}u, {z}u), og, y_{z}_{y}_{x});");
     }
     s.push_str("}\n");
     s
@@ -291,6 +274,6 @@ fn main() {
         ("{{GEMM_TAP}}", tap(8, None)),
         ("{{GEMM_FIN}}", gemm_fin()),
     ]);
-    let entries: Vec<String> = wino::VARIANTS.iter().map(|(suffix, m)| wino_entries(suffix, *m)).collect();
+    let entries: Vec<String> = wino::VARIANTS.iter().map(|(input, output, m)| wino_entries(input, output, *m)).collect();
     render("shaders/winograd.wgsl.in", "winograd.wgsl", &[("{{ENTRIES}}", entries.join("\n"))]);
 }

@@ -48,13 +48,10 @@ pub enum Variant {
     F2x4x4,
 }
 
-/// Entry points of each variant's transforms, in the order of `mats::VARIANTS`.
-const ENTRIES: [(&str, &str); 5] = [("in_f2_3d", "out_f2_3d"), ("in_f2_2d", "out_f2_2d"), ("in_f4_2d", "out_f4_2d"), ("in_f4_3d", "out_f4_3d"), ("in_f244_3d", "out_f244_3d")];
-
 impl Variant {
     pub const ALL: [Variant; 5] = [Variant::F2x2x2, Variant::F2x4x4, Variant::F4x4x4, Variant::F2x2, Variant::F4x4];
 
-    /// Its index in `mats::VARIANTS` and `ENTRIES`.
+    /// Its index in `mats::VARIANTS`.
     fn index(self) -> usize {
         match self {
             Variant::F2x2x2 => 0,
@@ -76,7 +73,7 @@ impl Variant {
 
     /// Outputs per tile along (D, H, W).
     pub fn tile(self) -> [u32; 3] {
-        VARIANTS[self.index()].1
+        VARIANTS[self.index()].2
     }
 
     /// Transformed taps: multiplies per tile and channel pair.
@@ -84,9 +81,10 @@ impl Variant {
         self.tile().iter().map(|&m| if m == 1 { 1 } else { m + 2 }).product()
     }
 
-    fn entry(self, kind: &str) -> &'static str {
-        let (i, o) = ENTRIES[self.index()];
-        if kind == "in" { i } else { o }
+    /// The entry points of its input and output transforms.
+    fn entries(self) -> (&'static str, &'static str) {
+        let (input, output, _) = VARIANTS[self.index()];
+        (input, output)
     }
 }
 
@@ -416,8 +414,9 @@ pub(crate) fn encode(
         return Err(Error::InvalidArgument(format!("winograd conv: {} -> {} channels do not fit the slab buffers", w.cin, w.cout)));
     }
     let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
-    let p_in = gpu.pipeline(&SHADER, &[], variant.entry("in"), &[])?;
-    let p_out = gpu.pipeline(&SHADER, &[], variant.entry("out"), &[])?;
+    let (in_entry, out_entry) = variant.entries();
+    let p_in = gpu.pipeline(&SHADER, &[], in_entry, &[])?;
+    let p_out = gpu.pipeline(&SHADER, &[], out_entry, &[])?;
     let p_gemm = gpu.pipeline(&crate::ops::conv::SHADER, defines, "gemm", &[("OC4", w.oc4 as f64)])?;
     let mut flags = 0;
     if spec.relu {

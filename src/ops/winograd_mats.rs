@@ -83,9 +83,15 @@ pub fn axis(m: u32) -> Axis {
     }
 }
 
-/// The transforms rendered into the shader: entry-point suffix and outputs per tile along
-/// (D, H, W).
-pub const VARIANTS: &[(&str, [u32; 3])] = &[("f2_3d", [2, 2, 2]), ("f2_2d", [1, 2, 2]), ("f4_2d", [1, 4, 4]), ("f4_3d", [4, 4, 4]), ("f244_3d", [2, 4, 4])];
+/// The transforms rendered into the shader: the input and output transforms' entry points and
+/// the outputs per tile along (D, H, W).
+pub const VARIANTS: &[(&str, &str, [u32; 3])] = &[
+    ("in_f2_3d", "out_f2_3d", [2, 2, 2]),
+    ("in_f2_2d", "out_f2_2d", [1, 2, 2]),
+    ("in_f4_2d", "out_f4_2d", [1, 4, 4]),
+    ("in_f4_3d", "out_f4_3d", [4, 4, 4]),
+    ("in_f244_3d", "out_f244_3d", [2, 4, 4]),
+];
 
 /// Tile positions of one slab block: a block is VW x VH positions of the transformed tensors.
 pub const VW: u32 = 64;
