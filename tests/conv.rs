@@ -9,19 +9,9 @@ use drnet_wgpu::Shape;
 
 /// Runs the GPU conv and the reference on seeded data and compares.
 fn check(name: &str, s: Shape, cw: &ConvWeights, spec: ConvSpec, with_residual: bool) {
-    let g = gpu();
-    let mut r = rng(s.numel() as u64 ^ 0x5eed);
-    let x = uniform(&mut r, s.numel());
-    let so = spec.out_shape(s, cw.cout, cw.k).unwrap();
-    let res = with_residual.then(|| uniform(&mut r, so.numel()));
-    let (want, _) = reference::conv::conv(&x, s, cw, &spec, res.as_deref());
-    let input = upload(s, &x, "x");
-    let out = poisoned(so, "y");
-    let rt = res.as_ref().map(|d| upload(so, d, "res"));
-    let w = GpuConvWeights::new(g, cw).unwrap();
-    let op = conv(g, (&input).into(), (&out).into(), &w, &spec, rt.as_ref().map(|t| t.into()), None).unwrap();
-    run(g, &[&op]).unwrap();
-    assert_close(name, &out.read(g).unwrap(), &want, 1e-5);
+    let w = GpuConvWeights::new(gpu(), cw).unwrap();
+    let (out, want) = conv_vs_reference(s, cw, &spec, &w, with_residual, 0x5eed);
+    assert_close(name, &out.read(gpu()).unwrap(), &want, 1e-5);
 }
 
 #[test]

@@ -73,9 +73,8 @@ fn textures_in_buffers_out_equals_host_path() {
     let view = |t: &wgpu::Texture| t.create_view(&Default::default());
     engine.infer_gpu(&view(&lt), &view(&rt), w, h, &disp, Some(&occ)).unwrap();
     let (gd, go) = (read(&gpu, &disp), read(&gpu, &occ));
-    let host = engine
-        .infer(&RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), &RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap(), &Default::default())
-        .unwrap();
+    let (li, ri) = (RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap());
+    let host = engine.infer(&li, &ri, &Default::default()).unwrap();
     // the sampler's unorm8 -> float conversion may differ from byte / 255 in the last bit,
     // and the network amplifies that: outputs agree within the bound the network has
     // against PyTorch
@@ -87,9 +86,7 @@ fn textures_in_buffers_out_equals_host_path() {
     let filtered = Engine::from_file(gpu.clone(), &weights).unwrap().with_subpixel(true).with_median(Some(f));
     let disp_f = buffer("filtered disparity");
     filtered.infer_gpu(&view(&lt), &view(&rt), w, h, &disp_f, None).unwrap();
-    let host_f = filtered
-        .infer(&RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), &RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap(), &Default::default())
-        .unwrap();
+    let host_f = filtered.infer(&li, &ri, &Default::default()).unwrap();
     // the sub-pixel choice and the median's selection are discontinuous, so the texture path's
     // last-bit input differences can move a filtered pixel by a fraction of a pixel (one of
     // 2,745 by 0.26 px against the host path): the filtered answer is checked against the CPU
@@ -98,8 +95,7 @@ fn textures_in_buffers_out_equals_host_path() {
     use drnet_wgpu::ops::median::BRACKET;
     use drnet_wgpu::reference::{median::weighted_median, subpixel::refine};
     let got_f = read(&gpu, &disp_f);
-    let (lf, rf) = (RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap());
-    let want_f = weighted_median(&refine(&gd, &lf.data, &rf.data, h, w), &lf.data, h, w, f);
+    let want_f = weighted_median(&refine(&gd, &li.data, &ri.data, h, w), &li.data, h, w, f);
     let off = got_f.iter().zip(&want_f).filter(|(a, b)| (*a - *b).is_nan() || (*a - *b).abs() > 1e-3 + BRACKET).count();
     assert!(off * 200 <= got_f.len(), "filtered disparity: {off} of {} pixels differ from the reference filters", got_f.len());
     let moved = got_f.iter().zip(&gd).filter(|(a, b)| (*a - *b).abs() > 1e-4).count();

@@ -27,18 +27,10 @@ fn one_block(cin: u32, cout: u32, taps: u32) -> Arc<Slabs> {
 /// relative L2 error.
 fn check_with(name: &str, s: Shape, cw: &ConvWeights, spec: ConvSpec, variant: Variant, with_residual: bool, slabs: &Arc<Slabs>) -> f64 {
     let g = gpu();
-    let mut r = rng(s.numel() as u64 ^ 0x3a1e);
-    let x = uniform(&mut r, s.numel());
-    let so = spec.out_shape(s, cw.cout, cw.k).unwrap();
-    let res = with_residual.then(|| uniform(&mut r, so.numel()));
-    let (want, _) = reference::conv::conv(&x, s, cw, &spec, res.as_deref());
-    let input = upload(s, &x, "x");
-    let out = poisoned(so, "y");
-    let rt = res.as_ref().map(|d| upload(so, d, "res"));
     let w = GpuConvWeights::winograd(g, cw, &spec, variant, slabs).unwrap();
     assert_eq!(w.winograd, Some(variant));
-    let op = conv(g, (&input).into(), (&out).into(), &w, &spec, rt.as_ref().map(|t| t.into()), None).unwrap();
-    run(g, &[&op]).unwrap();
+    let (out, want) = conv_vs_reference(s, cw, &spec, &w, with_residual, 0x3a1e);
+    let so = spec.out_shape(s, cw.cout, cw.k).unwrap();
     let got = out.read(g).unwrap();
     let e = rel_l2(&got, &want);
     println!("{name}: {variant} relative L2 error {e:.2e}");

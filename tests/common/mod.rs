@@ -94,6 +94,32 @@ impl Drop for TempDir {
     }
 }
 
+/// Runs the convolution `w` (packed from `cw`, direct or Winograd) on seeded data into a
+/// NaN-poisoned output, and the CPU reference on the same data: the input (and, with
+/// `with_residual`, a residual) drawn from `seed` ^ the input's size. Returns the output
+/// tensor and the reference's values.
+pub fn conv_vs_reference(
+    s: Shape,
+    cw: &drnet_wgpu::ops::conv::ConvWeights,
+    spec: &drnet_wgpu::ops::conv::ConvSpec,
+    w: &drnet_wgpu::ops::conv::GpuConvWeights,
+    with_residual: bool,
+    seed: u64,
+) -> (Tensor, Vec<f32>) {
+    let g = gpu();
+    let mut r = rng(s.numel() as u64 ^ seed);
+    let x = uniform(&mut r, s.numel());
+    let so = spec.out_shape(s, cw.cout, cw.k).unwrap();
+    let res = with_residual.then(|| uniform(&mut r, so.numel()));
+    let (want, _) = drnet_wgpu::reference::conv::conv(&x, s, cw, spec, res.as_deref());
+    let input = upload(s, &x, "x");
+    let out = poisoned(so, "y");
+    let rt = res.as_ref().map(|d| upload(so, d, "res"));
+    let op = drnet_wgpu::ops::conv::conv(g, (&input).into(), (&out).into(), w, spec, rt.as_ref().map(|t| t.into()), None).unwrap();
+    drnet_wgpu::gpu::run(g, &[&op]).unwrap();
+    (out, want)
+}
+
 /// Seeded convolution weights of `cout` x `cin` x `k`, scaled by 1 / sqrt(fan-in), with an
 /// optional seeded bias.
 pub fn conv_weights(seed: u64, cout: u32, cin: u32, k: [u32; 3], bias: bool) -> drnet_wgpu::ops::conv::ConvWeights {
