@@ -164,7 +164,6 @@ impl Input {
 }
 
 impl Args {
-
     fn icp(&self, tsdf: &TsdfParams) -> CliResult<IcpParams> {
         let base = IcpParams::for_voxel(tsdf.voxel_size);
         let p = IcpParams {
