@@ -55,6 +55,12 @@ pub struct Output {
     pub disparity_right: Option<Vec<f32>>,
     /// d1, d2, d3 (2 x H x W: left, right view), when asked for.
     pub heads: BTreeMap<GraphOutput, Vec<f32>>,
+    /// The scale the network ran at for this answer (the engine's, or the one its automatic
+    /// choice kept: [`Engine::with_auto_scale`]).
+    pub scale: f32,
+    /// With the automatic scale: each scale the network ran at and the left-right
+    /// inconsistency of its d3 ([`lr_consistency`], px), in the order they ran.
+    pub scale_trials: Vec<(f32, f32)>,
 }
 
 impl Output {
@@ -227,12 +233,56 @@ pub struct Engine {
     regression: Regression,
     post: PostProcess,
     scale: f32,
+    auto_scale: bool,
     max_memory: Option<u64>,
     pub metadata: BTreeMap<String, String>,
 }
 
 /// The range of [`Engine::with_scale`].
 pub const SCALE_RANGE: std::ops::RangeInclusive<f32> = 0.25..=4.0;
+
+/// The scales the automatic choice ([`Engine::with_auto_scale`]) tries, as multiples of the
+/// engine's scale, in order; the first always runs.
+pub const AUTO_SCALES: [f32; 2] = [1.0, 1.5];
+/// The automatic choice runs a candidate `s` only when `s` times this quantile of the first
+/// candidate's answer stays at or under the model's maxdisp minus [`AUTO_MARGIN`].
+pub const AUTO_QUANTILE: f32 = 0.995;
+/// Pixels under maxdisp that a candidate's enlarged disparities must keep free (one plane of
+/// the cost volume).
+pub const AUTO_MARGIN: f32 = 4.0;
+
+/// The automatic scale's criterion: the mean over the left pixels whose match `x - dL` lies
+/// in `[0, w - 1]` of `|dL - dR(x - dL)|` (`dR` sampled linearly along the row), for a left
+/// and right disparity map (`w * h` each, row-major, px); infinite when no pixel counts.
+/// `weights-tools/drnet_tools/engine_ops.py: lr_consistency` mirrors it.
+pub fn lr_consistency(left: &[f32], right: &[f32], w: usize) -> f32 {
+    let (mut sum, mut n) = (0.0f64, 0u64);
+    for (row_l, row_r) in left.chunks_exact(w).zip(right.chunks_exact(w)) {
+        for (x, &dl) in row_l.iter().enumerate() {
+            let xr = x as f64 - dl as f64;
+            if !(xr >= 0.0 && xr <= (w - 1) as f64) {
+                continue;
+            }
+            let x0 = xr.floor() as usize;
+            let x1 = (x0 + 1).min(w - 1);
+            let f = xr - x0 as f64;
+            let v = row_r[x0] as f64 * (1.0 - f) + row_r[x1] as f64 * f;
+            sum += (dl as f64 - v).abs();
+            n += 1;
+        }
+    }
+    if n == 0 { f32::INFINITY } else { (sum / n as f64) as f32 }
+}
+
+/// The value of rank `floor(q (n - 1))` among `values` sorted (NaN last); 0 for none.
+fn lower_quantile(values: &[f32], q: f32) -> f32 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    let mut v = values.to_vec();
+    let k = ((q as f64) * (v.len() - 1) as f64).floor() as usize;
+    *v.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
+}
 
 impl Engine {
     /// Loads a weight file (see `weights-tools/export.py`) onto `gpu`.
@@ -255,6 +305,7 @@ impl Engine {
             regression: Regression::default(),
             post: PostProcess::default(),
             scale: 1.0,
+            auto_scale: false,
             max_memory: None,
             metadata: file.metadata.clone(),
         })
@@ -310,6 +361,24 @@ impl Engine {
 
     pub fn scale(&self) -> f32 {
         self.scale
+    }
+
+    /// The same engine choosing the scale per pair in [`Engine::infer`] (off by default; the
+    /// command line's `infer` and `eval` turn it on): the network runs at the engine's scale,
+    /// then at each further multiple of it in [`AUTO_SCALES`] that the pair's disparity range
+    /// allows (see [`AUTO_QUANTILE`]) and that fits the device's memory, and the answer whose
+    /// d3 is the most consistent between the two views ([`lr_consistency`]) is kept. Not in
+    /// the paper; `weights/README.md` says how the rule was derived (on synthetic scenes) and
+    /// what it does. Costs the sum of the candidates' squares: 3.25x the time with both.
+    /// [`Engine::infer_gpu`] refuses an engine with it on (it reads nothing back to choose
+    /// by); the other paths run at [`Engine::scale`].
+    pub fn with_auto_scale(mut self, on: bool) -> Engine {
+        self.auto_scale = on;
+        self
+    }
+
+    pub fn auto_scale(&self) -> bool {
+        self.auto_scale
     }
 
     /// The same engine refusing a run whose device memory (the weights, the graph's planned
@@ -385,13 +454,13 @@ impl Engine {
             let cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
             cache.as_ref().filter(|c| (c.key.height, c.key.width, c.key.opts) != (h, w, opts)).map_or(0, |c| c.graph.activation_bytes() + c.post_bytes())
         };
-        self.check_need(h, w, opts, freed)
+        self.check_need(h, w, opts, self.scale, freed)
     }
 
-    /// [`Engine::check_size`] for graph options `opts`, with `freed` bytes of this process's
-    /// tensors (a cached graph that goes before the new one is built) available again.
-    fn check_need(&self, h: u32, w: u32, opts: GraphOptions, freed: u64) -> Result<()> {
-        let mut need = self.memory_need(h, w, opts)?;
+    /// [`Engine::check_size`] for graph options `opts` at `scale`, with `freed` bytes of this
+    /// process's tensors (a cached graph that goes before the new one is built) available again.
+    fn check_need(&self, h: u32, w: u32, opts: GraphOptions, scale: f32, freed: u64) -> Result<()> {
+        let mut need = self.need_at(h, w, opts, scale)?;
         need.freed = freed;
         // the other tensors this process holds (on a device with a fixed heap they count)
         let in_use = crate::gpu::tensor::live_texture_bytes().saturating_sub(freed);
@@ -402,7 +471,7 @@ impl Engine {
         // what would fit: the largest smaller scale among a few
         let smaller = [0.75f32, 0.5, 0.375, 0.25]
             .iter()
-            .map(|f| (f * self.scale * 1000.0).round() / 1000.0)
+            .map(|f| (f * scale * 1000.0).round() / 1000.0)
             .filter(|s| SCALE_RANGE.contains(s))
             .find_map(|s| {
                 let n = MemoryNeed { freed, ..self.need_at(h, w, opts, s).ok()? };
@@ -444,14 +513,14 @@ impl Engine {
 
     /// Runs `f` on the recorded graph for an `h x w` input (the network at
     /// [`network_size`]`(h, w, scale)`), building it (and planning its
-    /// memory) only when the size or options change.
-    fn with_cached<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&Cached) -> Result<T>) -> Result<T> {
-        let key = GraphKey { height: h, width: w, opts, post: self.post, scale: self.scale.to_bits() };
+    /// memory) only when the size, scale or options change.
+    fn with_cached<T>(&self, h: u32, w: u32, opts: GraphOptions, scale: f32, f: impl FnOnce(&Cached) -> Result<T>) -> Result<T> {
+        let key = GraphKey { height: h, width: w, opts, post: self.post, scale: scale.to_bits() };
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
         if cache.as_ref().is_none_or(|c| c.key != key) {
             // free the old graph's textures before allocating the new ones
             *cache = None;
-            self.check_need(h, w, opts, 0)?;
+            self.check_need(h, w, opts, scale, 0)?;
             let what = format!("allocating the graph for a {w}x{h} pair");
             *cache = Some(self.gpu.scoped(&what, || Cached::new(&self.gpu, &self.weights, &self.net.config, key))?);
         }
@@ -470,7 +539,7 @@ impl Engine {
     /// answer's crop, in order (empty without post-processing), and the device memory they
     /// use beyond the graph's plan. For timing the whole answer (`drnet-wgpu bench`).
     pub fn with_graph_and_post<T>(&self, h: u32, w: u32, opts: GraphOptions, f: impl FnOnce(&GpuGraph, &[Op], u64) -> Result<T>) -> Result<T> {
-        self.with_cached(h, w, opts, |c| {
+        self.with_cached(h, w, opts, self.scale, |c| {
             let ops = c.crops.get(&Readout::PostProcessed).map_or(&[][..], |(_, ops)| ops.as_slice());
             f(&c.graph, ops, c.post_bytes())
         })
@@ -481,7 +550,7 @@ impl Engine {
     pub fn trace(&self, left: &RgbImage, right: &RgbImage, names: &[GraphOutput]) -> Result<BTreeMap<GraphOutput, (Shape, Vec<f32>)>> {
         let (h, w) = check_pair(left, right)?;
         let gpu = &self.gpu;
-        self.with_cached(h, w, GraphOptions { all_heads: true, intermediates: true, ..self.graph_options() }, |c| {
+        self.with_cached(h, w, GraphOptions { all_heads: true, intermediates: true, ..self.graph_options() }, self.scale, |c| {
             self.run(c, left, right, &[])?;
             let g = &c.graph;
             let mut out = BTreeMap::new();
@@ -548,8 +617,12 @@ impl Engine {
         if occlusion.is_some() && !refine {
             return Err(Error::InvalidArgument("this model has no refinement, so no occlusion output".into()));
         }
+        if self.auto_scale {
+            return Err(Error::InvalidArgument("the automatic scale chooses from the answers read back (Engine::infer): \
+                infer_gpu needs a fixed one (Engine::with_auto_scale(false))".into()));
+        }
         let gpu = &self.gpu;
-        self.with_cached(h, w, self.graph_options(), |c| {
+        self.with_cached(h, w, self.graph_options(), self.scale, |c| {
             let g = &c.graph;
             let (tl, tr) = g.inputs();
             let upload = [
@@ -570,6 +643,40 @@ impl Engine {
 
     /// Disparity (and occlusion) of a rectified stereo pair of equal size.
     pub fn infer(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions) -> Result<Output> {
+        if !self.auto_scale {
+            return Ok(self.infer_at(left, right, opts, self.scale, false)?.0);
+        }
+        let (h, w) = check_pair(left, right)?;
+        let plane = (h * w) as usize;
+        let limit = self.net.config.maxdisp as f32 - AUTO_MARGIN;
+        let mut best: Option<(f32, Output)> = None;
+        let mut trials = Vec::new();
+        let mut range = None;
+        for m in AUTO_SCALES {
+            let scale = m * self.scale;
+            if let Some(q) = range {
+                // the enlarged pair's disparities must stay inside the network's range, and the
+                // run must fit (a candidate past the first that does not is left out)
+                if scale * q > limit || !SCALE_RANGE.contains(&scale) || self.check_need(h, w, self.graph_options(), scale, 0).is_err() {
+                    continue;
+                }
+            }
+            let (out, d3) = self.infer_at(left, right, opts, scale, true)?;
+            let d3 = d3.ok_or_else(|| Error::Gpu("no d3 read back".into()))?;
+            let lr = lr_consistency(&d3[..plane], &d3[plane..], w as usize);
+            range.get_or_insert_with(|| lower_quantile(&out.disparity, AUTO_QUANTILE));
+            trials.push((scale, lr));
+            if best.as_ref().is_none_or(|(b, _)| lr < *b) {
+                best = Some((lr, out));
+            }
+        }
+        let (_, mut out) = best.ok_or_else(|| Error::Gpu("no scale ran".into()))?;
+        out.scale_trials = trials;
+        Ok(out)
+    }
+
+    /// [`Engine::infer`] at `scale`, with d3 (both views, at the input size) too when `d3`.
+    fn infer_at(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions, scale: f32, want_d3: bool) -> Result<(Output, Option<Vec<f32>>)> {
         let (h, w) = check_pair(left, right)?;
         let refine = self.net.config.refinement;
         let gopts = GraphOptions { all_heads: opts.all_heads, ..self.graph_options() };
@@ -584,7 +691,7 @@ impl Engine {
         if refine {
             wanted.push(Readout::Graph(GraphOutput::Occlusion));
         }
-        if opts.right_disparity {
+        if opts.right_disparity || want_d3 {
             wanted.push(d3);
         }
         if opts.all_heads {
@@ -592,12 +699,12 @@ impl Engine {
         }
         wanted.sort_unstable();
         wanted.dedup();
-        self.with_cached(h, w, gopts, |c| {
+        self.with_cached(h, w, gopts, scale, |c| {
             self.run(c, left, right, &wanted)?;
             let read = |name: Readout| c.crops[&name].0.read(&self.gpu);
             let plane = (h * w) as usize;
             let d3 = if wanted.contains(&d3) { Some(read(d3)?) } else { None };
-            let mut out = Output { width: w, height: h, ..Default::default() };
+            let mut out = Output { width: w, height: h, scale, ..Default::default() };
             out.disparity = match (answer, &d3) {
                 (Readout::Graph(GraphOutput::Disp3), Some(d3)) => d3[..plane].to_vec(),
                 (name, _) => read(name)?,
@@ -608,13 +715,13 @@ impl Engine {
             if let (true, Some(d3)) = (opts.right_disparity, &d3) {
                 out.disparity_right = Some(d3[plane..].to_vec());
             }
-            if let (true, Some(d3)) = (opts.all_heads, d3) {
+            if let (true, Some(d3)) = (opts.all_heads, &d3) {
                 for k in [GraphOutput::Disp1, GraphOutput::Disp2] {
                     out.heads.insert(k, read(Readout::Graph(k))?);
                 }
-                out.heads.insert(GraphOutput::Disp3, d3);
+                out.heads.insert(GraphOutput::Disp3, d3.clone());
             }
-            Ok(out)
+            Ok((out, d3.filter(|_| want_d3)))
         })
     }
 }

@@ -249,7 +249,8 @@ pub fn run(args: Args) -> CliResult<()> {
     let (file, weights_desc) = model(&args)?;
     let gpu = args.device.open()?;
     let sp = spinner("loading weights");
-    let engine = args.answer.apply(Engine::new(gpu.clone(), &file)?)?;
+    super::one_scale(&args.answer, "bench")?;
+    let engine = args.answer.apply(Engine::new(gpu.clone(), &file)?, super::ScaleArg::Fixed(1.0))?;
     let cfg = engine.config().clone();
     let (w, h) = (args.width, args.height);
     // the network's size (the input's, or resized by --scale), and a check that the run fits

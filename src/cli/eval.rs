@@ -250,7 +250,7 @@ pub fn run(args: Args) -> CliResult<()> {
     for p in pairs.iter().filter(|p| p.gt.is_some()) {
         sizes.insert(check_pair_headers(&p.left, &p.right)?);
     }
-    let (weights, gpu, engine) = args.engine.load()?;
+    let (weights, gpu, engine) = args.engine.load(super::ScaleArg::Auto)?;
     // and every size fits the device before any pair is decoded
     for &(w, h) in &sizes {
         engine.check_size(h, w)?;
@@ -310,7 +310,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "layout": ds.layout.name(),
             "weights": weights.display().to_string(),
             "maxdisp": cfg.maxdisp,
-            "scale": engine.scale(),
+            "scale": if engine.auto_scale() { json!("auto") } else { json!(engine.scale()) },
             "regression": engine.regression().to_string(),
             "subpixel": engine.subpixel(),
             "median": engine.median().map(|f| f.to_string()),

@@ -259,6 +259,8 @@ struct PairReport {
     width: usize,
     height: usize,
     padded: (u32, u32),
+    /// With the automatic scale: which one it kept, and why.
+    auto: Option<String>,
     build_ms: f64,
     infer_ms: f64,
     range: Option<(f32, f32)>,
@@ -279,13 +281,18 @@ struct Job<'a> {
 fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
     let pair = load_pair(&p.left, &p.right)?;
     let (w, h) = (pair.width(), pair.height());
-    let (_, (hp, wp)) = job.engine.sizes(h as u32, w as u32)?;
     let t = Instant::now();
     job.engine.with_graph(h as u32, w as u32, job.engine.graph_options(), |_| Ok(()))?;
     let build_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
     let out = job.engine.infer(&pair.left, &pair.right, &InferOptions::default())?;
     let infer_ms = t.elapsed().as_secs_f64() * 1e3;
+    let fit = drnet_wgpu::engine::network_size(h as u32, w as u32, out.scale);
+    let (hp, wp) = job.engine.config().padded(fit.0, fit.1);
+    let auto = (!out.scale_trials.is_empty()).then(|| {
+        let t: Vec<String> = out.scale_trials.iter().map(|(s, lr)| format!("{lr:.2} px at {s}")).collect();
+        format!("scale {} chosen (views disagree by {})", out.scale, t.join(", "))
+    });
     let disp = FloatMap::new(w, h, out.disparity)?;
     ensure_out_dir(job.out)?;
     let path = |suffix: &str| job.out.join(format!("{}{suffix}", p.stem));
@@ -358,7 +365,7 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
             }
         }
     }
-    Ok(PairReport { width: w, height: h, padded: (wp, hp), build_ms, infer_ms, range, written, warnings })
+    Ok(PairReport { width: w, height: h, padded: (wp, hp), auto, build_ms, infer_ms, range, written, warnings })
 }
 
 pub fn run(args: Args) -> CliResult<()> {
@@ -372,7 +379,7 @@ pub fn run(args: Args) -> CliResult<()> {
 }
 
 fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Option<(f32, f32)>) -> CliResult<()> {
-    let (weights, gpu, engine) = args.engine.load()?;
+    let (weights, gpu, engine) = args.engine.load(super::ScaleArg::Auto)?;
     let cfg = engine.config().clone();
     if let Some(m) = args.maxdisp {
         if m != cfg.maxdisp {
@@ -419,10 +426,11 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
         infer_total += r.infer_ms;
         let build = if r.build_ms >= 1.0 { format!(", graph built in {:.0} ms", r.build_ms) } else { String::new() };
         let range = r.range.map_or("no valid pixel".to_string(), |(lo, hi)| format!("disparity {lo:.2} .. {hi:.2} px"));
+        let auto = r.auto.as_ref().map_or(String::new(), |a| format!(", {a}"));
         out_line(
             &pb,
             &format!(
-                "{}: {}x{} (network at {}x{}), inference {:.1} ms{build}, {range}",
+                "{}: {}x{} (network at {}x{}{auto}), inference {:.1} ms{build}, {range}",
                 p.stem, r.width, r.height, r.padded.0, r.padded.1, r.infer_ms
             ),
         );

@@ -51,10 +51,26 @@ pub const SUBPIXEL_HELP: &str = "Refine the disparity to sub-pixel precision by 
 (9x9 ZNCC, a parabola through three costs, at most 1 px; off by default; before --median when both are given)";
 
 /// Help of the subcommands' `--scale`.
-pub const SCALE_HELP: &str = "Run the network on the pair resized by S (0.25-4; default 1) and resize its outputs \
-back, disparities in the input's pixels. Above 1 the network sees finer structure (on real photographs the \
-default weights do markedly better at 1.5: see weights/README.md); S times the largest disparity must stay \
-under the model's maxdisp, so S under 1 fits pairs with larger disparities. Costs about S^2 the time and memory";
+pub const SCALE_HELP: &str = "Run the network on the pair resized by S (0.25-4) and resize its outputs back, \
+disparities in the input's pixels; or `auto`, the default of infer and eval: the network at 1 and, where the \
+pair's disparities leave room, at 1.5, keeping the answer whose two views agree best (about 3.25x the time; the \
+rule was derived on synthetic scenes: weights/README.md). Above 1 the network sees finer structure; S times the \
+largest disparity must stay under the model's maxdisp, so S under 1 fits pairs with larger disparities. \
+Costs about S^2 the time and memory. bench and reconstruct run at one scale: 1 unless given";
+
+/// `--scale`: a number, or `auto` (see [`SCALE_HELP`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ScaleArg {
+    Auto,
+    Fixed(f32),
+}
+
+fn parse_scale(s: &str) -> Result<ScaleArg, String> {
+    if s.eq_ignore_ascii_case("auto") {
+        return Ok(ScaleArg::Auto);
+    }
+    s.parse::<f32>().map(ScaleArg::Fixed).map_err(|_| format!("'{s}' is neither a number nor 'auto'"))
+}
 
 /// The device flag every subcommand takes.
 #[derive(clap::Args, Debug, Clone)]
@@ -90,11 +106,12 @@ pub struct EngineArgs {
 }
 
 impl EngineArgs {
-    /// The weight file, the device and the engine set up as the flags ask.
-    pub fn load(&self) -> CliResult<(PathBuf, Arc<Gpu>, Engine)> {
+    /// The weight file, the device and the engine set up as the flags ask (`--scale` as
+    /// `default_scale` when not given).
+    pub fn load(&self, default_scale: ScaleArg) -> CliResult<(PathBuf, Arc<Gpu>, Engine)> {
         let weights = resolve_weights(self.weights.as_deref())?;
         let gpu = self.device.open()?;
-        let engine = self.answer.apply(Engine::from_file(gpu.clone(), &weights)?)?;
+        let engine = self.answer.apply(Engine::from_file(gpu.clone(), &weights)?, default_scale)?;
         Ok((weights, gpu, engine))
     }
 }
@@ -103,8 +120,8 @@ impl EngineArgs {
 /// the scale, the regression and the optional post-processing.
 #[derive(clap::Args, Debug, Clone)]
 pub struct AnswerArgs {
-    #[arg(long, value_name = "S", default_value_t = 1.0, help = SCALE_HELP)]
-    pub scale: f32,
+    #[arg(long, value_name = "S|auto", value_parser = parse_scale, help = SCALE_HELP)]
+    pub scale: Option<ScaleArg>,
     #[arg(long, value_name = "PX", help = MODE_WINDOW_HELP)]
     pub mode_window: Option<u32>,
     #[arg(long, help = SUBPIXEL_HELP)]
@@ -216,14 +233,17 @@ pub fn parse_size(s: &str) -> Result<u64, String> {
 }
 
 impl AnswerArgs {
-    /// `engine` set up as the flags ask.
-    pub fn apply(&self, engine: Engine) -> CliResult<Engine> {
+    /// `engine` set up as the flags ask (`--scale` as `default_scale` when not given).
+    pub fn apply(&self, engine: Engine, default_scale: ScaleArg) -> CliResult<Engine> {
         let regression = match self.mode_window {
             Some(radius) => Regression::ModeWindow { radius },
             None => Regression::SoftArgmax,
         };
         let median = self.median.map(|r| MedianFilter::new(r).map_err(|e| CliError::usage(format!("--median: {e}")))).transpose()?;
-        let engine = engine.with_scale(self.scale).map_err(|e| CliError::usage(format!("--scale: {e}")))?;
+        let engine = match self.scale.unwrap_or(default_scale) {
+            ScaleArg::Auto => engine.with_auto_scale(true),
+            ScaleArg::Fixed(s) => engine.with_scale(s).map_err(|e| CliError::usage(format!("--scale: {e}")))?,
+        };
         Ok(engine.with_regression(regression).with_subpixel(self.subpixel).with_median(median).with_max_memory(self.max_memory))
     }
 }
@@ -232,7 +252,10 @@ impl AnswerArgs {
 /// ("network at scale S; "), "regression ..." and its post-processing, in order ("; sub-pixel refinement ...", "; weighted median ...").
 pub fn answer_desc(engine: &Engine) -> String {
     let mut s = String::new();
-    if engine.scale() != 1.0 {
+    if engine.auto_scale() {
+        let c: Vec<String> = drnet_wgpu::engine::AUTO_SCALES.iter().map(|m| format!("{}", m * engine.scale())).collect();
+        s += &format!("network at the scale of {} whose views agree best (auto); ", c.join(" or "));
+    } else if engine.scale() != 1.0 {
         s += &format!("network at scale {}; ", engine.scale());
     }
     s += &format!("regression {}", engine.regression());
@@ -561,4 +584,13 @@ mod tests {
         let e: CliError = Error::Gpu("lost".into()).into();
         assert_eq!(e.code, EXIT_FAILURE);
     }
+}
+
+/// `--scale` for the subcommands that run the network at one scale throughout (`bench`,
+/// `reconstruct`): a number, 1 when not given.
+pub fn one_scale(answer: &AnswerArgs, command: &str) -> CliResult<()> {
+    if answer.scale == Some(ScaleArg::Auto) {
+        return Err(CliError::usage(format!("--scale auto is for infer and eval: {command} runs the network at one scale (give a number)")));
+    }
+    Ok(())
 }

@@ -230,7 +230,8 @@ pub fn run(args: Args) -> CliResult<()> {
     let (gpu, engine) = if args.rgbd {
         (args.engine.device.open()?, None)
     } else {
-        let (weights, gpu, engine) = args.engine.load()?;
+        super::one_scale(&args.engine.answer, "reconstruct")?;
+        let (weights, gpu, engine) = args.engine.load(super::ScaleArg::Fixed(1.0))?;
         say!("weights: {} (maxdisp {}, refinement {}; {})", weights.display(), engine.config().maxdisp, engine.config().refinement, answer_desc(&engine));
         (gpu, Some(engine))
     };

@@ -1,5 +1,6 @@
 """What the engine does around the network, mirrored for the evaluation: ``--scale``
-(``network_size``, ``resize``), ``--subpixel`` (``subpixel_refine``) and ``--median``
+(``network_size``, ``resize``), ``--scale auto`` (``AUTO_SCALES``, ``auto_scale_allows``,
+``lr_consistency``), ``--subpixel (``subpixel_refine``) and ``--median``
 (``weighted_median``). Each follows the engine's definition (src/engine.rs, src/ops/,
 src/reference/); tests/test_engine_ops.py runs the engine's binary on a seeded pair and
 checks these against its output.
@@ -131,3 +132,41 @@ def network_size(h, w, scale):
     s32 = float(np.float32(scale))
     side = lambda n: max(1, int(np.floor(n * s32 + 0.5)))
     return side(h), side(w)
+
+
+# The engine's automatic scale (src/engine.rs: AUTO_SCALES, ScaleChoice::Auto): the network
+# runs at each candidate the disparity range allows and the answer with the smallest
+# left-right inconsistency of d3 is kept (the first candidate on a tie).
+AUTO_SCALES = (1.0, 1.5)
+AUTO_QUANTILE = 0.995  # of the first candidate's answer: its disparity range
+AUTO_MARGIN = 4.0      # px below maxdisp (one plane of the cost volume)
+
+
+def lower_quantile(x, q):
+    """The engine's quantile: the value of rank floor(q (n - 1)) of the sorted values."""
+    v = np.sort(np.asarray(x, np.float32).ravel())
+    return float(v[int(np.floor(q * (v.size - 1)))])
+
+
+def auto_scale_allows(scale, first_answer, maxdisp):
+    """Whether the automatic scale runs candidate `scale`, given the first candidate's (scale 1)
+    answer at the input size: `scale` times its AUTO_QUANTILE quantile must stay at or under
+    maxdisp - AUTO_MARGIN, so the enlarged pair's disparities stay inside the network's range."""
+    return scale * lower_quantile(first_answer, AUTO_QUANTILE) <= maxdisp - AUTO_MARGIN
+
+
+def lr_consistency(disp_left, disp_right):
+    """The automatic scale's criterion (src/engine.rs: lr_consistency): the mean over the left
+    pixels whose match x - dL lies in [0, w - 1] of |dL - dR(x - dL)|, dR sampled linearly
+    along the row; +inf when no pixel counts. disp_left, disp_right (H, W) in px."""
+    dl = np.asarray(disp_left, np.float64)
+    dr = np.asarray(disp_right, np.float64)
+    h, w = dl.shape
+    xr = np.arange(w)[None, :] - dl
+    ok = (xr >= 0) & (xr <= w - 1)
+    x0 = np.clip(np.floor(xr), 0, w - 1).astype(np.int64)
+    x1 = np.minimum(x0 + 1, w - 1)
+    f = np.clip(xr - x0, 0, 1)
+    rows = np.arange(h)[:, None]
+    v = dr[rows, x0] * (1 - f) + dr[rows, x1] * f
+    return float(np.abs(dl - v)[ok].mean()) if ok.any() else float("inf")

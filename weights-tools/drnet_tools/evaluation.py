@@ -40,7 +40,8 @@ import time
 import numpy as np
 
 from . import datasets, synth
-from .engine_ops import network_size, resize, subpixel_refine, weighted_median
+from .engine_ops import (AUTO_SCALES, auto_scale_allows, lr_consistency, network_size, resize, subpixel_refine,
+                         weighted_median)
 from .metrics import metrics, pixel_weighted_mean, plane_phase_metrics, region_masks, region_metrics
 from .synth import TEST_SEED_BASE
 
@@ -100,7 +101,8 @@ HEADS = ("disp1", "disp2", "disp3", "disp_refined")
 
 def run_heads(model, left01, right01, device="cpu", mode_window=None):
     """Every disparity the network gives for the left view: the three hourglass heads d1..d3
-    (their left channel) and, with refinement, the refined one. name -> (H, W) numpy.
+    (their left channel) and, with refinement, the refined one, and d3's right-view channel
+    ("disp3_right"). name -> (H, W) numpy.
     mode_window: the regression's mode window (stereodrnet.regress_disparity), None = the paper's."""
     import torch
 
@@ -110,7 +112,9 @@ def run_heads(model, left01, right01, device="cpu", mode_window=None):
         l = torch.from_numpy(np.ascontiguousarray(left01.transpose(2, 0, 1)))[None].to(device)
         r = torch.from_numpy(np.ascontiguousarray(right01.transpose(2, 0, 1)))[None].to(device)
         out = infer(model, l, r, mode_window=mode_window)
-        return {k: out[k][0, 0].float().cpu().numpy() for k in HEADS if k in out}
+        heads = {k: out[k][0, 0].float().cpu().numpy() for k in HEADS if k in out}
+        heads["disp3_right"] = out["disp3"][0, 1].float().cpu().numpy()
+        return heads
 
 
 def answer(heads):
@@ -126,16 +130,21 @@ class NetworkMethod:
     """A method for evaluate(): the network's answer, with every head of the last pair kept
     in `heads` (at the input size), so evaluate() scores each stage on Motorcycle from the
     same run. As the engine: at `scale` the pair is resized to network_size() first, the
-    post-processing runs at that size, and the disparities are resized back times w / w'."""
+    post-processing runs at that size, and the disparities are resized back times w / w'.
+    `scale="auto"` is the engine's ``--scale auto``: the network at each of AUTO_SCALES that
+    auto_scale_allows(), keeping the answer whose d3 has the smallest lr_consistency();
+    `chosen` is then the scale each pair got, in order."""
 
     def __init__(self, model, device="cpu", mode_window=None, median=None, subpixel=False, scale=1.0):
         self.model, self.device, self.mode_window, self.median, self.subpixel = model, device, mode_window, median, subpixel
         self.scale = scale
         self.heads = None
+        self.chosen = []
 
-    def __call__(self, left01, right01, maxdisp_hint=None):
+    def at(self, left01, right01, scale):
+        """(answer, heads) at `scale`, both at the input size."""
         h, w = left01.shape[:2]
-        fh, fw = network_size(h, w, self.scale)
+        fh, fw = network_size(h, w, scale)
         if (fh, fw) != (h, w):
             left01, right01 = resize(left01, fh, fw), resize(right01, fh, fw)
         heads = run_heads(self.model, left01, right01, self.device, self.mode_window)
@@ -145,8 +154,24 @@ class NetworkMethod:
         if self.median is not None:
             d = weighted_median(d, left01, self.median)
         back = (lambda x: x) if (fh, fw) == (h, w) else (lambda x: resize(x, h, w) * np.float32(w / fw))
-        self.heads = {k: back(v) for k, v in heads.items()}
-        return back(d), None
+        return back(d), {k: back(v) for k, v in heads.items()}
+
+    def __call__(self, left01, right01, maxdisp_hint=None):
+        if self.scale != "auto":
+            d, self.heads = self.at(left01, right01, self.scale)
+            return d, None
+        best, first = None, None
+        for s in AUTO_SCALES:
+            if first is not None and not auto_scale_allows(s, first, self.model.cfg.maxdisp):
+                continue
+            d, heads = self.at(left01, right01, s)
+            first = d if first is None else first
+            lr = lr_consistency(heads["disp3"], heads["disp3_right"])
+            if best is None or lr < best[0]:
+                best = (lr, d, heads, s)
+        _, d, self.heads, s = best
+        self.chosen.append(s)
+        return d, None
 
 
 # The real pairs evaluate() scores: name (= its loader in datasets) -> SGBM's disparity range.
