@@ -256,3 +256,55 @@ fn scale_in_infer() {
     assert!(Engine::new(gpu.clone(), &file).unwrap().with_scale(0.1).is_err());
     assert!(Engine::new(gpu, &file).unwrap().with_scale(f32::NAN).is_err());
 }
+
+/// The automatic scale's criterion on a row worked by hand: matches inside the image count,
+/// the right disparity is sampled linearly, a match outside is left out.
+#[test]
+fn lr_consistency_by_hand() {
+    use drnet_wgpu::engine::lr_consistency;
+    let (left, right) = ([0.0, 1.0, 1.5, 10.0], [2.0, 4.0, 6.0, 8.0]);
+    // |0 - 2|, |1 - 2|, |1.5 - (2 + 4) / 2|; x = 3 matches at -7
+    assert_eq!(lr_consistency(&left, &right, 4), 1.5);
+    assert_eq!(lr_consistency(&[5.0, 5.0], &[1.0, 1.0], 2), f32::INFINITY);
+}
+
+/// `infer` with the automatic scale: the first trial is the engine's scale; a second (1.5
+/// times it) runs exactly when 1.5 times the 99.5 % quantile of the first answer leaves
+/// AUTO_MARGIN px under maxdisp; each trial's figure is the left-right inconsistency of the
+/// d3 a fixed-scale engine gives at that scale; the answer is that engine's answer at the
+/// trial with the smallest figure, every pixel written.
+#[test]
+fn auto_scale_in_infer() {
+    use drnet_wgpu::engine::{lr_consistency, AUTO_MARGIN, AUTO_SCALES};
+    let PostCase { left, right, h, w, file, gpu, .. } = post_case();
+    let plane = (h * w) as usize;
+    let maxdisp = Engine::new(gpu.clone(), &file).unwrap().config().maxdisp as f32;
+    let mut branches = (0, 0);
+    for base in [1.0f32, 0.5] {
+        let out = Engine::new(gpu.clone(), &file).unwrap().with_scale(base).unwrap().with_auto_scale(true).infer(&left, &right, &InferOptions::default()).unwrap();
+        assert!(out.disparity.iter().chain(out.occlusion.as_ref().unwrap()).all(|v| v.is_finite()), "base {base}: unwritten output");
+        let fixed = |s: f32| Engine::new(gpu.clone(), &file).unwrap().with_scale(s).unwrap().infer(&left, &right, &InferOptions { all_heads: true, ..Default::default() }).unwrap();
+        let first = fixed(base);
+        let mut sorted = first.disparity.clone();
+        sorted.sort_by(f32::total_cmp);
+        let q = sorted[(0.995 * (plane - 1) as f64).floor() as usize];
+        let second = AUTO_SCALES[1] * base;
+        let runs_second = second * q <= maxdisp - AUTO_MARGIN;
+        let want: Vec<f32> = if runs_second { vec![base, second] } else { vec![base] };
+        assert_eq!(out.scale_trials.iter().map(|t| t.0).collect::<Vec<_>>(), want, "base {base}: trials (quantile {q})");
+        if runs_second { branches.1 += 1 } else { branches.0 += 1 }
+        let mut best = (f32::INFINITY, 0.0);
+        for &(s, lr) in &out.scale_trials {
+            let d3 = &fixed(s).heads[&GraphOutput::Disp3];
+            assert_eq!(lr, lr_consistency(&d3[..plane], &d3[plane..], w as usize), "base {base}, trial {s}");
+            if lr < best.0 {
+                best = (lr, s);
+            }
+        }
+        assert_eq!(out.scale, best.1);
+        let chosen = fixed(best.1);
+        assert_eq!(out.disparity, chosen.disparity, "base {base}: the answer of the scale kept");
+        assert_eq!(out.occlusion, chosen.occlusion);
+    }
+    assert!(branches.0 > 0 && branches.1 > 0, "both branches of the range check ran: {branches:?}");
+}

@@ -23,7 +23,8 @@ One command regenerates every figure of ``weights/README.md``:
 Writes ``README.md``, ``model_card.json`` (every figure, machine-readable) and the PNG into
 ``--out-dir`` (default: the weight file's folder). ``--reuse-eval`` takes the accuracy
 figures from an existing ``model_card.json`` when it was made for the same file (same
-SHA-256) and settings, so the card can be re-rendered in seconds; ``--reuse-training`` takes
+SHA-256) and settings, so the card can be re-rendered in seconds (a method the card has
+gained since is evaluated, alone, and added); ``--reuse-training`` takes
 the training section from there too, for when the run's logs are gone. The card's prose is in
 drnet_tools/card_template.md.
 
@@ -35,7 +36,7 @@ import json
 import os
 import time
 
-from drnet_tools.card import accuracy_table, file_info, run_evaluation, write_card
+from drnet_tools.card import accuracy_table, card_methods, file_info, run_evaluation, write_card
 from drnet_tools.runlog import build_training_section
 
 
@@ -103,7 +104,18 @@ def main(argv=None):
         oe = old_card.get("evaluation", {})
         if all(oe.get(k) == v for k, v in settings.items()):
             results, secs = oe.get("results"), oe.get("seconds")
-            print("reusing the accuracy figures of the existing model_card.json", flush=True)
+            missing = [m for m in card_methods() if m not in results]
+            print("reusing the accuracy figures of the existing model_card.json"
+                  + (f"; evaluating the methods it lacks: {', '.join(missing)}" if missing else ""), flush=True)
+            if missing and not a.no_eval:
+                if a.threads > 0:
+                    import cv2
+                    import torch
+                    torch.set_num_threads(a.threads)
+                    cv2.setNumThreads(a.threads)
+                more, more_secs = run_evaluation(a.weights, a.synth_count, a.synth_size, maxdisp, a.device,
+                                                 a.motorcycle_ndisp, only=missing)
+                results, secs = {**results, **more}, (secs or 0) + more_secs
     if results is None and not a.no_eval:
         if a.threads > 0:
             import cv2

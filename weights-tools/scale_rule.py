@@ -62,7 +62,7 @@ def main(argv=None):
 
     from drnet_tools import synth
     from drnet_tools.engine_ops import lr_consistency
-    from drnet_tools.evaluation import NetworkMethod, load_network
+    from drnet_tools.evaluation import RIGHT_D3, NetworkMethod, load_network
     from drnet_tools.metrics import metrics
 
     torch.set_num_threads(a.threads)
@@ -78,11 +78,14 @@ def main(argv=None):
             runs = [(s, NetworkMethod(model, scale=s)) for s in a.scales] + [("auto", NetworkMethod(model, scale="auto"))] * a.auto
             for s, method in runs:
                 t = time.time()
-                d, _ = method(L, R)
+                if s == "auto":
+                    d, _ = method(L, R)
+                    lr = float("nan")
+                else:
+                    d, hd = method.at(L, R, s, right_view=True)
+                    lr = lr_consistency(hd["disp3"], hd[RIGHT_D3])
                 m = metrics(d, gt, maxdisp=a.maxdisp)
-                hd = method.heads
-                rec = dict(kind=kind, seed=seed, scale=s, epe=m["epe"], bad3=m["bad3"],
-                           lr=lr_consistency(hd["disp3"], hd["disp3_right"]),
+                rec = dict(kind=kind, seed=seed, scale=s, epe=m["epe"], bad3=m["bad3"], lr=lr,
                            photo=photo_error(L, R, d, np.ones_like(d, bool)), sec=round(time.time() - t, 2))
                 if s == "auto":
                     rec["chosen"] = method.chosen[-1]

@@ -64,7 +64,9 @@ SCALED = f"StereoDRNet x{SCALE:g}"
 SCALED_WINDOWED = f"StereoDRNet +-{MODE_WINDOW} x{SCALE:g}"
 # the other scales the card shows for the network alone (real pairs only)
 SCALE_SWEEP = (1.25, 1.35)
-METHOD_LABELS = {"StereoDRNet": "**this file**", WINDOWED: f"this file, `--mode-window {MODE_WINDOW}`",
+# the engine's automatic scale (`--scale auto`), the default of `drnet-wgpu infer` and `eval`
+AUTO = "StereoDRNet auto"
+METHOD_LABELS = {AUTO: "**this file, no flags** (`--scale auto`)", "StereoDRNet": "this file, `--scale 1`", WINDOWED: f"this file, `--mode-window {MODE_WINDOW}`",
                  FILTERED: f"this file, `--mode-window {MODE_WINDOW} --median {MEDIAN}`",
                  POLISHED: f"this file, `{POLISHED_FLAGS}`",
                  SCALED: f"this file, `--scale {SCALE:g}`",
@@ -72,11 +74,13 @@ METHOD_LABELS = {"StereoDRNet": "**this file**", WINDOWED: f"this file, `--mode-
                  "SGBM": "OpenCV SGBM"}
 
 
-def run_evaluation(weights, synth_count, synth_hw, maxdisp, device="cpu", motorcycle_ndisp=64):
+def run_evaluation(weights, synth_count, synth_hw, maxdisp, device="cpu", motorcycle_ndisp=64, only=None):
+    """evaluate() of the card's methods (those named in `only`, when given) -> (results, seconds)."""
     from . import evaluation as ev
 
     cfg, model = ev.load_network(weights=weights, device=device)
     methods = {
+        AUTO: ev.NetworkMethod(model, device, scale="auto"),
         "StereoDRNet": ev.NetworkMethod(model, device),
         WINDOWED: ev.NetworkMethod(model, device, mode_window=MODE_WINDOW),
         FILTERED: ev.NetworkMethod(model, device, mode_window=MODE_WINDOW, median=MEDIAN),
@@ -86,9 +90,21 @@ def run_evaluation(weights, synth_count, synth_hw, maxdisp, device="cpu", motorc
         **{f"StereoDRNet x{sc:g}": ev.NetworkMethod(model, device, scale=sc) for sc in SCALE_SWEEP},
         "SGBM": lambda l, r, md: ev.sgbm(l, r, md),
     }
+    if only is not None:
+        methods = {k: v for k, v in methods.items() if k in only}
     t = time.time()
     res = ev.evaluate(methods, synth_count, tuple(synth_hw), maxdisp, True, motorcycle_ndisp)
+    if AUTO in methods:
+        c = methods[AUTO].chosen  # in evaluate()'s order: the synthetic scenes, Motorcycle, Aloe
+        res.setdefault(AUTO, {})["chosen_scales"] = {"synth": c[:synth_count], "motorcycle": c[synth_count],
+                                                    "aloe": c[synth_count + 1]}
     return res, time.time() - t
+
+
+def card_methods():
+    """The names of every method run_evaluation() scores."""
+    return [AUTO, "StereoDRNet", WINDOWED, FILTERED, POLISHED, SCALED, SCALED_WINDOWED,
+            *(f"StereoDRNet x{sc:g}" for sc in SCALE_SWEEP), "SGBM"]
 
 
 # ----------------------------------------------------------------------------- rendering
@@ -117,8 +133,10 @@ def accuracy_table(res):
 def scale_table(res):
     """The network alone at each scale the card ran, on both real pairs, and SGBM."""
     scales = sorted({1.0, SCALE, *SCALE_SWEEP})
-    rows = [(f"`--scale {sc:g}`" + (" (default)" if sc == 1.0 else ""), res.get("StereoDRNet" if sc == 1.0 else f"StereoDRNet x{sc:g}", {}))
+    rows = [(f"`--scale {sc:g}`", res.get("StereoDRNet" if sc == 1.0 else f"StereoDRNet x{sc:g}", {}))
             for sc in scales] + [("OpenCV SGBM", res.get("SGBM", {}))]
+    if res.get(AUTO, {}).get("motorcycle"):
+        rows.insert(0, ("no flags (`--scale auto`: " + auto_choice_text(res) + ")", res[AUTO]))
     if not all(r.get("motorcycle") for _, r in rows):
         return ""
     lines = ["| network alone | Motorcycle EPE (px) | Motorcycle bad-3 (%) | Aloe EPE (px) | Aloe bad-3 (%) |",
@@ -128,6 +146,12 @@ def scale_table(res):
         lines.append(f"| {label} | {_f(m.get('epe'), '{:.3f}')} | {_f(m.get('bad3'))} | {_f(a.get('epe'), '{:.3f}')} | "
                      f"{_f(a.get('bad3'))} |")
     return "\n".join(lines)
+
+
+def auto_choice_text(res):
+    """Which scale the automatic choice kept on each real pair, e.g. "1.5 on Motorcycle, 1 on Aloe"."""
+    chosen = res.get(AUTO, {}).get("chosen_scales") or {}
+    return ", ".join(f"{chosen[k]:g} on {k.capitalize()}" for k in ("motorcycle", "aloe") if k in chosen) or "?"
 
 
 REGIONS = (("occluded", "occluded in the left view"), ("edges", "non-occluded, within 3 px of a disparity edge"),
@@ -300,6 +324,11 @@ def fill_if(cond, name, **values):
     return fill(name, **values) if cond else ""
 
 
+def _share(chosen):
+    """The share (%) of the choices that kept a scale over 1."""
+    return 100.0 * sum(s > 1 for s in chosen) / len(chosen) if chosen else None
+
+
 def _beats(m, ref):
     return m["epe"] < ref["epe"] and m["bad3"] < ref["bad3"]
 
@@ -321,7 +350,13 @@ def summary_text(res, step, hours):
     early = step is not None and step < 20000
     row = lambda name: res.get(name, {}).get("motorcycle")
     mw, mf, mp, ms = row(WINDOWED), row(FILTERED), row(POLISHED), row(SCALED)
-    return fill(
+    ma, maa, alsg = row(AUTO), res.get(AUTO, {}).get("aloe"), res.get("SGBM", {}).get("aloe")
+    auto = ""
+    if ma and maa and alsg:
+        auto = fill("summary_auto", epe=ma["epe"], bad3=ma["bad3"], sgbm_epe=msg["epe"], sgbm_bad3=msg["bad3"],
+                    aloe_epe=maa["epe"], aloe_bad3=maa["bad3"], aloe_sgbm_epe=alsg["epe"], aloe_sgbm_bad3=alsg["bad3"],
+                    beats=_beats_word(_beats(ma, msg) and _beats(maa, alsg)), chosen=auto_choice_text(res))
+    return auto + fill(
         "summary", snapshot="An **early training snapshot**" if early else "A training snapshot", step=_q(step),
         hours=hours, epe=mdr["epe"], bad3=mdr["bad3"], sgbm_epe=msg["epe"], sgbm_bad3=msg["bad3"],
         beats=_beats_word(beats),
@@ -370,7 +405,9 @@ def accuracy_values(ev):
         "synth_count": ev.get("synth_count"), "synth_h": hw[0], "synth_w": hw[1], "maxdisp": maxdisp,
         "motorcycle_pixels": mdr.get("n", 0),
         "aloe_note": fill_if(mal, "aloe_note", pixels=(mal or {}).get("n", 0)),
-        "scale_note": fill_if(res.get(SCALED), "scale_note", scale=SCALE, maxdisp=maxdisp),
+        "scale_note": fill_if(res.get(SCALED), "scale_note", scale=SCALE, maxdisp=maxdisp)
+                      + fill_if(res.get(AUTO), "auto_note", maxdisp=maxdisp,
+                                synth_share=_share((res.get(AUTO, {}).get("chosen_scales") or {}).get("synth"))),
         "motorcycle_ndisp": ev.get("motorcycle_ndisp"),
         "sgbm_synth_density": sg.get("synth_density_before_fill"),
         "sgbm_motorcycle_density": sg.get("motorcycle_density_before_fill"),
@@ -455,13 +492,24 @@ def verdict(card):
     ssg = res.get("SGBM", {}).get("synth_all")
     if not (mdr and msg):
         return [fill("verdict_no_motorcycle")]
+    ma, maa = res.get(AUTO, {}).get("motorcycle"), res.get(AUTO, {}).get("aloe")
+    asg = res.get("SGBM", {}).get("aloe")
+    auto_beats = bool(ma and maa and asg) and _beats(ma, msg) and _beats(maa, asg)
     beats = _beats(mdr, msg)
     ms = res.get(SCALED, {}).get("motorcycle")
     beats_scaled = bool(ms) and _beats(ms, msg)
     step = tr.get("snapshot_step")
     batch = (tr.get("args") or {}).get("batch", "?")
     status = "reached" if beats else (f"reached with `--scale {SCALE:g}`" if beats_scaled else "not reached")
-    out = [fill("verdict_target", status=status, epe=mdr["epe"], bad3=mdr["bad3"], sgbm_epe=msg["epe"],
+    out = []
+    if ma and maa and asg:
+        sa = res.get(AUTO, {}).get("synth_all") or {}
+        out.append(fill("verdict_auto", status="reached" if auto_beats else "not reached", epe=ma["epe"], bad3=ma["bad3"],
+                        sgbm_epe=msg["epe"], sgbm_bad3=msg["bad3"], aloe_epe=maa["epe"], aloe_bad3=maa["bad3"],
+                        aloe_sgbm_epe=asg["epe"], aloe_sgbm_bad3=asg["bad3"], chosen=auto_choice_text(res),
+                        synth_epe=sa.get("epe"), synth_bad3=sa.get("bad3"), one_epe=(sdr or {}).get("epe"),
+                        one_bad3=(sdr or {}).get("bad3")))
+    out += [fill("verdict_target", status=status, epe=mdr["epe"], bad3=mdr["bad3"], sgbm_epe=msg["epe"],
                 sgbm_bad3=msg["bad3"], scaled=fill_if(ms, "verdict_target_scaled", scale=SCALE, **(ms or {})),
                 synthetic=fill_if(sdr and ssg, "verdict_target_synthetic", **(sdr or {}),
                                   sgbm_epe=(ssg or {}).get("epe"), sgbm_bad3=(ssg or {}).get("bad3")))]

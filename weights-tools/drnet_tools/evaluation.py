@@ -97,12 +97,13 @@ def load_network(weights=None, ckpt=None, device="cpu"):
 
 
 HEADS = ("disp1", "disp2", "disp3", "disp_refined")
+RIGHT_D3 = "disp3_right"
 
 
-def run_heads(model, left01, right01, device="cpu", mode_window=None):
+def run_heads(model, left01, right01, device="cpu", mode_window=None, right_view=False):
     """Every disparity the network gives for the left view: the three hourglass heads d1..d3
-    (their left channel) and, with refinement, the refined one, and d3's right-view channel
-    ("disp3_right"). name -> (H, W) numpy.
+    (their left channel) and, with refinement, the refined one; with `right_view` also d3's
+    right-view channel (RIGHT_D3). name -> (H, W) numpy.
     mode_window: the regression's mode window (stereodrnet.regress_disparity), None = the paper's."""
     import torch
 
@@ -113,7 +114,8 @@ def run_heads(model, left01, right01, device="cpu", mode_window=None):
         r = torch.from_numpy(np.ascontiguousarray(right01.transpose(2, 0, 1)))[None].to(device)
         out = infer(model, l, r, mode_window=mode_window)
         heads = {k: out[k][0, 0].float().cpu().numpy() for k in HEADS if k in out}
-        heads["disp3_right"] = out["disp3"][0, 1].float().cpu().numpy()
+        if right_view:
+            heads[RIGHT_D3] = out["disp3"][0, 1].float().cpu().numpy()
         return heads
 
 
@@ -141,13 +143,13 @@ class NetworkMethod:
         self.heads = None
         self.chosen = []
 
-    def at(self, left01, right01, scale):
-        """(answer, heads) at `scale`, both at the input size."""
+    def at(self, left01, right01, scale, right_view=False):
+        """(answer, heads) at `scale`, both at the input size (heads with RIGHT_D3 when `right_view`)."""
         h, w = left01.shape[:2]
         fh, fw = network_size(h, w, scale)
         if (fh, fw) != (h, w):
             left01, right01 = resize(left01, fh, fw), resize(right01, fh, fw)
-        heads = run_heads(self.model, left01, right01, self.device, self.mode_window)
+        heads = run_heads(self.model, left01, right01, self.device, self.mode_window, right_view)
         d = answer(heads)
         if self.subpixel:
             d = subpixel_refine(d, left01, right01)
@@ -164,9 +166,9 @@ class NetworkMethod:
         for s in AUTO_SCALES:
             if first is not None and not auto_scale_allows(s, first, self.model.cfg.maxdisp):
                 continue
-            d, heads = self.at(left01, right01, s)
+            d, heads = self.at(left01, right01, s, right_view=True)
             first = d if first is None else first
-            lr = lr_consistency(heads["disp3"], heads["disp3_right"])
+            lr = lr_consistency(heads["disp3"], heads.pop(RIGHT_D3))
             if best is None or lr < best[0]:
                 best = (lr, d, heads, s)
         _, d, self.heads, s = best
@@ -181,12 +183,12 @@ REAL_PAIRS = {"motorcycle": 64, "aloe": 80}
 def evaluate(methods, synth_count=50, synth_hw=(256, 512), synth_maxdisp=96, motorcycle=True,
              motorcycle_ndisp=REAL_PAIRS["motorcycle"], aloe=True):
     """methods: dict name -> callable(left01, right01, maxdisp_hint) -> (disp, valid or None);
-    a NetworkMethod also gets its heads scored on the real pairs. A NetworkMethod at a scale
-    over 1 skips the synthetic set: its disparities span the whole [0, maxdisp), which the
-    scale would push out of the network's range."""
+    a NetworkMethod also gets its heads scored on the real pairs. A NetworkMethod at a fixed
+    scale over 1 skips the synthetic set: its disparities span the whole [0, maxdisp), which
+    the scale would push out of the network's range (the automatic scale checks that itself)."""
     res = {}
     if synth_count > 0:
-        synth_methods = {k: fn for k, fn in methods.items() if getattr(fn, "scale", 1.0) <= 1.0}
+        synth_methods = {k: fn for k, fn in methods.items() if getattr(fn, "scale", 1.0) == "auto" or getattr(fn, "scale", 1.0) <= 1.0}
         per = {name: {"all": [], "noc": []} for name in synth_methods}
         dens = {name: [] for name in synth_methods}
         for i in range(synth_count):

@@ -16,9 +16,9 @@ WEIGHTS = os.path.join(REPO, "weights", "drnet-default.safetensors")
 
 @pytest.fixture(scope="module")
 def engine_maps(tmp_path_factory):
-    """The engine's disparity of a seeded 160x96 synthetic pair (8-bit PNGs) without
-    post-processing, with --subpixel and with --median 10; and the images as it read them
-    (RGB in [0, 1])."""
+    """The engine's disparity of a seeded 160x96 synthetic pair (8-bit PNGs) at scale 1 without
+    post-processing, with --subpixel and with --median 10, at scale 1.5, and with no flags
+    (--scale auto); and the images as it read them (RGB in [0, 1])."""
     if not os.path.exists(ENGINE):
         shown = ENGINE if os.environ.get("DRNET_WGPU_BIN") else "target/release/drnet-wgpu"
         pytest.skip(f"{shown} is not built, so the Python copies of --subpixel and "
@@ -31,7 +31,8 @@ def engine_maps(tmp_path_factory):
         u8 = (np.clip(s[view], 0, 1) * 255 + 0.5).astype(np.uint8)
         cv2.imwrite(str(d / f"{view}.png"), u8[:, :, ::-1])
         images[view] = u8.astype(np.float32) / 255
-    runs = {"raw": [], "subpixel": ["--subpixel"], "median": ["--median", "10"]}
+    runs = {"raw": ["--scale", "1"], "subpixel": ["--scale", "1", "--subpixel"], "median": ["--scale", "1", "--median", "10"],
+            "x1.5": ["--scale", "1.5"], "auto": []}
     maps = {}
     for name, flags in runs.items():
         cmd = [ENGINE, "infer", str(d / "left.png"), str(d / "right.png"), "--weights", WEIGHTS,
@@ -121,3 +122,34 @@ def test_resize_is_the_engines():
     np.testing.assert_allclose(engine_ops.resize(ramp, 6, 30)[:, 1:-1], np.tile((np.arange(1, 29) + 0.5) / 1.5 - 0.5, (6, 1)), atol=1e-5)
     assert engine_ops.network_size(500, 741, 1.5) == (750, 1112) and engine_ops.network_size(5, 7, 1.0) == (5, 7)
     assert engine_ops.network_size(370, 427, 1.5) == (555, 641)  # 640.5 rounds up, as in the engine
+
+
+def test_lr_consistency_by_hand():
+    """The automatic scale's criterion on a row worked by hand (tests/model.rs has the same):
+    matches inside the image count, the right disparity sampled linearly."""
+    left = np.array([[0.0, 1.0, 1.5, 10.0]])
+    right = np.array([[2.0, 4.0, 6.0, 8.0]])
+    assert engine_ops.lr_consistency(left, right) == 1.5
+    assert engine_ops.lr_consistency(np.full((1, 2), 5.0), np.ones((1, 2))) == float("inf")
+
+
+def test_auto_scale_range_check():
+    """1.5 runs only when 1.5 x the 99.5 % quantile (lower rank) leaves AUTO_MARGIN under maxdisp."""
+    d = np.linspace(0, 60, 1001, dtype=np.float32)  # rank floor(0.995 * 1000) = 995 -> 59.7
+    assert engine_ops.lower_quantile(d, engine_ops.AUTO_QUANTILE) == pytest.approx(59.7, abs=1e-4)
+    assert engine_ops.auto_scale_allows(1.5, d, 96)        # 89.55 <= 92
+    assert not engine_ops.auto_scale_allows(1.5, d * 1.05, 96)  # 94.0 > 92
+
+
+def test_auto_scale_is_the_engines(engine_maps):
+    """The engine with no flags (--scale auto) answers exactly as at scale 1 or at 1.5, and
+    at the scale NetworkMethod(scale="auto") picks for the same pair."""
+    from drnet_tools.evaluation import NetworkMethod, load_network
+
+    images, maps = engine_maps
+    same = [s for s, k in ((1.0, "raw"), (1.5, "x1.5")) if np.array_equal(maps["auto"], maps[k])]
+    assert len(same) == 1, "the automatic scale's answer is neither scale 1's nor 1.5's"
+    _, model = load_network(weights=WEIGHTS)
+    auto = NetworkMethod(model, scale="auto")
+    auto(images["left"], images["right"])
+    assert auto.chosen == same

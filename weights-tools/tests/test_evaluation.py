@@ -57,3 +57,24 @@ def test_evaluate_command_line(tmp_path, trained_like_model, capsys):
     res = json.loads(out.read_text())
     assert set(res) == {"SGBM", "w.safetensors", "w.safetensors +-2"}
     assert "| w.safetensors +-2 | synth_all |" in capsys.readouterr().out
+
+
+def test_auto_scale_keeps_the_more_consistent_scale(trained_like_model):
+    """NetworkMethod(scale="auto"): the answer of one of AUTO_SCALES, the one whose d3 has the
+    smaller left-right inconsistency among those the range check lets run; the heads are that
+    scale's (left views only)."""
+    from drnet_tools import engine_ops
+    rng = np.random.default_rng(12)
+    left, right = (rng.uniform(0, 1, (40, 70, 3)).astype(np.float32) for _ in range(2))
+    m = trained_like_model()
+    auto = evaluation.NetworkMethod(m, scale="auto")
+    d, _ = auto(left, right)
+    assert list(auto.heads) == list(evaluation.HEADS)
+    first, h1 = evaluation.NetworkMethod(m).at(left, right, 1.0, right_view=True)
+    lr = {1.0: engine_ops.lr_consistency(h1["disp3"], h1[evaluation.RIGHT_D3])}
+    if engine_ops.auto_scale_allows(1.5, first, m.cfg.maxdisp):
+        _, h2 = evaluation.NetworkMethod(m).at(left, right, 1.5, right_view=True)
+        lr[1.5] = engine_ops.lr_consistency(h2["disp3"], h2[evaluation.RIGHT_D3])
+    want = min(lr, key=lr.get)
+    assert auto.chosen == [want]
+    np.testing.assert_array_equal(d, evaluation.NetworkMethod(m, scale=want)(left, right)[0])
