@@ -272,39 +272,52 @@ fn lr_consistency_by_hand() {
 /// times it) runs exactly when 1.5 times the 99.5 % quantile of the first answer leaves
 /// AUTO_MARGIN px under maxdisp; each trial's figure is the left-right inconsistency of the
 /// d3 a fixed-scale engine gives at that scale; the answer is that engine's answer at the
-/// trial with the smallest figure, every pixel written.
+/// trial with the smallest figure, every pixel written. Two cases, one for each side of the
+/// range check: tiny_refine's random weights (answers across its whole range) and the
+/// default weights on the bundled sample pair at half size (disparities under 30 px).
 #[test]
 fn auto_scale_in_infer() {
     use drnet_wgpu::engine::{lr_consistency, AUTO_MARGIN, AUTO_SCALES};
-    let PostCase { left, right, h, w, file, gpu, .. } = post_case();
-    let plane = (h * w) as usize;
-    let maxdisp = Engine::new(gpu.clone(), &file).unwrap().config().maxdisp as f32;
-    let mut branches = (0, 0);
-    for base in [1.0f32, 0.5] {
-        let out = Engine::new(gpu.clone(), &file).unwrap().with_scale(base).unwrap().with_auto_scale(true).infer(&left, &right, &InferOptions::default()).unwrap();
-        assert!(out.disparity.iter().chain(out.occlusion.as_ref().unwrap()).all(|v| v.is_finite()), "base {base}: unwritten output");
-        let fixed = |s: f32| Engine::new(gpu.clone(), &file).unwrap().with_scale(s).unwrap().infer(&left, &right, &InferOptions { all_heads: true, ..Default::default() }).unwrap();
-        let first = fixed(base);
+    use drnet_wgpu::reference::image::resize;
+    let PostCase { left, right, file, gpu, .. } = post_case();
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let half = |name: &str| {
+        let im = drnet_wgpu::io::load_rgb(&repo.join("samples").join(name)).unwrap();
+        let (h, w) = (im.height as u32, im.width as u32);
+        RgbImage::new((w / 2) as usize, (h / 2) as usize, resize(&im.data, 3, h, w, h / 2, w / 2)).unwrap()
+    };
+    let default = WeightFile::open(&repo.join("weights/drnet-default.safetensors")).unwrap();
+    let mut branches = Vec::new();
+    for (file, left, right) in [(&file, left, right), (&default, half("left.png"), half("right.png"))] {
+        let (h, w) = (left.height as u32, left.width as u32);
+        let plane = (h * w) as usize;
+        let engine = || Engine::new(gpu.clone(), file).unwrap();
+        let maxdisp = engine().config().maxdisp as f32;
+        let out = engine().with_auto_scale(true).infer(&left, &right, &InferOptions::default()).unwrap();
+        assert!(out.disparity.iter().chain(out.occlusion.as_ref().unwrap()).all(|v| v.is_finite()), "unwritten output");
+        let fixed = |s: f32| engine().with_scale(s).unwrap().infer(&left, &right, &InferOptions { all_heads: true, ..Default::default() }).unwrap();
+        let first = fixed(1.0);
         let mut sorted = first.disparity.clone();
         sorted.sort_by(f32::total_cmp);
         let q = sorted[(0.995 * (plane - 1) as f64).floor() as usize];
-        let second = AUTO_SCALES[1] * base;
-        let runs_second = second * q <= maxdisp - AUTO_MARGIN;
-        let want: Vec<f32> = if runs_second { vec![base, second] } else { vec![base] };
-        assert_eq!(out.scale_trials.iter().map(|t| t.0).collect::<Vec<_>>(), want, "base {base}: trials (quantile {q})");
-        if runs_second { branches.1 += 1 } else { branches.0 += 1 }
+        let runs_second = AUTO_SCALES[1] * q <= maxdisp - AUTO_MARGIN;
+        let want: Vec<f32> = if runs_second { AUTO_SCALES.to_vec() } else { vec![1.0] };
+        assert_eq!(out.scale_trials.iter().map(|t| t.0).collect::<Vec<_>>(), want, "trials (quantile {q}, maxdisp {maxdisp})");
+        branches.push(runs_second);
+        let second = runs_second.then(|| fixed(AUTO_SCALES[1]));
+        let at = |s: f32| if s == 1.0 { &first } else { second.as_ref().unwrap() };
         let mut best = (f32::INFINITY, 0.0);
         for &(s, lr) in &out.scale_trials {
-            let d3 = &fixed(s).heads[&GraphOutput::Disp3];
-            assert_eq!(lr, lr_consistency(&d3[..plane], &d3[plane..], w as usize), "base {base}, trial {s}");
+            let d3 = &at(s).heads[&GraphOutput::Disp3];
+            assert_eq!(lr, lr_consistency(&d3[..plane], &d3[plane..], w as usize), "trial {s}");
             if lr < best.0 {
                 best = (lr, s);
             }
         }
         assert_eq!(out.scale, best.1);
-        let chosen = fixed(best.1);
-        assert_eq!(out.disparity, chosen.disparity, "base {base}: the answer of the scale kept");
+        let chosen = at(best.1);
+        assert_eq!(out.disparity, chosen.disparity, "the answer of the scale kept");
         assert_eq!(out.occlusion, chosen.occlusion);
     }
-    assert!(branches.0 > 0 && branches.1 > 0, "both branches of the range check ran: {branches:?}");
+    assert_eq!(branches, [false, true], "each side of the range check ran once");
 }
