@@ -126,6 +126,8 @@ fn infer_many_pairs_from_folders_and_a_list() {
     // a bad radius or scale is refused as usage
     fails(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &d.join("out9"), &"--median", &"0"]), 2, "--median");
     fails(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &d.join("out9"), &"--scale", &"9"]), 2, "--scale");
+    fails(&run(&[&"infer", &"--list", &d.join("pairs.txt"), &"--weights", &weights, &"--out", &d.join("out9"), &"--scale", &"big"]), 2, "neither a number nor 'auto'");
+    fails(&run(&[&"bench", &"--weights", &weights, &"--width", &"64", &"--height", &"32", &"--scale", &"auto"]), 2, "--scale auto is for infer and eval");
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! `drnet-wgpu eval`: accuracy on a stereo dataset (KITTI, Middlebury, ETH3D, SceneFlow, list).
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -186,12 +187,14 @@ struct Evaluated {
     acc: Accumulator,
     skipped: Vec<String>,
     times_ms: Vec<f64>,
+    /// The scale each pair's answer was made at (the automatic choice's, with `--scale auto`).
+    scales: Vec<f32>,
 }
 
 /// Runs the engine on every pair and scores it, printing a row per pair.
 fn evaluate_pairs(args: &Args, engine: &drnet_wgpu::Engine, pairs: &[datasets::Pair], name_w: usize) -> CliResult<Evaluated> {
     let pb = progress_bar(pairs.len() as u64, "eval");
-    let mut e = Evaluated { acc: Accumulator::new(), skipped: Vec::new(), times_ms: Vec::new() };
+    let mut e = Evaluated { acc: Accumulator::new(), skipped: Vec::new(), times_ms: Vec::new(), scales: Vec::new() };
     for p in pairs {
         pb.set_message(p.name.clone());
         let Some(gt) = p.load_gt()? else {
@@ -215,6 +218,7 @@ fn evaluate_pairs(args: &Args, engine: &drnet_wgpu::Engine, pairs: &[datasets::P
         let t = Instant::now();
         let out = engine.infer(&pair.left, &pair.right, &InferOptions::default())?;
         e.times_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        e.scales.push(out.scale);
         let row = e.acc.evaluate(p.name.clone(), &out.disparity, &gt.data, None, noc.as_deref())?.clone();
         let short: String = p.name.chars().take(name_w).collect();
         match &row.all {
@@ -271,7 +275,7 @@ pub fn run(args: Args) -> CliResult<()> {
     let name_w = pairs.iter().map(|p| p.name.chars().count()).max().unwrap_or(4).clamp(8, 40);
     say!("{}", header(name_w));
     let start = Instant::now();
-    let Evaluated { acc, skipped, times_ms } = evaluate_pairs(&args, &engine, &pairs, name_w)?;
+    let Evaluated { acc, skipped, times_ms, scales } = evaluate_pairs(&args, &engine, &pairs, name_w)?;
     let secs = start.elapsed().as_secs_f64();
     let summary = acc.summary();
     if acc.rows().is_empty() {
@@ -303,6 +307,14 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     let mean_ms = if times_ms.is_empty() { 0.0 } else { times_ms.iter().sum::<f64>() / times_ms.len() as f64 };
     say!("time: {secs:.1} s, {mean_ms:.1} ms inference per pair on average");
+    if engine.auto_scale() {
+        let mut kept: BTreeMap<String, usize> = BTreeMap::new();
+        for s in &scales {
+            *kept.entry(format!("{s}")).or_default() += 1;
+        }
+        let kept: Vec<String> = kept.iter().map(|(s, n)| format!("{s} for {n}")).collect();
+        say!("automatic scale: kept {} of {} pairs", kept.join(", "), scales.len());
+    }
     if let Some(path) = &args.json {
         let report = acc.report();
         let j = json!({

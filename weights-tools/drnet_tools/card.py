@@ -96,8 +96,10 @@ def run_evaluation(weights, synth_count, synth_hw, maxdisp, device="cpu", motorc
     res = ev.evaluate(methods, synth_count, tuple(synth_hw), maxdisp, True, motorcycle_ndisp)
     if AUTO in methods:
         c = methods[AUTO].chosen  # in evaluate()'s order: the synthetic scenes, Motorcycle, Aloe
+        trials = methods[AUTO].trials
         res.setdefault(AUTO, {})["chosen_scales"] = {"synth": c[:synth_count], "motorcycle": c[synth_count],
                                                     "aloe": c[synth_count + 1]}
+        res[AUTO]["trials"] = {"motorcycle": trials[synth_count], "aloe": trials[synth_count + 1]}
     return res, time.time() - t
 
 
@@ -146,6 +148,27 @@ def scale_table(res):
         lines.append(f"| {label} | {_f(m.get('epe'), '{:.3f}')} | {_f(m.get('bad3'))} | {_f(a.get('epe'), '{:.3f}')} | "
                      f"{_f(a.get('bad3'))} |")
     return "\n".join(lines)
+
+
+def auto_trials_text(res, pair):
+    """The automatic scale's trials on a real pair, e.g. "1.54 px at scale 1, 1.64 px at 1.5"."""
+    t = (res.get(AUTO, {}).get("trials") or {}).get(pair) or []
+    return ", ".join(f"{lr:.2f} px at " + ("scale " if i == 0 else "") + f"{s:g}" for i, (s, lr) in enumerate(t)) or "-"
+
+
+def auto_misses_text(res):
+    """Where the automatic scale kept the scale whose answer is the worse one on a real pair."""
+    out = []
+    chosen = res.get(AUTO, {}).get("chosen_scales") or {}
+    for pair in ("motorcycle", "aloe"):
+        at = {1.0: res.get("StereoDRNet", {}).get(pair), SCALE: res.get(SCALED, {}).get(pair)}
+        kept = chosen.get(pair)
+        other = SCALE if kept == 1.0 else 1.0
+        if kept in at and at[kept] and at[other] and at[other]["epe"] < at[kept]["epe"]:
+            out.append(f" On {pair.capitalize()} the criterion kept scale {kept:g}, whose answer is the worse one "
+                       f"({at[kept]['epe']:.2f} px against {at[other]['epe']:.2f} at {other:g}): an answer that is wrong "
+                       "in both views alike is consistent, the miss this criterion can make.")
+    return "".join(out)
 
 
 def auto_choice_text(res):
@@ -355,7 +378,8 @@ def summary_text(res, step, hours):
     if ma and maa and alsg:
         auto = fill("summary_auto", epe=ma["epe"], bad3=ma["bad3"], sgbm_epe=msg["epe"], sgbm_bad3=msg["bad3"],
                     aloe_epe=maa["epe"], aloe_bad3=maa["bad3"], aloe_sgbm_epe=alsg["epe"], aloe_sgbm_bad3=alsg["bad3"],
-                    beats=_beats_word(_beats(ma, msg) and _beats(maa, alsg)), chosen=auto_choice_text(res))
+                    moto_beats=_beats_word(_beats(ma, msg)), aloe_beats=_beats_word(_beats(maa, alsg)),
+                    chosen=auto_choice_text(res)) + "\n"
     return auto + fill(
         "summary", snapshot="An **early training snapshot**" if early else "A training snapshot", step=_q(step),
         hours=hours, epe=mdr["epe"], bad3=mdr["bad3"], sgbm_epe=msg["epe"], sgbm_bad3=msg["bad3"],
@@ -405,7 +429,7 @@ def accuracy_values(ev):
         "synth_count": ev.get("synth_count"), "synth_h": hw[0], "synth_w": hw[1], "maxdisp": maxdisp,
         "motorcycle_pixels": mdr.get("n", 0),
         "aloe_note": fill_if(mal, "aloe_note", pixels=(mal or {}).get("n", 0)),
-        "scale_note": fill_if(res.get(SCALED), "scale_note", scale=SCALE, maxdisp=maxdisp)
+        "scale_note": fill_if(res.get(SCALED), "scale_note", scale=SCALE, maxdisp=maxdisp).rstrip("\n") + "\n"
                       + fill_if(res.get(AUTO), "auto_note", maxdisp=maxdisp,
                                 synth_share=_share((res.get(AUTO, {}).get("chosen_scales") or {}).get("synth"))),
         "motorcycle_ndisp": ev.get("motorcycle_ndisp"),
@@ -507,6 +531,8 @@ def verdict(card):
         out.append(fill("verdict_auto", status="reached" if auto_beats else "not reached", epe=ma["epe"], bad3=ma["bad3"],
                         sgbm_epe=msg["epe"], sgbm_bad3=msg["bad3"], aloe_epe=maa["epe"], aloe_bad3=maa["bad3"],
                         aloe_sgbm_epe=asg["epe"], aloe_sgbm_bad3=asg["bad3"], chosen=auto_choice_text(res),
+                        moto_trials=auto_trials_text(res, "motorcycle"), aloe_trials=auto_trials_text(res, "aloe"),
+                        misses=auto_misses_text(res),
                         synth_epe=sa.get("epe"), synth_bad3=sa.get("bad3"), one_epe=(sdr or {}).get("epe"),
                         one_bad3=(sdr or {}).get("bad3")))
     out += [fill("verdict_target", status=status, epe=mdr["epe"], bad3=mdr["bad3"], sgbm_epe=msg["epe"],

@@ -135,13 +135,14 @@ class NetworkMethod:
     post-processing runs at that size, and the disparities are resized back times w / w'.
     `scale="auto"` is the engine's ``--scale auto``: the network at each of AUTO_SCALES that
     auto_scale_allows(), keeping the answer whose d3 has the smallest lr_consistency();
-    `chosen` is then the scale each pair got, in order."""
+    `chosen` is then the scale each pair got, in order, and `trials` each pair's list of
+    (scale, left-right inconsistency) in the order they ran."""
 
     def __init__(self, model, device="cpu", mode_window=None, median=None, subpixel=False, scale=1.0):
         self.model, self.device, self.mode_window, self.median, self.subpixel = model, device, mode_window, median, subpixel
         self.scale = scale
         self.heads = None
-        self.chosen = []
+        self.chosen, self.trials = [], []
 
     def at(self, left01, right01, scale, right_view=False):
         """(answer, heads) at `scale`, both at the input size (heads with RIGHT_D3 when `right_view`)."""
@@ -162,17 +163,19 @@ class NetworkMethod:
         if self.scale != "auto":
             d, self.heads = self.at(left01, right01, self.scale)
             return d, None
-        best, first = None, None
+        best, first, trials = None, None, []
         for s in AUTO_SCALES:
             if first is not None and not auto_scale_allows(s, first, self.model.cfg.maxdisp):
                 continue
             d, heads = self.at(left01, right01, s, right_view=True)
             first = d if first is None else first
             lr = lr_consistency(heads["disp3"], heads.pop(RIGHT_D3))
+            trials.append((s, lr))
             if best is None or lr < best[0]:
                 best = (lr, d, heads, s)
         _, d, self.heads, s = best
         self.chosen.append(s)
+        self.trials.append(trials)
         return d, None
 
 
