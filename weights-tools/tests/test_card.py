@@ -170,7 +170,7 @@ def test_render_card_without_model(tmp_path):
     card["verdict"] = cardlib.verdict(card)
     assert "not reached" in card["verdict"][0]
     assert "EPE 1.40 px and bad-3 7.5 % on Motorcycle: it beats SGBM on both" in card["verdict"][1]
-    assert "The network alone at the default scale does not." in card["verdict"][1]
+    assert "The network alone at scale 1 does not." in card["verdict"][1]
     assert not any("Snapshots of the same run after this one" in v for v in card["verdict"])
     # a later snapshot that measured worse on both sets: the verdict says so against the fit
     later = {"sha256": "1" * 64, "step": 400, "hours": 1.0, "motorcycle": {"epe": 5.5, "bad3": 41.0, "d1": 41.0},
@@ -193,9 +193,9 @@ def test_render_card_without_model(tmp_path):
     md = cardlib.render_card(card)
     assert "From step 100, not in the paper: + 0.5 x (0.2 CE1 + 0.4 CE2 + 0.6 CE3)" in md
     assert "From step 200, 50 % of the training scenes were drawn with 2x2 supersampling" in md
-    for s in ("| Motorcycle (All finite GT) | **this file** | 5.000 |", "| 250 | 0.69 |", "--ckpt-dir DIR",
+    for s in ("| Motorcycle (All finite GT) | this file, `--scale 1` | 5.000 |", "| 250 | 0.69 |", "--ckpt-dir DIR",
               "--ckpt-dir NEWDIR", "--init-weights weights/drnet-default.safetensors", "does not beat SGBM",
-              "| occluded in the left view | 10.0 % | **this file** | 20.000 | 3.00 | 2.000 |",
+              "| occluded in the left view | 10.0 % | this file, `--scale 1` | 20.000 | 3.00 | 2.000 |",
               "| 1.5-2.0 | 25.0 % | 2.000 | 25.0 % | 2.000 | 25.0 % |", "pixel locking",
               "| d3, after the third | 5.200 |", "| refined (the output) | 5.000 |",
               "| Motorcycle (All finite GT) | this file, `--mode-window 4` | 4.500 |", "sub-pixel MAP",
@@ -229,7 +229,7 @@ def test_card_with_the_network_at_a_scale_and_aloe(tmp_path):
     assert "1.18 px / 6.2 % there (default scale 1.60 / 8.7; SGBM 1.45 / 7.7), so it beats SGBM" in v[1], v[1]
     assert not any("This is expected at step" in x for x in v)
     table = cardlib.scale_table(res)
-    assert "| `--scale 1` (default) | 1.700 | 9.70 | 1.600 | 8.70 |" in table, table
+    assert "| `--scale 1` | 1.700 | 9.70 | 1.600 | 8.70 |" in table, table
     assert "| `--scale 1.5` | 1.280 | 7.20 | 1.180 | 6.20 |" in table
     assert "| OpenCV SGBM | 1.550 | 8.70 | 1.450 | 7.70 |" in table
     # a scale that does not beat SGBM: not reached
@@ -297,7 +297,7 @@ def test_template_fragments_and_fill():
         "* Time on Motorcycle on the evaluating machine (2 CPU threads): network - s, SGBM - s."
     kept = cardlib.fill("summary", snapshot="A", step=1, hours=None, epe=1.0, bad3=2.0, sgbm_epe=3.0,
                         sgbm_bad3=4.0, beats="beats", target="(t)", windowed="", filtered="", polished="", scaled="")
-    assert kept == "A (step 1, - h of training on the CPU described below). At the default scale, on Motorcycle " \
+    assert kept == "A (step 1, - h of training on the CPU described below). At scale 1 (`--scale 1`, the library's default), on Motorcycle " \
                    "it gives EPE 1.00 px and bad-3 2.0 %, against OpenCV SGBM's 3.00 px and 4.0 %: it **beats SGBM** (t)."
 
 
@@ -315,3 +315,32 @@ def test_committed_card_regenerates_unchanged(tmp_path):
         old = json.load(f)
     new = json.loads((tmp_path / "model_card.json").read_text())
     assert new == old
+
+
+def test_verdict_judges_the_no_flags_default_on_both_real_pairs():
+    """With the automatic scale's figures the verdict opens with the target on both real pairs,
+    names the scales it kept with the criterion's figures, and says where it kept the worse
+    answer; the summary says per pair whether it beats SGBM."""
+    m = {"epe": 1.0, "bad1": 10.0, "bad2": 5.0, "bad3": 3.0, "d1": 2.0, "n": 100}
+    sg = {"motorcycle": dict(m, epe=1.5, bad3=8.0), "aloe": dict(m, epe=1.5, bad3=9.0), "synth_all": dict(m, epe=9.0)}
+    res = {"StereoDRNet": {"motorcycle": dict(m, epe=1.7, bad3=9.7), "aloe": dict(m, epe=1.85, bad3=12.0),
+                           "synth_all": dict(m, epe=3.5)},
+           cardlib.SCALED: {"motorcycle": dict(m, epe=1.3, bad3=7.0), "aloe": dict(m, epe=1.2, bad3=7.7)},
+           cardlib.AUTO: {"motorcycle": dict(m, epe=1.7, bad3=9.7), "aloe": dict(m, epe=1.2, bad3=7.7),
+                          "synth_all": dict(m, epe=3.5),
+                          "chosen_scales": {"synth": [1.0, 1.0], "motorcycle": 1.0, "aloe": 1.5},
+                          "trials": {"motorcycle": [[1.0, 1.5], [1.5, 1.6]], "aloe": [[1.0, 2.5], [1.5, 2.1]]}},
+           "SGBM": sg}
+    card = {"evaluation": {"synth_count": 2, "maxdisp": 96, "results": res}, "training": {"snapshot_step": 100}}
+    v = cardlib.verdict(card)
+    assert "Motorcycle and Aloe in EPE and bad-3. Status: not reached." in v[0]
+    assert "it kept 1 on Motorcycle, 1.5 on Aloe" in v[0]
+    assert "1.50 px at scale 1, 1.60 px at 1.5 on Motorcycle" in v[0]
+    assert "On Motorcycle the criterion kept scale 1, whose answer is the worse one (1.70 px against 1.30 at 1.5)" in v[0]
+    assert "On Aloe" not in v[0]
+    s = cardlib.summary_text(res, 100, 1.0)
+    assert "**beats SGBM on Aloe** and **does not beat SGBM on Motorcycle**" in s
+    res[cardlib.AUTO]["motorcycle"] = dict(m, epe=1.3, bad3=7.0)
+    res[cardlib.AUTO]["chosen_scales"]["motorcycle"] = 1.5
+    v = cardlib.verdict(card)
+    assert "Status: reached." in v[0] and "whose answer is the worse one" not in v[0]
