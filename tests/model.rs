@@ -282,7 +282,7 @@ fn auto_scale_in_infer() {
     let PostCase { left, right, file, gpu, .. } = post_case();
     let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
     let half = |name: &str| {
-        let im = drnet_wgpu::io::load_rgb(&repo.join("samples").join(name)).unwrap();
+        let im = drnet_wgpu::io::load_rgb(repo.join("samples").join(name)).unwrap();
         let (h, w) = (im.height as u32, im.width as u32);
         RgbImage::new((w / 2) as usize, (h / 2) as usize, resize(&im.data, 3, h, w, h / 2, w / 2)).unwrap()
     };

@@ -558,6 +558,15 @@ pub fn median(v: &[f64]) -> f64 {
     }
 }
 
+/// `--scale` for the subcommands that run the network at one scale throughout (`bench`,
+/// `reconstruct`): a number, 1 when not given.
+pub fn one_scale(answer: &AnswerArgs, command: &str) -> CliResult<()> {
+    if answer.scale == Some(ScaleArg::Auto) {
+        return Err(CliError::usage(format!("--scale auto is for infer and eval: {command} runs the network at one scale (give a number)")));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -586,11 +595,3 @@ mod tests {
     }
 }
 
-/// `--scale` for the subcommands that run the network at one scale throughout (`bench`,
-/// `reconstruct`): a number, 1 when not given.
-pub fn one_scale(answer: &AnswerArgs, command: &str) -> CliResult<()> {
-    if answer.scale == Some(ScaleArg::Auto) {
-        return Err(CliError::usage(format!("--scale auto is for infer and eval: {command} runs the network at one scale (give a number)")));
-    }
-    Ok(())
-}
