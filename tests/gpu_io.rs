@@ -104,6 +104,10 @@ fn textures_in_buffers_out_equals_host_path() {
     // a buffer that is too small is refused
     let small = gpu.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false });
     assert!(engine.infer_gpu(&view(&lt), &view(&rt), w, h, &small, None).is_err());
+    // the automatic scale chooses from answers read back: the texture path refuses it
+    let auto = Engine::from_file(gpu.clone(), &weights).unwrap().with_auto_scale(true);
+    let e = auto.infer_gpu(&view(&lt), &view(&rt), w, h, &disp, None).unwrap_err();
+    assert!(e.to_string().contains("automatic scale"), "{e}");
 }
 
 /// normalize_pad_texture against the CPU reference, with padding, at the image's size and resized.
