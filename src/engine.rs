@@ -250,11 +250,6 @@ pub const AUTO_QUANTILE: f32 = 0.995;
 /// Pixels under maxdisp that a candidate's enlarged disparities must keep free (one plane of
 /// the cost volume).
 pub const AUTO_MARGIN: f32 = 4.0;
-/// When the first answer's [`AUTO_QUANTILE`] quantile already lies past maxdisp minus
-/// [`AUTO_MARGIN`] (the pair's disparities reach past what the network covers at the
-/// engine's scale), the automatic choice runs the network at this multiple of the scale
-/// instead of enlarging, and keeps that answer.
-pub const AUTO_DOWN: f32 = 0.5;
 
 /// The automatic scale's criterion: the mean over the left pixels whose match `x - dL` lies
 /// in `[0, w - 1]` of `|dL - dR(x - dL)|` (`dR` sampled linearly along the row), for a left
@@ -372,9 +367,7 @@ impl Engine {
     /// command line's `infer` and `eval` turn it on): the network runs at the engine's scale,
     /// then at each further multiple of it in [`AUTO_SCALES`] that the pair's disparity range
     /// allows (see [`AUTO_QUANTILE`]) and that fits the device's memory, and the answer whose
-    /// d3 is the most consistent between the two views ([`lr_consistency`]) is kept. Where the
-    /// first answer shows the pair's disparities reaching past the network's range, it runs at
-    /// [`AUTO_DOWN`] times the scale instead and keeps that answer. Not in
+    /// d3 is the most consistent between the two views ([`lr_consistency`]) is kept. Not in
     /// the paper; `weights/README.md` says how the rule was derived (on synthetic scenes) and
     /// what it does. Costs the sum of the candidates' squares: 3.25x the time with both.
     /// [`Engine::infer_gpu`] refuses an engine with it on (it reads nothing back to choose
@@ -656,39 +649,28 @@ impl Engine {
         let (h, w) = check_pair(left, right)?;
         let plane = (h * w) as usize;
         let limit = self.net.config.maxdisp as f32 - AUTO_MARGIN;
-        let run = |scale: f32| -> Result<(Output, f32)> {
-            let (out, d3) = self.infer_at(left, right, opts, scale, true)?;
-            let d3 = d3.ok_or_else(|| Error::Gpu("no d3 read back".into()))?;
-            Ok((out, lr_consistency(&d3[..plane], &d3[plane..], w as usize)))
-        };
-        // a candidate past the first must be in range and fit the device (else it is left out)
-        let runnable = |scale: f32| SCALE_RANGE.contains(&scale) && self.check_need(h, w, self.graph_options(), scale, 0).is_ok();
-        let (first, lr) = run(self.scale)?;
-        // the first answer's range, as the network saw it
-        let q = self.scale * lower_quantile(&first.disparity, AUTO_QUANTILE);
-        let mut trials = vec![(self.scale, lr)];
-        let mut best = (lr, first);
-        let down = AUTO_DOWN * self.scale;
-        if q > limit && runnable(down) {
-            // the pair's disparities reach past what the network covers: the smaller scale's answer
-            let (out, lr) = run(down)?;
-            trials.push((down, lr));
-            best = (lr, out);
-        } else {
-            for m in &AUTO_SCALES[1..] {
-                let scale = m * self.scale;
-                // the enlarged pair's disparities must stay inside the network's range
-                if m * q > limit || !runnable(scale) {
+        let mut best: Option<(f32, Output)> = None;
+        let mut trials = Vec::new();
+        let mut range = None;
+        for m in AUTO_SCALES {
+            let scale = m * self.scale;
+            if let Some(q) = range {
+                // the enlarged pair's disparities must stay inside the network's range, and the
+                // run must fit (a candidate past the first that does not is left out)
+                if scale * q > limit || !SCALE_RANGE.contains(&scale) || self.check_need(h, w, self.graph_options(), scale, 0).is_err() {
                     continue;
                 }
-                let (out, lr) = run(scale)?;
-                trials.push((scale, lr));
-                if lr < best.0 {
-                    best = (lr, out);
-                }
+            }
+            let (out, d3) = self.infer_at(left, right, opts, scale, true)?;
+            let d3 = d3.ok_or_else(|| Error::Gpu("no d3 read back".into()))?;
+            let lr = lr_consistency(&d3[..plane], &d3[plane..], w as usize);
+            range.get_or_insert_with(|| lower_quantile(&out.disparity, AUTO_QUANTILE));
+            trials.push((scale, lr));
+            if best.as_ref().is_none_or(|(b, _)| lr < *b) {
+                best = Some((lr, out));
             }
         }
-        let mut out = best.1;
+        let (_, mut out) = best.ok_or_else(|| Error::Gpu("no scale ran".into()))?;
         out.scale_trials = trials;
         Ok(out)
     }

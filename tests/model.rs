@@ -268,43 +268,31 @@ fn lr_consistency_by_hand() {
     assert_eq!(lr_consistency(&[5.0, 5.0], &[1.0, 1.0], 2), f32::INFINITY);
 }
 
-/// `infer` with the automatic scale: the first trial is the engine's scale (1). If 1.5 times
-/// the 99.5 % quantile of the first answer leaves AUTO_MARGIN px under maxdisp, a second trial
-/// runs at 1.5 and the answer of the trial whose d3 is the more left-right consistent is kept;
-/// if the quantile itself lies past that limit, the second trial runs at AUTO_DOWN and its
-/// answer is kept; otherwise the first answer is. Each trial's figure is the inconsistency of
-/// the d3 a fixed-scale engine gives at that scale, and the answer is that engine's, every
-/// pixel written. Three cases, one per branch: tiny_refine's random weights (answers across
-/// its whole range), and the default weights on the bundled sample pair at half size
-/// (disparities under 30 px) and on a seeded random-texture pair shifted by 72 px.
+/// `infer` with the automatic scale: the first trial is the engine's scale; a second (1.5
+/// times it) runs exactly when 1.5 times the 99.5 % quantile of the first answer leaves
+/// AUTO_MARGIN px under maxdisp; each trial's figure is the left-right inconsistency of the
+/// d3 a fixed-scale engine gives at that scale; the answer is that engine's answer at the
+/// trial with the smallest figure, every pixel written. Two cases, one for each side of the
+/// range check: tiny_refine's random weights (answers across its whole range) and the
+/// default weights on the bundled sample pair at half size (disparities under 30 px).
 #[test]
 fn auto_scale_in_infer() {
-    use drnet_wgpu::engine::{lr_consistency, AUTO_DOWN, AUTO_MARGIN, AUTO_SCALES};
+    use drnet_wgpu::engine::{lr_consistency, AUTO_MARGIN, AUTO_SCALES};
     use drnet_wgpu::reference::image::resize;
     let PostCase { left, right, file, gpu, .. } = post_case();
     let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let sample = |name: &str, f: f32| {
+    let half = |name: &str| {
         let im = drnet_wgpu::io::load_rgb(repo.join("samples").join(name)).unwrap();
         let (h, w) = (im.height as u32, im.width as u32);
-        let (oh, ow) = ((h as f32 * f).round() as u32, (w as f32 * f).round() as u32);
-        RgbImage::new(ow as usize, oh as usize, resize(&im.data, 3, h, w, oh, ow)).unwrap()
+        RgbImage::new((w / 2) as usize, (h / 2) as usize, resize(&im.data, 3, h, w, h / 2, w / 2)).unwrap()
     };
     let default = WeightFile::open(&repo.join("weights/drnet-default.safetensors")).unwrap();
-    // a texture of 2x2-px random blocks; right(x) = left(x + 72): disparity 72 px
-    let (th, tw, shift) = (64usize, 192usize, 72usize);
-    let noise = uniform(&mut rng(23), 3 * (th / 2) * ((tw + shift) / 2));
-    let texel = |y: usize, x: usize, c: usize| 0.5 + 0.4 * noise[((y / 2) * ((tw + shift) / 2) + x / 2) * 3 + c];
-    let view = |x0: usize| {
-        let data = (0..th).flat_map(|y| (0..tw).flat_map(move |x| (0..3).map(move |c| texel(y, x + x0, c)))).collect();
-        RgbImage::new(tw, th, data).unwrap()
-    };
     let mut branches = Vec::new();
-    let cases = [(&file, left, right), (&default, sample("left.png", 0.5), sample("right.png", 0.5)), (&default, view(0), view(shift))];
-    for (file, left, right) in cases {
+    for (file, left, right) in [(&file, left, right), (&default, half("left.png"), half("right.png"))] {
         let (h, w) = (left.height as u32, left.width as u32);
         let plane = (h * w) as usize;
         let engine = || Engine::new(gpu.clone(), file).unwrap();
-        let limit = engine().config().maxdisp as f32 - AUTO_MARGIN;
+        let maxdisp = engine().config().maxdisp as f32;
         let out = engine().with_auto_scale(true).infer(&left, &right, &InferOptions::default()).unwrap();
         assert!(out.disparity.iter().chain(out.occlusion.as_ref().unwrap()).all(|v| v.is_finite()), "unwritten output");
         let fixed = |s: f32| engine().with_scale(s).unwrap().infer(&left, &right, &InferOptions { all_heads: true, ..Default::default() }).unwrap();
@@ -312,30 +300,24 @@ fn auto_scale_in_infer() {
         let mut sorted = first.disparity.clone();
         sorted.sort_by(f32::total_cmp);
         let q = sorted[(0.995 * (plane - 1) as f64).floor() as usize];
-        let branch = if q > limit { "down" } else if AUTO_SCALES[1] * q <= limit { "up" } else { "none" };
-        let second = match branch {
-            "down" => Some(AUTO_DOWN),
-            "up" => Some(AUTO_SCALES[1]),
-            _ => None,
-        };
-        let want: Vec<f32> = std::iter::once(1.0).chain(second).collect();
-        assert_eq!(out.scale_trials.iter().map(|t| t.0).collect::<Vec<_>>(), want, "{branch}: trials (quantile {q}, limit {limit})");
-        branches.push(branch);
-        let second = second.map(|s| (s, fixed(s)));
-        let at = |s: f32| if s == 1.0 { &first } else { &second.as_ref().unwrap().1 };
+        let runs_second = AUTO_SCALES[1] * q <= maxdisp - AUTO_MARGIN;
+        let want: Vec<f32> = if runs_second { AUTO_SCALES.to_vec() } else { vec![1.0] };
+        assert_eq!(out.scale_trials.iter().map(|t| t.0).collect::<Vec<_>>(), want, "trials (quantile {q}, maxdisp {maxdisp})");
+        branches.push(runs_second);
+        let second = runs_second.then(|| fixed(AUTO_SCALES[1]));
+        let at = |s: f32| if s == 1.0 { &first } else { second.as_ref().unwrap() };
+        let mut best = (f32::INFINITY, 0.0);
         for &(s, lr) in &out.scale_trials {
             let d3 = &at(s).heads[&GraphOutput::Disp3];
-            assert_eq!(lr, lr_consistency(&d3[..plane], &d3[plane..], w as usize), "{branch}: trial {s}");
+            assert_eq!(lr, lr_consistency(&d3[..plane], &d3[plane..], w as usize), "trial {s}");
+            if lr < best.0 {
+                best = (lr, s);
+            }
         }
-        let kept = match branch {
-            "down" => AUTO_DOWN,
-            "up" if out.scale_trials[1].1 < out.scale_trials[0].1 => AUTO_SCALES[1],
-            _ => 1.0,
-        };
-        assert_eq!(out.scale, kept, "{branch}");
-        assert_eq!(out.disparity, at(kept).disparity, "{branch}: the answer of the scale kept");
-        assert_eq!(out.occlusion, at(kept).occlusion);
+        assert_eq!(out.scale, best.1);
+        let chosen = at(best.1);
+        assert_eq!(out.disparity, chosen.disparity, "the answer of the scale kept");
+        assert_eq!(out.occlusion, chosen.occlusion);
     }
-    branches.sort();
-    assert_eq!(branches, ["down", "none", "up"], "each branch of the range check ran once");
+    assert_eq!(branches, [false, true], "each side of the range check ran once");
 }

@@ -134,14 +134,12 @@ def network_size(h, w, scale):
     return side(h), side(w)
 
 
-# The engine's automatic scale (src/engine.rs: Engine::with_auto_scale): the network runs at
-# each candidate the disparity range allows and the answer with the smallest left-right
-# inconsistency of d3 is kept (the first candidate on a tie); where the first answer already
-# reaches past the range (auto_scale_saturated), at AUTO_DOWN instead, and that answer is kept.
+# The engine's automatic scale (src/engine.rs: AUTO_SCALES, ScaleChoice::Auto): the network
+# runs at each candidate the disparity range allows and the answer with the smallest
+# left-right inconsistency of d3 is kept (the first candidate on a tie).
 AUTO_SCALES = (1.0, 1.5)
 AUTO_QUANTILE = 0.995  # of the first candidate's answer: its disparity range
 AUTO_MARGIN = 4.0      # px below maxdisp (one plane of the cost volume)
-AUTO_DOWN = 0.5
 
 
 def lower_quantile(x, q):
@@ -155,12 +153,6 @@ def auto_scale_allows(scale, first_answer, maxdisp):
     answer at the input size: `scale` times its AUTO_QUANTILE quantile must stay at or under
     maxdisp - AUTO_MARGIN, so the enlarged pair's disparities stay inside the network's range."""
     return scale * lower_quantile(first_answer, AUTO_QUANTILE) <= maxdisp - AUTO_MARGIN
-
-
-def auto_scale_saturated(first_answer, maxdisp):
-    """Whether the first candidate's (scale 1) answer reaches past maxdisp - AUTO_MARGIN at its
-    AUTO_QUANTILE quantile: the pair's disparities exceed what the network covers at scale 1."""
-    return lower_quantile(first_answer, AUTO_QUANTILE) > maxdisp - AUTO_MARGIN
 
 
 def lr_consistency(disp_left, disp_right):

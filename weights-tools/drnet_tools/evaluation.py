@@ -40,8 +40,8 @@ import time
 import numpy as np
 
 from . import datasets, synth
-from .engine_ops import (AUTO_DOWN, AUTO_SCALES, auto_scale_allows, auto_scale_saturated, lr_consistency,
-                         network_size, resize, subpixel_refine, weighted_median)
+from .engine_ops import (AUTO_SCALES, auto_scale_allows, lr_consistency, network_size, resize, subpixel_refine,
+                         weighted_median)
 from .metrics import metrics, pixel_weighted_mean, plane_phase_metrics, region_masks, region_metrics
 from .synth import TEST_SEED_BASE
 
@@ -134,8 +134,7 @@ class NetworkMethod:
     same run. As the engine: at `scale` the pair is resized to network_size() first, the
     post-processing runs at that size, and the disparities are resized back times w / w'.
     `scale="auto"` is the engine's ``--scale auto``: the network at each of AUTO_SCALES that
-    auto_scale_allows(), keeping the answer whose d3 has the smallest lr_consistency(), or,
-    where the scale-1 answer is auto_scale_saturated(), the answer at AUTO_DOWN;
+    auto_scale_allows(), keeping the answer whose d3 has the smallest lr_consistency();
     `chosen` is then the scale each pair got, in order, and `trials` each pair's list of
     (scale, left-right inconsistency) in the order they ran."""
 
@@ -164,23 +163,16 @@ class NetworkMethod:
         if self.scale != "auto":
             d, self.heads = self.at(left01, right01, self.scale)
             return d, None
-
-        def run(s):
+        best, first, trials = None, None, []
+        for s in AUTO_SCALES:
+            if first is not None and not auto_scale_allows(s, first, self.model.cfg.maxdisp):
+                continue
             d, heads = self.at(left01, right01, s, right_view=True)
-            return lr_consistency(heads["disp3"], heads.pop(RIGHT_D3)), d, heads, s
-
-        maxdisp = self.model.cfg.maxdisp
-        best = run(AUTO_SCALES[0])
-        first, trials = best[1], [(best[3], best[0])]
-        if auto_scale_saturated(first, maxdisp):
-            best = run(AUTO_DOWN)
-            trials.append((best[3], best[0]))
-        else:
-            for s in AUTO_SCALES[1:]:
-                if auto_scale_allows(s, first, maxdisp):
-                    r = run(s)
-                    trials.append((s, r[0]))
-                    best = r if r[0] < best[0] else best
+            first = d if first is None else first
+            lr = lr_consistency(heads["disp3"], heads.pop(RIGHT_D3))
+            trials.append((s, lr))
+            if best is None or lr < best[0]:
+                best = (lr, d, heads, s)
         _, d, self.heads, s = best
         self.chosen.append(s)
         self.trials.append(trials)
