@@ -275,7 +275,7 @@ pub fn lr_consistency(left: &[f32], right: &[f32], w: usize) -> f32 {
 }
 
 /// The value of rank `floor(q (n - 1))` among `values` sorted (NaN last); 0 for none.
-fn lower_quantile(values: &[f32], q: f32) -> f32 {
+pub fn lower_quantile(values: &[f32], q: f32) -> f32 {
     if values.is_empty() {
         return 0.0;
     }

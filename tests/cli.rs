@@ -431,3 +431,37 @@ fn bench_runs_small_and_its_json_parses() {
         Some(j["activation_bytes"].as_u64().unwrap() + j["weight_bytes"].as_u64().unwrap() + j["post_bytes"].as_u64().unwrap())
     );
 }
+
+/// A pair whose disparity (120 px) is past what the default weights cover at scale 1.5 (64 px
+/// of the pair's): infer warns and names half the scale; at --scale 0.5 it finds the disparity
+/// and does not warn.
+#[test]
+fn infer_warns_when_the_disparities_reach_past_the_networks_range() {
+    let d = temp_dir("range");
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/drnet-default.safetensors");
+    let (w, h, shift) = (320u32, 96u32, 120u32);
+    let mut s = 7u64;
+    let mut next = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 56) as u8
+    };
+    // 2x2-px random blocks; right(x) = left(x + 120)
+    let blocks: Vec<[u8; 3]> = (0..(h / 2) * ((w + shift) / 2)).map(|_| [next(), next(), next()]).collect();
+    let crop = |x0: u32| image::RgbImage::from_fn(w, h, |x, y| image::Rgb(blocks[((y / 2) * ((w + shift) / 2) + (x + x0) / 2) as usize]));
+    let (l, r) = (d.join("l.png"), d.join("r.png"));
+    crop(0).save(&l).unwrap();
+    crop(shift).save(&r).unwrap();
+    let said = |o: &std::process::Output| text(&o.stdout) + &text(&o.stderr);
+    let o = run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &d.join("a"), &"--outputs", &"pfm", &"--scale", &"1.5"]);
+    ok(&o);
+    assert!(said(&o).contains("reach the top of what the network covers at scale 1.5") && said(&o).contains("--scale 0.75 covers twice"), "{}", said(&o));
+    let o = run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &d.join("b"), &"--outputs", &"pfm", &"--scale", &"0.5"]);
+    ok(&o);
+    assert!(!said(&o).contains("reach the top"), "{}", said(&o));
+    let disp = drnet_wgpu::io::read_pfm(d.join("b").join("l_disp.pfm")).unwrap();
+    let right_part: Vec<f32> = disp.data.chunks(w as usize).flat_map(|row| row[shift as usize + 8..].to_vec()).collect();
+    let near = right_part.iter().filter(|v| (**v - shift as f32).abs() < 3.0).count();
+    assert!(near * 10 > right_part.len() * 9, "at scale 0.5 the 120 px disparity is found ({near} of {})", right_part.len());
+}
