@@ -449,12 +449,15 @@ impl Engine {
     /// refuse a large input before decoding it.
     pub fn check_size(&self, h: u32, w: u32) -> Result<()> {
         let opts = self.graph_options();
-        // a cached graph of another size goes before the new one is built
-        let freed = {
-            let cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
-            cache.as_ref().filter(|c| (c.key.height, c.key.width, c.key.opts) != (h, w, opts)).map_or(0, |c| c.graph.activation_bytes() + c.post_bytes())
-        };
-        self.check_need(h, w, opts, self.scale, freed)
+        self.check_need(h, w, opts, self.scale, self.freed_for(h, w, opts, self.scale))
+    }
+
+    /// The device memory the cached graph frees when a run on an `h x w` pair at `scale` with
+    /// `opts` replaces it (0 when that run would use it).
+    fn freed_for(&self, h: u32, w: u32, opts: GraphOptions, scale: f32) -> u64 {
+        let cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        let same = |c: &Cached| (c.key.height, c.key.width, c.key.opts, c.key.scale) == (h, w, opts, scale.to_bits());
+        cache.as_ref().filter(|c| !same(c)).map_or(0, |c| c.graph.activation_bytes() + c.post_bytes())
     }
 
     /// [`Engine::check_size`] for graph options `opts` at `scale`, with `freed` bytes of this
@@ -657,7 +660,8 @@ impl Engine {
             if let Some(q) = range {
                 // the enlarged pair's disparities must stay inside the network's range, and the
                 // run must fit (a candidate past the first that does not is left out)
-                if scale * q > limit || !SCALE_RANGE.contains(&scale) || self.check_need(h, w, self.graph_options(), scale, 0).is_err() {
+                let gopts = GraphOptions { all_heads: opts.all_heads, ..self.graph_options() };
+                if scale * q > limit || !SCALE_RANGE.contains(&scale) || self.check_need(h, w, gopts, scale, self.freed_for(h, w, gopts, scale)).is_err() {
                     continue;
                 }
             }
