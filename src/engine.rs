@@ -64,6 +64,13 @@ pub struct Output {
 }
 
 impl Output {
+    /// The top of the answer's disparity range as the network saw it: the [`AUTO_QUANTILE`]
+    /// quantile of the disparity, times the scale the network ran at (compare it with
+    /// [`Engine::disparity_limit`]).
+    pub fn range_top(&self) -> f32 {
+        self.scale * lower_quantile(&self.disparity, AUTO_QUANTILE)
+    }
+
     /// Depth `f * B / d` in the unit of `baseline`, 0 where the disparity is not positive.
     pub fn depth(&self, focal_px: f32, baseline: f32) -> Vec<f32> {
         self.disparity.iter().map(|&d| if d > 0.0 { focal_px * baseline / d } else { 0.0 }).collect()
@@ -275,7 +282,7 @@ pub fn lr_consistency(left: &[f32], right: &[f32], w: usize) -> f32 {
 }
 
 /// The value of rank `floor(q (n - 1))` among `values` sorted (NaN last); 0 for none.
-pub fn lower_quantile(values: &[f32], q: f32) -> f32 {
+fn lower_quantile(values: &[f32], q: f32) -> f32 {
     if values.is_empty() {
         return 0.0;
     }
@@ -651,39 +658,49 @@ impl Engine {
         }
         let (h, w) = check_pair(left, right)?;
         let plane = (h * w) as usize;
-        let limit = self.net.config.maxdisp as f32 - AUTO_MARGIN;
-        let mut best: Option<(f32, Output)> = None;
-        let mut trials = Vec::new();
-        let mut range = None;
-        for m in AUTO_SCALES {
-            let scale = m * self.scale;
-            if let Some(q) = range {
-                // the enlarged pair's disparities must stay inside the network's range, and the
-                // run must fit (a candidate past the first that does not is left out)
-                let gopts = GraphOptions { all_heads: opts.all_heads, ..self.graph_options() };
-                if scale * q > limit || !SCALE_RANGE.contains(&scale) || self.check_need(h, w, gopts, scale, self.freed_for(h, w, gopts, scale)).is_err() {
-                    continue;
-                }
-            }
+        let run = |scale: f32| -> Result<(f32, Output)> {
             let (out, d3) = self.infer_at(left, right, opts, scale, true)?;
             let d3 = d3.ok_or_else(|| Error::Gpu("no d3 read back".into()))?;
-            let lr = lr_consistency(&d3[..plane], &d3[plane..], w as usize);
-            range.get_or_insert_with(|| lower_quantile(&out.disparity, AUTO_QUANTILE));
+            Ok((lr_consistency(&d3[..plane], &d3[plane..], w as usize), out))
+        };
+        let mut best = run(self.scale)?;
+        let top = best.1.range_top();
+        let mut trials = vec![(self.scale, best.0)];
+        let gopts = self.answer_graph_options(opts);
+        for m in &AUTO_SCALES[1..] {
+            let scale = m * self.scale;
+            // the enlarged pair's disparities must stay inside the network's range, and the
+            // run must fit (a candidate that does not is left out)
+            if m * top > self.disparity_limit() || !SCALE_RANGE.contains(&scale) || self.check_need(h, w, gopts, scale, self.freed_for(h, w, gopts, scale)).is_err() {
+                continue;
+            }
+            let (lr, out) = run(scale)?;
             trials.push((scale, lr));
-            if best.as_ref().is_none_or(|(b, _)| lr < *b) {
-                best = Some((lr, out));
+            if lr < best.0 {
+                best = (lr, out);
             }
         }
-        let (_, mut out) = best.ok_or_else(|| Error::Gpu("no scale ran".into()))?;
+        let mut out = best.1;
         out.scale_trials = trials;
         Ok(out)
+    }
+
+    /// The largest disparity the network's answers may reach, as it sees them (px at the
+    /// scale it runs at), with [`AUTO_MARGIN`] to spare: maxdisp minus the margin.
+    pub fn disparity_limit(&self) -> f32 {
+        self.net.config.maxdisp as f32 - AUTO_MARGIN
+    }
+
+    /// The graph options `infer` runs with for `opts`.
+    fn answer_graph_options(&self, opts: &InferOptions) -> GraphOptions {
+        GraphOptions { all_heads: opts.all_heads, ..self.graph_options() }
     }
 
     /// [`Engine::infer`] at `scale`, with d3 (both views, at the input size) too when `d3`.
     fn infer_at(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions, scale: f32, want_d3: bool) -> Result<(Output, Option<Vec<f32>>)> {
         let (h, w) = check_pair(left, right)?;
         let refine = self.net.config.refinement;
-        let gopts = GraphOptions { all_heads: opts.all_heads, ..self.graph_options() };
+        let gopts = self.answer_graph_options(opts);
         // the answer: post-processed, refined, or channel 0 of d3
         let answer = match (self.post.any(), refine) {
             (true, _) => Readout::PostProcessed,

@@ -294,16 +294,16 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
         format!("scale {} chosen (views disagree by {})", out.scale, t.join(", "))
     });
     // the top of the answer's range as the network saw it, against the top of what it covers
-    let top = out.scale * drnet_wgpu::engine::lower_quantile(&out.disparity, drnet_wgpu::engine::AUTO_QUANTILE);
-    let maxdisp = job.engine.config().maxdisp as f32;
+    let reaches_top = out.range_top() > job.engine.disparity_limit();
+    let maxdisp = job.engine.config().maxdisp;
     let disp = FloatMap::new(w, h, out.disparity)?;
     ensure_out_dir(job.out)?;
     let path = |suffix: &str| job.out.join(format!("{}{suffix}", p.stem));
     let mut written = Vec::new();
     let mut warnings = Vec::new();
-    if top > maxdisp - drnet_wgpu::engine::AUTO_MARGIN {
+    if reaches_top {
         warnings.push(format!(
-            "the disparities reach the top of what the network covers at scale {} (maxdisp {maxdisp:.0} px there): \
+            "the disparities reach the top of what the network covers at scale {} (maxdisp {maxdisp} px there): \
              if the pair's true disparities are larger, they are wrong; --scale {} covers twice the range",
             out.scale,
             out.scale / 2.0

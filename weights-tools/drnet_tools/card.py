@@ -429,9 +429,9 @@ def accuracy_values(ev):
         "synth_count": ev.get("synth_count"), "synth_h": hw[0], "synth_w": hw[1], "maxdisp": maxdisp,
         "motorcycle_pixels": mdr.get("n", 0),
         "aloe_note": fill_if(mal, "aloe_note", pixels=(mal or {}).get("n", 0)),
-        "scale_note": fill_if(res.get(SCALED), "scale_note", scale=SCALE, maxdisp=maxdisp).rstrip("\n") + "\n"
-                      + fill_if(res.get(AUTO), "auto_note", maxdisp=maxdisp,
-                                synth_share=_share((res.get(AUTO, {}).get("chosen_scales") or {}).get("synth"))),
+        "scale_note": fill_if(res.get(SCALED), "scale_note", scale=SCALE, maxdisp=maxdisp),
+        "auto_note": fill_if(res.get(AUTO), "auto_note", maxdisp=maxdisp,
+                             synth_share=_share((res.get(AUTO, {}).get("chosen_scales") or {}).get("synth"))),
         "motorcycle_ndisp": ev.get("motorcycle_ndisp"),
         "sgbm_synth_density": sg.get("synth_density_before_fill"),
         "sgbm_motorcycle_density": sg.get("motorcycle_density_before_fill"),

@@ -1,6 +1,6 @@
 """What the engine does around the network, mirrored for the evaluation: ``--scale``
 (``network_size``, ``resize``), ``--scale auto`` (``AUTO_SCALES``, ``auto_scale_allows``,
-``lr_consistency``), ``--subpixel (``subpixel_refine``) and ``--median``
+``lr_consistency``), ``--subpixel`` (``subpixel_refine``) and ``--median``
 (``weighted_median``). Each follows the engine's definition (src/engine.rs, src/ops/,
 src/reference/); tests/test_engine_ops.py runs the engine's binary on a seeded pair and
 checks these against its output.
@@ -134,7 +134,7 @@ def network_size(h, w, scale):
     return side(h), side(w)
 
 
-# The engine's automatic scale (src/engine.rs: AUTO_SCALES, ScaleChoice::Auto): the network
+# The engine's automatic scale (src/engine.rs: AUTO_SCALES, Engine::with_auto_scale): the network
 # runs at each candidate the disparity range allows and the answer with the smallest
 # left-right inconsistency of d3 is kept (the first candidate on a tie).
 AUTO_SCALES = (1.0, 1.5)

@@ -163,16 +163,18 @@ class NetworkMethod:
         if self.scale != "auto":
             d, self.heads = self.at(left01, right01, self.scale)
             return d, None
-        best, first, trials = None, None, []
-        for s in AUTO_SCALES:
-            if first is not None and not auto_scale_allows(s, first, self.model.cfg.maxdisp):
-                continue
+
+        def run(s):
             d, heads = self.at(left01, right01, s, right_view=True)
-            first = d if first is None else first
-            lr = lr_consistency(heads["disp3"], heads.pop(RIGHT_D3))
-            trials.append((s, lr))
-            if best is None or lr < best[0]:
-                best = (lr, d, heads, s)
+            return lr_consistency(heads["disp3"], heads.pop(RIGHT_D3)), d, heads, s
+
+        best = run(AUTO_SCALES[0])
+        first, trials = best[1], [(best[3], best[0])]
+        for s in AUTO_SCALES[1:]:
+            if auto_scale_allows(s, first, self.model.cfg.maxdisp):
+                r = run(s)
+                trials.append((s, r[0]))
+                best = r if r[0] < best[0] else best
         _, d, self.heads, s = best
         self.chosen.append(s)
         self.trials.append(trials)
