@@ -5,6 +5,7 @@ pub mod deconv3d;
 pub mod elementwise;
 pub mod pool;
 pub mod cost_volume;
+pub mod cost_conv;
 pub mod regression;
 pub mod warp;
 pub mod image;
@@ -16,6 +17,7 @@ pub mod winograd;
 pub static SHADERS: &[&crate::gpu::Shader] = &[
     &conv::SHADER,
     &cost_volume::SHADER,
+    &cost_conv::SHADER,
     &elementwise::SHADER,
     &image::SHADER,
     &median::SHADER,

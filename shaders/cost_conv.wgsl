@@ -1,0 +1,129 @@
+// Rows 36-37 fused: the first cost-filtering convolution (3x3x3, stride 1, padding 1) of the
+// cost volume by subtraction, from 2D maps of the features (src/ops/cost_conv.rs makes them
+// and derives the algebra; CPU reference: reference::cost_volume then reference::conv).
+//
+// The volume's two halves at plane d' and column x' are fL(x') - fR(x' - d') (where x' >= d')
+// and fR(x') - fL(x' + d') (where x' + d' < W). For an output voxel (d, y, x) call the first
+// half's sum of taps A and the second's B; u = x - d, v = x + d.
+// - A = 0 when u <= -3 (no tap reaches x' >= d'); when u >= 2, 1 <= d <= P - 2 and
+//   x <= W - 2 every tap is inside the volume and the mask, and A = PA(y, x) - Q(y, u);
+//   otherwise A is summed tap by tap from the per-(kd, kx) maps A1, A2.
+// - B = 0 when v >= W + 2; when v <= W - 3, 1 <= d <= P - 2 and x >= 1, B = RB(y, x) - S(y, v);
+//   otherwise B is summed from the per-(kd, kx) maps B1, B2.
+//
+// Maps (one channel slice of the maps texture each, `cout` channels, W x H): PA, RB, Q, S,
+// A1[9], B2[9], A2[9], B1[9], at map index 0, 1, 2, 3, 4 + k, 13 + k, 22 + k, 31 + k for
+// k = kd * 3 + kx. Map m, output group og is layer io.x + m * G + og.
+//
+// One invocation = one output group at one pixel, looping over the P planes (its PA and RB
+// are fetched once). A workgroup covers 8 x 8 pixels; lanes 0..7 (one subgroup on CPU drivers)
+// share a row, so the tap-by-tap sums run only in the subgroups that have a border voxel.
+
+// Params comes from src/ops/cost_conv.rs.
+
+@group(0) @binding(0) var maps: texture_3d<f32>;
+@group(0) @binding(1) var dst: texture_storage_3d<rgba32float, write>;
+@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(3) var<uniform> bias: array<vec4<f32>, 64>;
+
+const PA: u32 = 0u;
+const RB: u32 = 1u;
+const Q: u32 = 2u;
+const S: u32 = 3u;
+const A1: u32 = 4u;
+const B2: u32 = 13u;
+const A2: u32 = 22u;
+const B1: u32 = 31u;
+
+// map `m`, output group `og`, column x (clamped: callers mask what they read out of range)
+fn mp(m: u32, og: u32, x: i32, y: u32) -> vec4<f32> {
+    let c = u32(clamp(x, 0, i32(p.size.x) - 1));
+    return textureLoad(maps, vec3<u32>(c, y, p.io.x + m * p.size.w + og), 0);
+}
+
+fn any_lane(c: bool) -> bool {
+// #if SUBGROUPS
+    return subgroupAny(c);
+// #else
+    return c;
+// #endif
+}
+
+// A tap by tap: the taps whose voxel (d + kd - 1, x + kx - 1) is in the volume with x' >= d'
+fn exact_a(og: u32, x: i32, y: u32, d: i32) -> vec4<f32> {
+    let w = i32(p.size.x);
+    let planes = i32(p.size.z);
+    var s = vec4<f32>(0.0);
+    for (var kd = 0; kd < 3; kd++) {
+        let dd = d + kd - 1;
+        for (var kx = 0; kx < 3; kx++) {
+            let xx = x + kx - 1;
+            let ok = dd >= 0 && dd < planes && xx >= 0 && xx < w && xx >= dd;
+            let k = u32(kd * 3 + kx);
+            s += select(vec4<f32>(0.0), mp(A1 + k, og, xx, y) - mp(A2 + k, og, xx - dd, y), ok);
+        }
+    }
+    return s;
+}
+
+// B tap by tap: the taps whose voxel is in the volume with x' + d' < W
+fn exact_b(og: u32, x: i32, y: u32, d: i32) -> vec4<f32> {
+    let w = i32(p.size.x);
+    let planes = i32(p.size.z);
+    var s = vec4<f32>(0.0);
+    for (var kd = 0; kd < 3; kd++) {
+        let dd = d + kd - 1;
+        for (var kx = 0; kx < 3; kx++) {
+            let xx = x + kx - 1;
+            let ok = dd >= 0 && dd < planes && xx >= 0 && xx + dd < w;
+            let k = u32(kd * 3 + kx);
+            s += select(vec4<f32>(0.0), mp(B1 + k, og, xx, y) - mp(B2 + k, og, xx + dd, y), ok);
+        }
+    }
+    return s;
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    let xu = wg.x * 8u + (li & 7u);
+    let yu = wg.y * 8u + (li >> 3u);
+    let og = wg.z;
+    let inside = xu < p.size.x && yu < p.size.y;
+    // lanes outside the output compute on clamped coordinates and store nothing (no early
+    // return: the subgroup vote below needs every lane)
+    let y = min(yu, p.size.y - 1u);
+    let x = i32(min(xu, p.size.x - 1u));
+    let w = i32(p.size.x);
+    let planes = i32(p.size.z);
+    let pa = mp(PA, og, x, y);
+    let rb = mp(RB, og, x, y);
+    var b0 = vec4<f32>(0.0);
+    if (p.io.z != 0u) {
+        b0 = bias[og];
+    }
+    let base = (p.io.y + og) * p.size.z;
+    for (var d = 0; d < planes; d++) {
+        let u = x - d;
+        let v = x + d;
+        let mid = d >= 1 && d <= planes - 2;
+        let full_a = mid && u >= 2 && x <= w - 2;
+        let part_a = !full_a && u >= -2;
+        var a = select(vec4<f32>(0.0), pa - mp(Q, og, u, y), full_a);
+        if (any_lane(part_a)) {
+            a = select(a, exact_a(og, x, y, d), part_a);
+        }
+        let full_b = mid && v <= w - 3 && x >= 1;
+        let part_b = !full_b && v <= w + 1;
+        var b = select(vec4<f32>(0.0), rb - mp(S, og, v, y), full_b);
+        if (any_lane(part_b)) {
+            b = select(b, exact_b(og, x, y, d), part_b);
+        }
+        var o = b0 + a + b;
+        if (p.io.w != 0u) {
+            o = max(o, vec4<f32>(0.0));
+        }
+        if (inside) {
+            textureStore(dst, vec3<u32>(xu, yu, base + u32(d)), o);
+        }
+    }
+}

@@ -1,0 +1,223 @@
+//! Rows 36-37 fused: the first cost-filtering convolution (3x3x3, stride 1, padding 1, folded
+//! batch norm, ReLU) of the cost volume by subtraction ([`crate::ops::cost_volume`]), computed
+//! from 2D convolutions of the two feature maps without building the volume.
+//! Kernel: `shaders/cost_conv.wgsl`; CPU reference: `reference::cost_volume` then
+//! `reference::conv` (the definition; the tests compare the two).
+//!
+//! The volume's first half at plane d' is fL(x') - fR(x' - d') (0 where x' < d'), its second
+//! half fR(x') - fL(x' + d') (0 where x' + d' >= W). With W1, W2 the weights on the two halves,
+//! an output voxel (d, y, x) away from the volume's borders and from those masks' edges is
+//!
+//! ```text
+//! out = bias + PA(y, x) - Q(y, x - d) + RB(y, x) - S(y, x + d)
+//! PA = conv3x3(fL, sum_kd W1[kd])     RB = conv3x3(fR, sum_kd W2[kd])
+//! Q(y, u) = sum W1[kd, ky, kx] fR(y + ky - 1, u + kx - kd)      (a 3x5 convolution of fR)
+//! S(y, v) = sum W2[kd, ky, kx] fL(y + ky - 1, v + kx + kd - 2)  (a 3x5 convolution of fL)
+//! ```
+//!
+//! because the right half of the first half's taps (and the left half of the second's) only
+//! depends on x - d (x + d). Near the planes 0 and P - 1, the columns 0 and W - 1 and the
+//! masks' edges (|x - d| and |x + d - W| within 2: about 8 % of the voxels at the network's
+//! size) the kernel sums tap by tap from 3x1 maps per (kd, kx) instead, so the result is the
+//! convolution of the volume exactly, everywhere, with float sums in another order.
+//!
+//! At 960x544, maxdisp 192 this does 5.2 GMac of 2D convolutions where the 3D convolution
+//! does 86.6 GMac, and the 401 MB volume is never stored.
+
+use crate::error::{Error, Result};
+use crate::gpu::kernel::{groups, Dispatch, Op};
+use crate::gpu::shader::{Interface, Shader};
+use crate::gpu::tensor::{check_not_in_place, check_output, Shape, Tensor, View};
+use crate::gpu::Gpu;
+use crate::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
+use crate::ops::winograd::{Role, Slabs};
+use crate::wgsl_struct;
+use std::sync::Arc;
+
+wgsl_struct! {
+    struct Params {
+        /// W, H, planes P, output channel groups G
+        size: [u32; 4],
+        /// first layer of the maps' slice, output group offset, bias?, ReLU?
+        io: [u32; 4],
+    }
+}
+
+fn interface() -> Interface {
+    Interface::of::<Params>()
+}
+
+/// `shaders/cost_conv.wgsl`.
+pub static SHADER: Shader = Shader { name: "cost_conv", source: include_str!("../../shaders/cost_conv.wgsl"), interface };
+
+/// Maps the kernel reads, `cout` channels each: PA, RB, Q, S and 4 x 9 tap maps.
+const MAPS: u32 = 40;
+
+/// The derived 2D convolutions of one row-37 layer, packed for the GPU.
+pub struct GpuCostConvWeights {
+    /// Channels of one feature map (C; the volume has 2C).
+    pub c: u32,
+    pub cout: u32,
+    pub relu: bool,
+    /// PA (from fL), RB (fR), Q (fR), S (fL), then the tap maps A1 and B2 (fL), A2 and B1 (fR).
+    pa: GpuConvWeights,
+    rb: GpuConvWeights,
+    q: GpuConvWeights,
+    s: GpuConvWeights,
+    /// The tap maps of both views (the same weights: A1 | B2 on fL, A2 | B1 on fR).
+    taps: GpuConvWeights,
+    /// The bias (256 values, zeros past cout); `has_bias` says whether the kernel adds it.
+    bias: wgpu::Buffer,
+    has_bias: bool,
+}
+
+/// The 2D weights (cout x c x 1 x kh x kw) whose entry (o, i, ky, t) sums `w` over the
+/// (kd, kx) that `col(kd, kx)` sends to column t (None: not taken), input channel `i0 + i`.
+fn derived(cw: &ConvWeights, c: u32, i0: u32, kw: u32, col: impl Fn(u32, u32) -> Option<u32>) -> ConvWeights {
+    let mut sum = vec![0.0f64; (cw.cout * c * 3 * kw) as usize];
+    for o in 0..cw.cout {
+        for i in 0..c {
+            for kd in 0..3 {
+                for ky in 0..3 {
+                    for kx in 0..3 {
+                        if let Some(t) = col(kd, kx) {
+                            sum[(((o * c + i) * 3 + ky) * kw + t) as usize] += cw.w(o, i0 + i, (kd * 3 + ky) * 3 + kx) as f64;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    ConvWeights { cout: cw.cout, cin: c, k: [1, 3, kw], weight: sum.into_iter().map(|v| v as f32).collect(), bias: None }
+}
+
+/// The 3x1 tap maps of two weight halves stacked: output channel (f * 9 + kd * 3 + kx) * cout
+/// + o is W_f[o, i, kd, ky, kx] over ky, with W_f the half of input channels `halves[f]`.
+fn tap_maps(cw: &ConvWeights, c: u32, halves: [u32; 2]) -> ConvWeights {
+    let cout = cw.cout;
+    let mut weight = Vec::with_capacity((18 * cout * c * 3) as usize);
+    for i0 in halves {
+        for k in 0..9 {
+            let (kd, kx) = (k / 3, k % 3);
+            for o in 0..cout {
+                for i in 0..c {
+                    for ky in 0..3 {
+                        weight.push(cw.w(o, i0 + i, (kd * 3 + ky) * 3 + kx));
+                    }
+                }
+            }
+        }
+    }
+    ConvWeights { cout: 18 * cout, cin: c, k: [1, 3, 1], weight, bias: None }
+}
+
+/// The geometry of the derived convolutions: "same" height, width preserved, kernel width `kw`.
+fn spec(kw: u32) -> ConvSpec {
+    ConvSpec { stride: [1; 3], pad: [0, 1, kw / 2], dilation: [1; 3], relu: false }
+}
+
+impl GpuCostConvWeights {
+    /// `cw` (cout x 2C x 3 x 3 x 3, folded bias) split into the derived 2D convolutions; the
+    /// 3x3 ones run as Winograd convolutions in `slabs` where the engine picks that.
+    pub fn new(gpu: &Gpu, cw: &ConvWeights, relu: bool, slabs: &Arc<Slabs>) -> Result<GpuCostConvWeights> {
+        cw.check()?;
+        if cw.k != [3, 3, 3] || !cw.cin.is_multiple_of(2) || !cw.cout.is_multiple_of(4) || cw.cout > 256 {
+            return Err(Error::InvalidArgument(format!(
+                "cost_conv: needs 3x3x3 weights on 2C channels with cout a multiple of 4 up to 256, got {}x{}x{:?}",
+                cw.cout, cw.cin, cw.k
+            )));
+        }
+        let c = cw.cin / 2;
+        let pack3 = |w: &ConvWeights| GpuConvWeights::for_spec(gpu, w, &spec(3), Role::BeforeRegression, slabs);
+        let pa = pack3(&derived(cw, c, 0, 3, |_, kx| Some(kx)))?;
+        let rb = pack3(&derived(cw, c, c, 3, |_, kx| Some(kx)))?;
+        let q = GpuConvWeights::new(gpu, &derived(cw, c, 0, 5, |kd, kx| Some(kx + 2 - kd)))?;
+        let s = GpuConvWeights::new(gpu, &derived(cw, c, c, 5, |kd, kx| Some(kx + kd)))?;
+        let taps = GpuConvWeights::new(gpu, &tap_maps(cw, c, [0, c]))?;
+        let mut b = cw.bias.clone().unwrap_or_default();
+        b.resize(256, 0.0);
+        let bias = gpu.uniform(&<[f32; 256]>::try_from(b.as_slice()).expect("256 values"), "cost_conv bias");
+        Ok(GpuCostConvWeights { c, cout: cw.cout, relu, pa, rb, q, s, taps, bias, has_bias: cw.bias.is_some() })
+    }
+
+    fn parts(&self) -> [&GpuConvWeights; 5] {
+        [&self.pa, &self.rb, &self.q, &self.s, &self.taps]
+    }
+
+    pub fn bytes(&self) -> u64 {
+        self.parts().iter().map(|w| w.bytes()).sum::<u64>() + self.bias.size()
+    }
+
+    pub fn largest_buffer(&self) -> u64 {
+        self.parts().iter().map(|w| w.bytes()).max().unwrap_or(0)
+    }
+}
+
+/// The scratch tensor the op needs for `features` of shape C x H x W: the maps.
+pub fn scratch_shape(w: &GpuCostConvWeights, features: Shape) -> Shape {
+    Shape::map(MAPS * w.cout, features.h, features.w)
+}
+
+/// Output shape for features of `features`' shape and `planes` planes.
+pub fn out_shape(w: &GpuCostConvWeights, features: Shape, planes: u32) -> Shape {
+    Shape::new(w.cout, planes, features.h, features.w)
+}
+
+/// Records `output = relu?(conv3d(cost_volume(left, right), w) + bias)` for a cost volume of
+/// `output.d` planes. `scratch` ([`scratch_shape`]) holds the maps: pass one to share memory
+/// between layers, or None to let the op own one.
+pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w: &GpuCostConvWeights, scratch: Option<&Tensor>) -> Result<Op> {
+    let (sl, sr, so) = (left.shape(), right.shape(), output.shape());
+    if sl != sr || sl.d != 1 || sl.c != w.c {
+        return Err(Error::shape("cost_conv", format!("features are {sl} and {sr}; need two equal 2D maps of {} channels", w.c)));
+    }
+    let want = out_shape(w, sl, so.d);
+    if so != want || so.d == 0 {
+        return Err(Error::shape("cost_conv", format!("output is {so}, features {sl} give {want}")));
+    }
+    check_output("cost_conv", output)?;
+    check_not_in_place("cost_conv", output.tensor, &[left.tensor, right.tensor])?;
+    let need = scratch_shape(w, sl);
+    let mut owned = Vec::new();
+    let maps = match scratch {
+        Some(t) if t.shape.c >= need.c && t.shape.with_c(need.c) == need => t,
+        Some(t) => return Err(Error::shape("cost_conv", format!("scratch is {}, needs {need}", t.shape))),
+        None => {
+            owned.push(Tensor::new(gpu, need, "cost_conv maps")?);
+            &owned[0]
+        }
+    };
+    let n = w.cout;
+    let slot = |m: u32, maps_n: u32| maps.slice(m * n, maps_n * n);
+    let mut dispatches = Vec::new();
+    for (input, weights, at, count, kw) in [
+        (left, &w.pa, 0, 1, 3),
+        (right, &w.rb, 1, 1, 3),
+        (right, &w.q, 2, 1, 5),
+        (left, &w.s, 3, 1, 5),
+        (left, &w.taps, 4, 18, 1),
+        (right, &w.taps, 22, 18, 1),
+    ] {
+        let op = conv(gpu, input, slot(at, count)?, weights, &spec(kw), None, None)?;
+        if !op.owned.is_empty() {
+            return Err(Error::Gpu("cost_conv: a derived convolution needs scratch (not planned for)".into()));
+        }
+        dispatches.extend(op.dispatches);
+    }
+    let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
+    let pipeline = gpu.pipeline(&SHADER, defines, "main", &[])?;
+    let cout4 = n / 4;
+    let params = Params { size: [so.w, so.h, so.d, cout4], io: [maps.slice(0, n)?.group, output.group, w.has_bias as u32, w.relu as u32] };
+    let ubuf = gpu.uniform(&params, "cost_conv params");
+    let bind_group = gpu.bind_group(&pipeline, &[
+        ("maps", wgpu::BindingResource::TextureView(&maps.view)),
+        ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
+        ("p", ubuf.as_entire_binding()),
+        ("bias", w.bias.as_entire_binding()),
+    ])?;
+    dispatches.push(Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), cout4] });
+    // the work counted is the 3D convolution's (as a Winograd convolution counts the direct
+    // one's), so rates compare across algorithms; the derived convolutions do about 6 % of it
+    let macs = n as u64 * 2 * w.c as u64 * 27 * (so.d * so.h * so.w) as u64;
+    Ok(Op { name: format!("cost_conv {sl} x {} planes -> {so}", so.d), kind: "cost_conv", dispatches, macs, owned })
+}
