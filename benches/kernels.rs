@@ -13,7 +13,7 @@ use drnet_wgpu::gpu::run;
 use drnet_wgpu::gpu::Op;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
-use drnet_wgpu::ops::{cost_volume, median, pool, regression, subpixel, winograd};
+use drnet_wgpu::ops::{cost_conv, cost_volume, median, pool, regression, subpixel, winograd};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 
 /// User + system CPU time of this process (Linux), in seconds.
@@ -192,6 +192,36 @@ impl Bench<'_> {
         self.time_rate(name, &op, 2.0 * so.bytes() as f64, "GB/s");
     }
 
+    /// Rows 36-37 fused (`ops::cost_conv`) on two C-channel h x w maps, `planes` planes, 32
+    /// outputs; `--split` times its derived convolutions (Winograd, direct) and its combining
+    /// kernel apart.
+    fn cost_conv(&self, name: &str, f: Shape, planes: u32) {
+        if !self.wanted(name) {
+            return;
+        }
+        let g = self.gpu;
+        let cw = ConvWeights { cout: 32, cin: 2 * f.c, k: [3; 3], weight: seeded((64 * f.c * 27) as usize, 7).iter().map(|v| v * 0.05).collect(), bias: Some(vec![0.1; 32]) };
+        let w = cost_conv::GpuCostConvWeights::new(g, &cw, true, &self.slabs).unwrap();
+        let (l, r) = (self.tensor(f, 1), self.tensor(f, 2));
+        let y = Tensor::new(g, cost_conv::out_shape(&w, f, planes), "y").unwrap();
+        let op = cost_conv::cost_conv(g, (&l).into(), (&r).into(), (&y).into(), &w, None).unwrap();
+        self.time(name, &op);
+        if self.split {
+            let Op { dispatches, owned, .. } = op;
+            let mut parts: Vec<(&str, Vec<drnet_wgpu::gpu::kernel::Dispatch>)> = vec![("3x3 (winograd)", Vec::new()), ("3x5 and 3x1 (direct)", Vec::new()), ("combine", Vec::new())];
+            for d in dispatches {
+                let i = if d.pipeline.label.contains("cost_conv") { 2 } else if d.pipeline.label.contains("winograd") || d.pipeline.label.contains(":gemm") { 0 } else { 1 };
+                parts[i].1.push(d);
+            }
+            for (stage, dispatches) in parts {
+                let n = dispatches.len();
+                let part = Op { name: stage.into(), kind: "conv", dispatches, macs: 0, owned: Vec::new() };
+                self.time_rate(&format!("    {stage} ({n} dispatches)"), &part, 0.0, "");
+            }
+            drop(owned);
+        }
+    }
+
     /// Regression of a C x P x h x w cost to maxdisp x H x W; rate: G samples/s of the
     /// (never stored) upsampled volume.
     fn regression(&self, name: &str, cost: Shape, maxdisp: u32, h: u32, w: u32, how: regression::Regression) {
@@ -297,6 +327,10 @@ fn main() {
     b.conv("conv2d 32->32 544x960 (refinement)", Shape::map(32, 544, 960), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 32->2 544x960 (refinement row 14)", Shape::map(32, 544, 960), 2, [1, 3, 3], ConvSpec::d2(3, 1, 1, false));
     b.cost_volume("cost volume 32ch 136x240 -> 64x48x136x240", Shape::map(32, h4, w4), d4);
+    b.cost_conv("cost volume + conv3d 64->32 fused, 32ch 136x240 -> 32x48x136x240", Shape::map(32, h4, w4), d4);
+    let pad = |kw: u32| ConvSpec { stride: [1; 3], pad: [0, 1, kw / 2], dilation: [1; 3], relu: false };
+    b.conv("conv2d 32->576 k1x3x1 136x240 (fused row 37's tap maps)", Shape::map(32, h4, w4), 576, [1, 3, 1], pad(1));
+    b.conv("conv2d 32->32 k1x3x5 136x240 (fused row 37's Q, S)", Shape::map(32, h4, w4), 32, [1, 3, 5], pad(5));
     let cost = Shape::new(2, d4, h4, w4);
     b.regression("regression 2x48x136x240 -> 192x544x960", cost, 4 * d4, 4 * h4, 4 * w4, regression::Regression::SoftArgmax);
     let window = regression::Regression::ModeWindow { radius: 4 };

@@ -25,6 +25,7 @@ use crate::gpu::device::{describe, Gpu};
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{run, Op};
 use crate::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
+use crate::ops::cost_conv::{cost_conv, GpuCostConvWeights};
 use crate::ops::cost_volume::cost_volume;
 use crate::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
 use crate::gpu::Chans;
@@ -202,6 +203,22 @@ pub fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
         let out = poisoned(gpu, so, "cost")?;
         let op = cost_volume(gpu, (&tl).into(), (&tr).into(), (&out).into())?;
         v.push(check("cost_volume 5 ch x 6 planes", op, out, want, vec![tl, tr]));
+    }
+    // rows 36-37 fused: 8 + 8 channels, 7 planes, the volume's borders and masks' edges
+    // overlapping at this width (every path of the kernel runs)
+    {
+        let s = Shape::map(8, 9, 19);
+        let (fl, fr) = (seeded(12, s.numel()), seeded(13, s.numel()));
+        let (volume, sv) = reference::cost_volume::cost_volume(&fl, &fr, s, 7);
+        let cw = conv_weights(14, 16, 8, [3, 3, 3]);
+        let (want, so) = reference::conv::conv(&volume, sv, &cw, &ConvSpec::d3(3, 1, 1, true), None);
+        let (tl, tr) = (upload(gpu, s, &fl, "left")?, upload(gpu, s, &fr, "right")?);
+        let out = poisoned(gpu, so, "row 37")?;
+        // 8 channels: the derived convolutions run direct, the slabs stay unused
+        let slabs = std::sync::Arc::new(crate::ops::winograd::Slabs::with_sizes(gpu, 1 << 12, 1 << 12)?);
+        let w = GpuCostConvWeights::new(gpu, &cw, true, &slabs)?;
+        let op = cost_conv(gpu, (&tl).into(), (&tr).into(), (&out).into(), &w, None)?;
+        v.push(check("cost volume + conv3d 16->8 fused", op, out, want, vec![tl, tr]));
     }
     // disparity regression: 2 channels, 6 planes of 5 x 7 upsampled x4 to 24 x 20 x 28
     {

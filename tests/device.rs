@@ -52,6 +52,8 @@ fn kernels_without_optional_features() {
     conv_case(&gpu, Shape::new(32, 5, 9, 21), 1, 32, 2);
     // a narrow tile at dilation 1: the row-window pipeline
     conv_case(&gpu, Shape::new(12, 5, 9, 21), 3, 2, 1);
+    // every kernel's self-check, on the shader variants without subgroup votes
+    gpu.self_check().unwrap();
 }
 
 /// Activations are textures, so a tensor larger than the storage-buffer binding limit is

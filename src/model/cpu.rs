@@ -52,6 +52,12 @@ pub fn run(net: &Network, graph: &Graph, left: &[f32], right: &[f32], mut visit:
             Kind::AvgPool { k } => vec![reference::pool::avg_pool(&x, sx, *k)],
             Kind::GlobalAvgPool => vec![reference::pool::global_avg_pool(&x, sx)],
             Kind::CostVolume { planes } => vec![reference::cost_volume::cost_volume(&x, &get(node.inputs[1]).0, sx, *planes).0],
+            Kind::CostConv { layer, planes } => {
+                // by its definition: the volume, then the convolution
+                let w = net.convs.get(layer).ok_or_else(|| Error::Weights(format!("layer '{layer}' not loaded")))?;
+                let (volume, sv) = reference::cost_volume::cost_volume(&x, &get(node.inputs[1]).0, sx, *planes);
+                vec![reference::conv::conv(&volume, sv, w, &crate::spec::ConvSpec::d3(3, 1, 1, true), None).0]
+            }
             Kind::Add => vec![reference::elementwise::add(&x, &get(node.inputs[1]).0)],
             Kind::AbsDiff => vec![reference::elementwise::abs_diff(&x, &get(node.inputs[1]).0)],
             Kind::Regression { maxdisp, how } => {

@@ -15,6 +15,7 @@ use crate::ops::winograd::{Role, Slabs};
 use crate::ops::deconv3d::{deconv3d, deconv_scratch_shape, GpuDeconvWeights};
 use crate::gpu::tensor::Chans;
 use crate::ops::elementwise;
+use crate::ops::cost_conv::{self, GpuCostConvWeights};
 use crate::ops::{cost_volume, pool, regression, warp};
 use crate::gpu::tensor::{Shape, Tensor, View};
 
@@ -22,6 +23,8 @@ use crate::gpu::tensor::{Shape, Tensor, View};
 pub struct GpuWeights {
     pub convs: BTreeMap<String, GpuConvWeights>,
     pub deconvs: BTreeMap<String, GpuDeconvWeights>,
+    /// The convolutions of the cost volume computed without it (row 37).
+    pub cost_convs: BTreeMap<String, GpuCostConvWeights>,
     /// The slab buffers every Winograd layer works in (None when no layer is Winograd).
     pub slabs: Option<std::sync::Arc<Slabs>>,
 }
@@ -34,8 +37,12 @@ impl GpuWeights {
         // the layers' geometry does not depend on the input size: read it off the smallest graph
         let m = net.config.pad_multiple;
         let opts = crate::model::graph::GraphOptions { all_heads: true, ..Default::default() };
-        let specs: BTreeMap<String, (crate::spec::ConvSpec, Role)> = crate::model::graph::build(&net.config, m, m, opts)?
-            .nodes
+        let nodes = crate::model::graph::build(&net.config, m, m, opts)?.nodes;
+        let fused: Vec<String> = nodes.iter().filter_map(|n| match &n.kind {
+            Kind::CostConv { layer, .. } => Some(layer.clone()),
+            _ => None,
+        }).collect();
+        let specs: BTreeMap<String, (crate::spec::ConvSpec, Role)> = nodes
             .into_iter()
             .filter_map(|n| match n.kind {
                 Kind::Conv { layer, spec } => {
@@ -47,7 +54,12 @@ impl GpuWeights {
             .collect();
         let slabs = std::sync::Arc::new(Slabs::new(gpu)?);
         let mut convs = BTreeMap::new();
+        let mut cost_convs = BTreeMap::new();
         for (name, w) in &net.convs {
+            if fused.contains(name) {
+                cost_convs.insert(name.clone(), GpuCostConvWeights::new(gpu, w, true, &slabs)?);
+                continue;
+            }
             let packed = match specs.get(name) {
                 Some((spec, role)) => GpuConvWeights::for_spec(gpu, w, spec, *role, &slabs)?,
                 None => GpuConvWeights::new(gpu, w)?,
@@ -58,20 +70,28 @@ impl GpuWeights {
         for (name, w) in &net.deconvs {
             deconvs.insert(name.clone(), GpuDeconvWeights::new(gpu, w)?);
         }
-        let slabs = convs.values().any(|w| w.winograd.is_some()).then_some(slabs);
-        Ok(GpuWeights { convs, deconvs, slabs })
+        let slabs = (convs.values().any(|w| w.winograd.is_some()) || cost_convs.values().any(|w| w.uses_slabs())).then_some(slabs);
+        Ok(GpuWeights { convs, deconvs, cost_convs, slabs })
     }
 
     /// Device memory of the weights and of the Winograd slabs.
     pub fn bytes(&self) -> u64 {
         let slabs = self.slabs.as_ref().map_or(0, |s| s.bytes());
-        self.convs.values().map(|w| w.bytes()).sum::<u64>() + self.deconvs.values().map(|w| w.bytes()).sum::<u64>() + slabs
+        self.convs.values().map(|w| w.bytes()).sum::<u64>()
+            + self.deconvs.values().map(|w| w.bytes()).sum::<u64>()
+            + self.cost_convs.values().map(|w| w.bytes()).sum::<u64>()
+            + slabs
     }
 
     /// The largest of these buffers.
     pub fn largest_buffer(&self) -> u64 {
         let slabs = self.slabs.as_ref().map_or(0, |s| s.largest_buffer());
-        self.convs.values().map(|w| w.bytes()).chain(self.deconvs.values().map(|w| w.bytes())).fold(slabs, u64::max)
+        self.convs
+            .values()
+            .map(|w| w.bytes())
+            .chain(self.deconvs.values().map(|w| w.bytes()))
+            .chain(self.cost_convs.values().map(|w| w.largest_buffer()))
+            .fold(slabs, u64::max)
     }
 }
 
@@ -126,6 +146,7 @@ impl Layout {
                 Kind::Conv { layer, .. } => scratch_shape(lookup(&weights.convs, layer)?, out),
                 Kind::Deconv { layer } => deconv_scratch_shape(lookup(&weights.deconvs, layer)?, out),
                 Kind::AvgPool { .. } => Some(pool::avg_pool_scratch_shape(out)),
+                Kind::CostConv { layer, .. } => Some(cost_conv::scratch_shape(lookup(&weights.cost_convs, layer)?, graph.shape(node.inputs[0].t))),
                 _ => None,
             };
             if let Some(s) = need {
@@ -270,6 +291,7 @@ fn record(gpu: &Gpu, w: &GpuWeights, t: &[Tensor], node: &crate::model::graph::N
         Kind::AvgPool { k } => pool::avg_pool(gpu, view(t, i[0])?, out, *k, scratch),
         Kind::GlobalAvgPool => pool::global_avg_pool(gpu, view(t, i[0])?, out),
         Kind::CostVolume { .. } => cost_volume::cost_volume(gpu, view(t, i[0])?, view(t, i[1])?, out),
+        Kind::CostConv { layer, .. } => cost_conv::cost_conv(gpu, view(t, i[0])?, view(t, i[1])?, out, lookup(&w.cost_convs, layer)?, scratch),
         Kind::Add => elementwise::add(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
         Kind::AbsDiff => elementwise::abs_diff(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
         Kind::Regression { maxdisp, how } => regression::regression(gpu, view(t, i[0])?, out, *maxdisp, *how),

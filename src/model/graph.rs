@@ -36,6 +36,9 @@ pub enum Kind {
     GlobalAvgPool,
     /// inputs `[fL, fR]`, `planes` disparity planes.
     CostVolume { planes: u32 },
+    /// Rows 36-37 fused: the 3x3x3 conv + BN + ReLU `layer` of the cost volume of inputs
+    /// `[fL, fR]` with `planes` planes, computed without the volume (`ops::cost_conv`).
+    CostConv { layer: String, planes: u32 },
     Add,
     AbsDiff,
     /// inputs `[cost]` (2 channels); trilinear x4 + softmax(-C) + expectation (over `how`).
@@ -442,15 +445,23 @@ pub fn build(config: &Config, height: u32, width: u32, opts: GraphOptions) -> Re
     // rows 2-35, shared weights
     let fl = b.features(il, "left")?;
     let fr = b.features(ir, "right")?;
-    // row 36: cost volume by subtraction, both views, D/4 planes
+    // row 36: cost volume by subtraction, both views, D/4 planes; row 37, the first 3x3x3
+    // conv over it, is computed from 2D convolutions of fL and fR, so the volume itself is
+    // only built when asked for (its output)
     b.stage = "cost volume";
     let planes = cfg.maxdisp / 4;
     let sf = b.shape(fl);
-    let cost = b.tensor("row 36 cost volume", Shape::new(64, planes, sf.h, sf.w));
-    b.node("row 36 cost volume".into(), Kind::CostVolume { planes }, vec![fl, fr], vec![cost]);
-    // rows 37-38
+    let cost = opts.intermediates.then(|| {
+        let cost = b.tensor("row 36 cost volume", Shape::new(2 * sf.c, planes, sf.h, sf.w));
+        b.node("row 36 cost volume".into(), Kind::CostVolume { planes }, vec![fl, fr], vec![cost]);
+        cost
+    });
     b.stage = "cost filtering rows 37-38";
-    let x37 = b.conv3d("row 37", "filter.conv37", cost, 1, 1, None)?;
+    let layer = "filter.conv37";
+    b.layer(layer, Layer::Conv { cout: 32, cin: 2 * sf.c, k: [3, 3, 3], bn: true })?;
+    let x37 = b.tensor(layer, Shape::new(32, planes, sf.h, sf.w));
+    b.node(format!("rows 36-37 cost volume + {layer}"), Kind::CostConv { layer: layer.into(), planes }, vec![fl, fr], vec![x37]);
+    // row 38
     let x38 = b.conv3d("row 38", "filter.conv38", x37, 1, 1, None)?;
     // rows 39-62: three dilated residual blocks with their heads
     let (y45, x40) = b.filter_block(1, x38, None)?;
@@ -483,7 +494,7 @@ pub fn build(config: &Config, height: u32, width: u32, opts: GraphOptions) -> Re
     if opts.intermediates {
         outputs.insert(GraphOutput::FeaturesLeft, fl.t);
         outputs.insert(GraphOutput::FeaturesRight, fr.t);
-        outputs.insert(GraphOutput::CostVolume, cost.t);
+        outputs.insert(GraphOutput::CostVolume, cost.expect("built with intermediates").t);
         for (k, c) in &costs {
             outputs.insert(GraphOutput::cost(*k), c.t);
         }

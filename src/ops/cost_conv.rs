@@ -140,6 +140,11 @@ impl GpuCostConvWeights {
         Ok(GpuCostConvWeights { c, cout: cw.cout, relu, pa, rb, q, s, taps, bias, has_bias: cw.bias.is_some() })
     }
 
+    /// Whether some of its convolutions run in the Winograd slabs.
+    pub fn uses_slabs(&self) -> bool {
+        self.parts().iter().any(|w| w.winograd.is_some())
+    }
+
     fn parts(&self) -> [&GpuConvWeights; 5] {
         [&self.pa, &self.rb, &self.q, &self.s, &self.taps]
     }
