@@ -65,8 +65,8 @@ pub enum Error {
     #[error("the self-check failed on adapter '{adapter}' (driver {driver}): {failed} (of {of} kernel runs \
              checked against the CPU). Depth from this adapter would be wrong: choose another with --adapter \
              or DRNET_ADAPTER (`drnet-wgpu info` lists them) or update its driver; with Mesa, retry once with \
-             MESA_SHADER_CACHE_DISABLE=true to rule out a stale shader cache")]
-    SelfCheck { adapter: String, driver: String, failed: String, of: usize },
+             MESA_SHADER_CACHE_DISABLE=true to rule out a stale shader cache{hint}")]
+    SelfCheck { adapter: String, driver: String, failed: String, of: usize, hint: String },
 
     #[error("weights: {0}")]
     Weights(String),

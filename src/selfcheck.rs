@@ -39,6 +39,19 @@ use crate::ops::warp::warp;
 use crate::reference;
 use crate::gpu::tensor::{Shape, Tensor};
 
+/// What the self-check's error adds for `backend`: on a machine with no Vulkan driver
+/// installed wgpu falls back to its OpenGL backend, and the fix is the driver.
+fn backend_hint(backend: wgpu::Backend) -> String {
+    if backend == wgpu::Backend::Gl {
+        ". This is wgpu's OpenGL backend, which the engine is not built for: install a Vulkan driver (on a \
+         machine without a GPU, Mesa's CPU one; Debian/Ubuntu: `apt-get install mesa-vulkan-drivers`, as \
+         scripts/setup.sh does)"
+            .to_string()
+    } else {
+        String::new()
+    }
+}
+
 /// Where a check's kernel writes.
 enum Out {
     Tensor(Tensor),
@@ -429,7 +442,18 @@ pub fn verify(gpu: &Gpu, checks: &[Check]) -> Result<Report> {
             driver,
             failed: failed.join("; "),
             of: checks.len(),
+            hint: backend_hint(gpu.info.backend),
         });
     }
     Ok(Report { adapter: describe(&gpu.info), checks: passed, elapsed: t0.elapsed() })
+}
+
+#[cfg(test)]
+mod tests {
+    /// A machine without a Vulkan driver gets GL; the error says which driver to install.
+    #[test]
+    fn gl_backend_hint_names_the_driver() {
+        assert!(super::backend_hint(wgpu::Backend::Gl).contains("mesa-vulkan-drivers"));
+        assert_eq!(super::backend_hint(wgpu::Backend::Vulkan), "");
+    }
 }
