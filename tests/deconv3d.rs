@@ -53,6 +53,8 @@ fn deconv3d_matches_reference() {
     check("32->32", Shape::new(32, 3, 5, 7), &deconv_weights(1, 32, 32, false), true, false);
     check("8->4 bias residual", Shape::new(8, 2, 3, 9), &deconv_weights(2, 8, 4, true), false, true);
     check("odd sizes", Shape::new(4, 1, 1, 3), &deconv_weights(3, 4, 8, true), true, false);
+    // the residual lands after the ReLU: negative sums come out as the residual alone
+    check("32->32 relu, then residual", Shape::new(32, 3, 5, 7), &deconv_weights(4, 32, 32, true), true, true);
 }
 
 /// One input voxel of value 1 at (0,0,0), 1 channel: the output is the kernel itself,

@@ -47,7 +47,8 @@ pub fn run(net: &Network, graph: &Graph, left: &[f32], right: &[f32], mut visit:
             }
             Kind::Deconv { layer } => {
                 let w = net.deconvs.get(layer).ok_or_else(|| Error::Weights(format!("layer '{layer}' not loaded")))?;
-                vec![reference::conv::deconv3d(&x, sx, w, true, None).0]
+                let add = node.inputs.get(1).map(|r| get(*r).0);
+                vec![reference::conv::deconv3d(&x, sx, w, true, add.as_deref()).0]
             }
             Kind::AvgPool { k } => vec![reference::pool::avg_pool(&x, sx, *k)],
             Kind::GlobalAvgPool => vec![reference::pool::global_avg_pool(&x, sx)],

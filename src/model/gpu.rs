@@ -287,7 +287,13 @@ fn record(gpu: &Gpu, w: &GpuWeights, t: &[Tensor], node: &crate::model::graph::N
             };
             conv(gpu, view(t, i[0])?, out, lookup(&w.convs, layer)?, spec, residual, scratch)
         }
-        Kind::Deconv { layer } => deconv3d(gpu, view(t, i[0])?, out, lookup(&w.deconvs, layer)?, true, None, scratch),
+        Kind::Deconv { layer } => {
+            let add = match i.get(1) {
+                Some(r) => Some(view(t, *r)?),
+                None => None,
+            };
+            deconv3d(gpu, view(t, i[0])?, out, lookup(&w.deconvs, layer)?, true, add, scratch)
+        }
         Kind::AvgPool { k } => pool::avg_pool(gpu, view(t, i[0])?, out, *k, scratch),
         Kind::GlobalAvgPool => pool::global_avg_pool(gpu, view(t, i[0])?, out),
         Kind::CostVolume { .. } => cost_volume::cost_volume(gpu, view(t, i[0])?, view(t, i[1])?, out),

@@ -28,7 +28,8 @@ pub struct Slice {
 pub enum Kind {
     /// inputs `[x]` or `[x, residual]`; `layer` names the folded weights in [`crate::model::Network`].
     Conv { layer: String, spec: ConvSpec },
-    /// Transposed conv3d k3 s2 p1 op1 + BN + ReLU; inputs `[x]`.
+    /// Transposed conv3d k3 s2 p1 op1 + BN + ReLU; inputs `[x]`, or `[x, y]` to add y after
+    /// the ReLU.
     Deconv { layer: String },
     /// k x k average, stride 1, same size, count_include_pad = false.
     AvgPool { k: u32 },
@@ -343,8 +344,9 @@ impl Builder {
     }
 
     /// One dilated residual cost-filtering block (rows 39-45, 47-53, 55-61).
-    /// Returns (deconv output at D/4, the "+ skip" row at D/8).
-    fn filter_block(&mut self, k: u32, x: Slice, skip: Option<Slice>) -> Result<(Slice, Slice)> {
+    /// Returns (deconv output at D/4, the "+ skip" row at D/8). With `add` the deconv output
+    /// comes with `add` already added (its head's input: rows 46, 54, 62).
+    fn filter_block(&mut self, k: u32, x: Slice, skip: Option<Slice>, add: Option<Slice>) -> Result<(Slice, Slice)> {
         let base = 39 + 8 * (k - 1);
         let p = format!("filter.block{k}");
         self.stage = ["cost filtering block 1", "cost filtering block 2", "cost filtering block 3"][k as usize - 1];
@@ -365,17 +367,30 @@ impl Builder {
         let layer = format!("{p}.deconv{}", base + 6);
         self.layer(&layer, Layer::Deconv { cin: 32, cout: 32 })?;
         let sf = self.shape(fused);
-        let up = self.tensor(&layer, Shape::new(32, 2 * sf.d, 2 * sf.h, 2 * sf.w));
-        self.node(format!("row {} {layer}", base + 6), Kind::Deconv { layer }, vec![fused], vec![up]);
+        let shape = Shape::new(32, 2 * sf.d, 2 * sf.h, 2 * sf.w);
+        let row = base + 6;
+        let (up, name) = match add {
+            Some(_) => (self.tensor(&format!("row {} input", row + 1), shape), format!("row {row} {layer} + row 38 (row {})", row + 1)),
+            None => (self.tensor(&layer, shape), format!("row {row} {layer}")),
+        };
+        let mut inputs = vec![fused];
+        inputs.extend(add);
+        self.node(name, Kind::Deconv { layer }, inputs, vec![up]);
         Ok((up, mid))
     }
 
-    /// Pred_k = head_k(deconv_k + row 38) (rows 46, 54, 62), 2 channels at D/4.
-    fn head(&mut self, k: u32, y: Slice, x38: Slice) -> Result<Slice> {
+    /// deconv_k + row 38 (rows 46, 54), where the deconv output also feeds the next block.
+    fn add_row38(&mut self, k: u32, y: Slice, x38: Slice) -> Slice {
         let row = 46 + 8 * (k - 1);
         let sum = self.tensor(&format!("row {row} input"), self.shape(y));
         self.node(format!("row {row} add (deconv + row 38)"), Kind::Add, vec![y, x38], vec![sum]);
-        let out = self.tensor(&format!("cost{k}"), self.shape(y).with_c(2));
+        sum
+    }
+
+    /// Pred_k = head_k(deconv_k + row 38) (rows 46, 54, 62) from that sum, 2 channels at D/4.
+    fn head(&mut self, k: u32, sum: Slice) -> Result<Slice> {
+        let row = 46 + 8 * (k - 1);
+        let out = self.tensor(&format!("cost{k}"), self.shape(sum).with_c(2));
         self.conv_into(&format!("row {row}"), &format!("filter.head{k}"), sum, out, [3, 3, 3], ConvSpec::d3(3, 1, 1, false), false, None)?;
         Ok(out)
     }
@@ -464,17 +479,20 @@ pub fn build(config: &Config, height: u32, width: u32, opts: GraphOptions) -> Re
     // row 38
     let x38 = b.conv3d("row 38", "filter.conv38", x37, 1, 1, None)?;
     // rows 39-62: three dilated residual blocks with their heads
-    let (y45, x40) = b.filter_block(1, x38, None)?;
-    let (y53, x48) = b.filter_block(2, y45, Some(x40))?;
-    let (y61, _) = b.filter_block(3, y53, Some(x48))?;
+    // (row 61's deconv adds row 38 itself: its output feeds head 3 only)
+    let (y45, x40) = b.filter_block(1, x38, None, None)?;
+    let (y53, x48) = b.filter_block(2, y45, Some(x40), None)?;
+    let (in62, _) = b.filter_block(3, y53, Some(x48), Some(x38))?;
     let mut outputs = BTreeMap::new();
     b.stage = "heads";
-    let c3 = b.head(3, y61, x38)?;
+    let c3 = b.head(3, in62)?;
     let mut costs = vec![(3u32, c3)];
     if opts.all_heads {
         b.stage = "heads";
-        let c1 = b.head(1, y45, x38)?;
-        let c2 = b.head(2, y53, x38)?;
+        let in46 = b.add_row38(1, y45, x38);
+        let c1 = b.head(1, in46)?;
+        let in54 = b.add_row38(2, y53, x38);
+        let c2 = b.head(2, in54)?;
         costs.insert(0, (1, c1));
         costs.insert(1, (2, c2));
     }

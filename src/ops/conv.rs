@@ -167,6 +167,7 @@ wgsl_consts! { CONSTS:
     F_ACCUMULATE: u32 = 4,
     F_BIAS: u32 = 8,
     F_LAST: u32 = 16,
+    F_ADD_AFTER: u32 = 32,
     XT: u32 = tile::XT,
 }
 
@@ -213,6 +214,14 @@ pub(crate) fn scratch_for<'a>(
     }
 }
 
+/// Where a residual is added: before the ReLU (the convolutions) or after it (the transposed
+/// convolution, whose output the network adds to row 38 after its ReLU).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum ResidualAt {
+    BeforeRelu,
+    AfterRelu,
+}
+
 /// Records the dispatches of one convolution run of the kernel (no shape validation).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn encode_conv(
@@ -222,7 +231,7 @@ pub(crate) fn encode_conv(
     w: &GpuConvWeights,
     spec: &ConvSpec,
     at: &Placement,
-    residual: Option<View<'_>>,
+    residual: Option<(View<'_>, ResidualAt)>,
     scratch: Option<&Tensor>,
     dispatches: &mut Vec<Dispatch>,
 ) -> Result<()> {
@@ -251,8 +260,10 @@ pub(crate) fn encode_conv(
             if spec.relu {
                 flags |= F_RELU;
             }
-            if residual.is_some() {
-                flags |= F_RESIDUAL;
+            match residual {
+                Some((_, ResidualAt::BeforeRelu)) => flags |= F_RESIDUAL,
+                Some((_, ResidualAt::AfterRelu)) => flags |= F_ADD_AFTER,
+                None => {}
             }
             if c > 0 {
                 flags |= F_ACCUMULATE;
@@ -287,13 +298,13 @@ pub(crate) fn encode_conv(
                 stride: [spec.stride[2], spec.stride[1], spec.stride[0], gn],
                 dil: [spec.dilation[2], spec.dilation[1], spec.dilation[0], flags],
                 pad: [spec.pad[2] as i32, spec.pad[1] as i32, spec.pad[0] as i32, 0],
-                oc: [t * w.oc4, dst_group, part_group, residual.map_or(0, |r| r.group)],
+                oc: [t * w.oc4, dst_group, part_group, residual.map_or(0, |r| r.0.group)],
                 ostep: [at.step[2], at.step[1], at.step[0], so.d],
                 ooff: [at.offset[2], at.offset[1], at.offset[0], 0],
                 bias,
             };
             let ubuf = gpu.uniform(&params, "conv params");
-            let res = residual.map_or(gpu.placeholder(), |r| &r.tensor.view);
+            let res = residual.map_or(gpu.placeholder(), |r| &r.0.tensor.view);
             let off = w.offsets[(t * w.chunks + c) as usize];
             let bind_group = gpu.bind_group(&pipeline, &[
                 ("src", wgpu::BindingResource::TextureView(&input.tensor.view)),
@@ -359,7 +370,7 @@ pub fn conv(
         None => {
             let scratch = scratch_for(gpu, scratch_shape(w, so), scratch, &mut owned)?;
             let at = Placement { grid: [so.d, so.h, so.w], step: [1; 3], offset: [0; 3] };
-            encode_conv(gpu, input, output, w, spec, &at, residual, scratch, &mut dispatches)?;
+            encode_conv(gpu, input, output, w, spec, &at, residual.map(|r| (r, ResidualAt::BeforeRelu)), scratch, &mut dispatches)?;
         }
     }
     let taps = w.k.iter().product::<u32>() as u64;

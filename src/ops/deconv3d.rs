@@ -1,5 +1,5 @@
 //! Transposed conv3d, kernel 3, stride 2, padding 1, output_padding 1 (the cost filter's
-//! "deconv": D/8 -> D/4), with the folded batch-norm, residual add and ReLU fused.
+//! "deconv": D/8 -> D/4), with the folded batch-norm, ReLU and a residual add after it fused.
 //! CPU reference: `reference::conv::deconv3d`.
 //!
 //! Along each axis an output position `o = 2i - 1 + k` gets kernel tap k = 1 from input
@@ -13,7 +13,7 @@
 use crate::gpu::Gpu;
 use crate::error::Result;
 use crate::gpu::kernel::Op;
-use crate::ops::conv::{check_shapes, encode_conv, scratch_for, scratch_shape, ConvSpec, ConvWeights, GpuConvWeights, Placement};
+use crate::ops::conv::{check_shapes, encode_conv, scratch_for, scratch_shape, ConvSpec, ConvWeights, GpuConvWeights, Placement, ResidualAt};
 use crate::gpu::tensor::{Shape, Tensor, View};
 pub use crate::spec::conv::DeconvWeights;
 
@@ -71,7 +71,8 @@ pub fn deconv_scratch_shape(w: &GpuDeconvWeights, out: Shape) -> Option<Shape> {
     w.classes.iter().find_map(|c| scratch_shape(c, out))
 }
 
-/// Records `output = relu?(deconv3d(input) + bias + residual?)`.
+/// Records `output = relu?(deconv3d(input) + bias) + residual?`: the residual is added after
+/// the ReLU, as the network adds row 38 to a cost-filtering block's output (rows 46, 54, 62).
 pub fn deconv3d(
     gpu: &Gpu,
     input: View<'_>,
@@ -93,7 +94,7 @@ pub fn deconv3d(
         // and the last +1 falls outside the input, where the kernel reads zero
         let spec = ConvSpec { stride: [1; 3], pad: [0; 3], dilation: [1; 3], relu };
         let at = Placement { grid: [si.d, si.h, si.w], step: [2; 3], offset: parity };
-        encode_conv(gpu, input, output, cw, &spec, &at, residual, scratch, &mut dispatches)?;
+        encode_conv(gpu, input, output, cw, &spec, &at, residual.map(|r| (r, ResidualAt::AfterRelu)), scratch, &mut dispatches)?;
     }
     Ok(Op {
         name: format!("deconv3d {si} -> {so}"),

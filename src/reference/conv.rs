@@ -47,7 +47,7 @@ pub fn conv(x: &[f32], s: Shape, cw: &ConvWeights, spec: &ConvSpec, residual: Op
     (out, so)
 }
 
-/// PyTorch ConvTranspose3d(k3, s2, p1, output_padding 1), then bias, residual, ReLU:
+/// PyTorch ConvTranspose3d(k3, s2, p1, output_padding 1), then bias, ReLU, residual:
 /// scatter form, `out[o] += in[i] * w[k]` for `o = 2i - 1 + k` per axis.
 pub fn deconv3d(x: &[f32], s: Shape, dw: &DeconvWeights, relu: bool, residual: Option<&[f32]>) -> (Vec<f32>, Shape) {
     let so = dw.out_shape(s);
@@ -85,11 +85,12 @@ pub fn deconv3d(x: &[f32], s: Shape, dw: &DeconvWeights, relu: bool, residual: O
         .enumerate()
         .map(|(idx, a)| {
             let mut v = a + dw.bias.as_ref().map_or(0.0, |b| b[idx / per_c] as f64);
-            if let Some(r) = residual {
-                v += r[idx] as f64;
-            }
             if relu {
                 v = v.max(0.0);
+            }
+            // after the ReLU (the network's rows 46, 54, 62)
+            if let Some(r) = residual {
+                v += r[idx] as f64;
             }
             v as f32
         })
