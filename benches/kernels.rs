@@ -204,7 +204,7 @@ impl Bench<'_> {
         let w = cost_conv::GpuCostConvWeights::new(g, &cw, true, &self.slabs).unwrap();
         let (l, r) = (self.tensor(f, 1), self.tensor(f, 2));
         let y = Tensor::new(g, cost_conv::out_shape(&w, f, planes), "y").unwrap();
-        let op = cost_conv::cost_conv(g, (&l).into(), (&r).into(), (&y).into(), &w, None).unwrap();
+        let op = cost_conv::cost_conv(g, (&l).into(), (&r).into(), (&y).into(), &w, &[]).unwrap();
         self.time(name, &op);
         if self.split {
             let Op { dispatches, owned, .. } = op;

@@ -11,9 +11,10 @@
 // - B = 0 when v >= W + 2; when v <= W - 3, 1 <= d <= P - 2 and x >= 1, B = RB(y, x) - S(y, v);
 //   otherwise B is summed from the per-(kd, kx) maps B1, B2.
 //
-// Maps (one channel slice of the maps texture each, `cout` channels, W x H): PA, RB, Q, S,
-// A1[9], B2[9], A2[9], B1[9], at map index 0, 1, 2, 3, 4 + k, 13 + k, 22 + k, 31 + k for
-// k = kd * 3 + kx. Map m, output group og is layer io.x + m * G + og.
+// Maps (`cout` channels each, W x H), in two textures: those made from fL (PA, S, A1[9],
+// B2[9] at map index 0, 1, 2 + k, 11 + k for k = kd * 3 + kx) and those made from fR (RB, Q,
+// A2[9], B1[9], the same indices). Map m, output group og is layer io.x + m * G + og of the
+// first, rb.x + m * G + og of the second.
 //
 // One invocation = one output group at one pixel, looping over the P planes (its PA and RB
 // are fetched once). A workgroup covers 8 x 8 pixels; lanes 0..7 (one subgroup on CPU drivers)
@@ -21,24 +22,32 @@
 
 // Params comes from src/ops/cost_conv.rs.
 
-@group(0) @binding(0) var maps: texture_3d<f32>;
+@group(0) @binding(0) var maps_l: texture_3d<f32>;
 @group(0) @binding(1) var dst: texture_storage_3d<rgba32float, write>;
 @group(0) @binding(2) var<uniform> p: Params;
 @group(0) @binding(3) var<uniform> bias: array<vec4<f32>, 64>;
+@group(0) @binding(4) var maps_r: texture_3d<f32>;
 
+// in maps_l
 const PA: u32 = 0u;
-const RB: u32 = 1u;
-const Q: u32 = 2u;
-const S: u32 = 3u;
-const A1: u32 = 4u;
-const B2: u32 = 13u;
-const A2: u32 = 22u;
-const B1: u32 = 31u;
+const S: u32 = 1u;
+const A1: u32 = 2u;
+const B2: u32 = 11u;
+// in maps_r
+const RB: u32 = 0u;
+const Q: u32 = 1u;
+const A2: u32 = 2u;
+const B1: u32 = 11u;
 
-// map `m`, output group `og`, column x (clamped: callers mask what they read out of range)
-fn mp(m: u32, og: u32, x: i32, y: u32) -> vec4<f32> {
+// map `m` of maps_l (ml) or maps_r (mr), output group `og`, column x (clamped: callers mask
+// what they read out of range)
+fn ml(m: u32, og: u32, x: i32, y: u32) -> vec4<f32> {
     let c = u32(clamp(x, 0, i32(p.size.x) - 1));
-    return textureLoad(maps, vec3<u32>(c, y, p.io.x + m * p.size.w + og), 0);
+    return textureLoad(maps_l, vec3<u32>(c, y, p.io.x + m * p.size.w + og), 0);
+}
+fn mr(m: u32, og: u32, x: i32, y: u32) -> vec4<f32> {
+    let c = u32(clamp(x, 0, i32(p.size.x) - 1));
+    return textureLoad(maps_r, vec3<u32>(c, y, p.rb.x + m * p.size.w + og), 0);
 }
 
 fn any_lane(c: bool) -> bool {
@@ -60,7 +69,7 @@ fn exact_a(og: u32, x: i32, y: u32, d: i32) -> vec4<f32> {
             let xx = x + kx - 1;
             let ok = dd >= 0 && dd < planes && xx >= 0 && xx < w && xx >= dd;
             let k = u32(kd * 3 + kx);
-            s += select(vec4<f32>(0.0), mp(A1 + k, og, xx, y) - mp(A2 + k, og, xx - dd, y), ok);
+            s += select(vec4<f32>(0.0), ml(A1 + k, og, xx, y) - mr(A2 + k, og, xx - dd, y), ok);
         }
     }
     return s;
@@ -77,7 +86,7 @@ fn exact_b(og: u32, x: i32, y: u32, d: i32) -> vec4<f32> {
             let xx = x + kx - 1;
             let ok = dd >= 0 && dd < planes && xx >= 0 && xx + dd < w;
             let k = u32(kd * 3 + kx);
-            s += select(vec4<f32>(0.0), mp(B1 + k, og, xx, y) - mp(B2 + k, og, xx + dd, y), ok);
+            s += select(vec4<f32>(0.0), mr(B1 + k, og, xx, y) - ml(B2 + k, og, xx + dd, y), ok);
         }
     }
     return s;
@@ -95,8 +104,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let x = i32(min(xu, p.size.x - 1u));
     let w = i32(p.size.x);
     let planes = i32(p.size.z);
-    let pa = mp(PA, og, x, y);
-    let rb = mp(RB, og, x, y);
+    let pa = ml(PA, og, x, y);
+    let rb = mr(RB, og, x, y);
     var b0 = vec4<f32>(0.0);
     if (p.io.z != 0u) {
         b0 = bias[og];
@@ -108,13 +117,13 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         let mid = d >= 1 && d <= planes - 2;
         let full_a = mid && u >= 2 && x <= w - 2;
         let part_a = !full_a && u >= -2;
-        var a = select(vec4<f32>(0.0), pa - mp(Q, og, u, y), full_a);
+        var a = select(vec4<f32>(0.0), pa - mr(Q, og, u, y), full_a);
         if (any_lane(part_a)) {
             a = select(a, exact_a(og, x, y, d), part_a);
         }
         let full_b = mid && v <= w - 3 && x >= 1;
         let part_b = !full_b && v <= w + 1;
-        var b = select(vec4<f32>(0.0), rb - mp(S, og, v, y), full_b);
+        var b = select(vec4<f32>(0.0), rb - ml(S, og, v, y), full_b);
         if (any_lane(part_b)) {
             b = select(b, exact_b(og, x, y, d), part_b);
         }

@@ -230,7 +230,7 @@ pub fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
         // 8 channels: the derived convolutions run direct, the slabs stay unused
         let slabs = std::sync::Arc::new(crate::ops::winograd::Slabs::with_sizes(gpu, 1 << 12, 1 << 12)?);
         let w = GpuCostConvWeights::new(gpu, &cw, true, &slabs)?;
-        let op = cost_conv(gpu, (&tl).into(), (&tr).into(), (&out).into(), &w, None)?;
+        let op = cost_conv(gpu, (&tl).into(), (&tr).into(), (&out).into(), &w, &[])?;
         v.push(check("cost volume + conv3d 16->8 fused", op, out, want, vec![tl, tr]));
     }
     // disparity regression: 2 channels, 6 planes of 5 x 7 upsampled x4 to 24 x 20 x 28

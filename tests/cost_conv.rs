@@ -5,7 +5,7 @@ mod common;
 use common::*;
 use drnet_wgpu::gpu::run;
 use drnet_wgpu::ops::conv::{ConvSpec, ConvWeights};
-use drnet_wgpu::ops::cost_conv::{cost_conv, out_shape, scratch_shape, GpuCostConvWeights};
+use drnet_wgpu::ops::cost_conv::{cost_conv, out_shape, scratch_shapes, GpuCostConvWeights};
 use drnet_wgpu::ops::winograd::Slabs;
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
@@ -35,8 +35,9 @@ fn check(s: Shape, planes: u32, cout: u32, relu: bool, bias: bool) {
     assert_eq!(out_shape(&w, s, planes), so);
     let (tl, tr) = (upload(s, &fl, "fl"), upload(s, &fr, "fr"));
     let out = poisoned(so, "row 37");
-    let maps = poisoned(scratch_shape(&w, s), "maps");
-    run(g, &[&cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, Some(&maps)).unwrap()]).unwrap();
+    let [sl, sr] = scratch_shapes(&w, s);
+    let (ml, mr) = (poisoned(sl, "maps fL"), poisoned(sr, "maps fR"));
+    run(g, &[&cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[&ml, &mr]).unwrap()]).unwrap();
     assert_close(&format!("cost_conv {s} x {planes} -> {cout} (relu {relu}, bias {bias})"), &out.read(g).unwrap(), &want, 1e-5);
 }
 
@@ -69,17 +70,24 @@ fn owns_its_maps_and_rejects_bad_shapes() {
     let w = GpuCostConvWeights::new(g, &cw, true, &slabs).unwrap();
     let (tl, tr) = (upload(s, &fl, "fl"), upload(s, &fr, "fr"));
     let out = poisoned(so, "out");
-    let op = cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, None).unwrap();
-    assert_eq!(op.owned.len(), 1);
+    let op = cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[]).unwrap();
+    assert_eq!(op.owned.len(), 2);
     run(g, &[&op]).unwrap();
     assert_close("cost_conv (own maps)", &out.read(g).unwrap(), &want, 1e-5);
     // a wrong output depth-width pairing, features of other channels, a small scratch
     let bad = poisoned(Shape::new(8, 7, 5, 18), "bad");
-    assert!(cost_conv(g, (&tl).into(), (&tr).into(), (&bad).into(), &w, None).is_err());
+    assert!(cost_conv(g, (&tl).into(), (&tr).into(), (&bad).into(), &w, &[]).is_err());
     let other = upload(Shape::map(4, 5, 19), &fl[..4 * 95], "other");
-    assert!(cost_conv(g, (&other).into(), (&other).into(), (&out).into(), &w, None).is_err());
+    assert!(cost_conv(g, (&other).into(), (&other).into(), (&out).into(), &w, &[]).is_err());
     let small = poisoned(Shape::map(8, 5, 19), "small");
-    assert!(cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, Some(&small)).is_err());
+    let [sl, sr] = scratch_shapes(&w, s);
+    let (ml, mr) = (poisoned(sl, "maps fL"), poisoned(sr, "maps fR"));
+    assert!(cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[&ml, &small]).is_err());
+    assert!(cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[&ml]).is_err());
+    // the scratch tensors given are used
+    let out2 = poisoned(so, "out2");
+    run(g, &[&cost_conv(g, (&tl).into(), (&tr).into(), (&out2).into(), &w, &[&ml, &mr]).unwrap()]).unwrap();
+    assert_close("cost_conv (given maps)", &out2.read(g).unwrap(), &want, 1e-5);
     // weights it cannot split
     let mut odd = weights(4, 6, 8, false);
     assert!(GpuCostConvWeights::new(g, &odd, true, &slabs).is_err());

@@ -115,10 +115,10 @@ fn lookup<'a, T>(m: &'a BTreeMap<String, T>, layer: &str) -> Result<&'a T> {
 }
 
 /// A graph's memory: every tensor's shape (the graph's, then the scratch tensors of the nodes
-/// that need one), the lifetime-based plan and which node owns which scratch tensor.
+/// that need some), the lifetime-based plan and which node owns which scratch tensors.
 struct Layout {
     shapes: Vec<Shape>,
-    scratch: Vec<Option<usize>>,
+    scratch: Vec<Vec<usize>>,
     plan: Plan,
 }
 
@@ -135,24 +135,24 @@ impl Layout {
         };
         touch(&mut live, graph.left, 0);
         touch(&mut live, graph.right, 0);
-        // scratch tensors of nodes that need one, appended after the graph's tensors
-        let mut scratch: Vec<Option<usize>> = vec![None; n];
+        // scratch tensors of nodes that need some, appended after the graph's tensors
+        let mut scratch: Vec<Vec<usize>> = vec![Vec::new(); n];
         for (i, node) in graph.nodes.iter().enumerate() {
             for s in node.inputs.iter().chain(&node.outputs) {
                 touch(&mut live, s.t, i);
             }
             let out = graph.shape(node.outputs[0].t).with_c(node.outputs[0].c);
-            let need = match &node.kind {
-                Kind::Conv { layer, .. } => scratch_shape(lookup(&weights.convs, layer)?, out),
-                Kind::Deconv { layer } => deconv_scratch_shape(lookup(&weights.deconvs, layer)?, out),
-                Kind::AvgPool { .. } => Some(pool::avg_pool_scratch_shape(out)),
-                Kind::CostConv { layer, .. } => Some(cost_conv::scratch_shape(lookup(&weights.cost_convs, layer)?, graph.shape(node.inputs[0].t))),
-                _ => None,
+            let need: Vec<Shape> = match &node.kind {
+                Kind::Conv { layer, .. } => scratch_shape(lookup(&weights.convs, layer)?, out).into_iter().collect(),
+                Kind::Deconv { layer } => deconv_scratch_shape(lookup(&weights.deconvs, layer)?, out).into_iter().collect(),
+                Kind::AvgPool { .. } => vec![pool::avg_pool_scratch_shape(out)],
+                Kind::CostConv { layer, .. } => cost_conv::scratch_shapes(lookup(&weights.cost_convs, layer)?, graph.shape(node.inputs[0].t)).to_vec(),
+                _ => Vec::new(),
             };
-            if let Some(s) = need {
+            for s in need {
                 shapes.push(s);
                 live.push(Some((i, i)));
-                scratch[i] = Some(shapes.len() - 1);
+                scratch[i].push(shapes.len() - 1);
             }
         }
         for t in graph.outputs.values() {
@@ -173,7 +173,13 @@ impl Layout {
     /// The name of physical texture `i`: its largest tenant's (ties: the first), so an error
     /// about it names a tensor of the graph.
     fn texture_name(&self, graph: &Graph, i: usize) -> String {
-        let name = |t: usize| graph.tensors.get(t).map_or("scratch", |x| x.name.as_str());
+        let name = |t: usize| match graph.tensors.get(t) {
+            Some(x) => x.name.clone(),
+            None => match self.scratch.iter().position(|s| s.contains(&t)) {
+                Some(n) => format!("scratch of {}", graph.nodes[n].name),
+                None => "scratch".to_string(),
+            },
+        };
         let tenant = (0..self.shapes.len()).filter(|&t| self.plan.slot[t] == i).max_by_key(|&t| (self.shapes[t].bytes(), std::cmp::Reverse(t)));
         match tenant {
             Some(t) => format!("texture {i} ({})", name(t)),
@@ -222,7 +228,8 @@ impl GpuGraph {
             .collect();
         let mut stages: Vec<Stage> = Vec::new();
         for (i, node) in graph.nodes.iter().enumerate() {
-            let op = record(gpu, weights, &tensors, node, scratch[i].map(|s| &tensors[s]))?.with_name(node.name.clone());
+            let own: Vec<&Tensor> = scratch[i].iter().map(|&s| &tensors[s]).collect();
+            let op = record(gpu, weights, &tensors, node, &own)?.with_name(node.name.clone());
             match stages.last_mut() {
                 Some(s) if s.name == node.stage => s.ops.push(op),
                 _ => stages.push(Stage { name: node.stage, ops: vec![op] }),
@@ -276,7 +283,9 @@ fn chans<'a>(tensors: &'a [Tensor], s: Slice) -> Result<Chans<'a>> {
 }
 
 /// Records one node.
-fn record(gpu: &Gpu, w: &GpuWeights, t: &[Tensor], node: &crate::model::graph::Node, scratch: Option<&Tensor>) -> Result<Op> {
+/// Records one node; `scratch` are the tensors the plan gave it (see `Layout`).
+fn record(gpu: &Gpu, w: &GpuWeights, t: &[Tensor], node: &crate::model::graph::Node, scratches: &[&Tensor]) -> Result<Op> {
+    let scratch = scratches.first().copied();
     let i = &node.inputs;
     let out = view(t, node.outputs[0])?;
     match &node.kind {
@@ -297,7 +306,7 @@ fn record(gpu: &Gpu, w: &GpuWeights, t: &[Tensor], node: &crate::model::graph::N
         Kind::AvgPool { k } => pool::avg_pool(gpu, view(t, i[0])?, out, *k, scratch),
         Kind::GlobalAvgPool => pool::global_avg_pool(gpu, view(t, i[0])?, out),
         Kind::CostVolume { .. } => cost_volume::cost_volume(gpu, view(t, i[0])?, view(t, i[1])?, out),
-        Kind::CostConv { layer, .. } => cost_conv::cost_conv(gpu, view(t, i[0])?, view(t, i[1])?, out, lookup(&w.cost_convs, layer)?, scratch),
+        Kind::CostConv { layer, .. } => cost_conv::cost_conv(gpu, view(t, i[0])?, view(t, i[1])?, out, lookup(&w.cost_convs, layer)?, scratches),
         Kind::Add => elementwise::add(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
         Kind::AbsDiff => elementwise::abs_diff(gpu, chans(t, i[0])?, chans(t, i[1])?, out),
         Kind::Regression { maxdisp, how } => regression::regression(gpu, view(t, i[0])?, out, *maxdisp, *how),

@@ -471,12 +471,12 @@ pub fn build(config: &Config, height: u32, width: u32, opts: GraphOptions) -> Re
         b.node("row 36 cost volume".into(), Kind::CostVolume { planes }, vec![fl, fr], vec![cost]);
         cost
     });
-    b.stage = "cost filtering rows 37-38";
+    b.stage = "cost volume and row 37";
     let layer = "filter.conv37";
     b.layer(layer, Layer::Conv { cout: 32, cin: 2 * sf.c, k: [3, 3, 3], bn: true })?;
     let x37 = b.tensor(layer, Shape::new(32, planes, sf.h, sf.w));
     b.node(format!("rows 36-37 cost volume + {layer}"), Kind::CostConv { layer: layer.into(), planes }, vec![fl, fr], vec![x37]);
-    // row 38
+    b.stage = "cost filtering row 38";
     let x38 = b.conv3d("row 38", "filter.conv38", x37, 1, 1, None)?;
     // rows 39-62: three dilated residual blocks with their heads
     // (row 61's deconv adds row 38 itself: its output feeds head 3 only)

@@ -38,8 +38,10 @@ wgsl_struct! {
     struct Params {
         /// W, H, planes P, output channel groups G
         size: [u32; 4],
-        /// first layer of the maps' slice, output group offset, bias?, ReLU?
+        /// first layer of the fL maps' slice, output group offset, bias?, ReLU?
         io: [u32; 4],
+        /// first layer of the fR maps' slice, 0, 0, 0
+        rb: [u32; 4],
     }
 }
 
@@ -50,8 +52,9 @@ fn interface() -> Interface {
 /// `shaders/cost_conv.wgsl`.
 pub static SHADER: Shader = Shader { name: "cost_conv", source: include_str!("../../shaders/cost_conv.wgsl"), interface };
 
-/// Maps the kernel reads, `cout` channels each: PA, RB, Q, S and 4 x 9 tap maps.
-const MAPS: u32 = 40;
+/// Maps the kernel reads per view, `cout` channels each: PA, S and the tap maps A1, B2 from
+/// fL; RB, Q, A2, B1 from fR.
+const MAPS: u32 = 20;
 
 /// The derived 2D convolutions of one row-37 layer, packed for the GPU.
 pub struct GpuCostConvWeights {
@@ -158,9 +161,10 @@ impl GpuCostConvWeights {
     }
 }
 
-/// The scratch tensor the op needs for `features` of shape C x H x W: the maps.
-pub fn scratch_shape(w: &GpuCostConvWeights, features: Shape) -> Shape {
-    Shape::map(MAPS * w.cout, features.h, features.w)
+/// The two scratch tensors the op needs for `features` of shape C x H x W: the maps made from
+/// fL and those made from fR (two, not one: each is half the largest allocation).
+pub fn scratch_shapes(w: &GpuCostConvWeights, features: Shape) -> [Shape; 2] {
+    [Shape::map(MAPS * w.cout, features.h, features.w); 2]
 }
 
 /// Output shape for features of `features`' shape and `planes` planes.
@@ -169,9 +173,9 @@ pub fn out_shape(w: &GpuCostConvWeights, features: Shape, planes: u32) -> Shape 
 }
 
 /// Records `output = relu?(conv3d(cost_volume(left, right), w) + bias)` for a cost volume of
-/// `output.d` planes. `scratch` ([`scratch_shape`]) holds the maps: pass one to share memory
-/// between layers, or None to let the op own one.
-pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w: &GpuCostConvWeights, scratch: Option<&Tensor>) -> Result<Op> {
+/// `output.d` planes. `scratch` ([`scratch_shapes`]) holds the maps: pass two tensors to share
+/// memory between layers, or none to let the op own them.
+pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w: &GpuCostConvWeights, scratch: &[&Tensor]) -> Result<Op> {
     let (sl, sr, so) = (left.shape(), right.shape(), output.shape());
     if sl != sr || sl.d != 1 || sl.c != w.c {
         return Err(Error::shape("cost_conv", format!("features are {sl} and {sr}; need two equal 2D maps of {} channels", w.c)));
@@ -182,28 +186,36 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
     }
     check_output("cost_conv", output)?;
     check_not_in_place("cost_conv", output.tensor, &[left.tensor, right.tensor])?;
-    let need = scratch_shape(w, sl);
+    let need = scratch_shapes(w, sl);
     let mut owned = Vec::new();
-    let maps = match scratch {
-        Some(t) if t.shape.c >= need.c && t.shape.with_c(need.c) == need => t,
-        Some(t) => return Err(Error::shape("cost_conv", format!("scratch is {}, needs {need}", t.shape))),
-        None => {
-            owned.push(Tensor::new(gpu, need, "cost_conv maps")?);
-            &owned[0]
+    let maps: [&Tensor; 2] = match scratch {
+        [] => {
+            owned.push(Tensor::new(gpu, need[0], "cost_conv maps (fL)")?);
+            owned.push(Tensor::new(gpu, need[1], "cost_conv maps (fR)")?);
+            [&owned[0], &owned[1]]
         }
+        [l, r] => {
+            for (t, s) in [(l, need[0]), (r, need[1])] {
+                if t.shape.c < s.c || t.shape.with_c(s.c) != s {
+                    return Err(Error::shape("cost_conv", format!("scratch is {}, needs {s}", t.shape)));
+                }
+            }
+            [*l, *r]
+        }
+        _ => return Err(Error::InvalidArgument(format!("cost_conv: {} scratch tensors (needs 2 or none)", scratch.len()))),
     };
     let n = w.cout;
-    let slot = |m: u32, maps_n: u32| maps.slice(m * n, maps_n * n);
     let mut dispatches = Vec::new();
-    for (input, weights, at, count, kw) in [
-        (left, &w.pa, 0, 1, 3),
-        (right, &w.rb, 1, 1, 3),
-        (right, &w.q, 2, 1, 5),
-        (left, &w.s, 3, 1, 5),
-        (left, &w.taps, 4, 18, 1),
-        (right, &w.taps, 22, 18, 1),
+    // (input, weights, maps texture (0: fL's, 1: fR's), first map, maps, kernel width)
+    for (input, weights, tex, at, count, kw) in [
+        (left, &w.pa, 0, 0, 1, 3),
+        (left, &w.s, 0, 1, 1, 5),
+        (left, &w.taps, 0, 2, 18, 1),
+        (right, &w.rb, 1, 0, 1, 3),
+        (right, &w.q, 1, 1, 1, 5),
+        (right, &w.taps, 1, 2, 18, 1),
     ] {
-        let op = conv(gpu, input, slot(at, count)?, weights, &spec(kw), None, None)?;
+        let op = conv(gpu, input, maps[tex].slice(at * n, count * n)?, weights, &spec(kw), None, None)?;
         if !op.owned.is_empty() {
             return Err(Error::Gpu("cost_conv: a derived convolution needs scratch (not planned for)".into()));
         }
@@ -212,10 +224,11 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
     let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
     let pipeline = gpu.pipeline(&SHADER, defines, "main", &[])?;
     let cout4 = n / 4;
-    let params = Params { size: [so.w, so.h, so.d, cout4], io: [maps.slice(0, n)?.group, output.group, w.has_bias as u32, w.relu as u32] };
+    let params = Params { size: [so.w, so.h, so.d, cout4], io: [0, output.group, w.has_bias as u32, w.relu as u32], rb: [0; 4] };
     let ubuf = gpu.uniform(&params, "cost_conv params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        ("maps", wgpu::BindingResource::TextureView(&maps.view)),
+        ("maps_l", wgpu::BindingResource::TextureView(&maps[0].view)),
+        ("maps_r", wgpu::BindingResource::TextureView(&maps[1].view)),
         ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
         ("p", ubuf.as_entire_binding()),
         ("bias", w.bias.as_entire_binding()),
