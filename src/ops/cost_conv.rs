@@ -15,8 +15,8 @@
 //! S(y, v) = sum W2[kd, ky, kx] fL(y + ky - 1, v + kx + kd - 2)  (a 3x5 convolution of fL)
 //! ```
 //!
-//! because the right half of the first half's taps (and the left half of the second's) only
-//! depends on x - d (x + d). Near the planes 0 and P - 1, the columns 0 and W - 1 and the
+//! because at tap (kd, kx) the shifted operand fR(x' - d') is fR at column (x - d) + kx - kd,
+//! which depends on x - d alone (and fL(x' + d') on x + d alone). Near the planes 0 and P - 1, the columns 0 and W - 1 and the
 //! masks' edges (|x - d| and |x + d - W| within 2: about 8 % of the voxels at the network's
 //! size) the kernel sums tap by tap from 3x1 maps per (kd, kx) instead, so the result is the
 //! convolution of the volume exactly, everywhere, with float sums in another order.
@@ -62,7 +62,7 @@ pub struct GpuCostConvWeights {
     pub c: u32,
     pub cout: u32,
     pub relu: bool,
-    /// PA (from fL), RB (fR), Q (fR), S (fL), then the tap maps A1 and B2 (fL), A2 and B1 (fR).
+    /// PA (from fL), RB (fR), Q (fR), S (fL): see the module docs.
     pa: GpuConvWeights,
     rb: GpuConvWeights,
     q: GpuConvWeights,
