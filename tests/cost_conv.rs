@@ -20,8 +20,9 @@ fn weights(seed: u64, cout: u32, c: u32, bias: bool) -> ConvWeights {
     ConvWeights { cout, cin: 2 * c, k: [3, 3, 3], weight, bias: bias.then(|| uniform(&mut r, cout as usize)) }
 }
 
-/// The fused op on seeded features against the volume-then-convolution reference; the
-/// output starts poisoned, so a voxel the kernel misses fails.
+/// The fused op on seeded features against the volume-then-convolution reference, with the
+/// maps in one scratch tensor and in two; the output and the maps start poisoned, so a voxel
+/// the kernel misses, or a map it reads unwritten, fails.
 fn check(s: Shape, planes: u32, cout: u32, relu: bool, bias: bool) {
     let g = gpu();
     let mut r = rng(s.numel() as u64 * 7 + planes as u64 * 3 + cout as u64);
@@ -34,11 +35,16 @@ fn check(s: Shape, planes: u32, cout: u32, relu: bool, bias: bool) {
     let w = GpuCostConvWeights::new(g, &cw, relu, &slabs).unwrap();
     assert_eq!(out_shape(&w, s, planes), so);
     let (tl, tr) = (upload(s, &fl, "fl"), upload(s, &fr, "fr"));
-    let out = poisoned(so, "row 37");
-    let [sl, sr] = scratch_shapes(&w, s);
-    let (ml, mr) = (poisoned(sl, "maps fL"), poisoned(sr, "maps fR"));
-    run(g, &[&cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[&ml, &mr]).unwrap()]).unwrap();
-    assert_close(&format!("cost_conv {s} x {planes} -> {cout} (relu {relu}, bias {bias})"), &out.read(g).unwrap(), &want, 1e-5);
+    // no allocation limit: one tensor; a limit of 0: two
+    for limit in [u64::MAX, 0] {
+        let out = poisoned(so, "row 37");
+        let maps: Vec<_> = scratch_shapes(&w, s, limit).into_iter().map(|m| poisoned(m, "maps")).collect();
+        assert_eq!(maps.len(), if limit == 0 { 2 } else { 1 });
+        let refs: Vec<&_> = maps.iter().collect();
+        run(g, &[&cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &refs).unwrap()]).unwrap();
+        let what = format!("cost_conv {s} x {planes} -> {cout} (relu {relu}, bias {bias}, {} map tensors)", maps.len());
+        assert_close(&what, &out.read(g).unwrap(), &want, 1e-5);
+    }
 }
 
 #[test]
@@ -71,7 +77,7 @@ fn owns_its_maps_and_rejects_bad_shapes() {
     let (tl, tr) = (upload(s, &fl, "fl"), upload(s, &fr, "fr"));
     let out = poisoned(so, "out");
     let op = cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[]).unwrap();
-    assert_eq!(op.owned.len(), 2);
+    assert_eq!(op.owned.len(), 1);
     run(g, &[&op]).unwrap();
     assert_close("cost_conv (own maps)", &out.read(g).unwrap(), &want, 1e-5);
     // a wrong output depth-width pairing, features of other channels, a small scratch
@@ -80,10 +86,12 @@ fn owns_its_maps_and_rejects_bad_shapes() {
     let other = upload(Shape::map(4, 5, 19), &fl[..4 * 95], "other");
     assert!(cost_conv(g, (&other).into(), (&other).into(), (&out).into(), &w, &[]).is_err());
     let small = poisoned(Shape::map(8, 5, 19), "small");
-    let [sl, sr] = scratch_shapes(&w, s);
-    let (ml, mr) = (poisoned(sl, "maps fL"), poisoned(sr, "maps fR"));
+    let two = scratch_shapes(&w, s, 0);
+    let (ml, mr) = (poisoned(two[0], "maps fL"), poisoned(two[1], "maps fR"));
     assert!(cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[&ml, &small]).is_err());
+    // one tensor must hold both views' maps
     assert!(cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[&ml]).is_err());
+    assert!(cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[&ml, &mr, &ml]).is_err());
     // the scratch tensors given are used
     let out2 = poisoned(so, "out2");
     run(g, &[&cost_conv(g, (&tl).into(), (&tr).into(), (&out2).into(), &w, &[&ml, &mr]).unwrap()]).unwrap();

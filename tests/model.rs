@@ -321,3 +321,34 @@ fn auto_scale_in_infer() {
     }
     assert_eq!(branches, [false, true], "each side of the range check ran once");
 }
+
+/// On a device whose largest allocation is under one tensor of row 37's maps (what a 4K pair
+/// meets on lavapipe), the memory plan gives the fused rows 36-37 two map tensors, and the
+/// network's answer is the one of a device without the limit (one map tensor; the GPU graph
+/// is checked against the CPU graph above). The default weights (maxdisp 96) on a 128x128
+/// pair: there the maps (40 x 32 channels at 32x32) are the largest tensor.
+#[test]
+fn row37_maps_in_two_tensors_on_a_small_allocation_limit() {
+    use drnet_wgpu::gpu::{AdapterChoice, GpuOptions};
+    let file = WeightFile::open(&Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/drnet-default.safetensors")).unwrap();
+    let net = Network::load(&file).unwrap();
+    let (h, w) = (128u32, 128u32);
+    let (hp, wp) = net.config.padded(h, w);
+    let mut r = rng(37);
+    let img = |r: &mut _| RgbImage::new(w as usize, h as usize, uniform(r, (3 * h * w) as usize).into_iter().map(|v| 0.5 + 0.4 * v).collect()).unwrap();
+    let (left, right) = (img(&mut r), img(&mut r));
+    let maps_one = Shape::map(40 * 32, hp / 4, wp / 4).bytes();
+    let gpu = drnet_wgpu::Gpu::new(&GpuOptions {
+        adapter: AdapterChoice::from_env(),
+        max_buffer_size: Some(maps_one - 1),
+        max_storage_buffer_binding_size: Some(maps_one - 1),
+        ..Default::default()
+    })
+    .unwrap();
+    assert!(gpu.memory().max_allocation < maps_one);
+    let engine = Engine::new(Arc::new(gpu), &file).unwrap();
+    let got = engine.infer(&left, &right, &InferOptions::default()).unwrap();
+    // (the limit also shrinks the Winograd slabs, so some layers run direct: equal to rounding)
+    let want = Engine::new(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &file).unwrap().infer(&left, &right, &InferOptions::default()).unwrap();
+    assert_close("refined disparity, row 37's maps in two tensors", &got.disparity, &want.disparity, 1e-5);
+}

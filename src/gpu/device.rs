@@ -75,6 +75,8 @@ pub struct GpuOptions {
     pub max_storage_buffer_binding_size: Option<u64>,
     /// Request a lower `max_texture_dimension_3d` than the adapter offers (tests).
     pub max_texture_dimension_3d: Option<u32>,
+    /// Request a lower `max_buffer_size` (the largest allocation) than the adapter offers (tests).
+    pub max_buffer_size: Option<u64>,
 }
 
 /// Optional device features the engine uses when present.
@@ -221,6 +223,9 @@ impl Gpu {
         }
         if let Some(l) = opts.max_texture_dimension_3d {
             limits.max_texture_dimension_3d = limits.max_texture_dimension_3d.min(l);
+        }
+        if let Some(l) = opts.max_buffer_size {
+            limits.max_buffer_size = limits.max_buffer_size.min(l);
         }
         check_limits(&info, &limits)?;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {

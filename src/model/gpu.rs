@@ -123,7 +123,8 @@ struct Layout {
 }
 
 impl Layout {
-    fn of(weights: &GpuWeights, graph: &Graph) -> Result<Layout> {
+    /// `max_allocation`: the device's largest allocation (what an op may split its scratch by).
+    fn of(weights: &GpuWeights, graph: &Graph, max_allocation: u64) -> Result<Layout> {
         let n = graph.nodes.len();
         let mut shapes: Vec<Shape> = graph.tensors.iter().map(|t| t.shape).collect();
         let mut live: Vec<Option<(usize, usize)>> = vec![None; shapes.len()];
@@ -146,7 +147,7 @@ impl Layout {
                 Kind::Conv { layer, .. } => scratch_shape(lookup(&weights.convs, layer)?, out).into_iter().collect(),
                 Kind::Deconv { layer } => deconv_scratch_shape(lookup(&weights.deconvs, layer)?, out).into_iter().collect(),
                 Kind::AvgPool { .. } => vec![pool::avg_pool_scratch_shape(out)],
-                Kind::CostConv { layer, .. } => cost_conv::scratch_shapes(lookup(&weights.cost_convs, layer)?, graph.shape(node.inputs[0].t)).to_vec(),
+                Kind::CostConv { layer, .. } => cost_conv::scratch_shapes(lookup(&weights.cost_convs, layer)?, graph.shape(node.inputs[0].t), max_allocation),
                 _ => Vec::new(),
             };
             for s in need {
@@ -194,7 +195,7 @@ impl GpuGraph {
     /// bytes), for checking that a run fits before it starts. A planned texture past the
     /// device's 3D texture limit is the [`Error::TensorTooLarge`] that allocating it would be.
     pub fn memory_plan(gpu: &Gpu, weights: &GpuWeights, graph: &Graph) -> Result<(Plan, String, u64)> {
-        let layout = Layout::of(weights, graph)?;
+        let layout = Layout::of(weights, graph, gpu.memory().max_allocation)?;
         let limit = gpu.limits.max_texture_dimension_3d;
         let mut largest = (0, 0);
         for (i, &(w, h, layers)) in layout.plan.textures.iter().enumerate() {
@@ -211,7 +212,7 @@ impl GpuGraph {
     }
 
     pub fn new(gpu: &Gpu, weights: &GpuWeights, graph: Graph) -> Result<GpuGraph> {
-        let layout = Layout::of(weights, &graph)?;
+        let layout = Layout::of(weights, &graph, gpu.memory().max_allocation)?;
         let names: Vec<String> = (0..layout.plan.textures.len()).map(|i| layout.texture_name(&graph, i)).collect();
         let Layout { shapes, scratch, plan } = layout;
         let mut physical = Vec::with_capacity(plan.textures.len());

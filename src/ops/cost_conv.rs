@@ -161,10 +161,17 @@ impl GpuCostConvWeights {
     }
 }
 
-/// The two scratch tensors the op needs for `features` of shape C x H x W: the maps made from
-/// fL and those made from fR (two, not one: each is half the largest allocation).
-pub fn scratch_shapes(w: &GpuCostConvWeights, features: Shape) -> [Shape; 2] {
-    [Shape::map(MAPS * w.cout, features.h, features.w); 2]
+/// The scratch tensors the op needs for `features` of shape C x H x W: the maps made from fL
+/// and those made from fR, in one tensor, or in two when one would be larger than
+/// `max_allocation` (the device's largest allocation: a 4K pair on lavapipe). One where it fits,
+/// since a second tensor of the same size class can cost a texture of its own in the plan.
+pub fn scratch_shapes(w: &GpuCostConvWeights, features: Shape, max_allocation: u64) -> Vec<Shape> {
+    let one = Shape::map(2 * MAPS * w.cout, features.h, features.w);
+    if one.bytes() <= max_allocation {
+        vec![one]
+    } else {
+        vec![Shape::map(MAPS * w.cout, features.h, features.w); 2]
+    }
 }
 
 /// Output shape for features of `features`' shape and `planes` planes.
@@ -173,8 +180,9 @@ pub fn out_shape(w: &GpuCostConvWeights, features: Shape, planes: u32) -> Shape 
 }
 
 /// Records `output = relu?(conv3d(cost_volume(left, right), w) + bias)` for a cost volume of
-/// `output.d` planes. `scratch` ([`scratch_shapes`]) holds the maps: pass two tensors to share
-/// memory between layers, or none to let the op own them.
+/// `output.d` planes. `scratch` holds the maps: one tensor for both views' maps or two (fL's,
+/// fR's), of the shapes [`scratch_shapes`] gives, to share memory between layers; or none, to
+/// let the op own them.
 pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w: &GpuCostConvWeights, scratch: &[&Tensor]) -> Result<Op> {
     let (sl, sr, so) = (left.shape(), right.shape(), output.shape());
     if sl != sr || sl.d != 1 || sl.c != w.c {
@@ -186,25 +194,38 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
     }
     check_output("cost_conv", output)?;
     check_not_in_place("cost_conv", output.tensor, &[left.tensor, right.tensor])?;
-    let need = scratch_shapes(w, sl);
+    let n = w.cout;
+    let half = Shape::map(MAPS * n, sl.h, sl.w);
+    let fits = |t: &Tensor, s: Shape| -> Result<()> {
+        if t.shape.c < s.c || t.shape.with_c(s.c) != s {
+            return Err(Error::shape("cost_conv", format!("scratch is {}, needs {s}", t.shape)));
+        }
+        Ok(())
+    };
     let mut owned = Vec::new();
-    let maps: [&Tensor; 2] = match scratch {
+    // the two views' maps: a tensor each, and the first map's channel in it
+    let maps: [(&Tensor, u32); 2] = match scratch {
         [] => {
-            owned.push(Tensor::new(gpu, need[0], "cost_conv maps (fL)")?);
-            owned.push(Tensor::new(gpu, need[1], "cost_conv maps (fR)")?);
-            [&owned[0], &owned[1]]
+            for s in scratch_shapes(w, sl, gpu.memory().max_allocation) {
+                owned.push(Tensor::new(gpu, s, "cost_conv maps")?);
+            }
+            match owned.as_slice() {
+                [one] => [(one, 0), (one, MAPS * n)],
+                [l, r] => [(l, 0), (r, 0)],
+                _ => unreachable!("one or two map tensors"),
+            }
+        }
+        [one] => {
+            fits(one, half.with_c(2 * MAPS * n))?;
+            [(*one, 0), (*one, MAPS * n)]
         }
         [l, r] => {
-            for (t, s) in [(l, need[0]), (r, need[1])] {
-                if t.shape.c < s.c || t.shape.with_c(s.c) != s {
-                    return Err(Error::shape("cost_conv", format!("scratch is {}, needs {s}", t.shape)));
-                }
-            }
-            [*l, *r]
+            fits(l, half)?;
+            fits(r, half)?;
+            [(*l, 0), (*r, 0)]
         }
-        _ => return Err(Error::InvalidArgument(format!("cost_conv: {} scratch tensors (needs 2 or none)", scratch.len()))),
+        _ => return Err(Error::InvalidArgument(format!("cost_conv: {} scratch tensors (needs 1, 2 or none)", scratch.len()))),
     };
-    let n = w.cout;
     let mut dispatches = Vec::new();
     // (input, weights, maps texture (0: fL's, 1: fR's), first map, maps, kernel width)
     for (input, weights, tex, at, count, kw) in [
@@ -215,7 +236,8 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
         (right, &w.q, 1, 1, 1, 5),
         (right, &w.taps, 1, 2, 18, 1),
     ] {
-        let op = conv(gpu, input, maps[tex].slice(at * n, count * n)?, weights, &spec(kw), None, None)?;
+        let (t, c0) = maps[tex];
+        let op = conv(gpu, input, t.slice(c0 + at * n, count * n)?, weights, &spec(kw), None, None)?;
         if !op.owned.is_empty() {
             return Err(Error::Gpu("cost_conv: a derived convolution needs scratch (not planned for)".into()));
         }
@@ -224,11 +246,11 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
     let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
     let pipeline = gpu.pipeline(&SHADER, defines, "main", &[])?;
     let cout4 = n / 4;
-    let params = Params { size: [so.w, so.h, so.d, cout4], io: [0, output.group, w.has_bias as u32, w.relu as u32], rb: [0; 4] };
+    let params = Params { size: [so.w, so.h, so.d, cout4], io: [maps[0].1 / 4, output.group, w.has_bias as u32, w.relu as u32], rb: [maps[1].1 / 4, 0, 0, 0] };
     let ubuf = gpu.uniform(&params, "cost_conv params");
     let bind_group = gpu.bind_group(&pipeline, &[
-        ("maps_l", wgpu::BindingResource::TextureView(&maps[0].view)),
-        ("maps_r", wgpu::BindingResource::TextureView(&maps[1].view)),
+        ("maps_l", wgpu::BindingResource::TextureView(&maps[0].0.view)),
+        ("maps_r", wgpu::BindingResource::TextureView(&maps[1].0.view)),
         ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
         ("p", ubuf.as_entire_binding()),
         ("bias", w.bias.as_entire_binding()),
