@@ -175,11 +175,18 @@ def randomize(model: StereoDRNet, left: torch.Tensor, right: torch.Tensor, seed:
     return model
 
 
+def described(v) -> float:
+    """A descriptive statistic for the metadata, to 6 significant digits: its last float64
+    digits depend on the machine's vector code (the tensors, in deterministic single-thread
+    float64, do not), and the files must regenerate bit-identically anywhere."""
+    return float(f"{float(v):.6g}")
+
+
 def softmax_stats(cost: torch.Tensor, maxdisp: int, hw) -> dict:
     up = torch.nn.functional.interpolate(cost, size=(maxdisp, *hw), mode="trilinear",
                                          align_corners=False)
     p = torch.softmax(-up, dim=2).amax(2)
-    return dict(mean=float(p.mean()), min=float(p.min()), max=float(p.max()))
+    return dict(mean=described(p.mean()), min=described(p.min()), max=described(p.max()))
 
 
 # --------------------------------------------------------------------------- main
@@ -215,9 +222,9 @@ def _generate(case, out_dir: str, verbose: bool) -> dict:
     extra = {}
     if cfg.refinement:
         d3 = out["disp3"][0, 0]
-        extra["refined_relu_clipped_fraction"] = float((out["disp_refined"][0, 0] == 0)
-                                                       .double().mean())
-        extra["refine_mean_abs_residual"] = float((out["disp_refined"][0, 0] - d3).abs().mean())
+        extra["refined_relu_clipped_fraction"] = described((out["disp_refined"][0, 0] == 0)
+                                                           .double().mean())
+        extra["refine_mean_abs_residual"] = described((out["disp_refined"][0, 0] - d3).abs().mean())
     wname = f"{case['name']}.weights.safetensors"
     gname = f"{case['name']}.golden.safetensors"
     os.makedirs(out_dir, exist_ok=True)
