@@ -144,11 +144,15 @@ impl Bench<'_> {
     /// A Winograd convolution's three kernels timed apart (`--split`): input transform, GEMM,
     /// output transform.
     fn split_stages(&self, op: Op) {
+        self.time_parts(op, &["in", "gemm", "out"], |label| if label.contains(":in_") { 0 } else if label.contains(":gemm") { 1 } else { 2 });
+    }
+
+    /// The dispatches of `op` timed in groups: `part(pipeline label)` is the index in `names`.
+    fn time_parts(&self, op: Op, names: &[&str], part: impl Fn(&str) -> usize) {
         let Op { dispatches, owned, .. } = op;
-        let mut parts: Vec<(&str, Vec<drnet_wgpu::gpu::kernel::Dispatch>)> = vec![("in", Vec::new()), ("gemm", Vec::new()), ("out", Vec::new())];
+        let mut parts: Vec<(&str, Vec<drnet_wgpu::gpu::kernel::Dispatch>)> = names.iter().map(|&n| (n, Vec::new())).collect();
         for d in dispatches {
-            let i = if d.pipeline.label.contains(":in_") { 0 } else if d.pipeline.label.contains(":gemm") { 1 } else { 2 };
-            parts[i].1.push(d);
+            parts[part(&d.pipeline.label)].1.push(d);
         }
         for (stage, dispatches) in parts {
             let n = dispatches.len();
@@ -207,18 +211,16 @@ impl Bench<'_> {
         let op = cost_conv::cost_conv(g, (&l).into(), (&r).into(), (&y).into(), &w, &[]).unwrap();
         self.time(name, &op);
         if self.split {
-            let Op { dispatches, owned, .. } = op;
-            let mut parts: Vec<(&str, Vec<drnet_wgpu::gpu::kernel::Dispatch>)> = vec![("3x3 (winograd)", Vec::new()), ("3x5 and 3x1 (direct)", Vec::new()), ("combine", Vec::new())];
-            for d in dispatches {
-                let i = if d.pipeline.label.contains("cost_conv") { 2 } else if d.pipeline.label.contains("winograd") || d.pipeline.label.contains(":gemm") { 0 } else { 1 };
-                parts[i].1.push(d);
-            }
-            for (stage, dispatches) in parts {
-                let n = dispatches.len();
-                let part = Op { name: stage.into(), kind: "conv", dispatches, macs: 0, owned: Vec::new() };
-                self.time_rate(&format!("    {stage} ({n} dispatches)"), &part, 0.0, "");
-            }
-            drop(owned);
+            let names = ["3x3 (winograd)", "3x5 and 3x1 (direct)", "combine"];
+            self.time_parts(op, &names, |label| {
+                if label.contains("cost_conv") {
+                    2
+                } else if label.contains("winograd") || label.contains(":gemm") {
+                    0
+                } else {
+                    1
+                }
+            });
         }
     }
 

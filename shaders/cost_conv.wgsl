@@ -106,10 +106,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let planes = i32(p.size.z);
     let pa = ml(PA, og, x, y);
     let rb = mr(RB, og, x, y);
-    var b0 = vec4<f32>(0.0);
-    if (p.io.z != 0u) {
-        b0 = bias[og];
-    }
+    let b0 = bias[og];
     let base = (p.io.y + og) * p.size.z;
     for (var d = 0; d < planes; d++) {
         let u = x - d;
@@ -128,7 +125,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
             b = select(b, exact_b(og, x, y, d), part_b);
         }
         var o = b0 + a + b;
-        if (p.io.w != 0u) {
+        if (p.io.z != 0u) {
             o = max(o, vec4<f32>(0.0));
         }
         if (inside) {

@@ -18,6 +18,11 @@ impl CpuRun {
     }
 }
 
+/// The weights of `layer` in `m`.
+fn loaded<'a, T>(m: &'a std::collections::BTreeMap<String, T>, layer: &str) -> Result<&'a T> {
+    m.get(layer).ok_or_else(|| Error::Weights(format!("layer '{layer}' not loaded")))
+}
+
 fn per_channel(s: Shape) -> usize {
     (s.d * s.h * s.w) as usize
 }
@@ -41,12 +46,12 @@ pub fn run(net: &Network, graph: &Graph, left: &[f32], right: &[f32], mut visit:
         let (x, sx) = get(node.inputs[0]);
         let results: Vec<Vec<f32>> = match &node.kind {
             Kind::Conv { layer, spec } => {
-                let w = net.convs.get(layer).ok_or_else(|| Error::Weights(format!("layer '{layer}' not loaded")))?;
+                let w = loaded(&net.convs, layer)?;
                 let res = node.inputs.get(1).map(|r| get(*r).0);
                 vec![reference::conv::conv(&x, sx, w, spec, res.as_deref()).0]
             }
             Kind::Deconv { layer } => {
-                let w = net.deconvs.get(layer).ok_or_else(|| Error::Weights(format!("layer '{layer}' not loaded")))?;
+                let w = loaded(&net.deconvs, layer)?;
                 let add = node.inputs.get(1).map(|r| get(*r).0);
                 vec![reference::conv::deconv3d(&x, sx, w, true, add.as_deref()).0]
             }
@@ -55,7 +60,7 @@ pub fn run(net: &Network, graph: &Graph, left: &[f32], right: &[f32], mut visit:
             Kind::CostVolume { planes } => vec![reference::cost_volume::cost_volume(&x, &get(node.inputs[1]).0, sx, *planes).0],
             Kind::CostConv { layer, planes } => {
                 // by its definition: the volume, then the convolution
-                let w = net.convs.get(layer).ok_or_else(|| Error::Weights(format!("layer '{layer}' not loaded")))?;
+                let w = loaded(&net.convs, layer)?;
                 let (volume, sv) = reference::cost_volume::cost_volume(&x, &get(node.inputs[1]).0, sx, *planes);
                 vec![reference::conv::conv(&volume, sv, w, &crate::spec::ConvSpec::d3(3, 1, 1, true), None).0]
             }

@@ -192,6 +192,14 @@ pub(crate) struct Placement {
     pub offset: [u32; 3],
 }
 
+/// Checks that a caller's scratch tensor `t` holds shape `s` (its first channels).
+pub(crate) fn check_scratch(op: &str, t: &Tensor, s: Shape) -> Result<()> {
+    if t.shape.c < s.c || t.shape.with_c(s.c) != s {
+        return Err(Error::shape(op, format!("scratch is {}, needs {s}", t.shape)));
+    }
+    Ok(())
+}
+
 /// Checks a caller's scratch tensor, or allocates one into `owned`.
 pub(crate) fn scratch_for<'a>(
     gpu: &Gpu,
@@ -202,9 +210,7 @@ pub(crate) fn scratch_for<'a>(
     match (need, given) {
         (None, _) => Ok(None),
         (Some(s), Some(t)) => {
-            if t.shape.c < s.c || t.shape.with_c(s.c) != s {
-                return Err(Error::shape("conv", format!("scratch is {}, needs {s}", t.shape)));
-            }
+            check_scratch("conv", t, s)?;
             Ok(Some(t))
         }
         (Some(s), None) => {

@@ -29,7 +29,7 @@ use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::tensor::{check_not_in_place, check_output, Shape, Tensor, View};
 use crate::gpu::Gpu;
-use crate::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
+use crate::ops::conv::{check_scratch, conv, ConvSpec, ConvWeights, GpuConvWeights};
 use crate::ops::winograd::{Role, Slabs};
 use crate::wgsl_struct;
 use std::sync::Arc;
@@ -38,7 +38,7 @@ wgsl_struct! {
     struct Params {
         /// W, H, planes P, output channel groups G
         size: [u32; 4],
-        /// first layer of the fL maps' slice, output group offset, bias?, ReLU?
+        /// first layer of the fL maps' slice, output group offset, ReLU?, 0
         io: [u32; 4],
         /// first layer of the fR maps' slice, 0, 0, 0
         rb: [u32; 4],
@@ -69,9 +69,8 @@ pub struct GpuCostConvWeights {
     s: GpuConvWeights,
     /// The tap maps of both views (the same weights: A1 | B2 on fL, A2 | B1 on fR).
     taps: GpuConvWeights,
-    /// The bias (256 values, zeros past cout); `has_bias` says whether the kernel adds it.
+    /// The bias (256 values, zeros past cout, all zeros for weights without one).
     bias: wgpu::Buffer,
-    has_bias: bool,
 }
 
 /// The 2D weights (cout x c x 1 x kh x kw) whose entry (o, i, ky, t) sums `w` over the
@@ -140,7 +139,7 @@ impl GpuCostConvWeights {
         let mut b = cw.bias.clone().unwrap_or_default();
         b.resize(256, 0.0);
         let bias = gpu.uniform(&<[f32; 256]>::try_from(b.as_slice()).expect("256 values"), "cost_conv bias");
-        Ok(GpuCostConvWeights { c, cout: cw.cout, relu, pa, rb, q, s, taps, bias, has_bias: cw.bias.is_some() })
+        Ok(GpuCostConvWeights { c, cout: cw.cout, relu, pa, rb, q, s, taps, bias })
     }
 
     /// Whether some of its convolutions run in the Winograd slabs.
@@ -196,12 +195,6 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
     check_not_in_place("cost_conv", output.tensor, &[left.tensor, right.tensor])?;
     let n = w.cout;
     let half = Shape::map(MAPS * n, sl.h, sl.w);
-    let fits = |t: &Tensor, s: Shape| -> Result<()> {
-        if t.shape.c < s.c || t.shape.with_c(s.c) != s {
-            return Err(Error::shape("cost_conv", format!("scratch is {}, needs {s}", t.shape)));
-        }
-        Ok(())
-    };
     let mut owned = Vec::new();
     // the two views' maps: a tensor each, and the first map's channel in it
     let maps: [(&Tensor, u32); 2] = match scratch {
@@ -216,12 +209,12 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
             }
         }
         [one] => {
-            fits(one, half.with_c(2 * MAPS * n))?;
+            check_scratch("cost_conv", one, half.with_c(2 * MAPS * n))?;
             [(*one, 0), (*one, MAPS * n)]
         }
         [l, r] => {
-            fits(l, half)?;
-            fits(r, half)?;
+            check_scratch("cost_conv", l, half)?;
+            check_scratch("cost_conv", r, half)?;
             [(*l, 0), (*r, 0)]
         }
         _ => return Err(Error::InvalidArgument(format!("cost_conv: {} scratch tensors (needs 1, 2 or none)", scratch.len()))),
@@ -246,7 +239,7 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
     let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
     let pipeline = gpu.pipeline(&SHADER, defines, "main", &[])?;
     let cout4 = n / 4;
-    let params = Params { size: [so.w, so.h, so.d, cout4], io: [maps[0].1 / 4, output.group, w.has_bias as u32, w.relu as u32], rb: [maps[1].1 / 4, 0, 0, 0] };
+    let params = Params { size: [so.w, so.h, so.d, cout4], io: [maps[0].1 / 4, output.group, w.relu as u32, 0], rb: [maps[1].1 / 4, 0, 0, 0] };
     let ubuf = gpu.uniform(&params, "cost_conv params");
     let bind_group = gpu.bind_group(&pipeline, &[
         ("maps_l", wgpu::BindingResource::TextureView(&maps[0].0.view)),
