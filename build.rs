@@ -12,7 +12,7 @@ use std::fmt::Write as _;
 mod tile {
     include!("src/ops/conv_tile.rs");
 }
-use tile::{MAX_OC4 as GROUPS, XT};
+use tile::{GEMM_XT, MAX_OC4 as GROUPS, XT};
 
 #[allow(dead_code)]
 mod wino {
@@ -33,8 +33,8 @@ fn sp(n: usize) -> String {
     " ".repeat(n)
 }
 
-fn acc_decl() -> String {
-    let lines: Vec<String> = (0..GROUPS).flat_map(|j| (0..XT).map(move |i| format!("    var a{j}{i} = vec4<f32>(0.0);"))).collect();
+fn acc_decl(xt: u32) -> String {
+    let lines: Vec<String> = (0..GROUPS).flat_map(|j| (0..xt).map(move |i| format!("    var a{j}{i} = vec4<f32>(0.0);"))).collect();
     lines.join("\n")
 }
 
@@ -45,18 +45,18 @@ fn loads(ind: usize) -> String {
 
 /// The batched GEMM's loads: XT positions 8 apart (8 lanes load 8 consecutive vec4s), always
 /// in range.
-fn gemm_loads(ind: usize) -> String {
-    let lines: Vec<String> = (0..XT).map(|i| format!("{}let v{i} = vin[at + {}u];", sp(ind), 8 * i)).collect();
+fn gemm_loads(ind: usize, xt: u32) -> String {
+    let lines: Vec<String> = (0..xt).map(|i| format!("{}let v{i} = vin[at + {}u];", sp(ind), 8 * i)).collect();
     lines.join("\n")
 }
 
 /// The batched GEMM's stores: group j of the tile into its layer, when the layer has it.
-fn gemm_fin() -> String {
+fn gemm_fin(xt: u32) -> String {
     let blocks = (0..GROUPS)
         .map(|j| {
             let ind = if cond(j) > 0 { 8 } else { 4 };
             let mut lines = vec![format!("{}if (oc0 + {j}u < cout4) {{", sp(ind))];
-            lines.extend((0..XT).map(|i| format!("{}mout[out + {j}u * VW * VH + {}u] = a{j}{i};", sp(ind + 4), 8 * i)));
+            lines.extend((0..xt).map(|i| format!("{}mout[out + {j}u * VW * VH + {}u] = a{j}{i};", sp(ind + 4), 8 * i)));
             lines.push(format!("{}}}", sp(ind)));
             (j, lines)
         })
@@ -65,8 +65,8 @@ fn gemm_fin() -> String {
 }
 
 /// a_ji += m_j * input i: v_i (one tap's loads), or u_(i + shift) (a row window).
-fn macs(j: u32, ind: usize, shift: Option<u32>) -> String {
-    let lines: Vec<String> = (0..XT)
+fn macs(j: u32, ind: usize, shift: Option<u32>, xt: u32) -> String {
+    let lines: Vec<String> = (0..xt)
         .map(|i| {
             let src = match shift {
                 None => format!("v{i}"),
@@ -103,7 +103,7 @@ fn guarded(blocks: Vec<(u32, Vec<String>)>, ind: usize) -> Vec<String> {
 
 /// One tap: weights of 4 x OC4 output channels times the XT inputs v0.. (or the row window
 /// u_shift..), with the weights shared by subgroup broadcasts or loaded by every lane.
-fn tap(ind: usize, shift: Option<u32>) -> String {
+fn tap(ind: usize, shift: Option<u32>, xt: u32) -> String {
     let pad = |j: u32| ind + if cond(j) > 0 { 4 } else { 0 };
     let bc = |v: &str, a: u32| (a..a + 4).map(|k| format!("subgroupBroadcast({v}, {k}u)")).collect::<Vec<_>>().join(", ");
     let (mut sub, mut plain) = (Vec::new(), Vec::new());
@@ -113,10 +113,10 @@ fn tap(ind: usize, shift: Option<u32>) -> String {
             lines.push(format!("{}let w{} = w[min(widx + {}u + lane, 4095u)];", sp(pad(j)), j / 2, 8 * (j / 2)));
         }
         lines.push(format!("{}let m{j} = mat4x4<f32>({});", sp(pad(j)), bc(&format!("w{}", j / 2), 4 * (j % 2))));
-        lines.push(macs(j, pad(j), shift));
+        lines.push(macs(j, pad(j), shift, xt));
         sub.push((j, lines));
         let cols = (0..4).map(|k| format!("w[widx + {}u]", 4 * j + k)).collect::<Vec<_>>().join(", ");
-        plain.push((j, vec![format!("{}let m{j} = mat4x4<f32>({cols});", sp(pad(j))), macs(j, pad(j), shift)]));
+        plain.push((j, vec![format!("{}let m{j} = mat4x4<f32>({cols});", sp(pad(j))), macs(j, pad(j), shift, xt)]));
     }
     let mut out = vec!["// #if SUBGROUPS".to_string()];
     out.extend(guarded(sub, ind));
@@ -131,7 +131,7 @@ fn row3(ind: usize) -> String {
     let mut out: Vec<String> = (0..XT + 2).map(|i| format!("{}let u{i} = ld(x0 + {i}, yi, layer, ok);", sp(ind))).collect();
     for kx in 0..3 {
         out.push(format!("{}{{", sp(ind)));
-        out.push(tap(ind + 4, Some(kx)));
+        out.push(tap(ind + 4, Some(kx), XT));
         out.push(format!("{}}}", sp(ind)));
         out.push(format!("{}widx += OC4 * 4u;", sp(ind)));
     }
@@ -246,6 +246,49 @@ fn wino_entries(in_entry: &str, out_entry: &str, tile_m: [u32; 3]) -> String {
     s
 }
 
+/// The batched GEMM's entry points `gemm_x{xt}`: the register tile of the direct kernel
+/// (4 x OC4 output channels) at xt positions a lane (see `ops::winograd::gemm_positions`).
+fn gemm_entries() -> String {
+    let mut s = String::new();
+    for xt in GEMM_XT {
+        let _ = write!(s, "
+@compute @workgroup_size(64, 1, 1)
+fn gemm_x{xt}(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+// #if SUBGROUPS
+    @builtin(subgroup_invocation_id) sg_lane: u32,
+// #endif
+) {{
+    // this workgroup's {xt} x 8 positions of each of the block's 8 rows
+    let pos = (li >> 3u) * VW + wg.x * {}u + (li & 7u);
+// #if SUBGROUPS
+    let lane = sg_lane & 7u;
+// #endif
+    let cin4 = gp.dims.x;
+    let cout4 = gp.dims.y;
+    let alpha = gp.dims.z;
+    let nxi = gp.win.x;
+    let blk = wg.z / nxi;
+    let xr = wg.z % nxi;
+    let xi = gp.win.y + xr;
+    let oc0 = gp.win.z;
+    let lin = (blk * alpha + xi) * cin4;
+    let out = ((blk * alpha + xi) * cout4 + oc0) * VW * VH + pos;
+{}
+    for (var g = 0u; g < cin4; g++) {{
+        let at = (lin + g) * VW * VH + pos;
+{}
+        let widx = (xr * cin4 + g) * OC4 * 4u;
+{}
+    }}
+{}
+}}
+", 8 * xt, acc_decl(xt), gemm_loads(8, xt), tap(8, None, xt), gemm_fin(xt));
+    }
+    s
+}
+
 /// Renders `template` (replacing each placeholder) into OUT_DIR/`name`.
 fn render(template: &str, name: &str, parts: &[(&str, String)]) {
     println!("cargo::rerun-if-changed={template}");
@@ -265,14 +308,12 @@ fn main() {
     println!("cargo::rerun-if-changed=src/ops/conv_tile.rs");
     println!("cargo::rerun-if-changed=src/ops/winograd_mats.rs");
     render("shaders/conv.wgsl.in", "conv.wgsl", &[
-        ("{{ACC}}", acc_decl()),
+        ("{{ACC}}", acc_decl(XT)),
         ("{{LOADS}}", loads(20)),
-        ("{{TAP}}", tap(20, None)),
+        ("{{TAP}}", tap(20, None, XT)),
         ("{{FIN}}", fin()),
         ("{{ROW3}}", row3(20)),
-        ("{{GEMM_LOADS}}", gemm_loads(8)),
-        ("{{GEMM_TAP}}", tap(8, None)),
-        ("{{GEMM_FIN}}", gemm_fin()),
+        ("{{GEMM}}", gemm_entries()),
     ]);
     let entries: Vec<String> = wino::VARIANTS.iter().map(|(input, output, m)| wino_entries(input, output, *m)).collect();
     render("shaders/winograd.wgsl.in", "winograd.wgsl", &[("{{ENTRIES}}", entries.join("\n"))]);

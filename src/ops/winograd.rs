@@ -232,6 +232,18 @@ fn gemm_oc4(cout4: u32) -> u32 {
     [4, 2, 1].into_iter().find(|&t| t <= crate::ops::conv::MAX_OC4 && t <= cout4).unwrap_or(1)
 }
 
+/// Positions a lane of the batched GEMM for `variant` (its entry point `gemm_x{n}`): 4 for the 2D
+/// variants, 8 for the 3D ones. Measured on lavapipe (Mesa 25.0.7, AVX2): the 128 -> 128 F(2x2)
+/// GEMM at 136 x 240 takes 130-137 ms at 4 against 152-166 ms at 8 (LLVM spills most of the
+/// 128 accumulators of the 8-position tile), while the 3D cost filtering ran about 7 % slower at 4.
+fn gemm_positions(variant: Variant) -> u32 {
+    if variant.kernel()[0] == 1 {
+        4
+    } else {
+        8
+    }
+}
+
 /// Where in the network a convolution sits, as far as its float error matters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Role {
@@ -417,7 +429,10 @@ pub(crate) fn encode(
     let (in_entry, out_entry) = variant.entries();
     let p_in = gpu.pipeline(&SHADER, &[], in_entry, &[])?;
     let p_out = gpu.pipeline(&SHADER, &[], out_entry, &[])?;
-    let p_gemm = gpu.pipeline(&crate::ops::conv::SHADER, defines, "gemm", &[("OC4", w.oc4 as f64)])?;
+    let gxt = gemm_positions(variant);
+    debug_assert!(crate::ops::conv::GEMM_XT.contains(&gxt), "no gemm_x{gxt} entry point");
+    let entry = if gxt == 4 { "gemm_x4" } else { "gemm_x8" };
+    let p_gemm = gpu.pipeline(&crate::ops::conv::SHADER, defines, entry, &[("OC4", w.oc4 as f64)])?;
     let mut flags = 0;
     if spec.relu {
         flags |= crate::ops::conv::F_RELU;
@@ -466,7 +481,7 @@ pub(crate) fn encode(
                     ("mout", slabs.m.as_entire_binding()),
                     ("gp", ubuf.as_entire_binding()),
                 ])?;
-                dispatches.push(Dispatch { pipeline: p_gemm.clone(), bind_group, workgroups: [1, 1, nblk * n] });
+                dispatches.push(Dispatch { pipeline: p_gemm.clone(), bind_group, workgroups: [8 / gxt, 1, nblk * n] });
             }
         }
         // 3. output transform, bias, residual, ReLU
