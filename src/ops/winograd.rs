@@ -7,9 +7,10 @@
 //! Three kernels per slab of tiles, in the batched-GEMM form:
 //! 1. input transform (`shaders/winograd.wgsl.in`, `in_*`): per tile and input channel group,
 //!    V = BT d B along each axis into the transformed-input tensor;
-//! 2. one channel GEMM per transformed tap xi, M[xi] = U[xi] V[xi] (the `gemm` entry of
-//!    `shaders/conv.wgsl.in`: the direct kernel's 16-channel x 8-position register tile and
-//!    subgroup-broadcast weights), U the weights transformed on the CPU (G g GT, f64);
+//! 2. one channel GEMM per transformed tap xi, M[xi] = U[xi] V[xi] (the `gemm_x4` / `gemm_x8`
+//!    entries of `shaders/conv.wgsl.in`: the direct kernel's 16-channel register tile at 4 or 8
+//!    positions a lane, [`gemm_positions`], and subgroup-broadcast weights), U the weights
+//!    transformed on the CPU (G g GT, f64);
 //! 3. output transform (`out_*`): per tile and output channel group, AT m A, bias, residual,
 //!    ReLU, the outputs inside the output tensor.
 //!
@@ -119,7 +120,7 @@ wgsl_struct! {
 }
 
 wgsl_struct! {
-    /// The batched GEMM's parameters (the `gemm` entry of shaders/conv.wgsl.in).
+    /// The batched GEMM's parameters (the `gemm_x4` / `gemm_x8` entries of shaders/conv.wgsl.in).
     pub(crate) struct GemmParams {
         /// input channel groups, output channel groups, transformed taps, 0
         dims: [u32; 4],
