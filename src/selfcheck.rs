@@ -173,6 +173,24 @@ pub fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
         let op = conv(gpu, (&tx).into(), (&out).into(), &w, &spec, Some((&tr).into()), None)?;
         v.push(check("conv3d 8->16 3x3x3 +residual relu", op, out, want, vec![tx, tr]));
     }
+    // the Winograd convolution, both GEMM tiles: F(2x2, 3x3) (4 positions a lane) and
+    // F(2x4x4, 3x3x3) (8), 16 -> 16 channels with bias and ReLU, partial tiles on every axis
+    for (variant, s, k, spec) in [
+        (crate::ops::winograd::Variant::F2x2, Shape::map(16, 9, 13), [1, 3, 3], ConvSpec::d2(3, 1, 1, true)),
+        (crate::ops::winograd::Variant::F2x4x4, Shape::new(16, 3, 7, 9), [3, 3, 3], ConvSpec::d3(3, 1, 1, true)),
+    ] {
+        let cw = conv_weights(15, 16, 16, k);
+        let so = spec.out_shape(s, 16, cw.k)?;
+        let x = seeded(16, s.numel());
+        let (want, _) = reference::conv::conv(&x, s, &cw, &spec, None);
+        let tx = upload(gpu, s, &x, "x")?;
+        let out = poisoned(gpu, so, "y")?;
+        let slabs = std::sync::Arc::new(crate::ops::winograd::Slabs::with_sizes(gpu, 6 << 20, 6 << 20)?);
+        let w = GpuConvWeights::winograd(gpu, &cw, &spec, variant, &slabs)?;
+        let op = conv(gpu, (&tx).into(), (&out).into(), &w, &spec, None, None)?;
+        let name = if k[0] == 1 { "conv2d 16->16 3x3 winograd F(2x2)" } else { "conv3d 16->16 3x3x3 winograd F(2x4x4)" };
+        v.push(check(name, op, out, want, vec![tx]));
+    }
     // conv3d, the heads' narrow tile (one output group, 3-tap rows sharing a texel window):
     // 8 -> 2 channels, dilation 1, no ReLU
     {

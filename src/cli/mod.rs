@@ -82,7 +82,7 @@ pub struct DeviceArgs {
 
 impl DeviceArgs {
     /// Opens the device `--adapter` (else `DRNET_ADAPTER`, else auto) names and runs its
-    /// self-check (every kernel once on tiny inputs against the CPU's answers; about 0.3 s on
+    /// self-check (every kernel once on tiny inputs against the CPU's answers; about 0.8-1.0 s on
     /// lavapipe once its shaders are compiled), so a driver that computes wrong results stops
     /// the command with an error instead of giving wrong depth.
     pub fn open(&self) -> CliResult<Arc<Gpu>> {
