@@ -1,7 +1,8 @@
 //! Renders `shaders/conv.wgsl.in` into the convolution kernel: its register tile
 //! (4 x OC4 output channels x XT x positions, `src/ops/conv_tile.rs`) is unrolled here because
 //! WGSL cannot keep an indexed array in registers; the same tile serves the direct convolution
-//! and the Winograd convolution's batched GEMM. Renders `shaders/winograd.wgsl.in` too: the
+//! and, at GEMM_XT positions (one entry point each), the Winograd convolution's batched GEMM.
+//! Renders `shaders/winograd.wgsl.in` too: the
 //! Winograd input and output transforms (`src/ops/winograd_mats.rs`), written out as
 //! straight-line code. The results are written to `OUT_DIR` (never committed, so they cannot go
 //! stale) and included by `src/ops/conv.rs` and `src/ops/winograd.rs`.
@@ -43,7 +44,7 @@ fn loads(ind: usize) -> String {
     lines.join("\n")
 }
 
-/// The batched GEMM's loads: XT positions 8 apart (8 lanes load 8 consecutive vec4s), always
+/// The batched GEMM's loads: xt positions 8 apart (8 lanes load 8 consecutive vec4s), always
 /// in range.
 fn gemm_loads(ind: usize, xt: u32) -> String {
     let lines: Vec<String> = (0..xt).map(|i| format!("{}let v{i} = vin[at + {}u];", sp(ind), 8 * i)).collect();
@@ -101,7 +102,7 @@ fn guarded(blocks: Vec<(u32, Vec<String>)>, ind: usize) -> Vec<String> {
     out
 }
 
-/// One tap: weights of 4 x OC4 output channels times the XT inputs v0.. (or the row window
+/// One tap: weights of 4 x OC4 output channels times the xt inputs v0.. (or the row window
 /// u_shift..), with the weights shared by subgroup broadcasts or loaded by every lane.
 fn tap(ind: usize, shift: Option<u32>, xt: u32) -> String {
     let pad = |j: u32| ind + if cond(j) > 0 { 4 } else { 0 };
