@@ -1,9 +1,10 @@
 //! The multiply-add rate the adapter's compiler reaches on code that needs no memory at all:
 //! a loop of independent `a = a * m + c` chains per lane, with K vec4 accumulators (on lavapipe
 //! at 256 bits a vec4 is 4 AVX2 registers: K = 2 fits the 16 registers, K = 8 and 32 spill, as
-//! the convolution tiles do),
-//! optionally with the multiplier shared by `subgroupBroadcast` as the convolution shares its
-//! weights. A ceiling for every kernel of the engine on that adapter, to set beside a host
+//! the convolution tiles do), U multiply-adds per write of an accumulator (the loop-carried
+//! value: lavapipe blends each write with the loop's lane mask; the GEMM's tile does 4 per
+//! write), optionally with the multiplier shared by `subgroupBroadcast` as the convolution shares
+//! its weights. A ceiling for every kernel of the engine on that adapter, to set beside a host
 //! float32 matrix product (numpy's `a @ b`).
 //!
 //!     cargo bench --bench arith_peak
@@ -12,9 +13,10 @@
 use drnet_wgpu::Gpu;
 use std::time::Instant;
 
-/// The shader of K accumulators, `iters` loop steps; `broadcast`: the multiplier comes from
-/// lane 0..3 by subgroupBroadcast each step (the device must have subgroups).
-fn shader(k: usize, broadcast: bool) -> String {
+/// The shader of K accumulators, U multiply-adds per accumulator write a loop step;
+/// `broadcast`: the multiplier comes from lanes 0..3 by subgroupBroadcast each step (the device
+/// must have subgroups).
+fn shader(k: usize, u: usize, broadcast: bool) -> String {
     let mut s = String::from(
         "@group(0) @binding(0) var<storage, read_write> out: array<vec4<f32>>;\n\
          @group(0) @binding(1) var<uniform> n: vec4<u32>;\n\
@@ -33,7 +35,11 @@ fn shader(k: usize, broadcast: bool) -> String {
         s += "let mb = m;\n";
     }
     for i in 0..k {
-        s += &format!("a{i} = a{i} * mb + c;\n");
+        let mut e = format!("a{i}");
+        for _ in 0..u {
+            e = format!("({e} * mb + c)");
+        }
+        s += &format!("a{i} = {e};\n");
     }
     s += "}\nvar sum = vec4<f32>(0.0);\n";
     for i in 0..k {
@@ -51,12 +57,12 @@ fn main() {
     let out = gpu.device.create_buffer(&wgpu::BufferDescriptor { label: Some("out"), size: groups as u64 * 64 * 16, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false });
     use wgpu::util::DeviceExt;
     let n = gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some("n"), contents: bytemuck::cast_slice(&[iters, 0, 0, 0]), usage: wgpu::BufferUsages::UNIFORM });
-    let mut cases = vec![(2, false), (8, false), (32, false)];
+    let mut cases = vec![(2, 1, false), (8, 1, false), (32, 1, false), (8, 4, false), (32, 4, false)];
     if gpu.use_subgroups() {
-        cases.extend([(2, true), (32, true)]);
+        cases.extend([(32, 1, true), (32, 4, true)]);
     }
-    for (k, broadcast) in cases {
-        let module = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("peak"), source: wgpu::ShaderSource::Wgsl(shader(k, broadcast).into()) });
+    for (k, u, broadcast) in cases {
+        let module = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("peak"), source: wgpu::ShaderSource::Wgsl(shader(k, u, broadcast).into()) });
         let pipeline = gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some("peak"),
             layout: None,
@@ -88,8 +94,9 @@ fn main() {
             gpu.wait().expect("wait");
             best = best.min(t.elapsed().as_secs_f64());
         }
-        // a multiply and an add per component: 8 FLOP per vec4 accumulator and step
-        let flop = groups as f64 * 64.0 * iters as f64 * k as f64 * 8.0;
-        println!("{k:>3} vec4 accumulators{:<28} {:>8.1} ms {:>8.1} GFLOP/s", if broadcast { ", multiplier by subgroupBroadcast" } else { "" }, best * 1e3, flop / best / 1e9);
+        // a multiply and an add per component: 8 FLOP per vec4 multiply-add
+        let flop = groups as f64 * 64.0 * iters as f64 * (k * u) as f64 * 8.0;
+        let what = format!("{k:>2} vec4 accumulators, {u} multiply-add(s) a write{}", if broadcast { ", multiplier by subgroupBroadcast" } else { "" });
+        println!("{what:<76} {:>8.1} ms {:>8.1} GFLOP/s", best * 1e3, flop / best / 1e9);
     }
 }
