@@ -13,7 +13,11 @@ use std::fmt::Write as _;
 mod tile {
     include!("src/ops/conv_tile.rs");
 }
-use tile::{GEMM_XT, MAX_OC4 as GROUPS, XT};
+use tile::{MAX_OC4 as GROUPS, XT};
+
+/// Positions a lane of the Winograd GEMM's entry points `gemm_x4`, `gemm_x8` (which one a
+/// variant runs: `ops::winograd::gemm_tile`).
+const GEMM_XT: [u32; 2] = [4, 8];
 
 #[allow(dead_code)]
 mod wino {
@@ -248,7 +252,7 @@ fn wino_entries(in_entry: &str, out_entry: &str, tile_m: [u32; 3]) -> String {
 }
 
 /// The batched GEMM's entry points `gemm_x{xt}`: the register tile of the direct kernel
-/// (4 x OC4 output channels) at xt positions a lane (see `ops::winograd::gemm_positions`).
+/// (4 x OC4 output channels) at xt positions a lane (see `ops::winograd::gemm_tile`).
 fn gemm_entries() -> String {
     let mut s = String::new();
     for xt in GEMM_XT {

@@ -39,7 +39,7 @@ pub struct GpuConvWeights {
 mod tile {
     include!("conv_tile.rs");
 }
-pub(crate) use tile::{GEMM_XT, MAX_OC4};
+pub(crate) use tile::MAX_OC4;
 pub(crate) const WINDOW: u64 = 64 << 10;
 pub(crate) const WINDOW_MATS: u32 = (WINDOW / 64) as u32;
 

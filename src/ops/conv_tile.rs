@@ -6,5 +6,3 @@
 pub const XT: u32 = 8;
 /// Most output channel groups one invocation computes.
 pub const MAX_OC4: u32 = 4;
-/// Positions per lane of the Winograd GEMM's entry points (`gemm_x4`, `gemm_x8`).
-pub const GEMM_XT: [u32; 2] = [4, 8];

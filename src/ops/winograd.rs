@@ -9,7 +9,7 @@
 //!    V = BT d B along each axis into the transformed-input tensor;
 //! 2. one channel GEMM per transformed tap xi, M[xi] = U[xi] V[xi] (the `gemm_x4` / `gemm_x8`
 //!    entries of `shaders/conv.wgsl.in`: the direct kernel's 16-channel register tile at 4 or 8
-//!    positions a lane, [`gemm_positions`], and subgroup-broadcast weights), U the weights
+//!    positions a lane, [`gemm_tile`], and subgroup-broadcast weights), U the weights
 //!    transformed on the CPU (G g GT, f64);
 //! 3. output transform (`out_*`): per tile and output channel group, AT m A, bias, residual,
 //!    ReLU, the outputs inside the output tensor.
@@ -233,15 +233,16 @@ fn gemm_oc4(cout4: u32) -> u32 {
     [4, 2, 1].into_iter().find(|&t| t <= crate::ops::conv::MAX_OC4 && t <= cout4).unwrap_or(1)
 }
 
-/// Positions a lane of the batched GEMM for `variant` (its entry point `gemm_x{n}`): 4 for the 2D
-/// variants, 8 for the 3D ones. Measured on lavapipe (Mesa 25.0.7, AVX2): the 128 -> 128 F(2x2)
-/// GEMM at 136 x 240 takes 130-137 ms at 4 against 152-166 ms at 8 (LLVM spills most of the
-/// 128 accumulators of the 8-position tile), while the 3D cost filtering ran about 7 % slower at 4.
-fn gemm_positions(variant: Variant) -> u32 {
+/// The batched GEMM's positions a lane for `variant` and its entry point (rendered by build.rs
+/// for each of its `GEMM_XT`): 4 for the 2D variants, 8 for the 3D ones. Measured on
+/// lavapipe (Mesa 25.0.7, AVX2): the 128 -> 128 F(2x2) GEMM at 136 x 240 takes 130-137 ms at 4
+/// against 152-166 ms at 8 (LLVM spills most of the 128 accumulators of the 8-position tile),
+/// while the 3D cost filtering ran about 7 % slower at 4.
+fn gemm_tile(variant: Variant) -> (u32, &'static str) {
     if variant.kernel()[0] == 1 {
-        4
+        (4, "gemm_x4")
     } else {
-        8
+        (8, "gemm_x8")
     }
 }
 
@@ -430,9 +431,7 @@ pub(crate) fn encode(
     let (in_entry, out_entry) = variant.entries();
     let p_in = gpu.pipeline(&SHADER, &[], in_entry, &[])?;
     let p_out = gpu.pipeline(&SHADER, &[], out_entry, &[])?;
-    let gxt = gemm_positions(variant);
-    debug_assert!(crate::ops::conv::GEMM_XT.contains(&gxt), "no gemm_x{gxt} entry point");
-    let entry = if gxt == 4 { "gemm_x4" } else { "gemm_x8" };
+    let (gxt, entry) = gemm_tile(variant);
     let p_gemm = gpu.pipeline(&crate::ops::conv::SHADER, defines, entry, &[("OC4", w.oc4 as f64)])?;
     let mut flags = 0;
     if spec.relu {
