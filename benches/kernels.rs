@@ -162,7 +162,8 @@ impl Bench<'_> {
         drop(owned);
     }
 
-    /// Median wall time of `op` over `runs` runs after a warm-up run.
+    /// Median wall time of `op` over `runs` runs after a warm-up run (the minimum with
+    /// `DRNET_BENCH_MIN=1`, steadier where other work shares the cores).
     fn median(&self, op: &Op) -> f64 {
         let g = self.gpu;
         run(g, &[op]).unwrap();
@@ -174,6 +175,9 @@ impl Bench<'_> {
             })
             .collect();
         times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        if std::env::var_os("DRNET_BENCH_MIN").is_some() {
+            return times[0];
+        }
         times[times.len() / 2]
     }
 
