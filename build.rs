@@ -48,25 +48,52 @@ fn loads(ind: usize) -> String {
     lines.join("\n")
 }
 
-/// The batched GEMM's loads: xt positions 8 apart (8 lanes load 8 consecutive vec4s), always
-/// in range.
+/// Where the batched GEMM's position i of a lane lies from the lane's first: positions come in
+/// adjacent pairs, 16 apart (8 lanes cover 16 consecutive vec4s a pair), always in range.
+fn gemm_col(i: u32) -> u32 {
+    16 * (i / 2) + i % 2
+}
+
+/// The batched GEMM's loads: with INT64 a pair of positions a `vec4<u64>` load (two f32 a
+/// component), else a `vec4<f32>` load a position.
 fn gemm_loads(ind: usize, xt: u32) -> String {
-    let lines: Vec<String> = (0..xt).map(|i| format!("{}let v{i} = vin[at + {}u];", sp(ind), 8 * i)).collect();
+    let mut lines = vec!["// #if INT64".to_string()];
+    for h in 0..xt / 2 {
+        lines.push(format!("{}let q{h} = vin[(at + {}u) >> 1u];", sp(ind), gemm_col(2 * h)));
+        for (i, a, b) in [(2 * h, "x", "y"), (2 * h + 1, "z", "w")] {
+            lines.push(format!("{}let v{i} = vec4<f32>(lo32(q{h}.{a}), hi32(q{h}.{a}), lo32(q{h}.{b}), hi32(q{h}.{b}));", sp(ind)));
+        }
+    }
+    lines.push("// #else".into());
+    lines.extend((0..xt).map(|i| format!("{}let v{i} = vin[at + {}u];", sp(ind), gemm_col(i))));
+    lines.push("// #endif".into());
     lines.join("\n")
 }
 
-/// The batched GEMM's stores: group j of the tile into its layer, when the layer has it.
+/// The batched GEMM's stores: group j of the tile into its layer, when the layer has it (with
+/// INT64 a pair of positions a store).
 fn gemm_fin(xt: u32) -> String {
-    let blocks = (0..GROUPS)
-        .map(|j| {
-            let ind = if cond(j) > 0 { 8 } else { 4 };
-            let mut lines = vec![format!("{}if (oc0 + {j}u < cout4) {{", sp(ind))];
-            lines.extend((0..xt).map(|i| format!("{}mout[out + {j}u * VW * VH + {}u] = a{j}{i};", sp(ind + 4), 8 * i)));
-            lines.push(format!("{}}}", sp(ind)));
-            (j, lines)
-        })
-        .collect();
-    guarded(blocks, 4).join("\n")
+    let blocks = |int64: bool| {
+        (0..GROUPS)
+            .map(|j| {
+                let ind = if cond(j) > 0 { 8 } else { 4 };
+                let mut lines = vec![format!("{}if (oc0 + {j}u < cout4) {{", sp(ind))];
+                if int64 {
+                    lines.extend((0..xt / 2).map(|h| format!("{}mout[(out + {j}u * VW * VH + {}u) >> 1u] = pair(a{j}{}, a{j}{});", sp(ind + 4), gemm_col(2 * h), 2 * h, 2 * h + 1)));
+                } else {
+                    lines.extend((0..xt).map(|i| format!("{}mout[out + {j}u * VW * VH + {}u] = a{j}{i};", sp(ind + 4), gemm_col(i))));
+                }
+                lines.push(format!("{}}}", sp(ind)));
+                (j, lines)
+            })
+            .collect()
+    };
+    let mut out = vec!["// #if INT64".to_string()];
+    out.extend(guarded(blocks(true), 4));
+    out.push("// #else".into());
+    out.extend(guarded(blocks(false), 4));
+    out.push("// #endif".into());
+    out.join("\n")
 }
 
 /// a_ji += m_j * input i: v_i (one tap's loads), or u_(i + shift) (a row window).
@@ -266,7 +293,7 @@ fn gemm_x{xt}(
 // #endif
 ) {{
     // this workgroup's {xt} x 8 positions of each of the block's 8 rows
-    let pos = (li >> 3u) * VW + wg.x * {}u + (li & 7u);
+    let pos = (li >> 3u) * VW + wg.x * {}u + 2u * (li & 7u);
 // #if SUBGROUPS
     let lane = sg_lane & 7u;
 // #endif

@@ -80,6 +80,11 @@ fn print_adapters(choice_text: &str, adapter: Option<&str>) -> CliResult<()> {
         if f.subgroups && !gpu.use_subgroups() { "; not used by the kernels: fewer than 8 lanes" } else { "" }
     );
     say!(
+        "  int64        {}{}",
+        yes(f.shader_int64),
+        if gpu.wide_memory_ops() { " (the Winograd GEMM moves its data 64 bits a component: a CPU adapter)" } else { "" }
+    );
+    say!(
         "  timestamps   {} (inside passes: {}; bench uses them when present)",
         yes(f.timestamps),
         yes(f.timestamps_in_passes)

@@ -84,6 +84,8 @@ pub struct GpuOptions {
 pub struct EngineFeatures {
     pub shader_f16: bool,
     pub subgroups: bool,
+    /// 64-bit integers in shaders (`u64`).
+    pub shader_int64: bool,
     pub timestamps: bool,
     /// Timestamps may be written inside compute passes (per-layer timing).
     pub timestamps_in_passes: bool,
@@ -208,6 +210,7 @@ impl Gpu {
             for f in [
                 wgpu::Features::SHADER_F16,
                 wgpu::Features::SUBGROUP,
+                wgpu::Features::SHADER_INT64,
                 wgpu::Features::TIMESTAMP_QUERY,
                 wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES,
                 wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS,
@@ -251,6 +254,7 @@ impl Gpu {
         let features = EngineFeatures {
             shader_f16: f.contains(wgpu::Features::SHADER_F16),
             subgroups: f.contains(wgpu::Features::SUBGROUP),
+            shader_int64: f.contains(wgpu::Features::SHADER_INT64),
             timestamps: f.contains(wgpu::Features::TIMESTAMP_QUERY),
             timestamps_in_passes: f.contains(
                 wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES,
@@ -389,6 +393,25 @@ impl Gpu {
     /// least the 8 lanes the kernels share data across.
     pub fn use_subgroups(&self) -> bool {
         self.features.subgroups && self.info.subgroup_min_size >= 8
+    }
+
+    /// Whether storage-buffer loads and stores go 64 bits a component (`u64`, two f32 a
+    /// component): on CPU drivers, where lavapipe compiles every lane-varying storage-buffer
+    /// access as a loop over the lanes with a branch per lane and per component, so a
+    /// `vec4<u64>` moves twice the data of a `vec4<f32>` for the same code (measured:
+    /// docs/performance.md, "64-bit loads"). GPUs keep 32-bit accesses (not measured there).
+    pub fn wide_memory_ops(&self) -> bool {
+        self.features.shader_int64 && self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    /// The `// #if` names of the convolution and Winograd GEMM shader for this device.
+    pub fn conv_defines(&self) -> &'static [&'static str] {
+        match (self.use_subgroups(), self.wide_memory_ops()) {
+            (true, true) => &["SUBGROUPS", "INT64"],
+            (true, false) => &["SUBGROUPS"],
+            (false, true) => &["INT64"],
+            (false, false) => &[],
+        }
     }
 
     pub fn describe(&self) -> String {

@@ -243,7 +243,7 @@ pub(crate) fn encode_conv(
 ) -> Result<()> {
     let si = input.shape();
     let so = output.shape();
-    let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
+    let defines = gpu.conv_defines();
     // 3-tap rows at x dilation and stride 1 share one texel window (see the shader); it pays
     // where texel loads bound the kernel, the narrow tiles (measured: 1.7x at OC4 = 1, no
     // gain at OC4 = 4, so those keep the smaller pipeline)

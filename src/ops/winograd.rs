@@ -427,7 +427,7 @@ pub(crate) fn encode(
     if slab == 0 {
         return Err(Error::InvalidArgument(format!("winograd conv: {} -> {} channels do not fit the slab buffers", w.cin, w.cout)));
     }
-    let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
+    let defines = gpu.conv_defines();
     let (in_entry, out_entry) = variant.entries();
     let p_in = gpu.pipeline(&SHADER, &[], in_entry, &[])?;
     let p_out = gpu.pipeline(&SHADER, &[], out_entry, &[])?;
