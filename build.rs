@@ -60,9 +60,7 @@ fn gemm_loads(ind: usize, xt: u32) -> String {
     let mut lines = vec!["// #if INT64".to_string()];
     for h in 0..xt / 2 {
         lines.push(format!("{}let q{h} = vin[(at + {}u) >> 1u];", sp(ind), gemm_col(2 * h)));
-        for (i, a, b) in [(2 * h, "x", "y"), (2 * h + 1, "z", "w")] {
-            lines.push(format!("{}let v{i} = vec4<f32>(lo32(q{h}.{a}), hi32(q{h}.{a}), lo32(q{h}.{b}), hi32(q{h}.{b}));", sp(ind)));
-        }
+        lines.push(format!("{}let v{} = first(q{h});\n{}let v{} = second(q{h});", sp(ind), 2 * h, sp(ind), 2 * h + 1));
     }
     lines.push("// #else".into());
     lines.extend((0..xt).map(|i| format!("{}let v{i} = vin[at + {}u];", sp(ind), gemm_col(i))));

@@ -57,7 +57,7 @@ impl Shader {
 
 /// Shared WGSL helpers, by the name `// #include NAME` uses (`shaders/lib/NAME.wgsl`).
 pub const INCLUDES: &[(&str, &str)] =
-    &[("tensor", include_str!("../../shaders/lib/tensor.wgsl")), ("fusion", include_str!("../../shaders/lib/fusion.wgsl")), ("rigid", include_str!("../../shaders/lib/rigid.wgsl"))];
+    &[("tensor", include_str!("../../shaders/lib/tensor.wgsl")), ("fusion", include_str!("../../shaders/lib/fusion.wgsl")), ("rigid", include_str!("../../shaders/lib/rigid.wgsl")), ("pairs", include_str!("../../shaders/lib/pairs.wgsl"))];
 
 /// Resolves `src`'s directives (comment lines): `// #include NAME` (once per module; nested
 /// includes allowed), `// #if NAME`, `// #if !NAME`, `// #else`, `// #endif` (nestable).
