@@ -399,7 +399,8 @@ impl Gpu {
     /// component): on CPU drivers, where lavapipe compiles every lane-varying storage-buffer
     /// access as a loop over the lanes with a branch per lane and per component, so a
     /// `vec4<u64>` moves twice the data of a `vec4<f32>` for the same code (measured:
-    /// docs/performance.md, "64-bit loads"). GPUs keep 32-bit accesses (not measured there).
+    /// docs/performance.md, "The GEMM's loads, revisited"). GPUs keep 32-bit accesses (not
+    /// measured there).
     pub fn wide_memory_ops(&self) -> bool {
         self.features.shader_int64 && self.info.device_type == wgpu::DeviceType::Cpu
     }
