@@ -47,6 +47,16 @@ fn seeded(n: usize, seed: u32) -> Vec<f32> {
         .collect()
 }
 
+/// The time a bench line reports from its runs: the median, or the minimum with
+/// `DRNET_BENCH_MIN=1` (steadier where other work shares the cores).
+fn typical(mut times: Vec<f64>) -> f64 {
+    times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    if std::env::var_os("DRNET_BENCH_MIN").is_some() {
+        return times[0];
+    }
+    times[times.len() / 2]
+}
+
 impl Bench<'_> {
     fn wanted(&self, name: &str) -> bool {
         self.filter.as_ref().is_none_or(|f| name.contains(f.as_str()))
@@ -64,8 +74,7 @@ impl Bench<'_> {
             times.push(t.elapsed().as_secs_f64());
             cpu.push(cpu_seconds().zip(c).map(|(b, a)| b - a));
         }
-        times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        let t = times[times.len() / 2];
+        let t = typical(times);
         let gflops = 2.0 * op.macs as f64 / t / 1e9;
         // on a CPU adapter, work per CPU-second of this process tells kernel changes apart
         // even when other processes share the cores
@@ -162,23 +171,18 @@ impl Bench<'_> {
         drop(owned);
     }
 
-    /// Median wall time of `op` over `runs` runs after a warm-up run (the minimum with
-    /// `DRNET_BENCH_MIN=1`, steadier where other work shares the cores).
+    /// Typical wall time of `op` over `runs` runs after a warm-up run (see [`typical`]).
     fn median(&self, op: &Op) -> f64 {
         let g = self.gpu;
         run(g, &[op]).unwrap();
-        let mut times: Vec<f64> = (0..self.runs)
+        let times: Vec<f64> = (0..self.runs)
             .map(|_| {
                 let t = Instant::now();
                 run(g, &[op]).unwrap();
                 t.elapsed().as_secs_f64()
             })
             .collect();
-        times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        if std::env::var_os("DRNET_BENCH_MIN").is_some() {
-            return times[0];
-        }
-        times[times.len() / 2]
+        typical(times)
     }
 
     /// For kernels where MACs make no sense: time and a rate of `amount` `unit`s per second.

@@ -236,7 +236,7 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
         }
         dispatches.extend(op.dispatches);
     }
-    let defines = gpu.conv_defines();
+    let defines: &[&str] = if gpu.use_subgroups() { &["SUBGROUPS"] } else { &[] };
     let pipeline = gpu.pipeline(&SHADER, defines, "main", &[])?;
     let cout4 = n / 4;
     let params = Params { size: [so.w, so.h, so.d, cout4], io: [maps[0].1 / 4, output.group, w.relu as u32, 0], rb: [maps[1].1 / 4, 0, 0, 0] };
