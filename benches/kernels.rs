@@ -122,8 +122,15 @@ impl Bench<'_> {
             weight: seeded((cout * s.c * taps) as usize, 7).iter().map(|v| v * 0.05).collect(),
             bias: None,
         };
-        // the refinement's rows come after the disparity regression (winograd::Role)
-        let role = if name.contains("refinement") { winograd::Role::AfterRegression } else { winograd::Role::BeforeRegression };
+        // the role the engine gives the layer (winograd::Role): the refinement's rows come after
+        // the disparity regression, rows 23-28 are the 128-channel feature blocks
+        let role = if name.contains("refinement") {
+            winograd::Role::AfterRegression
+        } else if name.contains("rows 23-28") {
+            winograd::Role::Features128
+        } else {
+            winograd::Role::BeforeRegression
+        };
         let picked = winograd::choose(&cw, &spec, &self.slabs, role);
         let mut algos = vec![(None, format!("{name} [direct]{}", if picked.is_none() { "*" } else { "" }))];
         for v in winograd::Variant::ALL {
@@ -331,7 +338,8 @@ fn main() {
     b.conv("conv3d head 32->2 48x136x240", Shape::new(32, d4, h4, w4), 2, k3, ConvSpec::d3(3, 1, 1, false));
     b.conv("conv2d 32->32 272x480", Shape::map(32, 2 * h4, 2 * w4), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 64->64 136x240", Shape::map(64, h4, w4), 64, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
-    b.conv("conv2d 128->128 136x240", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+    b.conv("conv2d 128->128 136x240 (rows 23-28)", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
+    b.conv("conv2d 128->128 136x240 dil 2 (rows 23-28)", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 2, true));
     b.conv("conv2d 128->128 136x240 dil 15", Shape::map(128, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 15, true));
     b.conv("conv2d 704->128 136x240", Shape::map(704, h4, w4), 128, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));
     b.conv("conv2d 32->32 544x960 (refinement)", Shape::map(32, 544, 960), 32, [1, 3, 3], ConvSpec::d2(3, 1, 1, true));

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::Op;
-use crate::model::graph::{Graph, GraphOutput, Kind, Slice, REFINEMENT};
+use crate::model::graph::{Graph, GraphOutput, Kind, Slice, FEATURES_128, REFINEMENT};
 use crate::model::Network;
 use crate::model::plan::{plan, Plan};
 use crate::ops::conv::{conv, scratch_shape, GpuConvWeights};
@@ -46,7 +46,13 @@ impl GpuWeights {
             .into_iter()
             .filter_map(|n| match n.kind {
                 Kind::Conv { layer, spec } => {
-                    let role = if n.stage == REFINEMENT { Role::AfterRegression } else { Role::BeforeRegression };
+                    let role = if n.stage == REFINEMENT {
+                        Role::AfterRegression
+                    } else if layer.starts_with(FEATURES_128) {
+                        Role::Features128
+                    } else {
+                        Role::BeforeRegression
+                    };
                     Some((layer, (spec, role)))
                 }
                 _ => None,

@@ -55,6 +55,9 @@ pub enum Kind {
 /// The refinement network's stage name (the convolutions after the disparity regression).
 pub const REFINEMENT: &str = "refinement";
 
+/// The layer-name prefix of the feature extractor's 128-channel residual blocks (rows 23-28).
+pub const FEATURES_128: &str = "feature.stage128.";
+
 #[derive(Clone, Debug)]
 pub struct Node {
     /// The table row(s) and module name, e.g. "row 34 pool.conv34".
@@ -305,7 +308,7 @@ impl Builder {
         }
         let dil128 = cfg.dilations_128();
         for (i, d) in dil128.iter().enumerate() {
-            let name = format!("feature.stage128.{i}");
+            let name = format!("{FEATURES_128}{i}");
             x = if i + 1 == dil128.len() {
                 self.res_block_into("rows 23-28", &name, x, slot(64, 128), *d)?
             } else {

@@ -252,6 +252,11 @@ pub enum Role {
     /// Before the disparity regression: its error reaches the soft-argmax over the cost
     /// volume, which amplifies it (feature extraction, pooling, cost filtering).
     BeforeRegression,
+    /// The feature extractor's 128-channel residual blocks (rows 23-28): before the
+    /// regression too, but F(4x4)'s error there keeps every output within its bounds, where
+    /// on the 32- and 64-channel stages or on the pooling's convolutions it does not
+    /// (measured layer group by layer group: docs/performance.md).
+    Features128,
     /// After it (the refinement network): its error adds to the outputs directly.
     AfterRegression,
 }
@@ -260,11 +265,12 @@ pub enum Role {
 /// pays (measured on lavapipe: docs/performance.md), else None (the direct kernel).
 ///
 /// By default, before the disparity regression, F(2x4x4, 3x3x3) for the 3x3x3 convolutions and
-/// F(2x2, 3x3) for the 3x3 ones; after it (the refinement network), F(4x4, 3x3). These keep the
-/// network's outputs within the bounds it is tested to against PyTorch and against the CPU
-/// reference graph: the larger float error of F(4, 3) is benign along two axes of the cost
-/// filtering and after the regression, but not on the 2D feature maps the cost volume is built
-/// from (docs/performance.md has the measurements). `DRNET_WINOGRAD=off` runs every layer with
+/// F(2x2, 3x3) for the 3x3 ones, except the 128-channel feature blocks; there and after the
+/// regression (the refinement network), F(4x4, 3x3). These keep the network's outputs within
+/// the bounds it is tested to against PyTorch and against the CPU reference graph: the larger
+/// float error of F(4, 3) is benign along two axes of the cost filtering, on the 128-channel
+/// feature blocks and after the regression, but not on the rest of the 2D layers the cost
+/// volume is built from (docs/performance.md has the measurements). `DRNET_WINOGRAD=off` runs every layer with
 /// the direct kernel, `f2` every layer with F(2), `f4` every layer with F(4) (faster, and over
 /// those bounds).
 pub fn choose(cw: &ConvWeights, spec: &ConvSpec, slabs: &Slabs, role: Role) -> Option<Variant> {
