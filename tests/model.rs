@@ -356,37 +356,10 @@ fn row37_maps_in_two_tensors_on_a_small_allocation_limit() {
 /// The golden cases are small networks with random weights. The shipped weights are the
 /// paper's full depth (3 + 15 + 6 feature blocks, every Winograd variant the engine picks for
 /// them): on a crop of the sample pair, the GPU graph equals the CPU-reference graph to the
-/// same bound, output by output.
+/// same bound, output by output (`tests/winograd_f4.rs`: the same with F(4, 3) everywhere).
 #[test]
 fn default_weights_gpu_graph_equals_cpu_graph() {
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let file = WeightFile::open(&repo.join("weights/drnet-default.safetensors")).unwrap();
-    let net = Network::load(&file).unwrap();
-    // 128 x 64 of the motorcycle's middle, where both views see texture
-    let (x0, y0, w, h) = (120usize, 90usize, 128u32, 64u32);
-    let crop = |name: &str| {
-        let im = drnet_wgpu::io::load_rgb(repo.join("samples").join(name)).unwrap();
-        let mut rgb = Vec::with_capacity(3 * (w * h) as usize);
-        for y in y0..y0 + h as usize {
-            rgb.extend_from_slice(&im.data[3 * (y * im.width + x0)..3 * (y * im.width + x0 + w as usize)]);
-        }
-        RgbImage::new(w as usize, h as usize, rgb).unwrap()
-    };
-    let (left, right) = (crop("left.png"), crop("right.png"));
-    let (hp, wp) = net.config.padded(h, w);
-    assert_eq!((hp, wp), (h, w), "the crop needs no padding");
-    let graph = graph::build(&net.config, hp, wp, GraphOptions { all_heads: true, intermediates: true, regression: Regression::SoftArgmax }).unwrap();
-    let l = normalize_pad(&left.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
-    let r = normalize_pad(&right.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
-    let run = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
-    let engine = Engine::new(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &file).unwrap();
-    let names: Vec<GraphOutput> = graph.outputs.keys().copied().collect();
-    let got = engine.trace(&left, &right, &names).unwrap();
-    for name in names {
-        let (got, want) = (&got[&name].1, run.output(&graph, name).unwrap());
-        assert!(got.iter().all(|v| v.is_finite()), "{name}: unwritten output");
-        let e = rel_l2(got, want);
-        eprintln!("default weights, GPU vs CPU {name}: {e:.2e}");
+    for (name, e) in shipped_weights_gpu_vs_cpu_graph() {
         assert!(e < 1e-5, "default weights, GPU vs CPU graph, {name}: relative L2 {e:.3e}");
     }
 }
