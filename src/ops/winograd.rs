@@ -16,7 +16,7 @@
 //!
 //! Dilation is handled on the dilated grid: a tile is m outputs `dilation` apart. Tiles are cut
 //! into slabs so that the transformed tensors V and M fit two storage buffers of fixed size
-//! ([`Slabs`], 64 + 32 MiB) whatever the layer; every Winograd layer of a network shares them.
+//! ([`Slabs`], 54 + 27 MiB) whatever the layer; every Winograd layer of a network shares them.
 
 use crate::error::{Error, Result};
 use crate::gpu::kernel::Dispatch;
@@ -158,12 +158,22 @@ pub struct Slabs {
     m: wgpu::Buffer,
 }
 
-/// The default sizes: V 64 MiB (row 34's 704 channels x 36 taps fit one block), M 32 MiB.
-const V_BYTES: u64 = 64 << 20;
-const M_BYTES: u64 = 32 << 20;
+/// Bytes of one block of tiles of `groups` channel groups at `taps` transformed taps in V or M.
+const fn block_bytes(groups: u64, taps: u64) -> u64 {
+    groups * taps * BLOCK as u64 * 16
+}
+
+/// The default sizes, sized to the network's layers (54 + 27 MiB): V holds two blocks of the
+/// 96 -> 32 F(2x4x4) layers (rows 44, 52, 60; 144 taps) and so also two of row 34 (704 -> 128)
+/// at F(2x2) and one at F(4x4); M holds three blocks of a 32 -> 32 F(2x4x4) layer, the most
+/// common. Where input and output channels are equal, M bounds a slab; V bounds it on the
+/// 96 -> 32 and 704 -> 128 layers. Sized so (64 + 32 MiB before), the network's peak device
+/// memory at 960x540 refined stays under 1.0 GB with F(4x4)'s larger weights on rows 23-28.
+const V_BYTES: u64 = 2 * block_bytes(96 / 4, 144);
+const M_BYTES: u64 = 3 * block_bytes(32 / 4, 144);
 
 impl Slabs {
-    /// The default pair (96 MiB; less where the device binds less).
+    /// The default pair (81 MiB; less where the device binds less).
     pub fn new(gpu: &Gpu) -> Result<Slabs> {
         let max = gpu.limits.max_storage_buffer_binding_size;
         Slabs::with_sizes(gpu, V_BYTES.min(max), M_BYTES.min(max))
