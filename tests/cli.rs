@@ -387,6 +387,13 @@ fn bench_runs_small_and_its_json_parses() {
     let gmac: f64 = stages.iter().map(|s| s["gmac"].as_f64().unwrap()).sum();
     assert!((gmac - j["total_gmac"].as_f64().unwrap()).abs() < 1e-9);
     assert!(j["layers"].as_array().unwrap().len() > stages.len());
+    // each convolution's kind names its algorithm: the direct kernel (stride 2), F(2x2) and
+    // F(4x4) in 2D (rows 23-28 and the refinement on F(4x4)), F(2x4x4) in 3D
+    let kinds: Vec<&str> = j["layers"].as_array().unwrap().iter().filter_map(|l| l["kind"].as_str()).collect();
+    for want in ["conv", "conv F(2x2)", "conv F(4x4)", "conv F(2x4x4)"] {
+        assert!(kinds.contains(&want), "no layer of kind '{want}': {kinds:?}");
+    }
+    assert!(stdout.contains("conv F(4x4)"), "the table names the kinds:\n{stdout}");
     assert!(j["total_ms"].as_f64().unwrap() > 0.0);
     assert_eq!(j["peak_memory_bytes"].as_u64(), Some(j["activation_bytes"].as_u64().unwrap() + j["weight_bytes"].as_u64().unwrap()));
     // without a weight file: the default architecture with seeded random weights

@@ -20,7 +20,9 @@ Without --weights the default architecture (maxdisp 192, the paper's block count
 refinement unless --unrefined) runs with seeded random weights of the right shapes, so the
 architecture's speed can be measured without a trained file.
 
-Each stage (or, with --per-layer, each layer) runs in its own compute pass. Its time comes from
+Each stage (or, with --per-layer, each layer, its kind beside it: a convolution's names the
+Winograd tile it runs with, e.g. conv F(4x4), or plain conv for the direct kernel) runs in its
+own compute pass. Its time comes from
 GPU timestamps written at the pass's begin and end when the adapter has them, else from the
 wall clock around submitting it alone and waiting. The table gives each row's median over the runs
 and its share of the sum of those medians; the total is the median of the runs' totals.
@@ -131,11 +133,11 @@ fn row_json(r: &Row, total_ms: f64) -> serde_json::Value {
 /// shares are of, so that they add up to 100 %.
 fn print_table(title: &str, rows: &[Row], total_ms: f64, with_kind: bool) {
     let width = rows.iter().map(|r| r.name.chars().count()).max().unwrap_or(5).clamp(5, 60);
-    let kind = if with_kind { format!(" {:<12}", "kind") } else { String::new() };
+    let kind = if with_kind { format!(" {:<13}", "kind") } else { String::new() };
     say!("{:<width$}{kind} {:>11} {:>9} {:>9} {:>7}", title, "time ms", "GMac", "GFLOP/s", "share");
     for r in rows {
         let name: String = r.name.chars().take(width).collect();
-        let kind = if with_kind { format!(" {:<12}", r.kind) } else { String::new() };
+        let kind = if with_kind { format!(" {:<13}", r.kind) } else { String::new() };
         say!(
             "{:<width$}{kind} {:>11.2} {:>9.3} {:>9.2} {:>6.1}%",
             name,

@@ -385,7 +385,7 @@ pub fn conv(
             Some(v) => format!("conv {si} k{:?} -> {so} winograd {v}", w.k),
             None => format!("conv {si} k{:?} -> {so}", w.k),
         },
-        kind: "conv",
+        kind: w.winograd.map_or("conv", Variant::kind),
         dispatches,
         macs: w.cout as u64 * w.cin as u64 * taps * (so.d * so.h * so.w) as u64,
         owned,

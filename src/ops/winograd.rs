@@ -82,6 +82,17 @@ impl Variant {
         self.tile().iter().map(|&m| if m == 1 { 1 } else { m + 2 }).product()
     }
 
+    /// The kind of a convolution op that runs it (`Op::kind`; `bench --per-layer` prints it).
+    pub fn kind(self) -> &'static str {
+        match self {
+            Variant::F2x2x2 => "conv F(2x2x2)",
+            Variant::F2x2 => "conv F(2x2)",
+            Variant::F4x4 => "conv F(4x4)",
+            Variant::F4x4x4 => "conv F(4x4x4)",
+            Variant::F2x4x4 => "conv F(2x4x4)",
+        }
+    }
+
     /// The entry points of its input and output transforms.
     fn entries(self) -> (&'static str, &'static str) {
         let (input, output, _) = VARIANTS[self.index()];
