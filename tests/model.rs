@@ -7,9 +7,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use drnet_wgpu::model::{cpu, graph, GraphOptions, GraphOutput, Network, WeightFile};
-use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
-use drnet_wgpu::reference::image::normalize_pad;
+use drnet_wgpu::model::{GraphOutput, Network, WeightFile};
 use drnet_wgpu::{Engine, InferOptions, Regression, RgbImage, Shape};
 
 struct Golden {
@@ -115,39 +113,30 @@ fn golden_without_refinement() {
 
 /// The GPU graph against the CPU-reference graph built with `regression`, output by output;
 /// returns the CPU graph's refined disparity (padded size) and the engine.
-fn gpu_vs_cpu_graph(regression: Regression) -> (Vec<f32>, Engine) {
+fn golden_gpu_vs_cpu_graph(regression: Regression) -> (Vec<f32>, Engine) {
     let case = "tiny_refine";
     let g = golden(case);
     let file = WeightFile::open(&weights_path(case)).unwrap();
-    let net = Network::load(&file).unwrap();
     let (left, right) = (g.image("left"), g.image("right"));
-    let (h, w) = (left.height as u32, left.width as u32);
-    let (hp, wp) = net.config.padded(h, w);
-    let graph = graph::build(&net.config, hp, wp, GraphOptions { all_heads: true, intermediates: true, regression }).unwrap();
-    let l = normalize_pad(&left.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
-    let r = normalize_pad(&right.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
-    let run = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
+    let check = gpu_vs_cpu_graph(&file, &left, &right, regression);
+    let refined = check.cpu.output(&check.graph, GraphOutput::DispRefined).unwrap();
     if regression == Regression::SoftArgmax {
         // CPU graph vs PyTorch
-        let e = rel_l2(&crop(run.output(&graph, GraphOutput::DispRefined).unwrap(), Shape::map(1, hp, wp), h, w), g.get("disp_refined"));
+        let (h, w) = (left.height as u32, left.width as u32);
+        let (hp, wp) = check.engine.config().padded(h, w);
+        let e = rel_l2(&crop(refined, Shape::map(1, hp, wp), h, w), g.get("disp_refined"));
         assert!(e < 1e-4, "CPU graph vs PyTorch: {e:.3e}");
     }
-    // GPU vs CPU on every output
-    let engine = Engine::new(Arc::new(drnet_wgpu::Gpu::from_env().unwrap()), &file).unwrap().with_regression(regression);
-    let names: Vec<GraphOutput> = graph.outputs.keys().copied().collect();
-    let got = engine.trace(&left, &right, &names).unwrap();
-    for name in names {
-        let e = rel_l2(&got[&name].1, run.output(&graph, name).unwrap());
-        eprintln!("GPU vs CPU ({regression}) {name}: {e:.2e}");
+    for &(name, e) in &check.errors {
         assert!(e < 1e-5, "GPU vs CPU graph ({regression}), {name}: relative L2 {e:.3e}");
     }
-    (run.output(&graph, GraphOutput::DispRefined).unwrap().to_vec(), engine)
+    (refined.to_vec(), check.engine)
 }
 
 /// The GPU graph equals the CPU-reference graph, output by output.
 #[test]
 fn gpu_graph_equals_cpu_graph() {
-    gpu_vs_cpu_graph(Regression::SoftArgmax);
+    golden_gpu_vs_cpu_graph(Regression::SoftArgmax);
 }
 
 /// With the mode-window regression too; `infer` runs that graph, and the window changes the
@@ -155,8 +144,8 @@ fn gpu_graph_equals_cpu_graph() {
 #[test]
 fn mode_window_gpu_graph_equals_cpu_graph() {
     let how = Regression::ModeWindow { radius: 4 };
-    let (soft, _) = gpu_vs_cpu_graph(Regression::SoftArgmax);
-    let (window, engine) = gpu_vs_cpu_graph(how);
+    let (soft, _) = golden_gpu_vs_cpu_graph(Regression::SoftArgmax);
+    let (window, engine) = golden_gpu_vs_cpu_graph(how);
     assert_eq!(engine.regression(), how);
     let e = rel_l2(&window, &soft);
     assert!(e > 1e-3, "the mode window made no difference: {e:.3e}");

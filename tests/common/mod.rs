@@ -135,45 +135,61 @@ pub fn conv_weights(seed: u64, cout: u32, cin: u32, k: [u32; 3], bias: bool) -> 
     }
 }
 
-/// The shipped weights (`weights/drnet-default.safetensors`, the paper's full depth) on a
-/// 128x64 crop of the sample pair's middle, where both views see texture: the relative L2
-/// error of every graph output of the GPU graph against the CPU-reference graph (f64
-/// accumulation), unwritten outputs caught. About 20 s of CPU graph on a 2-core machine.
-pub fn shipped_weights_gpu_vs_cpu_graph() -> Vec<(drnet_wgpu::model::GraphOutput, f64)> {
-    use drnet_wgpu::model::{cpu, graph, GraphOptions, GraphOutput, Network, WeightFile};
+/// The GPU graph of `file` against its CPU-reference graph (f64 accumulation), both built with
+/// `regression` and every output, on a pair (padded as the engine pads it).
+pub struct GraphCheck {
+    pub graph: drnet_wgpu::model::Graph,
+    pub cpu: drnet_wgpu::model::cpu::CpuRun,
+    pub engine: drnet_wgpu::Engine,
+    /// The relative L2 error of each output, GPU against CPU (unwritten outputs caught).
+    pub errors: Vec<(drnet_wgpu::model::GraphOutput, f64)>,
+}
+
+pub fn gpu_vs_cpu_graph(file: &drnet_wgpu::model::WeightFile, left: &drnet_wgpu::RgbImage, right: &drnet_wgpu::RgbImage, regression: drnet_wgpu::Regression) -> GraphCheck {
+    use drnet_wgpu::model::{cpu, graph, GraphOptions, GraphOutput, Network};
     use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
     use drnet_wgpu::reference::image::normalize_pad;
-    use drnet_wgpu::{Engine, Regression, RgbImage};
-    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let file = WeightFile::open(&repo.join("weights/drnet-default.safetensors")).unwrap();
-    let net = Network::load(&file).unwrap();
-    let (x0, y0, w, h) = (120usize, 90usize, 128u32, 64u32);
-    let crop = |name: &str| {
-        let im = drnet_wgpu::io::load_rgb(repo.join("samples").join(name)).unwrap();
-        let mut rgb = Vec::with_capacity(3 * (w * h) as usize);
-        for y in y0..y0 + h as usize {
-            rgb.extend_from_slice(&im.data[3 * (y * im.width + x0)..3 * (y * im.width + x0 + w as usize)]);
-        }
-        RgbImage::new(w as usize, h as usize, rgb).unwrap()
-    };
-    let (left, right) = (crop("left.png"), crop("right.png"));
+    let net = Network::load(file).unwrap();
+    let (h, w) = (left.height as u32, left.width as u32);
     let (hp, wp) = net.config.padded(h, w);
-    assert_eq!((hp, wp), (h, w), "the crop needs no padding");
-    let graph = graph::build(&net.config, hp, wp, GraphOptions { all_heads: true, intermediates: true, regression: Regression::SoftArgmax }).unwrap();
+    let graph = graph::build(&net.config, hp, wp, GraphOptions { all_heads: true, intermediates: true, regression }).unwrap();
     let l = normalize_pad(&left.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let r = normalize_pad(&right.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
-    let run = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
-    let engine = Engine::new(std::sync::Arc::new(Gpu::from_env().unwrap()), &file).unwrap();
+    let cpu = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
+    let engine = drnet_wgpu::Engine::new(std::sync::Arc::new(Gpu::from_env().unwrap()), file).unwrap().with_regression(regression);
     let names: Vec<GraphOutput> = graph.outputs.keys().copied().collect();
-    let got = engine.trace(&left, &right, &names).unwrap();
-    names
+    let got = engine.trace(left, right, &names).unwrap();
+    let errors = names
         .into_iter()
         .map(|name| {
-            let (got, want) = (&got[&name].1, run.output(&graph, name).unwrap());
+            let (got, want) = (&got[&name].1, cpu.output(&graph, name).unwrap());
             assert!(got.iter().all(|v| v.is_finite()), "{name}: unwritten output");
             let e = rel_l2(got, want);
-            eprintln!("shipped weights, GPU vs CPU graph {name}: {e:.2e}");
+            eprintln!("GPU vs CPU graph ({regression}) {name}: {e:.2e}");
             (name, e)
         })
-        .collect()
+        .collect();
+    GraphCheck { graph, cpu, engine, errors }
+}
+
+/// [`gpu_vs_cpu_graph`] of the shipped weights (`weights/drnet-default.safetensors`, the
+/// paper's full depth) on a 128x64 crop of the sample pair's middle, where both views see
+/// texture, with the soft-argmax. About 20 s of CPU graph on a 2-core machine.
+pub fn shipped_weights_gpu_vs_cpu_graph() -> Vec<(drnet_wgpu::model::GraphOutput, f64)> {
+    use drnet_wgpu::model::WeightFile;
+    use drnet_wgpu::RgbImage;
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let file = WeightFile::open(&repo.join("weights/drnet-default.safetensors")).unwrap();
+    let (x0, y0, w, h) = (120usize, 90usize, 128usize, 64usize);
+    let crop = |name: &str| {
+        let im = drnet_wgpu::io::load_rgb(repo.join("samples").join(name)).unwrap();
+        let mut rgb = Vec::with_capacity(3 * w * h);
+        for y in y0..y0 + h {
+            rgb.extend_from_slice(&im.data[3 * (y * im.width + x0)..3 * (y * im.width + x0 + w)]);
+        }
+        RgbImage::new(w, h, rgb).unwrap()
+    };
+    let check = gpu_vs_cpu_graph(&file, &crop("left.png"), &crop("right.png"), drnet_wgpu::Regression::SoftArgmax);
+    assert_eq!(check.engine.config().padded(h as u32, w as u32), (h as u32, w as u32), "the crop needs no padding");
+    check.errors
 }
