@@ -212,7 +212,7 @@ impl Slabs {
 
     /// Blocks of tiles one slab holds for `cin4` -> `cout4` channel groups at `taps` taps.
     fn blocks(&self, cin4: u32, cout4: u32, taps: u32) -> u32 {
-        let per_block = |groups: u32| groups as u64 * taps as u64 * BLOCK as u64 * 16;
+        let per_block = |groups: u32| block_bytes(groups as u64, taps as u64);
         (self.v.size() / per_block(cin4)).min(self.m.size() / per_block(cout4)).min(u32::MAX as u64) as u32
     }
 }
@@ -291,9 +291,9 @@ pub enum Role {
 /// the bounds it is tested to against PyTorch and against the CPU reference graph: the larger
 /// float error of F(4, 3) is benign along two axes of the cost filtering, on the 128-channel
 /// feature blocks and after the regression, but not on the rest of the 2D layers the cost
-/// volume is built from (docs/performance.md has the measurements). `DRNET_WINOGRAD=off` runs every layer with
-/// the direct kernel, `f2` every layer with F(2), `f4` every layer with F(4) (faster, and over
-/// those bounds).
+/// volume is built from (docs/performance.md has the measurements). `DRNET_WINOGRAD=off` runs
+/// every layer with the direct kernel, `f2` every layer with F(2), `f4` every layer with F(4)
+/// (faster, and over those bounds on the random-weight golden networks: docs/usage.md).
 pub fn choose(cw: &ConvWeights, spec: &ConvSpec, slabs: &Slabs, role: Role) -> Option<Variant> {
     // tiny channel counts: the transforms' loads and stores outweigh the multiplies saved
     if cw.cin < 16 || cw.cout < 16 {
