@@ -20,13 +20,13 @@ Without --weights the default architecture (maxdisp 192, the paper's block count
 refinement unless --unrefined) runs with seeded random weights of the right shapes, so the
 architecture's speed can be measured without a trained file.
 
-Each stage (or, with --per-layer, each layer, its kind beside it: a convolution's names the
-Winograd tile it runs with, e.g. conv F(4x4), or plain conv for the direct kernel) runs in its
-own compute pass. Its time comes from
+Each stage (or, with --per-layer, each layer) runs in its own compute pass. Its time comes from
 GPU timestamps written at the pass's begin and end when the adapter has them, else from the
 wall clock around submitting it alone and waiting. The table gives each row's median over the runs
 and its share of the sum of those medians; the total is the median of the runs' totals.
-GFLOP/s counts 2 FLOP per multiply-accumulate of useful work. Peak device memory is the planned
+GFLOP/s counts 2 FLOP per multiply-accumulate of useful work. With --per-layer each row's
+kind names a convolution's algorithm: its Winograd tile (conv F(4x4), conv F(2x4x4), ...) or
+plain conv for the direct kernel. Peak device memory is the planned
 activations plus the weights (plus the post-processing's maps with --subpixel / --median).
 
 With --scale S the network runs at the input size times S, as `infer --scale S` runs it.
