@@ -13,8 +13,8 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use drnet_wgpu::fusion::reference::{self as fref, DepthFrame, MeshParams};
-use drnet_wgpu::fusion::{Pose, RaycastView, TsdfParams, Volume};
+use drnet_wgpu::fusion::reference as fref;
+use drnet_wgpu::fusion::{DepthFrame, HostVolume, MeshParams, Pose, RaycastView, TsdfParams, Volume};
 use drnet_wgpu::Gpu;
 
 use drnet_wgpu::fusion::geom::add;
@@ -47,7 +47,7 @@ fn room_blocks() -> (usize, f64) {
     let (w, d, h) = (5.0, 5.0, 3.0);
     let k = default_intrinsics(640, 480);
     let p = TsdfParams { voxel_size: 0.01, truncation: 0.04, depth_min: 0.1, depth_max: 8.0, weight_cap: 64.0, block_budget: 1 << 22 };
-    let mut vol = fref::Volume::new(p).unwrap();
+    let mut vol = HostVolume::new(p).unwrap();
     let t = Instant::now();
     // world z up: the room is [0, w] x [0, d] x [0, h]
     let centre = [w / 2.0, d / 2.0, h / 2.0];
@@ -169,7 +169,7 @@ fn main() {
     }
     let hits = view.read().unwrap().depth.iter().filter(|&&d| d > 0.0).count();
     println!("raycast one 640x480 view: median {:.1} ms ({hits} pixels hit)", median(&mut times));
-    let back = vol.to_reference().unwrap();
+    let back = vol.to_host().unwrap();
     let t = Instant::now();
     let maps = fref::raycast(&back, &k, &pose).unwrap();
     let hits = maps.depth.iter().filter(|&&d| d > 0.0).count();
@@ -193,7 +193,7 @@ fn main() {
     if want("cpu") {
 
     // the CPU reference (one thread) on the same frames, for scale
-    let mut cpu = fref::Volume::new(p).unwrap();
+    let mut cpu = HostVolume::new(p).unwrap();
     let mut times = Vec::new();
     for (i, (view, pose)) in views.iter().zip(&poses).enumerate().take(4) {
         let frame = DepthFrame { color: Some(colors[i]), ..DepthFrame::new(&view.depth.data) };

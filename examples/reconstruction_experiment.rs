@@ -26,11 +26,11 @@ use std::time::Instant;
 
 use clap::Parser;
 use drnet_wgpu::fusion::metrics::{evaluate_meshes, normal_error, visible_part, MeshMetrics, MetricOptions, NormalError, TriangleBvh};
-use drnet_wgpu::fusion::reference::{preview, PreviewMode};
+use drnet_wgpu::fusion::frame::{preview, write_preview_png};
 use drnet_wgpu::fusion::sequence::{StereoOptions, StereoSequence};
-use drnet_wgpu::fusion::stereo::DepthParams;
+use drnet_wgpu::fusion::depth::DepthParams;
 use drnet_wgpu::fusion::trajectory::{ate, Ate};
-use drnet_wgpu::fusion::{Pose, Reconstruction, ReconstructionParams, TsdfParams};
+use drnet_wgpu::fusion::{Pose, PreviewMode, Reconstruction, ReconstructionParams, TsdfParams};
 use drnet_wgpu::io::{read_pfm, read_pfm_map, write_pfm_map, FloatMap};
 use drnet_wgpu::{Engine, Gpu, InferOptions};
 use serde::Serialize;
@@ -219,7 +219,7 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
     let to_depth = |d: &[f32]| -> Vec<f32> { d.iter().map(|&x| if x.is_finite() && x > 0.0 { fb / (x + seq.camera.doffs as f32) } else { 0.0 }).collect() };
     let mut disp_rows = Vec::new();
     // KinectFusion's normals: of the bilateral-filtered depth, the tracker's filter
-    let icp = drnet_wgpu::fusion::tracking::IcpParams { depth_min: a.depth_min, depth_max: a.depth_max, ..drnet_wgpu::fusion::tracking::IcpParams::for_voxel(a.voxel) };
+    let icp = drnet_wgpu::fusion::icp::IcpParams { depth_min: a.depth_min, depth_max: a.depth_max, ..drnet_wgpu::fusion::icp::IcpParams::for_voxel(a.voxel) };
     let sources: Vec<(&str, DisparityOf)> = {
         let mut v: Vec<(&str, DisparityOf)> = vec![
             ("exact", Box::new(|f: &Frame| f.gt_disp.clone())),
@@ -343,7 +343,7 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
             let tag = format!("{}-{}", c.slug, poses.to_lowercase());
             drnet_wgpu::io::write_mesh_ply(out.join("meshes").join(format!("{tag}.ply")), &mesh, drnet_wgpu::io::PlyFormat::BinaryLittleEndian)?;
             let maps = rec.raycast(&k, &fig_pose)?;
-            drnet_wgpu::fusion::reference::write_preview_png(out.join("previews").join(format!("{tag}.png")), &maps, PreviewMode::Shaded)?;
+            write_preview_png(out.join("previews").join(format!("{tag}.png")), &maps, PreviewMode::Shaded)?;
             panels.push((tag.clone(), preview(&maps, PreviewMode::Shaded)));
             let metrics = evaluate_meshes(&mesh, &gt_seen, &MetricOptions { tau, ..Default::default() })?;
             let d = p2p(&mesh);

@@ -8,7 +8,10 @@
 use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, OnceLock};
 
-use drnet_wgpu::fusion::reference::{self as fref, DepthFrame, MeshParams, PreviewMode, Voxel};
+use drnet_wgpu::fusion::frame::preview;
+use drnet_wgpu::fusion::reference as fref;
+use drnet_wgpu::fusion::tsdf::block_voxel;
+use drnet_wgpu::fusion::{marching_cubes, DepthFrame, HostVolume, MeshParams, PreviewMode, Voxel};
 use drnet_wgpu::fusion::{DeviceFrame, Intrinsics, Pose, RaycastView, TsdfParams, Volume, BLOCK};
 use drnet_wgpu::{Gpu, GpuOptions};
 use rand::{rngs::SmallRng, Rng, SeedableRng};
@@ -70,7 +73,7 @@ fn quantised(c: &[[f32; 3]]) -> Vec<[f32; 3]> {
 /// its per-voxel bound `color_bound` (the 8-bit storage, see the integration test), and the
 /// unobserved voxels identical. Returns (max tsdf error, max weight error, max colour error /
 /// its bound, voxels compared, voxels whose tsdf differs in any bit).
-fn compare(gpu: &fref::Volume, cpu: &fref::Volume, tol: f32, color_bound: &HashMap<([i32; 3], usize), f32>) -> (f32, f32, f32, usize, usize) {
+fn compare(gpu: &HostVolume, cpu: &HostVolume, tol: f32, color_bound: &HashMap<([i32; 3], usize), f32>) -> (f32, f32, f32, usize, usize) {
     assert_eq!(gpu.block_coords(), cpu.block_coords(), "allocated blocks differ");
     let (mut et, mut ew, mut ec, mut n, mut differ) = (0.0f32, 0.0f32, 0.0f32, 0, 0);
     for b in cpu.block_coords() {
@@ -100,7 +103,7 @@ fn compare(gpu: &fref::Volume, cpu: &fref::Volume, tol: f32, color_bound: &HashM
 }
 
 /// Per voxel (block, index), its weight.
-fn weights(v: &fref::Volume) -> HashMap<([i32; 3], usize), f32> {
+fn weights(v: &HostVolume) -> HashMap<([i32; 3], usize), f32> {
     v.blocks().flat_map(|(b, blk)| blk.voxels.iter().enumerate().map(move |(i, x)| ((b, i), x.weight))).collect()
 }
 
@@ -110,7 +113,7 @@ fn weights(v: &fref::Volume) -> HashMap<([i32; 3], usize), f32> {
 /// the GPU's new colour is `round8(a c_gpu + (1 - a) o)`, so `e' <= a e + 0.5 / 255`, plus the
 /// f32 evaluation (3 roundings of values <= 1, and unpacking: 1e-6). `a <= W_old / W_new`
 /// (W_new = min(W + w, cap) <= W + w). A voxel observed once starts at 0.5 / 255 + 1e-6.
-fn update_color_bound(bound: &mut HashMap<([i32; 3], usize), f32>, before: &HashMap<([i32; 3], usize), f32>, after: &fref::Volume) {
+fn update_color_bound(bound: &mut HashMap<([i32; 3], usize), f32>, before: &HashMap<([i32; 3], usize), f32>, after: &HostVolume) {
     for ((b, i), w_new) in weights(after) {
         let w_old = before.get(&(b, i)).copied().unwrap_or(0.0);
         if w_new > w_old {
@@ -142,7 +145,7 @@ fn allocation_and_integration_match_the_reference_voxel_for_voxel() {
     let scene = analytic_scene();
     let p = params(0.01, 0.04, 1 << 14);
     let mut vol = Volume::new(gpu, p).unwrap();
-    let mut cpu = fref::Volume::new(p).unwrap();
+    let mut cpu = HostVolume::new(p).unwrap();
     let mut color_bound = HashMap::new();
     for (f, pose) in arc_poses().iter().enumerate() {
         let sf = SeededFrame::new(&scene, &k, pose, 100 + f as u64);
@@ -160,7 +163,7 @@ fn allocation_and_integration_match_the_reference_voxel_for_voxel() {
         assert_eq!(vol.block_coords().unwrap(), cpu.block_coords(), "frame {f}: allocated blocks");
         assert!(got.warning().is_none());
     }
-    let back = vol.to_reference().unwrap();
+    let back = vol.to_host().unwrap();
     let (et, ew, ec, n, differ) = compare(&back, &cpu, 1e-5, &color_bound);
     eprintln!(
         "integration: {n} observed voxels in {} blocks; max |tsdf error| {et:.3e} ({differ} voxels not bit-identical), \
@@ -201,7 +204,7 @@ fn fused_scene(k: &Intrinsics, p: TsdfParams) -> Volume {
 fn raycast_matches_the_reference_raycast_of_the_same_volume() {
     let k = camera(160, 120, 140.0);
     let vol = fused_scene(&k, params(0.01, 0.04, 1 << 14));
-    let back = vol.to_reference().unwrap();
+    let back = vol.to_host().unwrap();
     let novel = look_at([0.35, -0.3, 0.2], [0.0, 0.05, 1.05]);
     for (name, pose) in [("fusing view", arc_poses()[1]), ("new view", novel)] {
         let want = fref::raycast(&back, &k, &pose).unwrap();
@@ -274,13 +277,13 @@ fn the_budget_refuses_new_blocks_counts_them_and_corrupts_nothing() {
     let mut vol = Volume::new(device(), p).unwrap();
     let ra = vol.integrate(&DepthFrame::new(&da), &k, &pa).unwrap();
     assert_eq!((ra.touched, ra.allocated, ra.refused, ra.active), (ta.len(), ta.len(), 0, ta.len()));
-    let before = vol.to_reference().unwrap();
+    let before = vol.to_host().unwrap();
     let rb = vol.integrate(&DepthFrame::new(&db), &k, &pb).unwrap();
     eprintln!("budget {budget}: frame B {rb:?}");
     assert_eq!((rb.touched, rb.allocated, rb.refused, rb.active), (tb.len(), room, tb.len() - room, room));
     assert_eq!((rb.blocks, rb.overflow), (budget as usize, 0));
     assert!(rb.warning().is_some_and(|w| w.contains(&format!("{} new blocks not allocated", tb.len() - room))), "{:?}", rb.warning());
-    let after = vol.to_reference().unwrap();
+    let after = vol.to_host().unwrap();
     assert_eq!(after.block_count(), budget as usize);
     for b in before.block_coords() {
         let (x, y) = (before.block(b).unwrap(), after.block(b).unwrap());
@@ -291,7 +294,7 @@ fn the_budget_refuses_new_blocks_counts_them_and_corrupts_nothing() {
     let got_b: Vec<[i32; 3]> = after.block_coords().into_iter().filter(|b| !before.contains_block(*b)).collect();
     assert!(got_b.iter().all(|b| tb_set.contains(b)), "B got a block it does not touch");
     // the reference, given the same blocks for B, integrates them to the same voxels
-    let mut cpu = fref::Volume::new(TsdfParams { block_budget: room as u32, ..p }).unwrap();
+    let mut cpu = HostVolume::new(TsdfParams { block_budget: room as u32, ..p }).unwrap();
     cpu.allocate_blocks(got_b.iter().copied());
     let want = fref::integrate(&mut cpu, &DepthFrame::new(&db), &k, &pb).unwrap();
     assert_eq!((want.allocation.touched, want.allocation.refused, want.allocation.active()), (rb.touched, rb.refused, rb.active));
@@ -336,19 +339,19 @@ fn blocks_that_collide_in_the_hash_are_all_found() {
     let rep = vol.allocate_blocks(&keys).unwrap();
     assert_eq!((rep.touched, rep.allocated, rep.refused), (80, 0, 0), "every colliding block is found again");
 
-    let mut cpu = fref::Volume::new(p).unwrap();
+    let mut cpu = HostVolume::new(p).unwrap();
     cpu.allocate_blocks(keys.iter().copied());
     let plane = |i: usize, b: [i32; 3]| (b[2] * BLOCK) as f64 * v as f64 + 0.0437 + i as f64 * 1e-4;
     for (i, &b) in keys.iter().enumerate() {
         let z = plane(i, b);
         let blk = cpu.block_mut(b).unwrap();
         for (j, vox) in blk.voxels.iter_mut().enumerate() {
-            let g = fref::volume::block_voxel(b, j);
+            let g = block_voxel(b, j);
             *vox = Voxel { tsdf: ((z - g[2] as f64 * v as f64) / mu as f64).clamp(-1.0, 1.0) as f32, weight: 1.0, color: [0.5; 3] };
         }
     }
-    let gpu_vol = Volume::from_reference(device(), &cpu).unwrap();
-    let back = gpu_vol.to_reference().unwrap();
+    let gpu_vol = Volume::from_host(device(), &cpu).unwrap();
+    let back = gpu_vol.to_host().unwrap();
     assert_eq!(back.block_coords(), cpu.block_coords());
     for b in &keys {
         assert!(back.block(*b).unwrap().voxels.iter().zip(&cpu.block(*b).unwrap().voxels).all(|(x, y)| x.tsdf == y.tsdf && x.weight == y.weight));
@@ -448,7 +451,7 @@ fn device_buffers_fuse_as_host_slices() {
         let b = dev.integrate_device(&DeviceFrame { depth: &d, color: Some(&c), confidence: Some(&w) }, &k, pose).unwrap();
         assert_eq!(a, b, "frame {f}");
     }
-    let (a, b) = (host.to_reference().unwrap(), dev.to_reference().unwrap());
+    let (a, b) = (host.to_host().unwrap(), dev.to_host().unwrap());
     assert_eq!(a.block_coords(), b.block_coords());
     for blk in a.block_coords() {
         assert_eq!(a.block(blk).unwrap(), b.block(blk).unwrap(), "block {blk:?}");
@@ -468,7 +471,7 @@ fn end_to_end_an_analytic_scene_fuses_to_a_mesh_on_its_surfaces() {
     let (v, mu) = (0.01f32, 0.04f32);
     let p = params(v, mu, 1 << 14);
     let vol = fused_scene(&k, p);
-    let mut cpu = fref::Volume::new(p).unwrap();
+    let mut cpu = HostVolume::new(p).unwrap();
     let (mut d_max, r_max) = (0.0f64, norm(pixel_ray(&k, 0, 0)));
     for pose in arc_poses() {
         let view = render(&scene, &k, &pose);
@@ -477,7 +480,7 @@ fn end_to_end_an_analytic_scene_fuses_to_a_mesh_on_its_surfaces() {
     }
     let bound = (mu + v) as f64 + 0.71 * d_max * r_max / 140.0;
     let (mesh, [read_s, mesh_s]) = vol.extract_mesh_timed(&MeshParams::default()).unwrap();
-    let want = fref::marching_cubes(&cpu, &MeshParams::default());
+    let want = marching_cubes(&cpu, &MeshParams::default());
     let errs = check_mesh_on_scene(&mesh, &scene, bound, v);
     let close = |a: usize, b: usize| a.abs_diff(b) * 1000 <= b;
     assert!(close(mesh.vertex_count(), want.vertex_count()) && close(mesh.triangle_count(), want.triangle_count()));
@@ -507,7 +510,7 @@ fn end_to_end_an_analytic_scene_fuses_to_a_mesh_on_its_surfaces() {
     view.write_preview_png(&path, PreviewMode::Shaded).unwrap();
     let back = drnet_wgpu::io::load_rgb(&path).unwrap();
     assert_eq!((back.width, back.height), (160, 120));
-    let shaded = fref::preview(&view.read().unwrap(), PreviewMode::Shaded);
+    let shaded = preview(&view.read().unwrap(), PreviewMode::Shaded);
     assert!(shaded.iter().filter(|&&x| x > 0).count() > 160 * 120, "the preview shows the scene");
 }
 
@@ -524,7 +527,7 @@ fn without_optional_features_a_frame_fuses_the_same() {
     let sf = SeededFrame::new(&scene, &k, &pose, 300);
     let (ra, rb) = (a.integrate(&sf.frame(), &k, &pose).unwrap(), b.integrate(&sf.frame(), &k, &pose).unwrap());
     assert_eq!(ra, rb);
-    let (va, vb) = (a.to_reference().unwrap(), b.to_reference().unwrap());
+    let (va, vb) = (a.to_host().unwrap(), b.to_host().unwrap());
     assert_eq!(va.block_coords(), vb.block_coords());
     for blk in va.block_coords() {
         assert_eq!(va.block(blk).unwrap(), vb.block(blk).unwrap(), "block {blk:?}");

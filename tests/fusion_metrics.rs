@@ -232,7 +232,7 @@ fn tilted_plane() -> (Vec<f32>, Vec<[f32; 3]>, drnet_wgpu::fusion::Intrinsics) {
 #[test]
 fn normal_error_of_a_depth_map() {
     use drnet_wgpu::fusion::metrics::normal_error;
-    use drnet_wgpu::fusion::tracking::IcpParams;
+    use drnet_wgpu::fusion::icp::IcpParams;
     let (depth, gt, k) = tilted_plane();
     let filter = IcpParams { depth_min: 0.3, depth_max: 5.0, ..IcpParams::default() };
     let raw = normal_error(&depth, &gt, &k, None, None).unwrap();

@@ -5,11 +5,11 @@
 
 use std::collections::{HashMap, HashSet};
 
-use drnet_wgpu::fusion::reference::mc_tables::{case_index, tri_table, CORNERS, EDGES};
-use drnet_wgpu::fusion::reference::{
-    self as fref, allocate, integrate, marching_cubes, raycast, DepthFrame, MeshParams, PreviewMode, Volume, Voxel,
-};
-use drnet_wgpu::fusion::{block_of, Intrinsics, Mesh, Pose, TsdfParams, BLOCK};
+use drnet_wgpu::fusion::frame::{preview, write_preview_png};
+use drnet_wgpu::fusion::mc_tables::{case_index, tri_table, CORNERS, EDGES};
+use drnet_wgpu::fusion::reference::{self as fref, allocate, integrate, raycast};
+use drnet_wgpu::fusion::tsdf::block_voxel;
+use drnet_wgpu::fusion::{block_of, marching_cubes, DepthFrame, HostVolume, Intrinsics, Mesh, MeshParams, Pose, PreviewMode, TsdfParams, Voxel, BLOCK};
 use rand::{rngs::SmallRng, Rng, SeedableRng};
 
 mod common;
@@ -103,7 +103,7 @@ fn mc_table_uses_exactly_the_crossed_edges_of_every_case() {
 #[test]
 fn mc_random_field_is_closed_and_encloses_exactly_the_negative_voxels() {
     let v = 0.01;
-    let mut vol = Volume::new(params(v, 0.04, 1000)).unwrap();
+    let mut vol = HostVolume::new(params(v, 0.04, 1000)).unwrap();
     vol.allocate_region([0.0; 3], [0.15; 3]);
     assert_eq!(vol.block_count(), 8);
     let mut rng = SmallRng::seed_from_u64(19);
@@ -167,7 +167,7 @@ fn single_pixel_frame() -> (Intrinsics, Pose, Vec<f32>, HashSet<[i32; 3]>) {
 #[test]
 fn a_single_pixel_allocates_exactly_its_band_blocks() {
     let (k, pose, depth, want) = single_pixel_frame();
-    let mut vol = Volume::new(params(0.01, 0.04, 1000)).unwrap();
+    let mut vol = HostVolume::new(params(0.01, 0.04, 1000)).unwrap();
     let rep = allocate(&mut vol, &DepthFrame::new(&depth), &k, &pose).unwrap();
     assert_eq!((rep.touched, rep.allocated, rep.refused), (12, 12, 0));
     let got: HashSet<[i32; 3]> = vol.block_coords().into_iter().collect();
@@ -188,7 +188,7 @@ fn a_single_pixel_allocates_exactly_its_band_blocks() {
         }
     }
     // pixels a confidence map excludes allocate nothing
-    let mut vol = Volume::new(params(0.01, 0.04, 1000)).unwrap();
+    let mut vol = HostVolume::new(params(0.01, 0.04, 1000)).unwrap();
     let conf = vec![0.0f32; 64 * 48];
     let frame = DepthFrame { confidence: Some(&conf), ..DepthFrame::new(&depth) };
     assert_eq!(allocate(&mut vol, &frame, &k, &pose).unwrap().touched, 0);
@@ -198,7 +198,7 @@ fn a_single_pixel_allocates_exactly_its_band_blocks() {
 fn the_block_budget_refuses_new_blocks_and_reports_them() {
     // the 12 blocks of the single pixel with room for 5: 5 allocated, 7 refused
     let (k, pose, depth, want) = single_pixel_frame();
-    let mut vol = Volume::new(params(0.01, 0.04, 5)).unwrap();
+    let mut vol = HostVolume::new(params(0.01, 0.04, 5)).unwrap();
     let rep = integrate(&mut vol, &DepthFrame::new(&depth), &k, &pose).unwrap();
     assert_eq!((rep.allocation.touched, rep.allocation.allocated, rep.allocation.refused), (12, 5, 7));
     assert_eq!(vol.block_count(), 5);
@@ -217,7 +217,7 @@ fn the_block_budget_refuses_new_blocks_and_reports_them() {
     let n_b = fref::integrate::touched_blocks(&p, &DepthFrame::new(&db), &k, &pb).unwrap().len();
     let room = 17;
     assert!(n_b > room);
-    let mut vol = Volume::new(TsdfParams { block_budget: (n_a + room) as u32, ..p }).unwrap();
+    let mut vol = HostVolume::new(TsdfParams { block_budget: (n_a + room) as u32, ..p }).unwrap();
     let ra = integrate(&mut vol, &DepthFrame::new(&da), &k, &pa).unwrap();
     assert_eq!((ra.allocation.allocated, ra.allocation.refused), (n_a, 0));
     let before: Vec<_> = vol.block_coords().into_iter().map(|b| (b, vol.block(b).unwrap().clone())).collect();
@@ -242,7 +242,7 @@ fn blocks_that_collide_in_the_hash_are_all_found() {
     let full = colliding_buckets(4096);
     let keys: Vec<[i32; 3]> = full.iter().take(2).flat_map(|(_, v)| v[..40].iter().copied()).collect();
     assert_eq!(keys.len(), 80, "two buckets of 40 collisions each");
-    let mut vol = Volume::new(params(0.01, 0.04, 80)).unwrap();
+    let mut vol = HostVolume::new(params(0.01, 0.04, 80)).unwrap();
     let rep = vol.allocate_blocks(keys.iter().copied());
     assert_eq!((rep.touched, rep.allocated, rep.refused), (80, 80, 0));
     for (i, &b) in keys.iter().enumerate() {
@@ -282,7 +282,7 @@ fn a_plane_integrates_to_the_clamped_distance() {
     let d = 0.8137f32;
     let depth = vec![d; 64 * 48];
     let (v, mu) = (0.01f32, 0.04f32);
-    let mut vol = Volume::new(params(v, mu, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(v, mu, 1 << 20)).unwrap();
     let rep = integrate(&mut vol, &DepthFrame::new(&depth), &k, &Pose::IDENTITY).unwrap();
     assert_eq!(rep.allocation.refused, 0);
     let mut on_axis = 0;
@@ -300,7 +300,7 @@ fn a_plane_integrates_to_the_clamped_distance() {
     let mut checked = 0;
     for (b, block) in vol.blocks() {
         for (i, vox) in block.voxels.iter().enumerate() {
-            let g = fref::volume::block_voxel(b, i);
+            let g = block_voxel(b, i);
             let p = g.map(|c| c as f64 * v as f64);
             let (u, vv) = (50.0 * p[0] / p[2] + 32.0, 50.0 * p[1] / p[2] + 24.0);
             let sdf = (d as f64 - p[2]) * (1.0 + (p[0] / p[2]).powi(2) + (p[1] / p[2]).powi(2)).sqrt();
@@ -333,7 +333,7 @@ fn a_plane_integrates_to_the_clamped_distance() {
 fn integration_updates_only_the_blocks_the_frame_touches() {
     let k = camera(64, 48, 50.0);
     let n = 64 * 48;
-    let mut vol = Volume::new(params(0.01, 0.04, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(0.01, 0.04, 1 << 20)).unwrap();
     let (near, far) = (vec![0.8137f32; n], vec![1.5f32; n]);
     let ra = integrate(&mut vol, &DepthFrame::new(&near), &k, &Pose::IDENTITY).unwrap();
     assert_eq!(ra.allocation.active(), ra.allocation.touched);
@@ -374,7 +374,7 @@ fn frames_average_with_their_weights_up_to_the_cap() {
     let (dep1, dep2) = (vec![d1; n], vec![d2; n]);
     let (cf1, cf2) = (vec![w1; n], vec![w2; n]);
     let (col1, col2) = (vec![c1; n], vec![c2; n]);
-    let mut vol = Volume::new(params(v, mu, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(v, mu, 1 << 20)).unwrap();
     let f1 = DepthFrame { depth: &dep1, color: Some(&col1), confidence: Some(&cf1) };
     let f2 = DepthFrame { depth: &dep2, color: Some(&col2), confidence: Some(&cf2) };
     integrate(&mut vol, &f1, &k, &Pose::IDENTITY).unwrap();
@@ -402,7 +402,7 @@ fn frames_average_with_their_weights_up_to_the_cap() {
     assert!(both >= 7);
 
     let p = TsdfParams { weight_cap: 2.5, ..params(v, mu, 1 << 20) };
-    let mut vol = Volume::new(p).unwrap();
+    let mut vol = HostVolume::new(p).unwrap();
     let depths = [0.8137f32, 0.8203, 0.8071, 0.8166, 0.8111];
     let gz = 80;
     let z = gz as f64 * v as f64;
@@ -428,10 +428,10 @@ fn invalid_pixels_change_nothing() {
     let k = camera(64, 48, 50.0);
     let n = 64 * 48;
     let p = params(0.01, 0.04, 1 << 20);
-    let mut vol = Volume::new(p).unwrap();
+    let mut vol = HostVolume::new(p).unwrap();
     let dep = vec![0.8137f32; n];
     integrate(&mut vol, &DepthFrame::new(&dep), &k, &Pose::IDENTITY).unwrap();
-    let snapshot = |vol: &Volume| -> Vec<([i32; 3], Vec<[u32; 5]>)> {
+    let snapshot = |vol: &HostVolume| -> Vec<([i32; 3], Vec<[u32; 5]>)> {
         vol.block_coords()
             .into_iter()
             .map(|b| {
@@ -464,7 +464,7 @@ fn invalid_pixels_change_nothing() {
     for (b, now) in snapshot(&vol) {
         let Some(was) = old.get(&b) else { continue };
         for (i, (x, y)) in was.iter().zip(&now).enumerate() {
-            let g = fref::volume::block_voxel(b, i);
+            let g = block_voxel(b, i);
             let pc = g.map(|c| c as f32 * 0.01);
             let (u, vv) = (50.0 * pc[0] / pc[2] + 32.0, 50.0 * pc[1] / pc[2] + 24.0);
             let frac = |x: f32| (x + 0.5 - (x + 0.5).floor()).min((x + 0.5).ceil() - (x + 0.5));
@@ -490,7 +490,7 @@ fn invalid_pixels_change_nothing() {
 #[test]
 fn bad_inputs_are_errors() {
     let k = camera(64, 48, 50.0);
-    let mut vol = Volume::new(params(0.01, 0.04, 100)).unwrap();
+    let mut vol = HostVolume::new(params(0.01, 0.04, 100)).unwrap();
     let short = vec![1.0f32; 64 * 47];
     let err = integrate(&mut vol, &DepthFrame::new(&short), &k, &Pose::IDENTITY).unwrap_err().to_string();
     assert!(err.contains("depth has 3008 values") && err.contains("64x48"), "{err}");
@@ -503,7 +503,7 @@ fn bad_inputs_are_errors() {
     assert!(raycast(&vol, &k, &bad_pose).is_err());
     let bad_k = Intrinsics { fx: 0.0, ..k };
     assert!(integrate(&mut vol, &DepthFrame::new(&dep), &bad_k, &Pose::IDENTITY).is_err());
-    assert!(Volume::new(TsdfParams { truncation: 0.001, ..params(0.01, 0.04, 100) }).is_err());
+    assert!(HostVolume::new(TsdfParams { truncation: 0.001, ..params(0.01, 0.04, 100) }).is_err());
     assert_eq!(vol.block_count(), 0, "failed calls allocate nothing");
 }
 
@@ -533,7 +533,7 @@ fn raycast_of_a_linear_field_is_exact_to_rounding() {
     let m = unit([0.2, -0.1, -1.0]);
     let p0 = [0.0, 0.0, 0.8];
     let c = dot(m, p0);
-    let mut vol = Volume::new(params(v, mu, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(v, mu, 1 << 20)).unwrap();
     vol.allocate_region([-0.75, -0.6, 0.5], [0.75, 0.6, 1.25]);
     vol.fill_with(field(|p| dot(m, p) - c, mu));
     let maps = raycast(&vol, &k, &Pose::IDENTITY).unwrap();
@@ -574,7 +574,7 @@ fn raycast_of_an_integrated_plane_gives_its_depth_and_normal() {
     let k = camera(64, 48, 50.0);
     let d = 0.8137f32;
     let depth = vec![d; 64 * 48];
-    let mut vol = Volume::new(params(0.01, 0.04, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(0.01, 0.04, 1 << 20)).unwrap();
     integrate(&mut vol, &DepthFrame::new(&depth), &k, &Pose::IDENTITY).unwrap();
     let maps = raycast(&vol, &k, &Pose::IDENTITY).unwrap();
     let (mut max_d, mut min_cos) = (0.0f64, 1.0f64);
@@ -611,7 +611,7 @@ fn raycast_of_a_sphere_field_gives_its_depth_and_normals() {
     let k = camera(160, 120, 150.0);
     let (v, mu) = (0.01f32, 0.04f32);
     let sphere = Shape::Sphere { c: [0.03, -0.02, 0.9], r: 0.25 };
-    let mut vol = Volume::new(params(v, mu, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(v, mu, 1 << 20)).unwrap();
     vol.allocate_region([-0.35, -0.4, 0.5], [0.4, 0.35, 1.3]);
     vol.fill_with(field(|p| sphere.sdf(p), mu));
     let maps = raycast(&vol, &k, &Pose::IDENTITY).unwrap();
@@ -655,7 +655,7 @@ fn raycast_of_an_integrated_sphere_gives_its_depth() {
     let k = camera(160, 120, 150.0);
     let sphere = Shape::Sphere { c: [0.03, -0.02, 0.9], r: 0.25 };
     let view = render(&[sphere], &k, &Pose::IDENTITY);
-    let mut vol = Volume::new(params(0.01, 0.04, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(0.01, 0.04, 1 << 20)).unwrap();
     integrate(&mut vol, &DepthFrame::new(&view.depth), &k, &Pose::IDENTITY).unwrap();
     let maps = raycast(&vol, &k, &Pose::IDENTITY).unwrap();
     let (mut max_d, mut checked) = (0.0f64, 0);
@@ -695,7 +695,7 @@ fn marching_cubes_of_a_sphere_is_closed_and_on_the_sphere() {
     let (v, mu) = (0.01f32, 0.04f32);
     let (c, r) = ([0.0131, -0.0077, 0.0213], 0.2037);
     let sphere = Shape::Sphere { c, r };
-    let mut vol = Volume::new(params(v, mu, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(v, mu, 1 << 20)).unwrap();
     let ext = (r + 2.0 * mu as f64) as f32;
     vol.allocate_region([-ext; 3], [ext; 3]);
     vol.fill_with(field(|p| sphere.sdf(p), mu));
@@ -759,7 +759,7 @@ fn marching_cubes_of_a_sphere_is_closed_and_on_the_sphere() {
 #[test]
 fn marching_cubes_makes_no_faces_through_unobserved_or_light_cells() {
     let (v, mu) = (0.01f32, 0.04f32);
-    let mut vol = Volume::new(params(v, mu, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(v, mu, 1 << 20)).unwrap();
     vol.allocate_region([0.0; 3], [0.31, 0.31, 0.15]);
     assert_eq!(vol.block_count(), 32);
     vol.fill_with(|p| {
@@ -800,7 +800,7 @@ fn end_to_end_an_analytic_scene_fuses_to_a_mesh_on_its_surfaces() {
     let k = camera(160, 120, 140.0);
     let scene = analytic_scene();
     let (v, mu) = (0.01f32, 0.04f32);
-    let mut vol = Volume::new(params(v, mu, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(v, mu, 1 << 20)).unwrap();
     let (mut d_max, mut r_max) = (0.0f64, 0.0f64);
     for pose in arc_poses() {
         let view = render(&scene, &k, &pose);
@@ -856,7 +856,7 @@ fn end_to_end_inside_a_sphere_the_mesh_is_within_the_pixel_bound() {
     };
     let views = [([0.1, 0.05, -0.08], [0.0, 0.0, 1.0]), ([-0.1, 0.0, 0.0], [0.6, 0.1, 1.0]), ([0.0, -0.1, 0.1], [-0.6, -0.1, 1.0]),
         ([0.05, 0.1, 0.0], [0.1, 0.5, 1.0]), ([-0.05, -0.05, -0.05], [0.0, -0.5, 1.0])];
-    let mut vol = Volume::new(params(v, mu, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(v, mu, 1 << 20)).unwrap();
     let (mut g_max, mut d_max) = (0.0f64, 0.0f64);
     let (w, h) = (160usize, 120usize);
     for (eye, dir) in views {
@@ -930,11 +930,11 @@ fn preview_shades_the_raycast() {
     let d = 0.8137f32;
     let depth = vec![d; 64 * 48];
     let col = vec![[0.2f32, 0.4, 0.6]; 64 * 48];
-    let mut vol = Volume::new(params(0.01, 0.04, 1 << 20)).unwrap();
+    let mut vol = HostVolume::new(params(0.01, 0.04, 1 << 20)).unwrap();
     integrate(&mut vol, &DepthFrame { color: Some(&col), ..DepthFrame::new(&depth) }, &k, &Pose::IDENTITY).unwrap();
     let maps = raycast(&vol, &k, &Pose::IDENTITY).unwrap();
-    let shaded = fref::preview(&maps, PreviewMode::Shaded);
-    let colored = fref::preview(&maps, PreviewMode::Color);
+    let shaded = preview(&maps, PreviewMode::Shaded);
+    let colored = preview(&maps, PreviewMode::Color);
     assert_eq!(shaded.len(), 64 * 48 * 3);
     let mut n = 0;
     for row in 3..45 {
@@ -958,10 +958,10 @@ fn preview_shades_the_raycast() {
     let away = look_at([0.0, 0.0, 0.0], [0.0, 0.0, -1.0]);
     let empty = raycast(&vol, &k, &away).unwrap();
     assert!(empty.depth.iter().all(|&d| d == 0.0) && empty.normals.iter().all(|n| n[0].is_nan()));
-    assert!(fref::preview(&empty, PreviewMode::Shaded).iter().all(|&b| b == 0));
+    assert!(preview(&empty, PreviewMode::Shaded).iter().all(|&b| b == 0));
 
     let path = std::env::temp_dir().join(format!("drnet-fusion-preview-{}.png", std::process::id()));
-    fref::write_preview_png(&path, &maps, PreviewMode::Shaded).unwrap();
+    write_preview_png(&path, &maps, PreviewMode::Shaded).unwrap();
     let back = drnet_wgpu::io::load_rgb(&path).unwrap();
     std::fs::remove_file(&path).unwrap();
     assert_eq!((back.width, back.height), (64, 48));

@@ -6,8 +6,11 @@
 
 use std::sync::{Arc, OnceLock};
 
-use drnet_wgpu::fusion::stereo::{reference as sref, DepthParams, StereoDepth};
-use drnet_wgpu::fusion::tracking::{IcpParams, Tracker};
+use drnet_wgpu::fusion::depth::DepthParams;
+use drnet_wgpu::fusion::icp::IcpParams;
+use drnet_wgpu::fusion::reference::stereo as sref;
+use drnet_wgpu::fusion::stereo::StereoDepth;
+use drnet_wgpu::fusion::tracking::Tracker;
 use drnet_wgpu::fusion::Intrinsics;
 use drnet_wgpu::fusion::reconstruction::PairTextures;
 use drnet_wgpu::{Gpu, RgbImage};

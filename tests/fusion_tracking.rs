@@ -6,7 +6,10 @@
 use std::sync::{Arc, OnceLock};
 
 use drnet_wgpu::fusion::synthetic::{default_intrinsics, look_at, table_scene, Scene, TABLE_ORIGIN};
-use drnet_wgpu::fusion::tracking::{self, reference as tref, IcpParams, ModelMaps, TrackFailure, Tracker, LEVELS};
+use drnet_wgpu::fusion::icp::{self, IcpParams, TrackFailure, LEVELS};
+use drnet_wgpu::fusion::normals::vertex_normal;
+use drnet_wgpu::fusion::reference::tracking as tref;
+use drnet_wgpu::fusion::tracking::{ModelMaps, Tracker};
 use drnet_wgpu::fusion::{Intrinsics, Pose};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 use rand::{rngs::SmallRng, Rng, SeedableRng};
@@ -41,7 +44,7 @@ fn motion() -> Pose {
     let w = axis.map(|v| v / n * a);
     let c = pose0().t;
     // a turn about the camera centre, then a shift
-    tracking::apply_increment(&Pose::IDENTITY, &[w[0], w[1], w[2], 0.014, -0.01, 0.0107], c)
+    icp::apply_increment(&Pose::IDENTITY, &[w[0], w[1], w[2], 0.014, -0.01, 0.0107], c)
 }
 
 /// Depth of `scene` from `pose` (0 where nothing is hit).
@@ -122,10 +125,10 @@ fn pyramid_and_maps_match_the_reference() {
     }
     tracker.set_frame(&depth).unwrap();
     let want_depth = tref::pyramid(&depth, &k(), &p).unwrap();
-    let ks = tracking::pyramid_intrinsics(&k()).unwrap();
+    let ks = icp::pyramid_intrinsics(&k()).unwrap();
     for l in 0..LEVELS {
         let (d, v, n) = tracker.read_level(l).unwrap();
-        let (wv, wn) = tref::vertex_normal(&want_depth[l], &ks[l]);
+        let (wv, wn) = vertex_normal(&want_depth[l], &ks[l]);
         let (mut ed, mut ev, mut en, mut valid) = (0.0f32, 0.0f32, 0.0f32, 0);
         for i in 0..d.len() {
             let w = want_depth[l][i];
@@ -167,7 +170,7 @@ fn gpu_reduction_equals_the_cpu_reference() {
     let mut tracker = Tracker::new(gpu, &k(), p).unwrap();
     tracker.set_frame(&depth).unwrap();
     // half way from the initial pose to the truth
-    let half = tracking::apply_increment(&pose0(), &[0.01, -0.02, 0.015, 0.01, -0.007, 0.008], pose0().t);
+    let half = icp::apply_increment(&pose0(), &[0.01, -0.02, 0.015, 0.01, -0.007, 0.008], pose0().t);
     for l in 0..LEVELS {
         let (_, v, n) = tracker.read_level(l).unwrap();
         let got = tracker.reduce(l, &model, &half).unwrap();
@@ -185,14 +188,14 @@ fn gpu_reduction_equals_the_cpu_reference() {
             worst = worst.max((got.b[i] - want.b[i]).abs() / scale);
         }
         worst = worst.max((got.r2 - want.r2).abs() / want.r2);
-        println!("level {l}: largest sum error {worst:.2e} (relative to its magnitude); conditioning {:.2e}", tracking::conditioning(&want));
+        println!("level {l}: largest sum error {worst:.2e} (relative to its magnitude); conditioning {:.2e}", icp::conditioning(&want));
         assert!(worst < 1e-5, "level {l}: sums differ by {worst:.2e}");
     }
 }
 
 /// The rotation angle (degrees) and translation (m) between two poses.
 fn pose_error(a: &Pose, b: &Pose) -> (f64, f64) {
-    let (t, r) = tracking::pose_distance(a, b);
+    let (t, r) = icp::pose_distance(a, b);
     (r, t)
 }
 
@@ -270,11 +273,11 @@ fn tracking_failures_are_detected() {
     let (pv, pn) = model_texels(&plane, &above);
     let (tv, tn) = (texels_tensor(&pv, "plane vertex"), texels_tensor(&pn, "plane normal"));
     let model = ModelMaps { vertex: &tv, normal: &tn, intrinsics: k(), pose: above };
-    let moved = tracking::apply_increment(&above, &[0.0, 0.0, 0.01, 0.005, 0.003, 0.004], above.t);
+    let moved = icp::apply_increment(&above, &[0.0, 0.0, 0.01, 0.005, 0.003, 0.004], above.t);
     assert!(depth_of(&plane, &moved).iter().all(|&d| d > 0.0), "the plane must fill the view");
     tracker.set_frame(&depth_of(&plane, &moved)).unwrap();
     let r = tracker.track(&model, &above).unwrap();
-    println!("single plane: {:?}; conditioning {:.2e}", r.failure, tracking::conditioning(&tracker.reduce(2, &model, &above).unwrap()));
+    println!("single plane: {:?}; conditioning {:.2e}", r.failure, icp::conditioning(&tracker.reduce(2, &model, &above).unwrap()));
     assert!(matches!(r.failure, Some(TrackFailure::Degenerate { .. })), "{:?}", r.failure);
     assert_eq!(r.pose, above);
 

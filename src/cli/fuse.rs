@@ -4,10 +4,10 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use drnet_wgpu::fusion::reference::{DepthFrame, MeshParams, PreviewMode};
 use drnet_wgpu::fusion::rgbd::{RgbdOptions, RgbdSequence};
 use drnet_wgpu::fusion::trajectory::{write_tum, StampedPose, DEFAULT_MAX_DT};
-use drnet_wgpu::fusion::Volume;
+use drnet_wgpu::fusion::frame::write_preview_png;
+use drnet_wgpu::fusion::{DepthFrame, MeshParams, PreviewMode, Volume};
 use drnet_wgpu::io::{self, PlyFormat};
 use serde_json::json;
 
@@ -164,7 +164,7 @@ pub fn run(args: Args) -> CliResult<()> {
     let raycast_ms = t.elapsed().as_secs_f64() * 1e3;
     ensure_out_dir(&args.out)?;
     let preview = args.out.join("preview.png");
-    drnet_wgpu::fusion::reference::write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
+    write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
 
     let (mesh, [read_s, mesh_s]) = volume.extract_mesh_timed(&MeshParams { min_weight: args.volume.min_weight })?;
     let mesh_path = args.out.join("mesh.ply");

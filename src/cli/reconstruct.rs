@@ -6,13 +6,13 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use drnet_wgpu::fusion::reconstruction::{FrameOutcome, PairTextures, StageMs};
-use drnet_wgpu::fusion::reference::{MeshParams, PreviewMode};
 use drnet_wgpu::fusion::rgbd::{write_depth_png, RgbdOptions, RgbdSequence};
 use drnet_wgpu::fusion::sequence::{StereoOptions, StereoSequence};
-use drnet_wgpu::fusion::stereo::DepthParams;
-use drnet_wgpu::fusion::tracking::IcpParams;
+use drnet_wgpu::fusion::depth::DepthParams;
+use drnet_wgpu::fusion::frame::write_preview_png;
+use drnet_wgpu::fusion::icp::IcpParams;
 use drnet_wgpu::fusion::trajectory::{ate, write_tum, StampedPose, DEFAULT_MAX_DT};
-use drnet_wgpu::fusion::{Intrinsics, Pose, Reconstruction, ReconstructionParams, TsdfParams};
+use drnet_wgpu::fusion::{Intrinsics, MeshParams, Pose, PreviewMode, Reconstruction, ReconstructionParams, TsdfParams};
 use drnet_wgpu::io::{self, FloatMap, PlyFormat, RgbImage};
 use serde_json::json;
 
@@ -342,7 +342,7 @@ pub fn run(args: Args) -> CliResult<()> {
     let preview = args.out.join("preview.png");
     let maps = rec.raycast(&k, &last)?;
     ensure_out_dir(&args.out)?;
-    drnet_wgpu::fusion::reference::write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
+    write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
     let t = Instant::now();
     let mesh = rec.mesh(&MeshParams { min_weight: args.volume.min_weight })?;
     let mesh_ms = t.elapsed().as_secs_f64() * 1e3;

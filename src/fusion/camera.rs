@@ -1,4 +1,13 @@
-//! Camera files: the project's `camera.txt` and Middlebury / ETH3D `calib.txt`.
+//! Cameras: pinhole [`Intrinsics`], rigid [`Pose`]s and the f32 forms every kernel of the
+//! fusion (GPU and CPU) applies them in ([`Camera32`], [`Mat4`], [`transform`], [`rotate`]);
+//! and the camera files: the project's `camera.txt` and Middlebury / ETH3D `calib.txt`.
+//!
+//! Conventions (fixed for the whole fusion): camera frame x right, y down, z forward (OpenCV);
+//! a pixel `(u, v)` (column, row) has its centre at integer coordinates, so its ray is
+//! `((u - cx) / fx, (v - cy) / fy, 1)`; depth is metres along z. A [`Pose`] is camera-to-world
+//! (`T_wc`), metres. A pose enters an f32 kernel as a row-major f32 4x4 ([`Pose::matrix_f32`],
+//! `T_cw` inverted in f64 first) applied by [`transform`]; intrinsics are rounded to f32 by
+//! [`Camera32`].
 //!
 //! **`camera.txt`** (written by [`write_camera_file`], read by [`read_camera_file`]): one
 //! `key value` per line (a `=` or `:` between them is accepted too), `#` starts a comment,
@@ -25,11 +34,220 @@
 //! optional `width=`, `height=`, `ndisp=`; other keys (`cam1`, `isint`, `vmin`, ...) are
 //! ignored.
 
-use super::Intrinsics;
 use crate::error::{Error, Result};
 use crate::io::write_bytes_atomic;
 pub use crate::io::calib::{parse_middlebury_calib, read_middlebury_calib, MiddleburyCalib};
 use std::path::Path;
+
+/// Pinhole intrinsics of a depth (and registered colour) image, in pixels of that image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intrinsics {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl Intrinsics {
+    /// Checks the values are usable (finite, positive focal lengths and size).
+    pub fn validate(&self) -> Result<()> {
+        let ok = [self.fx, self.fy, self.cx, self.cy].iter().all(|v| v.is_finite()) && self.fx > 0.0 && self.fy > 0.0;
+        if !ok || self.width == 0 || self.height == 0 {
+            return Err(Error::InvalidArgument(format!(
+                "camera intrinsics fx {} fy {} cx {} cy {} size {}x{}: need finite values, positive focal lengths and size",
+                self.fx, self.fy, self.cx, self.cy, self.width, self.height
+            )));
+        }
+        Ok(())
+    }
+
+    /// The camera-frame point at depth `z` on the ray of pixel `(u, v)`.
+    pub fn unproject(&self, u: f64, v: f64, z: f64) -> [f64; 3] {
+        [(u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z]
+    }
+
+    /// The pixel a camera-frame point projects to (continuous coordinates), if in front.
+    pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
+        (p[2] > 0.0).then(|| [self.fx * p[0] / p[2] + self.cx, self.fy * p[1] / p[2] + self.cy])
+    }
+}
+
+/// A rigid transform, camera-to-world for camera poses: `x_world = r * x_cam + t`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    /// Rotation, row-major.
+    pub r: [[f64; 3]; 3],
+    /// Translation (metres).
+    pub t: [f64; 3],
+}
+
+impl Default for Pose {
+    fn default() -> Self {
+        Pose::IDENTITY
+    }
+}
+
+impl Pose {
+    pub const IDENTITY: Pose = Pose { r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], t: [0.0; 3] };
+
+    /// From a unit quaternion `(qx, qy, qz, qw)` (normalised here) and a translation, as in
+    /// TUM trajectory files. Fails on non-finite values or a zero quaternion.
+    pub fn from_quaternion(t: [f64; 3], q: [f64; 4]) -> Result<Pose> {
+        let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+        if !(n.is_finite() && n > 1e-12 && t.iter().all(|v| v.is_finite())) {
+            return Err(Error::InvalidArgument(format!("pose t {t:?} q {q:?}: need finite values and a non-zero quaternion")));
+        }
+        let [x, y, z, w] = [q[0] / n, q[1] / n, q[2] / n, q[3] / n];
+        let r = [
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+            [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+            [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+        ];
+        Ok(Pose { r, t })
+    }
+
+    /// The unit quaternion `(qx, qy, qz, qw)` of the rotation, `qw >= 0`.
+    pub fn quaternion(&self) -> [f64; 4] {
+        let r = &self.r;
+        let tr = r[0][0] + r[1][1] + r[2][2];
+        let q = if tr > 0.0 {
+            let s = (tr + 1.0).sqrt() * 2.0;
+            [(r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s, 0.25 * s]
+        } else if r[0][0] > r[1][1] && r[0][0] > r[2][2] {
+            let s = (1.0 + r[0][0] - r[1][1] - r[2][2]).sqrt() * 2.0;
+            [0.25 * s, (r[0][1] + r[1][0]) / s, (r[0][2] + r[2][0]) / s, (r[2][1] - r[1][2]) / s]
+        } else if r[1][1] > r[2][2] {
+            let s = (1.0 + r[1][1] - r[0][0] - r[2][2]).sqrt() * 2.0;
+            [(r[0][1] + r[1][0]) / s, 0.25 * s, (r[1][2] + r[2][1]) / s, (r[0][2] - r[2][0]) / s]
+        } else {
+            let s = (1.0 + r[2][2] - r[0][0] - r[1][1]).sqrt() * 2.0;
+            [(r[0][2] + r[2][0]) / s, (r[1][2] + r[2][1]) / s, 0.25 * s, (r[1][0] - r[0][1]) / s]
+        };
+        let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+        let sign = if q[3] < 0.0 { -1.0 } else { 1.0 };
+        [sign * q[0] / n, sign * q[1] / n, sign * q[2] / n, sign * q[3] / n]
+    }
+
+    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+        let r = &self.r;
+        [
+            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.t[0],
+            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.t[1],
+            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.t[2],
+        ]
+    }
+
+    /// The rotation applied to a direction.
+    pub fn rotate(&self, d: [f64; 3]) -> [f64; 3] {
+        let r = &self.r;
+        [
+            r[0][0] * d[0] + r[0][1] * d[1] + r[0][2] * d[2],
+            r[1][0] * d[0] + r[1][1] * d[1] + r[1][2] * d[2],
+            r[2][0] * d[0] + r[2][1] * d[1] + r[2][2] * d[2],
+        ]
+    }
+
+    pub fn inverse(&self) -> Pose {
+        let r = &self.r;
+        let rt = [[r[0][0], r[1][0], r[2][0]], [r[0][1], r[1][1], r[2][1]], [r[0][2], r[1][2], r[2][2]]];
+        let inv = Pose { r: rt, t: [0.0; 3] };
+        let t = inv.rotate(self.t);
+        Pose { r: rt, t: [-t[0], -t[1], -t[2]] }
+    }
+
+    /// `self * other` (apply `other` first).
+    pub fn compose(&self, other: &Pose) -> Pose {
+        let mut r = [[0.0; 3]; 3];
+        for (i, row) in r.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (0..3).map(|k| self.r[i][k] * other.r[k][j]).sum();
+            }
+        }
+        Pose { r, t: self.apply(other.t) }
+    }
+
+    /// The 4x4 matrix, row-major.
+    pub fn matrix(&self) -> [[f64; 4]; 4] {
+        let r = &self.r;
+        [
+            [r[0][0], r[0][1], r[0][2], self.t[0]],
+            [r[1][0], r[1][1], r[1][2], self.t[1]],
+            [r[2][0], r[2][1], r[2][2], self.t[2]],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    }
+
+    /// The 4x4 matrix, row-major, each element rounded to f32: the form every f32 kernel of
+    /// the volume (CPU reference and GPU) applies a pose in. `T_cw` is `inverse()` (in f64)
+    /// then this, so both directions are rounded once.
+    pub fn matrix_f32(&self) -> [[f32; 4]; 4] {
+        self.matrix().map(|row| row.map(|v| v as f32))
+    }
+
+    /// Fails when a value is not finite or the rotation is not orthonormal (within 1e-6).
+    pub fn validate(&self) -> Result<()> {
+        let finite = self.r.iter().flatten().chain(&self.t).all(|v| v.is_finite());
+        let rrt = self.compose(&Pose { r: self.inverse().r, t: [0.0; 3] }).r;
+        let ortho = (0..3).all(|i| (0..3).all(|j| (rrt[i][j] - if i == j { 1.0 } else { 0.0 }).abs() < 1e-6));
+        if !finite || !ortho {
+            return Err(Error::InvalidArgument(format!("pose {:?}: not a finite rigid transform", self.matrix())));
+        }
+        Ok(())
+    }
+}
+
+/// A row-major 4x4 f32 rigid transform (last row `0 0 0 1`, never read).
+pub type Mat4 = [[f32; 4]; 4];
+
+/// `m * (p, 1)`, each row evaluated as `((m0 * x + m1 * y) + m2 * z) + m3`.
+#[inline]
+pub fn transform(m: &Mat4, p: [f32; 3]) -> [f32; 3] {
+    let row = |r: &[f32; 4]| r[0] * p[0] + r[1] * p[1] + r[2] * p[2] + r[3];
+    [row(&m[0]), row(&m[1]), row(&m[2])]
+}
+
+/// The rotation part of `m` applied to a direction, `(m0 * x + m1 * y) + m2 * z` per row.
+#[inline]
+pub fn rotate(m: &Mat4, d: [f32; 3]) -> [f32; 3] {
+    let row = |r: &[f32; 4]| r[0] * d[0] + r[1] * d[1] + r[2] * d[2];
+    [row(&m[0]), row(&m[1]), row(&m[2])]
+}
+
+/// Intrinsics rounded to f32, the form the kernels use.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera32 {
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+    pub width: usize,
+    pub height: usize,
+}
+
+impl From<&Intrinsics> for Camera32 {
+    fn from(k: &Intrinsics) -> Self {
+        Camera32 {
+            fx: k.fx as f32,
+            fy: k.fy as f32,
+            cx: k.cx as f32,
+            cy: k.cy as f32,
+            width: k.width as usize,
+            height: k.height as usize,
+        }
+    }
+}
+
+impl Camera32 {
+    /// The un-normalised camera ray of pixel `(u, v)` (continuous coordinates, pixel centres at
+    /// integers): `((u - cx) / fx, (v - cy) / fy, 1)`.
+    #[inline]
+    pub fn ray(&self, u: f32, v: f32) -> [f32; 3] {
+        [(u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0]
+    }
+}
+
 
 /// Depth PNG units per metre when the camera file does not say (the TUM RGB-D convention).
 pub const DEFAULT_DEPTH_SCALE: f64 = 5000.0;

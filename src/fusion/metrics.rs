@@ -18,7 +18,10 @@
 //! hierarchy ([`TriangleBvh`]).
 
 use super::geom::{closest_point_triangle, cross, dist2, dot, norm, scale, sub, to_f64, SplitMix64, V3};
-use super::Mesh;
+use super::camera::{Intrinsics, Pose};
+use super::icp::IcpParams;
+use super::normals::{bilateral, vertex_normal};
+use crate::io::Mesh;
 use crate::error::{Error, Result};
 use serde::Serialize;
 use std::path::Path;
@@ -391,8 +394,8 @@ pub fn evaluate(recon_path: impl AsRef<Path>, gt_path: impl AsRef<Path>, opts: &
 
 /// The surface-normal error of one depth map (StereoDRNet's supplementary metric): normals
 /// from the depth as KinectFusion makes them (the bilateral filter of
-/// [`super::tracking::IcpParams`], then the cross product of the differences to the right and
-/// lower neighbours, [`super::tracking::reference::vertex_normal`]) against the ground truth's,
+/// [`IcpParams`], then the cross product of the differences to the right and
+/// lower neighbours, [`vertex_normal`]) against the ground truth's,
 /// in degrees.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct NormalError {
@@ -407,13 +410,13 @@ pub struct NormalError {
 /// [`NormalError`] of `depth` (metres, 0 = none, `k`'s size) against camera-frame unit normals
 /// `gt` (NaN where none), over the pixels where `mask` (when given) is true; `filter` is the
 /// bilateral filter applied first (KinectFusion's; `None`: the raw depth's normals).
-pub fn normal_error(depth: &[f32], gt: &[[f32; 3]], k: &super::Intrinsics, mask: Option<&[bool]>, filter: Option<&super::tracking::IcpParams>) -> Result<NormalError> {
+pub fn normal_error(depth: &[f32], gt: &[[f32; 3]], k: &Intrinsics, mask: Option<&[bool]>, filter: Option<&IcpParams>) -> Result<NormalError> {
     let n = (k.width * k.height) as usize;
     if depth.len() != n || gt.len() != n || mask.is_some_and(|m| m.len() != n) {
         return Err(Error::InvalidArgument(format!("normal error: maps of {} / {} / {:?} pixels for a {}x{} camera", depth.len(), gt.len(), mask.map(|m| m.len()), k.width, k.height)));
     }
-    let filtered = filter.map(|p| super::tracking::reference::bilateral(depth, k.width as usize, k.height as usize, p));
-    let (_, normals) = super::tracking::reference::vertex_normal(filtered.as_deref().unwrap_or(depth), k);
+    let filtered = filter.map(|p| bilateral(depth, k.width as usize, k.height as usize, p));
+    let (_, normals) = vertex_normal(filtered.as_deref().unwrap_or(depth), k);
     let mut err: Vec<f64> = Vec::new();
     for i in 0..n {
         let (c, g) = (normals[i], gt[i]);
@@ -437,9 +440,9 @@ pub fn normal_error(depth: &[f32], gt: &[[f32; 3]], k: &super::Intrinsics, mask:
 /// within `tolerance` metres of that view's depth at the nearest pixel, at a depth up to
 /// `depth_max`. Scores against it measure completeness over what a reconstruction could have
 /// seen.
-pub fn visible_part(gt: &Mesh, views: &[(&[f32], super::Pose)], k: &super::Intrinsics, tolerance: f64, depth_max: f64) -> Mesh {
+pub fn visible_part(gt: &Mesh, views: &[(&[f32], Pose)], k: &Intrinsics, tolerance: f64, depth_max: f64) -> Mesh {
     let (w, h) = (k.width as i64, k.height as i64);
-    let inv: Vec<(super::Pose, &[f32])> = views.iter().map(|(d, p)| (p.inverse(), *d)).collect();
+    let inv: Vec<(Pose, &[f32])> = views.iter().map(|(d, p)| (p.inverse(), *d)).collect();
     let seen = |p: V3| {
         inv.iter().any(|(t_cw, depth)| {
             let q = t_cw.apply(p);

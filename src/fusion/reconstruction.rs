@@ -14,7 +14,7 @@
 //! ```no_run
 //! use std::sync::Arc;
 //! use drnet_wgpu::fusion::reconstruction::{Reconstruction, ReconstructionParams};
-//! use drnet_wgpu::fusion::stereo::DepthParams;
+//! use drnet_wgpu::fusion::depth::DepthParams;
 //! use drnet_wgpu::fusion::{Intrinsics, TsdfParams};
 //! # fn frames() -> Vec<(wgpu::TextureView, wgpu::TextureView)> { unimplemented!() }
 //! let gpu = Arc::new(drnet_wgpu::Gpu::new(&Default::default())?);
@@ -35,11 +35,17 @@ use std::time::Instant;
 
 use crate::engine::Engine;
 use crate::error::{Error, Result};
-use crate::fusion::reference::{MeshParams, RaycastMaps};
-use crate::fusion::stereo::{DepthParams, StereoDepth};
-use crate::fusion::tracking::{IcpParams, ModelMaps, TrackFailure, TrackReport, Tracker};
+use crate::fusion::camera::{Intrinsics, Pose};
+use crate::fusion::depth::DepthParams;
+use crate::fusion::frame::RaycastMaps;
+use crate::fusion::icp::{IcpParams, TrackFailure, TrackReport};
+use crate::fusion::mesh::MeshParams;
+use crate::fusion::stereo::StereoDepth;
+use crate::fusion::tracking::{ModelMaps, Tracker};
 use crate::fusion::trajectory::StampedPose;
-use crate::fusion::{DeviceFrame, FrameReport, Intrinsics, Mesh, Pose, RaycastView, TsdfParams, Volume};
+use crate::fusion::tsdf::TsdfParams;
+use crate::fusion::volume::{DeviceFrame, FrameReport, RaycastView, Volume};
+use crate::io::Mesh;
 use crate::gpu::Gpu;
 use crate::io::RgbImage;
 

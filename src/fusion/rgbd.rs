@@ -24,7 +24,7 @@
 
 use super::camera::{read_camera_file, CameraFile};
 use super::trajectory::{associate, read_tum, StampedPose, DEFAULT_MAX_DT};
-use super::Pose;
+use super::camera::Pose;
 use crate::error::{Error, Result};
 use crate::io::disparity::write_png16;
 use crate::io::image::open_image;

@@ -17,9 +17,8 @@
 
 use std::path::{Path, PathBuf};
 
-use super::camera::{calib_intrinsics, read_camera_file, read_middlebury_calib};
+use super::camera::{calib_intrinsics, read_camera_file, read_middlebury_calib, Intrinsics, Pose};
 use super::trajectory::{read_tum, StampedPose};
-use super::{Intrinsics, Pose};
 use crate::error::{Error, Result};
 use crate::io::{load_rgb, RgbImage};
 

@@ -1,34 +1,15 @@
 //! Depth and fusion weights from a stereo network's disparity and occlusion, on the device
 //! (`shaders/fusion_stereo.wgsl`), so the network's output reaches the volume without a
-//! readback ([`StereoDepth::run`] reads the buffers [`crate::Engine::infer_gpu`] writes and
-//! fills the volume's [`DeviceFrame`]).
-//!
-//! **Depth**: `z = fx B / (d + doffs)` (metres; `B` the baseline, `doffs` Middlebury's
-//! principal-point offset between the views, 0 for a rectified pair with one principal point).
-//! A pixel is not fused (depth 0) when `d` is not finite, `d <= 0` or `d >`
-//! [`DepthParams::max_disparity`] (what the network can answer: its `maxdisp` at the network's
-//! scale, less a margin where the soft-argmax is truncated), when `z` is outside the depth
-//! range, or, with [`DepthParams::occlusion_mask`], when the occlusion probability is over the
-//! threshold (or not finite).
-//!
-//! **Weight** of a fused pixel: the product of the terms switched on, 1 with none:
-//! * occlusion ([`DepthParams::occlusion_weight`]): `1 - clamp(p, 0, 1)`;
-//! * view angle ([`DepthParams::angle_weight`]): `|n . r| / |r|`, the cosine between the depth
-//!   map's unit normal `n` and the pixel's ray `r = ((x - cx) / fx, (y - cy) / fy, 1)`; weight 0
-//!   where the normal map has no normal. The normal map is KinectFusion's, made by the tracker
-//!   from the bilateral-filtered depth ([`crate::fusion::tracking::Tracker::normal_map`], the
-//!   cross product of the differences to the right and lower neighbours): unfiltered, a
-//!   disparity's sub-pixel noise turns per-pixel normals into noise at a few metres.
-//!   KinectFusion weights by the same cosine; the paper stresses the normals of the refined
-//!   disparity as what makes this weight meaningful.
-//!
-//! [`reference`] is the CPU version of both kernels.
+//! readback ([`StereoDepth::run_depth`] reads the buffers [`crate::Engine::infer_gpu`] writes and
+//! fills the volume's [`DeviceFrame`]). The rule and its parameters are
+//! [`crate::fusion::depth`]; the CPU oracle is [`crate::fusion::reference::stereo`].
 
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
-use crate::fusion::reference::Camera32;
-use crate::fusion::{DeviceFrame, Intrinsics};
+use crate::fusion::camera::{Camera32, Intrinsics};
+use crate::fusion::depth::DepthParams;
+use crate::fusion::volume::{pack_rgb, DeviceFrame};
 use crate::gpu::kernel::{groups, Dispatch};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::tensor::map_read;
@@ -65,79 +46,29 @@ fn interface() -> Interface {
 /// `shaders/fusion_stereo.wgsl`: depth, weight, pack_color.
 pub static STEREO_SHADER: Shader = Shader { name: "fusion_stereo", source: include_str!("../../shaders/fusion_stereo.wgsl"), interface };
 
-/// How disparity becomes depth and weight (see the module documentation).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct DepthParams {
-    /// Stereo baseline, metres.
-    pub baseline: f64,
-    /// Disparity offset between the views' principal points (Middlebury `doffs`), pixels.
-    pub doffs: f64,
-    /// Depths outside `[depth_min, depth_max]` (metres) are not fused.
-    pub depth_min: f32,
-    pub depth_max: f32,
-    /// Disparities over this (pixels of the image) are not fused.
-    pub max_disparity: f32,
-    /// Pixels whose occlusion probability is over this are not fused (`None`: no mask).
-    pub occlusion_mask: Option<f32>,
-    /// Weight by `1 - occlusion probability`.
-    pub occlusion_weight: bool,
-    /// Weight by the cosine of the view angle.
-    pub angle_weight: bool,
+/// The kernels' flags (F_*) of `p`.
+fn flags(p: &DepthParams) -> u32 {
+    let mut f = 0;
+    if p.occlusion_mask.is_some() {
+        f |= F_OCCLUSION_MASK;
+    }
+    if p.occlusion_weight {
+        f |= F_OCCLUSION_WEIGHT;
+    }
+    if p.angle_weight {
+        f |= F_ANGLE_WEIGHT;
+    }
+    f
 }
 
-impl DepthParams {
-    /// The paper's configuration: occluded pixels (probability over 0.5) not fused, both weights on.
-    pub fn new(baseline: f64, depth_min: f32, depth_max: f32, max_disparity: f32) -> DepthParams {
-        DepthParams { baseline, doffs: 0.0, depth_min, depth_max, max_disparity, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true }
-    }
-
-    /// Whether the occlusion map is read.
-    pub fn uses_occlusion(&self) -> bool {
-        self.occlusion_mask.is_some() || self.occlusion_weight
-    }
-
-    pub fn validate(&self) -> Result<()> {
-        let p = self;
-        let ok = p.baseline.is_finite()
-            && p.baseline > 0.0
-            && p.doffs.is_finite()
-            && p.depth_min.is_finite()
-            && p.depth_min >= 0.0
-            && p.depth_max.is_finite()
-            && p.depth_max > p.depth_min
-            && p.max_disparity.is_finite()
-            && p.max_disparity > 0.0
-            && p.occlusion_mask.is_none_or(|t| (0.0..=1.0).contains(&t));
-        if !ok {
-            return Err(Error::InvalidArgument(format!(
-                "stereo depth parameters {p:?}: need a positive baseline, a finite doffs, 0 <= depth min < depth max, a positive maximum disparity and an occlusion threshold in [0, 1]"
-            )));
-        }
-        Ok(())
-    }
-
-    fn flags(&self) -> u32 {
-        let mut f = 0;
-        if self.occlusion_mask.is_some() {
-            f |= F_OCCLUSION_MASK;
-        }
-        if self.occlusion_weight {
-            f |= F_OCCLUSION_WEIGHT;
-        }
-        if self.angle_weight {
-            f |= F_ANGLE_WEIGHT;
-        }
-        f
-    }
-
-    fn uniforms(&self, k: &Intrinsics) -> StereoUniforms {
-        let c = Camera32::from(k);
-        StereoUniforms {
-            intr: [c.fx, c.fy, c.cx, c.cy],
-            stereo: [(k.fx * self.baseline) as f32, self.doffs as f32, self.max_disparity, self.occlusion_mask.unwrap_or(1.0)],
-            range: [self.depth_min, self.depth_max, 0.0, 0.0],
-            size: [k.width, k.height, self.flags(), 0],
-        }
+/// The kernels' uniforms for frames of `k`.
+fn uniforms(p: &DepthParams, k: &Intrinsics) -> StereoUniforms {
+    let c = Camera32::from(k);
+    StereoUniforms {
+        intr: [c.fx, c.fy, c.cx, c.cy],
+        stereo: [p.focal_baseline(k), p.doffs as f32, p.max_disparity, p.occlusion_mask.unwrap_or(1.0)],
+        range: [p.depth_min, p.depth_max, 0.0, 0.0],
+        size: [k.width, k.height, flags(p), 0],
     }
 }
 
@@ -244,7 +175,7 @@ impl StereoDepth {
         if rgb.len() != 3 * n {
             return Err(Error::shape("stereo colour", format!("{} values for a {}x{} RGB image", rgb.len(), self.k.width, self.k.height)));
         }
-        let packed: Vec<u32> = rgb.chunks_exact(3).map(|c| crate::fusion::volume::pack_rgb([c[0], c[1], c[2]])).collect();
+        let packed: Vec<u32> = rgb.chunks_exact(3).map(|c| pack_rgb([c[0], c[1], c[2]])).collect();
         self.gpu.queue.write_buffer(&self.color, 0, bytemuck::cast_slice(&packed));
         Ok(())
     }
@@ -254,7 +185,7 @@ impl StereoDepth {
     /// ([`StereoDepth::run_weight`]) once the depth's normal map is made.
     pub fn run_depth(&self, params: &DepthParams, left: Option<&wgpu::TextureView>) -> Result<()> {
         params.validate()?;
-        let u = params.uniforms(&self.k);
+        let u = uniforms(params, &self.k);
         self.gpu.queue.write_buffer(&self.uniform, 0, bytemuck::bytes_of(&u));
         let wg = [groups(self.k.width, 8), groups(self.k.height, 8), 1];
         let depth = Dispatch {
@@ -292,7 +223,7 @@ impl StereoDepth {
             None if params.angle_weight => return Err(Error::InvalidArgument("the view-angle weight needs the depth's normal map".into())),
             None => self.gpu.placeholder(),
         };
-        let u = params.uniforms(&self.k);
+        let u = uniforms(params, &self.k);
         self.gpu.queue.write_buffer(&self.uniform, 0, bytemuck::bytes_of(&u));
         let weight = Dispatch {
             pipeline: self.pipelines.weight.clone(),
@@ -338,68 +269,5 @@ impl StereoDepth {
         for b in [&self.depth, &self.weight, &self.color] {
             self.gpu.queue.write_buffer(b, 0, bytemuck::cast_slice(&nan));
         }
-    }
-}
-
-/// The CPU version of the kernels: the same f32 expressions in the same order.
-pub mod reference {
-    use super::*;
-
-    /// Depth from disparity (see the module documentation); `occlusion` is read only with the mask.
-    pub fn depth(disparity: &[f32], occlusion: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
-        let u = p.uniforms(k);
-        let (fb, doffs, maxd, thr) = (u.stereo[0], u.stereo[1], u.stereo[2], u.stereo[3]);
-        disparity
-            .iter()
-            .enumerate()
-            .map(|(i, &d)| {
-                let mut z = 0.0f32;
-                if d.is_finite() && d > 0.0 && d <= maxd {
-                    z = fb / (d + doffs);
-                    if !(z.is_finite() && z >= p.depth_min && z <= p.depth_max) {
-                        z = 0.0;
-                    }
-                }
-                if p.occlusion_mask.is_some() {
-                    let o = occlusion.map_or(f32::NAN, |o| o[i]);
-                    if !(o.is_finite() && o <= thr) {
-                        z = 0.0;
-                    }
-                }
-                z
-            })
-            .collect()
-    }
-
-    /// Weights of the depth map `depth` with its normal map `normals` (texels, `w` = 1 where
-    /// there is a normal; needed for the view-angle weight) (see the module documentation).
-    pub fn weight(depth: &[f32], normals: Option<&[[f32; 4]]>, occlusion: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
-        let c = Camera32::from(k);
-        let w = c.width;
-        let mut out = vec![0.0f32; depth.len()];
-        for (i, o) in out.iter_mut().enumerate() {
-            let z = depth[i];
-            if z.is_nan() || z <= 0.0 {
-                continue;
-            }
-            let mut wt = 1.0f32;
-            if p.occlusion_weight {
-                let o = occlusion.map_or(f32::NAN, |o| o[i]);
-                wt = if o.is_finite() { wt * (1.0 - o.clamp(0.0, 1.0)) } else { 0.0 };
-            }
-            if p.angle_weight {
-                let n = normals.map_or([0.0; 4], |n| n[i]);
-                wt = if n[3] > 0.0 {
-                    let (x, y) = ((i % w) as f32, (i / w) as f32);
-                    let r = [(x - c.cx) / c.fx, (y - c.cy) / c.fy, 1.0];
-                    let rl = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
-                    wt * ((n[0] * r[0] + n[1] * r[1] + n[2] * r[2]).abs() / rl)
-                } else {
-                    0.0
-                };
-            }
-            *o = wt;
-        }
-        out
     }
 }

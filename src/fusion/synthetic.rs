@@ -11,7 +11,7 @@
 //! underside. Objects must not overlap each other (resting is touching, not overlapping).
 //!
 //! **Rendering** ([`Scene::render`]): one ray per pixel through the pixel centre (integer
-//! coordinates, as in [`super::Intrinsics`]), exact ray-solid intersection in f64; depth is
+//! coordinates, as in [`super::camera::Intrinsics`]), exact ray-solid intersection in f64; depth is
 //! the camera-frame z of the nearest hit (0 where the ray hits nothing), colour the texture
 //! there, normal the exact surface normal in the camera frame.
 //!
@@ -29,13 +29,12 @@
 //! [`table_scene`] with [`table_orbit`] is the default: a few objects on a table top seen
 //! from 0.6-1.5 m.
 
-use super::camera::{write_camera_file, CameraFile};
+use super::camera::{write_camera_file, CameraFile, Intrinsics, Pose};
 use super::geom::{add, cross, dot, norm, normalize, scale, sub, V3};
 use super::rgbd::{format_frame_list, write_depth_png};
 use super::trajectory::{write_tum, StampedPose};
-use super::{Intrinsics, Mesh, Pose};
 use crate::error::{Error, Result};
-use crate::io::{write_bytes_atomic, write_mesh_ply, write_rgb8_png, FloatMap, PlyFormat, RgbImage};
+use crate::io::{write_bytes_atomic, write_mesh_ply, write_rgb8_png, FloatMap, Mesh, PlyFormat, RgbImage};
 use serde::Serialize;
 use std::path::Path;
 

@@ -14,7 +14,7 @@
 //! translation, no scale) that minimises the squared distances (Horn's closed form,
 //! [`align_rigid`]), and the error is the RMSE of the remaining position differences.
 
-use super::Pose;
+use super::camera::Pose;
 use crate::error::{Error, Result};
 use crate::io::write_bytes_atomic;
 use serde::Serialize;

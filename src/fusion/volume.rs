@@ -1,15 +1,15 @@
 //! The sparse TSDF volume on the GPU: blocks of 8^3 voxels in 3D texture atlases, found
 //! through a hash table in storage buffers; per frame one submission allocates the frame's
 //! blocks and integrates them, and a raycast renders depth / vertex / normal / colour maps.
-//! The arithmetic is the CPU reference's ([`crate::fusion::reference`], `docs/fusion.md`), in
-//! f32 and in its order; `tests/fusion_gpu.rs` checks every kernel against it.
+//! The arithmetic is the CPU oracle's ([`crate::fusion::reference`], `docs/fusion.md`), in f32
+//! and in its order; `tests/fusion_gpu.rs` checks every kernel against it.
 //!
 //! **Storage** (design and figures: `docs/fusion.md` part 2). Three 3D texture atlases sized
 //! for the block budget at creation: tsdf `r32float`, weight `r32float`, colour `r32uint` (RGBA8,
 //! red in the low byte): 12 bytes a voxel, 6 KiB a block. Block slot `s` is a 64 x 8 texel tile
 //! ([`Atlas`]), so a block is one contiguous run of each texture where textures are linear
 //! (CPU drivers). Textures are zero-initialised; a voxel of weight 0 is unobserved whatever its
-//! tsdf (the reference's new voxel holds tsdf 1, which the update never reads: `tsdf * 0`), so a
+//! tsdf (a new [`Voxel::EMPTY`] holds tsdf 1, which the update never reads: `tsdf * 0`), so a
 //! new block needs no clearing. Colour is stored with 8 bits a channel after each update (as
 //! InfiniTAM and nvblox do): each update rounds to the nearest 1/255.
 //!
@@ -37,8 +37,11 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::error::{Error, Result};
-use crate::fusion::reference::{self, AllocationReport, Camera32, DepthFrame, MeshParams, PreviewMode, RaycastMaps, Voxel};
-use crate::fusion::{Intrinsics, Mesh, Pose, TsdfParams, BLOCK, BLOCK_VOXELS};
+use crate::fusion::camera::{Camera32, Intrinsics, Pose};
+use crate::fusion::frame::{write_preview_png, DepthFrame, PreviewMode, RaycastMaps};
+use crate::fusion::mesh::{marching_cubes, MeshParams};
+use crate::fusion::tsdf::{AllocationReport, HostVolume, TsdfParams, Voxel, BLOCK, BLOCK_VOXELS};
+use crate::io::Mesh;
 use crate::gpu::kernel::{groups, Dispatch, IndirectDispatch};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::memory::MemoryNeed;
@@ -75,8 +78,8 @@ mod consts {
         C_OUT_OF_RANGE: u32 = 7,
         C_OVERFLOW: u32 = 8,
         C_VOXELS: u32 = 9,
-        STEP_FRACTION: f32 = crate::fusion::reference::raycast::STEP_FRACTION,
-        BLOCK_EXIT_DIVISOR: f32 = crate::fusion::reference::raycast::BLOCK_EXIT_DIVISOR,
+        STEP_FRACTION: f32 = crate::fusion::tsdf::STEP_FRACTION,
+        BLOCK_EXIT_DIVISOR: f32 = crate::fusion::tsdf::BLOCK_EXIT_DIVISOR,
     }
 }
 use consts::*;
@@ -248,7 +251,7 @@ pub struct FrameReport {
 }
 
 impl FrameReport {
-    /// The counts the CPU reference's allocation reports.
+    /// The counts of the allocation ([`AllocationReport`], as the oracle reports them).
     pub fn allocation(&self) -> AllocationReport {
         AllocationReport { touched: self.touched, allocated: self.allocated, refused: self.refused }
     }
@@ -336,7 +339,7 @@ impl RaycastView {
         }
     }
 
-    /// The maps in the CPU reference's form. Blocks.
+    /// The maps read back ([`RaycastMaps`], the oracle's form). Blocks.
     pub fn read(&self) -> Result<RaycastMaps> {
         let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
         let vertex = self.vertex.read_texels(&self.gpu)?;
@@ -354,9 +357,9 @@ impl RaycastView {
         })
     }
 
-    /// Writes the maps' preview ([`reference::preview`]) as a PNG.
+    /// Writes the maps' preview ([`crate::fusion::frame::preview`]) as a PNG.
     pub fn write_preview_png(&self, path: impl AsRef<std::path::Path>, mode: PreviewMode) -> Result<()> {
-        reference::write_preview_png(path, &self.read()?, mode)
+        write_preview_png(path, &self.read()?, mode)
     }
 }
 
@@ -793,10 +796,10 @@ impl Volume {
         ])
     }
 
-    /// Allocates and integrates one frame given as host slices (the CPU reference's
-    /// [`DepthFrame`]: depth in metres, optional RGB in [0, 1], stored with 8 bits a channel,
-    /// optional confidence) seen from `pose` (camera-to-world) with intrinsics `k`. One
-    /// submission; blocks until its report is back.
+    /// Allocates and integrates one frame given as host slices ([`DepthFrame`]: depth in metres,
+    /// optional RGB in [0, 1], stored with 8 bits a channel, optional confidence) seen from
+    /// `pose` (camera-to-world) with intrinsics `k`. One submission; blocks until its report is
+    /// back.
     pub fn integrate(&mut self, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<FrameReport> {
         k.validate()?;
         pose.validate()?;
@@ -948,8 +951,7 @@ impl Volume {
         })
     }
 
-    /// Allocates the given blocks under the budget as the reference's
-    /// [`reference::Volume::allocate_blocks`] does (duplicates and existing blocks skipped, new
+    /// Allocates the given blocks under the budget as [`HostVolume::allocate_blocks`] does (duplicates and existing blocks skipped, new
     /// blocks over the budget refused and counted), through the frame's own kernels; nothing is
     /// integrated. Fails on a block outside the key range.
     pub fn allocate_blocks(&mut self, blocks: &[[i32; 3]]) -> Result<AllocationReport> {
@@ -1046,19 +1048,19 @@ impl Volume {
         map_read(&self.gpu, &staging)
     }
 
-    /// The allocated block coordinates, sorted (as [`reference::Volume::block_coords`]).
+    /// The allocated block coordinates, sorted (as [`HostVolume::block_coords`]).
     pub fn block_coords(&self) -> Result<Vec<[i32; 3]>> {
         let mut keys: Vec<[i32; 3]> = self.read_block_keys()?.into_iter().filter(|&k| k != 0).map(unpack_key).collect();
         keys.sort_unstable();
         Ok(keys)
     }
 
-    /// Reads the volume back into the CPU reference's [`reference::Volume`] (same parameters;
-    /// an unobserved voxel reads as [`Voxel::EMPTY`], colours as the stored 8-bit values / 255),
-    /// e.g. for [`reference::marching_cubes`]. Blocks.
-    pub fn to_reference(&self) -> Result<reference::Volume> {
+    /// Reads the volume back into a [`HostVolume`] (same parameters; an unobserved voxel reads
+    /// as [`Voxel::EMPTY`], colours as the stored 8-bit values / 255), e.g. for the CPU
+    /// [`marching_cubes`] or a comparison with the oracle. Blocks.
+    pub fn to_host(&self) -> Result<HostVolume> {
         let keys = self.read_block_keys()?;
-        let mut out = reference::Volume::new(self.params)?;
+        let mut out = HostVolume::new(self.params)?;
         if keys.is_empty() {
             return Ok(out);
         }
@@ -1083,7 +1085,7 @@ impl Volume {
 
     /// A GPU volume holding `volume`'s blocks and voxels (colours rounded to 8 bits), e.g. an
     /// analytic field written on the CPU, to raycast.
-    pub fn from_reference(gpu: Arc<Gpu>, volume: &reference::Volume) -> Result<Volume> {
+    pub fn from_host(gpu: Arc<Gpu>, volume: &HostVolume) -> Result<Volume> {
         let mut out = Volume::new(gpu, *volume.params())?;
         let coords = volume.block_coords();
         out.allocate_blocks(&coords)?;
@@ -1118,19 +1120,19 @@ impl Volume {
         Ok(out)
     }
 
-    /// The mesh of the volume: read back ([`Volume::to_reference`]) and meshed by the CPU
-    /// marching cubes ([`reference::marching_cubes`]).
+    /// The mesh of the volume: read back ([`Volume::to_host`]) and meshed by the CPU
+    /// [`marching_cubes`].
     pub fn extract_mesh(&self, params: &MeshParams) -> Result<Mesh> {
-        Ok(reference::marching_cubes(&self.to_reference()?, params))
+        Ok(marching_cubes(&self.to_host()?, params))
     }
 
     /// [`Volume::extract_mesh`] and the seconds its two steps took (read back, mesh).
     pub fn extract_mesh_timed(&self, params: &MeshParams) -> Result<(Mesh, [f64; 2])> {
         let t = Instant::now();
-        let volume = self.to_reference()?;
+        let volume = self.to_host()?;
         let read = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let mesh = reference::marching_cubes(&volume, params);
+        let mesh = marching_cubes(&volume, params);
         Ok((mesh, [read, t.elapsed().as_secs_f64()]))
     }
 }

@@ -1,73 +1,10 @@
-//! Allocation and projective TSDF integration of one depth frame.
+//! Allocation and projective TSDF integration of one depth frame (the oracle of the GPU
+//! volume's touch, allocate and integrate kernels).
 
-use crate::error::{Error, Result};
-use crate::fusion::{block_of, Intrinsics, Pose, TsdfParams};
-
-use super::volume::{block_voxel, Volume};
-use super::{transform, voxel_position, Camera32};
-
-/// One frame's per-pixel inputs, each row-major `width x height` of its [`Intrinsics`].
-#[derive(Clone, Copy, Debug)]
-pub struct DepthFrame<'a> {
-    /// Depth in metres along the camera's z; 0, non-finite or outside
-    /// `[depth_min, depth_max]` is invalid.
-    pub depth: &'a [f32],
-    /// Colour registered to the depth, RGB in [0, 1]. Without it voxel colours are left as
-    /// they are.
-    pub color: Option<&'a [[f32; 3]]>,
-    /// Per-pixel update weight; a pixel whose confidence is not finite or `<= 0` is skipped.
-    /// Without it every observation weighs 1.
-    pub confidence: Option<&'a [f32]>,
-}
-
-impl<'a> DepthFrame<'a> {
-    pub fn new(depth: &'a [f32]) -> DepthFrame<'a> {
-        DepthFrame { depth, color: None, confidence: None }
-    }
-
-    /// Checks that every map has one value per pixel of `k`.
-    pub fn check(&self, k: &Intrinsics) -> Result<()> {
-        let n = k.width as usize * k.height as usize;
-        let mut bad = Vec::new();
-        if self.depth.len() != n {
-            bad.push(format!("depth has {} values", self.depth.len()));
-        }
-        if let Some(c) = self.color.filter(|c| c.len() != n) {
-            bad.push(format!("colour has {} pixels", c.len()));
-        }
-        if let Some(c) = self.confidence.filter(|c| c.len() != n) {
-            bad.push(format!("confidence has {} values", c.len()));
-        }
-        if bad.is_empty() {
-            Ok(())
-        } else {
-            Err(Error::shape(
-                "fusion frame",
-                format!("{} for a {}x{} camera ({n} pixels)", bad.join(", "), k.width, k.height),
-            ))
-        }
-    }
-}
-
-/// What a frame's allocation did. `touched = (already allocated) + allocated + refused`; the
-/// frame integrates the `touched - refused` blocks ([`AllocationReport::active`]).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct AllocationReport {
-    /// Distinct blocks the frame's truncation bands cover.
-    pub touched: usize,
-    /// Blocks newly allocated.
-    pub allocated: usize,
-    /// New blocks not allocated because the volume held `block_budget` blocks: their part of
-    /// the surface is not fused (the caller must warn; nothing else is affected).
-    pub refused: usize,
-}
-
-impl AllocationReport {
-    /// The blocks the frame integrates: those it touches that are allocated (existing or new).
-    pub fn active(&self) -> usize {
-        self.touched - self.refused
-    }
-}
+use crate::error::Result;
+use crate::fusion::camera::{transform, Camera32, Intrinsics, Pose};
+use crate::fusion::frame::DepthFrame;
+use crate::fusion::tsdf::{block_of, block_voxel, voxel_position, AllocationReport, BlockMap, HostVolume, TsdfParams};
 
 /// What a frame's integration did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -78,7 +15,7 @@ pub struct IntegrationReport {
 }
 
 #[inline]
-pub(crate) fn valid_depth(d: f32, p: &TsdfParams) -> bool {
+fn valid_depth(d: f32, p: &TsdfParams) -> bool {
     d.is_finite() && d >= p.depth_min && d <= p.depth_max && d > 0.0
 }
 
@@ -101,7 +38,7 @@ pub fn touched_blocks(params: &TsdfParams, frame: &DepthFrame, k: &Intrinsics, p
     let cam = Camera32::from(k);
     let t_wc = pose.matrix_f32();
     let (v, mu) = (params.voxel_size, params.truncation);
-    let mut seen = super::volume::BlockMap::default();
+    let mut seen = BlockMap::default();
     let mut order = Vec::new();
     for row in 0..cam.height {
         for col in 0..cam.width {
@@ -130,13 +67,13 @@ pub fn touched_blocks(params: &TsdfParams, frame: &DepthFrame, k: &Intrinsics, p
 }
 
 /// Allocates the blocks of a frame's truncation bands ([`touched_blocks`]) under the budget
-/// ([`Volume::allocate_blocks`]: first-touch order, the later new blocks are refused).
-pub fn allocate(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<AllocationReport> {
+/// ([`HostVolume::allocate_blocks`]: first-touch order, the later new blocks are refused).
+pub fn allocate(volume: &mut HostVolume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<AllocationReport> {
     Ok(allocate_listed(volume, frame, k, pose)?.0)
 }
 
 /// [`allocate`], and the blocks the frame then integrates (touched minus refused).
-fn allocate_listed(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<(AllocationReport, Vec<[i32; 3]>)> {
+fn allocate_listed(volume: &mut HostVolume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<(AllocationReport, Vec<[i32; 3]>)> {
     let blocks = touched_blocks(volume.params(), frame, k, pose)?;
     Ok(volume.allocate_blocks_listed(blocks))
 }
@@ -158,7 +95,7 @@ fn allocate_listed(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose
 /// `tsdf = (tsdf * W + tsdf_obs * w_obs) / (W + w_obs)`, per colour channel
 /// `c = (c * W + c_obs * w_obs) / (W + w_obs)` (only with a colour image), and
 /// `W = min(W + w_obs, weight_cap)`.
-pub fn integrate(volume: &mut Volume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<IntegrationReport> {
+pub fn integrate(volume: &mut HostVolume, frame: &DepthFrame, k: &Intrinsics, pose: &Pose) -> Result<IntegrationReport> {
     let (allocation, active) = allocate_listed(volume, frame, k, pose)?;
     let params = *volume.params();
     let cam = Camera32::from(k);

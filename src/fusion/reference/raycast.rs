@@ -1,24 +1,14 @@
-//! Trilinear sampling of the volume, raycasting (depth, vertex and normal maps) and a shaded
-//! preview.
-
-use std::path::Path;
+//! Trilinear sampling of the volume and the raycast of depth, vertex, normal and colour maps
+//! (the oracle of the GPU volume's raycast kernel).
 
 use crate::error::Result;
-use crate::fusion::{block_of, Intrinsics, Pose, BLOCK};
-
-use super::volume::{local_index, Volume, Voxel};
-use super::{rotate, Camera32, Mat4};
-
-/// A free-space step is `max(v, STEP_FRACTION * F * mu)` (`F` the sampled tsdf, `F * mu` the
-/// distance to the surface it predicts).
-pub const STEP_FRACTION: f32 = 0.8;
-/// After leaving an unallocated block's cells the ray moves on by `v / BLOCK_EXIT_DIVISOR`
-/// past the exit point, so the next sample is inside the next block's cells.
-pub const BLOCK_EXIT_DIVISOR: f32 = 16.0;
+use crate::fusion::camera::{rotate, Camera32, Intrinsics, Mat4, Pose};
+use crate::fusion::frame::{normalize, RaycastMaps};
+use crate::fusion::tsdf::{block_of, local_index, HostVolume, Voxel, BLOCK, BLOCK_EXIT_DIVISOR, STEP_FRACTION};
 
 /// The 8 corners `g0 + (i, j, k)` of the cell at `g0`, in the order `i + 2 j + 4 k`, if all are
 /// allocated with weight `> 0`.
-fn corners(volume: &Volume, g0: [i32; 3]) -> Option<[Voxel; 8]> {
+fn corners(volume: &HostVolume, g0: [i32; 3]) -> Option<[Voxel; 8]> {
     let mut out = [Voxel::EMPTY; 8];
     let k = block_of(g0);
     let l = [g0[0] - BLOCK * k[0], g0[1] - BLOCK * k[1], g0[2] - BLOCK * k[2]];
@@ -58,14 +48,14 @@ fn cell_of(p: [f32; 3], v: f32) -> ([i32; 3], [f32; 3]) {
 
 /// The trilinear tsdf at world point `p`, `None` (unknown) unless the 8 voxels of its cell are
 /// allocated with weight `> 0`.
-pub fn sample(volume: &Volume, p: [f32; 3]) -> Option<f32> {
+pub fn sample(volume: &HostVolume, p: [f32; 3]) -> Option<f32> {
     let (g0, f) = cell_of(p, volume.voxel_size());
     let c = corners(volume, g0)?;
     Some(trilerp(c.map(|c| c.tsdf), f))
 }
 
 /// The trilinear colour at `p`, with the same rule as [`sample`].
-pub fn sample_color(volume: &Volume, p: [f32; 3]) -> Option<[f32; 3]> {
+pub fn sample_color(volume: &HostVolume, p: [f32; 3]) -> Option<[f32; 3]> {
     let (g0, f) = cell_of(p, volume.voxel_size());
     let c = corners(volume, g0)?;
     Some([0, 1, 2].map(|ch| trilerp(c.map(|c| c.color[ch]), f)))
@@ -74,7 +64,7 @@ pub fn sample_color(volume: &Volume, p: [f32; 3]) -> Option<[f32; 3]> {
 /// The tsdf gradient at `p` by central differences: per axis `F(p + v e) - F(p - v e)`
 /// (unscaled), normalised; `None` unless all 6 samples are known and the gradient is not 0.
 /// It points towards positive tsdf (free space).
-pub fn gradient_normal(volume: &Volume, p: [f32; 3]) -> Option<[f32; 3]> {
+pub fn gradient_normal(volume: &HostVolume, p: [f32; 3]) -> Option<[f32; 3]> {
     let v = volume.voxel_size();
     let mut g = [0.0f32; 3];
     for (a, ga) in g.iter_mut().enumerate() {
@@ -84,12 +74,6 @@ pub fn gradient_normal(volume: &Volume, p: [f32; 3]) -> Option<[f32; 3]> {
         *ga = sample(volume, hi)? - sample(volume, lo)?;
     }
     normalize(g)
-}
-
-#[inline]
-fn normalize(g: [f32; 3]) -> Option<[f32; 3]> {
-    let n = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
-    (n > 0.0 && n.is_finite()).then(|| [g[0] / n, g[1] / n, g[2] / n])
 }
 
 /// A ray's first surface crossing.
@@ -130,7 +114,7 @@ pub struct Hit {
 /// cells' voxels within `v + sqrt(3) v < mu` of it (unclamped) when `mu >= 2.8 v`. Seen from
 /// elsewhere the band can be thinner along the ray than `0.8 mu`, and a thin surface can be
 /// stepped over, as in every TSDF raycaster; the rule trades that for speed in free space.
-pub fn raycast_pixel(volume: &Volume, cam: &Camera32, t_wc: &Mat4, u: f32, v: f32) -> Option<Hit> {
+pub fn raycast_pixel(volume: &HostVolume, cam: &Camera32, t_wc: &Mat4, u: f32, v: f32) -> Option<Hit> {
     let p = volume.params();
     let (vs, mu) = (p.voxel_size, p.truncation);
     let r = cam.ray(u, v);
@@ -176,24 +160,9 @@ pub fn raycast_pixel(volume: &Volume, cam: &Camera32, t_wc: &Mat4, u: f32, v: f3
     None
 }
 
-/// A raycast view: per pixel (row-major), depth (camera z, 0 = no hit), world vertex, world
-/// normal (NaN when no hit or unknown) and the trilinear colour at the vertex (NaN when no
-/// hit or unknown).
-#[derive(Clone, Debug, PartialEq)]
-pub struct RaycastMaps {
-    pub width: usize,
-    pub height: usize,
-    /// The camera centre (world), for shading.
-    pub origin: [f32; 3],
-    pub depth: Vec<f32>,
-    pub vertices: Vec<[f32; 3]>,
-    pub normals: Vec<[f32; 3]>,
-    pub colors: Vec<[f32; 3]>,
-}
-
 /// Raycasts the volume from `pose` (camera-to-world) with [`raycast_pixel`] at every pixel
 /// centre.
-pub fn raycast(volume: &Volume, k: &Intrinsics, pose: &Pose) -> Result<RaycastMaps> {
+pub fn raycast(volume: &HostVolume, k: &Intrinsics, pose: &Pose) -> Result<RaycastMaps> {
     k.validate()?;
     pose.validate()?;
     let cam = Camera32::from(k);
@@ -221,44 +190,4 @@ pub fn raycast(volume: &Volume, k: &Intrinsics, pose: &Pose) -> Result<RaycastMa
         }
     }
     Ok(maps)
-}
-
-/// How [`preview`] colours a hit.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PreviewMode {
-    /// Grey Lambertian shading with a light at the camera:
-    /// `0.15 + 0.85 * max(0, n . normalize(origin - vertex))`; a hit without a normal gets 0.15.
-    Shaded,
-    /// The fused colour at the hit (shaded grey where unknown).
-    Color,
-}
-
-/// An RGB8 image of a raycast (no hit: black). Values are `round(255 * clamp(x, 0, 1))`.
-pub fn preview(maps: &RaycastMaps, mode: PreviewMode) -> Vec<u8> {
-    let to8 = |x: f32| (x.clamp(0.0, 1.0) * 255.0).round() as u8;
-    let mut out = vec![0u8; maps.width * maps.height * 3];
-    for (i, px) in out.chunks_exact_mut(3).enumerate() {
-        if maps.depth[i] <= 0.0 {
-            continue;
-        }
-        let c = maps.colors[i];
-        let rgb = if mode == PreviewMode::Color && c.iter().all(|x| x.is_finite()) {
-            c
-        } else {
-            let (n, p, o) = (maps.normals[i], maps.vertices[i], maps.origin);
-            let l = normalize([o[0] - p[0], o[1] - p[1], o[2] - p[2]]);
-            let s = match (n[0].is_finite(), l) {
-                (true, Some(l)) => 0.15 + 0.85 * (n[0] * l[0] + n[1] * l[1] + n[2] * l[2]).max(0.0),
-                _ => 0.15,
-            };
-            [s; 3]
-        };
-        px.copy_from_slice(&rgb.map(to8));
-    }
-    out
-}
-
-/// Writes [`preview`] as a PNG.
-pub fn write_preview_png(path: impl AsRef<Path>, maps: &RaycastMaps, mode: PreviewMode) -> Result<()> {
-    crate::io::write_rgb8_png(path, maps.width, maps.height, &preview(maps, mode))
 }

@@ -1,13 +1,103 @@
-//! The sparse block volume: a hash map from block coordinates to dense 8^3 blocks.
+//! The TSDF volume's model, shared by the GPU volume, the CPU mesher and the CPU oracle: its
+//! parameters ([`TsdfParams`]), the block lattice, the voxel ([`Voxel`]), the sparse volume in
+//! host memory ([`HostVolume`]: a hash map from block coordinates to dense blocks) with the
+//! block budget's allocation rule ([`AllocationReport`]), and the raycast's marching constants.
+//!
+//! The lattice: voxel `g` (integer coordinates) sits at world point `g * voxel_size`. Voxels
+//! are grouped in blocks of [`BLOCK`]^3; block `k = floor(g / BLOCK)` (component-wise floor
+//! division, [`block_of`]), local index `l = g - BLOCK * k`, linear
+//! `l.x + BLOCK * (l.y + BLOCK * l.z)` ([`local_index`], [`block_voxel`]). A voxel holds a
+//! truncated signed distance normalised by the truncation `mu` (in [-1, 1], positive in front
+//! of the surface, i.e. towards the camera), a weight and a colour (`docs/fusion.md`).
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
-use crate::error::Result;
-use crate::fusion::{block_of, TsdfParams, BLOCK, BLOCK_VOXELS};
+use crate::error::{Error, Result};
 
-use super::integrate::AllocationReport;
-use super::voxel_position;
+/// Voxels per block side.
+pub const BLOCK: i32 = 8;
+/// Voxels per block.
+pub const BLOCK_VOXELS: usize = (BLOCK * BLOCK * BLOCK) as usize;
+
+/// Parameters of a TSDF volume and its integration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TsdfParams {
+    /// Voxel edge in metres.
+    pub voxel_size: f32,
+    /// Truncation distance `mu` in metres (a few voxels).
+    pub truncation: f32,
+    /// Depths outside `[depth_min, depth_max]` (metres) are not fused.
+    pub depth_min: f32,
+    pub depth_max: f32,
+    /// Cap of the running weight (the model can still change after this many observations).
+    pub weight_cap: f32,
+    /// Most blocks the volume holds.
+    pub block_budget: u32,
+}
+
+impl Default for TsdfParams {
+    fn default() -> Self {
+        TsdfParams { voxel_size: 0.01, truncation: 0.04, depth_min: 0.1, depth_max: 4.0, weight_cap: 64.0, block_budget: 1 << 16 }
+    }
+}
+
+impl TsdfParams {
+    /// Checks the values are usable.
+    pub fn validate(&self) -> Result<()> {
+        let p = self;
+        let fin = [p.voxel_size, p.truncation, p.depth_min, p.depth_max, p.weight_cap].iter().all(|v| v.is_finite());
+        if !fin || p.voxel_size <= 0.0 || p.truncation < p.voxel_size || p.depth_min < 0.0 || p.depth_max <= p.depth_min
+            || p.weight_cap <= 0.0 || p.block_budget == 0
+        {
+            return Err(Error::InvalidArgument(format!(
+                "TSDF parameters {p:?}: need voxel size > 0, truncation >= voxel size, 0 <= depth min < depth max, weight cap > 0, block budget > 0"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Block coordinates of voxel `g`.
+pub fn block_of(g: [i32; 3]) -> [i32; 3] {
+    [g[0].div_euclid(BLOCK), g[1].div_euclid(BLOCK), g[2].div_euclid(BLOCK)]
+}
+
+/// The voxel lattice point `g * voxel_size` (each axis `g as f32 * v`).
+#[inline]
+pub fn voxel_position(g: [i32; 3], voxel_size: f32) -> [f32; 3] {
+    [g[0] as f32 * voxel_size, g[1] as f32 * voxel_size, g[2] as f32 * voxel_size]
+}
+
+// The raycast's marching rule (`docs/fusion.md`; the oracle's `raycast_pixel` and the GPU
+// kernel follow it):
+
+/// A free-space step is `max(v, STEP_FRACTION * F * mu)` (`F` the sampled tsdf, `F * mu` the
+/// distance to the surface it predicts).
+pub const STEP_FRACTION: f32 = 0.8;
+/// After leaving an unallocated block's cells the ray moves on by `v / BLOCK_EXIT_DIVISOR`
+/// past the exit point, so the next sample is inside the next block's cells.
+pub const BLOCK_EXIT_DIVISOR: f32 = 16.0;
+
+/// What a frame's allocation did. `touched = (already allocated) + allocated + refused`; the
+/// frame integrates the `touched - refused` blocks ([`AllocationReport::active`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct AllocationReport {
+    /// Distinct blocks the frame's truncation bands cover.
+    pub touched: usize,
+    /// Blocks newly allocated.
+    pub allocated: usize,
+    /// New blocks not allocated because the volume held `block_budget` blocks: their part of
+    /// the surface is not fused (the caller must warn; nothing else is affected).
+    pub refused: usize,
+}
+
+impl AllocationReport {
+    /// The blocks the frame integrates: those it touches that are allocated (existing or new).
+    pub fn active(&self) -> usize {
+        self.touched - self.refused
+    }
+}
 
 /// One voxel: normalised truncated signed distance (`sdf / mu` in [-1, 1], positive in front
 /// of the surface), the running weight `W` and the running colour (RGB in [0, 1]).
@@ -75,21 +165,23 @@ impl Hasher for BlockHasher {
 
 pub(crate) type BlockMap<V> = HashMap<[i32; 3], V, BuildHasherDefault<BlockHasher>>;
 
-/// The sparse TSDF volume (CPU reference). Blocks are allocated by [`Volume::allocate_blocks`]
-/// (which [`allocate`](super::allocate) and [`integrate`](super::integrate) call) up to
-/// `params.block_budget`; voxels are read through [`Volume::voxel`] and written by the
-/// integration or directly ([`Volume::set_voxel`], [`Volume::fill_with`]).
+/// The sparse TSDF volume in host memory: what the GPU volume reads back for the CPU mesher
+/// ([`crate::fusion::Volume::to_host`]) and what the CPU oracle integrates into
+/// ([`crate::fusion::reference::integrate`]). Blocks are allocated by
+/// [`HostVolume::allocate_blocks`] up to `params.block_budget`; voxels are read through
+/// [`HostVolume::voxel`] and written by the oracle's integration or directly
+/// ([`HostVolume::set_voxel`], [`HostVolume::fill_with`]).
 #[derive(Clone, Debug)]
-pub struct Volume {
+pub struct HostVolume {
     params: TsdfParams,
     blocks: BlockMap<Box<Block>>,
 }
 
-impl Volume {
+impl HostVolume {
     /// An empty volume; fails on unusable parameters ([`TsdfParams::validate`]).
-    pub fn new(params: TsdfParams) -> Result<Volume> {
+    pub fn new(params: TsdfParams) -> Result<HostVolume> {
         params.validate()?;
-        Ok(Volume { params, blocks: BlockMap::default() })
+        Ok(HostVolume { params, blocks: BlockMap::default() })
     }
 
     pub fn params(&self) -> &TsdfParams {
@@ -133,7 +225,7 @@ impl Volume {
         self.allocate_blocks_listed(blocks).0
     }
 
-    /// [`Self::allocate_blocks`], and the distinct requested blocks that are allocated after it
+    /// [`HostVolume::allocate_blocks`], and the distinct requested blocks that are allocated after it
     /// (already allocated or new, i.e. touched minus refused) in first-request order: the
     /// blocks a frame integrates.
     pub fn allocate_blocks_listed(&mut self, blocks: impl IntoIterator<Item = [i32; 3]>) -> (AllocationReport, Vec<[i32; 3]>) {
@@ -162,7 +254,7 @@ impl Volume {
     }
 
     /// Allocates every block holding a voxel `g` with `lo <= g * v <= hi` on all axes (world
-    /// metres), in lexicographic order `[x, y, z]`, under the budget as [`Self::allocate_blocks`].
+    /// metres), in lexicographic order `[x, y, z]`, under the budget as [`HostVolume::allocate_blocks`].
     pub fn allocate_region(&mut self, lo: [f32; 3], hi: [f32; 3]) -> AllocationReport {
         let v = self.params.voxel_size;
         let glo = lo.map(|x| (x / v).ceil() as i32);

@@ -1,6 +1,7 @@
-//! Marching cubes over the sparse volume: an indexed mesh with shared vertices.
+//! Marching cubes over the sparse volume on the CPU, the shipped mesher (the GPU volume is read
+//! back into a [`HostVolume`] and meshed here): an indexed mesh with shared vertices.
 //!
-//! The cell at voxel `g` has corners `g + CORNERS[i]` (see [`super::mc_tables`]). A cell makes
+//! The cell at voxel `g` has corners `g + CORNERS[i]` (see [`crate::fusion::mc_tables`]). A cell makes
 //! faces only if its 8 corners are *valid*: allocated, weight `> 0` and `>= min_weight`. Each
 //! voxel owns the edges from itself along +x, +y, +z; the edge from `a` to `b = a + e_axis`
 //! carries a vertex when both ends are valid, their signs differ (`F < 0` is inside, `F == 0`
@@ -19,10 +20,9 @@
 //! per-block bit mask of the owned edges that carry one. The result does not depend on the
 //! hash map's order.
 
-use crate::fusion::{Mesh, BLOCK, BLOCK_VOXELS};
-
-use super::mc_tables::{case_index, tri_table, CORNERS, EDGE_OWNER};
-use super::volume::{BlockMap, Volume};
+use crate::fusion::mc_tables::{case_index, tri_table, CORNERS, EDGE_OWNER};
+use crate::fusion::tsdf::{BlockMap, HostVolume, BLOCK, BLOCK_VOXELS};
+use crate::io::Mesh;
 
 /// Marching-cubes options.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -93,7 +93,7 @@ impl Neighbourhood {
         }
     }
 
-    fn gather(&mut self, volume: &Volume, k: [i32; 3], min_weight: f32) {
+    fn gather(&mut self, volume: &HostVolume, k: [i32; 3], min_weight: f32) {
         self.ok.fill(false);
         // per axis, the neighbour offset and the local range of it that falls in -1 ..= 9
         let span = |d: i32| match d {
@@ -150,7 +150,7 @@ impl Neighbourhood {
 }
 
 /// Extracts the zero level set of the volume as an indexed mesh (see the module docs).
-pub fn marching_cubes(volume: &Volume, params: &MeshParams) -> Mesh {
+pub fn marching_cubes(volume: &HostVolume, params: &MeshParams) -> Mesh {
     let v = volume.voxel_size();
     let table = tri_table();
     let keys = volume.block_coords();
