@@ -15,9 +15,9 @@
 // The sums (32 f32): J J^T's upper triangle row by row (21), J r (6), r^2, inliers, candidates
 // (pixels whose model pixel is known), valid pixels, 0.
 
-// IcpUniforms comes from src/fusion/tracking.rs.
+// Params comes from src/fusion/tracking.rs.
 
-@group(0) @binding(0) var<uniform> p: IcpUniforms;
+@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> depth_in: array<f32>;
 @group(0) @binding(2) var depth_out: texture_storage_3d<rgba32float, write>;
 @group(0) @binding(3) var depth_fine: texture_3d<f32>;

@@ -1,4 +1,4 @@
-// One frame of the GPU volume (src/fusion/volume.rs), one submission, in this order:
+// One frame of the GPU volume (src/fusion/volume/integrate.rs), one submission, in this order:
 //   touch              per 8 x 8 tile of pixels: the pixels' inputs into the frame textures,
 //                      and every block of their truncation bands (the CPU reference's block
 //                      range) looked up once in the block table: a block found is stamped with
@@ -10,15 +10,15 @@
 //   prepare_integrate  one invocation: the integration's indirect workgroup counts.
 //   integrate          per voxel of the active blocks: the reference's projective update.
 // touch_list does touch's block part for a list of block keys (Volume::allocate_blocks).
-// Counters (C_*) are in `counts`; the frame's are cleared by the host before touch. The math is
-// the reference's, in f32 and in its order (docs/fusion.md).
+// The counters are the named fields of `counts` (Counts); the frame's are cleared by the host
+// before touch. The math is the reference's, in f32 and in its order (docs/fusion.md).
 
-// FusionParams and the constants come from src/fusion/volume.rs. They are read from a storage
-// buffer, not a uniform one: lavapipe (Mesa 22.3) specialises a kernel on the uniform values its
-// branches read and compiles it again each time it is bound, which cost the touch pass about
-// 190 ms a frame (docs/fusion.md).
+// Params, Counts and the constants come from src/fusion/volume/integrate.rs and table.rs. The
+// parameters are read from a storage buffer, not a uniform one: lavapipe (Mesa 22.3)
+// specialises a kernel on the uniform values its branches read and compiles it again each time
+// it is bound, which cost the touch pass about 190 ms a frame (docs/fusion.md).
 
-@group(0) @binding(0) var<storage, read> p: FusionParams;
+@group(0) @binding(0) var<storage, read> p: Params;
 @group(0) @binding(1) var<storage, read> depth_in: array<f32>;
 @group(0) @binding(2) var<storage, read> color_in: array<u32>;
 @group(0) @binding(3) var<storage, read> conf_in: array<f32>;
@@ -33,7 +33,7 @@
 // the frame's candidate set: keys in [0, F), the candidate list in [F, 2 F)
 @group(0) @binding(7) var<storage, read_write> frame_tab: array<atomic<u32>>;
 @group(0) @binding(8) var<storage, read_write> active_list: array<u32>;
-@group(0) @binding(9) var<storage, read_write> counts: array<atomic<u32>>;
+@group(0) @binding(9) var<storage, read_write> counts: Counts;
 @group(0) @binding(10) var<storage, read_write> table_rw: array<atomic<u32>>;
 @group(0) @binding(11) var<storage, read_write> block_keys: array<u32>;
 @group(0) @binding(12) var<storage, read_write> args: array<u32>;
@@ -50,22 +50,36 @@
 
 // ------------------------------------------------------------------------------ touch
 
+// The block table's and the candidate set's sizes, and the frame number, read from p once per
+// invocation.
+struct Tables {
+    /// block table capacity - 1
+    mask: u32,
+    /// candidate set capacity - 1
+    fmask: u32,
+    frame: u32,
+}
+
+fn tables() -> Tables {
+    return Tables(p.table.x, p.table.z, p.frame.w);
+}
+
 // Block k is in this frame's band: stamp it, or make it a candidate.
-fn touch_block(k: vec3<i32>) {
-    let frame = p.frame.w;
-    let s = table_slot(k);
+fn touch_block(k: vec3<i32>, tab: Tables) {
+    let frame = tab.frame;
+    let s = table_slot(k, tab.mask);
     if (s != NONE) {
         if (atomicLoad(&stamps[s]) != frame) {
             if (atomicExchange(&stamps[s], frame) != frame) {
-                atomicAdd(&counts[C_TOUCHED], 1u);
-                active_list[atomicAdd(&counts[C_ACTIVE], 1u)] = table(p.table.x + 1u + s);
+                atomicAdd(&counts.touched, 1u);
+                active_list[atomicAdd(&counts.active_blocks, 1u)] = table(tab.mask + 1u + s);
             }
         }
         return;
     }
     // not in the volume: once in the frame's candidate set
     let key = pack_key(k);
-    let fmask = p.table.z;
+    let fmask = tab.fmask;
     var f = hash_slot(k, fmask);
     for (var i = 0u; i < MAX_PROBES; i++) {
         if (atomicLoad(&frame_tab[f]) == key) {
@@ -74,8 +88,8 @@ fn touch_block(k: vec3<i32>) {
         loop {
             let r = atomicCompareExchangeWeak(&frame_tab[f], 0u, key);
             if (r.exchanged) {
-                atomicAdd(&counts[C_TOUCHED], 1u);
-                let c = atomicAdd(&counts[C_CANDIDATES], 1u);
+                atomicAdd(&counts.touched, 1u);
+                let c = atomicAdd(&counts.candidates, 1u);
                 atomicStore(&frame_tab[fmask + 1u + c], key);
                 return;
             }
@@ -89,7 +103,7 @@ fn touch_block(k: vec3<i32>) {
         }
         f = (f + 1u) & fmask;
     }
-    atomicAdd(&counts[C_OVERFLOW], 1u);
+    atomicAdd(&counts.overflow, 1u);
 }
 
 // The parameters the touch pass reads per pixel, read from p once per invocation (p is a
@@ -169,6 +183,7 @@ fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
     let x1 = min(x0 + TILE, w);
     let y1 = min(y0 + TILE, p.frame.y);
     let tp = touch_params();
+    let tab = tables();
     let with_conf = tp.with_conf;
     let with_color = (p.frame.z & F_COLOR) != 0u;
     var lo = vec3<i32>(i32(KEY_BIAS));
@@ -189,7 +204,7 @@ fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let b = band(col, row, d, tp);
                 let c = clip(b);
                 if (any(c.lo != b.lo) || any(c.hi != b.hi)) {
-                    atomicAdd(&counts[C_OUT_OF_RANGE], 1u);
+                    atomicAdd(&counts.out_of_range, 1u);
                 }
                 lo = min(lo, c.lo);
                 hi = max(hi, c.hi);
@@ -236,7 +251,7 @@ fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let i = firstTrailingBit(m) + 32u * word;
                 m &= m - 1u;
                 let q = vec3<u32>(i % ext.x, (i / ext.x) % ext.y, i / (ext.x * ext.y));
-                touch_block(lo + vec3<i32>(q));
+                touch_block(lo + vec3<i32>(q), tab);
             }
         }
         return;
@@ -252,7 +267,7 @@ fn touch(@builtin(global_invocation_id) gid: vec3<u32>) {
                         for (var kx = c.lo.x; kx <= c.hi.x; kx++) {
                             let k = vec3<i32>(kx, ky, kz);
                             if (!(all(k >= prev.lo) && all(k <= prev.hi))) {
-                                touch_block(k);
+                                touch_block(k, tab);
                             }
                         }
                     }
@@ -269,14 +284,14 @@ fn touch_list(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (i >= p.table.w) {
         return;
     }
-    touch_block(unpack_key(keys_in[i]));
+    touch_block(unpack_key(keys_in[i]), tables());
 }
 
 // ---------------------------------------------------------------------------- allocate
 
 @compute @workgroup_size(1, 1, 1)
 fn prepare_alloc() {
-    let n = atomicLoad(&counts[C_CANDIDATES]);
+    let n = atomicLoad(&counts.candidates);
     args[0] = (n + 63u) / 64u;
     args[1] = 1u;
     args[2] = 1u;
@@ -285,19 +300,19 @@ fn prepare_alloc() {
 @compute @workgroup_size(64, 1, 1)
 fn allocate(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
-    if (c >= atomicLoad(&counts[C_CANDIDATES])) {
+    if (c >= atomicLoad(&counts.candidates)) {
         return;
     }
     let fmask = p.table.z;
     let key = atomicLoad(&frame_tab[fmask + 1u + c]);
     let budget = p.table.y;
-    if (atomicLoad(&counts[C_ALLOCATED]) >= budget) {
-        atomicAdd(&counts[C_REFUSED], 1u);
+    if (atomicLoad(&counts.allocated) >= budget) {
+        atomicAdd(&counts.refused, 1u);
         return;
     }
-    let idx = atomicAdd(&counts[C_ALLOCATED], 1u);
+    let idx = atomicAdd(&counts.allocated, 1u);
     if (idx >= budget) {
-        atomicAdd(&counts[C_REFUSED], 1u);
+        atomicAdd(&counts.refused, 1u);
         return;
     }
     // the candidates are distinct and none is in the table: the key takes the first empty slot
@@ -312,8 +327,8 @@ fn allocate(@builtin(global_invocation_id) gid: vec3<u32>) {
                 block_keys[idx] = key;
                 let o = occupancy_bit(unpack_key(key));
                 atomicOr(&occupancy[o >> 5u], 1u << (o & 31u));
-                atomicAdd(&counts[C_NEW], 1u);
-                active_list[atomicAdd(&counts[C_ACTIVE], 1u)] = idx;
+                atomicAdd(&counts.new_blocks, 1u);
+                active_list[atomicAdd(&counts.active_blocks, 1u)] = idx;
                 return;
             }
             if (r.old_value != 0u) {
@@ -324,9 +339,9 @@ fn allocate(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     // no empty slot within MAX_PROBES: the block is refused and its index is lost
     block_keys[idx] = 0u;
-    atomicAdd(&counts[C_OVERFLOW], 1u);
-    atomicAdd(&counts[C_LOST], 1u);
-    atomicAdd(&counts[C_REFUSED], 1u);
+    atomicAdd(&counts.overflow, 1u);
+    atomicAdd(&counts.lost, 1u);
+    atomicAdd(&counts.refused, 1u);
 }
 
 // --------------------------------------------------------------------------- integrate
@@ -334,8 +349,8 @@ fn allocate(@builtin(global_invocation_id) gid: vec3<u32>) {
 @compute @workgroup_size(1, 1, 1)
 fn prepare_integrate() {
     // the allocation counter may have passed the budget while racing: clamp it
-    atomicMin(&counts[C_ALLOCATED], p.table.y);
-    let n = atomicLoad(&counts[C_ACTIVE]);
+    atomicMin(&counts.allocated, p.table.y);
+    let n = atomicLoad(&counts.active_blocks);
     args[4] = min(n, 65535u);
     args[5] = (n + 65534u) / 65535u;
     args[6] = 1u;
@@ -353,7 +368,7 @@ fn integrate(
 // #endif
 ) {
     let b = wid.x + wid.y * 65535u;
-    let live = b < atomicLoad(&counts[C_ACTIVE]);
+    let live = b < atomicLoad(&counts.active_blocks);
     let lxy = vec2<u32>(li & 7u, li >> 3u);
     var n = 0u;
     if (live) {
@@ -371,7 +386,8 @@ fn integrate(
         let with_conf = (p.frame.z & F_CONFIDENCE) != 0u;
         // read once: p is a storage buffer, and a storage load costs more than the math here
         let t_cw = p.t_cw;
-        let w_cap = p.misc.x;
+        let w_cap = p.cap.x;
+        let rows = p.atlas.x;
         let gxy = k.xy * 8 + vec2<i32>(lxy);
         for (var lz = 0u; lz < 8u; lz++) {
             let g = vec3<i32>(gxy, k.z * 8 + i32(lz));
@@ -403,7 +419,7 @@ fn integrate(
                 continue;
             }
             let obs = min(1.0, sdf / mu);
-            let t = voxel_texel(idx, vec3<u32>(lxy, lz));
+            let t = voxel_texel(idx, vec3<u32>(lxy, lz), rows);
             let w_old = textureLoad(weight, t).x;
             let f_old = textureLoad(tsdf, t).x;
             let w_sum = w_old + w_obs;
@@ -422,11 +438,11 @@ fn integrate(
 // #if SUBGROUPS
     let total = subgroupAdd(n);
     if (sg_lane == 0u && total > 0u) {
-        atomicAdd(&counts[C_VOXELS], total);
+        atomicAdd(&counts.voxels, total);
     }
 // #else
     if (n > 0u) {
-        atomicAdd(&counts[C_VOXELS], n);
+        atomicAdd(&counts.voxels, n);
     }
 // #endif
 }

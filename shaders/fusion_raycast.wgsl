@@ -1,4 +1,4 @@
-// Raycast of the GPU volume (src/fusion/volume.rs): per pixel, the CPU reference's marching
+// Raycast of the GPU volume (src/fusion/volume/raycast.rs): per pixel, the CPU reference's marching
 // rule (fusion::reference::raycast_pixel, docs/fusion.md), trilinear samples across block
 // boundaries through block-table lookups, the normal from the tsdf gradient and the colour at
 // the hit. Outputs, 4-channel tensors (rgba32float, src/gpu/tensor.rs):
@@ -9,9 +9,9 @@
 // no arrays in registers, the eight corners spelled out, the block slots around the current
 // cell cached and looked up again only when the cell's block changes.
 
-// FusionParams and the constants come from src/fusion/volume.rs.
+// Params and the constants come from src/fusion/volume/raycast.rs and table.rs.
 
-@group(0) @binding(0) var<uniform> p: FusionParams;
+@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var table_tex: texture_storage_2d<r32uint, read>;
 // one bit per superblock of 8^3 blocks, set when one of its blocks is allocated
 @group(0) @binding(8) var occupancy_tex: texture_storage_2d<r32uint, read>;
@@ -56,7 +56,7 @@ fn refresh(k: vec3<i32>) {
     cache_valid = true;
     s000 = NONE;
     if (may_be_allocated(k)) {
-        s000 = lookup(k);
+        s000 = lookup(k, p.size.z);
     }
     s100 = NONE;
     s010 = NONE;
@@ -71,7 +71,7 @@ fn refresh(k: vec3<i32>) {
     // one copy of the lookup for the seven neighbours (code size matters on CPU drivers)
     for (var c = 1u; c < 8u; c++) {
         let d = vec3<u32>(c & 1u, (c >> 1u) & 1u, c >> 2u);
-        let s = lookup(k + vec3<i32>(d));
+        let s = lookup(k + vec3<i32>(d), p.size.z);
         s100 = select(s100, s, c == 1u);
         s010 = select(s010, s, c == 2u);
         s110 = select(s110, s, c == 3u);
@@ -91,7 +91,7 @@ fn corner_texel(g: vec3<i32>) -> vec3<u32> {
     if (s == NONE) {
         return vec3<u32>(NONE);
     }
-    return voxel_texel(s, vec3<u32>(g & vec3<i32>(7)));
+    return voxel_texel(s, vec3<u32>(g & vec3<i32>(7)), p.size.w);
 }
 
 // (weight, tsdf) of voxel g (weight 0 when its block is not allocated).
@@ -222,7 +222,7 @@ fn block_exit(k: vec3<i32>, t: f32, o: vec3<f32>, dir: vec3<f32>, side: vec3<i32
 fn raycast(@builtin(global_invocation_id) gid: vec3<u32>) {
     let col = gid.x;
     let row = gid.y;
-    if (col >= p.frame.x || row >= p.frame.y) {
+    if (col >= p.size.x || row >= p.size.y) {
         return;
     }
     cache_valid = false;

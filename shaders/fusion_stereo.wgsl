@@ -7,9 +7,9 @@
 // `pack_color` packs the left image into the volume's RGBA8 colour input. The CPU reference
 // (fusion::stereo::reference) evaluates the same f32 expressions in the same order.
 
-// StereoUniforms and the F_* flags come from src/fusion/stereo.rs.
+// Params and the F_* flags come from src/fusion/stereo.rs.
 
-@group(0) @binding(0) var<uniform> p: StereoUniforms;
+@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> disparity: array<f32>;
 @group(0) @binding(2) var<storage, read> occlusion: array<f32>;
 @group(0) @binding(3) var<storage, read_write> depth_out: array<f32>;

@@ -1,9 +1,10 @@
-// The GPU volume's shared pieces (src/fusion/volume.rs): block keys, the hash, the block
+// The GPU volume's shared pieces (src/fusion/volume/): block keys, the hash, the block
 // atlas, lookups in the block table, and f32 transforms evaluated as the CPU reference does
 // (docs/fusion.md). Included with `// #include fusion`; the including shader declares
 // `table_tex` (the block table's copy as an r32uint texture, read-only: texel loads are
-// gathers on CPU drivers, divergent storage-buffer loads a loop over the lanes) and `p`
-// (FusionParams).
+// gathers on CPU drivers, divergent storage-buffer loads a loop over the lanes) and has the
+// constants of src/fusion/volume/table.rs in its interface; the table's size and the atlas's
+// layout come as arguments, from the shader's own parameters.
 
 // A block key packs block coordinates k (each in [-KEY_BIAS, KEY_BIAS)) into one u32:
 // KEY_VALID | (k.x + KEY_BIAS) | (k.y + KEY_BIAS) << 10 | (k.z + KEY_BIAS) << 20. 0 is an
@@ -37,9 +38,8 @@ fn hash_slot(k: vec3<i32>, mask: u32) -> u32 {
 }
 
 // The atlas texel of voxel l (local coordinates) of block slot s: slot s is a 64 x 8 tile in
-// slice s / rows, its z-layers side by side along x.
-fn voxel_texel(s: u32, l: vec3<u32>) -> vec3<u32> {
-    let rows = p.atlas.x;
+// slice s / rows (`rows` atlas blocks a slice), its z-layers side by side along x.
+fn voxel_texel(s: u32, l: vec3<u32>, rows: u32) -> vec3<u32> {
     return vec3<u32>(8u * l.z + l.x, 8u * (s % rows) + l.y, s / rows);
 }
 
@@ -51,13 +51,12 @@ fn table(i: u32) -> u32 {
 
 // The block table slot holding block k, or NONE: linear probing from the hash, at most MAX_PROBES
 // slots, stopping at an empty one (an insert takes the first empty slot and nothing is ever
-// removed, so a key is never behind an empty slot).
-fn table_slot(k: vec3<i32>) -> u32 {
+// removed, so a key is never behind an empty slot). `mask` is the table's capacity - 1.
+fn table_slot(k: vec3<i32>, mask: u32) -> u32 {
     if (!key_in_range(k)) {
         return NONE;
     }
     let key = pack_key(k);
-    let mask = p.table.x;
     var s = hash_slot(k, mask);
     for (var i = 0u; i < MAX_PROBES; i++) {
         let here = table(s);
@@ -72,13 +71,13 @@ fn table_slot(k: vec3<i32>) -> u32 {
     return NONE;
 }
 
-// The atlas slot of block k, or NONE.
-fn lookup(k: vec3<i32>) -> u32 {
-    let s = table_slot(k);
+// The atlas slot of block k, or NONE (`mask` the table's capacity - 1).
+fn lookup(k: vec3<i32>, mask: u32) -> u32 {
+    let s = table_slot(k, mask);
     if (s == NONE) {
         return NONE;
     }
-    return table(p.table.x + 1u + s);
+    return table(mask + 1u + s);
 }
 
 // #include rigid

@@ -50,4 +50,4 @@ pub use tsdf::{block_of, HostVolume, TsdfParams, Voxel, BLOCK, BLOCK_VOXELS};
 pub use volume::{DeviceFrame, FrameReport, RaycastView, Volume, VolumeStats};
 
 /// Every shader of the fusion (validated in every variant by `tests/shaders.rs`).
-pub static SHADERS: &[&crate::gpu::Shader] = &[&volume::INTEGRATE_SHADER, &volume::RAYCAST_SHADER, &tracking::ICP_SHADER, &stereo::STEREO_SHADER];
+pub static SHADERS: &[&crate::gpu::Shader] = &[&volume::integrate::SHADER, &volume::raycast::SHADER, &tracking::SHADER, &stereo::SHADER];

@@ -10,10 +10,10 @@ use crate::error::{Error, Result};
 use crate::fusion::camera::{Camera32, Intrinsics};
 use crate::fusion::depth::DepthParams;
 use crate::fusion::volume::{pack_rgb, DeviceFrame};
+use crate::gpu::buffers::{read_buffer, storage_buffer, ParamsBuffer};
 use crate::gpu::kernel::{groups, Dispatch};
 use crate::gpu::shader::{Interface, Shader};
-use crate::gpu::tensor::map_read;
-use crate::gpu::{Gpu, Pipeline, Tensor};
+use crate::gpu::{Gpu, Tensor};
 use crate::wgsl_struct;
 
 mod consts {
@@ -26,8 +26,8 @@ mod consts {
 use consts::*;
 
 wgsl_struct! {
-    /// The uniforms of the stereo depth kernels.
-    pub(crate) struct StereoUniforms {
+    /// The parameters of the stereo depth kernels (a uniform buffer).
+    pub(crate) struct Params {
         /// fx, fy, cx, cy
         intr: [f32; 4],
         /// fx * baseline, doffs, max disparity, occlusion threshold
@@ -40,11 +40,11 @@ wgsl_struct! {
 }
 
 fn interface() -> Interface {
-    Interface::of::<StereoUniforms>().constants(FLAGS)
+    Interface::of::<Params>().constants(FLAGS)
 }
 
 /// `shaders/fusion_stereo.wgsl`: depth, weight, pack_color.
-pub static STEREO_SHADER: Shader = Shader { name: "fusion_stereo", source: include_str!("../../shaders/fusion_stereo.wgsl"), interface };
+pub static SHADER: Shader = Shader { name: "fusion_stereo", source: include_str!("../../shaders/fusion_stereo.wgsl"), interface };
 
 /// The kernels' flags (F_*) of `p`.
 fn flags(p: &DepthParams) -> u32 {
@@ -61,10 +61,10 @@ fn flags(p: &DepthParams) -> u32 {
     f
 }
 
-/// The kernels' uniforms for frames of `k`.
-fn uniforms(p: &DepthParams, k: &Intrinsics) -> StereoUniforms {
+/// The kernels' parameters for frames of `k`.
+fn uniforms(p: &DepthParams, k: &Intrinsics) -> Params {
     let c = Camera32::from(k);
-    StereoUniforms {
+    Params {
         intr: [c.fx, c.fy, c.cx, c.cy],
         stereo: [p.focal_baseline(k), p.doffs as f32, p.max_disparity, p.occlusion_mask.unwrap_or(1.0)],
         range: [p.depth_min, p.depth_max, 0.0, 0.0],
@@ -72,19 +72,12 @@ fn uniforms(p: &DepthParams, k: &Intrinsics) -> StereoUniforms {
     }
 }
 
-struct Pipelines {
-    depth: Arc<Pipeline>,
-    weight: Arc<Pipeline>,
-    pack: Arc<Pipeline>,
-}
-
 /// The device buffers of one frame size: the network's outputs in (disparity, occlusion) and
 /// the volume's frame out (depth, weight, colour), and the kernels between them.
 pub struct StereoDepth {
     gpu: Arc<Gpu>,
     k: Intrinsics,
-    pipelines: Pipelines,
-    uniform: wgpu::Buffer,
+    params: ParamsBuffer<Params>,
     /// f32 left disparity, `width * height` (what [`crate::Engine::infer_gpu`] writes).
     pub disparity: wgpu::Buffer,
     /// f32 occlusion probability, `width * height`.
@@ -95,20 +88,6 @@ pub struct StereoDepth {
     pub weight: wgpu::Buffer,
     /// RGBA8 colour of the left image.
     pub color: wgpu::Buffer,
-    readback: wgpu::Buffer,
-}
-
-fn b(x: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
-    x.as_entire_binding()
-}
-
-fn storage(gpu: &Gpu, label: &str, size: u64) -> wgpu::Buffer {
-    gpu.device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size: size.max(16),
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
-        mapped_at_creation: false,
-    })
 }
 
 impl StereoDepth {
@@ -119,31 +98,16 @@ impl StereoDepth {
         if bytes > gpu.limits.max_storage_buffer_binding_size {
             return Err(Error::InvalidArgument(format!("a {}x{} frame is over this device's max_storage_buffer_binding_size", k.width, k.height)));
         }
-        let pipe = |entry| gpu.pipeline(&STEREO_SHADER, &[], entry, &[]);
-        let pipelines = Pipelines { depth: pipe("depth")?, weight: pipe("weight")?, pack: pipe("pack_color")? };
-        let uniform = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("stereo depth params"),
-            size: std::mem::size_of::<StereoUniforms>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let readback = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("stereo depth readback"),
-            size: bytes.max(16),
-            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-            mapped_at_creation: false,
-        });
+        let storage = |label| storage_buffer(&gpu, label, bytes, wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC);
         Ok(StereoDepth {
-            disparity: storage(&gpu, "stereo disparity", bytes),
-            occlusion: storage(&gpu, "stereo occlusion", bytes),
-            depth: storage(&gpu, "stereo depth", bytes),
-            weight: storage(&gpu, "stereo weight", bytes),
-            color: storage(&gpu, "stereo colour", bytes),
-            gpu,
+            disparity: storage("stereo disparity"),
+            occlusion: storage("stereo occlusion"),
+            depth: storage("stereo depth"),
+            weight: storage("stereo weight"),
+            color: storage("stereo colour"),
+            params: ParamsBuffer::uniform(&gpu, "stereo depth params"),
             k: *k,
-            pipelines,
-            uniform,
-            readback,
+            gpu,
         })
     }
 
@@ -185,20 +149,26 @@ impl StereoDepth {
     /// ([`StereoDepth::run_weight`]) once the depth's normal map is made.
     pub fn run_depth(&self, params: &DepthParams, left: Option<&wgpu::TextureView>) -> Result<()> {
         params.validate()?;
-        let u = uniforms(params, &self.k);
-        self.gpu.queue.write_buffer(&self.uniform, 0, bytemuck::bytes_of(&u));
+        self.params.write(&self.gpu, &uniforms(params, &self.k));
         let wg = [groups(self.k.width, 8), groups(self.k.height, 8), 1];
-        let depth = Dispatch {
-            pipeline: self.pipelines.depth.clone(),
-            bind_group: self.gpu.bind_group(&self.pipelines.depth, &[("p", b(&self.uniform)), ("disparity", b(&self.disparity)), ("occlusion", b(&self.occlusion)), ("depth_out", b(&self.depth))])?,
-            workgroups: wg,
-        };
+        let pipeline = self.gpu.pipeline(&SHADER, &[], "depth", &[])?;
+        let bind_group = self.gpu.bind_group(&pipeline, &[
+            ("p", self.params.binding()),
+            ("disparity", self.disparity.as_entire_binding()),
+            ("occlusion", self.occlusion.as_entire_binding()),
+            ("depth_out", self.depth.as_entire_binding()),
+        ])?;
+        let depth = Dispatch { pipeline, bind_group, workgroups: wg };
         let pack = match left {
-            Some(view) => Some(Dispatch {
-                pipeline: self.pipelines.pack.clone(),
-                bind_group: self.gpu.bind_group(&self.pipelines.pack, &[("p", b(&self.uniform)), ("left", wgpu::BindingResource::TextureView(view)), ("color_out", b(&self.color))])?,
-                workgroups: wg,
-            }),
+            Some(view) => {
+                let pipeline = self.gpu.pipeline(&SHADER, &[], "pack_color", &[])?;
+                let bind_group = self.gpu.bind_group(&pipeline, &[
+                    ("p", self.params.binding()),
+                    ("left", wgpu::BindingResource::TextureView(view)),
+                    ("color_out", self.color.as_entire_binding()),
+                ])?;
+                Some(Dispatch { pipeline, bind_group, workgroups: wg })
+            }
             None => None,
         };
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
@@ -223,19 +193,16 @@ impl StereoDepth {
             None if params.angle_weight => return Err(Error::InvalidArgument("the view-angle weight needs the depth's normal map".into())),
             None => self.gpu.placeholder(),
         };
-        let u = uniforms(params, &self.k);
-        self.gpu.queue.write_buffer(&self.uniform, 0, bytemuck::bytes_of(&u));
-        let weight = Dispatch {
-            pipeline: self.pipelines.weight.clone(),
-            bind_group: self.gpu.bind_group(&self.pipelines.weight, &[
-                ("p", b(&self.uniform)),
-                ("occlusion", b(&self.occlusion)),
-                ("depth_in", b(&self.depth)),
-                ("weight_out", b(&self.weight)),
-                ("normals", wgpu::BindingResource::TextureView(normals)),
-            ])?,
-            workgroups: [groups(self.k.width, 8), groups(self.k.height, 8), 1],
-        };
+        self.params.write(&self.gpu, &uniforms(params, &self.k));
+        let pipeline = self.gpu.pipeline(&SHADER, &[], "weight", &[])?;
+        let bind_group = self.gpu.bind_group(&pipeline, &[
+            ("p", self.params.binding()),
+            ("occlusion", self.occlusion.as_entire_binding()),
+            ("depth_in", self.depth.as_entire_binding()),
+            ("weight_out", self.weight.as_entire_binding()),
+            ("normals", wgpu::BindingResource::TextureView(normals)),
+        ])?;
+        let weight = Dispatch { pipeline, bind_group, workgroups: [groups(self.k.width, 8), groups(self.k.height, 8), 1] };
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
         weight.encode(&mut enc.begin_compute_pass(&Default::default()));
         self.gpu.queue.submit([enc.finish()]);
@@ -250,11 +217,7 @@ impl StereoDepth {
     /// Reads one of this object's buffers back (`width * height` values of 4 bytes). Blocks.
     pub fn read(&self, which: &wgpu::Buffer) -> Result<Vec<u32>> {
         let size = 4 * self.k.width as u64 * self.k.height as u64;
-        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(which, 0, &self.readback, 0, size);
-        self.gpu.queue.submit([enc.finish()]);
-        let bytes = map_read(&self.gpu, &self.readback)?;
-        Ok(bytemuck::pod_collect_to_vec(&bytes[..size as usize]))
+        Ok(bytemuck::pod_collect_to_vec(&read_buffer(&self.gpu, which, size)?))
     }
 
     /// Reads an f32 buffer back.

@@ -25,10 +25,11 @@ use crate::error::{Error, Result};
 use crate::fusion::camera::{Camera32, Intrinsics, Pose};
 use crate::fusion::icp::{pyramid_intrinsics, run_icp, IcpParams, Sums, Texels, TrackReport, LEVELS, N_SUMS};
 use crate::fusion::volume::RaycastView;
+use crate::gpu::buffers::{readback_buffer, storage_buffer, ParamsBuffer};
 use crate::gpu::kernel::{groups, Dispatch};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::tensor::map_read;
-use crate::gpu::{Gpu, Pipeline, Shape, Tensor};
+use crate::gpu::{Gpu, Shape, Tensor};
 use crate::wgsl_struct;
 
 /// Pixels one invocation of the reduction sums, about.
@@ -39,8 +40,8 @@ const REDUCE_GROUP: u32 = 64;
 const MAX_GROUPS: u32 = 1024;
 
 wgsl_struct! {
-    /// The uniforms of every tracking kernel (one buffer per pyramid level).
-    pub(crate) struct IcpUniforms {
+    /// The parameters of the tracking kernels (a uniform buffer per pyramid level).
+    pub(crate) struct Params {
         /// the frame's camera-to-world estimate, rows, f32
         t_est: [[f32; 4]; 3],
         /// the model view's world-to-camera, rows (inverted in f64, then rounded)
@@ -63,14 +64,14 @@ wgsl_struct! {
 }
 
 fn interface() -> Interface {
-    Interface::of::<IcpUniforms>()
+    Interface::of::<Params>()
 }
 
 /// `shaders/fusion_icp.wgsl`: bilateral, downsample, vertex_normal, reduce, finish.
-pub static ICP_SHADER: Shader = Shader { name: "fusion_icp", source: include_str!("../../shaders/fusion_icp.wgsl"), interface };
+pub static SHADER: Shader = Shader { name: "fusion_icp", source: include_str!("../../shaders/fusion_icp.wgsl"), interface };
 
-/// The uniforms of level `level_index` (intrinsics `level`) against `model` for `estimate`.
-fn uniforms(p: &IcpParams, level_index: usize, level: &Intrinsics, model: Option<(&Intrinsics, &Pose)>, estimate: &Pose, invocations: u32, groups: u32) -> IcpUniforms {
+/// The parameters of level `level_index` (intrinsics `level`) against `model` for `estimate`.
+fn uniforms(p: &IcpParams, level_index: usize, level: &Intrinsics, model: Option<(&Intrinsics, &Pose)>, estimate: &Pose, invocations: u32, groups: u32) -> Params {
     let cam = Camera32::from(level);
     let rows = |m: [[f32; 4]; 4]| [m[0], m[1], m[2]];
     let (mk, t_model) = match model {
@@ -78,7 +79,7 @@ fn uniforms(p: &IcpParams, level_index: usize, level: &Intrinsics, model: Option
         None => (cam, rows(Pose::IDENTITY.matrix_f32())),
     };
     let c = estimate.t.map(|v| v as f32);
-    IcpUniforms {
+    Params {
         t_est: rows(estimate.matrix_f32()),
         t_model,
         intr: [cam.fx, cam.fy, cam.cx, cam.cy],
@@ -111,7 +112,7 @@ impl<'a> ModelMaps<'a> {
 /// One pyramid level on the device.
 struct Level {
     k: Intrinsics,
-    uniform: wgpu::Buffer,
+    uniform: ParamsBuffer<Params>,
     depth: Tensor,
     vertex: Tensor,
     normal: Tensor,
@@ -123,29 +124,16 @@ struct Level {
     groups: u32,
 }
 
-struct Pipelines {
-    bilateral: Arc<Pipeline>,
-    downsample: Arc<Pipeline>,
-    vertex_normal: Arc<Pipeline>,
-    reduce: Arc<Pipeline>,
-    finish: Arc<Pipeline>,
-}
-
 /// The ICP tracker for frames of one size on one device (see the module documentation).
 pub struct Tracker {
     gpu: Arc<Gpu>,
     params: IcpParams,
     levels: Vec<Level>,
-    pipelines: Pipelines,
     /// The frame's depth when given from the host.
     depth_in: wgpu::Buffer,
     partials: wgpu::Buffer,
     sums: wgpu::Buffer,
     readback: wgpu::Buffer,
-}
-
-fn storage(gpu: &Gpu, label: &str, size: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
-    gpu.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size.max(16), usage: wgpu::BufferUsages::STORAGE | extra, mapped_at_creation: false })
 }
 
 impl Tracker {
@@ -157,59 +145,46 @@ impl Tracker {
         if 4 * n > gpu.limits.max_storage_buffer_binding_size {
             return Err(Error::InvalidArgument(format!("a {}x{} frame is over this device's max_storage_buffer_binding_size", k.width, k.height)));
         }
-        let pipe = |entry| gpu.pipeline(&ICP_SHADER, &[], entry, &[]);
-        let pipelines = Pipelines {
-            bilateral: pipe("bilateral")?,
-            downsample: pipe("downsample")?,
-            vertex_normal: pipe("vertex_normal")?,
-            reduce: pipe("reduce")?,
-            finish: pipe("finish")?,
-        };
+        let pipeline = |entry| gpu.pipeline(&SHADER, &[], entry, &[]);
         let copy_dst = wgpu::BufferUsages::COPY_DST;
-        let depth_in = storage(&gpu, "icp depth", 4 * n, copy_dst);
-        let partials = storage(&gpu, "icp partial sums", 4 * (N_SUMS as u64) * MAX_GROUPS as u64, copy_dst);
-        let sums = storage(&gpu, "icp sums", 4 * N_SUMS as u64, wgpu::BufferUsages::COPY_SRC);
-        let readback = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("icp sums readback"),
-            size: 4 * N_SUMS as u64,
-            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-            mapped_at_creation: false,
-        });
+        let depth_in = storage_buffer(&gpu, "icp depth", 4 * n, copy_dst);
+        let partials = storage_buffer(&gpu, "icp partial sums", 4 * (N_SUMS as u64) * MAX_GROUPS as u64, copy_dst);
+        let sums = storage_buffer(&gpu, "icp sums", 4 * N_SUMS as u64, wgpu::BufferUsages::COPY_SRC);
+        let readback = readback_buffer(&gpu, "icp sums readback", 4 * N_SUMS as u64);
         let mut levels: Vec<Level> = Vec::with_capacity(LEVELS);
         for (l, kl) in ks.iter().enumerate() {
+            let tv = wgpu::BindingResource::TextureView;
             let s = Shape::map(4, kl.height, kl.width);
             let depth = Tensor::new(&gpu, Shape::map(1, kl.height, kl.width), "icp depth level")?;
             let vertex = Tensor::new(&gpu, s, "icp vertex level")?;
             let normal = Tensor::new(&gpu, s, "icp normal level")?;
             let pixels = kl.width * kl.height;
-            let groups = groups(pixels, REDUCE_GROUP * PIXELS_PER_INVOCATION).clamp(1, MAX_GROUPS);
-            let invocations = groups * REDUCE_GROUP;
-            let uniform = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("icp params"),
-                size: std::mem::size_of::<IcpUniforms>() as u64,
-                usage: wgpu::BufferUsages::UNIFORM | copy_dst,
-                mapped_at_creation: false,
-            });
-            gpu.queue.write_buffer(&uniform, 0, bytemuck::bytes_of(&uniforms(&params, l, kl, None, &Pose::IDENTITY, invocations, groups)));
-            let wg = [groups_of(kl.width), groups_of(kl.height), 1];
+            let reduce_groups = groups(pixels, REDUCE_GROUP * PIXELS_PER_INVOCATION).clamp(1, MAX_GROUPS);
+            let invocations = reduce_groups * REDUCE_GROUP;
+            let uniform = ParamsBuffer::uniform(&gpu, "icp params");
+            uniform.write(&gpu, &uniforms(&params, l, kl, None, &Pose::IDENTITY, invocations, reduce_groups));
+            let wg = [groups(kl.width, 8), groups(kl.height, 8), 1];
             let make_depth = if l == 0 {
-                let bind_group = gpu.bind_group(&pipelines.bilateral, &[("p", uniform.as_entire_binding()), ("depth_in", depth_in.as_entire_binding()), ("depth_out", tv(&depth.view))])?;
-                Dispatch { pipeline: pipelines.bilateral.clone(), bind_group, workgroups: wg }
+                let pipeline = pipeline("bilateral")?;
+                let bind_group = gpu.bind_group(&pipeline, &[("p", uniform.binding()), ("depth_in", depth_in.as_entire_binding()), ("depth_out", tv(&depth.view))])?;
+                Dispatch { pipeline, bind_group, workgroups: wg }
             } else {
                 let fine = &levels[l - 1].depth;
-                let bind_group = gpu.bind_group(&pipelines.downsample, &[("p", uniform.as_entire_binding()), ("depth_fine", tv(&fine.view)), ("depth_out", tv(&depth.view))])?;
-                Dispatch { pipeline: pipelines.downsample.clone(), bind_group, workgroups: wg }
+                let pipeline = pipeline("downsample")?;
+                let bind_group = gpu.bind_group(&pipeline, &[("p", uniform.binding()), ("depth_fine", tv(&fine.view)), ("depth_out", tv(&depth.view))])?;
+                Dispatch { pipeline, bind_group, workgroups: wg }
             };
-            let bind_group = gpu.bind_group(&pipelines.vertex_normal, &[
-                ("p", uniform.as_entire_binding()),
+            let pipeline = pipeline("vertex_normal")?;
+            let bind_group = gpu.bind_group(&pipeline, &[
+                ("p", uniform.binding()),
                 ("depth_level", tv(&depth.view)),
                 ("out_vertex", tv(&vertex.view)),
                 ("out_normal", tv(&normal.view)),
             ])?;
-            let vertex_normal = Dispatch { pipeline: pipelines.vertex_normal.clone(), bind_group, workgroups: wg };
-            levels.push(Level { k: *kl, uniform, depth, vertex, normal, make_depth, vertex_normal, invocations, groups });
+            let vertex_normal = Dispatch { pipeline, bind_group, workgroups: wg };
+            levels.push(Level { k: *kl, uniform, depth, vertex, normal, make_depth, vertex_normal, invocations, groups: reduce_groups });
         }
-        Ok(Tracker { gpu, params, levels, pipelines, depth_in, partials, sums, readback })
+        Ok(Tracker { gpu, params, levels, depth_in, partials, sums, readback })
     }
 
     pub fn params(&self) -> &IcpParams {
@@ -250,8 +225,10 @@ impl Tracker {
             return Err(Error::shape("tracking frame", format!("the depth buffer has {} bytes and usage {:?}; a {}x{} frame needs {need} bytes with STORAGE usage", depth.size(), depth.usage(), k.width, k.height)));
         }
         let l0 = &self.levels[0];
-        let bind_group = self.gpu.bind_group(&self.pipelines.bilateral, &[("p", l0.uniform.as_entire_binding()), ("depth_in", depth.as_entire_binding()), ("depth_out", tv(&l0.depth.view))])?;
-        let d = Dispatch { pipeline: self.pipelines.bilateral.clone(), bind_group, workgroups: l0.make_depth.workgroups };
+        let pipeline = self.gpu.pipeline(&SHADER, &[], "bilateral", &[])?;
+        let depth_out = wgpu::BindingResource::TextureView(&l0.depth.view);
+        let bind_group = self.gpu.bind_group(&pipeline, &[("p", l0.uniform.binding()), ("depth_in", depth.as_entire_binding()), ("depth_out", depth_out)])?;
+        let d = Dispatch { pipeline, bind_group, workgroups: l0.make_depth.workgroups };
         self.encode_pyramid(Some(d))
     }
 
@@ -302,26 +279,28 @@ impl Tracker {
             return Err(Error::shape("tracking model maps", format!("vertex {} and normal {} maps for {}x{} intrinsics", model.vertex.shape, model.normal.shape, mk.width, mk.height)));
         }
         let u = uniforms(&self.params, l, &level.k, Some((mk, &model.pose)), estimate, level.invocations, level.groups);
-        self.gpu.queue.write_buffer(&level.uniform, 0, bytemuck::bytes_of(&u));
+        level.uniform.write(&self.gpu, &u);
+        let tv = wgpu::BindingResource::TextureView;
+        let (reduce, finish) = (self.gpu.pipeline(&SHADER, &[], "reduce", &[])?, self.gpu.pipeline(&SHADER, &[], "finish", &[])?);
         let reduce = Dispatch {
-            pipeline: self.pipelines.reduce.clone(),
-            bind_group: self.gpu.bind_group(&self.pipelines.reduce, &[
-                ("p", level.uniform.as_entire_binding()),
+            bind_group: self.gpu.bind_group(&reduce, &[
+                ("p", level.uniform.binding()),
                 ("frame_vertex", tv(&level.vertex.view)),
                 ("frame_normal", tv(&level.normal.view)),
                 ("model_vertex", tv(&model.vertex.view)),
                 ("model_normal", tv(&model.normal.view)),
                 ("partials", self.partials.as_entire_binding()),
             ])?,
+            pipeline: reduce,
             workgroups: [level.groups, 1, 1],
         };
         let finish = Dispatch {
-            pipeline: self.pipelines.finish.clone(),
-            bind_group: self.gpu.bind_group(&self.pipelines.finish, &[
-                ("p", level.uniform.as_entire_binding()),
+            bind_group: self.gpu.bind_group(&finish, &[
+                ("p", level.uniform.binding()),
                 ("partials_in", self.partials.as_entire_binding()),
                 ("sums", self.sums.as_entire_binding()),
             ])?,
+            pipeline: finish,
             workgroups: [1, 1, 1],
         };
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
@@ -342,12 +321,4 @@ impl Tracker {
     pub fn track(&self, model: &ModelMaps, initial: &Pose) -> Result<TrackReport> {
         run_icp(&self.params, initial, |l, est| self.reduce(l, model, est))
     }
-}
-
-fn tv(v: &wgpu::TextureView) -> wgpu::BindingResource<'_> {
-    wgpu::BindingResource::TextureView(v)
-}
-
-fn groups_of(n: u32) -> u32 {
-    groups(n, 8)
 }

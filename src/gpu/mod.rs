@@ -1,11 +1,13 @@
 //! The device floor every GPU subsystem (the network's ops, the fusion volume) stands on:
 //! the adapter and device ([`device`]), what its memory can hold ([`memory`]), shader sources and their interfaces ([`shader`]),
 //! the pipeline cache ([`pipeline`]), tensors stored as textures ([`tensor`]) and the
-//! recorded form of a kernel launch ([`kernel`]). Nothing here knows the network.
+//! recorded form of a kernel launch ([`kernel`]), and the buffers every subsystem makes alike
+//! ([`buffers`]). Nothing here knows the network.
 //!
 //! Layers, each using only those before it: `shader` -> `pipeline` -> `memory` -> `device`
-//! -> `tensor` -> `kernel`.
+//! -> `tensor` -> `kernel`, `buffers`.
 
+pub mod buffers;
 pub mod device;
 pub mod kernel;
 pub mod memory;

@@ -124,6 +124,19 @@ macro_rules! wgsl_types {
 
 wgsl_types!(u32 => "u32", i32 => "i32", f32 => "f32", [u32; 4] => "vec4<u32>", [i32; 4] => "vec4<i32>", [f32; 4] => "vec4<f32>");
 
+/// A value kernels update atomically: `atomic<u32>` (or `atomic<i32>`) in WGSL, where a struct
+/// in read-write storage holds it (a kernel's named counters), and the plain value on the host
+/// that reads it back.
+#[repr(transparent)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Atomic<T>(pub T);
+
+// SAFETY: `repr(transparent)` over a `Pod` value.
+unsafe impl<T: bytemuck::Zeroable> bytemuck::Zeroable for Atomic<T> {}
+unsafe impl<T: bytemuck::Pod> bytemuck::Pod for Atomic<T> {}
+
+wgsl_types!(Atomic<u32> => "atomic<u32>", Atomic<i32> => "atomic<i32>");
+
 impl<const N: usize> WgslType for [[u32; 4]; N] {
     fn wgsl() -> String {
         format!("array<vec4<u32>, {N}>")
