@@ -1,5 +1,5 @@
 //! Speed and memory of the GPU fusion volume on the synthetic table scene
-//! (`fusion::synthetic::table_scene`, the scene `examples/synth_rgbd.rs` writes; 640x480,
+//! (`drnet_synthetic::table_scene`, the scene `examples/synth_rgbd.rs` writes; 640x480,
 //! f = 525, along `table_orbit`): ms per frame to allocate + integrate (wall clock of the whole
 //! submission with its upload and report, and device time per stage), ms to raycast one view,
 //! the read back + CPU marching cubes time, memory; and the blocks a 5 x 5 x 3 m room takes at
@@ -18,7 +18,7 @@ use drnet_wgpu::fusion::{DepthFrame, HostVolume, MeshParams, Pose, RaycastView, 
 use drnet_wgpu::Gpu;
 
 use drnet_wgpu::fusion::geom::add;
-use drnet_wgpu::fusion::synthetic::{default_intrinsics, look_at, table_orbit, table_scene, View};
+use drnet_synthetic::{default_intrinsics, look_at, table_orbit, table_scene, View};
 
 /// User + system CPU time of this process (Linux), in seconds: with other jobs on the machine,
 /// a CPU adapter's work per CPU-second tells changes apart better than the wall clock.

@@ -8,7 +8,7 @@
 //! The 640x480 sequence is the benchmark one (`benches/fusion_open3d.py` reads it).
 
 use clap::Parser;
-use drnet_wgpu::fusion::synthetic::{default_intrinsics, table_orbit, table_scene, write_sequence};
+use drnet_synthetic::{default_intrinsics, table_orbit, table_scene, write_sequence};
 
 #[derive(Parser)]
 #[command(about = "Write a synthetic TUM RGB-D sequence with its ground-truth mesh")]

@@ -12,7 +12,7 @@
 //! room's nearest surfaces (about 1 m) near 52 px and its walls (4 m) at 13 px.
 
 use clap::Parser;
-use drnet_wgpu::fusion::synthetic::{default_intrinsics, room_path, room_scene, table_orbit, table_scene, write_stereo_sequence, StereoRender};
+use drnet_synthetic::{default_intrinsics, room_path, room_scene, table_orbit, table_scene, write_stereo_sequence, StereoRender};
 use drnet_wgpu::fusion::trajectory::StampedPose;
 
 #[derive(Parser)]

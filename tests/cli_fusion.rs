@@ -71,7 +71,7 @@ fn eval_mesh_bad_input_is_one_error_line() {
 
 /// A small synthetic TUM RGB-D sequence of the table scene (exact depth, poses and GT mesh).
 fn write_sequence(dir: &Path, frames: usize) {
-    use drnet_wgpu::fusion::synthetic::{default_intrinsics, table_orbit, table_scene, write_sequence};
+    use drnet_synthetic::{default_intrinsics, table_orbit, table_scene, write_sequence};
     let k = default_intrinsics(160, 120);
     let poses = table_orbit().poses(frames, 30.0, 1000.0).unwrap();
     write_sequence(dir, &table_scene(), &k, &poses, 5000.0, 2e-4, |_, _| {}).unwrap();

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use drnet_wgpu::fusion::synthetic::{default_intrinsics, room_path, room_scene, write_sequence, write_stereo_sequence, StereoRender};
+use drnet_synthetic::{default_intrinsics, room_path, room_scene, write_sequence, write_stereo_sequence, StereoRender};
 use drnet_wgpu::io::read_pfm_map;
 
 mod common;

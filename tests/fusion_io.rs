@@ -3,7 +3,7 @@
 
 use drnet_wgpu::fusion::camera::{self, CameraFile};
 use drnet_wgpu::fusion::rgbd::{self, RgbdOptions, RgbdSequence};
-use drnet_wgpu::fusion::synthetic::{default_intrinsics, table_orbit, table_scene, write_sequence};
+use drnet_synthetic::{default_intrinsics, table_orbit, table_scene, write_sequence};
 use drnet_wgpu::fusion::trajectory::{self, StampedPose};
 use drnet_wgpu::fusion::{Intrinsics, Mesh, Pose};
 use drnet_wgpu::io::{self, FloatMap, PlyFormat};

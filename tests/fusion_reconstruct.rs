@@ -10,7 +10,7 @@ use std::sync::{Arc, OnceLock};
 use drnet_wgpu::fusion::reconstruction::PairTextures;
 use drnet_wgpu::fusion::depth::DepthParams;
 use drnet_wgpu::fusion::reference::stereo as sref;
-use drnet_wgpu::fusion::synthetic::{default_intrinsics, look_at, room_path, room_scene, StereoRender, ROOM_ORIGIN};
+use drnet_synthetic::{default_intrinsics, look_at, room_path, room_scene, StereoRender, ROOM_ORIGIN};
 use drnet_wgpu::fusion::icp::{pose_distance, TrackFailure};
 use drnet_wgpu::fusion::trajectory::ate;
 use drnet_wgpu::fusion::{Reconstruction, ReconstructionParams, TsdfParams};

@@ -3,7 +3,7 @@
 
 use drnet_wgpu::fusion::geom::{add, dot, norm, scale, sub};
 use drnet_wgpu::fusion::metrics::{sample_surface, surface_area, TriangleBvh};
-use drnet_wgpu::fusion::synthetic::{
+use drnet_synthetic::{
     default_intrinsics, look_at, table_orbit, table_scene, write_sequence, Object, Pattern, Scene, Solid, Texture, TABLE_ORIGIN,
 };
 use drnet_wgpu::fusion::{Intrinsics, Pose};

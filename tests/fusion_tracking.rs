@@ -5,7 +5,7 @@
 
 use std::sync::{Arc, OnceLock};
 
-use drnet_wgpu::fusion::synthetic::{default_intrinsics, look_at, table_scene, Scene, TABLE_ORIGIN};
+use drnet_synthetic::{default_intrinsics, look_at, table_scene, Scene, TABLE_ORIGIN};
 use drnet_wgpu::fusion::icp::{self, IcpParams, TrackFailure, LEVELS};
 use drnet_wgpu::fusion::normals::vertex_normal;
 use drnet_wgpu::fusion::reference::tracking as tref;

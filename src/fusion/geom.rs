@@ -1,5 +1,5 @@
 //! Small f64 vector helpers and the exact point-triangle closest point, shared by the
-//! synthetic scenes and the mesh metrics.
+//! synthetic scenes (the `synthetic/` crate) and the mesh metrics.
 
 pub type V3 = [f64; 3];
 

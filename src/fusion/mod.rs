@@ -15,8 +15,9 @@
 //!   depth);
 //! * [`reconstruction`]: the library's driver of the whole pipeline;
 //! * files and evaluation: [`trajectory`] (TUM files, ATE), [`rgbd`] and [`sequence`] (RGB-D and
-//!   stereo folders), [`metrics`] (mesh metrics), [`geom`] (f64 vector helpers), [`synthetic`]
-//!   (scenes with exact ground truth).
+//!   stereo folders), [`metrics`] (mesh metrics), [`geom`] (f64 vector helpers). The synthetic
+//!   scenes with exact ground truth the tests, examples and benches use are not in the library:
+//!   they are the workspace member `drnet-synthetic` (`synthetic/`).
 //!
 //! Conventions (camera frame, poses, lattice): [`camera`] and [`tsdf`]; the math of every stage:
 //! `docs/fusion.md`.
@@ -35,7 +36,6 @@ pub mod reference;
 pub mod rgbd;
 pub mod sequence;
 pub mod stereo;
-pub mod synthetic;
 pub mod tracking;
 pub mod trajectory;
 pub mod tsdf;
