@@ -1,8 +1,9 @@
 //! The reconstruction pipeline (`fusion::Reconstruction`): a stereo pair on the device through
 //! the network into depth and weights equal to the CPU reference of the host path, and a
 //! depth video tracked and fused, with a frame that fails to track reported and skipped
-//! (nothing of it reaches the volume or the model maps). `cargo test --release --test
-//! fusion_reconstruct -- --nocapture` prints the figures.
+//! (nothing of it reaches the volume or the model maps), and a sequence folder run by
+//! `Reconstruction::run` equal to the same frames given one by one. `cargo test --release
+//! --test fusion_reconstruct -- --nocapture` prints the figures.
 
 use std::path::Path;
 use std::sync::{Arc, OnceLock};
@@ -10,11 +11,14 @@ use std::sync::{Arc, OnceLock};
 use drnet_wgpu::fusion::reconstruction::PairTextures;
 use drnet_wgpu::fusion::depth::DepthParams;
 use drnet_wgpu::fusion::reference::stereo as sref;
-use drnet_synthetic::{default_intrinsics, look_at, room_path, room_scene, StereoRender, ROOM_ORIGIN};
+use drnet_synthetic::{default_intrinsics, look_at, room_path, room_scene, write_sequence, StereoRender, ROOM_ORIGIN};
 use drnet_wgpu::fusion::icp::{pose_distance, TrackFailure};
-use drnet_wgpu::fusion::trajectory::ate;
-use drnet_wgpu::fusion::{Reconstruction, ReconstructionParams, TsdfParams};
+use drnet_wgpu::fusion::rgbd::RgbdOptions;
+use drnet_wgpu::fusion::trajectory::{ate, DEFAULT_MAX_DT};
+use drnet_wgpu::fusion::{Input, InputFrame, Poses, Reconstruction, ReconstructionParams, TsdfParams};
 use drnet_wgpu::{Engine, Gpu, InferOptions};
+
+mod common;
 
 fn device() -> Arc<Gpu> {
     static GPU: OnceLock<Arc<Gpu>> = OnceLock::new();
@@ -72,6 +76,58 @@ fn a_stereo_frame_on_the_device_equals_the_host_path() {
     assert!(ed <= 2.5e-7 && ew < 1e-5);
     assert!(out.fused() && out.fusion.unwrap().voxels_updated > 0);
     assert!(out.tracking.is_none(), "a given pose is not tracked");
+    // the same pair as host images: the same depth, bit for bit
+    rec.stereo().poison();
+    rec.add_stereo_pair(&engine, &frame.left.color, &frame.right, 1.0, Some(pose)).unwrap();
+    let again = rec.stereo().read_f32(&rec.stereo().depth).unwrap();
+    assert!(again.iter().zip(&got_d).all(|(a, b)| a.to_bits() == b.to_bits()), "add_stereo_pair differs from add_stereo_frame");
+}
+
+/// `Reconstruction::run` over an RGB-D folder (`Input`) is the pipeline the frames give one by
+/// one: with `Poses::Track` the first frame at the folder's pose, the others tracked, the same
+/// trajectory bit for bit, `each` called once a frame in order with the load timed, and the
+/// trajectory error the ATE against the folder's poses; with `Poses::Given` the folder's poses
+/// and no trajectory error (nothing was tracked).
+#[test]
+fn a_folder_run_is_the_frames_given_one_by_one() {
+    let dir = common::TempDir::new("fusion-run");
+    let k = default_intrinsics(96, 72);
+    let poses = room_path(0.1).steady().poses(4, 30.0, 0.0).unwrap();
+    write_sequence(dir.path(), &room_scene(), &k, &poses, 5000.0, 2e-3, |_, _| {}).unwrap();
+    let input = Input::rgbd(dir.path(), &RgbdOptions { max_dt: DEFAULT_MAX_DT, ..Default::default() }).unwrap();
+    let frames: Vec<usize> = (0..input.len()).collect();
+    let params = ReconstructionParams::for_rgbd(tsdf(0.02));
+
+    let mut run = Reconstruction::new(device(), &input.intrinsics(), params).unwrap();
+    let mut seen = Vec::new();
+    run.run(None, &input, &frames, Poses::Track, |rec, out| -> drnet_wgpu::Result<()> {
+        assert_eq!(rec.frames().len(), out.index + 1);
+        seen.push((out.index, out.ms.load));
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(seen.iter().map(|s| s.0).collect::<Vec<_>>(), frames);
+    assert!(seen.iter().all(|s| s.1 > 0.0), "the load is timed: {seen:?}");
+
+    let mut by_hand = Reconstruction::new(device(), &input.intrinsics(), params).unwrap();
+    for &i in &frames {
+        let InputFrame::Rgbd(f) = input.load(i).unwrap() else { panic!("an RGB-D folder") };
+        let rgb = f.color.as_ref().map(|c| c.data.as_slice());
+        by_hand.add_depth_frame(&f.depth.data, rgb, f.timestamp, (i == 0).then(|| f.pose.unwrap())).unwrap();
+    }
+    let (a, b) = (run.trajectory(), by_hand.trajectory());
+    assert_eq!(a.len(), frames.len());
+    assert!(a.iter().zip(&b).all(|(x, y)| x.timestamp == y.timestamp && x.pose == y.pose), "the run's trajectory differs");
+    let gt = input.ground_truth();
+    let err = run.trajectory_error(&gt, DEFAULT_MAX_DT).unwrap().expect("tracked frames and ground truth");
+    assert_eq!(err, ate(&a, &gt, DEFAULT_MAX_DT).unwrap());
+    println!("run over {} frames: ATE {:.2} mm", frames.len(), err.rmse * 1e3);
+
+    let mut given = Reconstruction::new(device(), &input.intrinsics(), params).unwrap();
+    given.run(None, &input, &frames, Poses::Given, |_, _| -> drnet_wgpu::Result<()> { Ok(()) }).unwrap();
+    assert!(given.trajectory().iter().zip(&gt).all(|(x, y)| x.pose == y.pose));
+    assert!(given.frames().iter().all(|f| f.tracking.is_none()));
+    assert_eq!(given.trajectory_error(&gt, DEFAULT_MAX_DT).unwrap(), None);
 }
 
 /// A depth video (exact depth of the room along a steady arc, 2.2 cm and 1.4 degrees a frame)

@@ -2,18 +2,16 @@
 //! the network's depth and occlusion per frame, ICP tracking against the model, TSDF fusion on
 //! the GPU, marching cubes; frames per second and ms per stage.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
-use drnet_wgpu::fusion::reconstruction::{FrameOutcome, PairTextures, StageMs};
-use drnet_wgpu::fusion::rgbd::{write_depth_png, RgbdOptions, RgbdSequence};
-use drnet_wgpu::fusion::sequence::{StereoOptions, StereoSequence};
-use drnet_wgpu::fusion::depth::DepthParams;
 use drnet_wgpu::fusion::frame::write_preview_png;
 use drnet_wgpu::fusion::icp::IcpParams;
-use drnet_wgpu::fusion::trajectory::{ate, write_tum, StampedPose, DEFAULT_MAX_DT};
-use drnet_wgpu::fusion::{Intrinsics, MeshParams, Pose, PreviewMode, Reconstruction, ReconstructionParams, TsdfParams};
-use drnet_wgpu::io::{self, FloatMap, PlyFormat, RgbImage};
+use drnet_wgpu::fusion::rgbd::{write_depth_png, RgbdOptions};
+use drnet_wgpu::fusion::trajectory::{write_tum, StampedPose, DEFAULT_MAX_DT};
+use drnet_wgpu::fusion::{FrameOutcome, Input, MeshParams, Poses, PreviewMode, Reconstruction, ReconstructionParams, StageMs, TsdfParams};
+use drnet_wgpu::io::{self, FloatMap, PlyFormat};
+use drnet_wgpu::{Engine, Gpu};
 use serde_json::json;
 
 use super::{answer_desc, check_out_file, ensure_out_dir, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
@@ -117,52 +115,6 @@ pub struct Args {
     pub engine: super::EngineArgs,
 }
 
-/// The frames to run, whichever kind of folder.
-enum Input {
-    Stereo(StereoSequence),
-    Rgbd(RgbdSequence),
-}
-
-impl Input {
-    fn len(&self) -> usize {
-        match self {
-            Input::Stereo(s) => s.len(),
-            Input::Rgbd(s) => s.len(),
-        }
-    }
-    fn intrinsics(&self) -> Intrinsics {
-        match self {
-            Input::Stereo(s) => s.camera.intrinsics,
-            Input::Rgbd(s) => s.camera.intrinsics,
-        }
-    }
-    fn root(&self) -> &Path {
-        match self {
-            Input::Stereo(s) => &s.root,
-            Input::Rgbd(s) => &s.root,
-        }
-    }
-    fn ground_truth(&self) -> Vec<StampedPose> {
-        match self {
-            Input::Stereo(s) => s.ground_truth(),
-            Input::Rgbd(s) => s.trajectory(),
-        }
-    }
-    /// Frame `i`'s name (for saved depth), timestamp and pose.
-    fn meta(&self, i: usize) -> (String, f64, Option<Pose>) {
-        match self {
-            Input::Stereo(s) => {
-                let f = &s.frames[i];
-                (Path::new(&f.name).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default(), f.timestamp, f.pose)
-            }
-            Input::Rgbd(s) => {
-                let f = &s.frames[i];
-                (format!("{:.6}", f.timestamp), f.timestamp, f.pose)
-            }
-        }
-    }
-}
-
 impl Args {
     fn icp(&self, tsdf: &TsdfParams) -> CliResult<IcpParams> {
         let base = IcpParams::for_voxel(tsdf.voxel_size);
@@ -175,6 +127,29 @@ impl Args {
         };
         p.validate().map_err(|e| CliError::usage(format!("--icp-distance / --icp-angle: {e}")))?;
         Ok(p)
+    }
+
+    /// The reconstruction's parameters: the volume's, ICP's, and for a stereo video the paper's
+    /// system fitted to the network ([`ReconstructionParams::for_stereo`]) with the flags'
+    /// changes.
+    fn params(&self, tsdf: TsdfParams, input: &Input, engine: Option<&Engine>) -> CliResult<ReconstructionParams> {
+        let mut params = match (input.stereo_camera(), engine) {
+            (Some(camera), Some(engine)) => ReconstructionParams::for_stereo(tsdf, engine, camera),
+            _ => ReconstructionParams::for_rgbd(tsdf),
+        };
+        params.icp = self.icp(&tsdf)?;
+        params.color = !self.no_color;
+        params.constant_velocity = self.constant_velocity;
+        if input.stereo_camera().is_some() {
+            let depth = &mut params.depth;
+            if let Some(d) = self.max_disparity {
+                depth.max_disparity = d;
+            }
+            depth.occlusion_mask = depth.occlusion_mask.filter(|_| !self.no_occlusion_mask).map(|_| self.occlusion_threshold);
+            depth.occlusion_weight &= !self.no_occlusion_weight;
+            depth.angle_weight &= !self.no_angle_weight;
+        }
+        Ok(params)
     }
 
     fn check(&self) -> CliResult<()> {
@@ -196,21 +171,20 @@ impl Args {
 }
 
 fn stage_median(frames: &[FrameOutcome], f: impl Fn(&StageMs) -> f64) -> f64 {
-    super::median(&frames.iter().filter(|o| o.fused() || o.tracking.is_some()).map(|o| f(&o.ms)).collect::<Vec<_>>())
+    super::median(&frames.iter().map(|o| f(&o.ms)).collect::<Vec<_>>())
 }
 
 pub fn run(args: Args) -> CliResult<()> {
     args.check()?;
     let tsdf = args.volume.params()?;
-    let icp = args.icp(&tsdf)?;
     if let Some(j) = &args.json {
         check_out_file(j, "--json file")?;
     }
     let input = if args.rgbd {
         let opts = RgbdOptions { camera: args.camera.clone(), poses: args.poses.clone(), depth_scale: args.depth_scale, max_dt: args.max_dt, require_poses: args.use_poses };
-        Input::Rgbd(RgbdSequence::open(&args.sequence, &opts)?)
+        Input::rgbd(&args.sequence, &opts)?
     } else {
-        Input::Stereo(StereoSequence::open(&args.sequence, &StereoOptions { camera: args.camera.clone(), poses: args.poses.clone() })?)
+        Input::stereo(&args.sequence, args.camera.clone(), args.poses.clone())?
     };
     let picked = args.frames.pick(input.len());
     if picked.is_empty() {
@@ -220,7 +194,6 @@ pub fn run(args: Args) -> CliResult<()> {
     if args.use_poses && gt.len() < input.len() {
         return Err(CliError::usage(format!("--use-poses: {} has poses for {} of {} frames (give poses.txt, groundtruth.txt or --poses)", input.root().display(), gt.len(), input.len())));
     }
-    let k = input.intrinsics();
     prepare_out_dir(&args.out)?;
     if args.save_depth {
         prepare_out_dir(&args.out.join("depth"))?;
@@ -235,79 +208,21 @@ pub fn run(args: Args) -> CliResult<()> {
         say!("weights: {} (maxdisp {}, refinement {}; {})", weights.display(), engine.config().maxdisp, engine.config().refinement, answer_desc(&engine));
         (gpu, Some(engine))
     };
-    let mut depth = DepthParams::new(1.0, tsdf.depth_min, tsdf.depth_max, 1.0);
-    if let (Input::Stereo(s), Some(e)) = (&input, &engine) {
-        let refine = e.config().refinement;
-        depth = DepthParams {
-            baseline: s.camera.baseline,
-            doffs: s.camera.doffs,
-            max_disparity: args.max_disparity.unwrap_or(0.95 * e.config().maxdisp as f32 / e.scale()),
-            occlusion_mask: (!args.no_occlusion_mask && refine).then_some(args.occlusion_threshold),
-            occlusion_weight: !args.no_occlusion_weight && refine,
-            angle_weight: !args.no_angle_weight,
-            ..depth
-        };
-        if !(refine || args.no_occlusion_mask && args.no_occlusion_weight) {
-            say!("note: the model has no refinement, so no occlusion map: fusing without the occlusion mask and weight");
-        }
+    let params = args.params(tsdf, &input, engine.as_ref())?;
+    if engine.as_ref().is_some_and(|e| !e.config().refinement) && !(args.no_occlusion_mask && args.no_occlusion_weight) {
+        say!("note: the model has no refinement, so no occlusion map: fusing without the occlusion mask and weight");
     }
-    let params = ReconstructionParams { tsdf, icp, depth, color: !args.no_color, constant_velocity: args.constant_velocity };
-    let mut rec = Reconstruction::new(gpu.clone(), &k, params)?;
+    let mut rec = Reconstruction::new(gpu.clone(), &input.intrinsics(), params)?;
     rec.set_timing(true);
-    let tracking = !args.use_poses;
-    say!("sequence: {} ({} frames, using {}; {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1})", input.root().display(), input.len(), picked.len(), k.width, k.height, k.fx, k.fy, k.cx, k.cy);
-    if let Input::Stereo(s) = &input {
-        say!(
-            "stereo: baseline {} m, doffs {} px; fused: disparity up to {:.1} px, depth {}-{} m, occlusion mask {}, weights: occlusion {}, view angle {}",
-            s.camera.baseline,
-            s.camera.doffs,
-            depth.max_disparity,
-            tsdf.depth_min,
-            tsdf.depth_max,
-            depth.occlusion_mask.map_or("off".to_string(), |t| format!("> {t}")),
-            if depth.occlusion_weight { "on" } else { "off" },
-            if depth.angle_weight { "on" } else { "off" }
-        );
-    }
-    say!("adapter: {}", gpu.describe());
-    say!(
-        "volume: voxel {} mm, truncation {} mm, weight cap {}, budget {} blocks; {}",
-        tsdf.voxel_size * 1e3,
-        tsdf.truncation * 1e3,
-        tsdf.weight_cap,
-        tsdf.block_budget,
-        if tracking {
-            format!("tracking: ICP gates {:.0} mm (x2 a coarser level) / {} degrees, {}", icp.distance_gate * 1e3, icp.angle_gate_deg, if gt.is_empty() { "the first frame defines the world" } else { "starting from the first frame's pose" })
-        } else {
-            "fused at the given poses".to_string()
-        }
-    );
+    let poses = if args.use_poses { Poses::Given } else { Poses::Track };
+    print_setup(&input, picked.len(), &params, &gpu, poses, gt.is_empty());
 
-    let textures = engine.as_ref().map(|_| PairTextures::new(&gpu, k.width, k.height));
+    let k = input.intrinsics();
     let pb = progress_bar(picked.len() as u64, "reconstruct");
-    let mut load_ms = Vec::new();
     let (mut warned, mut skipped) = (0usize, 0usize);
     let start = Instant::now();
-    for (n, &i) in picked.iter().enumerate() {
-        let (name, timestamp, gt_pose) = input.meta(i);
-        // the poses given: all of them with --use-poses, else the first (when there are poses)
-        let pose = if args.use_poses || (n == 0 && tracking) { gt_pose } else { None };
-        let t = Instant::now();
-        let out = match &input {
-            Input::Stereo(s) => {
-                let (l, r) = s.load(i)?;
-                load_ms.push(t.elapsed().as_secs_f64() * 1e3);
-                let tex = textures.as_ref().expect("stereo input has textures");
-                tex.write(&gpu, &l, &r)?;
-                rec.add_stereo_frame(engine.as_ref().expect("stereo input has an engine"), &tex.left_view, &tex.right_view, timestamp, pose)?
-            }
-            Input::Rgbd(s) => {
-                let f = s.frame(i)?;
-                load_ms.push(t.elapsed().as_secs_f64() * 1e3);
-                let rgb = f.color.as_ref().map(|c: &RgbImage| c.data.as_slice());
-                rec.add_depth_frame(&f.depth.data, rgb, timestamp, pose)?
-            }
-        };
+    rec.run(engine.as_ref(), &input, &picked, poses, |rec, out| -> CliResult<()> {
+        let (i, name) = (picked[out.index], input.name(picked[out.index]));
         if args.save_depth {
             let d = rec.stereo().read_f32(&rec.stereo().depth)?;
             let map = FloatMap { width: k.width as usize, height: k.height as usize, data: d };
@@ -327,20 +242,62 @@ pub fn run(args: Args) -> CliResult<()> {
         let state = match (out.tracking, out.failure()) {
             (Some(t), None) => format!("tracking ok ({} inliers, {:.1} mm rms)", t.inliers, t.rmse * 1e3),
             (Some(_), Some(_)) => format!("tracking LOST ({skipped} skipped)"),
-            (None, _) => if tracking { "first frame".to_string() } else { "given pose".to_string() },
+            (None, _) if poses == Poses::Track => "first frame".to_string(),
+            (None, _) => "given pose".to_string(),
         };
         let secs = start.elapsed().as_secs_f64();
-        pb.set_message(format!("{:.2} frames/s, {state}", (n + 1) as f64 / secs));
+        pb.set_message(format!("{:.2} frames/s, {state}", (out.index + 1) as f64 / secs));
         pb.inc(1);
-    }
+        Ok(())
+    })?;
     pb.finish_and_clear();
-    let secs = start.elapsed().as_secs_f64();
+    write_results(&args, &input, &picked, &rec, &gt, start.elapsed().as_secs_f64())
+}
 
-    let frames = rec.frames().to_vec();
+/// What the run is about to do: the sequence, the stereo rule, the adapter, the volume, the poses.
+fn print_setup(input: &Input, picked: usize, params: &ReconstructionParams, gpu: &Gpu, poses: Poses, no_ground_truth: bool) {
+    let (k, tsdf, depth, icp) = (input.intrinsics(), &params.tsdf, &params.depth, &params.icp);
+    say!("sequence: {} ({} frames, using {picked}; {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1})", input.root().display(), input.len(), k.width, k.height, k.fx, k.fy, k.cx, k.cy);
+    if let Some(camera) = input.stereo_camera() {
+        say!(
+            "stereo: baseline {} m, doffs {} px; fused: disparity up to {:.1} px, depth {}-{} m, occlusion mask {}, weights: occlusion {}, view angle {}",
+            camera.baseline,
+            camera.doffs,
+            depth.max_disparity,
+            tsdf.depth_min,
+            tsdf.depth_max,
+            depth.occlusion_mask.map_or("off".to_string(), |t| format!("> {t}")),
+            if depth.occlusion_weight { "on" } else { "off" },
+            if depth.angle_weight { "on" } else { "off" }
+        );
+    }
+    say!("adapter: {}", gpu.describe());
+    say!(
+        "volume: voxel {} mm, truncation {} mm, weight cap {}, budget {} blocks; {}",
+        tsdf.voxel_size * 1e3,
+        tsdf.truncation * 1e3,
+        tsdf.weight_cap,
+        tsdf.block_budget,
+        match poses {
+            Poses::Track => format!(
+                "tracking: ICP gates {:.0} mm (x2 a coarser level) / {} degrees, {}",
+                icp.distance_gate * 1e3,
+                icp.angle_gate_deg,
+                if no_ground_truth { "the first frame defines the world" } else { "starting from the first frame's pose" }
+            ),
+            Poses::Given => "fused at the given poses".to_string(),
+        }
+    );
+}
+
+/// Writes the preview, the mesh and the trajectory, prints the figures and writes them as JSON.
+fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruction, gt: &[StampedPose], secs: f64) -> CliResult<()> {
+    let frames = rec.frames();
     let fused = frames.iter().filter(|f| f.fused()).count();
-    let last = rec.pose().ok_or_else(|| CliError::failure("no frame was fused"))?;
+    let skipped = frames.len() - fused;
+    rec.pose().ok_or_else(|| CliError::failure("no frame was fused"))?;
     let preview = args.out.join("preview.png");
-    let maps = rec.raycast(&k, &last)?;
+    let maps = rec.preview().read()?;
     ensure_out_dir(&args.out)?;
     write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
     let t = Instant::now();
@@ -351,13 +308,16 @@ pub fn run(args: Args) -> CliResult<()> {
     let trajectory = rec.trajectory();
     let traj_path = args.out.join("trajectory.txt");
     write_tum(&traj_path, &trajectory).map_err(CliError::output)?;
-    let ate = if tracking && !gt.is_empty() && trajectory.len() >= 3 { Some(ate(&trajectory, &gt, args.max_dt)?) } else { None };
+    let ate = rec.trajectory_error(gt, args.max_dt)?;
+    let tracking = !args.use_poses;
+    let (tsdf, icp, depth) = (rec.params().tsdf, rec.params().icp, rec.params().depth);
+    let k = input.intrinsics();
 
-    let med = |f: fn(&StageMs) -> f64| stage_median(&frames, f);
+    let med = |f: fn(&StageMs) -> f64| stage_median(frames, f);
     say!();
     say!("{} frames: {fused} fused, {skipped} skipped (not tracked), in {secs:.2} s ({:.3} frames/s)", frames.len(), frames.len() as f64 / secs);
-    say!("  load a pair / frame        {:>10.2} ms median", super::median(&load_ms));
-    if engine.is_some() {
+    say!("  load a pair / frame        {:>10.2} ms median", med(|s| s.load));
+    if input.stereo_camera().is_some() {
         say!("  network                    {:>10.2} ms", med(|s| s.network));
     }
     say!("  depth and weights          {:>10.2} ms", med(|s| s.depth));
@@ -388,7 +348,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "tracking": tracking,
             "width": k.width,
             "height": k.height,
-            "device": gpu.describe(),
+            "device": rec.gpu().describe(),
             "params": {
                 "voxel_size_m": tsdf.voxel_size,
                 "truncation_m": tsdf.truncation,
@@ -404,7 +364,7 @@ pub fn run(args: Args) -> CliResult<()> {
                 "angle_weight": depth.angle_weight,
             },
             "ms_per_frame": {
-                "load": super::median(&load_ms),
+                "load": med(|s| s.load),
                 "network": med(|s| s.network),
                 "depth": med(|s| s.depth),
                 "tracking": med(|s| s.tracking),

@@ -13,7 +13,8 @@
 //! * the GPU stages, each a driver with its kernels and shaders: [`volume`] (allocation,
 //!   integration, raycast, read back), [`tracking`] (ICP), [`stereo`] (the network's disparity to
 //!   depth);
-//! * [`reconstruction`]: the library's driver of the whole pipeline;
+//! * [`reconstruction`]: the library's driver of the whole pipeline, frame by frame or over a
+//!   sequence folder ([`input`]);
 //! * files and evaluation: [`trajectory`] (TUM files, ATE), [`rgbd`] and [`sequence`] (RGB-D and
 //!   stereo folders), [`metrics`] (mesh metrics), [`geom`] (f64 vector helpers). The synthetic
 //!   scenes with exact ground truth the tests, examples and benches use are not in the library:
@@ -27,6 +28,7 @@ pub mod depth;
 pub mod frame;
 pub mod geom;
 pub mod icp;
+pub mod input;
 pub mod mc_tables;
 pub mod mesh;
 pub mod metrics;
@@ -45,7 +47,8 @@ pub use crate::io::Mesh;
 pub use camera::{Intrinsics, Pose};
 pub use frame::{DepthFrame, PreviewMode, RaycastMaps};
 pub use mesh::{marching_cubes, MeshParams};
-pub use reconstruction::{FrameOutcome, Reconstruction, ReconstructionParams};
+pub use input::{Input, InputFrame};
+pub use reconstruction::{FrameOutcome, Poses, Reconstruction, ReconstructionParams, StageMs};
 pub use tsdf::{block_of, HostVolume, TsdfParams, Voxel, BLOCK, BLOCK_VOXELS};
 pub use volume::{DeviceFrame, FrameReport, RaycastView, Volume, VolumeStats};
 

@@ -1,7 +1,12 @@
 //! The whole pipeline an application feeds frames to: a [`Reconstruction`] turns stereo pairs
 //! (through the network, [`crate::Engine::infer_gpu`]), disparity maps or depth maps into a TSDF
 //! volume, tracking the camera with ICP against the model when no pose is given, and gives the
-//! raycast preview, the trajectory or the mesh at any time.
+//! raycast preview, the trajectory, its error against ground truth or the mesh at any time.
+//! [`Reconstruction::run`] drives it over a sequence folder ([`Input`]) as `drnet-wgpu
+//! reconstruct` does; frames can also be given one by one, from the host
+//! ([`Reconstruction::add_stereo_pair`], [`Reconstruction::add_disparity_frame`],
+//! [`Reconstruction::add_depth_frame`]) or the device ([`Reconstruction::add_stereo_frame`],
+//! [`Reconstruction::add_device_frame`]).
 //!
 //! Per frame, on the device and without a readback of the images: the network's disparity and
 //! occlusion into depth and weights ([`super::stereo`]), tracking ([`super::tracking`]) against
@@ -22,6 +27,7 @@
 //! let k = Intrinsics { fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5, width: 320, height: 240 };
 //! let params = ReconstructionParams::new(TsdfParams { voxel_size: 0.01, truncation: 0.04, ..Default::default() }, DepthParams::new(0.1, 0.3, 4.0, 92.0));
 //! let mut rec = Reconstruction::new(gpu, &k, params)?;
+//! // frames in the application's textures on the same device (host images: add_stereo_pair)
 //! for (i, (left, right)) in frames().iter().enumerate() {
 //!     let out = rec.add_stereo_frame(&engine, left, right, i as f64 / 30.0, None)?;
 //!     if let Some(f) = out.failure() { eprintln!("frame {i} skipped: {f}"); }
@@ -39,10 +45,12 @@ use crate::fusion::camera::{Intrinsics, Pose};
 use crate::fusion::depth::DepthParams;
 use crate::fusion::frame::RaycastMaps;
 use crate::fusion::icp::{IcpParams, TrackFailure, TrackReport};
+use crate::fusion::input::{Input, InputFrame};
 use crate::fusion::mesh::MeshParams;
+use crate::fusion::sequence::StereoCamera;
 use crate::fusion::stereo::StereoDepth;
 use crate::fusion::tracking::{ModelMaps, Tracker};
-use crate::fusion::trajectory::StampedPose;
+use crate::fusion::trajectory::{ate, Ate, StampedPose};
 use crate::fusion::tsdf::TsdfParams;
 use crate::fusion::volume::{DeviceFrame, FrameReport, RaycastView, Volume};
 use crate::io::Mesh;
@@ -70,12 +78,45 @@ impl ReconstructionParams {
         let icp = IcpParams { depth_min: tsdf.depth_min, depth_max: tsdf.depth_max, ..IcpParams::for_voxel(tsdf.voxel_size) };
         ReconstructionParams { tsdf, icp, depth, color: true, constant_velocity: false }
     }
+
+    /// The paper's system for `engine`'s answers on a stereo rig `camera` (baseline, doffs):
+    /// disparities up to 95 % of the network's `maxdisp` at its scale (where the soft-argmax is
+    /// not truncated), over the volume's depth range; when the model has a refinement (and so an
+    /// occlusion map) the occlusion mask (probability over 0.5) and both weights
+    /// ([`DepthParams::new`]), else the view-angle weight alone. Then as [`ReconstructionParams::new`].
+    pub fn for_stereo(tsdf: TsdfParams, engine: &Engine, camera: &StereoCamera) -> ReconstructionParams {
+        let max_disparity = 0.95 * engine.config().maxdisp as f32 / engine.scale();
+        let mut depth = DepthParams { doffs: camera.doffs, ..DepthParams::new(camera.baseline, tsdf.depth_min, tsdf.depth_max, max_disparity) };
+        if !engine.config().refinement {
+            depth.occlusion_mask = None;
+            depth.occlusion_weight = false;
+        }
+        ReconstructionParams::new(tsdf, depth)
+    }
+
+    /// For depth frames ([`Reconstruction::add_depth_frame`], an RGB-D input), fused with weight
+    /// 1 a pixel: the stereo rule is not used (a placeholder over the volume's depth range).
+    pub fn for_rgbd(tsdf: TsdfParams) -> ReconstructionParams {
+        ReconstructionParams::new(tsdf, DepthParams::new(1.0, tsdf.depth_min, tsdf.depth_max, 1.0))
+    }
+}
+
+/// Which poses [`Reconstruction::run`] fuses an input's frames at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Poses {
+    /// Track every frame by ICP; the first starts at the input's pose where it has one (so the
+    /// trajectory and the mesh are in the input's world), else at the identity.
+    Track,
+    /// Fuse at the input's poses (each frame must have one); nothing is tracked.
+    Given,
 }
 
 /// Wall-clock milliseconds of a frame's stages (each waits for the device when
 /// [`Reconstruction::set_timing`] is on; 0 for a stage that did not run).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct StageMs {
+    /// Reading the frame's files ([`Reconstruction::add_input_frame`]).
+    pub load: f64,
     /// The network (stereo frames).
     pub network: f64,
     /// Disparity to depth and weights (with the view-angle weight also the tracker's pyramid of
@@ -88,7 +129,7 @@ pub struct StageMs {
 
 impl StageMs {
     pub fn total(&self) -> f64 {
-        self.network + self.depth + self.tracking + self.integrate + self.raycast
+        self.load + self.network + self.depth + self.tracking + self.integrate + self.raycast
     }
 }
 
@@ -143,6 +184,8 @@ pub struct Reconstruction {
     timing: bool,
     /// The tracker's pyramid is this frame's (made for the stereo weights).
     pyramid_ready: bool,
+    /// Textures for stereo pairs given as host images (made at the first).
+    textures: Option<PairTextures>,
 }
 
 impl Reconstruction {
@@ -155,7 +198,7 @@ impl Reconstruction {
         let tracker = Tracker::new(gpu.clone(), k, params.icp)?;
         let stereo = StereoDepth::new(gpu.clone(), k)?;
         let view = RaycastView::new(gpu.clone(), k)?;
-        Ok(Reconstruction { gpu, k: *k, params, volume, tracker, stereo, view, last: None, before_last: None, frames: Vec::new(), timing: false, pyramid_ready: false })
+        Ok(Reconstruction { gpu, k: *k, params, volume, tracker, stereo, view, last: None, before_last: None, frames: Vec::new(), timing: false, pyramid_ready: false, textures: None })
     }
 
     /// Waits for the device after each stage so [`FrameOutcome::ms`] splits the time by stage
@@ -205,6 +248,18 @@ impl Reconstruction {
         self.last
     }
 
+    /// The trajectory error (ATE, [`crate::fusion::trajectory::ate`]) of the tracked trajectory
+    /// against `ground_truth`, poses matched by timestamp within `max_dt` seconds; `None` when no
+    /// frame was tracked (the poses were given), there is no ground truth, or fewer than 3 frames
+    /// were fused.
+    pub fn trajectory_error(&self, ground_truth: &[StampedPose], max_dt: f64) -> Result<Option<Ate>> {
+        let trajectory = self.trajectory();
+        if !self.frames.iter().any(|f| f.tracking.is_some()) || ground_truth.is_empty() || trajectory.len() < 3 {
+            return Ok(None);
+        }
+        Ok(Some(ate(&trajectory, ground_truth, max_dt)?))
+    }
+
     /// Device memory of the volume, the tracker's pyramid, the stereo buffers and the model maps.
     pub fn device_bytes(&self) -> u64 {
         self.volume.stats().total_bytes() + self.tracker.bytes() + self.stereo.bytes() + 3 * crate::gpu::Shape::map(4, self.k.height, self.k.width).bytes()
@@ -235,6 +290,74 @@ impl Reconstruction {
         self.stereo_weights()?;
         ms.depth = t.elapsed().as_secs_f64() * 1e3;
         self.process(Depth::Own { color: self.params.color, weight: true }, timestamp, pose, ms)
+    }
+
+    /// A stereo pair of host images (the intrinsics' size, RGB in [0, 1]): uploaded into this
+    /// reconstruction's textures, then as [`Reconstruction::add_stereo_frame`].
+    pub fn add_stereo_pair(&mut self, engine: &Engine, left: &RgbImage, right: &RgbImage, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
+        let textures = match self.textures.take() {
+            Some(t) => t,
+            None => PairTextures::new(&self.gpu, self.k.width, self.k.height),
+        };
+        let written = textures.write(&self.gpu, left, right);
+        let out = written.and_then(|()| self.add_stereo_frame(engine, &textures.left_view, &textures.right_view, timestamp, pose));
+        self.textures = Some(textures);
+        out
+    }
+
+    /// Frame `i` of `input`: its files read (the time is [`StageMs::load`]), then as
+    /// [`Reconstruction::add_stereo_pair`] (a stereo video; `engine` is needed) or
+    /// [`Reconstruction::add_depth_frame`] (an RGB-D sequence).
+    pub fn add_input_frame(&mut self, engine: Option<&Engine>, input: &Input, i: usize, pose: Option<Pose>) -> Result<FrameOutcome> {
+        let t = Instant::now();
+        let frame = input.load(i)?;
+        let load = t.elapsed().as_secs_f64() * 1e3;
+        let timestamp = input.timestamp(i);
+        let mut out = match &frame {
+            InputFrame::Stereo { left, right } => {
+                let engine = engine.ok_or_else(|| Error::InvalidArgument("reconstruction: a stereo video needs the network (an engine)".into()))?;
+                self.add_stereo_pair(engine, left, right, timestamp, pose)?
+            }
+            InputFrame::Rgbd(f) => {
+                let rgb = f.color.as_ref().map(|c| c.data.as_slice());
+                self.add_depth_frame(&f.depth.data, rgb, timestamp, pose)?
+            }
+        };
+        out.ms.load = load;
+        if let Some(last) = self.frames.last_mut() {
+            last.ms.load = load;
+        }
+        Ok(out)
+    }
+
+    /// Reconstructs the frames `frames` of `input` in order, at the poses `poses` says,
+    /// calling `each` with this reconstruction and the frame's outcome after each frame (for
+    /// progress, notes, or writing the frame's depth); an error of `each` (of the caller's error
+    /// type) stops the run. A frame that fails to track is skipped (its outcome says why) and the
+    /// run goes on.
+    pub fn run<E: From<Error>>(
+        &mut self,
+        engine: Option<&Engine>,
+        input: &Input,
+        frames: &[usize],
+        poses: Poses,
+        mut each: impl FnMut(&Reconstruction, &FrameOutcome) -> std::result::Result<(), E>,
+    ) -> std::result::Result<(), E> {
+        if poses == Poses::Given {
+            if let Some(&i) = frames.iter().find(|&&i| input.pose(i).is_none()) {
+                return Err(Error::InvalidArgument(format!("{}: frame {i} has no pose to fuse at", input.root().display())).into());
+            }
+        }
+        for (n, &i) in frames.iter().enumerate() {
+            let pose = match poses {
+                Poses::Given => input.pose(i),
+                Poses::Track if n == 0 => input.pose(i),
+                Poses::Track => None,
+            };
+            let out = self.add_input_frame(engine, input, i, pose)?;
+            each(self, &out)?;
+        }
+        Ok(())
     }
 
     /// A frame's disparity (and occlusion, and RGB in [0, 1] 3 values a pixel) from the host:
