@@ -6,13 +6,15 @@
 #   scripts/mesa.sh 25 -- cargo test --release --test pool       # Debian bookworm-backports Mesa 25
 #   eval "$(scripts/mesa.sh 25)"                                 # export the variables into this shell
 #
-# `25` downloads mesa-vulkan-drivers and libdrm2 from Debian bookworm-backports with a private
+# `25` downloads mesa-vulkan-drivers from Debian bookworm-backports with a private
 # apt configuration (its own package lists and cache; `apt-get download` installs nothing, and
-# neither the system's apt state nor its driver changes), unpacks them with `dpkg-deb -x` into
+# neither the system's apt state nor its driver changes), unpacks it with `dpkg-deb -x` into
 # $DRNET_MESA_DIR/<version> (default target/mesa/25) and points the Vulkan loader at a copy of the
 # package's lvp_icd.json whose library_path is the unpacked libvulkan_lvp.so. A later call reuses
 # the unpacked driver. It needs a Debian 12 (bookworm) system with its Mesa's dependencies
-# installed (scripts/setup.sh installs Debian's mesa-vulkan-drivers, which brings them).
+# installed (scripts/setup.sh installs Debian's mesa-vulkan-drivers, which brings them; its
+# libvulkan_lvp.so resolves every symbol against them, bookworm's libdrm 2.4.114 included, so the
+# drnet-wgpu binary can load the same copy without this script: src/gpu/driver.rs).
 # MESA_BACKPORTS_VERSION=25.0.7-2~bpo12+1 asks for that exact package version (the default is
 # what bookworm-backports has now, which must be a 25.x).
 #
@@ -73,8 +75,8 @@ unpack_backports() {
         || { cat "$apt/update.log" >&2; die "apt-get update of bookworm-backports failed"; }
     local want="mesa-vulkan-drivers/bookworm-backports"
     if [ -n "${MESA_BACKPORTS_VERSION:-}" ]; then want="mesa-vulkan-drivers=$MESA_BACKPORTS_VERSION"; fi
-    (cd "$debs" && apt-get "${opts[@]}" download "$want" libdrm2/bookworm-backports) >&2 \
-        || die "apt-get download $want libdrm2/bookworm-backports failed"
+    (cd "$debs" && apt-get "${opts[@]}" download "$want") >&2 \
+        || die "apt-get download $want failed"
     local deb
     for deb in "$debs"/*.deb; do dpkg-deb -x "$deb" "$unpacked"; done
     local version
@@ -92,7 +94,6 @@ unpack_backports() {
     sed "s|\"library_path\": *\"[^\"]*\"|\"library_path\": \"$lib\"|" "$icd_in" >"$dir/lvp_icd.json"
     grep -q "\"library_path\": \"$lib\"" "$dir/lvp_icd.json" || die "could not rewrite library_path in $icd_in"
     echo "$version" >"$dir/version"
-    echo "$(dirname "$lib")" >"$dir/libdir"
     touch "$dir/ok"
     echo "mesa.sh: Mesa $version lavapipe unpacked in $dir" >&2
 }
@@ -106,11 +107,7 @@ case "$which" in
     25)
         dir="${DRNET_MESA_DIR:-$root/target/mesa}/25"
         unpack_backports "$dir"
-        libdir="$(cat "$dir/libdir")"
-        exports=(
-            "VK_ICD_FILENAMES=$dir/lvp_icd.json" "VK_DRIVER_FILES=$dir/lvp_icd.json"
-            "LD_LIBRARY_PATH=$libdir${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
-        )
+        exports=("VK_ICD_FILENAMES=$dir/lvp_icd.json" "VK_DRIVER_FILES=$dir/lvp_icd.json")
         label="Mesa $(cat "$dir/version") lavapipe from bookworm-backports ($dir)"
         ;;
     -h|--help) usage ;;

@@ -2,15 +2,19 @@
 # Installs what drnet-wgpu needs on a fresh Debian/Ubuntu machine: a Vulkan driver (Mesa's
 # CPU driver lavapipe when no Vulkan driver is present) and a Rust toolchain if missing.
 #
-# DRNET_MESA=25 scripts/setup.sh also fetches Debian 12's bookworm-backports lavapipe (Mesa 25)
-# into target/mesa/25 without touching the system's driver (scripts/mesa.sh), and prints how to
-# run on it: on CPU-only Debian 12 machines it runs the network about 1.3x faster than
-# Mesa 22.3 (docs/performance.md). The default stays the distribution's driver.
+# On Debian 12 with Debian's lavapipe installed it also fetches bookworm-backports' Mesa 25
+# lavapipe into target/mesa/25 without touching the system's driver (scripts/mesa.sh): it runs
+# the network about 1.7x faster than Debian 12's Mesa 22.3 (docs/performance.md), and
+# drnet-wgpu, its tests and examples then run on it by default where there is no GPU
+# (src/gpu/driver.rs; the start-up self-check guards it). If the fetch fails, a warning says so
+# and the installed driver runs.
+#   DRNET_MESA=25      the same, a failed fetch being an error
+#   DRNET_MESA=system  fetch nothing; drnet-wgpu runs on the installed driver (also at run time)
 set -euo pipefail
 
 case "${DRNET_MESA:-}" in
-    ""|25) ;;
-    *) echo "setup: DRNET_MESA=$DRNET_MESA: the only choice is 25 (bookworm-backports' Mesa 25)" >&2; exit 2 ;;
+    ""|25|system) ;;
+    *) echo "setup: DRNET_MESA=$DRNET_MESA: the choices are 25 (bookworm-backports' Mesa 25 lavapipe) and system" >&2; exit 2 ;;
 esac
 
 have_vulkan_icd() {
@@ -42,7 +46,25 @@ fi
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp/drnet-xdg-$(id -u)}"
 mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
 
-if [ "${DRNET_MESA:-}" = 25 ]; then
-    "$(dirname "$0")/mesa.sh" 25 -- true
-    echo "setup: Mesa 25 lavapipe ready; run with it: scripts/mesa.sh 25 -- COMMAND, or eval \"\$(scripts/mesa.sh 25)\" for this shell"
-fi
+# the project's lavapipe: Debian 12, with Debian's lavapipe installed (it brings the libraries
+# Mesa 25's shares with it)
+is_bookworm() { [ -r /etc/os-release ] && (. /etc/os-release && [ "${ID:-}" = debian ] && [ "${VERSION_CODENAME:-}" = bookworm ]); }
+have_lavapipe() {
+    for f in /usr/share/vulkan/icd.d/lvp_icd*.json /etc/vulkan/icd.d/lvp_icd*.json; do
+        [ -e "$f" ] && return 0
+    done
+    return 1
+}
+setup_dir="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+case "${DRNET_MESA:-}" in
+    system) echo "setup: DRNET_MESA=system: drnet-wgpu runs on the installed Vulkan driver" ;;
+    25) "$setup_dir/mesa.sh" 25 >/dev/null ;;
+    *)
+        if is_bookworm && have_lavapipe; then
+            "$setup_dir/mesa.sh" 25 >/dev/null \
+                || echo "setup: warning: could not fetch Mesa 25 lavapipe (above); drnet-wgpu runs on the installed driver" >&2
+        else
+            echo "setup: not Debian 12 with Debian's lavapipe: drnet-wgpu runs on the installed Vulkan driver"
+        fi
+        ;;
+esac

@@ -7,8 +7,16 @@
 # Each run uses a Mesa shader cache of its own (scripts/mesa.sh), so no run reuses another's
 # compiled code. Every configuration runs even when one fails; the script fails if any did.
 #
-#   bash scripts/test-drivers.sh              # all three
-#   bash scripts/test-drivers.sh 25 25@512    # some of them
+#   bash scripts/test-drivers.sh                          # all three, the whole suite
+#   bash scripts/test-drivers.sh 25 25@512                # some of them
+#   bash scripts/test-drivers.sh --kernels system 25@512  # the kernel and network tests only
+#
+# --kernels runs the test binaries that put every kernel and the whole network on the driver
+# ($KERNEL_TESTS below: each kernel against its CPU reference, the self-check and driver checks,
+# the network against PyTorch's golden tensors and the shipped weights against the reference
+# graph, the fusion kernels); it leaves out what does not depend on the driver's code generation
+# (file formats, datasets, metrics, the command line end to end, soak and hostile-input runs),
+# which the README's test command runs once (CI: on the default driver).
 #
 # It needs what scripts/setup.sh installs, plus network access to deb.debian.org for the
 # backports packages (a failed download fails the script) and SPIRV-Tools (installed here
@@ -24,6 +32,13 @@ if ! command -v spirv-val >/dev/null 2>&1; then
     DEBIAN_FRONTEND=noninteractive sudo_if_needed apt-get install -y -qq spirv-tools >/dev/null
 fi
 
+KERNEL_TESTS=(conv cost_conv cost_volume deconv3d elementwise image median pool regression subpixel warp
+              winograd device drivers gpu_io model default_weights fusion_gpu fusion_stereo fusion_tracking)
+selection=(--no-fail-fast)
+if [ "${1:-}" = --kernels ]; then
+    shift
+    for t in "${KERNEL_TESTS[@]}"; do selection+=(--test "$t"); done
+fi
 configs=("$@")
 if [ ${#configs[@]} -eq 0 ]; then configs=(system 25 25@512); fi
 
@@ -32,7 +47,7 @@ for c in "${configs[@]}"; do
     case "$c" in 25|25@*) scripts/mesa.sh 25 -- true; break ;; esac
 done
 
-cargo test --release --locked --no-run
+cargo test --release --locked "${selection[@]}" --no-run
 cargo build --release --locked
 
 has_avx512() { grep -qw avx512f /proc/cpuinfo 2>/dev/null; }
@@ -54,7 +69,7 @@ for c in "${configs[@]}"; do
     env "${env_width[@]}" scripts/mesa.sh "$driver" -- ./target/release/drnet-wgpu info \
         | grep -E '^  0: |^self-check' || true
     start=$(date +%s)
-    if env "${env_width[@]}" scripts/mesa.sh "$driver" -- cargo test --release --locked --no-fail-fast; then
+    if env "${env_width[@]}" scripts/mesa.sh "$driver" -- cargo test --release --locked "${selection[@]}"; then
         results+=("$c: passed ($(( $(date +%s) - start )) s)")
     else
         results+=("$c: FAILED ($(( $(date +%s) - start )) s)")

@@ -16,7 +16,9 @@ Examples:
   drnet-wgpu info
 
 The adapter is chosen with --adapter or the DRNET_ADAPTER environment variable (auto, cpu,
-vulkan, metal, dx12, gl, or part of an adapter's name); RUST_LOG=info shows more logging.
+vulkan, metal, dx12, gl, or part of an adapter's name). Without a GPU it runs on the project's
+Mesa 25 lavapipe where scripts/setup.sh unpacked it (target/mesa/25), else on the installed
+driver; DRNET_MESA=system chooses the installed one. RUST_LOG=info shows more logging.
 Exit codes: 0 success, 2 bad usage or input, 1 any other failure.";
 
 #[derive(Parser, Debug)]

@@ -265,7 +265,7 @@ pub fn run(args: Args) -> CliResult<()> {
         cfg.maxdisp,
         super::answer_desc(&engine)
     );
-    say!("adapter: {}", gpu.describe());
+    say!("adapter: {}", gpu.describe_with_driver());
     sp.set_message(format!("building the graph for {wp}x{hp} (memory plan, pipelines)"));
     let t = Instant::now();
     let result = engine.with_graph_and_post(h, w, engine.graph_options(), |g, post_ops, post_bytes| {
@@ -318,7 +318,7 @@ pub fn run(args: Args) -> CliResult<()> {
         say!("work: {:.2} GMac ({:.1} GFLOP/s)", macs as f64 / 1e9, gflops(macs, total_ms));
         let post_mem = if post_bytes > 0 { format!(" + post-processing {}", mib(post_bytes)) } else { String::new() };
         say!("peak device memory: {} (activations {} + weights {}{post_mem})", mib(act + wb + post_bytes), mib(act), mib(wb));
-        say!("adapter: {}", gpu.describe());
+        say!("adapter: {}", gpu.describe_with_driver());
         let j = json!({
             "adapter": gpu.info.name,
             "adapter_description": gpu.describe(),

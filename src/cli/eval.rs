@@ -261,7 +261,7 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     let cfg = engine.config().clone();
     say!("dataset: {} ({} layout, {} pairs, {with_gt} with ground truth)", ds.root.display(), ds.layout, pairs.len());
-    say!("adapter: {}", gpu.describe());
+    say!("adapter: {}", gpu.describe_with_driver());
     say!(
         "weights: {} (maxdisp {} from the weights' config); {}",
         weights.display(),

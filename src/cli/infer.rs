@@ -408,7 +408,7 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
     for (w, h) in sizes {
         engine.check_size(h, w)?;
     }
-    say!("adapter: {}", gpu.describe());
+    say!("adapter: {}", gpu.describe_with_driver());
     say!(
         "weights: {} (maxdisp {} from the weights' config, {}); {}",
         weights.display(),

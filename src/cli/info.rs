@@ -3,7 +3,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use drnet_wgpu::gpu::device::{describe, list_adapters};
+use drnet_wgpu::gpu::device::{describe_with_driver, list_adapters};
+use drnet_wgpu::gpu::driver::DriverSetup;
 use drnet_wgpu::model::weights::in_file;
 use drnet_wgpu::model::{Network, WeightFile};
 use drnet_wgpu::{Gpu, GpuOptions};
@@ -45,11 +46,15 @@ fn print_adapters(choice_text: &str, adapter: Option<&str>) -> CliResult<()> {
     }
     for (i, a) in adapters.iter().enumerate() {
         let info = a.get_info();
-        let driver = if info.driver.is_empty() { String::new() } else { format!(", driver {} {}", info.driver, info.driver_info) };
-        say!("  {i}: {}{driver}", describe(&info));
+        say!("  {i}: {}", describe_with_driver(&info));
+    }
+    match drnet_wgpu::gpu::driver::setup() {
+        DriverSetup::Project(d) => say!("the project's lavapipe: Mesa {} from {} (DRNET_MESA=system: the installed driver only)", d.version, d.dir.display()),
+        DriverSetup::Installed(why) => say!("the installed drivers ({why})"),
+        DriverSetup::Refused(_) => {}
     }
     let gpu = Gpu::new(&GpuOptions { adapter: adapter_choice(adapter), ..Default::default() })?;
-    say!("chosen ({choice_text}): {}", gpu.describe());
+    say!("chosen ({choice_text}): {}", gpu.describe_with_driver());
     let l = &gpu.limits;
     say!("limits:");
     say!("  max_texture_dimension_3d              {}", l.max_texture_dimension_3d);

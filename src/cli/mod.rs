@@ -27,6 +27,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use drnet_wgpu::error::Error;
+use drnet_wgpu::gpu::driver;
 use drnet_wgpu::fusion::TsdfParams;
 use drnet_wgpu::ops::median::MedianFilter;
 use drnet_wgpu::{io, AdapterChoice, Engine, Gpu, GpuOptions, Regression, RgbImage};
@@ -85,10 +86,24 @@ impl DeviceArgs {
     /// self-check (every kernel once on tiny inputs against the CPU's answers; about 0.8-1.0 s on
     /// lavapipe once its shaders are compiled), so a driver that computes wrong results stops
     /// the command with an error instead of giving wrong depth.
+    ///
+    /// Where the project's lavapipe (`drnet_wgpu::gpu::driver`) was chosen by default and fails
+    /// its self-check, the command says so and runs on the installed driver instead.
     pub fn open(&self) -> CliResult<Arc<Gpu>> {
-        let gpu = Gpu::new(&GpuOptions { adapter: adapter_choice(self.adapter.as_deref()), ..Default::default() })?;
-        gpu.self_check()?;
-        Ok(Arc::new(gpu))
+        let opts = GpuOptions { adapter: adapter_choice(self.adapter.as_deref()), ..Default::default() };
+        let gpu = Gpu::new(&opts)?;
+        match gpu.self_check() {
+            Err(e @ Error::SelfCheck { .. }) if gpu.on_project_driver() && std::env::var(driver::MESA_ENV).is_err() => {
+                eprintln!("warning: {e}; running on the installed driver instead ({}=system chooses it from the start)", driver::MESA_ENV);
+                let gpu = Gpu::new(&GpuOptions { skip_project_driver: true, ..opts })?;
+                gpu.self_check()?;
+                Ok(Arc::new(gpu))
+            }
+            r => {
+                r?;
+                Ok(Arc::new(gpu))
+            }
+        }
     }
 }
 

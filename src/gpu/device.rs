@@ -4,11 +4,13 @@
 //! integrated, then virtual) and a CPU adapter (Mesa lavapipe) is the fallback. The user can
 //! choose with [`AdapterChoice`], from the `DRNET_ADAPTER` environment variable or the CLI's
 //! `--adapter` flag: `auto`, `cpu`, a backend (`vulkan`, `metal`, `dx12`, `gl`) or any part of
-//! an adapter's name (`llvmpipe`, `nvidia`, ...).
+//! an adapter's name (`llvmpipe`, `nvidia`, ...). Which lavapipe a machine without a GPU runs
+//! on (the project's Mesa 25 where the set-up unpacked it) is [`crate::gpu::driver`]'s choice.
 
 use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::error::{Error, Result};
+use crate::gpu::driver::{self, DriverSetup};
 use crate::gpu::memory::{DeviceMemory, MemoryNeed};
 use crate::gpu::pipeline::{Pipeline, PipelineCache};
 use crate::gpu::shader::Shader;
@@ -77,6 +79,9 @@ pub struct GpuOptions {
     pub max_texture_dimension_3d: Option<u32>,
     /// Request a lower `max_buffer_size` (the largest allocation) than the adapter offers (tests).
     pub max_buffer_size: Option<u64>,
+    /// Pass over the project's lavapipe ([`crate::gpu::driver`]) when choosing the adapter, so
+    /// the installed driver runs (the command line's fallback when it fails its self-check).
+    pub skip_project_driver: bool,
 }
 
 /// Optional device features the engine uses when present.
@@ -124,6 +129,12 @@ pub fn describe(info: &wgpu::AdapterInfo) -> String {
     format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type)
 }
 
+/// [`describe`] and the adapter's driver (", driver llvmpipe Mesa 25.0.7 ..."): both lavapipes
+/// have one name, so the lines that say what runs give both.
+pub fn describe_with_driver(info: &wgpu::AdapterInfo) -> String {
+    format!("{}{}", describe(info), driver::describe_driver(info))
+}
+
 fn type_rank(t: wgpu::DeviceType) -> u32 {
     match t {
         wgpu::DeviceType::DiscreteGpu => 0,
@@ -142,6 +153,7 @@ fn backend_rank(b: wgpu::Backend) -> u32 {
 }
 
 fn new_instance() -> wgpu::Instance {
+    driver::setup();
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
     if std::env::var("WGPU_BACKEND").is_err() {
         desc.backends = wgpu::Backends::all();
@@ -149,13 +161,14 @@ fn new_instance() -> wgpu::Instance {
     wgpu::Instance::new(desc)
 }
 
-/// All adapters wgpu can see, best first by the `Auto` ranking.
+/// All adapters wgpu can see, best first by the `Auto` ranking (real GPUs first; of the CPU
+/// adapters, the project's lavapipe first: [`crate::gpu::driver`]).
 pub fn list_adapters() -> Vec<wgpu::Adapter> {
     let instance = new_instance();
     let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
     adapters.sort_by_key(|a| {
         let i = a.get_info();
-        (type_rank(i.device_type), backend_rank(i.backend))
+        (type_rank(i.device_type), backend_rank(i.backend), !driver::is_project_adapter(&i))
     });
     adapters
 }
@@ -192,7 +205,14 @@ fn pick(adapters: Vec<wgpu::Adapter>, choice: &AdapterChoice) -> Result<wgpu::Ad
 impl Gpu {
     /// Opens the adapter `opts.adapter` names and creates a device on it.
     pub fn new(opts: &GpuOptions) -> Result<Gpu> {
-        let adapter = pick(list_adapters(), &opts.adapter)?;
+        let mut adapters = list_adapters();
+        if let DriverSetup::Refused(why) = driver::setup() {
+            return Err(Error::InvalidArgument(why.clone()));
+        }
+        if opts.skip_project_driver {
+            adapters.retain(|a| !driver::is_project_adapter(&a.get_info()));
+        }
+        let adapter = pick(adapters, &opts.adapter)?;
         Self::from_adapter(&adapter, opts)
     }
 
@@ -417,6 +437,16 @@ impl Gpu {
 
     pub fn describe(&self) -> String {
         describe(&self.info)
+    }
+
+    /// [`describe_with_driver`] of this device's adapter.
+    pub fn describe_with_driver(&self) -> String {
+        describe_with_driver(&self.info)
+    }
+
+    /// Whether this device runs on the project's lavapipe ([`crate::gpu::driver`]).
+    pub fn on_project_driver(&self) -> bool {
+        driver::is_project_adapter(&self.info)
     }
 
     /// The pipeline of `entry` in `shader` (see [`PipelineCache::get`]).
