@@ -42,6 +42,16 @@ if ! command -v cargo >/dev/null 2>&1; then
     . "$HOME/.cargo/env"
 fi
 
+# What the tests need beyond the build (scripts/test.sh, scripts/test-drivers.sh call it):
+# SPIRV-Tools for the SPIR-V validation in tests/drivers.rs.
+install_test_tools() {
+    if ! command -v spirv-val >/dev/null 2>&1; then
+        echo "setup: installing spirv-tools (spirv-val) for tests/drivers.rs"
+        sudo_if_needed apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive sudo_if_needed apt-get install -y -qq spirv-tools >/dev/null
+    fi
+}
+
 # wgpu and vulkaninfo want a writable runtime dir
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp/drnet-xdg-$(id -u)}"
 mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"

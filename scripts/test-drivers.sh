@@ -19,18 +19,15 @@
 # which the README's test command runs once (CI: on the default driver).
 #
 # It needs what scripts/setup.sh installs, plus network access to deb.debian.org for the
-# backports packages (a failed download fails the script) and SPIRV-Tools (installed here
-# when missing, for the SPIR-V validation in tests/drivers.rs).
+# backports packages (a failed download fails the script) and SPIRV-Tools (installed by
+# scripts/setup.sh's install_test_tools when missing, for the SPIR-V validation in
+# tests/drivers.rs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # shellcheck source=setup.sh
 . scripts/setup.sh
 
-if ! command -v spirv-val >/dev/null 2>&1; then
-    echo "test-drivers: installing spirv-tools (spirv-val) for tests/drivers.rs"
-    sudo_if_needed apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive sudo_if_needed apt-get install -y -qq spirv-tools >/dev/null
-fi
+install_test_tools
 
 KERNEL_TESTS=(conv cost_conv cost_volume deconv3d elementwise image median pool regression subpixel warp
               winograd device drivers gpu_io model default_weights fusion_gpu fusion_stereo fusion_tracking)

@@ -143,15 +143,33 @@ fn info_lists_adapters_limits_and_the_weight_file() {
     }
 }
 
+/// The subcommands `drnet-wgpu --help` lists (its "Commands:" section, less `help`).
+fn subcommands() -> Vec<String> {
+    let stdout = ok(&run(&[&"--help"]));
+    let section = stdout.split("Commands:").nth(1).unwrap_or_else(|| panic!("no Commands: section in --help:\n{stdout}"));
+    section
+        .lines()
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+        .filter(|c| c != "help")
+        .collect()
+}
+
 #[test]
 fn help_has_examples_for_every_subcommand() {
-    for sub in ["infer", "bench", "eval", "eval-mesh", "info"] {
-        let stdout = ok(&run(&[&sub, &"--help"]));
-        assert!(stdout.contains("Examples:"), "{sub} --help:\n{stdout}");
-        assert!(stdout.contains(&format!("drnet-wgpu {sub}")), "{sub} --help:\n{stdout}");
-    }
+    let subs = subcommands();
+    assert!(subs.len() >= 7 && subs.iter().any(|s| s == "reconstruct"), "subcommands read from --help: {subs:?}");
     let stdout = ok(&run(&[&"--help"]));
     assert!(stdout.contains("Examples:") && stdout.contains("Exit codes"), "{stdout}");
+    for sub in &subs {
+        // the top-level help shows each subcommand in use, and its own help has examples
+        let shown = stdout.lines().any(|l| l.split_whitespace().take(2).eq(["drnet-wgpu", sub.as_str()]));
+        assert!(shown, "--help has no example of {sub}:\n{stdout}");
+        let own = ok(&run(&[sub as &dyn AsRef<std::ffi::OsStr>, &"--help"]));
+        assert!(own.contains("Examples:"), "{sub} --help:\n{own}");
+        assert!(own.contains(&format!("drnet-wgpu {sub}")), "{sub} --help:\n{own}");
+    }
     let stdout = ok(&run(&[&"infer", &"--help"]));
     assert!(stdout.contains("maxdisp") && stdout.contains("fixed by the weight"), "{stdout}");
 }
