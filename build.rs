@@ -1,27 +1,27 @@
 //! Renders `shaders/conv.wgsl.in` into the convolution kernel: its register tile
-//! (4 x OC4 output channels x XT x positions, `src/ops/conv_tile.rs`) is unrolled here because
+//! (4 x OC4 output channels x XT x positions, `src/ops/conv/tile.rs`) is unrolled here because
 //! WGSL cannot keep an indexed array in registers; the same tile serves the direct convolution
 //! and, at GEMM_XT positions (one entry point each), the Winograd convolution's batched GEMM.
 //! Renders `shaders/winograd.wgsl.in` too: the
-//! Winograd input and output transforms (`src/ops/winograd_mats.rs`), written out as
+//! Winograd input and output transforms (`src/ops/conv/winograd_mats.rs`), written out as
 //! straight-line code. The results are written to `OUT_DIR` (never committed, so they cannot go
-//! stale) and included by `src/ops/conv.rs` and `src/ops/winograd.rs`.
+//! stale) and included by `src/ops/conv/kernel.rs` and `src/ops/conv/winograd.rs`.
 
 use std::fmt::Write as _;
 
 #[allow(dead_code)]
 mod tile {
-    include!("src/ops/conv_tile.rs");
+    include!("src/ops/conv/tile.rs");
 }
 use tile::{MAX_OC4 as GROUPS, XT};
 
 /// Positions a lane of the Winograd GEMM's entry points `gemm_x4`, `gemm_x8` (which one a
-/// variant runs: `ops::winograd::gemm_tile`).
+/// variant runs: `ops::conv::winograd::gemm_tile`).
 const GEMM_XT: [u32; 2] = [4, 8];
 
 #[allow(dead_code)]
 mod wino {
-    include!("src/ops/winograd_mats.rs");
+    include!("src/ops/conv/winograd_mats.rs");
 }
 
 /// Groups j are computed when OC4 > cond(j): 0 always, 1 when OC4 >= 2, 2-3 when OC4 >= 4.
@@ -277,7 +277,7 @@ fn wino_entries(in_entry: &str, out_entry: &str, tile_m: [u32; 3]) -> String {
 }
 
 /// The batched GEMM's entry points `gemm_x{xt}`: the register tile of the direct kernel
-/// (4 x OC4 output channels) at xt positions a lane (see `ops::winograd::gemm_tile`).
+/// (4 x OC4 output channels) at xt positions a lane (see `ops::conv::winograd::gemm_tile`).
 fn gemm_entries() -> String {
     let mut s = String::new();
     for xt in GEMM_XT {
@@ -335,8 +335,8 @@ fn render(template: &str, name: &str, parts: &[(&str, String)]) {
 }
 
 fn main() {
-    println!("cargo::rerun-if-changed=src/ops/conv_tile.rs");
-    println!("cargo::rerun-if-changed=src/ops/winograd_mats.rs");
+    println!("cargo::rerun-if-changed=src/ops/conv/tile.rs");
+    println!("cargo::rerun-if-changed=src/ops/conv/winograd_mats.rs");
     render("shaders/conv.wgsl.in", "conv.wgsl", &[
         ("{{ACC}}", acc_decl(XT)),
         ("{{LOADS}}", loads(20)),

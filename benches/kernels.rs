@@ -13,7 +13,8 @@ use drnet_wgpu::gpu::run;
 use drnet_wgpu::gpu::Op;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
 use drnet_wgpu::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
-use drnet_wgpu::ops::{cost_conv, cost_volume, median, pool, regression, subpixel, winograd};
+use drnet_wgpu::ops::conv::{self as winograd, Winograd};
+use drnet_wgpu::ops::{cost_conv, cost_volume, median, pool, regression, subpixel};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 
 /// User + system CPU time of this process (Linux), in seconds.
@@ -122,7 +123,7 @@ impl Bench<'_> {
             weight: seeded((cout * s.c * taps) as usize, 7).iter().map(|v| v * 0.05).collect(),
             bias: None,
         };
-        // the role the engine gives the layer (winograd::Role): the refinement's rows come after
+        // the role the engine gives the layer (conv::Role): the refinement's rows come after
         // the disparity regression, rows 23-28 are the 128-channel feature blocks
         let role = if name.contains("refinement") {
             winograd::Role::AfterRegression
@@ -131,10 +132,10 @@ impl Bench<'_> {
         } else {
             winograd::Role::BeforeRegression
         };
-        let picked = winograd::choose(&cw, &spec, &self.slabs, role);
+        let picked = winograd::choose(&cw, &spec, &self.slabs, role, Winograd::Default);
         let mut algos = vec![(None, format!("{name} [direct]{}", if picked.is_none() { "*" } else { "" }))];
         for v in winograd::Variant::ALL {
-            if winograd::unsupported(&cw, &spec, v, &self.slabs).is_none() {
+            if winograd::choose::unsupported(&cw, &spec, v, &self.slabs).is_none() {
                 algos.push((Some(v), format!("{name} [{v}]{}", if picked == Some(v) { "*" } else { "" })));
             }
         }
@@ -220,7 +221,7 @@ impl Bench<'_> {
         }
         let g = self.gpu;
         let cw = ConvWeights { cout: 32, cin: 2 * f.c, k: [3; 3], weight: seeded((64 * f.c * 27) as usize, 7).iter().map(|v| v * 0.05).collect(), bias: Some(vec![0.1; 32]) };
-        let w = cost_conv::GpuCostConvWeights::new(g, &cw, true, &self.slabs).unwrap();
+        let w = cost_conv::GpuCostConvWeights::new(g, &cw, true, Winograd::Default, &self.slabs).unwrap();
         let (l, r) = (self.tensor(f, 1), self.tensor(f, 2));
         let y = Tensor::new(g, cost_conv::out_shape(&w, f, planes), "y").unwrap();
         let op = cost_conv::cost_conv(g, (&l).into(), (&r).into(), (&y).into(), &w, &[]).unwrap();

@@ -21,10 +21,12 @@ use crate::gpu::memory::MemoryNeed;
 use crate::gpu::Gpu;
 use crate::io::RgbImage;
 use crate::error::{Error, Result};
-use crate::model::gpu::{GpuGraph, GpuWeights};
+use crate::model::gpu::{self as gpu_graph, GpuGraph};
+use crate::ops::DeviceLayers;
 use crate::gpu::kernel::Op;
 use crate::model::{graph, Config, GraphOptions, GraphOutput, Network, WeightFile};
 use crate::gpu::tensor::Chans;
+use crate::ops::conv::Winograd;
 use crate::ops::median::{self, MedianFilter};
 use crate::ops::subpixel;
 use crate::spec::Regression;
@@ -167,7 +169,7 @@ struct Cached {
 
 impl Cached {
     #[allow(clippy::too_many_arguments)]
-    fn new(gpu: &Gpu, weights: &GpuWeights, config: &Config, key: GraphKey) -> Result<Cached> {
+    fn new(gpu: &Gpu, weights: &DeviceLayers, config: &Config, key: GraphKey) -> Result<Cached> {
         let GraphKey { height: h, width: w, opts, post, scale } = key;
         let fit = network_size(h, w, f32::from_bits(scale));
         let (hp, wp) = config.padded(fit.0, fit.1);
@@ -235,7 +237,8 @@ fn disparity_of(graph: &GpuGraph) -> Result<&crate::gpu::tensor::Tensor> {
 pub struct Engine {
     gpu: Arc<Gpu>,
     net: Network,
-    weights: GpuWeights,
+    weights: DeviceLayers,
+    winograd: Winograd,
     cache: Mutex<Option<Cached>>,
     regression: Regression,
     post: PostProcess,
@@ -303,11 +306,12 @@ impl Engine {
 
     pub fn new(gpu: Arc<Gpu>, file: &WeightFile) -> Result<Engine> {
         let net = Network::load(file)?;
-        let weights = GpuWeights::new(&gpu, &net)?;
+        let weights = gpu_graph::pack(&gpu, &net, Winograd::Default)?;
         Ok(Engine {
             gpu,
             net,
             weights,
+            winograd: Winograd::Default,
             cache: Mutex::new(None),
             regression: Regression::default(),
             post: PostProcess::default(),
@@ -316,6 +320,22 @@ impl Engine {
             max_memory: None,
             metadata: file.metadata.clone(),
         })
+    }
+
+    /// The same engine running its convolutions with the algorithms `policy` picks (default
+    /// [`Winograd::Default`], the one within every tested accuracy bound; see [`Winograd`] and
+    /// docs/usage.md). The weights are packed again when it changes.
+    pub fn with_winograd(mut self, policy: Winograd) -> Result<Engine> {
+        if policy != self.winograd {
+            *self.cache.get_mut().unwrap_or_else(|e| e.into_inner()) = None;
+            self.weights = gpu_graph::pack(&self.gpu, &self.net, policy)?;
+            self.winograd = policy;
+        }
+        Ok(self)
+    }
+
+    pub fn winograd(&self) -> Winograd {
+        self.winograd
     }
 
     /// The same engine regressing disparities over `regression` (default: all disparities, as

@@ -6,7 +6,7 @@ use common::*;
 use drnet_wgpu::gpu::run;
 use drnet_wgpu::ops::conv::{ConvSpec, ConvWeights};
 use drnet_wgpu::ops::cost_conv::{cost_conv, out_shape, scratch_shapes, GpuCostConvWeights};
-use drnet_wgpu::ops::winograd::Slabs;
+use drnet_wgpu::ops::conv::{Slabs, Winograd};
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
 use std::sync::Arc;
@@ -32,7 +32,7 @@ fn check(s: Shape, planes: u32, cout: u32, relu: bool, bias: bool) {
     let spec = ConvSpec::d3(3, 1, 1, relu);
     let (want, so) = reference::conv::conv(&volume, sv, &cw, &spec, None);
     let slabs = Arc::new(Slabs::new(g).unwrap());
-    let w = GpuCostConvWeights::new(g, &cw, relu, &slabs).unwrap();
+    let w = GpuCostConvWeights::new(g, &cw, relu, Winograd::Default, &slabs).unwrap();
     assert_eq!(out_shape(&w, s, planes), so);
     let (tl, tr) = (upload(s, &fl, "fl"), upload(s, &fr, "fr"));
     // no allocation limit: one tensor; a limit of 0: two
@@ -73,7 +73,7 @@ fn owns_its_maps_and_rejects_bad_shapes() {
     let (volume, sv) = reference::cost_volume::cost_volume(&fl, &fr, s, 7);
     let (want, so) = reference::conv::conv(&volume, sv, &cw, &ConvSpec::d3(3, 1, 1, true), None);
     let slabs = Arc::new(Slabs::new(g).unwrap());
-    let w = GpuCostConvWeights::new(g, &cw, true, &slabs).unwrap();
+    let w = GpuCostConvWeights::new(g, &cw, true, Winograd::Default, &slabs).unwrap();
     let (tl, tr) = (upload(s, &fl, "fl"), upload(s, &fr, "fr"));
     let out = poisoned(so, "out");
     let op = cost_conv(g, (&tl).into(), (&tr).into(), (&out).into(), &w, &[]).unwrap();
@@ -98,7 +98,7 @@ fn owns_its_maps_and_rejects_bad_shapes() {
     assert_close("cost_conv (given maps)", &out2.read(g).unwrap(), &want, 1e-5);
     // weights it cannot split
     let mut odd = weights(4, 6, 8, false);
-    assert!(GpuCostConvWeights::new(g, &odd, true, &slabs).is_err());
+    assert!(GpuCostConvWeights::new(g, &odd, true, Winograd::Default, &slabs).is_err());
     odd = ConvWeights { k: [1, 3, 3], weight: vec![0.0; 8 * 16 * 9], ..weights(4, 8, 8, false) };
-    assert!(GpuCostConvWeights::new(g, &odd, true, &slabs).is_err());
+    assert!(GpuCostConvWeights::new(g, &odd, true, Winograd::Default, &slabs).is_err());
 }

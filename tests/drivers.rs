@@ -1,7 +1,7 @@
 //! Checks that hold on every Vulkan driver, kept from the search for why the suite failed on a
 //! newer lavapipe (docs/drivers.md):
 //! - the SPIR-V naga writes for every shader, variant and entry point passes `spirv-val` for
-//!   Vulkan 1.3 (run when SPIRV-Tools is installed; CI installs it);
+//!   Vulkan 1.3 (SPIRV-Tools must be installed: scripts/test.sh installs it);
 //! - the reduced reproduction of the reported failure (`box_h` of `shaders/pool.wgsl` on a 3x3
 //!   plane: row 1 reportedly left unwritten on Mesa 25.0.7) gives the hand-computed answer;
 //! - the start-up self-check passes on this adapter and catches a wrong expected value.
@@ -42,16 +42,14 @@ fn spirv_val() -> Option<&'static str> {
 
 #[test]
 fn spirv_of_every_entry_point_validates() {
-    let Some(val) = spirv_val() else {
-        eprintln!("spirv_of_every_entry_point_validates: spirv-val not installed (apt-get install spirv-tools); skipped");
-        return;
-    };
+    // a missing validator fails the test rather than passing it unchecked
+    let val = spirv_val().expect("spirv-val not found: install SPIRV-Tools (Debian/Ubuntu: apt-get install spirv-tools; scripts/test.sh does)");
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("spirv");
     std::fs::create_dir_all(&dir).unwrap();
     let options = spv_options();
     let mut errors = Vec::new();
     let mut checked = 0;
-    for shader in drnet_wgpu::ops::SHADERS.iter().chain(drnet_wgpu::fusion::SHADERS) {
+    for shader in drnet_wgpu::ops::shaders().chain(drnet_wgpu::fusion::SHADERS.iter().copied()) {
         let name = shader.name;
         for (mask, on) in shader.variants().into_iter().enumerate() {
             let text = shader.compose(&on).unwrap();
@@ -111,9 +109,17 @@ fn box_h_alone_on_a_3x3_plane() {
 
 #[test]
 fn self_check_passes_on_this_adapter() {
-    let report = gpu().self_check().unwrap();
+    let g = gpu();
+    let report = g.self_check().unwrap();
     eprintln!("self-check on {}: {report}", report.adapter);
-    assert!(report.checks.len() >= 13, "{report}");
+    // every op of the op table contributes its runs, and every run is reported
+    let mut runs = 0;
+    for op in drnet_wgpu::ops::OPS {
+        let n = (op.checks)(g).unwrap().len();
+        assert!(n > 0, "op {} declares no self-check run", op.name);
+        runs += n;
+    }
+    assert_eq!(report.checks.len(), runs, "{report}");
 }
 
 /// A wrong expected value (as a driver computing a wrong result would give) is caught, and the

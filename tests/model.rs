@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
+use drnet_wgpu::ops::conv::Winograd;
 use drnet_wgpu::model::{GraphOutput, Network, WeightFile};
 use drnet_wgpu::{Engine, InferOptions, Regression, RgbImage, Shape};
 
@@ -118,7 +119,7 @@ fn golden_gpu_vs_cpu_graph(regression: Regression) -> (Vec<f32>, Engine) {
     let g = golden(case);
     let file = WeightFile::open(&weights_path(case)).unwrap();
     let (left, right) = (g.image("left"), g.image("right"));
-    let check = gpu_vs_cpu_graph(&file, &left, &right, regression);
+    let check = gpu_vs_cpu_graph(&file, &left, &right, regression, Winograd::Default);
     let refined = check.cpu.output(&check.graph, GraphOutput::DispRefined).unwrap();
     if regression == Regression::SoftArgmax {
         // CPU graph vs PyTorch
@@ -345,10 +346,20 @@ fn row37_maps_in_two_tensors_on_a_small_allocation_limit() {
 /// The golden cases are small networks with random weights. The shipped weights are the
 /// paper's full depth (3 + 15 + 6 feature blocks, every Winograd variant the engine picks for
 /// them): on a crop of the sample pair, the GPU graph equals the CPU-reference graph to the
-/// same bound, output by output (`tests/winograd_f4.rs`: the same with F(4, 3) everywhere).
+/// same bound, output by output.
 #[test]
 fn default_weights_gpu_graph_equals_cpu_graph() {
-    for (name, e) in shipped_weights_gpu_vs_cpu_graph() {
+    for (name, e) in shipped_weights_gpu_vs_cpu_graph(Winograd::Default) {
         assert!(e < 1e-5, "default weights, GPU vs CPU graph, {name}: relative L2 {e:.3e}");
+    }
+}
+
+/// `Engine::with_winograd(Winograd::F4)` (F(4, 3) along every axis of every Winograd layer:
+/// faster, and over the bounds the random-weight golden networks are held to above) on the
+/// shipped weights: their outputs stay within the bound the default is held to.
+#[test]
+fn default_weights_with_f4_everywhere_stay_within_the_bound() {
+    for (name, e) in shipped_weights_gpu_vs_cpu_graph(Winograd::F4) {
+        assert!(e < 1e-5, "Winograd::F4, shipped weights, GPU vs CPU graph, {name}: relative L2 {e:.3e}");
     }
 }

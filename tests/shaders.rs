@@ -10,7 +10,7 @@ use drnet_wgpu::gpu::Shader;
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 
 fn all_shaders() -> Vec<&'static Shader> {
-    drnet_wgpu::ops::SHADERS.iter().chain(drnet_wgpu::fusion::SHADERS).copied().collect()
+    drnet_wgpu::ops::shaders().chain(drnet_wgpu::fusion::SHADERS.iter().copied()).collect()
 }
 
 fn validate(name: &str, src: &str) -> Result<naga::Module, String> {
@@ -84,7 +84,7 @@ fn every_shader_file_is_registered() {
         }
     }
     for f in &files {
-        assert!(registered.contains(f.as_str()), "shaders/{f}.wgsl is not registered in ops::SHADERS or fusion::SHADERS");
+        assert!(registered.contains(f.as_str()), "shaders/{f}.wgsl is not registered (an op's shaders in ops::OPS, or fusion::SHADERS)");
     }
     for r in &registered {
         assert!(files.contains(*r), "a SHADERS list names '{r}' but shaders/ has no such file");

@@ -6,7 +6,12 @@ mod common;
 use common::*;
 use drnet_wgpu::gpu::run;
 use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
-use drnet_wgpu::ops::winograd::{choose, Role, Slabs, Variant};
+use drnet_wgpu::ops::conv::{Role, Slabs, Variant, Winograd};
+
+/// The engine's default choice ([`drnet_wgpu::ops::conv::choose`] under [`Winograd::Default`]).
+fn choose(cw: &drnet_wgpu::ops::conv::ConvWeights, spec: &ConvSpec, slabs: &Slabs, role: Role) -> Option<Variant> {
+    drnet_wgpu::ops::conv::choose(cw, spec, slabs, role, Winograd::Default)
+}
 use drnet_wgpu::reference;
 use drnet_wgpu::Shape;
 use std::sync::{Arc, OnceLock};

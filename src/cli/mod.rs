@@ -29,6 +29,7 @@ use std::time::Duration;
 use drnet_wgpu::error::Error;
 use drnet_wgpu::gpu::driver;
 use drnet_wgpu::fusion::TsdfParams;
+use drnet_wgpu::ops::conv::Winograd;
 use drnet_wgpu::ops::median::MedianFilter;
 use drnet_wgpu::{io, AdapterChoice, Engine, Gpu, GpuOptions, Regression, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -259,12 +260,23 @@ impl AnswerArgs {
             ScaleArg::Auto => engine.with_auto_scale(true),
             ScaleArg::Fixed(s) => engine.with_scale(s).map_err(|e| CliError::usage(format!("--scale: {e}")))?,
         };
+        let engine = engine.with_winograd(winograd_from_env()?)?;
         Ok(engine.with_regression(regression).with_subpixel(self.subpixel).with_median(median).with_max_memory(self.max_memory))
     }
 }
 
+/// The convolution algorithms `DRNET_WINOGRAD` asks for (`default`, `off`, `f2`, `f4`;
+/// unset or empty: the default, [`Engine::with_winograd`]), a usage error for anything else.
+fn winograd_from_env() -> CliResult<Winograd> {
+    match std::env::var("DRNET_WINOGRAD") {
+        Ok(v) if !v.trim().is_empty() => v.parse().map_err(|e: Error| CliError::usage(format!("DRNET_WINOGRAD: {e}"))),
+        _ => Ok(Winograd::Default),
+    }
+}
+
 /// How an engine makes its answer, for the subcommands' weights line: its scale when not 1
-/// ("network at scale S; "), "regression ..." and its post-processing, in order ("; sub-pixel refinement ...", "; weighted median ...").
+/// ("network at scale S; "), "regression ..." and its post-processing, in order ("; sub-pixel refinement ...", "; weighted median ..."),
+/// then the convolution algorithms when not the default.
 pub fn answer_desc(engine: &Engine) -> String {
     let mut s = String::new();
     if engine.auto_scale() {
@@ -279,6 +291,9 @@ pub fn answer_desc(engine: &Engine) -> String {
     }
     if let Some(f) = engine.median() {
         s += &format!("; {f}");
+    }
+    if engine.winograd() != Winograd::Default {
+        s += &format!("; convolutions DRNET_WINOGRAD={}", engine.winograd());
     }
     s
 }

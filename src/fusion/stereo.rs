@@ -14,10 +14,10 @@ use crate::gpu::buffers::{read_buffer, storage_buffer, ParamsBuffer};
 use crate::gpu::kernel::{groups, Dispatch};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::{Gpu, Tensor};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 
 mod consts {
-    crate::wgsl_consts! { FLAGS:
+    crate::gpu::shader::wgsl_consts! { FLAGS:
         F_OCCLUSION_MASK: u32 = 1,
         F_OCCLUSION_WEIGHT: u32 = 2,
         F_ANGLE_WEIGHT: u32 = 4,

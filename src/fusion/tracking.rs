@@ -30,7 +30,7 @@ use crate::gpu::kernel::{groups, Dispatch};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::tensor::map_read;
 use crate::gpu::{Gpu, Shape, Tensor};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 
 /// Pixels one invocation of the reduction sums, about.
 const PIXELS_PER_INVOCATION: u32 = 16;

@@ -1,5 +1,5 @@
 //! Device memory as a limit: what the device can give ([`DeviceMemory`]), what a piece of work
-//! will allocate ([`MemoryNeed`]), and the check between the two ([`crate::Gpu::check_memory`])
+//! will allocate ([`MemoryNeed`]), and the check between the two ([`crate::gpu::Gpu::check_memory`])
 //! that runs before anything is allocated, so a run too large for the device stops with an
 //! error that names the need, the limit and what to do, instead of failing half-way.
 //!
@@ -14,7 +14,7 @@
 //!   `/proc/meminfo`, where there is one).
 //!
 //! Other backends report no memory size: there only the single-allocation limit and a cap the
-//! application sets apply, and wgpu's allocation errors (caught by [`crate::Gpu::scoped`]) are
+//! application sets apply, and wgpu's allocation errors (caught by [`crate::gpu::Gpu::scoped`]) are
 //! the last line.
 
 /// What the device can give, as far as wgpu and the driver tell.

@@ -218,7 +218,6 @@ impl Interface {
 ///     }
 /// }
 /// ```
-#[macro_export]
 macro_rules! wgsl_struct {
     ($(#[$m:meta])* $vis:vis struct $name:ident { $($(#[$fm:meta])* $field:ident : $ty:ty),* $(,)? }) => {
         $(#[$m])*
@@ -264,13 +263,15 @@ impl Constant {
 /// ```ignore
 /// wgsl_consts! { FLAGS: F_RELU: u32 = 1, F_RESIDUAL: u32 = 2 }
 /// ```
-#[macro_export]
 macro_rules! wgsl_consts {
     ($table:ident : $($(#[$m:meta])* $name:ident : $kind:ident = $value:expr),* $(,)?) => {
         $($(#[$m])* pub const $name: $kind = $value;)*
         /// The constants above, for the generated WGSL.
-        pub const $table: &[(&str, $crate::gpu::shader::Constant)] = &[$((stringify!($name), $crate::wgsl_consts!(@scalar $kind $name))),*];
+        pub const $table: &[(&str, $crate::gpu::shader::Constant)] = &[$((stringify!($name), $crate::gpu::shader::wgsl_consts!(@scalar $kind $name))),*];
     };
     (@scalar u32 $name:ident) => { $crate::gpu::shader::Constant::U32($name) };
     (@scalar f32 $name:ident) => { $crate::gpu::shader::Constant::F32($name) };
 }
+
+// Both macros are the crate's own, by their module's path (`crate::gpu::shader::wgsl_struct`).
+pub(crate) use {wgsl_consts, wgsl_struct};

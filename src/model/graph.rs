@@ -3,15 +3,24 @@
 //! row numbers in the comments and node names). The decisions the paper leaves open are
 //! those of `weights-tools/drnet_tools/stereodrnet.py` ("Readings of the paper", R1-R20).
 //!
-//! The graph is backend-free: tensors are ids with shapes, nodes name a kind and their
-//! input/output channel slices. `model::gpu` runs it with the WGSL kernels after planning
-//! memory; `model::cpu` runs it with the CPU references, so any difference can be traced
-//! layer by layer.
+//! The graph holds no device state: tensors are ids with shapes, nodes name an op of the op
+//! table ([`Kind`]: the op and its parameters) and their input/output channel slices.
+//! `model::gpu` runs it with the WGSL kernels after planning memory; `model::cpu` runs it with
+//! the CPU references, so any difference can be traced layer by layer.
 
 use std::collections::BTreeMap;
 
 use crate::error::{Error, Result};
 use crate::model::config::Config;
+use crate::ops::conv::{Conv, Role};
+use crate::ops::cost_conv::CostConv;
+use crate::ops::cost_volume::CostVolume;
+use crate::ops::deconv3d::Deconv;
+use crate::ops::elementwise::Elementwise;
+use crate::ops::pool::Pool;
+use crate::ops::regression::Regress;
+use crate::ops::warp::Warp;
+pub use crate::ops::Kind;
 use crate::spec::{ConvSpec, Regression, Shape};
 
 pub type Tid = usize;
@@ -22,34 +31,6 @@ pub struct Slice {
     pub t: Tid,
     pub c0: u32,
     pub c: u32,
-}
-
-#[derive(Clone, Debug)]
-pub enum Kind {
-    /// inputs `[x]` or `[x, residual]`; `layer` names the folded weights in [`crate::model::Network`].
-    Conv { layer: String, spec: ConvSpec },
-    /// Transposed conv3d k3 s2 p1 op1 + BN + ReLU; inputs `[x]`, or `[x, y]` to add y after
-    /// the ReLU.
-    Deconv { layer: String },
-    /// k x k average, stride 1, same size, count_include_pad = false.
-    AvgPool { k: u32 },
-    /// Mean over H x W broadcast back.
-    GlobalAvgPool,
-    /// inputs `[fL, fR]`, `planes` disparity planes.
-    CostVolume { planes: u32 },
-    /// Rows 36-37 fused: the 3x3x3 conv + BN + ReLU `layer` of the cost volume of inputs
-    /// `[fL, fR]` with `planes` planes, computed without the volume (`ops::cost_conv`).
-    CostConv { layer: String, planes: u32 },
-    Add,
-    AbsDiff,
-    /// inputs `[cost]` (2 channels); trilinear x4 + softmax(-C) + expectation (over `how`).
-    Regression { maxdisp: u32, how: Regression },
-    /// inputs `[x, disparity (1 channel)]`: x sampled at (y, x - d).
-    Warp,
-    /// inputs concatenated on channels into the output (any alignment).
-    Concat,
-    /// inputs `[dl, residual, logit]`, outputs `[dref = max(0, dl + residual), sigmoid(logit)]`.
-    RefineOutput,
 }
 
 /// The refinement network's stage name (the convolutions after the disparity regression).
@@ -213,8 +194,8 @@ impl Builder {
         self.g.tensors[s.t].shape.with_c(s.c)
     }
 
-    fn node(&mut self, name: String, kind: Kind, inputs: Vec<Slice>, outputs: Vec<Slice>) {
-        self.g.nodes.push(Node { name, stage: self.stage, kind, inputs, outputs });
+    fn node(&mut self, name: String, kind: impl Into<Kind>, inputs: Vec<Slice>, outputs: Vec<Slice>) {
+        self.g.nodes.push(Node { name, stage: self.stage, kind: kind.into(), inputs, outputs });
     }
 
     /// Declares the weights of `layer`; a layer read twice (the two views share the feature
@@ -247,7 +228,16 @@ impl Builder {
         self.layer(layer, Layer::Conv { cout: out.c, cin: x.c, k, bn })?;
         let mut inputs = vec![x];
         inputs.extend(residual);
-        self.node(format!("{row} {layer}"), Kind::Conv { layer: layer.to_string(), spec }, inputs, vec![out]);
+        // where the layer sits, for the choice of its algorithm: after the regression (its
+        // error adds to the outputs directly), the 128-channel feature blocks, or before it
+        let role = if self.stage == REFINEMENT {
+            Role::AfterRegression
+        } else if layer.starts_with(FEATURES_128) {
+            Role::Features128
+        } else {
+            Role::BeforeRegression
+        };
+        self.node(format!("{row} {layer}"), Conv { layer: layer.to_string(), spec, role }, inputs, vec![out]);
         Ok(())
     }
 
@@ -318,11 +308,11 @@ impl Builder {
         let x28 = slot(64, 128);
         self.stage = "spatial pooling";
         // row 29: global average pool of 28, broadcast back
-        self.node("row 29 global avg pool".into(), Kind::GlobalAvgPool, vec![x28], vec![slot(192, 128)]);
+        self.node("row 29 global avg pool".into(), Pool::Global, vec![x28], vec![slot(192, 128)]);
         // rows 30-32: avg pool k x k of 28, then 3x3 conv with dilation k
         for (i, k) in [3u32, 5, 15].into_iter().enumerate() {
             let pooled = self.tensor(&format!("avg pool {k}"), self.shape(x28));
-            self.node(format!("row {} avg pool {k}x{k}", 30 + i), Kind::AvgPool { k }, vec![x28], vec![pooled]);
+            self.node(format!("row {} avg pool {k}x{k}", 30 + i), Pool::Avg { k }, vec![x28], vec![pooled]);
             let spec = ConvSpec::d2(3, 1, k, true);
             self.conv_into(&format!("row {}", 30 + i), &format!("pool.branch{k}"), pooled, slot(320 + 128 * i as u32, 128), [0, 3, 3], spec, true, None)?;
         }
@@ -378,7 +368,7 @@ impl Builder {
         };
         let mut inputs = vec![fused];
         inputs.extend(add);
-        self.node(name, Kind::Deconv { layer }, inputs, vec![up]);
+        self.node(name, Deconv { layer }, inputs, vec![up]);
         Ok((up, mid))
     }
 
@@ -386,7 +376,7 @@ impl Builder {
     fn add_row38(&mut self, k: u32, y: Slice, x38: Slice) -> Slice {
         let row = 46 + 8 * (k - 1);
         let sum = self.tensor(&format!("row {row} input"), self.shape(y));
-        self.node(format!("row {row} add (deconv + row 38)"), Kind::Add, vec![y, x38], vec![sum]);
+        self.node(format!("row {row} add (deconv + row 38)"), Elementwise::Add, vec![y, x38], vec![sum]);
         sum
     }
 
@@ -403,7 +393,7 @@ impl Builder {
         let (h, w, maxdisp, how) = (self.g.height, self.g.width, self.config.maxdisp, self.regression);
         self.stage = "regression";
         let d = self.tensor(&format!("disp{k}"), Shape::map(2, h, w));
-        self.node(format!("rows 63-64 regression d{k}"), Kind::Regression { maxdisp, how }, vec![cost], vec![d]);
+        self.node(format!("rows 63-64 regression d{k}"), Regress { maxdisp, how }, vec![cost], vec![d]);
         d
     }
 
@@ -415,18 +405,18 @@ impl Builder {
         let dr = Slice { t: d3.t, c0: 1, c: 1 };
         // rows 1-2: Ep = |W(IR, DL) - IL|, concat IL
         let warped = self.tensor("W(IR, DL)", Shape::map(3, h, w));
-        self.node("row 1 warp IR by DL".into(), Kind::Warp, vec![ir, dl], vec![warped]);
+        self.node("row 1 warp IR by DL".into(), Warp, vec![ir, dl], vec![warped]);
         let ep = self.tensor("Ep", Shape::map(3, h, w));
-        self.node("row 1 Ep = |W(IR,DL) - IL|".into(), Kind::AbsDiff, vec![warped, il], vec![ep]);
+        self.node("row 1 Ep = |W(IR,DL) - IL|".into(), Elementwise::AbsDiff, vec![warped, il], vec![ep]);
         let row2 = self.tensor("row 2 concat", Shape::map(6, h, w));
-        self.node("row 2 concat Ep, IL".into(), Kind::Concat, vec![ep, il], vec![row2]);
+        self.node("row 2 concat Ep, IL".into(), Elementwise::Concat, vec![ep, il], vec![row2]);
         // rows 3-4: Eg = |W(DR, DL) - DL|, concat DL
         let wdr = self.tensor("W(DR, DL)", Shape::map(1, h, w));
-        self.node("row 3 warp DR by DL".into(), Kind::Warp, vec![dr, dl], vec![wdr]);
+        self.node("row 3 warp DR by DL".into(), Warp, vec![dr, dl], vec![wdr]);
         let eg = self.tensor("Eg", Shape::map(1, h, w));
-        self.node("row 3 Eg = |W(DR,DL) - DL|".into(), Kind::AbsDiff, vec![wdr, dl], vec![eg]);
+        self.node("row 3 Eg = |W(DR,DL) - DL|".into(), Elementwise::AbsDiff, vec![wdr, dl], vec![eg]);
         let row4 = self.tensor("row 4 concat", Shape::map(2, h, w));
-        self.node("row 4 concat Eg, DL".into(), Kind::Concat, vec![eg, dl], vec![row4]);
+        self.node("row 4 concat Eg, DL".into(), Elementwise::Concat, vec![eg, dl], vec![row4]);
         // rows 5-7: two 3x3 convs to 16 features, written into the halves of row 7
         let row7 = self.tensor("row 7 concat", Shape::map(32, h, w));
         let spec = ConvSpec::d2(3, 1, 1, true);
@@ -444,7 +434,7 @@ impl Builder {
         let occ = self.tensor("occlusion", Shape::map(1, h, w));
         let res = Slice { t: y.t, c0: 0, c: 1 };
         let logit = Slice { t: y.t, c0: 1, c: 1 };
-        self.node("rows 15-16 dref = max(0, DL + R), O = sigmoid".into(), Kind::RefineOutput, vec![dl, res, logit], vec![dref, occ]);
+        self.node("rows 15-16 dref = max(0, DL + R), O = sigmoid".into(), Elementwise::RefineOutput, vec![dl, res, logit], vec![dref, occ]);
         Ok((dref, occ))
     }
 }
@@ -471,14 +461,14 @@ pub fn build(config: &Config, height: u32, width: u32, opts: GraphOptions) -> Re
     let sf = b.shape(fl);
     let cost = opts.intermediates.then(|| {
         let cost = b.tensor("row 36 cost volume", Shape::new(2 * sf.c, planes, sf.h, sf.w));
-        b.node("row 36 cost volume".into(), Kind::CostVolume { planes }, vec![fl, fr], vec![cost]);
+        b.node("row 36 cost volume".into(), CostVolume { planes }, vec![fl, fr], vec![cost]);
         cost
     });
     b.stage = "cost volume and row 37";
     let layer = "filter.conv37";
     b.layer(layer, Layer::Conv { cout: 32, cin: 2 * sf.c, k: [3, 3, 3], bn: true })?;
     let x37 = b.tensor(layer, Shape::new(32, planes, sf.h, sf.w));
-    b.node(format!("rows 36-37 cost volume + {layer}"), Kind::CostConv { layer: layer.into(), planes }, vec![fl, fr], vec![x37]);
+    b.node(format!("rows 36-37 cost volume + {layer}"), CostConv { layer: layer.into(), planes }, vec![fl, fr], vec![x37]);
     b.stage = "cost filtering row 38";
     let x38 = b.conv3d("row 38", "filter.conv38", x37, 1, 1, None)?;
     // rows 39-62: three dilated residual blocks with their heads

@@ -8,6 +8,7 @@ use crate::model::config::Config;
 use crate::model::fold::{fold_conv, fold_deconv};
 use crate::model::graph::{self, Layer};
 use crate::model::weights::WeightFile;
+use crate::ops::node::{missing_layer, HostLayers};
 use crate::spec::{BatchNorm, ConvWeights, DeconvWeights};
 
 /// The network's layers with batch-norm folded in, loaded once from a weight file.
@@ -49,6 +50,16 @@ impl Network {
     pub fn parameter_count(&self) -> usize {
         self.convs.values().map(|c| c.weight.len() + c.bias.as_ref().map_or(0, |b| b.len())).sum::<usize>()
             + self.deconvs.values().map(|c| c.weight.len() + c.bias.as_ref().map_or(0, |b| b.len())).sum::<usize>()
+    }
+}
+
+impl HostLayers for Network {
+    fn conv(&self, layer: &str) -> Result<&ConvWeights> {
+        self.convs.get(layer).ok_or_else(|| missing_layer(layer))
+    }
+
+    fn deconv(&self, layer: &str) -> Result<&DeconvWeights> {
+        self.deconvs.get(layer).ok_or_else(|| missing_layer(layer))
     }
 }
 

@@ -62,7 +62,7 @@ impl Timestamps {
 }
 
 /// One run: the ms of every unit and the wall-clock ms of the whole run.
-pub fn run_once(gpu: &Gpu, units: &[Unit], ts: Option<&Timestamps>) -> crate::Result<(Vec<f64>, f64)> {
+pub fn run_once(gpu: &Gpu, units: &[Unit], ts: Option<&Timestamps>) -> crate::error::Result<(Vec<f64>, f64)> {
     let start = Instant::now();
     match ts {
         Some(ts) => {

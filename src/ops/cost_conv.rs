@@ -29,9 +29,13 @@ use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::tensor::{check_not_in_place, check_output, Shape, Tensor, View};
 use crate::gpu::Gpu;
-use crate::ops::conv::{check_scratch, conv, ConvSpec, ConvWeights, GpuConvWeights};
-use crate::ops::winograd::{Role, Slabs};
-use crate::wgsl_struct;
+use crate::ops::check::{conv_weights, poisoned, seeded, upload, Check};
+use crate::ops::conv::direct::check_scratch;
+use crate::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights, Role, Slabs, Winograd};
+use crate::ops::node::{CpuArgs, DeviceLayer, DeviceLayers, GpuArgs, GraphOp, PackArgs, ScratchArgs};
+use crate::ops::node::OpDecl;
+use crate::reference;
+use crate::gpu::shader::wgsl_struct;
 use std::sync::Arc;
 
 wgsl_struct! {
@@ -120,8 +124,8 @@ fn spec(kw: u32) -> ConvSpec {
 
 impl GpuCostConvWeights {
     /// `cw` (cout x 2C x 3 x 3 x 3, folded bias) split into the derived 2D convolutions; the
-    /// 3x3 ones run as Winograd convolutions in `slabs` where the engine picks that.
-    pub fn new(gpu: &Gpu, cw: &ConvWeights, relu: bool, slabs: &Arc<Slabs>) -> Result<GpuCostConvWeights> {
+    /// 3x3 ones run as Winograd convolutions in `slabs` where `policy` picks that.
+    pub fn new(gpu: &Gpu, cw: &ConvWeights, relu: bool, policy: Winograd, slabs: &Arc<Slabs>) -> Result<GpuCostConvWeights> {
         cw.check()?;
         if cw.k != [3, 3, 3] || !cw.cin.is_multiple_of(2) || !cw.cout.is_multiple_of(4) || cw.cout > 256 {
             return Err(Error::InvalidArgument(format!(
@@ -130,7 +134,7 @@ impl GpuCostConvWeights {
             )));
         }
         let c = cw.cin / 2;
-        let pack3 = |w: &ConvWeights| GpuConvWeights::for_spec(gpu, w, &spec(3), Role::BeforeRegression, slabs);
+        let pack3 = |w: &ConvWeights| GpuConvWeights::for_spec(gpu, w, &spec(3), Role::BeforeRegression, policy, slabs);
         let pa = pack3(&derived(cw, c, 0, 3, |_, kx| Some(kx)))?;
         let rb = pack3(&derived(cw, c, c, 3, |_, kx| Some(kx)))?;
         let q = GpuConvWeights::new(gpu, &derived(cw, c, 0, 5, |kd, kx| Some(kx + 2 - kd)))?;
@@ -157,6 +161,20 @@ impl GpuCostConvWeights {
 
     pub fn largest_buffer(&self) -> u64 {
         self.parts().iter().map(|w| w.bytes()).max().unwrap_or(0)
+    }
+}
+
+impl DeviceLayer for GpuCostConvWeights {
+    fn bytes(&self) -> u64 {
+        GpuCostConvWeights::bytes(self)
+    }
+
+    fn largest_buffer(&self) -> u64 {
+        GpuCostConvWeights::largest_buffer(self)
+    }
+
+    fn uses_slabs(&self) -> bool {
+        GpuCostConvWeights::uses_slabs(self)
     }
 }
 
@@ -254,3 +272,56 @@ pub fn cost_conv(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>, w
     let macs = n as u64 * 2 * w.c as u64 * 27 * (so.d * so.h * so.w) as u64;
     Ok(Op { name: format!("cost_conv {sl} x {} planes -> {so}", so.d), kind: "cost_conv", dispatches, macs, owned })
 }
+
+/// Rows 36-37 fused: the first 3x3x3 convolution (+ folded batch-norm, ReLU) of the cost
+/// volume of `planes` planes, without the volume: inputs `[fL, fR]`, output `[row 37]`.
+#[derive(Clone, Debug)]
+pub struct CostConv {
+    /// The layer whose weights it reads (a 3x3x3 convolution of the 2C-channel volume).
+    pub layer: String,
+    pub planes: u32,
+}
+
+impl GraphOp for CostConv {
+    fn pack(&self, at: &PackArgs<'_>, layers: &mut DeviceLayers) -> Result<()> {
+        if !layers.contains(&self.layer) {
+            layers.insert(&self.layer, GpuCostConvWeights::new(at.gpu, at.host.conv(&self.layer)?, true, at.policy, at.slabs)?);
+        }
+        Ok(())
+    }
+
+    fn scratch(&self, at: &ScratchArgs<'_>) -> Result<Vec<Shape>> {
+        let features = *at.inputs.first().ok_or_else(|| Error::Gpu("cost_conv node without inputs (graph bug)".into()))?;
+        Ok(scratch_shapes(at.layers.get(&self.layer)?, features, at.max_allocation))
+    }
+
+    fn record(&self, at: &GpuArgs<'_>) -> Result<Op> {
+        cost_conv(at.gpu, at.input(0)?, at.input(1)?, at.output(0)?, at.layers.get(&self.layer)?, &at.scratch)
+    }
+
+    /// By its definition: the volume, then the convolution.
+    fn reference(&self, at: &CpuArgs<'_>) -> Result<Vec<Vec<f32>>> {
+        let w = at.layers.conv(&self.layer)?;
+        let (volume, sv) = reference::cost_volume::cost_volume(at.values(0)?, at.values(1)?, at.shape(0)?, self.planes);
+        Ok(vec![reference::conv::conv(&volume, sv, w, &ConvSpec::d3(3, 1, 1, true), None).0])
+    }
+}
+
+/// 8 + 8 channels, 7 planes, the volume's borders and masks' edges overlapping at this width
+/// (every path of the kernel runs).
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let s = Shape::map(8, 9, 19);
+    let (fl, fr) = (seeded(12, s.numel()), seeded(13, s.numel()));
+    let (volume, sv) = reference::cost_volume::cost_volume(&fl, &fr, s, 7);
+    let cw = conv_weights(14, 16, 8, [3, 3, 3]);
+    let (want, so) = reference::conv::conv(&volume, sv, &cw, &ConvSpec::d3(3, 1, 1, true), None);
+    let (tl, tr) = (upload(gpu, s, &fl, "left")?, upload(gpu, s, &fr, "right")?);
+    let out = poisoned(gpu, so, "row 37")?;
+    // 8 channels: the derived convolutions run direct, the slabs stay unused
+    let slabs = Arc::new(Slabs::with_sizes(gpu, 1 << 12, 1 << 12)?);
+    let w = GpuCostConvWeights::new(gpu, &cw, true, Winograd::Default, &slabs)?;
+    let op = cost_conv(gpu, (&tl).into(), (&tr).into(), (&out).into(), &w, &[])?;
+    Ok(vec![Check::new("cost volume + conv3d 16->8 fused", op, out, want, vec![tl, tr])])
+}
+
+pub static DECL: OpDecl = OpDecl { name: "cost_conv", shaders: &[&SHADER], checks };

@@ -7,12 +7,16 @@
 //! for `d = 0..P` (P = maxdisp / 4 in the network: 32 + 32 channels, 48 planes).
 
 use crate::gpu::shader::{Interface, Shader};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::tensor::{check_not_in_place, check_output};
 use crate::gpu::tensor::{Shape, View};
+use crate::ops::check::{poisoned, seeded, upload, Check};
+use crate::ops::node::{CpuArgs, GpuArgs, GraphOp};
+use crate::ops::node::OpDecl;
+use crate::reference;
 
 wgsl_struct! {
     struct Params {
@@ -64,3 +68,34 @@ pub fn cost_volume(gpu: &Gpu, left: View<'_>, right: View<'_>, output: View<'_>)
         owned: Vec::new(),
     })
 }
+
+/// Row 36, the cost volume by subtraction of both views with `planes` planes: inputs `[fL,
+/// fR]`, output `[volume]` (built only when a graph keeps its intermediates: row 37 is
+/// computed without it, [`crate::ops::cost_conv`]).
+#[derive(Clone, Debug)]
+pub struct CostVolume {
+    pub planes: u32,
+}
+
+impl GraphOp for CostVolume {
+    fn record(&self, at: &GpuArgs<'_>) -> Result<Op> {
+        cost_volume(at.gpu, at.input(0)?, at.input(1)?, at.output(0)?)
+    }
+
+    fn reference(&self, at: &CpuArgs<'_>) -> Result<Vec<Vec<f32>>> {
+        Ok(vec![reference::cost_volume::cost_volume(at.values(0)?, at.values(1)?, at.shape(0)?, self.planes).0])
+    }
+}
+
+/// 5 channels (the concatenation's groups straddle left and right), 6 planes.
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let s = Shape::map(5, 9, 11);
+    let (fl, fr) = (seeded(9, s.numel()), seeded(10, s.numel()));
+    let (want, so) = reference::cost_volume::cost_volume(&fl, &fr, s, 6);
+    let (tl, tr) = (upload(gpu, s, &fl, "left")?, upload(gpu, s, &fr, "right")?);
+    let out = poisoned(gpu, so, "cost")?;
+    let op = cost_volume(gpu, (&tl).into(), (&tr).into(), (&out).into())?;
+    Ok(vec![Check::new("cost_volume 5 ch x 6 planes", op, out, want, vec![tl, tr])])
+}
+
+pub static DECL: OpDecl = OpDecl { name: "cost_volume", shaders: &[&SHADER], checks };

@@ -10,11 +10,16 @@
 //! on the zeros a zero-insertion formulation would multiply, and the one tuned inner loop
 //! serves both ops.
 
-use crate::gpu::Gpu;
 use crate::error::Result;
 use crate::gpu::kernel::Op;
-use crate::ops::conv::{check_shapes, encode_conv, scratch_for, scratch_shape, ConvSpec, ConvWeights, GpuConvWeights, Placement, ResidualAt};
 use crate::gpu::tensor::{Shape, Tensor, View};
+use crate::gpu::Gpu;
+use crate::ops::check::{poisoned, seeded, upload, Check};
+use crate::ops::conv::direct::{check_shapes, encode_conv, scratch_for, scratch_shape, Placement, ResidualAt};
+use crate::ops::conv::{ConvSpec, ConvWeights, GpuConvWeights};
+use crate::ops::node::{CpuArgs, DeviceLayer, DeviceLayers, GpuArgs, GraphOp, PackArgs, ScratchArgs};
+use crate::ops::node::OpDecl;
+use crate::reference;
 pub use crate::spec::conv::DeconvWeights;
 
 /// Kernel taps of parity `p` along one axis, in the order the class convolution reads its
@@ -66,6 +71,16 @@ impl GpuDeconvWeights {
     }
 }
 
+impl DeviceLayer for GpuDeconvWeights {
+    fn bytes(&self) -> u64 {
+        GpuDeconvWeights::bytes(self)
+    }
+
+    fn uses_slabs(&self) -> bool {
+        false
+    }
+}
+
 /// Scratch a deconvolution needs (when its input channels are split into chunks).
 pub fn deconv_scratch_shape(w: &GpuDeconvWeights, out: Shape) -> Option<Shape> {
     w.classes.iter().find_map(|c| scratch_shape(c, out))
@@ -105,3 +120,57 @@ pub fn deconv3d(
         owned,
     })
 }
+
+/// A cost-filtering block's transposed convolution (+ folded batch-norm, ReLU): inputs `[x]`,
+/// or `[x, y]` to add `y` after the ReLU; output `[up]`.
+#[derive(Clone, Debug)]
+pub struct Deconv {
+    /// The layer whose weights it reads.
+    pub layer: String,
+}
+
+impl GraphOp for Deconv {
+    fn pack(&self, at: &PackArgs<'_>, layers: &mut DeviceLayers) -> Result<()> {
+        if !layers.contains(&self.layer) {
+            layers.insert(&self.layer, GpuDeconvWeights::new(at.gpu, at.host.deconv(&self.layer)?)?);
+        }
+        Ok(())
+    }
+
+    fn scratch(&self, at: &ScratchArgs<'_>) -> Result<Vec<Shape>> {
+        Ok(deconv_scratch_shape(at.layers.get(&self.layer)?, at.output).into_iter().collect())
+    }
+
+    fn record(&self, at: &GpuArgs<'_>) -> Result<Op> {
+        deconv3d(at.gpu, at.input(0)?, at.output(0)?, at.layers.get(&self.layer)?, true, at.optional_input(1)?, at.scratch.first().copied())
+    }
+
+    fn reference(&self, at: &CpuArgs<'_>) -> Result<Vec<Vec<f32>>> {
+        let w = at.layers.deconv(&self.layer)?;
+        Ok(vec![reference::conv::deconv3d(at.values(0)?, at.shape(0)?, w, true, at.optional(1)).0])
+    }
+}
+
+/// Stride 2 through the convolution kernel's eight parity classes: 8 -> 16 channels, bias and
+/// ReLU, on 2 x 3 x 5.
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let s = Shape::new(8, 2, 3, 5);
+    let scale = 1.0 / (8.0f32 * 27.0).sqrt();
+    let dw = DeconvWeights {
+        cin: 8,
+        cout: 16,
+        weight: seeded(6, 8 * 16 * 27).into_iter().map(|v| v * scale).collect(),
+        bias: Some(seeded(7, 16)),
+    };
+    let so = dw.out_shape(s);
+    let x = seeded(8, s.numel());
+    let (want, _) = reference::conv::deconv3d(&x, s, &dw, true, None);
+    let tx = upload(gpu, s, &x, "x")?;
+    let out = poisoned(gpu, so, "y")?;
+    let w = GpuDeconvWeights::new(gpu, &dw)?;
+    let op = deconv3d(gpu, (&tx).into(), (&out).into(), &w, true, None, None)?;
+    Ok(vec![Check::new("deconv3d 8->16 stride 2 relu", op, out, want, vec![tx])])
+}
+
+/// The transposed convolution's declaration (it runs the convolution's shader).
+pub static DECL: OpDecl = OpDecl { name: "deconv3d", shaders: &[], checks };

@@ -15,8 +15,12 @@ use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::shader::{Interface, Shader};
-use crate::gpu::tensor::{check_not_in_place, check_output, Chans, Tensor, View};
-use crate::{wgsl_consts, wgsl_struct};
+use crate::gpu::tensor::{check_not_in_place, check_output, Chans, Shape, Tensor, View};
+use crate::ops::check::{poisoned, seeded, upload, Check};
+use crate::ops::node::{CpuArgs, GpuArgs, GraphOp};
+use crate::ops::node::OpDecl;
+use crate::reference;
+use crate::gpu::shader::{wgsl_consts, wgsl_struct};
 
 /// Element-wise op of one input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -206,3 +210,62 @@ pub fn concat(gpu: &Gpu, parts: &[Chans<'_>], out: View<'_>) -> Result<Op> {
 pub fn copy(gpu: &Gpu, src: Chans<'_>, out: View<'_>) -> Result<Op> {
     concat(gpu, &[src], out)
 }
+
+/// The graph's element-wise nodes.
+#[derive(Clone, Debug)]
+pub enum Elementwise {
+    /// inputs `[a, b]`, output `[a + b]`.
+    Add,
+    /// inputs `[a, b]`, output `[|a - b|]`.
+    AbsDiff,
+    /// inputs concatenated on channels into the output (any alignment).
+    Concat,
+    /// The refinement's rows 15-16: inputs `[dl, residual, logit]`, outputs
+    /// `[dref = max(0, dl + residual), sigmoid(logit)]`.
+    RefineOutput,
+}
+
+impl GraphOp for Elementwise {
+    fn record(&self, at: &GpuArgs<'_>) -> Result<Op> {
+        let gpu = at.gpu;
+        match self {
+            Elementwise::Add => add(gpu, at.chans(0)?, at.chans(1)?, at.output(0)?),
+            Elementwise::AbsDiff => abs_diff(gpu, at.chans(0)?, at.chans(1)?, at.output(0)?),
+            Elementwise::Concat => concat(gpu, &at.all_chans()?, at.output(0)?),
+            Elementwise::RefineOutput => refine_output(gpu, at.chans(0)?, at.chans(1)?, at.chans(2)?, at.output(0)?, at.output(1)?),
+        }
+    }
+
+    fn reference(&self, at: &CpuArgs<'_>) -> Result<Vec<Vec<f32>>> {
+        use reference::elementwise as r;
+        Ok(match self {
+            Elementwise::Add => vec![r::add(at.values(0)?, at.values(1)?)],
+            Elementwise::AbsDiff => vec![r::abs_diff(at.values(0)?, at.values(1)?)],
+            Elementwise::Concat => {
+                let parts: Vec<&[f32]> = (0..at.inputs.len()).map(|i| at.values(i)).collect::<Result<_>>()?;
+                vec![r::concat(&parts)]
+            }
+            Elementwise::RefineOutput => vec![r::add_relu(at.values(0)?, at.values(1)?), r::sigmoid(at.values(2)?)],
+        })
+    }
+}
+
+/// Add then ReLU, and a concat of unaligned channel ranges.
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let s = Shape::map(5, 9, 11);
+    let (a, b) = (seeded(15, s.numel()), seeded(16, s.numel()));
+    let (ta, tb) = (upload(gpu, s, &a, "a")?, upload(gpu, s, &b, "b")?);
+    let out = poisoned(gpu, s, "sum")?;
+    let op = binary(gpu, Binary::AddRelu, (&ta).into(), (&tb).into(), (&out).into())?;
+    let sum = Check::new("add_relu", op, out, reference::elementwise::add_relu(&a, &b), vec![ta, tb]);
+    let (ta, tb) = (upload(gpu, s, &a, "a")?, upload(gpu, s, &b, "b")?);
+    let out = poisoned(gpu, Shape::map(6, 9, 11), "cat")?;
+    let op = concat(gpu, &[Chans::new(&ta, 1, 3)?, Chans::new(&tb, 2, 3)?], (&out).into())?;
+    let want = reference::elementwise::concat(&[
+        &reference::elementwise::channels(&a, s, 1, 3),
+        &reference::elementwise::channels(&b, s, 2, 3),
+    ]);
+    Ok(vec![sum, Check::new("concat", op, out, want, vec![ta, tb])])
+}
+
+pub static DECL: OpDecl = OpDecl { name: "elementwise", shaders: &[&SHADER], checks };

@@ -1,5 +1,5 @@
 //! The image boundary: upload of an RGB image (u8 or f32 in [0, 1]) into a storage buffer,
-//! resizing to the network's size (when the engine runs at a scale, [`crate::Engine::with_scale`]),
+//! resizing to the network's size (when the engine runs at a scale, `Engine::with_scale`),
 //! ImageNet normalisation and edge-replication padding (bottom / right) into the network's
 //! 3-channel input map, and cropping a padded map back (resized to the image size) into a
 //! compact buffer for reading back. Resizing is a triangle filter (linear interpolation when
@@ -7,12 +7,15 @@
 //! `shaders/image.wgsl`; CPU reference: `reference::image`.
 
 use crate::gpu::shader::{Interface, Shader};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::tensor::{check_output, Chans};
 use crate::gpu::tensor::{map_read, Shape, View};
+use crate::ops::check::{poisoned, seeded, upload, Check, CheckOutput};
+use crate::ops::node::OpDecl;
+use crate::reference;
 pub use crate::spec::image::{padded_size, IMAGENET_MEAN, IMAGENET_STD, PAD_MULTIPLE};
 
 /// Pixel format of uploaded images: interleaved RGB, row-major.
@@ -304,3 +307,32 @@ pub fn crop(gpu: &Gpu, src: Chans<'_>, from: CropFrom, out: &CropOutput) -> Resu
         owned: Vec::new(),
     })
 }
+
+impl CheckOutput for CropOutput {
+    fn values(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        self.read(gpu)
+    }
+}
+
+/// Input normalisation and padding (an 11 x 9 RGB image padded to 16 x 16), and the crop of a
+/// padded 2-channel map back to the image's size.
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let (h, w, hp, wp) = (9u32, 11u32, 16u32, 16u32);
+    let rgb: Vec<f32> = seeded(17, (3 * h * w) as usize).into_iter().map(|v| (v + 1.0) * 0.5).collect();
+    let img = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
+    img.write_rgb_f32(gpu, &rgb)?;
+    let out = poisoned(gpu, Shape::map(3, hp, wp), "input")?;
+    let op = normalize_pad(gpu, &img, (h, w), (&out).into(), IMAGENET_MEAN, IMAGENET_STD)?;
+    let want = reference::image::normalize_pad(&rgb, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
+    let normalize = Check::new("normalize_pad", op, out, want, vec![]);
+    let s = Shape::map(2, hp, wp);
+    let x = seeded(18, s.numel());
+    let tx = upload(gpu, s, &x, "padded")?;
+    let out = CropOutput::new(gpu, 2, h, w)?;
+    out.poison(gpu);
+    let op = crop(gpu, (&tx).into(), CropFrom::same(h, w), &out)?;
+    let want = reference::image::crop(&x, s, h, w);
+    Ok(vec![normalize, Check::new("crop", op, out, want, vec![tx])])
+}
+
+pub static DECL: OpDecl = OpDecl { name: "image", shaders: &[&SHADER], checks };

@@ -11,12 +11,16 @@
 //! Kernel: `shaders/median.wgsl`; CPU reference: `reference::median`.
 
 use crate::gpu::shader::{Constant, Interface, Shader};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::tensor::{check_not_in_place, Chans};
-use crate::gpu::tensor::{Tensor, View};
+use crate::gpu::tensor::{Shape, Tensor, View};
+use crate::ops::check::{poisoned, Check, FilterScene, TopLeft};
+use crate::spec::image::IMAGENET_STD;
+use crate::ops::node::OpDecl;
+use crate::reference;
 pub use crate::spec::median::{MedianFilter, BRACKET, MAX_N, SIGMA_COLOR};
 
 wgsl_struct! {
@@ -74,3 +78,17 @@ pub fn weighted_median(gpu: &Gpu, disp: Chans<'_>, guide: View<'_>, std: [f32; 3
         owned: Vec::new(),
     })
 }
+
+/// Radius 3 on the two-colour scene whose disparity steps where the colour does.
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let scene = FilterScene::new(gpu)?;
+    let (h, w) = (scene.h, scene.w);
+    let filter = MedianFilter::new(3)?;
+    let out = poisoned(gpu, Shape::map(1, scene.hp, scene.wp), "median")?;
+    let op = weighted_median(gpu, Chans::channel(&scene.padded_disp, 0)?, (&scene.guide).into(), IMAGENET_STD, &out, h, w, filter)?;
+    let want = reference::median::weighted_median(&scene.disp, &scene.rgb, h, w, filter);
+    let check = Check::new("weighted median r3", op, TopLeft { tensor: out, h, w }, want, scene.into_inputs());
+    Ok(vec![check.tolerance(BRACKET, 0.05)])
+}
+
+pub static DECL: OpDecl = OpDecl { name: "median", shaders: &[&SHADER], checks };

@@ -8,12 +8,16 @@
 //! Both ops write into a [`View`], e.g. their slice of the 704-channel concatenation.
 
 use crate::gpu::shader::{Interface, Shader};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::tensor::{check_not_in_place, check_output};
 use crate::gpu::tensor::{Shape, Tensor, View};
+use crate::ops::check::{poisoned, seeded, upload, Check};
+use crate::ops::node::{CpuArgs, GpuArgs, GraphOp, ScratchArgs};
+use crate::ops::node::OpDecl;
+use crate::reference;
 
 wgsl_struct! {
     struct Params {
@@ -133,3 +137,54 @@ pub fn global_avg_pool(gpu: &Gpu, input: View<'_>, output: View<'_>) -> Result<O
     ];
     Ok(Op { name: format!("global_avg_pool {si}"), kind: "pool", dispatches, macs: 0, owned: Vec::new() })
 }
+
+/// The vortex pooling's averages (rows 29-32): input `[x]`, output `[pooled]` (same shape).
+#[derive(Clone, Debug)]
+pub enum Pool {
+    /// k x k average, stride 1, same size, count_include_pad = false (rows 30-32).
+    Avg { k: u32 },
+    /// The mean over H x W broadcast back (row 29).
+    Global,
+}
+
+impl GraphOp for Pool {
+    fn scratch(&self, at: &ScratchArgs<'_>) -> Result<Vec<Shape>> {
+        Ok(match self {
+            Pool::Avg { .. } => vec![avg_pool_scratch_shape(at.output)],
+            Pool::Global => Vec::new(),
+        })
+    }
+
+    fn record(&self, at: &GpuArgs<'_>) -> Result<Op> {
+        match self {
+            Pool::Avg { k } => avg_pool(at.gpu, at.input(0)?, at.output(0)?, *k, at.scratch.first().copied()),
+            Pool::Global => global_avg_pool(at.gpu, at.input(0)?, at.output(0)?),
+        }
+    }
+
+    fn reference(&self, at: &CpuArgs<'_>) -> Result<Vec<Vec<f32>>> {
+        let (x, s) = (at.values(0)?, at.shape(0)?);
+        Ok(vec![match self {
+            Pool::Avg { k } => reference::pool::avg_pool(x, s, *k),
+            Pool::Global => reference::pool::global_avg_pool(x, s),
+        }])
+    }
+}
+
+/// Average pool 5x5 (horizontal then vertical pass) and global average pool (a reduction in
+/// workgroup memory, then a broadcast).
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let s = Shape::map(5, 9, 11);
+    let x = seeded(14, s.numel());
+    let tx = upload(gpu, s, &x, "x")?;
+    let out = poisoned(gpu, s, "pooled")?;
+    let op = avg_pool(gpu, (&tx).into(), (&out).into(), 5, None)?;
+    let avg = Check::new("avg_pool 5x5", op, out, reference::pool::avg_pool(&x, s, 5), vec![tx]);
+    let tx = upload(gpu, s, &x, "x")?;
+    let out = poisoned(gpu, s, "gap")?;
+    let op = global_avg_pool(gpu, (&tx).into(), (&out).into())?;
+    let global = Check::new("global_avg_pool", op, out, reference::pool::global_avg_pool(&x, s), vec![tx]);
+    Ok(vec![avg, global])
+}
+
+pub static DECL: OpDecl = OpDecl { name: "pool", shaders: &[&SHADER], checks };

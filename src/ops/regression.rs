@@ -12,12 +12,16 @@
 //! edge, or a repeated texture) gives one of its peaks instead of a disparity between them.
 
 use crate::gpu::shader::{Interface, Shader};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::tensor::{check_not_in_place, check_output};
-use crate::gpu::tensor::View;
+use crate::gpu::tensor::{Shape, View};
+use crate::ops::check::{poisoned, seeded, upload, Check};
+use crate::ops::node::{CpuArgs, GpuArgs, GraphOp};
+use crate::ops::node::OpDecl;
+use crate::reference;
 pub use crate::spec::Regression;
 
 wgsl_struct! {
@@ -81,3 +85,36 @@ pub fn regression(gpu: &Gpu, cost: View<'_>, output: View<'_>, maxdisp: u32, how
         owned: Vec::new(),
     })
 }
+
+/// Rows 63-64, the disparity regression of a head's cost over `maxdisp` disparities: input
+/// `[cost]` (2 channels: left, right view, at D/4 x H/4 x W/4), output `[disparity]` (2
+/// channels at H x W).
+#[derive(Clone, Debug)]
+pub struct Regress {
+    pub maxdisp: u32,
+    pub how: Regression,
+}
+
+impl GraphOp for Regress {
+    fn record(&self, at: &GpuArgs<'_>) -> Result<Op> {
+        regression(at.gpu, at.input(0)?, at.output(0)?, self.maxdisp, self.how)
+    }
+
+    fn reference(&self, at: &CpuArgs<'_>) -> Result<Vec<Vec<f32>>> {
+        let out = *at.outputs.first().ok_or_else(|| Error::Gpu("regression node without an output (graph bug)".into()))?;
+        Ok(vec![reference::regression::regression(at.values(0)?, at.shape(0)?, self.maxdisp, out.h, out.w, self.how)])
+    }
+}
+
+/// The soft-argmax: 2 channels, 6 planes of 5 x 7 upsampled x4 to 24 x 20 x 28.
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let s = Shape::new(2, 6, 5, 7);
+    let cost: Vec<f32> = seeded(11, s.numel()).into_iter().map(|v| 4.0 * v).collect();
+    let want = reference::regression::regression(&cost, s, 24, 20, 28, Regression::SoftArgmax);
+    let tc = upload(gpu, s, &cost, "cost")?;
+    let out = poisoned(gpu, Shape::map(2, 20, 28), "disp")?;
+    let op = regression(gpu, (&tc).into(), (&out).into(), 24, Regression::SoftArgmax)?;
+    Ok(vec![Check::new("regression soft-argmax x4", op, out, want, vec![tc])])
+}
+
+pub static DECL: OpDecl = OpDecl { name: "regression", shaders: &[&SHADER], checks };

@@ -19,12 +19,16 @@
 //! `weights-tools/drnet_tools/engine_ops.py: subpixel_refine`.
 
 use crate::gpu::shader::{Constant, Interface, Shader};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::tensor::{check_not_in_place, Chans};
-use crate::gpu::tensor::{Tensor, View};
+use crate::gpu::tensor::{Shape, Tensor, View};
+use crate::ops::check::{poisoned, Check, FilterScene, TopLeft};
+use crate::spec::image::IMAGENET_STD;
+use crate::ops::node::OpDecl;
+use crate::reference;
 pub use crate::spec::subpixel::{DESCRIPTION, GREY, MIN_CURVATURE, MIN_VARIANCE, RADIUS};
 
 wgsl_struct! {
@@ -80,3 +84,17 @@ pub fn refine(gpu: &Gpu, disp: Chans<'_>, left: View<'_>, right: View<'_>, std: 
         owned: Vec::new(),
     })
 }
+
+/// On the two-colour scene whose disparity steps where the colour does (the right view is the
+/// left shifted by about 2 px).
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let scene = FilterScene::new(gpu)?;
+    let (h, w) = (scene.h, scene.w);
+    let out = poisoned(gpu, Shape::map(1, scene.hp, scene.wp), "refined")?;
+    let op = refine(gpu, Chans::channel(&scene.padded_disp, 0)?, (&scene.guide).into(), (&scene.right).into(), IMAGENET_STD, &out, h, w)?;
+    let want = reference::subpixel::refine(&scene.disp, &scene.rgb, &scene.rgb_right, h, w);
+    let check = Check::new("sub-pixel refinement", op, TopLeft { tensor: out, h, w }, want, scene.into_inputs());
+    Ok(vec![check.tolerance(1e-3, 0.05)])
+}
+
+pub static DECL: OpDecl = OpDecl { name: "subpixel", shaders: &[&SHADER], checks };

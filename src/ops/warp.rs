@@ -9,12 +9,16 @@
 //! may start at any channel.
 
 use crate::gpu::shader::{Interface, Shader};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::tensor::{check_not_in_place, check_output, Chans};
-use crate::gpu::tensor::View;
+use crate::gpu::tensor::{Shape, View};
+use crate::ops::check::{poisoned, seeded, upload, Check};
+use crate::ops::node::{CpuArgs, GpuArgs, GraphOp};
+use crate::ops::node::OpDecl;
+use crate::reference;
 
 wgsl_struct! {
     struct Params {
@@ -57,3 +61,32 @@ pub fn warp(gpu: &Gpu, x: Chans<'_>, disp: Chans<'_>, output: View<'_>) -> Resul
         owned: Vec::new(),
     })
 }
+
+/// The refinement's warp of a map by the left disparity: inputs `[x, disparity (1 channel)]`,
+/// output `[x sampled at (y, x - d)]`.
+#[derive(Clone, Debug)]
+pub struct Warp;
+
+impl GraphOp for Warp {
+    fn record(&self, at: &GpuArgs<'_>) -> Result<Op> {
+        warp(at.gpu, at.chans(0)?, at.chans(1)?, at.output(0)?)
+    }
+
+    fn reference(&self, at: &CpuArgs<'_>) -> Result<Vec<Vec<f32>>> {
+        Ok(vec![reference::warp::warp(at.values(0)?, at.shape(0)?, at.values(1)?)])
+    }
+}
+
+/// A 3-channel image by channel 1 of a 2-channel disparity, past both borders.
+fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
+    let s3 = Shape::map(3, 9, 11);
+    let img = seeded(12, s3.numel());
+    let d: Vec<f32> = seeded(13, 2 * 9 * 11).into_iter().map(|v| (v + 1.0) * 0.5 * 19.0 - 4.0).collect();
+    let want = reference::warp::warp(&img, s3, &d[9 * 11..]);
+    let (ti, td) = (upload(gpu, s3, &img, "image")?, upload(gpu, Shape::map(2, 9, 11), &d, "disp")?);
+    let out = poisoned(gpu, s3, "warped")?;
+    let op = warp(gpu, (&ti).into(), Chans::channel(&td, 1)?, (&out).into())?;
+    Ok(vec![Check::new("warp", op, out, want, vec![ti, td])])
+}
+
+pub static DECL: OpDecl = OpDecl { name: "warp", shaders: &[&SHADER], checks };

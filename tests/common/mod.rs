@@ -145,7 +145,14 @@ pub struct GraphCheck {
     pub errors: Vec<(drnet_wgpu::model::GraphOutput, f64)>,
 }
 
-pub fn gpu_vs_cpu_graph(file: &drnet_wgpu::model::WeightFile, left: &drnet_wgpu::RgbImage, right: &drnet_wgpu::RgbImage, regression: drnet_wgpu::Regression) -> GraphCheck {
+/// The engine runs its convolutions with the algorithms `policy` picks.
+pub fn gpu_vs_cpu_graph(
+    file: &drnet_wgpu::model::WeightFile,
+    left: &drnet_wgpu::RgbImage,
+    right: &drnet_wgpu::RgbImage,
+    regression: drnet_wgpu::Regression,
+    policy: drnet_wgpu::ops::conv::Winograd,
+) -> GraphCheck {
     use drnet_wgpu::model::{cpu, graph, GraphOptions, GraphOutput, Network};
     use drnet_wgpu::ops::image::{IMAGENET_MEAN, IMAGENET_STD};
     use drnet_wgpu::reference::image::normalize_pad;
@@ -156,7 +163,7 @@ pub fn gpu_vs_cpu_graph(file: &drnet_wgpu::model::WeightFile, left: &drnet_wgpu:
     let l = normalize_pad(&left.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let r = normalize_pad(&right.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let cpu = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
-    let engine = drnet_wgpu::Engine::new(std::sync::Arc::new(Gpu::from_env().unwrap()), file).unwrap().with_regression(regression);
+    let engine = drnet_wgpu::Engine::new(std::sync::Arc::new(Gpu::from_env().unwrap()), file).unwrap().with_winograd(policy).unwrap().with_regression(regression);
     let names: Vec<GraphOutput> = graph.outputs.keys().copied().collect();
     let got = engine.trace(left, right, &names).unwrap();
     let errors = names
@@ -165,7 +172,7 @@ pub fn gpu_vs_cpu_graph(file: &drnet_wgpu::model::WeightFile, left: &drnet_wgpu:
             let (got, want) = (&got[&name].1, cpu.output(&graph, name).unwrap());
             assert!(got.iter().all(|v| v.is_finite()), "{name}: unwritten output");
             let e = rel_l2(got, want);
-            eprintln!("GPU vs CPU graph ({regression}) {name}: {e:.2e}");
+            eprintln!("GPU vs CPU graph ({regression}, convolutions {policy}) {name}: {e:.2e}");
             (name, e)
         })
         .collect();
@@ -174,8 +181,9 @@ pub fn gpu_vs_cpu_graph(file: &drnet_wgpu::model::WeightFile, left: &drnet_wgpu:
 
 /// [`gpu_vs_cpu_graph`] of the shipped weights (`weights/drnet-default.safetensors`, the
 /// paper's full depth) on a 128x64 crop of the sample pair's middle, where both views see
-/// texture, with the soft-argmax. About 20 s of CPU graph on a 2-core machine.
-pub fn shipped_weights_gpu_vs_cpu_graph() -> Vec<(drnet_wgpu::model::GraphOutput, f64)> {
+/// texture, with the soft-argmax, convolutions as `policy` picks. About 20 s of CPU graph on a
+/// 2-core machine.
+pub fn shipped_weights_gpu_vs_cpu_graph(policy: drnet_wgpu::ops::conv::Winograd) -> Vec<(drnet_wgpu::model::GraphOutput, f64)> {
     use drnet_wgpu::model::WeightFile;
     use drnet_wgpu::RgbImage;
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -189,7 +197,7 @@ pub fn shipped_weights_gpu_vs_cpu_graph() -> Vec<(drnet_wgpu::model::GraphOutput
         }
         RgbImage::new(w, h, rgb).unwrap()
     };
-    let check = gpu_vs_cpu_graph(&file, &crop("left.png"), &crop("right.png"), drnet_wgpu::Regression::SoftArgmax);
+    let check = gpu_vs_cpu_graph(&file, &crop("left.png"), &crop("right.png"), drnet_wgpu::Regression::SoftArgmax, policy);
     assert_eq!(check.engine.config().padded(h as u32, w as u32), (h as u32, w as u32), "the crop needs no padding");
     check.errors
 }

@@ -19,14 +19,14 @@ use crate::gpu::kernel::{groups, Dispatch, IndirectDispatch};
 use crate::gpu::shader::{Atomic, Interface, Shader};
 use crate::gpu::tensor::map_read;
 use crate::gpu::Gpu;
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 
 use super::atlas::pack_rgb;
 use super::storage::Storage;
 use super::table::{pack_key, BlockTable, KEY_BIAS, TABLE};
 
 mod consts {
-    crate::wgsl_consts! { FLAGS:
+    crate::gpu::shader::wgsl_consts! { FLAGS:
         /// The frame has a colour image.
         F_COLOR: u32 = 1,
         /// The frame has a confidence map.

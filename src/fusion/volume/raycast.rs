@@ -11,14 +11,14 @@ use crate::gpu::buffers::ParamsBuffer;
 use crate::gpu::kernel::{groups, Dispatch};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::{Gpu, Shape, Tensor};
-use crate::wgsl_struct;
+use crate::gpu::shader::wgsl_struct;
 
 use super::storage::Storage;
 use super::table::TABLE;
 
 mod consts {
     // the oracle's marching rule, so that the kernel takes the same steps
-    crate::wgsl_consts! { MARCH:
+    crate::gpu::shader::wgsl_consts! { MARCH:
         /// [`crate::fusion::tsdf::STEP_FRACTION`]
         STEP_FRACTION: f32 = crate::fusion::tsdf::STEP_FRACTION,
         /// [`crate::fusion::tsdf::BLOCK_EXIT_DIVISOR`]

@@ -19,7 +19,7 @@ use crate::gpu::buffers::storage_buffer;
 use crate::gpu::Gpu;
 
 mod consts {
-    crate::wgsl_consts! { TABLE:
+    crate::gpu::shader::wgsl_consts! { TABLE:
         /// Set in every packed block key (0 is an empty slot).
         KEY_VALID: u32 = 1 << 31,
         /// Block coordinates are stored as `k + KEY_BIAS` in 10 bits: `k` in `[-512, 512)`.

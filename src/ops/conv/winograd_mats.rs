@@ -1,6 +1,6 @@
 // Winograd minimal filtering F(m, 3) along one axis (Lavin & Gray 2016, "Fast Algorithms for
 // Convolutional Neural Networks"), shared by the build script (which renders the input and
-// output transforms into `shaders/winograd.wgsl.in`) and `ops::winograd` (which transforms the
+// output transforms into `shaders/winograd.wgsl.in`) and `ops::conv::variant` (which transforms the
 // weights and dispatches the kernels). One definition of the matrices for both.
 //
 // For a 3-tap correlation y_i = sum_k g_k d_(i + k), i < m, over alpha = m + 2 inputs:

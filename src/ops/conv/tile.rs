@@ -1,5 +1,5 @@
 // The convolution kernel's register tile, shared by the build script (which unrolls it into
-// `shaders/conv.wgsl.in`) and `ops::conv` (which dispatches it): one invocation computes
+// `shaders/conv.wgsl.in`) and `ops::conv::kernel` (which dispatches it): one invocation computes
 // `MAX_OC4` groups of four output channels at `XT` consecutive x positions.
 
 /// Output x positions per invocation.
