@@ -134,6 +134,26 @@ def compute_losses(out, batch, maxdisp, dist_weight=0.0, dist_sigma=1.5, dist_st
     return total, {k: float(v.detach()) for k, v in terms.items()}
 
 
+def optimizer_step(model, opt, loss, clip_grad=0.0):
+    """Backpropagates `loss` and takes one step of `opt`, unless a gradient is not finite: then
+    the gradients are dropped, the weights stay as they were and it returns False.
+
+    Under bfloat16 autocast on some CPUs (seen on an AVX-512 AMD EPYC with PyTorch 2.15), the
+    weight gradients of a Conv3d now and then come back NaN from finite inputs, at random, even
+    on one thread; one such step would turn every weight it reaches into NaN for good. Skipping
+    it, as mixed-precision training does for overflowed steps, keeps the run going."""
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    grads = [p.grad for p in model.parameters() if p.grad is not None]
+    if not all(bool(torch.isfinite(g).all()) for g in grads):
+        opt.zero_grad(set_to_none=True)
+        return False
+    if clip_grad > 0:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), clip_grad)
+    opt.step()
+    return True
+
+
 def final_left(out):
     return out["disp_refined"] if "disp_refined" in out else out["disp3"][:, 0:1]
 
@@ -509,7 +529,7 @@ def train(args):
     log_path = os.path.join(args.ckpt_dir, "train_log.csv")
     val_path = os.path.join(args.ckpt_dir, "val_log.csv")
     log_fields = ["step", "time", "elapsed_s", "lr", "loss", "disp1", "disp2", "disp3", "refined",
-                  "occlusion", "dist1", "dist2", "dist3", "epe", "bad3", "step_s"]
+                  "occlusion", "dist1", "dist2", "dist3", "epe", "bad3", "step_s", "skipped"]
     new_log = not os.path.exists(log_path)
     if not new_log:  # a resumed log keeps its columns
         with open(log_path, newline="") as f:
@@ -545,16 +565,14 @@ def train(args):
                         return_intermediates=args.dist_loss > 0)
         loss, terms = compute_losses(out, batch, maxdisp, args.dist_loss, args.dist_sigma,
                                      args.dist_stride)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if args.clip_grad > 0:
-            torch.nn.utils.clip_grad_norm_(model.parameters(), args.clip_grad)
-        opt.step()
+        applied = optimizer_step(model, opt, loss, args.clip_grad)
         step += 1
         met = tensor_metrics(final_left(out), batch["disp_left"], maxdisp)
         dt = time.time() - t0
         terms["loss"] = float(loss.detach())
         terms["epe"], terms["bad3"] = met["epe"], met["bad3"]
+        # the share of the logged steps whose update was skipped (a gradient not finite)
+        terms["skipped"] = 0.0 if applied else 1.0
         for k, v in terms.items():
             acc[k] = acc.get(k, 0.0) + (v if math.isfinite(v) else 0.0)
         n_acc += 1
@@ -568,7 +586,8 @@ def train(args):
             logf.flush()
             print(f"step {step} loss {row['loss']:.4f} " + " ".join(
                 f"{k} {row[k]:.3f}" for k in ("disp1", "disp2", "disp3", "refined", "occlusion", "dist1", "dist2", "dist3", "epe", "bad3")
-                if k in row) + f" lr {row['lr']:.2e} {row['step_s']:.2f}s/step", flush=True)
+                if k in row) + f" lr {row['lr']:.2e} {row['step_s']:.2f}s/step"
+                  + (f" skipped {row['skipped']:.0%} (gradient not finite)" if row.get("skipped") else ""), flush=True)
             acc, n_acc, t_acc = {}, 0, 0.0
         if vset and step % args.val_every == 0:
             tv = time.time()

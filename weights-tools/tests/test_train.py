@@ -91,7 +91,7 @@ def test_distribution_loss():
 @pytest.mark.parametrize("amp,cl", [(False, False), (True, False), (True, True)])
 def test_few_steps_reduce_loss_on_fixed_batch(amp, cl):
     """Also under bfloat16 autocast (train.py --amp, as on CUDA and AMX CPUs) and with
-    channels-last weights (--channels-last)."""
+    channels-last weights (--channels-last), twelve applied updates of the trainer's step."""
     torch.manual_seed(0)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     cfg = stereodrnet.StereoDRNetConfig(**TINY)
@@ -103,15 +103,20 @@ def test_few_steps_reduce_loss_on_fixed_batch(amp, cl):
     b = _tiny_batch(2)
     norm = stereodrnet.normalize
     losses = []
-    for _ in range(12):
+    skipped = 0
+    # the trainer's step: an update whose gradients are not finite (bfloat16 autocast on some
+    # CPUs, now and then) is skipped, and the weights stay finite
+    while len(losses) < 12:
         with torch.autocast(device_type="cpu", dtype=torch.bfloat16, enabled=amp):
             out = model(norm(b["left"]), norm(b["right"]))
         loss, _ = train.compute_losses(out, b, cfg.maxdisp)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
-    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3]), losses
+        if train.optimizer_step(model, opt, loss):
+            losses.append(float(loss.detach()))
+        else:
+            skipped += 1
+            assert skipped <= 24, f"{skipped} updates skipped for {len(losses)} applied"
+    assert all(torch.isfinite(p).all() for p in model.parameters())
+    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3]), (losses, skipped)
 
 
 def test_train_main_resumes(tmp_path):
@@ -215,3 +220,17 @@ def test_export_from_checkpoint(tmp_path):
                 "--steps", "1", "--val-count", "0", "--threads", "1"])
     ck = torch.load(run2 / "ckpt_latest.pt", weights_only=False)
     assert ck["config"]["maxdisp"] == 16
+
+
+def test_optimizer_step_skips_a_non_finite_gradient():
+    torch.manual_seed(0)
+    lin = torch.nn.Linear(3, 2)
+    opt = torch.optim.Adam(lin.parameters(), lr=1e-2)
+    before = [p.detach().clone() for p in lin.parameters()]
+    x = torch.randn(4, 3)
+    x[0, 0] = float("nan")
+    assert not train.optimizer_step(lin, opt, lin(x).sum())
+    assert all(torch.equal(a, b) for a, b in zip(before, lin.parameters()))
+    assert all(p.grad is None for p in lin.parameters())
+    assert train.optimizer_step(lin, opt, lin(torch.randn(4, 3)).sum())
+    assert not all(torch.equal(a, b) for a, b in zip(before, lin.parameters()))
