@@ -11,9 +11,9 @@ use std::time::Instant;
 
 use drnet_wgpu::gpu::run;
 use drnet_wgpu::gpu::Op;
-use drnet_wgpu::ops::conv::{conv, ConvSpec, ConvWeights, GpuConvWeights};
+use drnet_wgpu::ops::conv::choose::unsupported;
+use drnet_wgpu::ops::conv::{choose, conv, ConvSpec, ConvWeights, GpuConvWeights, Role, Slabs, Variant, Winograd};
 use drnet_wgpu::ops::deconv3d::{deconv3d, DeconvWeights, GpuDeconvWeights};
-use drnet_wgpu::ops::conv::{self as winograd, Winograd};
 use drnet_wgpu::ops::{cost_conv, cost_volume, median, pool, regression, subpixel};
 use drnet_wgpu::{Gpu, Shape, Tensor};
 
@@ -32,7 +32,7 @@ struct Bench<'a> {
     filter: Option<String>,
     runs: usize,
     split: bool,
-    slabs: std::sync::Arc<winograd::Slabs>,
+    slabs: std::sync::Arc<Slabs>,
 }
 
 fn seeded(n: usize, seed: u32) -> Vec<f32> {
@@ -126,16 +126,16 @@ impl Bench<'_> {
         // the role the engine gives the layer (conv::Role): the refinement's rows come after
         // the disparity regression, rows 23-28 are the 128-channel feature blocks
         let role = if name.contains("refinement") {
-            winograd::Role::AfterRegression
+            Role::AfterRegression
         } else if name.contains("rows 23-28") {
-            winograd::Role::Features128
+            Role::Features128
         } else {
-            winograd::Role::BeforeRegression
+            Role::BeforeRegression
         };
-        let picked = winograd::choose(&cw, &spec, &self.slabs, role, Winograd::Default);
+        let picked = choose(&cw, &spec, &self.slabs, role, Winograd::Default);
         let mut algos = vec![(None, format!("{name} [direct]{}", if picked.is_none() { "*" } else { "" }))];
-        for v in winograd::Variant::ALL {
-            if winograd::choose::unsupported(&cw, &spec, v, &self.slabs).is_none() {
+        for v in Variant::ALL {
+            if unsupported(&cw, &spec, v, &self.slabs).is_none() {
                 algos.push((Some(v), format!("{name} [{v}]{}", if picked == Some(v) { "*" } else { "" })));
             }
         }
@@ -323,7 +323,7 @@ fn main() {
         std::process::exit(1)
     });
     println!("adapter: {}", gpu.describe());
-    let slabs = std::sync::Arc::new(winograd::Slabs::new(&gpu).unwrap());
+    let slabs = std::sync::Arc::new(Slabs::new(&gpu).unwrap());
     let b = Bench { gpu: &gpu, filter, runs, split, slabs };
     let (d4, h4, w4) = (48, 136, 240);
     let (d8, h8, w8) = (24, 68, 120);
