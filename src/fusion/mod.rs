@@ -8,17 +8,18 @@
 //!   poses and their f32 forms; camera files), [`tsdf`] (the volume's parameters, block lattice,
 //!   voxel and [`HostVolume`]), [`frame`] (a depth frame in, raycast maps out), [`icp`] (the
 //!   tracking's host half), [`depth`] (disparity to depth and weights), [`normals`] (KinectFusion's
-//!   normal maps on the CPU), [`mesh`] (the CPU marching cubes, the shipped mesher);
-//! * [`reference`]: the CPU oracle of every fusion kernel (the tests' answers);
-//! * the GPU stages, each a driver with its kernels and shaders: [`volume`] (allocation,
-//!   integration, raycast, read back), [`tracking`] (ICP), [`stereo`] (the network's disparity to
-//!   depth);
-//! * [`reconstruction`]: the library's driver of the whole pipeline, frame by frame or over a
-//!   sequence folder ([`input`]);
+//!   normal maps on the CPU), [`mesh`] (the CPU marching cubes, the shipped mesher), [`geom`]
+//!   (f64 vector helpers);
 //! * files and evaluation: [`trajectory`] (TUM files, ATE), [`rgbd`] and [`sequence`] (RGB-D and
-//!   stereo folders), [`metrics`] (mesh metrics), [`geom`] (f64 vector helpers). The synthetic
-//!   scenes with exact ground truth the tests, examples and benches use are not in the library:
-//!   they are the workspace member `drnet-synthetic` (`synthetic/`).
+//!   stereo folders), [`metrics`] (mesh metrics);
+//! * [`reference`]: the CPU oracle of every fusion kernel (the tests' answers);
+//! * the GPU stages, each with its kernels and shaders: [`volume`] (allocation, integration,
+//!   raycast, read back), [`tracking`] (ICP), [`stereo`] (the network's disparity to depth);
+//! * [`input`] (a stereo or RGB-D folder) and [`reconstruction`]: the library's driver of the
+//!   whole pipeline, frame by frame or over a folder.
+//!
+//! The synthetic scenes with exact ground truth the tests, examples and benches use are not in
+//! the library: they are the workspace member `drnet-synthetic` (`synthetic/`).
 //!
 //! Conventions (camera frame, poses, lattice): [`camera`] and [`tsdf`]; the math of every stage:
 //! `docs/fusion.md`.

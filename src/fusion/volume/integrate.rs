@@ -194,7 +194,7 @@ struct FrameInputs {
     /// the frame for integration: depth (0: not fused), weight, colour
     textures: [wgpu::TextureView; 3],
     /// touch with the host-input buffers (all three bound; the flags say which are read)
-    touch: wgpu::BindGroup,
+    touch: Dispatch,
     integrate: IndirectDispatch,
 }
 
@@ -354,8 +354,8 @@ impl FrameStage {
         }
         self.frame_inputs(gpu, st, k.width, k.height)?;
         let inputs = self.inputs.as_ref().expect("frame inputs were just made");
-        let bg = self.touch_bind_group(gpu, st, &inputs.textures, frame.depth, frame.color.unwrap_or(&self.empty), frame.confidence.unwrap_or(&self.empty))?;
-        self.run_frame(gpu, st, Some(bg), k, pose, flags)
+        let touch = self.touch(gpu, st, &inputs.textures, frame.depth, frame.color.unwrap_or(&self.empty), frame.confidence.unwrap_or(&self.empty))?;
+        self.run_frame(gpu, st, Some(touch), k, pose, flags)
     }
 
     /// Allocates `blocks` in `st` through the frame's own kernels
@@ -451,7 +451,7 @@ impl FrameStage {
             texture(wgpu::TextureFormat::R32Float, "fusion frame weight"),
             texture(wgpu::TextureFormat::R32Uint, "fusion frame colour"),
         ];
-        let touch = self.touch_bind_group(gpu, st, &textures, &depth, &color, &confidence)?;
+        let touch = self.touch(gpu, st, &textures, &depth, &color, &confidence)?;
         let tv = wgpu::BindingResource::TextureView;
         let pipeline = gpu.pipeline(&SHADER, defines(gpu), "integrate", &[])?;
         let [tsdf, weight, colour] = st.voxels.bindings();
@@ -472,10 +472,15 @@ impl FrameStage {
         Ok(())
     }
 
-    fn touch_bind_group(&self, gpu: &Gpu, st: &Storage, frame: &[wgpu::TextureView; 3], depth: &wgpu::Buffer, color: &wgpu::Buffer, confidence: &wgpu::Buffer) -> Result<wgpu::BindGroup> {
+    /// The touch kernel on these inputs for frames of the textures' size (the pipeline that
+    /// made the bind group goes with it into the dispatch: a layout derived from one pipeline
+    /// binds to that pipeline only).
+    fn touch(&self, gpu: &Gpu, st: &Storage, frame: &[wgpu::TextureView; 3], depth: &wgpu::Buffer, color: &wgpu::Buffer, confidence: &wgpu::Buffer) -> Result<Dispatch> {
         let tv = wgpu::BindingResource::TextureView;
         let pipeline = gpu.pipeline(&SHADER, defines(gpu), "touch", &[])?;
-        gpu.bind_group(&pipeline, &[
+        let size = frame[0].texture().size();
+        let workgroups = [groups(size.width.div_ceil(TOUCH_TILE), 8), groups(size.height.div_ceil(TOUCH_TILE), 8), 1];
+        let bind_group = gpu.bind_group(&pipeline, &[
             ("p", self.params.binding()),
             ("depth_in", depth.as_entire_binding()),
             ("color_in", color.as_entire_binding()),
@@ -488,22 +493,18 @@ impl FrameStage {
             ("frame_tab", self.candidates.as_entire_binding()),
             ("active_list", self.active.as_entire_binding()),
             ("counts", self.counts.as_entire_binding()),
-        ])
+        ])?;
+        Ok(Dispatch { pipeline, bind_group, workgroups })
     }
 
-    fn run_frame(&mut self, gpu: &Gpu, st: &Storage, touch: Option<wgpu::BindGroup>, k: &Intrinsics, pose: &Pose, flags: u32) -> Result<FrameReport> {
+    fn run_frame(&mut self, gpu: &Gpu, st: &Storage, touch: Option<Dispatch>, k: &Intrinsics, pose: &Pose, flags: u32) -> Result<FrameReport> {
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         self.next_frame(st, &mut enc);
         st.table.sync(&mut enc);
         self.params.write(gpu, &self.frame_params(st, k, pose, flags, 0));
         self.begin_frame(&mut enc);
         let inputs = self.inputs.as_ref().expect("frame inputs exist");
-        let touch = Dispatch {
-            pipeline: gpu.pipeline(&SHADER, defines(gpu), "touch", &[])?,
-            bind_group: touch.unwrap_or_else(|| inputs.touch.clone()),
-            workgroups: [groups(k.width.div_ceil(TOUCH_TILE), 8), groups(k.height.div_ceil(TOUCH_TILE), 8), 1],
-        };
-        self.encode_stages(&mut enc, &touch, Some(&inputs.integrate));
+        self.encode_stages(&mut enc, touch.as_ref().unwrap_or(&inputs.touch), Some(&inputs.integrate));
         self.finish_frame(gpu, st, enc)
     }
 
