@@ -234,7 +234,15 @@ fn separable(mats: [&[Vec<f64>]; 3], src: &str, dst: &str, n: [usize; 3], ind: u
     (code, cur)
 }
 
-/// The input and output transforms of one variant (see shaders/winograd.wgsl.in).
+/// The input and output transforms of one variant (see shaders/winograd.wgsl.in). The
+/// arithmetic is straight-line code, but the storage-buffer accesses (the input transform's
+/// stores of V, the output transform's loads of M) and the output transform's stores of its
+/// outputs are loops over a private array, because lavapipe compiles each lane-varying
+/// storage-buffer access into a loop over the lanes with a branch per lane
+/// (docs/performance.md): written out 144 times (F(2x4x4)), they took most of the LLVM
+/// compile, 5.4 s and 12.3 s of CPU for the two F(2x4x4) shaders against 1.0 and 0.6 s as loops,
+/// and the output transform ran slower as well (2.2-2.4 s against 0.7-0.8 s on the 3D layer of
+/// `cargo bench --bench kernels -- "conv3d 32->32 48x136x240 [F(2x4x4" --split`).
 fn wino_entries(in_entry: &str, out_entry: &str, tile_m: [u32; 3]) -> String {
     let axes = tile_m.map(wino::axis);
     let alpha = [0, 1, 2].map(|a| axes[a].alpha() as usize);
@@ -254,24 +262,36 @@ fn wino_entries(in_entry: &str, out_entry: &str, tile_m: [u32; 3]) -> String {
     let (code, _) = separable([&axes[0].bt, &axes[1].bt, &axes[2].bt], "d", "v", alpha, 4);
     s.push_str(&code.join("\n"));
     let _ = writeln!(s, "\n    let lo = blk * {total}u * groups + g;\n    let at = gid.y * VW + gid.x;");
+    // the stores in a loop (see above)
+    let _ = writeln!(s, "    var v: array<vec4<f32>, {total}>;");
     for (xi, [z, y, x]) in cells(alpha).enumerate() {
-        let _ = writeln!(s, "    vbuf[(lo + {xi}u * groups) * VW * VH + at] = v_{z}_{y}_{x};");
+        let _ = writeln!(s, "    v[{xi}] = v_{z}_{y}_{x};");
     }
+    let _ = writeln!(s, "    for (var k = 0u; k < {total}u; k++) {{\n        vbuf[(lo + k * groups) * VW * VH + at] = v[k];\n    }}");
     s.push_str("}\n\n");
     // output transform: one tile of one output channel group
     let _ = writeln!(s, "@compute @workgroup_size(64, 1, 1)\nfn {out_entry}(@builtin(global_invocation_id) gid: vec3<u32>) {{");
     let _ = writeln!(s, "    let groups = p.slab.y;\n    let blk = gid.z / groups;\n    let og = gid.z % groups;");
     let _ = writeln!(s, "    let t = p.slab.x + blk * (VW * VH) + gid.y * VW + gid.x;\n    if (t >= p.tiles.w) {{\n        return;\n    }}");
     let _ = writeln!(s, "    let o0 = tile_origin(t, {tile});\n    let lo = blk * {total}u * groups + og;\n    let at = gid.y * VW + gid.x;");
+    // the loads in a loop (see above)
+    let _ = writeln!(s, "    var mm: array<vec4<f32>, {total}>;");
+    let _ = writeln!(s, "    for (var k = 0u; k < {total}u; k++) {{\n        mm[k] = mbuf[(lo + k * groups) * VW * VH + at];\n    }}");
     for (xi, [z, y, x]) in cells(alpha).enumerate() {
-        let _ = writeln!(s, "    let m_{z}_{y}_{x} = mbuf[(lo + {xi}u * groups) * VW * VH + at];");
+        let _ = writeln!(s, "    let m_{z}_{y}_{x} = mm[{xi}];");
     }
     let (code, _) = separable([&axes[0].at, &axes[1].at, &axes[2].at], "m", "y", alpha, 4);
     s.push_str(&code.join("\n"));
     s.push('\n');
-    for [z, y, x] in cells(m) {
-        let _ = writeln!(s, "    emit(o0 + p.dil.xyz * vec3<u32>({x}u, {y}u, {z}u), og, y_{z}_{y}_{x});");
+    // the outputs (bias, residual, ReLU, a texture store each) in a loop too
+    let outs = m.iter().product::<usize>();
+    let _ = writeln!(s, "    var yy: array<vec4<f32>, {outs}>;");
+    for (j, [z, y, x]) in cells(m).enumerate() {
+        let _ = writeln!(s, "    yy[{j}] = y_{z}_{y}_{x};");
     }
+    let _ = writeln!(s, "    for (var j = 0u; j < {outs}u; j++) {{");
+    let _ = writeln!(s, "        let c = vec3<u32>(j % {}u, (j / {}u) % {}u, j / {}u);", m[2], m[2], m[1], m[2] * m[1]);
+    let _ = writeln!(s, "        emit(o0 + p.dil.xyz * c, og, yy[j]);\n    }}");
     s.push_str("}\n");
     s
 }

@@ -144,8 +144,11 @@ fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
         let op = conv(gpu, (&tx).into(), (&out).into(), &w, &spec, Some((&tr).into()), None)?;
         v.push(Check::new("conv3d 8->16 3x3x3 +residual relu", op, out, want, vec![tx, tr]));
     }
+    // the Winograd tiles the network uses: F(2x2) and F(4x4) (the GEMM at 4 positions a lane)
+    // and F(2x4x4) (8)
     for (variant, s, k, spec) in [
         (Variant::F2x2, Shape::map(16, 9, 13), [1, 3, 3], ConvSpec::d2(3, 1, 1, true)),
+        (Variant::F4x4, Shape::map(16, 9, 13), [1, 3, 3], ConvSpec::d2(3, 1, 1, true)),
         (Variant::F2x4x4, Shape::new(16, 3, 7, 9), [3, 3, 3], ConvSpec::d3(3, 1, 1, true)),
     ] {
         let cw = conv_weights(15, 16, 16, k);
@@ -157,7 +160,11 @@ fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
         let slabs = std::sync::Arc::new(Slabs::with_sizes(gpu, 6 << 20, 6 << 20)?);
         let w = GpuConvWeights::winograd(gpu, &cw, &spec, variant, &slabs)?;
         let op = conv(gpu, (&tx).into(), (&out).into(), &w, &spec, None, None)?;
-        let name = if k[0] == 1 { "conv2d 16->16 3x3 winograd F(2x2)" } else { "conv3d 16->16 3x3x3 winograd F(2x4x4)" };
+        let name = match variant {
+            Variant::F2x2 => "conv2d 16->16 3x3 winograd F(2x2)",
+            Variant::F4x4 => "conv2d 16->16 3x3 winograd F(4x4)",
+            _ => "conv3d 16->16 3x3x3 winograd F(2x4x4)",
+        };
         v.push(Check::new(name, op, out, want, vec![tx]));
     }
     // 8 -> 2 channels, dilation 1, no ReLU
