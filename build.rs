@@ -340,6 +340,43 @@ fn gemm_x{xt}(
 }
 
 /// Renders `template` (replacing each placeholder) into OUT_DIR/`name`.
+/// 64-bit FNV-1a, continued from `h` (`src/gpu/disk_cache.rs: fnv1a` is the same).
+fn fnv1a(mut h: u64, bytes: &[u8]) -> u64 {
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// A hash of every shader source under `shaders/` (names and contents, in name order) and of
+/// the rendered ones, for the pipeline cache file's key (`src/gpu/disk_cache.rs`).
+fn shaders_hash(rendered: &[&str]) -> u64 {
+    fn files(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+        let mut entries: Vec<_> = std::fs::read_dir(dir).unwrap_or_else(|e| panic!("read {}: {e}", dir.display())).map(|e| e.unwrap().path()).collect();
+        entries.sort();
+        for p in entries {
+            if p.is_dir() {
+                files(&p, out);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    let mut all = Vec::new();
+    files(std::path::Path::new("shaders"), &mut all);
+    let mut h = 0xcbf2_9ce4_8422_2325;
+    for p in all {
+        h = fnv1a(h, p.to_string_lossy().as_bytes());
+        h = fnv1a(h, &std::fs::read(&p).unwrap_or_else(|e| panic!("read {}: {e}", p.display())));
+    }
+    for name in rendered {
+        let path = std::path::Path::new(&std::env::var("OUT_DIR").expect("OUT_DIR")).join(name);
+        h = fnv1a(h, &std::fs::read(&path).unwrap_or_else(|e| panic!("read {name}: {e}")));
+    }
+    h
+}
+
 fn render(template: &str, name: &str, parts: &[(&str, String)]) {
     println!("cargo::rerun-if-changed={template}");
     let mut t = std::fs::read_to_string(template).unwrap_or_else(|e| panic!("read {template}: {e}"));
@@ -367,4 +404,6 @@ fn main() {
     ]);
     let entries: Vec<String> = wino::VARIANTS.iter().map(|(input, output, m)| wino_entries(input, output, *m)).collect();
     render("shaders/winograd.wgsl.in", "winograd.wgsl", &[("{{ENTRIES}}", entries.join("\n"))]);
+    println!("cargo::rerun-if-changed=shaders");
+    println!("cargo::rustc-env=DRNET_SHADERS_HASH={:016x}", shaders_hash(&["conv.wgsl", "winograd.wgsl"]));
 }

@@ -10,6 +10,7 @@
 use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::error::{Error, Result};
+use crate::gpu::disk_cache::{self, CacheFile};
 use crate::gpu::driver::{self, DriverSetup};
 use crate::gpu::memory::{DeviceMemory, MemoryNeed};
 use crate::gpu::pipeline::{Pipeline, PipelineCache};
@@ -82,6 +83,10 @@ pub struct GpuOptions {
     /// Pass over the project's lavapipe ([`crate::gpu::driver`]) when choosing the adapter, so
     /// the installed driver runs (the command line's fallback when it fails its self-check).
     pub skip_project_driver: bool,
+    /// The folder of the pipeline cache file ([`crate::gpu::disk_cache`]); `None`: the user's
+    /// cache folder (`DRNET_CACHE_DIR`, `XDG_CACHE_HOME`, `~/.cache`), unless
+    /// `DRNET_PIPELINE_CACHE=off`.
+    pub pipeline_cache_dir: Option<std::path::PathBuf>,
 }
 
 /// Optional device features the engine uses when present.
@@ -115,6 +120,9 @@ pub struct Gpu {
     memory: DeviceMemory,
     /// Errors outside an error scope and the device's loss, once [`Gpu::catch_errors`] is on.
     faults: Arc<Faults>,
+    /// The file the driver's pipeline cache is kept in across processes, and the hash of what
+    /// it held (or was last saved with), when the device has a pipeline cache.
+    cache_file: Option<(CacheFile, Mutex<Option<u64>>)>,
 }
 
 /// What the device reported outside an error scope ([`Gpu::catch_errors`]).
@@ -226,6 +234,16 @@ impl Gpu {
         let info = adapter.get_info();
         let offered = adapter.features();
         let mut want = wgpu::Features::empty();
+        let cache_file = match &opts.pipeline_cache_dir {
+            Some(d) => Some(d.clone()),
+            None if disk_cache::disabled_by_env() => None,
+            None => disk_cache::default_dir(),
+        }
+        .filter(|_| offered.contains(wgpu::Features::PIPELINE_CACHE))
+        .and_then(|d| CacheFile::new(&d, &info));
+        if cache_file.is_some() {
+            want |= wgpu::Features::PIPELINE_CACHE;
+        }
         if !opts.no_optional_features {
             for f in [
                 wgpu::Features::SHADER_F16,
@@ -260,7 +278,20 @@ impl Gpu {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|source| Error::RequestDevice { adapter: describe(&info), source })?;
-        let gpu = Self::from_device(device, queue, info);
+        let mut gpu = Self::from_device(device, queue, info);
+        if let Some(file) = cache_file {
+            let data = file.load();
+            let loaded = data.as_deref().map(disk_cache::fnv1a);
+            // SAFETY: the data is what `PipelineCache::get_data` returned on an adapter with the
+            // same `pipeline_cache_key`, driver and engine (the file's key says so and its hash
+            // that it is whole); wgpu checks its own header and the driver its own, and with
+            // `fallback` a cache they refuse starts empty
+            let cache = unsafe {
+                gpu.device.create_pipeline_cache(&wgpu::PipelineCacheDescriptor { label: Some("drnet-wgpu"), data: data.as_deref(), fallback: true })
+            };
+            gpu.pipelines = PipelineCache::with_driver_cache(Some(cache));
+            gpu.cache_file = Some((file, Mutex::new(loaded)));
+        }
         gpu.catch_errors();
         Ok(gpu)
     }
@@ -286,7 +317,45 @@ impl Gpu {
             device_heap: vulkan_device_heap(&device),
             host_memory: info.device_type == wgpu::DeviceType::Cpu,
         };
-        Gpu { device, queue, info, limits, features, pipelines: Default::default(), placeholder: OnceLock::new(), memory, faults: Default::default() }
+        Gpu {
+            device,
+            queue,
+            info,
+            limits,
+            features,
+            pipelines: Default::default(),
+            placeholder: OnceLock::new(),
+            memory,
+            faults: Default::default(),
+            cache_file: None,
+        }
+    }
+
+    /// The pipeline cache file of this device ([`crate::gpu::disk_cache`]), if it has one.
+    pub fn pipeline_cache_file(&self) -> Option<&std::path::Path> {
+        self.cache_file.as_ref().map(|(f, _)| f.path.as_path())
+    }
+
+    /// Saves the driver's pipeline cache to its file when it holds something the file does not
+    /// (`Ok(true)` when written). [`Gpu`] does it when dropped; call it to save earlier.
+    pub fn save_pipeline_cache(&self) -> std::io::Result<bool> {
+        let (Some((file, saved)), Some(cache)) = (&self.cache_file, self.pipelines.driver_cache()) else {
+            return Ok(false);
+        };
+        if self.pipelines.created() == 0 {
+            return Ok(false);
+        }
+        let Some(data) = cache.get_data() else {
+            return Ok(false);
+        };
+        let hash = disk_cache::fnv1a(&data);
+        let mut saved = saved.lock().unwrap_or_else(|e| e.into_inner());
+        if *saved == Some(hash) || data.len() > disk_cache::MAX_PAYLOAD {
+            return Ok(false);
+        }
+        file.store(&data)?;
+        *saved = Some(hash);
+        Ok(true)
     }
 
     /// Makes wgpu's errors outside an error scope and the device's loss values instead of a
@@ -537,4 +606,15 @@ fn check_limits(info: &wgpu::AdapterInfo, l: &wgpu::Limits) -> Result<()> {
         return weak("fewer than 64 compute invocations per workgroup".into());
     }
     Ok(())
+}
+
+impl Drop for Gpu {
+    fn drop(&mut self) {
+        let path = || self.pipeline_cache_file().map_or(String::new(), |p| p.display().to_string());
+        match self.save_pipeline_cache() {
+            Ok(true) => log::info!("pipeline cache saved to {}", path()),
+            Ok(false) => {}
+            Err(e) => log::warn!("pipeline cache {}: not saved ({e})", path()),
+        }
+    }
 }

@@ -1,14 +1,15 @@
 //! The device floor every GPU subsystem (the network's ops, the fusion volume) stands on:
 //! the adapter and device ([`device`]) and which driver runs where there is no GPU ([`driver`]), what its memory can hold ([`memory`]), shader sources and their interfaces ([`shader`]),
-//! the pipeline cache ([`pipeline`]), tensors stored as textures ([`tensor`]) and the
+//! the pipeline cache ([`pipeline`]) and its file across processes ([`disk_cache`]), tensors stored as textures ([`tensor`]) and the
 //! recorded form of a kernel launch ([`kernel`]), and the buffers every subsystem makes alike
 //! ([`buffers`]). Nothing here knows the network.
 //!
-//! Layers, each using only those before it: `shader` -> `pipeline` -> `memory` -> `driver` -> `device`
+//! Layers, each using only those before it: `shader` -> `pipeline` -> `disk_cache` -> `memory` -> `driver` -> `device`
 //! -> `tensor` -> `kernel`, `buffers`.
 
 pub mod buffers;
 pub mod device;
+pub mod disk_cache;
 pub mod driver;
 pub mod kernel;
 pub mod memory;

@@ -2,9 +2,11 @@
 //!
 //! Each distinct pipeline costs a shader compile at its first dispatch on lavapipe, so shapes
 //! reach kernels through uniforms, never through the shader text: one pipeline serves every
-//! layer of a kind.
+//! layer of a kind. Where the device has one, the driver's own pipeline cache
+//! ([`crate::gpu::disk_cache`]: kept in a file across processes) is handed to every pipeline.
 
 use std::collections::{BTreeMap, HashMap};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
@@ -50,6 +52,10 @@ type PipelineKey = (ModuleKey, &'static str, Vec<(&'static str, u64)>);
 pub struct PipelineCache {
     modules: Mutex<HashMap<ModuleKey, Module>>,
     pipelines: Mutex<HashMap<PipelineKey, Arc<Pipeline>>>,
+    /// The driver's pipeline cache every pipeline is created with, when the device has one.
+    driver: Option<wgpu::PipelineCache>,
+    /// Pipelines created so far.
+    created: AtomicUsize,
 }
 
 /// Binding numbers of the group-0 globals of a WGSL module, by name.
@@ -66,6 +72,21 @@ pub fn reflect_bindings(wgsl: &str) -> std::result::Result<BTreeMap<String, u32>
 }
 
 impl PipelineCache {
+    /// An empty cache whose pipelines are created with the driver's cache `driver`.
+    pub fn with_driver_cache(driver: Option<wgpu::PipelineCache>) -> PipelineCache {
+        PipelineCache { driver, ..Default::default() }
+    }
+
+    /// The driver's pipeline cache, if the device has one.
+    pub fn driver_cache(&self) -> Option<&wgpu::PipelineCache> {
+        self.driver.as_ref()
+    }
+
+    /// How many pipelines this cache has created.
+    pub fn created(&self) -> usize {
+        self.created.load(Ordering::Relaxed)
+    }
+
     /// The pipeline of `entry` in `shader` composed with `defines`, with override constants
     /// `constants`.
     pub fn get(
@@ -96,14 +117,17 @@ impl PipelineCache {
             (m.module.clone(), m.bindings.clone())
         };
         let label = format!("{}:{entry}", shader.name);
+        let t0 = std::time::Instant::now();
         let compute = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(&label),
             layout: None,
             module: &module,
             entry_point: Some(entry),
             compilation_options: wgpu::PipelineCompilationOptions { constants, zero_initialize_workgroup_memory: false },
-            cache: None,
+            cache: self.driver.as_ref(),
         });
+        self.created.fetch_add(1, Ordering::Relaxed);
+        log::debug!("pipeline {label} {defines:?} {constants:?}: created in {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
         let p = Arc::new(Pipeline { compute, label, bindings });
         self.pipelines.lock().unwrap_or_else(|e| e.into_inner()).insert(key, p.clone());
         Ok(p)
