@@ -5,10 +5,10 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 use drnet_wgpu::fusion::reconstruction::{FrameOutcome, PairTextures};
-use drnet_wgpu::fusion::reference::{DepthFrame, MeshParams, RaycastMaps};
+use drnet_wgpu::fusion::{DepthFrame, MeshParams, RaycastMaps};
 use drnet_wgpu::fusion::rgbd::{RgbdOptions, RgbdSequence};
 use drnet_wgpu::fusion::sequence::{StereoOptions, StereoSequence};
-use drnet_wgpu::fusion::stereo::DepthParams;
+use drnet_wgpu::fusion::depth::DepthParams;
 use drnet_wgpu::fusion::{FrameReport, Intrinsics, Pose, Reconstruction, ReconstructionParams, TsdfParams, Volume};
 use drnet_wgpu::io::{self, PlyFormat};
 use pyo3::prelude::*;
@@ -434,6 +434,9 @@ impl PyReconstruction {
         let gpu = match &engine {
             Some(e) => {
                 let e = e.get().engine();
+                if e.auto_scale() {
+                    return Err(value_error("engine: a reconstruction runs the network at one scale: give an Engine at a fixed scale (Engine(scale=1.0))"));
+                }
                 let refine = e.config().refinement;
                 let Some(b) = baseline else { return Err(value_error("a stereo reconstruction (engine given) needs the baseline (m)")) };
                 depth = DepthParams {

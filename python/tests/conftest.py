@@ -44,6 +44,15 @@ def synth_rgbd(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def synth_stereo(tmp_path_factory) -> Path:
+    """A short synthetic stereo video (left/, right/, camera.txt, poses.txt, gt_mesh.ply)."""
+    d = tmp_path_factory.mktemp("synth-stereo") / "room"
+    exe = _built("example", "synth_stereo")
+    subprocess.run([str(exe), str(d), "--frames", "3", "--width", "160", "--height", "120"], check=True, capture_output=True)
+    return d
+
+
+@pytest.fixture(scope="session")
 def sample_pair():
     import drnet_wgpu as dw
 

@@ -50,7 +50,8 @@ def test_readme_example_equals_the_command_line(readme_out, cli_out):
     np.testing.assert_array_equal(d, read_pfm(cli_out / "left_disp.pfm"))
     # the KITTI PNG the command line writes is the same disparity at 1/256 px
     kitti = dw.read_disparity(cli_out / "left_disp.png")
-    np.testing.assert_array_equal(kitti, np.where(d > 0, np.clip(np.round(d.astype(np.float64) * 256), 1, 65535) / 256, np.inf).astype(np.float32))
+    q = np.clip(np.floor(d.astype(np.float64) * 256 + 0.5), 1, 65535)  # rounded half up, as the writer rounds
+    np.testing.assert_array_equal(kitti, np.where(d > 0, q / 256, np.inf).astype(np.float32))
     # depth: the command line's PFM (inf where the disparity is not valid)
     np.testing.assert_array_equal(out["depth"], read_pfm(cli_out / "left_depth.pfm"))
     occ = out["occlusion"]

@@ -130,6 +130,31 @@ def test_reconstruct_rgbd_as_the_command_line(cli, synth_rgbd, tmp_path, use_pos
     np.testing.assert_array_equal(a["trajectory"], r["trajectory"])
 
 
+def test_reconstruct_stereo_as_the_command_line(cli, synth_stereo, tmp_path):
+    """The network's depth and occlusion per frame, fused at the folder's poses."""
+    out = tmp_path / "cli"
+    run_cli(cli, "reconstruct", synth_stereo, "--use-poses", "--voxel", 0.02, "--out", out)
+    r = dw.reconstruct(synth_stereo, use_poses=True, voxel=0.02)
+    assert [f["fused"] for f in r["frames"]] == [True] * 3
+    assert r["frames"][0]["ms"]["network"] > 0
+    ref = dw.read_ply(out / "mesh.ply")
+    assert len(ref["triangles"]) > 100
+    for k in ("vertices", "triangles", "colors"):
+        np.testing.assert_array_equal(r["mesh"][k], ref[k], err_msg=k)
+    seq = dw.StereoSequence(synth_stereo)
+    np.testing.assert_allclose(r["trajectory"], np.stack([seq[i]["pose"] for i in range(3)]), atol=1e-12)
+    # per frame, with the pair as arrays: the same volume
+    rec = dw.Reconstruction(seq.intrinsics, seq.shape, baseline=seq.baseline, engine=dw.Engine(scale=1.0), voxel=0.02, doffs=seq.doffs)
+    for i in range(3):
+        f = seq[i]
+        rec.add_stereo_frame(f["left"], f["right"], timestamp=f["timestamp"], pose=f["pose"])
+    np.testing.assert_array_equal(rec.extract_mesh()["vertices"], ref["vertices"])
+    with pytest.raises(ValueError, match="fixed scale"):
+        dw.Reconstruction(seq.intrinsics, seq.shape, baseline=seq.baseline, engine=dw.Engine())
+    with pytest.raises(ValueError, match="baseline"):
+        dw.Reconstruction(seq.intrinsics, seq.shape, engine=dw.Engine(scale=1.0))
+
+
 def test_bad_fusion_input_raises_value_error(synth_rgbd):
     seq = dw.RgbdSequence(synth_rgbd)
     f = seq[0]
