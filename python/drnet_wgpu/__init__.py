@@ -121,68 +121,57 @@ def reconstruct(
     """
     if every < 1:
         raise ValueError("every must be at least 1")
-    frames = []  # (kind, a, b, timestamp, pose): "stereo" left right, or "depth" depth color
+    if (source is not None and not rgbd) or (source is None and depths is None):  # stereo: the network
+        engine = Engine(scale=1.0) if engine is None else engine
     if source is not None:
-        if rgbd:
-            seq: Any = RgbdSequence(os.fspath(source), require_poses=use_poses)
-        else:
-            seq = StereoSequence(os.fspath(source))
-        k, shape = seq.intrinsics, seq.shape
-        if not rgbd:
-            baseline = seq.baseline if baseline is None else baseline
-            params.setdefault("doffs", seq.doffs)
+        # a folder: the library's driver (its pose policy, loading and timing)
+        folder = os.fspath(source)
+        seq: Any = RgbdSequence(folder, require_poses=use_poses) if rgbd else StereoSequence(folder)
         picked = list(range(0, len(seq), every))[:limit]
-
-        def load(i: int) -> Any:
-            f = seq[i]
-            if rgbd:
-                return ("depth", f["depth"], f.get("color"), f["timestamp"], f["pose"])
-            return ("stereo", f["left"], f["right"], f["timestamp"], f["pose"])
-
-        frames = (load(i) for i in picked)
-        n_frames = len(picked)
+        if not picked:
+            raise ValueError(f"{folder}: no frames to reconstruct")
+        if rgbd:
+            rec = Reconstruction(seq.intrinsics, seq.shape, **params)
+        else:
+            params.setdefault("doffs", seq.doffs)
+            rec = Reconstruction(seq.intrinsics, seq.shape, baseline=seq.baseline if baseline is None else baseline, engine=engine, **params)
+        outcomes = rec.run(folder, rgbd=rgbd, use_poses=use_poses, frames=picked, progress=progress)
     else:
+        # arrays: frame by frame, the same pose policy
         if intrinsics is None:
             raise ValueError("reconstruct over arrays needs intrinsics (3 x 3 K or (fx, fy, cx, cy))")
         if depths is not None:
             a = list(depths)
             b = list(colors) if colors is not None else [None] * len(a)
-            kind = "depth"
         elif lefts is not None and rights is not None:
             a, b = list(lefts), list(rights)
-            kind = "stereo"
         else:
             raise ValueError("give a folder, lefts and rights, or depths")
+        stereo = depths is None
         if len(a) != len(b):
-            raise ValueError(f"{len(a)} frames but {len(b)} {'colours' if kind == 'depth' else 'right images'}")
+            raise ValueError(f"{len(a)} frames but {len(b)} {'right images' if stereo else 'colours'}")
         p = list(poses) if poses is not None else [None] * len(a)
         t = list(timestamps) if timestamps is not None else [float(i) for i in range(len(a))]
         if len(p) != len(a) or len(t) != len(a):
             raise ValueError(f"{len(a)} frames, {len(p)} poses and {len(t)} timestamps: give one of each a frame")
-        if not a:
-            raise ValueError("no frames to reconstruct")
-        k, shape = intrinsics, tuple(a[0].shape[:2])
         picked = list(range(0, len(a), every))[:limit]
-        frames = ((kind, a[i], b[i], t[i], p[i]) for i in picked)
-        n_frames = len(picked)
-        rgbd = kind == "depth"
-    if n_frames == 0:
-        raise ValueError("no frames to reconstruct")
-    if not rgbd and engine is None:
-        engine = Engine(scale=1.0)
-    rec = Reconstruction(k, shape, baseline=None if rgbd else baseline, engine=None if rgbd else engine, **params)
-    outcomes = []
-    for n, (kind, first, second, ts, pose) in enumerate(frames):
-        if use_poses and pose is None:
-            raise ValueError(f"use_poses: frame {n} has no pose")
-        given = pose if (use_poses or n == 0) else None
-        if kind == "stereo":
-            o = rec.add_stereo_frame(first, second, timestamp=ts, pose=given)
+        if not picked:
+            raise ValueError("no frames to reconstruct")
+        if use_poses and any(p[i] is None for i in picked):
+            raise ValueError("use_poses: give a pose for every frame")
+        shape = tuple(a[0].shape[:2])
+        if stereo:
+            rec = Reconstruction(intrinsics, shape, baseline=baseline, engine=engine, **params)
         else:
-            o = rec.add_depth_frame(first, second, timestamp=ts, pose=given)
-        outcomes.append(o)
-        if progress is not None:
-            progress(o)
+            rec = Reconstruction(intrinsics, shape, **params)
+        outcomes = []
+        for n, i in enumerate(picked):
+            given = p[i] if (use_poses or n == 0) else None
+            add = rec.add_stereo_frame if stereo else rec.add_depth_frame
+            o = add(a[i], b[i], timestamp=t[i], pose=given)
+            outcomes.append(o)
+            if progress is not None:
+                progress(o)
     timestamps_out, trajectory = rec.trajectory()
     return {
         "mesh": rec.extract_mesh(),

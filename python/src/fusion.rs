@@ -4,11 +4,11 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use drnet_wgpu::fusion::reconstruction::{FrameOutcome, PairTextures};
+use drnet_wgpu::fusion::input::Input;
+use drnet_wgpu::fusion::reconstruction::{FrameOutcome, Poses};
 use drnet_wgpu::fusion::{DepthFrame, MeshParams, RaycastMaps};
 use drnet_wgpu::fusion::rgbd::{RgbdOptions, RgbdSequence};
-use drnet_wgpu::fusion::sequence::{StereoOptions, StereoSequence};
-use drnet_wgpu::fusion::depth::DepthParams;
+use drnet_wgpu::fusion::sequence::{StereoCamera, StereoOptions, StereoSequence};
 use drnet_wgpu::fusion::{FrameReport, Intrinsics, Pose, Reconstruction, ReconstructionParams, TsdfParams, Volume};
 use drnet_wgpu::io::{self, PlyFormat};
 use pyo3::prelude::*;
@@ -342,7 +342,6 @@ pub struct PyReconstruction {
     /// holds the GIL the thread holding it needs back.
     rec: Mutex<Reconstruction>,
     engine: Option<Py<PyEngine>>,
-    textures: Option<PairTextures>,
     k: Intrinsics,
 }
 
@@ -350,6 +349,18 @@ impl PyReconstruction {
     /// `f` on the reconstruction, the GIL released.
     fn with<T: Send>(&self, py: Python<'_>, f: impl FnOnce(&mut Reconstruction) -> drnet_wgpu::Result<T> + Send) -> PyResult<T> {
         py.detach(|| f(&mut self.rec.lock().unwrap_or_else(|e| e.into_inner()))).py()
+    }
+}
+
+/// Why a folder run stopped: the library's error, or the progress callback's (or Ctrl-C).
+enum RunError {
+    Lib(drnet_wgpu::Error),
+    Py(PyErr),
+}
+
+impl From<drnet_wgpu::Error> for RunError {
+    fn from(e: drnet_wgpu::Error) -> RunError {
+        RunError::Lib(e)
     }
 }
 
@@ -367,7 +378,8 @@ fn outcome<'py>(py: Python<'py>, o: &FrameOutcome) -> PyResult<Bound<'py, PyDict
         d.set_item("fusion", report(py, f)?)?;
     }
     let ms = &o.ms;
-    d.set_item("ms", [("network", ms.network), ("depth", ms.depth), ("tracking", ms.tracking), ("integrate", ms.integrate), ("raycast", ms.raycast)].into_py_dict_f(py)?)?;
+    let stages = [("load", ms.load), ("network", ms.network), ("depth", ms.depth), ("tracking", ms.tracking), ("integrate", ms.integrate), ("raycast", ms.raycast)];
+    d.set_item("ms", stages.into_py_dict_f(py)?)?;
     Ok(d)
 }
 
@@ -430,39 +442,35 @@ impl PyReconstruction {
         if !(0.0..=1.0).contains(&occlusion_threshold) {
             return Err(value_error(format!("occlusion_threshold {occlusion_threshold}: need a probability in [0, 1]")));
         }
-        let mut depth = DepthParams::new(baseline.unwrap_or(1.0), t.depth_min, t.depth_max, max_disparity.unwrap_or(1.0));
-        let gpu = match &engine {
+        let (mut params, gpu) = match &engine {
             Some(e) => {
                 let e = e.get().engine();
                 if e.auto_scale() {
                     return Err(value_error("engine: a reconstruction runs the network at one scale: give an Engine at a fixed scale (Engine(scale=1.0))"));
                 }
-                let refine = e.config().refinement;
-                let Some(b) = baseline else { return Err(value_error("a stereo reconstruction (engine given) needs the baseline (m)")) };
-                depth = DepthParams {
-                    baseline: b,
-                    doffs,
-                    max_disparity: max_disparity.unwrap_or(0.95 * e.config().maxdisp as f32 / e.scale()),
-                    occlusion_mask: (occlusion_mask && refine).then_some(occlusion_threshold),
-                    occlusion_weight: occlusion_weight && refine,
-                    angle_weight,
-                    ..depth
-                };
-                depth.validate().map_err(|e| value_error(e.to_string()))?;
-                e.gpu().clone()
+                let Some(baseline) = baseline else { return Err(value_error("a stereo reconstruction (engine given) needs the baseline (m)")) };
+                // the paper's system fitted to the network, then the keywords that change it
+                let mut p = ReconstructionParams::for_stereo(t, e, &StereoCamera { intrinsics: k, baseline, doffs });
+                let d = &mut p.depth;
+                d.max_disparity = max_disparity.unwrap_or(d.max_disparity);
+                d.occlusion_mask = d.occlusion_mask.filter(|_| occlusion_mask).map(|_| occlusion_threshold);
+                d.occlusion_weight &= occlusion_weight;
+                d.angle_weight = angle_weight;
+                d.validate().map_err(|e| value_error(e.to_string()))?;
+                (p, e.gpu().clone())
             }
-            None => py.detach(|| device(None)).py()?,
+            None => (ReconstructionParams::for_rgbd(t), py.detach(|| device(None)).py()?),
         };
-        let params = ReconstructionParams { color, constant_velocity, ..ReconstructionParams::new(t, depth) };
+        params.color = color;
+        params.constant_velocity = constant_velocity;
         let rec = py
             .detach(|| -> drnet_wgpu::Result<_> {
-                let mut rec = Reconstruction::new(gpu.clone(), &k, params)?;
+                let mut rec = Reconstruction::new(gpu, &k, params)?;
                 rec.set_timing(true);
                 Ok(rec)
             })
             .py()?;
-        let textures = engine.as_ref().map(|_| PairTextures::new(&gpu, k.width, k.height));
-        Ok(PyReconstruction { rec: Mutex::new(rec), engine, textures, k })
+        Ok(PyReconstruction { rec: Mutex::new(rec), engine, k })
     }
 
     /// add_stereo_frame(left, right, timestamp=None, pose=None) -> dict
@@ -477,7 +485,7 @@ impl PyReconstruction {
         let p = optional_pose(pose)?;
         let ts = check_timestamp(timestamp)?;
         let k = self.k;
-        let (Some(engine), Some(tex)) = (self.engine.as_ref(), self.textures.as_ref()) else {
+        let Some(engine) = self.engine.as_ref() else {
             return Err(value_error("add_stereo_frame: this reconstruction has no engine (give engine= and baseline=)"));
         };
         for (what, img) in [("left", &l), ("right", &r)] {
@@ -488,10 +496,56 @@ impl PyReconstruction {
         let engine = engine.get().engine();
         let o = self.with(py, |rec| {
             let ts = ts.unwrap_or(rec.frames().len() as f64);
-            tex.write(rec.gpu(), &l, &r)?;
-            rec.add_stereo_frame(engine, &tex.left_view, &tex.right_view, ts, p)
+            rec.add_stereo_pair(engine, &l, &r, ts, p)
         })?;
         outcome(py, &o)
+    }
+
+    /// run(folder, rgbd=False, use_poses=False, frames=None, progress=None) -> list of dicts
+    ///
+    /// The frames of a folder through the library's driver, as `drnet-wgpu reconstruct` runs
+    /// them: a stereo video (this reconstruction's engine makes the depth) or, with rgbd, a TUM
+    /// RGB-D folder, of this reconstruction's camera. use_poses fuses at the folder's poses;
+    /// else every frame is tracked, the first starting at the folder's pose where it has one.
+    /// frames: the indices to run (default all); progress: called with each frame's dict.
+    /// Returns the frames' dicts (as add_stereo_frame's).
+    #[pyo3(signature = (folder, rgbd=false, use_poses=false, frames=None, progress=None))]
+    fn run<'py>(&self, py: Python<'py>, folder: PathBuf, rgbd: bool, use_poses: bool, frames: Option<Vec<usize>>, progress: Option<Py<PyAny>>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        let input = py
+            .detach(|| if rgbd { Input::rgbd(&folder, &RgbdOptions { require_poses: use_poses, ..Default::default() }) } else { Input::stereo(&folder, None, None) })
+            .py()?;
+        if input.intrinsics() != self.k {
+            return Err(value_error(format!("{}: the folder's camera {:?} is not this reconstruction's {:?}", folder.display(), input.intrinsics(), self.k)));
+        }
+        let engine = match (&self.engine, rgbd) {
+            (Some(e), false) => Some(e.get().engine()),
+            (None, false) => return Err(value_error("run: a stereo video needs a reconstruction with an engine (or rgbd=True)")),
+            (_, true) => None,
+        };
+        let frames = frames.unwrap_or_else(|| (0..input.len()).collect());
+        if let Some(i) = frames.iter().find(|&&i| i >= input.len()) {
+            return Err(value_error(format!("frame {i} of a {}-frame folder", input.len())));
+        }
+        let poses = if use_poses { Poses::Given } else { Poses::Track };
+        let mut done = Vec::new();
+        py.detach(|| {
+            let mut rec = self.rec.lock().unwrap_or_else(|e| e.into_inner());
+            rec.run(engine, &input, &frames, poses, |_, o| -> Result<(), RunError> {
+                done.push(*o);
+                Python::attach(|py| {
+                    if let Some(cb) = &progress {
+                        cb.call1(py, (outcome(py, o)?,))?;
+                    }
+                    py.check_signals()
+                })
+                .map_err(RunError::Py)
+            })
+        })
+        .map_err(|e| match e {
+            RunError::Lib(e) => crate::errors::to_py(e),
+            RunError::Py(e) => e,
+        })?;
+        done.iter().map(|o| outcome(py, o)).collect()
     }
 
     /// add_depth_frame(depth, color=None, timestamp=None, pose=None) -> dict
