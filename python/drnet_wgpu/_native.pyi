@@ -1,7 +1,7 @@
 """Types of drnet_wgpu's native module (python/src/*.rs); drnet_wgpu re-exports every name."""
 
 import os
-from typing import Any, Dict, List, Optional, Sequence, Tuple, TypedDict, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, TypedDict, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -96,7 +96,7 @@ class FrameOutcome(TypedDict, total=False):
     failure: Optional[str]  # why the frame was skipped (tracking)
     tracking: Dict[str, float]
     fusion: FrameReport
-    ms: Dict[str, float]
+    ms: Dict[str, float]  # load, network, depth, tracking, integrate, raycast
 
 class Reconstruction:
     """drnet-wgpu reconstruct's pipeline: stereo or depth frames, tracked by ICP or posed, fused."""
@@ -124,6 +124,7 @@ class Reconstruction:
     ) -> None: ...
     def add_stereo_frame(self, left: ImageLike, right: ImageLike, timestamp: Optional[float] = None, pose: Optional[PoseLike] = None) -> FrameOutcome: ...
     def add_depth_frame(self, depth: npt.ArrayLike, color: Optional[ImageLike] = None, timestamp: Optional[float] = None, pose: Optional[PoseLike] = None) -> FrameOutcome: ...
+    def run(self, folder: PathLike, rgbd: bool = False, use_poses: bool = False, frames: Optional[Sequence[int]] = None, progress: Optional[Callable[[FrameOutcome], Any]] = None) -> List[FrameOutcome]: ...
     def trajectory(self) -> Tuple[List[float], npt.NDArray[np.float64]]: ...
     def frames(self) -> List[FrameOutcome]: ...
     def extract_mesh(self, min_weight: float = 0.0) -> Mesh: ...
