@@ -21,6 +21,12 @@
 // -cost sample, per channel), renormalised there. The first walk over the N samples only
 // finds the mode (no exps); a second walk over the window's samples sums their softmax.
 //
+// Confidence (entry `with_confidence`, not in the paper; spec::CONFIDENCE_RADIUS): beside the
+// answer d^, the mass of the full softmax over 0..N near it, sum_d p(d) * clamp(R + 0.5 -
+// |d - d^|, 0, 1) with R = p.scale.w, from a third walk over the window's samples only (the
+// soft-argmax's sums serve as the full softmax's normaliser; with the mode window a walk over
+// all N samples adds it).
+//
 // Layout (see src/gpu/tensor.rs): input group g at plane k in layer (in group + g) * P + k.
 
 // Params comes from src/ops/regression.rs.
@@ -28,6 +34,7 @@
 @group(0) @binding(0) var cost: texture_3d<f32>;
 @group(0) @binding(1) var<uniform> p: Params;
 @group(0) @binding(2) var dst: texture_storage_3d<rgba32float, write>;
+@group(0) @binding(3) var conf_dst: texture_storage_3d<rgba32float, write>;
 
 struct Lerp {
     i0: u32,
@@ -73,14 +80,13 @@ fn walk_sample(wk: ptr<function, Walk>, lx: Lerp, ly: Lerp, w: vec4<f32>, base: 
     return (*wk).c0 + ld.l * ((*wk).c1 - (*wk).c0);
 }
 
-@compute @workgroup_size(8, 8, 1)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let x = gid.x;
-    let y = gid.y;
-    let g = gid.z;
-    if (x >= p.dst.x || y >= p.dst.y) {
-        return;
-    }
+// One pixel's answer (per channel of group g) and, when asked, its confidence.
+struct Answer {
+    disp: vec4<f32>,
+    conf: vec4<f32>,
+}
+
+fn regress(x: u32, y: u32, g: u32, with_conf: bool) -> Answer {
     let planes = p.src.z;
     let n = p.dst.z;
     let lx = lerp_of(x, p.scale.z, p.src.x);
@@ -94,6 +100,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var wk = walk_from(lx, ly, w, base, 0u);
     var s = vec4<f32>(0.0);
     var t = vec4<f32>(0.0);
+    // the full softmax's reference value and normaliser, for the confidence
+    var top = vec4<f32>(0.0);
+    var total = vec4<f32>(0.0);
     if (p.c.y == 0u) {
         // soft-argmax over all N samples, online softmax with the maximum over the nodes
         var m = max(-wk.c0, -wk.c1);
@@ -112,6 +121,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             s += e;
             t += f32(i) * e;
         }
+        top = m;
+        total = s;
     } else {
         // mode window: the largest sample and its index, per channel
         var best = vec4<f32>(-3.4e38);
@@ -137,7 +148,51 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             s += e;
             t += f32(i) * e;
         }
+        top = best;
+        if (with_conf) {
+            var wa = walk_from(lx, ly, w, base, 0u);
+            for (var i = 0u; i < n; i++) {
+                total += exp(-walk_sample(&wa, lx, ly, w, base, lerp_of(i, p.scale.x, planes)) - best);
+            }
+        }
     }
-    let out = select(vec4<f32>(0.0), t / s, used);
-    textureStore(dst, vec3<u32>(x, y, p.dst.w + g), out);
+    var a = Answer(select(vec4<f32>(0.0), t / s, used), vec4<f32>(0.0));
+    if (with_conf) {
+        // the samples within R + 0.5 of any used channel's answer
+        let reach = p.scale.w + 0.5;
+        let lo4 = select(vec4<f32>(f32(n)), max(a.disp - vec4<f32>(reach), vec4<f32>(0.0)), used);
+        let hi4 = select(vec4<f32>(0.0), min(a.disp + vec4<f32>(reach), vec4<f32>(f32(n - 1u))), used);
+        let lo = u32(ceil(min(min(lo4.x, lo4.y), min(lo4.z, lo4.w))));
+        let hi = u32(floor(max(max(hi4.x, hi4.y), max(hi4.z, hi4.w))));
+        var near = vec4<f32>(0.0);
+        if (lo <= hi) {
+            var wc = walk_from(lx, ly, w, base, lerp_of(lo, p.scale.x, planes).i0);
+            for (var i = lo; i <= hi; i++) {
+                let v = walk_sample(&wc, lx, ly, w, base, lerp_of(i, p.scale.x, planes));
+                let wt = clamp(vec4<f32>(reach) - abs(vec4<f32>(f32(i)) - a.disp), vec4<f32>(0.0), vec4<f32>(1.0));
+                near += exp(-v - top) * wt;
+            }
+        }
+        a.conf = select(vec4<f32>(0.0), near / total, used);
+    }
+    return a;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= p.dst.x || gid.y >= p.dst.y) {
+        return;
+    }
+    textureStore(dst, vec3<u32>(gid.x, gid.y, p.dst.w + gid.z), regress(gid.x, gid.y, gid.z, false).disp);
+}
+
+// The answer and its confidence: conf_dst's group p.c.w + g.
+@compute @workgroup_size(8, 8, 1)
+fn with_confidence(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= p.dst.x || gid.y >= p.dst.y) {
+        return;
+    }
+    let a = regress(gid.x, gid.y, gid.z, true);
+    textureStore(dst, vec3<u32>(gid.x, gid.y, p.dst.w + gid.z), a.disp);
+    textureStore(conf_dst, vec3<u32>(gid.x, gid.y, p.c.w + gid.z), a.conf);
 }

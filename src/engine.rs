@@ -40,6 +40,8 @@ pub struct InferOptions {
     pub right_disparity: bool,
     /// Also run heads 1 and 2 and return d1, d2, d3 (both views) in `Output::heads`.
     pub all_heads: bool,
+    /// Also return each pixel's confidence ([`Output::confidence`]).
+    pub confidence: bool,
 }
 
 /// Results at the input size, row-major H x W.
@@ -53,6 +55,11 @@ pub struct Output {
     pub disparity: Vec<f32>,
     /// Occlusion probability (models with refinement).
     pub occlusion: Option<Vec<f32>>,
+    /// With [`InferOptions::confidence`]: how sure the network is of each pixel's disparity, in
+    /// [0, 1]: the probability mass of its last regression (d3's, left view) within about
+    /// [`crate::spec::CONFIDENCE_RADIUS`] px of d3's answer, at the network's scale. Not in the
+    /// paper. Low at depth edges, in repeated or missing texture and where the pair disagrees.
+    pub confidence: Option<Vec<f32>>,
     /// Right-view disparity (d3, channel 1), when asked for.
     pub disparity_right: Option<Vec<f32>>,
     /// d1, d2, d3 (2 x H x W: left, right view), when asked for.
@@ -182,10 +189,11 @@ impl Cached {
             img_ops::normalize_pad(gpu, &right, fit, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
         ];
         let mut crops = BTreeMap::new();
-        for name in [GraphOutput::Disp1, GraphOutput::Disp2, GraphOutput::Disp3, GraphOutput::DispRefined, GraphOutput::Occlusion] {
+        for name in [GraphOutput::Disp1, GraphOutput::Disp2, GraphOutput::Disp3, GraphOutput::DispRefined, GraphOutput::Occlusion, GraphOutput::Confidence] {
             if let Some(t) = graph.output(name) {
                 let out = CropOutput::new(gpu, t.shape.c, h, w)?;
-                let op = img_ops::crop(gpu, t.into(), crop_from(fit, w, name != GraphOutput::Occlusion), &out)?;
+                let is_disparity = !matches!(name, GraphOutput::Occlusion | GraphOutput::Confidence);
+                let op = img_ops::crop(gpu, t.into(), crop_from(fit, w, is_disparity), &out)?;
                 crops.insert(Readout::Graph(name), (out, vec![op]));
             }
         }
@@ -459,11 +467,12 @@ impl Engine {
         let maps = self.post.subpixel as u64 + self.post.median.is_some() as u64;
         need.add("post-processing maps", maps * map, "post-processing map", map);
         // the crops of every output the graph keeps (d3: 2 channels, the refined disparity
-        // and occlusion: 1 each, heads 1-2 with all_heads, the post-processed answer), and
+        // and occlusion: 1 each, heads 1-2 with all_heads, the confidence: 2, the
+        // post-processed answer), and
         // the largest one's readback buffer
         let plane = 4 * w as u64 * h as u64;
         let refine = self.net.config.refinement as u64;
-        let crops = plane * (2 + 2 * refine + 4 * opts.all_heads as u64 + self.post.any() as u64);
+        let crops = plane * (2 + 2 * refine + 4 * opts.all_heads as u64 + 2 * opts.confidence as u64 + self.post.any() as u64);
         need.add("output buffers", crops + 2 * plane, "output buffer", 2 * plane);
         Ok(need)
     }
@@ -580,7 +589,7 @@ impl Engine {
     pub fn trace(&self, left: &RgbImage, right: &RgbImage, names: &[GraphOutput]) -> Result<BTreeMap<GraphOutput, (Shape, Vec<f32>)>> {
         let (h, w) = check_pair(left, right)?;
         let gpu = &self.gpu;
-        self.with_cached(h, w, GraphOptions { all_heads: true, intermediates: true, ..self.graph_options() }, self.scale, |c| {
+        self.with_cached(h, w, GraphOptions { all_heads: true, intermediates: true, confidence: true, ..self.graph_options() }, self.scale, |c| {
             self.run(c, left, right, &[])?;
             let g = &c.graph;
             let mut out = BTreeMap::new();
@@ -686,7 +695,7 @@ impl Engine {
         let mut best = run(self.scale)?;
         let top = best.1.range_top();
         let mut trials = vec![(self.scale, best.0)];
-        let gopts = self.answer_graph_options(opts);
+        let gopts = self.graph_options_for(opts);
         for m in &AUTO_SCALES[1..] {
             let scale = m * self.scale;
             // the enlarged pair's disparities must stay inside the network's range, and the
@@ -711,16 +720,17 @@ impl Engine {
         self.net.config.maxdisp as f32 - AUTO_MARGIN
     }
 
-    /// The graph options `infer` runs with for `opts`.
-    fn answer_graph_options(&self, opts: &InferOptions) -> GraphOptions {
-        GraphOptions { all_heads: opts.all_heads, ..self.graph_options() }
+    /// The graph options `infer` runs with for `opts` (what to pass to [`Engine::with_graph`]
+    /// to build that graph ahead of a run).
+    pub fn graph_options_for(&self, opts: &InferOptions) -> GraphOptions {
+        GraphOptions { all_heads: opts.all_heads, confidence: opts.confidence, ..self.graph_options() }
     }
 
     /// [`Engine::infer`] at `scale`, with d3 (both views, at the input size) too when `d3`.
     fn infer_at(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions, scale: f32, want_d3: bool) -> Result<(Output, Option<Vec<f32>>)> {
         let (h, w) = check_pair(left, right)?;
         let refine = self.net.config.refinement;
-        let gopts = self.answer_graph_options(opts);
+        let gopts = self.graph_options_for(opts);
         // the answer: post-processed, refined, or channel 0 of d3
         let answer = match (self.post.any(), refine) {
             (true, _) => Readout::PostProcessed,
@@ -738,6 +748,9 @@ impl Engine {
         if opts.all_heads {
             wanted.extend([GraphOutput::Disp1, GraphOutput::Disp2, GraphOutput::Disp3].map(Readout::Graph));
         }
+        if opts.confidence {
+            wanted.push(Readout::Graph(GraphOutput::Confidence));
+        }
         wanted.sort_unstable();
         wanted.dedup();
         self.with_cached(h, w, gopts, scale, |c| {
@@ -752,6 +765,9 @@ impl Engine {
             };
             if refine {
                 out.occlusion = Some(read(Readout::Graph(GraphOutput::Occlusion))?);
+            }
+            if opts.confidence {
+                out.confidence = Some(read(Readout::Graph(GraphOutput::Confidence))?[..plane].to_vec());
             }
             if let (true, Some(d3)) = (opts.right_disparity, &d3) {
                 out.disparity_right = Some(d3[plane..].to_vec());

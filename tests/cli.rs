@@ -26,7 +26,7 @@ fn infer_writes_every_output_and_they_read_back() {
     assert!(stdout.contains("64x48"), "{stdout}");
     assert!(stdout.contains("maxdisp 32"), "{stdout}");
     assert!(stdout.contains("inference"), "{stdout}");
-    for f in ["scene_disp.png", "scene_disp.pfm", "scene_disp_color.png", "scene_occ.png", "scene_depth.png", "scene_depth.pfm", "scene.ply"] {
+    for f in ["scene_disp.png", "scene_disp.pfm", "scene_disp_color.png", "scene_occ.png", "scene_conf.png", "scene_depth.png", "scene_depth.pfm", "scene.ply"] {
         assert!(out.join(f).is_file(), "{f} missing; stdout:\n{stdout}");
     }
     // no temporary files left behind
@@ -55,6 +55,11 @@ fn infer_writes_every_output_and_they_read_back() {
     assert_eq!((color.width(), color.height(), color.color()), (W, H, image::ColorType::Rgb8));
     let occ = image::open(out.join("scene_occ.png")).unwrap();
     assert_eq!((occ.width(), occ.height(), occ.color()), (W, H, image::ColorType::L8));
+    // the confidence: 8-bit, not constant (the tiny network is sure of some pixels, not others)
+    let conf = image::open(out.join("scene_conf.png")).unwrap().into_luma8();
+    assert_eq!(conf.dimensions(), (W, H));
+    let (cmin, cmax) = conf.as_raw().iter().fold((255u8, 0u8), |(a, b), &v| (a.min(v), b.max(v)));
+    assert!(cmax > cmin, "constant confidence map {cmin}");
     // depth = f * B / d, as PFM (m) and 16-bit PNG (mm)
     let depth = io::read_pfm_map(out.join("scene_depth.pfm")).unwrap();
     let depth_png = image::open(out.join("scene_depth.png")).unwrap().into_luma16();

@@ -193,7 +193,7 @@ fn occlusion_png_is_8bit_probability() {
     let d = TempDir::new("occ");
     let p = d.join("occ.png");
     let m = FloatMap::new(5, 1, vec![0.0, 1.0, 0.5, 2.0, f32::NAN]).unwrap();
-    io::write_occlusion_png(&p, &m).unwrap();
+    io::write_probability_png(&p, &m).unwrap();
     let img = image::open(&p).unwrap();
     assert!(matches!(img, image::DynamicImage::ImageLuma8(_)));
     assert_eq!(img.into_luma8().into_raw(), vec![0, 255, 128, 255, 0]);

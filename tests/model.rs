@@ -93,13 +93,19 @@ fn check_case(case: &str, refine: bool) {
         assert_close(&format!("{case} occlusion"), out.occlusion.as_ref().unwrap(), g.get("occlusion"), 1e-4);
     }
     // every head and the right view through the public API
-    let all = engine.infer(&left, &right, &InferOptions { all_heads: true, right_disparity: true }).unwrap();
+    let all = engine.infer(&left, &right, &InferOptions { all_heads: true, right_disparity: true, confidence: true }).unwrap();
     for k in [GraphOutput::Disp1, GraphOutput::Disp2, GraphOutput::Disp3] {
         assert_close(&format!("{case} infer {k}"), &all.heads[&k], g.get(k.name()), 1e-4);
     }
     let plane = left.width * left.height;
     assert_close(&format!("{case} right disparity"), all.disparity_right.as_ref().unwrap(), &g.get("disp3")[plane..], 1e-4);
     assert_eq!(all.disparity, out.disparity);
+    // the confidence through the public API: the graph's (checked against the CPU graph in
+    // gpu_graph_equals_cpu_graph), left view, at the input size
+    let conf = all.confidence.as_ref().unwrap();
+    let (shape, traced) = &engine.trace(&left, &right, &[GraphOutput::Confidence]).unwrap()[&GraphOutput::Confidence];
+    assert_close(&format!("{case} confidence"), conf, &crop(traced, *shape, left.height as u32, left.width as u32)[..plane], 1e-6);
+    assert!(out.confidence.is_none(), "confidence read back without being asked for");
 }
 
 #[test]

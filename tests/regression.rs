@@ -165,3 +165,57 @@ fn mode_window_picks_one_peak_hand_computed() {
     let r = reference::regression::regression(&cost, s, 4 * p, 4 * h, 4 * w, how);
     assert!(r.iter().all(|v| (v - 13.5).abs() < 1e-5), "{:?}", &r[..4]);
 }
+
+/// The confidence (the full softmax's mass within about CONFIDENCE_RADIUS px of the answer)
+/// beside each answer, both regressions, against the reference, over the network's ratio and
+/// odd sizes; both outputs start as NaN, so an unwritten one fails.
+#[test]
+fn confidence_equals_the_reference() {
+    use drnet_wgpu::ops::regression::{regression_with_confidence, CONFIDENCE_RADIUS};
+    let g = gpu();
+    for (s, maxdisp, h, w, amp) in [
+        (Shape::new(2, 6, 5, 7), 24u32, 20u32, 28u32, 1.0f32),
+        (Shape::new(2, 6, 5, 7), 24, 20, 28, 10.0),
+        (Shape::new(5, 5, 3, 7), 16, 10, 17, 3.0),
+        (Shape::new(2, 48, 6, 9), 192, 24, 36, 4.0),
+    ] {
+        for how in [SOFT, Regression::ModeWindow { radius: 4 }] {
+            let cost: Vec<f32> = uniform(&mut rng(s.numel() as u64 ^ 0xc0f), s.numel()).into_iter().map(|v| v * amp).collect();
+            let (want_d, want_c) = reference::regression::regression_with_confidence(&cost, s, maxdisp, h, w, how, CONFIDENCE_RADIUS);
+            let input = upload(s, &cost, "cost");
+            let (disp, conf) = (poisoned(Shape::map(s.c, h, w), "disp"), poisoned(Shape::map(s.c, h, w), "confidence"));
+            let op = regression_with_confidence(g, (&input).into(), (&disp).into(), (&conf).into(), maxdisp, how, CONFIDENCE_RADIUS).unwrap();
+            run(g, &[&op]).unwrap();
+            let what = format!("regression ({how}) {s} -> {maxdisp}x{h}x{w} (x{amp})");
+            assert_close(&format!("{what}: disparity"), &disp.read(g).unwrap(), &want_d, 1e-5);
+            let got = conf.read(g).unwrap();
+            assert!(got.iter().all(|c| (0.0..=1.0 + 1e-6).contains(c)), "{what}: confidence outside [0, 1]");
+            assert_close(&format!("{what}: confidence"), &got, &want_c, 1e-5);
+        }
+    }
+}
+
+/// Hand-computed: a flat cost gives every one of N disparities 1/N and the answer (N - 1) / 2
+/// = 11.5 for N = 24: the samples 10..=13 lie within 1.5 px of it (weight 1), 9 and 14 at 2.5
+/// (weight 0), so the confidence is 4/24. One clear minimum gives about 1.
+#[test]
+fn confidence_hand_computed() {
+    use drnet_wgpu::ops::regression::{regression_with_confidence, CONFIDENCE_RADIUS};
+    let g = gpu();
+    let (p, h, w) = (6u32, 2u32, 3u32);
+    let s = Shape::new(2, p, h, w);
+    let hw = (h * w) as usize;
+    let mut cost = vec![0.3f32; s.numel()];
+    // channel 1: a clear minimum at plane 3
+    cost[(p as usize + 3) * hw..(p as usize + 4) * hw].fill(-100.0);
+    let input = upload(s, &cost, "cost");
+    let (disp, conf) = (poisoned(Shape::map(2, 4 * h, 4 * w), "disp"), poisoned(Shape::map(2, 4 * h, 4 * w), "confidence"));
+    let op = regression_with_confidence(g, (&input).into(), (&disp).into(), (&conf).into(), 4 * p, SOFT, CONFIDENCE_RADIUS).unwrap();
+    run(g, &[&op]).unwrap();
+    let (d, c) = (disp.read(g).unwrap(), conf.read(g).unwrap());
+    let n = (16 * h * w) as usize;
+    for i in 0..n {
+        assert!((d[i] - 11.5).abs() < 1e-4 && (c[i] - 4.0 / 24.0).abs() < 1e-5, "flat: disparity {} confidence {}", d[i], c[i]);
+        assert!((d[n + i] - 13.5).abs() < 1e-3 && c[n + i] > 0.999, "clear minimum: disparity {} confidence {}", d[n + i], c[n + i]);
+    }
+}

@@ -18,6 +18,8 @@ Runs StereoDRNet on rectified stereo pairs and writes, for each pair (named afte
   <stem>_disp.pfm        disparity as float PFM (pixels)
   <stem>_disp_color.png  colour-mapped disparity (Turbo; the range is printed)
   <stem>_occ.png         occlusion probability x 255 (models with refinement)
+  <stem>_conf.png        confidence x 255: the network's certainty of each pixel's disparity
+                         (the mass of its disparity distribution within 2 px of the answer)
 and with --focal and --baseline:
   <stem>_depth.png       depth as a 16-bit PNG in millimetres (0 = invalid, saturates at 65.535 m)
   <stem>_depth.pfm       depth as float PFM (metres)
@@ -44,6 +46,8 @@ pub enum OutputKind {
     Color,
     /// <stem>_occ.png (models with refinement)
     Occ,
+    /// <stem>_conf.png (confidence x 255)
+    Conf,
     /// <stem>_depth.png and <stem>_depth.pfm (needs --focal, --baseline)
     Depth,
     /// <stem>.ply (needs --focal, --baseline)
@@ -281,11 +285,12 @@ struct Job<'a> {
 fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
     let pair = load_pair(&p.left, &p.right)?;
     let (w, h) = (pair.width(), pair.height());
+    let opts = InferOptions { confidence: job.kinds.contains(&OutputKind::Conf), ..Default::default() };
     let t = Instant::now();
-    job.engine.with_graph(h as u32, w as u32, job.engine.graph_options(), |_| Ok(()))?;
+    job.engine.with_graph(h as u32, w as u32, job.engine.graph_options_for(&opts), |_| Ok(()))?;
     let build_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
-    let out = job.engine.infer(&pair.left, &pair.right, &InferOptions::default())?;
+    let out = job.engine.infer(&pair.left, &pair.right, &opts)?;
     let infer_ms = t.elapsed().as_secs_f64() * 1e3;
     let fit = drnet_wgpu::engine::network_size(h as u32, w as u32, out.scale);
     let (hp, wp) = job.engine.config().padded(fit.0, fit.1);
@@ -334,8 +339,15 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
             OutputKind::Occ => {
                 if let Some(occ) = &out.occlusion {
                     let f = path("_occ.png");
-                    io::write_occlusion_png(&f, &FloatMap::new(w, h, occ.clone())?).map_err(CliError::output)?;
+                    io::write_probability_png(&f, &FloatMap::new(w, h, occ.clone())?).map_err(CliError::output)?;
                     written.push(format!("{} (occlusion probability x 255)", f.display()));
+                }
+            }
+            OutputKind::Conf => {
+                if let Some(conf) = &out.confidence {
+                    let f = path("_conf.png");
+                    io::write_probability_png(&f, &FloatMap::new(w, h, conf.clone())?).map_err(CliError::output)?;
+                    written.push(format!("{} (confidence x 255)", f.display()));
                 }
             }
             OutputKind::Depth => {

@@ -16,7 +16,7 @@
 //!   at 65535 mm. Float depth (metres) is written as PFM ([`write_depth_pfm`]).
 //! * Colour-mapped disparity ([`write_disparity_color`]): 8-bit RGB PNG through the Turbo
 //!   colour map, invalid pixels black.
-//! * Occlusion probability ([`write_occlusion_png`]): 8-bit grey, round(p * 255).
+//! * Occlusion probability ([`write_probability_png`]): 8-bit grey, round(p * 255).
 //! * Point cloud ([`write_point_cloud_ply`]): PLY, binary little-endian or ASCII.
 
 use super::image::{to_u8, RgbImage};
@@ -400,8 +400,9 @@ pub fn write_disparity_color(path: impl AsRef<Path>, disp: &FloatMap, range: Opt
     Ok(used)
 }
 
-/// Writes an occlusion probability map as 8-bit grey: round(clamp(p, 0, 1) * 255), NaN as 0.
-pub fn write_occlusion_png(path: impl AsRef<Path>, prob: &FloatMap) -> Result<()> {
+/// Writes a map of values in [0, 1] (an occlusion probability, a confidence) as 8-bit grey:
+/// round(clamp(p, 0, 1) * 255), NaN as 0.
+pub fn write_probability_png(path: impl AsRef<Path>, prob: &FloatMap) -> Result<()> {
     let values: Vec<u8> = prob.data.iter().map(|&p| to_u8(p)).collect();
     write_png8(path.as_ref(), prob.width, prob.height, &values, ExtendedColorType::L8)
 }

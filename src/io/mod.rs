@@ -21,7 +21,7 @@ pub mod ply;
 pub use self::disparity::{
     colorize_disparity, depth_mm_value, disparity_to_depth, encode_pfm, is_valid_disparity, kitti_value,
     parse_pfm, read_disparity, read_kitti_disparity, read_pfm, read_pfm_map, write_depth_pfm,
-    write_depth_png_mm, write_disparity_color, write_kitti_disparity, write_occlusion_png, write_pfm,
+    write_depth_png_mm, write_disparity_color, write_kitti_disparity, write_probability_png, write_pfm,
     write_pfm_map, write_point_cloud_ply, write_rgb8_png, Camera, FloatMap, PfmImage, PlyFormat, TURBO,
 };
 pub use self::mesh::Mesh;

@@ -77,6 +77,9 @@ pub enum GraphOutput {
     DispRefined,
     /// The refinement's occlusion probability (1 channel).
     Occlusion,
+    /// With `confidence`: the confidence of head 3's disparity (2 channels: left, right view;
+    /// [`crate::spec::CONFIDENCE_RADIUS`]).
+    Confidence,
     /// With `intermediates`: the features (row 35), the cost volume (row 36), the head costs.
     FeaturesLeft,
     FeaturesRight,
@@ -87,12 +90,13 @@ pub enum GraphOutput {
 }
 
 impl GraphOutput {
-    pub const ALL: [GraphOutput; 11] = [
+    pub const ALL: [GraphOutput; 12] = [
         GraphOutput::Disp1,
         GraphOutput::Disp2,
         GraphOutput::Disp3,
         GraphOutput::DispRefined,
         GraphOutput::Occlusion,
+        GraphOutput::Confidence,
         GraphOutput::FeaturesLeft,
         GraphOutput::FeaturesRight,
         GraphOutput::CostVolume,
@@ -109,6 +113,7 @@ impl GraphOutput {
             GraphOutput::Disp3 => "disp3",
             GraphOutput::DispRefined => "disp_refined",
             GraphOutput::Occlusion => "occlusion",
+            GraphOutput::Confidence => "confidence",
             GraphOutput::FeaturesLeft => "features_left",
             GraphOutput::FeaturesRight => "features_right",
             GraphOutput::CostVolume => "cost_volume",
@@ -147,6 +152,8 @@ pub struct GraphOptions {
     pub intermediates: bool,
     /// Which disparities the regressions (rows 63-64) average over.
     pub regression: Regression,
+    /// Also give the confidence of head 3's disparity ([`GraphOutput::Confidence`]).
+    pub confidence: bool,
 }
 
 pub struct Graph {
@@ -388,13 +395,16 @@ impl Builder {
         Ok(out)
     }
 
-    /// Rows 63-64: disparity of both views at full (padded) resolution.
-    fn regression(&mut self, k: u32, cost: Slice) -> Slice {
+    /// Rows 63-64: disparity of both views at full (padded) resolution, and with `confidence`
+    /// each answer's confidence.
+    fn regression(&mut self, k: u32, cost: Slice, confidence: bool) -> (Slice, Option<Slice>) {
         let (h, w, maxdisp, how) = (self.g.height, self.g.width, self.config.maxdisp, self.regression);
         self.stage = "regression";
         let d = self.tensor(&format!("disp{k}"), Shape::map(2, h, w));
-        self.node(format!("rows 63-64 regression d{k}"), Regress { maxdisp, how }, vec![cost], vec![d]);
-        d
+        let conf = confidence.then(|| self.tensor(&format!("confidence{k}"), Shape::map(2, h, w)));
+        let outputs = std::iter::once(d).chain(conf).collect();
+        self.node(format!("rows 63-64 regression d{k}"), Regress { maxdisp, how, confidence }, vec![cost], outputs);
+        (d, conf)
     }
 
     /// The refinement network (Table "Refinement network"), full resolution.
@@ -491,8 +501,11 @@ pub fn build(config: &Config, height: u32, width: u32, opts: GraphOptions) -> Re
     }
     let mut d3 = None;
     for (k, c) in &costs {
-        let d = b.regression(*k, *c);
+        let (d, conf) = b.regression(*k, *c, *k == 3 && opts.confidence);
         outputs.insert(GraphOutput::disp(*k), d.t);
+        if let Some(conf) = conf {
+            outputs.insert(GraphOutput::Confidence, conf.t);
+        }
         if *k == 3 {
             d3 = Some(d);
         }

@@ -22,7 +22,7 @@ use crate::ops::check::{poisoned, seeded, upload, Check};
 use crate::ops::node::{CpuArgs, GpuArgs, GraphOp};
 use crate::ops::node::OpDecl;
 use crate::reference;
-pub use crate::spec::Regression;
+pub use crate::spec::{Regression, CONFIDENCE_RADIUS};
 
 wgsl_struct! {
     struct Params {
@@ -30,9 +30,9 @@ wgsl_struct! {
         src: [u32; 4],
         /// W, H, N, output group offset
         dst: [u32; 4],
-        /// scale P / N, h / H, w / W, 0
+        /// scale P / N, h / H, w / W, confidence radius (px)
         scale: [f32; 4],
-        /// output channels, mode window on (1) / off (0), window radius, 0
+        /// output channels, mode window on (1) / off (0), window radius, confidence group offset
         c: [u32; 4],
     }
 }
@@ -48,6 +48,24 @@ pub static SHADER: Shader = Shader { name: "regression", source: include_str!(".
 /// `0..maxdisp` (or the mode window of `how`), `up` = trilinear upsampling of `cost`
 /// (C x P x h x w) to `maxdisp x H x W`, H and W being `output`'s size (C x 1 x H x W).
 pub fn regression(gpu: &Gpu, cost: View<'_>, output: View<'_>, maxdisp: u32, how: Regression) -> Result<Op> {
+    record(gpu, cost, output, None, maxdisp, how)
+}
+
+/// [`regression`], and into `confidence` (the output's shape) each answer's confidence: the
+/// mass of the full softmax within about `radius` px of it ([`CONFIDENCE_RADIUS`]).
+pub fn regression_with_confidence(gpu: &Gpu, cost: View<'_>, output: View<'_>, confidence: View<'_>, maxdisp: u32, how: Regression, radius: f32) -> Result<Op> {
+    if confidence.shape() != output.shape() {
+        return Err(Error::shape("regression", format!("confidence is {}, output is {}", confidence.shape(), output.shape())));
+    }
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(Error::InvalidArgument(format!("regression: confidence radius {radius} must be positive")));
+    }
+    check_output("regression", confidence)?;
+    check_not_in_place("regression", confidence.tensor, &[cost.tensor, output.tensor])?;
+    record(gpu, cost, output, Some((confidence, radius)), maxdisp, how)
+}
+
+fn record(gpu: &Gpu, cost: View<'_>, output: View<'_>, confidence: Option<(View<'_>, f32)>, maxdisp: u32, how: Regression) -> Result<Op> {
     let (si, so) = (cost.shape(), output.shape());
     if si.c != so.c || so.d != 1 || maxdisp == 0 {
         return Err(Error::shape(
@@ -57,27 +75,34 @@ pub fn regression(gpu: &Gpu, cost: View<'_>, output: View<'_>, maxdisp: u32, how
     }
     check_output("regression", output)?;
     check_not_in_place("regression", output.tensor, &[cost.tensor])?;
-    let pipeline = gpu.pipeline(&SHADER, &[], "main", &[])?;
+    let entry = if confidence.is_some() { "with_confidence" } else { "main" };
+    let pipeline = gpu.pipeline(&SHADER, &[], entry, &[])?;
     let scale = |i: u32, o: u32| i as f32 / o as f32;
+    let (conf_group, radius) = confidence.map_or((0, 0.0), |(v, r)| (v.group, r));
     let params = Params {
         src: [si.w, si.h, si.d, cost.group],
         dst: [so.w, so.h, maxdisp, output.group],
-        scale: [scale(si.d, maxdisp), scale(si.h, so.h), scale(si.w, so.w), 0.0],
+        scale: [scale(si.d, maxdisp), scale(si.h, so.h), scale(si.w, so.w), radius],
         c: match how {
-            Regression::SoftArgmax => [so.c, 0, 0, 0],
-            Regression::ModeWindow { radius } => [so.c, 1, radius, 0],
+            Regression::SoftArgmax => [so.c, 0, 0, conf_group],
+            Regression::ModeWindow { radius } => [so.c, 1, radius, conf_group],
         },
     };
     let ubuf = gpu.uniform(&params, "regression params");
-    let bind_group = gpu.bind_group(&pipeline, &[
+    let mut entries = vec![
         ("cost", wgpu::BindingResource::TextureView(&cost.tensor.view)),
         ("p", ubuf.as_entire_binding()),
         ("dst", wgpu::BindingResource::TextureView(&output.tensor.view)),
-    ])?;
+    ];
+    if let Some((c, _)) = &confidence {
+        entries.push(("conf_dst", wgpu::BindingResource::TextureView(&c.tensor.view)));
+    }
+    let bind_group = gpu.bind_group(&pipeline, &entries)?;
+    let what = if confidence.is_some() { " with confidence" } else { "" };
     Ok(Op {
         name: match how {
-            Regression::SoftArgmax => format!("regression {si} -> {maxdisp}x{}x{}", so.h, so.w),
-            _ => format!("regression ({how}) {si} -> {maxdisp}x{}x{}", so.h, so.w),
+            Regression::SoftArgmax => format!("regression{what} {si} -> {maxdisp}x{}x{}", so.h, so.w),
+            _ => format!("regression ({how}){what} {si} -> {maxdisp}x{}x{}", so.h, so.w),
         },
         kind: "regression",
         dispatches: vec![Dispatch { pipeline, bind_group, workgroups: [groups(so.w, 8), groups(so.h, 8), so.c4()] }],
@@ -88,25 +113,34 @@ pub fn regression(gpu: &Gpu, cost: View<'_>, output: View<'_>, maxdisp: u32, how
 
 /// Rows 63-64, the disparity regression of a head's cost over `maxdisp` disparities: input
 /// `[cost]` (2 channels: left, right view, at D/4 x H/4 x W/4), output `[disparity]` (2
-/// channels at H x W).
+/// channels at H x W), or with `confidence` `[disparity, confidence]` (each answer's
+/// confidence, [`CONFIDENCE_RADIUS`]; not in the paper).
 #[derive(Clone, Debug)]
 pub struct Regress {
     pub maxdisp: u32,
     pub how: Regression,
+    pub confidence: bool,
 }
 
 impl GraphOp for Regress {
     fn record(&self, at: &GpuArgs<'_>) -> Result<Op> {
-        regression(at.gpu, at.input(0)?, at.output(0)?, self.maxdisp, self.how)
+        if self.confidence {
+            regression_with_confidence(at.gpu, at.input(0)?, at.output(0)?, at.output(1)?, self.maxdisp, self.how, CONFIDENCE_RADIUS)
+        } else {
+            regression(at.gpu, at.input(0)?, at.output(0)?, self.maxdisp, self.how)
+        }
     }
 
     fn reference(&self, at: &CpuArgs<'_>) -> Result<Vec<Vec<f32>>> {
         let out = *at.outputs.first().ok_or_else(|| Error::Gpu("regression node without an output (graph bug)".into()))?;
-        Ok(vec![reference::regression::regression(at.values(0)?, at.shape(0)?, self.maxdisp, out.h, out.w, self.how)])
+        let radius = if self.confidence { CONFIDENCE_RADIUS } else { 0.0 };
+        let (d, c) = reference::regression::regression_with_confidence(at.values(0)?, at.shape(0)?, self.maxdisp, out.h, out.w, self.how, radius);
+        Ok(if self.confidence { vec![d, c] } else { vec![d] })
     }
 }
 
-/// The soft-argmax: 2 channels, 6 planes of 5 x 7 upsampled x4 to 24 x 20 x 28.
+/// The soft-argmax, and the mode window with the confidence: 2 channels, 6 planes of 5 x 7
+/// upsampled x4 to 24 x 20 x 28.
 fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
     let s = Shape::new(2, 6, 5, 7);
     let cost: Vec<f32> = seeded(11, s.numel()).into_iter().map(|v| 4.0 * v).collect();
@@ -114,7 +148,14 @@ fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
     let tc = upload(gpu, s, &cost, "cost")?;
     let out = poisoned(gpu, Shape::map(2, 20, 28), "disp")?;
     let op = regression(gpu, (&tc).into(), (&out).into(), 24, Regression::SoftArgmax)?;
-    Ok(vec![Check::new("regression soft-argmax x4", op, out, want, vec![tc])])
+    let soft = Check::new("regression soft-argmax x4", op, out, want, vec![tc]);
+    let how = Regression::ModeWindow { radius: 4 };
+    let (_, want) = reference::regression::regression_with_confidence(&cost, s, 24, 20, 28, how, CONFIDENCE_RADIUS);
+    let tc = upload(gpu, s, &cost, "cost")?;
+    let (disp, conf) = (poisoned(gpu, Shape::map(2, 20, 28), "disp")?, poisoned(gpu, Shape::map(2, 20, 28), "confidence")?);
+    let op = regression_with_confidence(gpu, (&tc).into(), (&disp).into(), (&conf).into(), 24, how, CONFIDENCE_RADIUS)?;
+    let confident = Check::new("regression mode window, confidence", op, conf, want, vec![tc, disp]);
+    Ok(vec![soft, confident])
 }
 
 pub static DECL: OpDecl = OpDecl { name: "regression", shaders: &[&SHADER], checks };

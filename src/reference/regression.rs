@@ -18,9 +18,16 @@ pub fn lerp_index(i: u32, n_in: u32, n_out: u32) -> (usize, usize, f64) {
 /// `sum_d d * softmax_d(-up(cost))` with `up` the trilinear upsampling to `maxdisp x H x W`,
 /// `d` over `0..maxdisp` or the mode window of `how`.
 pub fn regression(cost: &[f32], s: Shape, maxdisp: u32, h_out: u32, w_out: u32, how: Regression) -> Vec<f32> {
+    regression_with_confidence(cost, s, maxdisp, h_out, w_out, how, 0.0).0
+}
+
+/// [`regression`] and each answer's confidence ([`crate::spec::confidence_weight`]): the mass
+/// of the full softmax over `0..maxdisp` near `d^`, the answer, within `radius`.
+pub fn regression_with_confidence(cost: &[f32], s: Shape, maxdisp: u32, h_out: u32, w_out: u32, how: Regression, radius: f32) -> (Vec<f32>, Vec<f32>) {
     let (p, h, w) = (s.d as usize, s.h as usize, s.w as usize);
     let at = |c: usize, k: usize, y: usize, x: usize| cost[((c * p + k) * h + y) * w + x] as f64;
     let mut out = vec![0.0f32; (s.c * h_out * w_out) as usize];
+    let mut conf = vec![0.0f32; out.len()];
     let mut v = vec![0.0f64; maxdisp as usize];
     for c in 0..s.c as usize {
         for yo in 0..h_out {
@@ -59,9 +66,20 @@ pub fn regression(cost: &[f32], s: Shape, maxdisp: u32, h_out: u32, w_out: u32, 
                     sum += e;
                     ex += d as f64 * e;
                 }
-                out[((c as u32 * h_out + yo) * w_out + xo) as usize] = (ex / sum) as f32;
+                let answer = ex / sum;
+                let i = ((c as u32 * h_out + yo) * w_out + xo) as usize;
+                out[i] = answer as f32;
+                if radius > 0.0 {
+                    let (mut all, mut near) = (0.0, 0.0);
+                    for (d, a) in v.iter().enumerate() {
+                        let e = (a - m).exp();
+                        all += e;
+                        near += e * crate::spec::regression::confidence_weight(d as f64 - answer, radius as f64);
+                    }
+                    conf[i] = (near / all) as f32;
+                }
             }
         }
     }
-    out
+    (out, conf)
 }

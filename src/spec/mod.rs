@@ -14,5 +14,5 @@ pub mod subpixel;
 pub use batchnorm::BatchNorm;
 pub use conv::{ConvSpec, ConvWeights, DeconvWeights};
 pub use median::MedianFilter;
-pub use regression::Regression;
+pub use regression::{Regression, CONFIDENCE_RADIUS};
 pub use shape::Shape;

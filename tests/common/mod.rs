@@ -159,7 +159,7 @@ pub fn gpu_vs_cpu_graph(
     let net = Network::load(file).unwrap();
     let (h, w) = (left.height as u32, left.width as u32);
     let (hp, wp) = net.config.padded(h, w);
-    let graph = graph::build(&net.config, hp, wp, GraphOptions { all_heads: true, intermediates: true, regression }).unwrap();
+    let graph = graph::build(&net.config, hp, wp, GraphOptions { all_heads: true, intermediates: true, confidence: true, regression }).unwrap();
     let l = normalize_pad(&left.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let r = normalize_pad(&right.data, h, w, hp, wp, IMAGENET_MEAN, IMAGENET_STD);
     let cpu = cpu::run(&net, &graph, &l, &r, |_, _| {}).unwrap();
