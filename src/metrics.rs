@@ -320,3 +320,32 @@ impl Accumulator {
         out
     }
 }
+
+/// The left-right check: for each left pixel `x` with disparity `dL`, how far the right view's
+/// disparity at its match `x - dL` (`dR` sampled linearly along the row) is from it,
+/// `|dL - dR(x - dL)|` px, for a left and right disparity map (`w * h` each, row-major, px);
+/// infinite where the match falls outside `[0, w - 1]` or either value is not finite. Pixels
+/// over a threshold (a pixel or two) are occluded or wrong in one of the views.
+pub fn lr_discrepancy(left: &[f32], right: &[f32], w: usize) -> Vec<f32> {
+    let mut out = vec![f32::INFINITY; left.len()];
+    if w == 0 {
+        return out;
+    }
+    for ((row_l, row_r), row_o) in left.chunks_exact(w).zip(right.chunks_exact(w)).zip(out.chunks_exact_mut(w)) {
+        for (x, &dl) in row_l.iter().enumerate() {
+            let xr = x as f64 - dl as f64;
+            if !(xr >= 0.0 && xr <= (w - 1) as f64) {
+                continue;
+            }
+            let x0 = xr.floor() as usize;
+            let x1 = (x0 + 1).min(w - 1);
+            let f = xr - x0 as f64;
+            let v = row_r[x0] as f64 * (1.0 - f) + row_r[x1] as f64 * f;
+            let e = (dl as f64 - v).abs();
+            if e.is_finite() {
+                row_o[x] = e as f32;
+            }
+        }
+    }
+    out
+}

@@ -495,3 +495,29 @@ fn infer_warns_when_the_disparities_reach_past_the_networks_range() {
     let near = right_part.iter().filter(|v| (**v - shift as f32).abs() < 3.0).count();
     assert!(near * 10 > right_part.len() * 9, "at scale 0.5 the 120 px disparity is found ({near} of {})", right_part.len());
 }
+
+/// `--outputs right` writes the right view's disparity; `--lr-check PX` writes as invalid (0)
+/// exactly the left pixels whose right view disagrees by more than PX, and says how many.
+#[test]
+fn infer_right_view_and_left_right_check() {
+    let d = temp_dir("infer-lr");
+    let (l, r) = write_pair(&d, "scene.png", "scene_r.png", 3);
+    let weights = tiny_weights();
+    let (plain, checked) = (d.join("plain"), d.join("checked"));
+    ok(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &plain, &"--outputs", &"pfm,right", &"--scale", &"1"]));
+    let stdout = ok(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &checked, &"--outputs", &"pfm", &"--scale", &"1", &"--lr-check", &"1"]));
+    assert!(stdout.contains("left-right check removed"), "{stdout}");
+    let left = io::read_pfm_map(plain.join("scene_disp.pfm")).unwrap();
+    let right = io::read_pfm_map(plain.join("scene_disp_right.pfm")).unwrap();
+    let got = io::read_pfm_map(checked.join("scene_disp.pfm")).unwrap();
+    assert_eq!((right.width, right.height), (left.width, left.height));
+    let off = drnet_wgpu::metrics::lr_discrepancy(&left.data, &right.data, left.width);
+    let masked = off.iter().filter(|e| !(**e <= 1.0)).count();
+    assert!(masked > 0 && masked < off.len(), "the tiny network's views agree everywhere or nowhere ({masked})");
+    for i in 0..off.len() {
+        let want = if off[i] <= 1.0 { left.data[i] } else { 0.0 };
+        assert_eq!(got.data[i], want, "pixel {i}: discrepancy {}", off[i]);
+    }
+    let bad = run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &checked, &"--lr-check", &"-1"]);
+    assert_eq!(bad.status.code(), Some(2), "{}", text(&bad.stderr));
+}

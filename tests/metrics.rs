@@ -136,3 +136,19 @@ fn json_and_csv_output() {
     assert!(lines[4].starts_with("SUMMARY,all,6,"));
     assert!(lines[5].starts_with("SUMMARY,noc,2,"));
 }
+
+/// The left-right check, hand-computed: one row of 5 px. Left pixel x matches x - dL in the
+/// right view, whose disparity is read linearly there.
+#[test]
+fn lr_discrepancy_hand_computed() {
+    use drnet_wgpu::metrics::lr_discrepancy;
+    let left = [0.0, 1.0, 1.5, 4.0, 9.0];
+    let right = [1.0, 2.0, 3.0, 4.0, 5.0];
+    let got = lr_discrepancy(&left, &right, 5);
+    // x = 0: dR(0) = 1 -> 1; x = 1: dR(0) = 1 -> 0; x = 2: dR(0.5) = 1.5 -> 0;
+    // x = 3: dR(-1) falls outside -> inf; x = 4: dR(-5) outside -> inf
+    assert_eq!(got[..3], [1.0, 0.0, 0.0]);
+    assert!(got[3].is_infinite() && got[4].is_infinite());
+    // a non-finite disparity is inconsistent too
+    assert!(lr_discrepancy(&[f32::NAN], &[0.0], 1)[0].is_infinite());
+}

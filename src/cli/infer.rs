@@ -20,7 +20,11 @@ Runs StereoDRNet on rectified stereo pairs and writes, for each pair (named afte
   <stem>_occ.png         occlusion probability x 255 (models with refinement)
   <stem>_conf.png        confidence x 255: the network's certainty of each pixel's disparity
                          (the mass of its disparity distribution within 2 px of the answer)
-and with --focal and --baseline:
+  <stem>_disp_right.pfm  the right view's disparity (float PFM; --outputs right)
+
+With --lr-check PX the left disparity is kept only where the right view agrees within PX px
+(|dL(x) - dR(x - dL(x))|, the right view from the network's last head); the others are written
+as invalid (0) in every output, and the share removed is printed.and with --focal and --baseline:
   <stem>_depth.png       depth as a 16-bit PNG in millimetres (0 = invalid, saturates at 65.535 m)
   <stem>_depth.pfm       depth as float PFM (metres)
   <stem>.ply             coloured point cloud (metres, left camera frame)
@@ -48,6 +52,8 @@ pub enum OutputKind {
     Occ,
     /// <stem>_conf.png (confidence x 255)
     Conf,
+    /// <stem>_disp_right.pfm (the right view's disparity; not among the defaults)
+    Right,
     /// <stem>_depth.png and <stem>_depth.pfm (needs --focal, --baseline)
     Depth,
     /// <stem>.ply (needs --focal, --baseline)
@@ -91,6 +97,10 @@ pub struct Args {
     /// Write the point cloud as ASCII PLY (default binary)
     #[arg(long)]
     pub ply_ascii: bool,
+    /// Keep only the pixels whose right-view disparity agrees within PX px (left-right check);
+    /// the others are written as invalid
+    #[arg(long, value_name = "PX")]
+    pub lr_check: Option<f32>,
     /// Expected maximum disparity: fixed by the weights' config, so this only checks that
     /// the weight file was made for it
     #[arg(long, value_name = "N")]
@@ -202,6 +212,7 @@ fn output_kinds(args: &Args, refinement: bool) -> CliResult<Vec<OutputKind>> {
             .filter(|k| match k {
                 OutputKind::Depth | OutputKind::Ply => has_cam,
                 OutputKind::Occ => refinement,
+                OutputKind::Right => false,
                 _ => true,
             })
             .collect()),
@@ -265,6 +276,8 @@ struct PairReport {
     padded: (u32, u32),
     /// With the automatic scale: which one it kept, and why.
     auto: Option<String>,
+    /// With --lr-check: the share of pixels it removed.
+    lr: Option<String>,
     build_ms: f64,
     infer_ms: f64,
     range: Option<(f32, f32)>,
@@ -280,12 +293,17 @@ struct Job<'a> {
     cam: Option<Camera>,
     color_range: Option<(f32, f32)>,
     ply: PlyFormat,
+    lr_check: Option<f32>,
 }
 
 fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
     let pair = load_pair(&p.left, &p.right)?;
     let (w, h) = (pair.width(), pair.height());
-    let opts = InferOptions { confidence: job.kinds.contains(&OutputKind::Conf), ..Default::default() };
+    let opts = InferOptions {
+        confidence: job.kinds.contains(&OutputKind::Conf),
+        right_disparity: job.kinds.contains(&OutputKind::Right) || job.lr_check.is_some(),
+        ..Default::default()
+    };
     let t = Instant::now();
     job.engine.with_graph(h as u32, w as u32, job.engine.graph_options_for(&opts), |_| Ok(()))?;
     let build_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -301,7 +319,22 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
     // the top of the answer's range as the network saw it, against the top of what it covers
     let reaches_top = out.range_top() > job.engine.disparity_limit();
     let maxdisp = job.engine.config().maxdisp;
-    let disp = FloatMap::new(w, h, out.disparity)?;
+    let mut left = out.disparity.clone();
+    let lr_note = match (job.lr_check, &out.disparity_right) {
+        (Some(px), Some(right)) => {
+            let off = drnet_wgpu::metrics::lr_discrepancy(&left, right, w);
+            let mut masked = 0usize;
+            for (d, e) in left.iter_mut().zip(&off) {
+                if !(*e <= px) {
+                    *d = 0.0;
+                    masked += 1;
+                }
+            }
+            Some(format!("left-right check removed {:.1} % (views more than {px} px apart)", 100.0 * masked as f64 / left.len().max(1) as f64))
+        }
+        _ => None,
+    };
+    let disp = FloatMap::new(w, h, left)?;
     ensure_out_dir(job.out)?;
     let path = |suffix: &str| job.out.join(format!("{}{suffix}", p.stem));
     let mut written = Vec::new();
@@ -341,6 +374,13 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
                     let f = path("_occ.png");
                     io::write_probability_png(&f, &FloatMap::new(w, h, occ.clone())?).map_err(CliError::output)?;
                     written.push(format!("{} (occlusion probability x 255)", f.display()));
+                }
+            }
+            OutputKind::Right => {
+                if let Some(right) = &out.disparity_right {
+                    let f = path("_disp_right.pfm");
+                    io::write_pfm_map(&f, &FloatMap::new(w, h, right.clone())?).map_err(CliError::output)?;
+                    written.push(format!("{} (the right view's float disparity, px)", f.display()));
                 }
             }
             OutputKind::Conf => {
@@ -388,7 +428,7 @@ fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
             }
         }
     }
-    Ok(PairReport { width: w, height: h, padded: (wp, hp), auto, build_ms, infer_ms, range, written, warnings })
+    Ok(PairReport { width: w, height: h, padded: (wp, hp), auto, lr: lr_note, build_ms, infer_ms, range, written, warnings })
 }
 
 pub fn run(args: Args) -> CliResult<()> {
@@ -415,6 +455,11 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
         }
     }
     let kinds = output_kinds(args, cfg.refinement)?;
+    if let Some(px) = args.lr_check {
+        if !(px.is_finite() && px > 0.0) {
+            return Err(CliError::usage(format!("--lr-check must be a positive number of pixels, got {px}")));
+        }
+    }
     // every size the pairs have fits the device (memory, texture limits) before any is decoded
     let sizes: BTreeSet<(u32, u32)> = pairs.iter().map(|p| p.size).collect();
     for (w, h) in sizes {
@@ -435,6 +480,7 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
         cam,
         color_range: crange,
         ply: if args.ply_ascii { PlyFormat::Ascii } else { PlyFormat::BinaryLittleEndian },
+        lr_check: args.lr_check,
     };
     let start = Instant::now();
     let many = pairs.len() > 1;
@@ -450,6 +496,10 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
         let build = if r.build_ms >= 1.0 { format!(", graph built in {:.0} ms", r.build_ms) } else { String::new() };
         let range = r.range.map_or("no valid pixel".to_string(), |(lo, hi)| format!("disparity {lo:.2} .. {hi:.2} px"));
         let auto = r.auto.as_ref().map_or(String::new(), |a| format!(", {a}"));
+        let range = match &r.lr {
+            Some(lr) => format!("{range}, {lr}"),
+            None => range,
+        };
         out_line(
             &pb,
             &format!(
