@@ -7,12 +7,13 @@ use std::time::Instant;
 use drnet_wgpu::fusion::rgbd::{RgbdOptions, RgbdSequence};
 use drnet_wgpu::fusion::trajectory::{write_tum, StampedPose, DEFAULT_MAX_DT};
 use drnet_wgpu::fusion::frame::write_preview_png;
+use drnet_wgpu::fusion::volume::{VolumeExtra, VolumeFile};
 use drnet_wgpu::fusion::{DepthFrame, MeshParams, PreviewMode, Volume};
 use drnet_wgpu::io::{self, PlyFormat};
 use serde_json::json;
 
 
-use super::{check_out_file, ensure_out_dir, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
+use super::{check_out_file, ensure_out_dir, mib, note, prepare_out_dir, progress_bar, CliError, CliResult, MemoryTrace};
 
 const ABOUT: &str = "Fuse an RGB-D sequence with known poses into a TSDF volume on the GPU and write its mesh (PLY)";
 
@@ -70,6 +71,15 @@ pub struct Args {
     /// Write the run's figures as JSON
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// Continue integrating into a volume file `--save` wrote (its voxel size, truncation and
+    /// weight cap; its trajectory continues)
+    #[arg(long, value_name = "VOL")]
+    pub load: Option<PathBuf>,
+    /// Write the volume and the trajectory fused into it to a volume file (safetensors) at the end
+    #[arg(long, value_name = "VOL")]
+    pub save: Option<PathBuf>,
+    #[command(flatten)]
+    pub checkpoints: super::CheckpointArgs,
     #[command(flatten)]
     pub device: super::DeviceArgs,
 }
@@ -79,11 +89,31 @@ fn median_ms(v: &[f64]) -> f64 {
     super::median(v)
 }
 
+/// What a checkpoint of a fuse run holds besides the volume and the trajectory: the run it is
+/// of (checked on resume), the frames done and the budget warnings so far.
+fn run_description(args: &Args, seq: &RgbdSequence, picked: &[usize]) -> String {
+    let root = std::fs::canonicalize(&seq.root).unwrap_or_else(|_| seq.root.clone());
+    format!(
+        "fuse {}; {}; camera {:?}, poses {:?}, depth scale {:?}, max dt {}, colour {}, loaded {:?}",
+        root.display(),
+        args.frames.describe(picked),
+        args.camera,
+        args.poses,
+        args.depth_scale,
+        args.max_dt,
+        !args.no_color,
+        args.load
+    )
+}
+
 pub fn run(args: Args) -> CliResult<()> {
-    let params = args.volume.params()?;
     args.frames.check()?;
+    args.checkpoints.check()?;
     if let Some(j) = &args.json {
         check_out_file(j, "--json file")?;
+    }
+    if let Some(f) = &args.save {
+        check_out_file(f, "--save file")?;
     }
     let opts = RgbdOptions {
         camera: args.camera.clone(),
@@ -99,6 +129,36 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     let k = seq.camera.intrinsics;
     prepare_out_dir(&args.out)?;
+    let run_text = run_description(&args, &seq, &picked);
+    // where the volume starts: a checkpoint of this run, a volume file, or empty
+    let ckpt_path = args.checkpoints.path(&args.out);
+    let resumed = match args.checkpoints.to_resume(&args.out) {
+        Some(p) => {
+            let file = VolumeFile::read(&p)?;
+            if file.extra.text.get("run") != Some(&run_text) {
+                return Err(CliError::usage(format!(
+                    "{}: a checkpoint of another run ({}); this run is {run_text}: remove it, or run without --resume",
+                    p.display(),
+                    file.extra.text.get("run").map_or("not a fuse checkpoint", String::as_str)
+                )));
+            }
+            Some(file)
+        }
+        None => None,
+    };
+    let loaded = match (&resumed, &args.load) {
+        (None, Some(p)) => Some(VolumeFile::read(p)?),
+        _ => None,
+    };
+    let params = match resumed.as_ref().or(loaded.as_ref()) {
+        Some(f) => args.volume.params_for(&f.params, &format!("the volume of {}", args.load.as_ref().map_or(ckpt_path.display(), |p| p.display())))?,
+        None => args.volume.params()?,
+    };
+    if let Some(f) = resumed.as_ref().or(loaded.as_ref()) {
+        if f.blocks.len() > params.block_budget as usize {
+            return Err(CliError::usage(format!("--blocks {}: the volume holds {} blocks; give at least that", params.block_budget, f.blocks.len())));
+        }
+    }
     let gpu = args.device.open()?;
     let need = Volume::memory_for(params.block_budget, gpu.limits.max_texture_dimension_3d)?;
     say!("sequence: {} ({} frames, fusing {}; {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1})", seq.root.display(), seq.len(), picked.len(), k.width, k.height, k.fx, k.fy, k.cx, k.cy);
@@ -113,16 +173,30 @@ pub fn run(args: Args) -> CliResult<()> {
         params.block_budget,
         mib(need)
     );
-    let mut volume = Volume::new(gpu.clone(), params)?;
+    let (mut volume, mut fused, done, mut refused, mut warned) = match resumed.as_ref().or(loaded.as_ref()) {
+        Some(f) => {
+            let volume = f.volume(gpu.clone(), Some(params.block_budget))?;
+            let count = |k: &str| f.extra.text.get(k).and_then(|v| v.parse::<usize>().ok()).unwrap_or(0);
+            let done = count("frames_done").min(picked.len());
+            match &resumed {
+                Some(_) => say!("resuming from {}: {done} of {} frames done, {} blocks", ckpt_path.display(), picked.len(), f.blocks.len()),
+                None => say!("loaded {}: {} blocks, {} poses fused before", args.load.as_ref().expect("loaded").display(), f.blocks.len(), f.trajectory.len()),
+            }
+            let resumed = resumed.is_some();
+            (volume, f.trajectory.clone(), if resumed { done } else { 0 }, if resumed { count("refused") } else { 0 }, if resumed { count("warned") } else { 0 })
+        }
+        None => (Volume::new(gpu.clone(), params)?, Vec::new(), 0, 0, 0),
+    };
+    drop((resumed, loaded));
     volume.set_profiling(true);
 
     let pb = progress_bar(picked.len() as u64, "fuse");
+    pb.set_position(done as u64);
     let (mut load_ms, mut frame_ms, mut stage_ms) = (Vec::new(), Vec::new(), Vec::new());
-    let mut fused: Vec<StampedPose> = Vec::new();
-    let (mut refused, mut warned) = (0usize, 0usize);
+    let mut memory = MemoryTrace::default();
     let start = Instant::now();
-    let mut last_pose = None;
-    for (n, &i) in picked.iter().enumerate() {
+    let mut last_pose = fused.last().map(|s| s.pose);
+    for (n, &i) in picked.iter().enumerate().skip(done) {
         let t = Instant::now();
         let f = seq.frame(i)?;
         load_ms.push(t.elapsed().as_secs_f64() * 1e3);
@@ -148,8 +222,17 @@ pub fn run(args: Args) -> CliResult<()> {
         fused.push(StampedPose { timestamp: f.timestamp, pose });
         last_pose = Some(pose);
         let secs = start.elapsed().as_secs_f64();
-        pb.set_message(format!("fuse {:.1} frames/s, {} blocks", (n + 1) as f64 / secs, report.blocks));
+        pb.set_message(format!("fuse {:.1} frames/s, {} blocks", (n + 1 - done) as f64 / secs, report.blocks));
         pb.inc(1);
+        memory.sample(n + 1 - done, picked.len() - done);
+        if args.checkpoints.due(n + 1, picked.len()) {
+            let mut extra = VolumeExtra::default();
+            for (k, v) in [("run", run_text.clone()), ("frames_done", (n + 1).to_string()), ("refused", refused.to_string()), ("warned", warned.to_string())] {
+                extra.text.insert(k.to_string(), v);
+            }
+            ensure_out_dir(ckpt_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")))?;
+            VolumeFile { params, blocks: volume.read_blocks()?, trajectory: fused.clone(), extra }.write(&ckpt_path).map_err(CliError::output)?;
+        }
     }
     pb.finish_and_clear();
     let fuse_secs = start.elapsed().as_secs_f64();
@@ -158,7 +241,7 @@ pub fn run(args: Args) -> CliResult<()> {
     }
 
     // a raycast from the last pose: the preview, and the raycast's time
-    let last_pose = last_pose.expect("at least one frame was fused");
+    let last_pose = last_pose.ok_or_else(|| CliError::failure("no frame was fused"))?;
     let t = Instant::now();
     let maps = volume.raycast(&k, &last_pose)?;
     let raycast_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -176,9 +259,13 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     let traj = args.out.join("trajectory.txt");
     write_tum(&traj, &fused).map_err(CliError::output)?;
+    if let Some(path) = &args.save {
+        volume.save(path, &fused).map_err(CliError::output)?;
+        say!("saved the volume ({} blocks, {} poses) to {}", volume.block_count(), fused.len(), path.display());
+    }
 
     let stats = volume.stats();
-    let frames = fused.len();
+    let frames = picked.len() - done;
     let fps = frames as f64 / fuse_secs;
     let med = |k: usize| median_ms(&stage_ms.iter().map(|s| s[k]).collect::<Vec<_>>());
     say!();
@@ -200,6 +287,9 @@ pub fn run(args: Args) -> CliResult<()> {
         mib(stats.table_bytes),
         mib(stats.frame_bytes)
     );
+    if let Some(line) = memory.line() {
+        say!("{line}");
+    }
     say!("mesh: {} vertices, {} triangles", mesh.vertex_count(), mesh.triangle_count());
     say!("wrote {}, {}, {}", mesh_path.display(), preview.display(), traj.display());
     if let Some(path) = &args.json {
@@ -235,7 +325,7 @@ pub fn run(args: Args) -> CliResult<()> {
             "mesh_marching_cubes_ms": mesh_s * 1e3,
             "frames_per_s": fps,
             "blocks": {"allocated": stats.blocks, "budget": stats.block_budget, "not_allocated": refused},
-            "memory": {"volume_bytes": stats.voxel_bytes + stats.table_bytes, "device_peak_bytes": stats.total_bytes()},
+            "memory": {"volume_bytes": stats.voxel_bytes + stats.table_bytes, "device_peak_bytes": stats.total_bytes(), "live_texture_bytes": drnet_wgpu::gpu::tensor::live_texture_bytes(), "host_rss": memory.json()},
             "mesh": {"path": mesh_path.display().to_string(), "vertices": mesh.vertex_count(), "triangles": mesh.triangle_count()},
         });
         let text = serde_json::to_string_pretty(&j).map_err(|e| CliError::failure(e.to_string()))?;

@@ -148,27 +148,28 @@ pub struct AnswerArgs {
     pub max_memory: Option<u64>,
 }
 
-/// The TSDF volume's flags (`fuse` and `reconstruct` take the same).
+/// The TSDF volume's flags (`fuse` and `reconstruct` take the same). The values are options so
+/// that a volume loaded from a file (`fuse --load`) keeps its own where a flag is not given.
 #[derive(clap::Args, Debug, Clone)]
 pub struct VolumeArgs {
-    /// Voxel edge, metres
-    #[arg(long, value_name = "M", default_value_t = 0.01)]
-    pub voxel: f32,
+    /// Voxel edge, metres [default: 0.01]
+    #[arg(long, value_name = "M")]
+    pub voxel: Option<f32>,
     /// Truncation distance mu, metres [default: 4 voxels]
     #[arg(long, value_name = "M")]
     pub truncation: Option<f32>,
-    /// Depths under this (metres) are not fused
-    #[arg(long, value_name = "M", default_value_t = 0.1)]
-    pub depth_min: f32,
-    /// Depths over this (metres) are not fused; also the raycast's range
-    #[arg(long, value_name = "M", default_value_t = 4.0)]
-    pub depth_max: f32,
-    /// The running weight's cap (the model can still change after this many observations)
-    #[arg(long, value_name = "W", default_value_t = 64.0)]
-    pub weight_cap: f32,
-    /// Most blocks of 8^3 voxels the volume holds (bounds its memory)
-    #[arg(long, value_name = "N", default_value_t = 65536)]
-    pub blocks: u32,
+    /// Depths under this (metres) are not fused [default: 0.1]
+    #[arg(long, value_name = "M")]
+    pub depth_min: Option<f32>,
+    /// Depths over this (metres) are not fused; also the raycast's range [default: 4]
+    #[arg(long, value_name = "M")]
+    pub depth_max: Option<f32>,
+    /// The running weight's cap (the model can still change after this many observations) [default: 64]
+    #[arg(long, value_name = "W")]
+    pub weight_cap: Option<f32>,
+    /// Most blocks of 8^3 voxels the volume holds (bounds its memory) [default: 65536]
+    #[arg(long, value_name = "N")]
+    pub blocks: Option<u32>,
     /// Voxels with a weight under this are not meshed
     #[arg(long, value_name = "W", default_value_t = 0.0)]
     pub min_weight: f32,
@@ -177,14 +178,39 @@ pub struct VolumeArgs {
 impl VolumeArgs {
     /// The volume's parameters, checked (bad values are usage errors).
     pub fn params(&self) -> CliResult<TsdfParams> {
+        let voxel = self.voxel.unwrap_or(0.01);
+        let d = TsdfParams::default();
         let p = TsdfParams {
-            voxel_size: self.voxel,
-            truncation: self.truncation.unwrap_or(4.0 * self.voxel),
-            depth_min: self.depth_min,
-            depth_max: self.depth_max,
-            weight_cap: self.weight_cap,
-            block_budget: self.blocks,
+            voxel_size: voxel,
+            truncation: self.truncation.unwrap_or(4.0 * voxel),
+            depth_min: self.depth_min.unwrap_or(d.depth_min),
+            depth_max: self.depth_max.unwrap_or(d.depth_max),
+            weight_cap: self.weight_cap.unwrap_or(d.weight_cap),
+            block_budget: self.blocks.unwrap_or(d.block_budget),
         };
+        self.check(p)
+    }
+
+    /// The parameters of a volume loaded from `file` (named `what` in messages): the file's,
+    /// with the depth range and the block budget the flags give; a voxel size, truncation or
+    /// weight cap given that differs from the file's is a usage error (they are the stored
+    /// field's meaning).
+    pub fn params_for(&self, file: &TsdfParams, what: &str) -> CliResult<TsdfParams> {
+        for (flag, given, stored) in [("--voxel", self.voxel, file.voxel_size), ("--truncation", self.truncation, file.truncation), ("--weight-cap", self.weight_cap, file.weight_cap)] {
+            if let Some(v) = given.filter(|&v| v != stored) {
+                return Err(CliError::usage(format!("{flag} {v}: {what} was made with {flag} {stored}, which it keeps (leave the flag out)")));
+            }
+        }
+        let p = TsdfParams {
+            depth_min: self.depth_min.unwrap_or(file.depth_min),
+            depth_max: self.depth_max.unwrap_or(file.depth_max),
+            block_budget: self.blocks.unwrap_or(file.block_budget),
+            ..*file
+        };
+        self.check(p)
+    }
+
+    fn check(&self, p: TsdfParams) -> CliResult<TsdfParams> {
         p.validate().map_err(|e| CliError::usage(e.to_string()))?;
         if !(self.min_weight.is_finite() && self.min_weight >= 0.0) {
             return Err(CliError::usage(format!("--min-weight {}: need a weight >= 0", self.min_weight)));
@@ -196,6 +222,9 @@ impl VolumeArgs {
 /// Which frames of a sequence a command uses (`fuse` and `reconstruct` take the same).
 #[derive(clap::Args, Debug, Clone)]
 pub struct FrameArgs {
+    /// Start at frame N (0 is the first)
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub start: usize,
     /// Use every N-th frame
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub every: usize,
@@ -215,7 +244,108 @@ impl FrameArgs {
 
     /// The indices of the frames used, of `n`.
     pub fn pick(&self, n: usize) -> Vec<usize> {
-        (0..n).step_by(self.every.max(1)).take(self.limit.unwrap_or(usize::MAX)).collect()
+        (self.start.min(n)..n).step_by(self.every.max(1)).take(self.limit.unwrap_or(usize::MAX)).collect()
+    }
+
+    /// The frames used, for a checkpoint's record of its run.
+    pub fn describe(&self, picked: &[usize]) -> String {
+        format!("frames {} from {} every {} ({:?} .. {:?})", picked.len(), self.start, self.every, picked.first(), picked.last())
+    }
+}
+
+/// Checkpoints of a long run (`fuse` and `reconstruct` take the same).
+#[derive(clap::Args, Debug, Clone)]
+pub struct CheckpointArgs {
+    /// Every N frames, save the run so far (volume, trajectory, frames) to the checkpoint file,
+    /// atomically: a run stopped at any moment (killed, the machine lost) continues from there
+    /// with --resume
+    #[arg(long, value_name = "N")]
+    pub checkpoint_every: Option<usize>,
+    /// Continue the run from the checkpoint file when there is one (the same command and flags;
+    /// a checkpoint of another run is an error), else start it
+    #[arg(long)]
+    pub resume: bool,
+    /// The checkpoint file [default: OUT/checkpoint.safetensors]
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+}
+
+impl CheckpointArgs {
+    pub fn check(&self) -> CliResult<()> {
+        if self.checkpoint_every == Some(0) {
+            return Err(CliError::usage("--checkpoint-every must be at least 1"));
+        }
+        if let Some(f) = &self.checkpoint {
+            check_out_file(f, "--checkpoint file")?;
+        }
+        Ok(())
+    }
+
+    /// The checkpoint file of a run writing into `out`.
+    pub fn path(&self, out: &Path) -> PathBuf {
+        self.checkpoint.clone().unwrap_or_else(|| out.join("checkpoint.safetensors"))
+    }
+
+    /// Whether a checkpoint is due after `done` frames of `total`.
+    pub fn due(&self, done: usize, total: usize) -> bool {
+        self.checkpoint_every.is_some_and(|n| done % n == 0 && done < total)
+    }
+
+    /// The checkpoint to resume from: `None` without --resume or when there is none yet.
+    pub fn to_resume(&self, out: &Path) -> Option<PathBuf> {
+        let p = self.path(out);
+        (self.resume && p.exists()).then_some(p)
+    }
+}
+
+/// Host memory over a long run: this process's resident memory sampled after each frame.
+#[derive(Debug, Default)]
+pub struct MemoryTrace {
+    /// (frame count, bytes) at the first frame, then at each of about 20 points of the run.
+    pub samples: Vec<(usize, u64)>,
+    /// After the warm-up (a tenth of the run, at most 100 frames): (frame count, bytes).
+    pub warm: Option<(usize, u64)>,
+    pub max_after_warm: u64,
+    pub last: u64,
+}
+
+impl MemoryTrace {
+    /// Records the resident memory after `done` frames of `total`.
+    pub fn sample(&mut self, done: usize, total: usize) {
+        let Some(b) = drnet_wgpu::gpu::memory::host_rss_bytes() else { return };
+        let warm_at = (total / 10).clamp(1, 100);
+        if done == warm_at || (self.warm.is_none() && done > warm_at) {
+            self.warm = Some((done, b));
+        }
+        if self.warm.is_some() {
+            self.max_after_warm = self.max_after_warm.max(b);
+        }
+        if self.samples.is_empty() || done % (total / 20).max(1) == 0 || done == total {
+            self.samples.push((done, b));
+        }
+        self.last = b;
+    }
+
+    /// One line for the run's figures, when there were samples.
+    pub fn line(&self) -> Option<String> {
+        let (w, b) = self.warm?;
+        Some(format!(
+            "host memory (resident): {} after {w} frames (warm-up), at most {} after it, {} at the end ({:+.1} MiB)",
+            mib(b),
+            mib(self.max_after_warm),
+            mib(self.last),
+            (self.last as f64 - b as f64) / 1048576.0
+        ))
+    }
+
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "warm_frames": self.warm.map(|w| w.0),
+            "warm_bytes": self.warm.map(|w| w.1),
+            "max_after_warm_bytes": self.max_after_warm,
+            "end_bytes": self.last,
+            "samples": self.samples.iter().map(|&(f, b)| serde_json::json!([f, b])).collect::<Vec<_>>(),
+        })
     }
 }
 

@@ -14,7 +14,7 @@ use drnet_wgpu::io::{self, FloatMap, PlyFormat};
 use drnet_wgpu::{Engine, Gpu};
 use serde_json::json;
 
-use super::{answer_desc, check_out_file, ensure_out_dir, mib, note, prepare_out_dir, progress_bar, CliError, CliResult};
+use super::{answer_desc, check_out_file, ensure_out_dir, mib, note, prepare_out_dir, progress_bar, CliError, CliResult, MemoryTrace};
 
 const ABOUT: &str = "Reconstruct a stereo video (or an RGB-D sequence) into a mesh and a camera trajectory: network depth, ICP tracking, TSDF fusion on the GPU";
 
@@ -112,6 +112,8 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
     #[command(flatten)]
+    pub checkpoints: super::CheckpointArgs,
+    #[command(flatten)]
     pub engine: super::EngineArgs,
 }
 
@@ -154,6 +156,7 @@ impl Args {
 
     fn check(&self) -> CliResult<()> {
         self.frames.check()?;
+        self.checkpoints.check()?;
         if !(0.0..=1.0).contains(&self.occlusion_threshold) {
             return Err(CliError::usage(format!("--occlusion-threshold {}: need a probability in [0, 1]", self.occlusion_threshold)));
         }
@@ -212,16 +215,33 @@ pub fn run(args: Args) -> CliResult<()> {
     if engine.as_ref().is_some_and(|e| !e.config().refinement) && !(args.no_occlusion_mask && args.no_occlusion_weight) {
         say!("note: the model has no refinement, so no occlusion map: fusing without the occlusion mask and weight");
     }
-    let mut rec = Reconstruction::new(gpu.clone(), &input.intrinsics(), params)?;
-    rec.set_timing(true);
     let poses = if args.use_poses { Poses::Given } else { Poses::Track };
+    let run_text = run_description(&args, &input, &picked, poses);
+    let ckpt_path = args.checkpoints.path(&args.out);
+    let mut rec = match args.checkpoints.to_resume(&args.out) {
+        Some(p) => {
+            let (rec, run) = Reconstruction::resume(gpu.clone(), &input.intrinsics(), params, &p)?;
+            if run != run_text {
+                return Err(CliError::usage(format!("{}: a checkpoint of another run ({run}); this run is {run_text}: remove it, or run without --resume", p.display())));
+            }
+            rec
+        }
+        None => Reconstruction::new(gpu.clone(), &input.intrinsics(), params)?,
+    };
+    rec.set_timing(true);
     print_setup(&input, picked.len(), &params, &gpu, poses, gt.is_empty());
+    let done = rec.frames().len().min(picked.len());
+    if done > 0 {
+        say!("resuming from {}: {done} of {} frames done, {} fused, {} blocks", ckpt_path.display(), picked.len(), rec.trajectory().len(), rec.volume().block_count());
+    }
 
     let k = input.intrinsics();
     let pb = progress_bar(picked.len() as u64, "reconstruct");
+    pb.set_position(done as u64);
     let (mut warned, mut skipped) = (0usize, 0usize);
+    let mut memory = MemoryTrace::default();
     let start = Instant::now();
-    rec.run(engine.as_ref(), &input, &picked, poses, |rec, out| -> CliResult<()> {
+    rec.run(engine.as_ref(), &input, &picked[done..], poses, |rec, out| -> CliResult<()> {
         let (i, name) = (picked[out.index], input.name(picked[out.index]));
         if args.save_depth {
             let d = rec.stereo().read_f32(&rec.stereo().depth)?;
@@ -246,12 +266,36 @@ pub fn run(args: Args) -> CliResult<()> {
             (None, _) => "given pose".to_string(),
         };
         let secs = start.elapsed().as_secs_f64();
-        pb.set_message(format!("{:.2} frames/s, {state}", (out.index + 1) as f64 / secs));
+        pb.set_message(format!("{:.2} frames/s, {state}", (out.index + 1 - done) as f64 / secs));
         pb.inc(1);
+        memory.sample(out.index + 1 - done, picked.len() - done);
+        if args.checkpoints.due(out.index + 1, picked.len()) {
+            ensure_out_dir(ckpt_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")))?;
+            rec.save(&ckpt_path, &run_text).map_err(CliError::output)?;
+        }
         Ok(())
     })?;
     pb.finish_and_clear();
-    write_results(&args, &input, &picked, &rec, &gt, start.elapsed().as_secs_f64())
+    write_results(&args, &input, &picked, &rec, &gt, start.elapsed().as_secs_f64(), done, &memory)
+}
+
+/// The run a checkpoint is of (checked on resume): the sequence, the frames, how poses and
+/// depth are read. The reconstruction's own parameters are checked by
+/// [`Reconstruction::resume`].
+fn run_description(args: &Args, input: &Input, picked: &[usize], poses: Poses) -> String {
+    let root = std::fs::canonicalize(input.root()).unwrap_or_else(|_| input.root().to_path_buf());
+    format!(
+        "reconstruct {}{}; {}; {poses:?}; camera {:?}, poses {:?}, depth scale {:?}, max dt {}, weights {:?}, {:?}",
+        if args.rgbd { "--rgbd " } else { "" },
+        root.display(),
+        args.frames.describe(picked),
+        args.camera,
+        args.poses,
+        args.depth_scale,
+        args.max_dt,
+        args.engine.weights,
+        args.engine.answer
+    )
 }
 
 /// What the run is about to do: the sequence, the stereo rule, the adapter, the volume, the poses.
@@ -291,8 +335,9 @@ fn print_setup(input: &Input, picked: usize, params: &ReconstructionParams, gpu:
 }
 
 /// Writes the preview, the mesh and the trajectory, prints the figures and writes them as JSON.
-fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruction, gt: &[StampedPose], secs: f64) -> CliResult<()> {
+fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruction, gt: &[StampedPose], secs: f64, resumed: usize, memory: &MemoryTrace) -> CliResult<()> {
     let frames = rec.frames();
+    let run_frames = frames.len() - resumed;
     let fused = frames.iter().filter(|f| f.fused()).count();
     let skipped = frames.len() - fused;
     rec.pose().ok_or_else(|| CliError::failure("no frame was fused"))?;
@@ -315,7 +360,7 @@ fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruct
 
     let med = |f: fn(&StageMs) -> f64| stage_median(frames, f);
     say!();
-    say!("{} frames: {fused} fused, {skipped} skipped (not tracked), in {secs:.2} s ({:.3} frames/s)", frames.len(), frames.len() as f64 / secs);
+    say!("{} frames: {fused} fused, {skipped} skipped (not tracked), in {secs:.2} s ({:.3} frames/s{})", frames.len(), run_frames as f64 / secs, if resumed > 0 { format!(" over the {run_frames} after the checkpoint") } else { String::new() });
     say!("  load a pair / frame        {:>10.2} ms median", med(|s| s.load));
     if input.stereo_camera().is_some() {
         say!("  network                    {:>10.2} ms", med(|s| s.network));
@@ -332,6 +377,9 @@ fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruct
     }
     let stats = rec.volume().stats();
     say!("volume: {} of {} blocks, device memory {} (reconstruction {})", stats.blocks, stats.block_budget, mib(stats.total_bytes()), mib(rec.device_bytes()));
+    if let Some(line) = memory.line() {
+        say!("{line}");
+    }
     say!("mesh: {} vertices, {} triangles", mesh.vertex_count(), mesh.triangle_count());
     say!("wrote {}, {}, {}", mesh_path.display(), traj_path.display(), preview.display());
     if let Some(path) = &args.json {
@@ -371,12 +419,13 @@ fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruct
                 "integrate": med(|s| s.integrate),
                 "raycast": med(|s| s.raycast),
             },
-            "frames_per_s": frames.len() as f64 / secs,
+            "frames_per_s": run_frames as f64 / secs,
+            "resumed_after": resumed,
             "mesh_ms": mesh_ms,
             "ate": ate,
             "mesh": {"path": mesh_path.display().to_string(), "vertices": mesh.vertex_count(), "triangles": mesh.triangle_count()},
             "trajectory": traj_path.display().to_string(),
-            "memory": {"device_bytes": rec.device_bytes(), "blocks": stats.blocks},
+            "memory": {"device_bytes": rec.device_bytes(), "blocks": stats.blocks, "live_texture_bytes": drnet_wgpu::gpu::tensor::live_texture_bytes(), "host_rss": memory.json()},
         });
         let text = serde_json::to_string_pretty(&j).map_err(|e| CliError::failure(e.to_string()))?;
         io::write_bytes_atomic(path, text.as_bytes()).map_err(CliError::output)?;

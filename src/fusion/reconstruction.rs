@@ -52,7 +52,7 @@ use crate::fusion::stereo::StereoDepth;
 use crate::fusion::tracking::{ModelMaps, Tracker};
 use crate::fusion::trajectory::{ate, Ate, StampedPose};
 use crate::fusion::tsdf::TsdfParams;
-use crate::fusion::volume::{DeviceFrame, FrameReport, RaycastView, Volume};
+use crate::fusion::volume::{DeviceFrame, FrameReport, RaycastView, Volume, VolumeExtra, VolumeFile};
 use crate::io::Mesh;
 use crate::gpu::Gpu;
 use crate::io::RgbImage;
@@ -330,7 +330,8 @@ impl Reconstruction {
         Ok(out)
     }
 
-    /// Reconstructs the frames `frames` of `input` in order, at the poses `poses` says,
+    /// Reconstructs the frames `frames` of `input` in order, at the poses `poses` says (the
+    /// first frame of the reconstruction, not of each call, starts tracking at its pose),
     /// calling `each` with this reconstruction and the frame's outcome after each frame (for
     /// progress, notes, or writing the frame's depth); an error of `each` (of the caller's error
     /// type) stops the run. A frame that fails to track is skipped (its outcome says why) and the
@@ -348,10 +349,10 @@ impl Reconstruction {
                 return Err(Error::InvalidArgument(format!("{}: frame {i} has no pose to fuse at", input.root().display())).into());
             }
         }
-        for (n, &i) in frames.iter().enumerate() {
+        for &i in frames {
             let pose = match poses {
                 Poses::Given => input.pose(i),
-                Poses::Track if n == 0 => input.pose(i),
+                Poses::Track if self.frames.is_empty() => input.pose(i),
                 Poses::Track => None,
             };
             let out = self.add_input_frame(engine, input, i, pose)?;
@@ -475,6 +476,55 @@ impl Reconstruction {
         Ok(out)
     }
 
+    /// Writes the reconstruction so far to a volume file at `path` (atomically): the volume,
+    /// the trajectory, every frame's outcome (table `extra.frames`), the intrinsics and
+    /// parameters (`extra.reconstruction`, checked by [`Reconstruction::resume`]) and the
+    /// caller's `run` (a description of the run, given back on resume). Blocks for the read
+    /// back.
+    pub fn save(&self, path: &std::path::Path, run: &str) -> Result<()> {
+        let mut extra = VolumeExtra::default();
+        extra.text.insert("reconstruction".into(), self.fingerprint());
+        extra.text.insert("run".into(), run.to_string());
+        extra.tables.insert("frames".into(), (FRAME_COLS, self.frames.iter().flat_map(frame_record).collect()));
+        VolumeFile { params: self.params.tsdf, blocks: self.volume.read_blocks()?, trajectory: self.trajectory(), extra }.write(path)
+    }
+
+    /// A reconstruction continued from a file [`Reconstruction::save`] wrote, set up with `k`
+    /// and `params`, which must be those it was saved with (a file of another reconstruction
+    /// is an error naming what differs); and the `run` it was saved with. The next frame given
+    /// is tracked against the model raycast from the last fused pose, as it would have been
+    /// had the reconstruction gone on: the volume is the saved one bit for bit, so the frames
+    /// after it give the same volume, poses and mesh.
+    pub fn resume(gpu: Arc<Gpu>, k: &Intrinsics, params: ReconstructionParams, path: &std::path::Path) -> Result<(Reconstruction, String)> {
+        let file = VolumeFile::read(path)?;
+        let bad = |m: String| Error::Dataset { path: path.to_path_buf(), message: m };
+        let mut rec = Reconstruction::new(gpu.clone(), k, params)?;
+        let saved = file.extra.text.get("reconstruction").ok_or_else(|| bad("a volume file without a reconstruction's state (fuse --save writes volumes, reconstruct --checkpoint-every checkpoints)".into()))?;
+        if *saved != rec.fingerprint() {
+            return Err(bad(format!("the checkpoint is of another reconstruction: {}", differences(saved, &rec.fingerprint()))));
+        }
+        let (cols, table) = file.extra.tables.get("frames").ok_or_else(|| bad("a checkpoint without its frames".into()))?;
+        if *cols != FRAME_COLS {
+            return Err(bad(format!("a checkpoint's frame table has {FRAME_COLS} columns, this one {cols}")));
+        }
+        rec.frames = table.chunks_exact(FRAME_COLS).enumerate().map(|(i, r)| frame_from_record(i, r)).collect::<Option<Vec<_>>>().ok_or_else(|| bad("a frame of the checkpoint's table is not one a reconstruction records".into()))?;
+        if rec.trajectory() != file.trajectory {
+            return Err(bad("the checkpoint's trajectory is not its frames' poses".into()));
+        }
+        rec.volume = file.volume(gpu, None).map_err(|e| e.context(path.display()))?;
+        let mut fused = rec.frames.iter().filter_map(|f| f.pose).rev();
+        (rec.last, rec.before_last) = (fused.next(), fused.next());
+        if let Some(last) = rec.last {
+            rec.volume.raycast_into(&mut rec.view, &last)?;
+        }
+        Ok((rec, file.extra.text.get("run").cloned().unwrap_or_default()))
+    }
+
+    /// What a checkpoint must have been saved with to continue this reconstruction.
+    fn fingerprint(&self) -> String {
+        format!("intrinsics {:?}, {:?}", self.k, self.params)
+    }
+
     /// The model maps raycast from the last fused pose (on the device; the next frame is tracked
     /// against them): bind them, or read them back ([`RaycastView::read`]).
     pub fn preview(&self) -> &RaycastView {
@@ -538,4 +588,105 @@ impl PairTextures {
         }
         Ok(())
     }
+}
+
+/// What differs between two fingerprints (`Debug` forms of the same types): the first few
+/// `name: value` fields that differ, as "saved with X, this one Y".
+fn differences(saved: &str, now: &str) -> String {
+    let fields = |s: &str| -> Vec<String> { s.split([',', '{', '}', '(', ')']).map(|t| t.trim().to_string()).filter(|t| !t.is_empty()).collect() };
+    let (a, b) = (fields(saved), fields(now));
+    let diff: Vec<String> = a.iter().zip(&b).filter(|(x, y)| x != y).take(3).map(|(x, y)| format!("saved with {x}, this one {y}")).collect();
+    if diff.is_empty() || a.len() != b.len() {
+        return format!("saved with {saved}, this one {now}");
+    }
+    diff.join("; ")
+}
+
+/// Columns of a checkpoint's frame table ([`frame_record`]).
+const FRAME_COLS: usize = 54;
+
+/// A pose as 12 values (`[R t]` row-major), NaN for none.
+fn pose_cols(p: Option<Pose>) -> [f64; 12] {
+    match p {
+        Some(p) => {
+            let m = p.matrix();
+            let mut out = [0.0; 12];
+            out.copy_from_slice(&[m[0], m[1], m[2]].concat());
+            out
+        }
+        None => [f64::NAN; 12],
+    }
+}
+
+fn pose_from_cols(c: &[f64]) -> Option<Pose> {
+    let r = |o: usize| [c[o], c[o + 1], c[o + 2]];
+    let p = Pose { r: [r(0), r(4), r(8)], t: [c[3], c[7], c[11]] };
+    p.validate().ok().map(|()| p)
+}
+
+/// A frame's outcome as a checkpoint's row of [`FRAME_COLS`] values: timestamp; fused (0/1)
+/// and its pose (12); tracked (0/1), the tracking's pose (12), failure (kind 0-4 and 4
+/// values), inliers, valid, rmse, iterations; fused (0/1) and the volume's report (8 counts);
+/// the stage times (6 ms) and the device stage times (3 ms, NaN for none). Counts are exact
+/// in f64.
+fn frame_record(f: &FrameOutcome) -> Vec<f64> {
+    let mut r = vec![f.timestamp, f.pose.is_some() as u8 as f64];
+    r.extend(pose_cols(f.pose));
+    r.push(f.tracking.is_some() as u8 as f64);
+    let t = f.tracking;
+    r.extend(pose_cols(t.map(|t| t.pose)));
+    let fail: [f64; 5] = match t.and_then(|t| t.failure) {
+        None => [0.0; 5],
+        Some(TrackFailure::TooFewInliers { level, inliers, needed, valid }) => [1.0, level as f64, inliers as f64, needed as f64, valid as f64],
+        Some(TrackFailure::Degenerate { level, inliers }) => [2.0, level as f64, inliers as f64, 0.0, 0.0],
+        Some(TrackFailure::NonFinite { level }) => [3.0, level as f64, 0.0, 0.0, 0.0],
+        Some(TrackFailure::TooFar { translation_m, rotation_deg }) => [4.0, translation_m, rotation_deg, 0.0, 0.0],
+    };
+    r.extend(fail);
+    r.extend(t.map_or([0.0; 4], |t| [t.inliers as f64, t.valid as f64, t.rmse, t.iterations as f64]));
+    r.push(f.fusion.is_some() as u8 as f64);
+    let u = f.fusion.unwrap_or_default();
+    r.extend([u.touched, u.allocated, u.refused, u.active, u.voxels_updated, u.out_of_range_pixels, u.overflow, u.blocks].map(|v| v as f64));
+    let m = &f.ms;
+    r.extend([m.load, m.network, m.depth, m.tracking, m.integrate, m.raycast]);
+    r.extend(u.stage_ms.unwrap_or([f64::NAN; 3]));
+    debug_assert_eq!(r.len(), FRAME_COLS);
+    r
+}
+
+/// The frame outcome of a checkpoint's row `r` (frame `index`), `None` when the row is not one
+/// [`frame_record`] writes.
+fn frame_from_record(index: usize, r: &[f64]) -> Option<FrameOutcome> {
+    let flag = |v: f64| match v {
+        0.0 => Some(false),
+        1.0 => Some(true),
+        _ => None,
+    };
+    let count = |v: f64| (v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v < 4.3e9).then_some(v as usize);
+    let pose = if flag(r[1])? { Some(pose_from_cols(&r[2..14])?) } else { None };
+    let tracking = if flag(r[14])? {
+        let c = |i: usize| count(r[i]);
+        let failure = match r[27] {
+            0.0 => None,
+            1.0 => Some(TrackFailure::TooFewInliers { level: c(28)?, inliers: c(29)? as u32, needed: c(30)? as u32, valid: c(31)? as u32 }),
+            2.0 => Some(TrackFailure::Degenerate { level: c(28)?, inliers: c(29)? as u32 }),
+            3.0 => Some(TrackFailure::NonFinite { level: c(28)? }),
+            4.0 => Some(TrackFailure::TooFar { translation_m: r[28], rotation_deg: r[29] }),
+            _ => return None,
+        };
+        Some(TrackReport { pose: pose_from_cols(&r[15..27])?, failure, inliers: c(32)? as u32, valid: c(33)? as u32, rmse: r[34], iterations: c(35)? as u32 })
+    } else {
+        None
+    };
+    let fusion = if flag(r[36])? {
+        let c: Vec<usize> = r[37..45].iter().map(|&v| count(v)).collect::<Option<_>>()?;
+        let stage = &r[51..54];
+        let stage_ms = (!stage.iter().any(|v| v.is_nan())).then(|| [stage[0], stage[1], stage[2]]);
+        Some(FrameReport { touched: c[0], allocated: c[1], refused: c[2], active: c[3], voxels_updated: c[4], out_of_range_pixels: c[5], overflow: c[6], blocks: c[7], stage_ms })
+    } else {
+        None
+    };
+    let m = &r[45..51];
+    let ms = StageMs { load: m[0], network: m[1], depth: m[2], tracking: m[3], integrate: m[4], raycast: m[5] };
+    (r[0].is_finite() && pose.is_some() == fusion.is_some()).then_some(FrameOutcome { index, timestamp: r[0], pose, tracking, fusion, ms })
 }

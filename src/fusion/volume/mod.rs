@@ -2,9 +2,9 @@
 //! found through a hash table in storage buffers ([`table`]); per frame one submission
 //! allocates the frame's blocks and integrates them ([`integrate`]), a raycast renders depth /
 //! vertex / normal / colour maps ([`raycast`]), and the blocks read back into host memory give
-//! the mesh ([`readback`]). The arithmetic is the CPU oracle's ([`crate::fusion::reference`],
-//! `docs/fusion.md`), in f32 and in its order; `tests/fusion_gpu.rs` checks every kernel against
-//! it.
+//! the mesh ([`readback`]) and volume files ([`persist`]). The arithmetic is the CPU oracle's
+//! ([`crate::fusion::reference`], `docs/fusion.md`), in f32 and in its order;
+//! `tests/fusion_gpu.rs` checks every kernel against it.
 //!
 //! Each stage's file holds its kernel as the network's ops do theirs: the WGSL's parameters
 //! (`wgsl_struct!`, generated into the shader), its `SHADER` (listed in
@@ -16,6 +16,7 @@
 pub mod atlas;
 pub mod integrate;
 pub mod raycast;
+pub mod persist;
 pub mod readback;
 pub mod storage;
 pub mod table;
@@ -23,10 +24,11 @@ pub mod table;
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::fusion::camera::{Intrinsics, Pose};
 use crate::fusion::frame::{DepthFrame, RaycastMaps};
 use crate::fusion::mesh::{marching_cubes, MeshParams};
+use crate::fusion::trajectory::StampedPose;
 use crate::fusion::tsdf::{AllocationReport, HostVolume, TsdfParams};
 use crate::gpu::buffers::ParamsBuffer;
 use crate::gpu::memory::MemoryNeed;
@@ -36,7 +38,9 @@ use crate::io::Mesh;
 
 pub use atlas::{pack_rgb, unpack_rgb, Atlas, BLOCK_BYTES, VOXEL_BYTES};
 pub use integrate::{DeviceFrame, FrameReport};
+pub use persist::{VolumeExtra, VolumeFile};
 pub use raycast::RaycastView;
+pub use readback::BlockData;
 pub use table::{hash_slot, pack_key, unpack_key, KEY_BIAS, MAX_PROBES};
 
 /// Memory of a volume on the device.
@@ -197,20 +201,66 @@ impl Volume {
         Ok(keys)
     }
 
+    /// The allocated blocks read back as the device stores them ([`BlockData`]: sorted keys,
+    /// tsdf, weight, RGBA8 colour); what [`Volume::to_host`] and [`Volume::save`] are made of.
+    /// Blocks.
+    pub fn read_blocks(&self) -> Result<BlockData> {
+        readback::read_blocks(&self.gpu, &self.storage, &self.block_keys()?)
+    }
+
     /// Reads the volume back into a [`HostVolume`] (same parameters; an unobserved voxel reads
     /// as [`Voxel::EMPTY`](crate::fusion::tsdf::Voxel::EMPTY), colours as the stored 8-bit values
     /// / 255), e.g. for the CPU [`marching_cubes`] or a comparison with the oracle. Blocks.
     pub fn to_host(&self) -> Result<HostVolume> {
-        readback::to_host(&self.gpu, &self.storage, &self.block_keys()?)
+        self.read_blocks()?.to_host(self.storage.params)
+    }
+
+    /// A volume of `params` on `gpu` holding `blocks` exactly as given (its voxels' bits): a
+    /// loaded file, or [`Volume::from_host`]'s. Fails when the blocks are more than the budget
+    /// or outside the key range.
+    pub fn from_blocks(gpu: Arc<Gpu>, params: TsdfParams, blocks: &BlockData) -> Result<Volume> {
+        blocks.check()?;
+        if blocks.len() > params.block_budget as usize {
+            return Err(Error::InvalidArgument(format!(
+                "{} blocks do not fit a block budget of {}: raise the budget to at least {0}",
+                blocks.len(),
+                params.block_budget
+            )));
+        }
+        let mut out = Volume::new(gpu, params)?;
+        // a frame's candidate set takes a quarter of its slots without long probes
+        for chunk in blocks.keys.chunks((out.stage.capacity / 4).max(1) as usize) {
+            let r = out.stage.allocate_blocks(&out.gpu, &out.storage, chunk)?;
+            out.blocks = r.blocks;
+            if r.allocated != chunk.len() || r.overflow > 0 {
+                return Err(Error::Gpu(format!("allocating {} stored blocks: {} allocated, {} refused, {} without a table slot", chunk.len(), r.allocated, r.refused, r.overflow)));
+            }
+        }
+        readback::write_blocks(&out.gpu, &out.storage, &out.block_keys()?, blocks)?;
+        Ok(out)
     }
 
     /// A GPU volume holding `volume`'s blocks and voxels (colours rounded to 8 bits), e.g. an
     /// analytic field written on the CPU, to raycast.
     pub fn from_host(gpu: Arc<Gpu>, volume: &HostVolume) -> Result<Volume> {
-        let mut out = Volume::new(gpu, *volume.params())?;
-        out.allocate_blocks(&volume.block_coords())?;
-        readback::write_host(&out.gpu, &out.storage, &out.block_keys()?, volume)?;
-        Ok(out)
+        Volume::from_blocks(gpu, *volume.params(), &BlockData::from_host(volume))
+    }
+
+    /// Writes the volume and `trajectory` (the poses fused into it, for the record and for
+    /// continuing) to a volume file at `path`, atomically ([`persist`] has the format).
+    /// Blocks.
+    pub fn save(&self, path: &std::path::Path, trajectory: &[StampedPose]) -> Result<()> {
+        VolumeFile { params: self.storage.params, blocks: self.read_blocks()?, trajectory: trajectory.to_vec(), extra: Default::default() }.write(path)
+    }
+
+    /// A volume file read back onto `gpu` ([`Volume::save`]): the volume with the file's
+    /// parameters (its block budget replaced by `budget` when given, which must hold the
+    /// file's blocks) and the trajectory stored with it. A file that is not a volume file, is
+    /// truncated or corrupt (its checksum) is an error naming it.
+    pub fn load(gpu: Arc<Gpu>, path: &std::path::Path, budget: Option<u32>) -> Result<(Volume, Vec<StampedPose>)> {
+        let file = VolumeFile::read(path)?;
+        let volume = file.volume(gpu, budget).map_err(|e| e.context(path.display()))?;
+        Ok((volume, file.trajectory))
     }
 
     /// The mesh of the volume: read back ([`Volume::to_host`]) and meshed by the CPU

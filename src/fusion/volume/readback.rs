@@ -1,10 +1,12 @@
-//! The volume to and from host memory: its blocks read back into a [`HostVolume`] (only the
-//! atlas rows in use), which the CPU marching cubes meshes ([`crate::fusion::Volume::extract_mesh`])
-//! and the tests compare with the oracle; and a [`HostVolume`]'s voxels written into the atlas
-//! (an analytic field, to raycast).
+//! The volume to and from host memory, one way for every use: the allocated blocks' voxels read
+//! back as the device stores them ([`BlockData`]: sorted block keys, tsdf, weight, RGBA8 colour
+//! per voxel), which become a [`HostVolume`] for the CPU marching cubes
+//! ([`crate::fusion::Volume::extract_mesh`]) and the tests' comparisons with the oracle, or a
+//! volume file ([`super::persist`]); and a [`BlockData`] written into a volume's atlas (a
+//! loaded file, or a [`HostVolume`]'s analytic field, to raycast).
 
-use crate::error::Result;
-use crate::fusion::tsdf::{HostVolume, Voxel};
+use crate::error::{Error, Result};
+use crate::fusion::tsdf::{HostVolume, TsdfParams, Voxel, BLOCK_VOXELS};
 use crate::gpu::buffers::read_buffer;
 use crate::gpu::tensor::read_texture;
 use crate::gpu::Gpu;
@@ -12,6 +14,86 @@ use crate::gpu::Gpu;
 use super::atlas::{pack_rgb, unpack_rgb};
 use super::storage::Storage;
 use super::table::unpack_key;
+
+/// A volume's allocated blocks in host memory, bit for bit what the device stores: block `b`
+/// (coordinates `keys[b]`, sorted ascending, distinct) holds voxels `BLOCK_VOXELS * b ..` of
+/// each array, voxel `l` of the block at its local linear index `l.x + 8 (l.y + 8 l.z)`
+/// ([`crate::fusion::tsdf::local_index`]). A voxel never observed holds weight 0, tsdf 0 and
+/// colour 0 (the zero-initialised atlas); colour is RGBA8 with red in the low byte, alpha 255
+/// once a colour was fused into the voxel.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BlockData {
+    pub keys: Vec<[i32; 3]>,
+    pub tsdf: Vec<f32>,
+    pub weight: Vec<f32>,
+    pub color: Vec<u32>,
+}
+
+impl BlockData {
+    /// Blocks held.
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+
+    /// Bytes of voxel payload (12 a voxel).
+    pub fn bytes(&self) -> u64 {
+        12 * (self.keys.len() * BLOCK_VOXELS) as u64
+    }
+
+    /// Checks the arrays' lengths against the keys and that the keys are sorted and distinct.
+    pub fn check(&self) -> Result<()> {
+        let n = self.keys.len() * BLOCK_VOXELS;
+        if self.tsdf.len() != n || self.weight.len() != n || self.color.len() != n {
+            return Err(Error::shape("volume blocks", format!("{} blocks need {n} voxels, found {} / {} / {}", self.keys.len(), self.tsdf.len(), self.weight.len(), self.color.len())));
+        }
+        if let Some(w) = self.keys.windows(2).find(|w| w[0] >= w[1]) {
+            return Err(Error::InvalidArgument(format!("volume blocks: keys not sorted and distinct ({:?} before {:?})", w[0], w[1])));
+        }
+        Ok(())
+    }
+
+    /// A [`HostVolume`]'s blocks as the device would store them (colours rounded to 8 bits;
+    /// unobserved voxels, weight 0, as zeros).
+    pub fn from_host(volume: &HostVolume) -> BlockData {
+        let keys = volume.block_coords();
+        let n = keys.len() * BLOCK_VOXELS;
+        let mut out = BlockData { tsdf: vec![0.0; n], weight: vec![0.0; n], color: vec![0; n], keys };
+        for (b, &k) in out.keys.iter().enumerate() {
+            let block = volume.block(k).expect("a key of the volume");
+            for (i, vox) in block.voxels.iter().enumerate() {
+                if vox.weight > 0.0 {
+                    let j = b * BLOCK_VOXELS + i;
+                    (out.tsdf[j], out.weight[j], out.color[j]) = (vox.tsdf, vox.weight, pack_rgb(vox.color));
+                }
+            }
+        }
+        out
+    }
+
+    /// The blocks as a [`HostVolume`] with `params` (an unobserved voxel reads as
+    /// [`Voxel::EMPTY`], colours as the stored 8-bit values / 255); fails when they are more
+    /// than its budget.
+    pub fn to_host(&self, params: TsdfParams) -> Result<HostVolume> {
+        let mut out = HostVolume::new(params)?;
+        let report = out.allocate_blocks(self.keys.iter().copied());
+        if report.refused > 0 {
+            return Err(Error::InvalidArgument(format!("{} blocks over a budget of {}", self.keys.len(), params.block_budget)));
+        }
+        for (b, &k) in self.keys.iter().enumerate() {
+            let block = out.block_mut(k).expect("allocated above");
+            for (i, vox) in block.voxels.iter_mut().enumerate() {
+                let j = b * BLOCK_VOXELS + i;
+                let w = self.weight[j];
+                *vox = if w > 0.0 { Voxel { tsdf: self.tsdf[j], weight: w, color: unpack_rgb(self.color[j]) } } else { Voxel::EMPTY };
+            }
+        }
+        Ok(out)
+    }
+}
 
 /// The block keys of atlas slots `0 .. slots` (0 where a slot was lost to a full table).
 pub(super) fn block_keys(gpu: &Gpu, st: &Storage, slots: u32) -> Result<Vec<u32>> {
@@ -21,59 +103,61 @@ pub(super) fn block_keys(gpu: &Gpu, st: &Storage, slots: u32) -> Result<Vec<u32>
     Ok(bytemuck::pod_collect_to_vec(&read_buffer(gpu, &st.table.block_keys, 4 * slots as u64)?))
 }
 
-/// The blocks of `keys` (by slot) read back into a [`HostVolume`] (same parameters; an
-/// unobserved voxel reads as [`Voxel::EMPTY`], colours as the stored 8-bit values / 255).
-pub(super) fn to_host(gpu: &Gpu, st: &Storage, keys: &[u32]) -> Result<HostVolume> {
-    let mut out = HostVolume::new(st.params)?;
-    if keys.is_empty() {
+/// The blocks of `keys` (packed, by slot; 0 for a slot without a block) read back, sorted by
+/// their coordinates. The three textures are read one after another, so the host holds one
+/// texture's region in passing besides the result.
+pub(super) fn read_blocks(gpu: &Gpu, st: &Storage, keys: &[u32]) -> Result<BlockData> {
+    let mut order: Vec<(usize, [i32; 3])> = keys.iter().enumerate().filter(|(_, &k)| k != 0).map(|(s, &k)| (s, unpack_key(k))).collect();
+    order.sort_unstable_by_key(|&(_, k)| k);
+    let n = order.len() * BLOCK_VOXELS;
+    let mut out = BlockData { keys: order.iter().map(|&(_, k)| k).collect(), tsdf: Vec::new(), weight: Vec::new(), color: Vec::new() };
+    if order.is_empty() {
         return Ok(out);
     }
     let extent = st.atlas.used_extent(keys.len() as u32);
-    let read = |t: &wgpu::Texture| -> Result<Vec<u32>> { Ok(bytemuck::pod_collect_to_vec(&read_texture(gpu, t, 4, wgpu::Origin3d::ZERO, extent)?)) };
+    let read = |t: &wgpu::Texture| -> Result<Vec<u32>> {
+        let raw: Vec<u32> = bytemuck::pod_collect_to_vec(&read_texture(gpu, t, 4, wgpu::Origin3d::ZERO, extent)?);
+        let mut v = Vec::with_capacity(n);
+        for &(s, _) in &order {
+            v.extend((0..BLOCK_VOXELS).map(|i| raw[st.atlas.texel_index(extent, s as u32, i)]));
+        }
+        Ok(v)
+    };
     let v = &st.voxels;
-    let (tsdf, weight, color) = (read(&v.tsdf)?, read(&v.weight)?, read(&v.color)?);
-    let coords: Vec<[i32; 3]> = keys.iter().filter(|&&k| k != 0).map(|&k| unpack_key(k)).collect();
-    out.allocate_blocks(coords);
-    for (s, &key) in keys.iter().enumerate() {
-        if key == 0 {
-            continue;
-        }
-        let block = out.block_mut(unpack_key(key)).expect("allocated above, under the same budget");
-        for (i, vox) in block.voxels.iter_mut().enumerate() {
-            let t = st.atlas.texel_index(extent, s as u32, i);
-            let w = f32::from_bits(weight[t]);
-            *vox = if w > 0.0 { Voxel { tsdf: f32::from_bits(tsdf[t]), weight: w, color: unpack_rgb(color[t]) } } else { Voxel::EMPTY };
-        }
-    }
+    out.tsdf = read(&v.tsdf)?.into_iter().map(f32::from_bits).collect();
+    out.weight = read(&v.weight)?.into_iter().map(f32::from_bits).collect();
+    out.color = read(&v.color)?;
     Ok(out)
 }
 
-/// Writes `volume`'s voxels (colours rounded to 8 bits) into the atlas slots of `keys` (the
-/// slots its blocks were just allocated in), and waits.
-pub(super) fn write_host(gpu: &Gpu, st: &Storage, keys: &[u32], volume: &HostVolume) -> Result<()> {
+/// Writes `data`'s voxels into the atlas slots of `keys` (packed, by slot: the slots `data`'s
+/// blocks were just allocated in; a slot whose block `data` does not hold is left as it is),
+/// and waits.
+pub(super) fn write_blocks(gpu: &Gpu, st: &Storage, keys: &[u32], data: &BlockData) -> Result<()> {
     if keys.is_empty() {
         return Ok(());
     }
     let extent = st.atlas.used_extent(keys.len() as u32);
-    let n = (extent.width * extent.height * extent.depth_or_array_layers) as usize;
-    let (mut tsdf, mut weight, mut color) = (vec![0u32; n], vec![0u32; n], vec![0u32; n]);
-    for (s, &key) in keys.iter().enumerate() {
-        // a slot lost to a full table holds no block
-        let Some(block) = (key != 0).then(|| volume.block(unpack_key(key))).flatten() else { continue };
-        for (i, vox) in block.voxels.iter().enumerate() {
-            let t = st.atlas.texel_index(extent, s as u32, i);
-            if vox.weight > 0.0 {
-                tsdf[t] = vox.tsdf.to_bits();
-                weight[t] = vox.weight.to_bits();
-                color[t] = pack_rgb(vox.color);
+    let texels = (extent.width * extent.height * extent.depth_or_array_layers) as usize;
+    let slots: Vec<(u32, usize)> = keys
+        .iter()
+        .enumerate()
+        .filter(|(_, &k)| k != 0)
+        .filter_map(|(s, &k)| data.keys.binary_search(&unpack_key(k)).ok().map(|b| (s as u32, b)))
+        .collect();
+    let v = &st.voxels;
+    let tsdf: &[u32] = bytemuck::cast_slice(&data.tsdf);
+    let weight: &[u32] = bytemuck::cast_slice(&data.weight);
+    for (t, src) in [(&v.tsdf, tsdf), (&v.weight, weight), (&v.color, &data.color[..])] {
+        let mut texture = vec![0u32; texels];
+        for &(s, b) in &slots {
+            for i in 0..BLOCK_VOXELS {
+                texture[st.atlas.texel_index(extent, s, i)] = src[b * BLOCK_VOXELS + i];
             }
         }
-    }
-    let v = &st.voxels;
-    for (t, data) in [(&v.tsdf, &tsdf), (&v.weight, &weight), (&v.color, &color)] {
         gpu.queue.write_texture(
             wgpu::TexelCopyTextureInfo { texture: t, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
-            bytemuck::cast_slice(data),
+            bytemuck::cast_slice(&texture),
             wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * extent.width), rows_per_image: Some(extent.height) },
             extent,
         );
