@@ -680,19 +680,26 @@ impl Engine {
         })
     }
 
-    /// Disparity (and occlusion) of a rectified stereo pair of equal size.
+    /// Disparity (and occlusion) of a rectified stereo pair of equal size. Blocks (native
+    /// targets; in a browser use [`Engine::infer_async`]).
     pub fn infer(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions) -> Result<Output> {
+        pollster::block_on(self.infer_async(left, right, opts))
+    }
+
+    /// [`Engine::infer`] without blocking: the results are read back through the event loop
+    /// in a browser (on native targets the future is ready when first polled).
+    pub async fn infer_async(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions) -> Result<Output> {
         if !self.auto_scale {
-            return Ok(self.infer_at(left, right, opts, self.scale, false)?.0);
+            return Ok(self.infer_at(left, right, opts, self.scale, false).await?.0);
         }
         let (h, w) = check_pair(left, right)?;
         let plane = (h * w) as usize;
-        let run = |scale: f32| -> Result<(f32, Output)> {
-            let (out, d3) = self.infer_at(left, right, opts, scale, true)?;
+        let run = async |scale: f32| -> Result<(f32, Output)> {
+            let (out, d3) = self.infer_at(left, right, opts, scale, true).await?;
             let d3 = d3.ok_or_else(|| Error::Gpu("no d3 read back".into()))?;
             Ok((lr_consistency(&d3[..plane], &d3[plane..], w as usize), out))
         };
-        let mut best = run(self.scale)?;
+        let mut best = run(self.scale).await?;
         let top = best.1.range_top();
         let mut trials = vec![(self.scale, best.0)];
         let gopts = self.graph_options_for(opts);
@@ -703,7 +710,7 @@ impl Engine {
             if m * top > self.disparity_limit() || !SCALE_RANGE.contains(&scale) || self.check_need(h, w, gopts, scale, self.freed_for(h, w, gopts, scale)).is_err() {
                 continue;
             }
-            let (lr, out) = run(scale)?;
+            let (lr, out) = run(scale).await?;
             trials.push((scale, lr));
             if lr < best.0 {
                 best = (lr, out);
@@ -727,7 +734,7 @@ impl Engine {
     }
 
     /// [`Engine::infer`] at `scale`, with d3 (both views, at the input size) too when `d3`.
-    fn infer_at(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions, scale: f32, want_d3: bool) -> Result<(Output, Option<Vec<f32>>)> {
+    async fn infer_at(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions, scale: f32, want_d3: bool) -> Result<(Output, Option<Vec<f32>>)> {
         let (h, w) = check_pair(left, right)?;
         let refine = self.net.config.refinement;
         let gopts = self.graph_options_for(opts);
@@ -753,32 +760,38 @@ impl Engine {
         }
         wanted.sort_unstable();
         wanted.dedup();
-        self.with_cached(h, w, gopts, scale, |c| {
+        // the run and the copies of its results, under the graph's lock; then the reads
+        let staged = self.with_cached(h, w, gopts, scale, |c| {
             self.run(c, left, right, &wanted)?;
-            let read = |name: Readout| c.crops[&name].0.read(&self.gpu);
-            let plane = (h * w) as usize;
-            let d3 = if wanted.contains(&d3) { Some(read(d3)?) } else { None };
-            let mut out = Output { width: w, height: h, scale, ..Default::default() };
-            out.disparity = match (answer, &d3) {
-                (Readout::Graph(GraphOutput::Disp3), Some(d3)) => d3[..plane].to_vec(),
-                (name, _) => read(name)?,
-            };
-            if refine {
-                out.occlusion = Some(read(Readout::Graph(GraphOutput::Occlusion))?);
+            wanted.iter().map(|&name| Ok((name, c.crops[&name].0.stage(&self.gpu)?))).collect::<Result<Vec<_>>>()
+        })?;
+        let mut got = BTreeMap::new();
+        for (name, s) in staged {
+            got.insert(name, s.read_async(&self.gpu).await?);
+        }
+        let mut read = |name: Readout| got.remove(&name).ok_or_else(|| Error::Gpu(format!("{name:?} was not read back")));
+        let plane = (h * w) as usize;
+        let d3 = if wanted.contains(&d3) { Some(read(d3)?) } else { None };
+        let mut out = Output { width: w, height: h, scale, ..Default::default() };
+        out.disparity = match (answer, &d3) {
+            (Readout::Graph(GraphOutput::Disp3), Some(d3)) => d3[..plane].to_vec(),
+            (name, _) => read(name)?,
+        };
+        if refine {
+            out.occlusion = Some(read(Readout::Graph(GraphOutput::Occlusion))?);
+        }
+        if let (true, Some(d3)) = (opts.right_disparity, &d3) {
+            out.disparity_right = Some(d3[plane..].to_vec());
+        }
+        if let (true, Some(d3)) = (opts.all_heads, &d3) {
+            for k in [GraphOutput::Disp1, GraphOutput::Disp2] {
+                out.heads.insert(k, read(Readout::Graph(k))?);
             }
-            if opts.confidence {
-                out.confidence = Some(read(Readout::Graph(GraphOutput::Confidence))?[..plane].to_vec());
-            }
-            if let (true, Some(d3)) = (opts.right_disparity, &d3) {
-                out.disparity_right = Some(d3[plane..].to_vec());
-            }
-            if let (true, Some(d3)) = (opts.all_heads, &d3) {
-                for k in [GraphOutput::Disp1, GraphOutput::Disp2] {
-                    out.heads.insert(k, read(Readout::Graph(k))?);
-                }
-                out.heads.insert(GraphOutput::Disp3, d3.clone());
-            }
-            Ok((out, d3.filter(|_| want_d3)))
-        })
+            out.heads.insert(GraphOutput::Disp3, d3.clone());
+        }
+        if opts.confidence {
+            out.confidence = Some(read(Readout::Graph(GraphOutput::Confidence))?[..plane].to_vec());
+        }
+        Ok((out, d3.filter(|_| want_d3)))
     }
 }

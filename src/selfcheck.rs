@@ -19,7 +19,9 @@
 //! Tests build the checks with [`checks`], change an expected value and run them with
 //! [`verify`] to see the mismatch caught.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use web_time::Instant;
 
 use crate::error::{Error, Result};
 use crate::gpu::device::{describe, Gpu};
@@ -64,8 +66,13 @@ impl Gpu {
     /// Runs every kernel the engine uses once on tiny inputs and compares with the CPU's
     /// answers; an [`Error::SelfCheck`] names the adapter, its driver and what differed.
     pub fn self_check(&self) -> Result<Report> {
+        pollster::block_on(self.self_check_async())
+    }
+
+    /// [`Gpu::self_check`] without blocking, as a browser needs.
+    pub async fn self_check_async(&self) -> Result<Report> {
         let t0 = Instant::now();
-        let mut report = verify(self, &checks(self)?)?;
+        let mut report = verify_async(self, &checks(self)?).await?;
         report.elapsed = t0.elapsed();
         Ok(report)
     }
@@ -85,13 +92,18 @@ pub fn checks(gpu: &Gpu) -> Result<Vec<Check>> {
 /// Runs `checks` (all in one submission) and compares every output with its expected
 /// values. Fails with [`Error::SelfCheck`] listing the checks that differ.
 pub fn verify(gpu: &Gpu, checks: &[Check]) -> Result<Report> {
+    pollster::block_on(verify_async(gpu, checks))
+}
+
+/// [`verify`] without blocking.
+pub async fn verify_async(gpu: &Gpu, checks: &[Check]) -> Result<Report> {
     let t0 = Instant::now();
     let ops: Vec<&Op> = checks.iter().map(|c| &c.op).collect();
     run(gpu, &ops)?;
     let mut failed = Vec::new();
     let mut passed = Vec::new();
     for c in checks {
-        let got = c.read(gpu)?;
+        let got = c.read(gpu).await?;
         match c.mismatch(&got) {
             Some((i, g, w, n)) => failed.push(format!(
                 "{}: {n} of {} values wrong, e.g. element {i} is {g} instead of {w}",

@@ -170,10 +170,15 @@ fn new_instance() -> wgpu::Instance {
 }
 
 /// All adapters wgpu can see, best first by the `Auto` ranking (real GPUs first; of the CPU
-/// adapters, the project's lavapipe first: [`crate::gpu::driver`]).
+/// adapters, the project's lavapipe first: [`crate::gpu::driver`]). Blocks (native targets).
 pub fn list_adapters() -> Vec<wgpu::Adapter> {
+    pollster::block_on(list_adapters_async())
+}
+
+/// [`list_adapters`] without blocking: in a browser (wasm32) the one adapter WebGPU gives.
+pub async fn list_adapters_async() -> Vec<wgpu::Adapter> {
     let instance = new_instance();
-    let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+    let mut adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
     adapters.sort_by_key(|a| {
         let i = a.get_info();
         (type_rank(i.device_type), backend_rank(i.backend), !driver::is_project_adapter(&i))
@@ -211,9 +216,15 @@ fn pick(adapters: Vec<wgpu::Adapter>, choice: &AdapterChoice) -> Result<wgpu::Ad
 }
 
 impl Gpu {
-    /// Opens the adapter `opts.adapter` names and creates a device on it.
+    /// Opens the adapter `opts.adapter` names and creates a device on it. Blocks (native
+    /// targets; in a browser use [`Gpu::new_async`]).
     pub fn new(opts: &GpuOptions) -> Result<Gpu> {
-        let mut adapters = list_adapters();
+        pollster::block_on(Self::new_async(opts))
+    }
+
+    /// [`Gpu::new`] without blocking, as a browser needs (wasm32: WebGPU's adapter).
+    pub async fn new_async(opts: &GpuOptions) -> Result<Gpu> {
+        let mut adapters = list_adapters_async().await;
         if let DriverSetup::Refused(why) = driver::setup() {
             return Err(Error::InvalidArgument(why.clone()));
         }
@@ -221,7 +232,7 @@ impl Gpu {
             adapters.retain(|a| !driver::is_project_adapter(&a.get_info()));
         }
         let adapter = pick(adapters, &opts.adapter)?;
-        Self::from_adapter(&adapter, opts)
+        Self::from_adapter_async(&adapter, opts).await
     }
 
     /// The adapter chosen by `DRNET_ADAPTER` (or the best one).
@@ -229,8 +240,17 @@ impl Gpu {
         Self::new(&GpuOptions { adapter: AdapterChoice::from_env(), ..Default::default() })
     }
 
-    /// Creates the engine's device on `adapter`.
+    /// Creates the engine's device on `adapter`. Blocks (native targets).
     pub fn from_adapter(adapter: &wgpu::Adapter, opts: &GpuOptions) -> Result<Gpu> {
+        pollster::block_on(Self::from_adapter_async(adapter, opts))
+    }
+
+    /// [`Gpu::from_adapter`] without blocking. Every limit the adapter offers is requested
+    /// (so a browser's WebGPU gives more than its defaults), after [`check_limits`] has
+    /// refused an adapter below what the kernels need. In a browser no optional feature is
+    /// requested: WGSL there wants an `enable` directive for subgroups and f16 that the
+    /// shaders do not carry, so the kernels take their plain paths.
+    pub async fn from_adapter_async(adapter: &wgpu::Adapter, opts: &GpuOptions) -> Result<Gpu> {
         let info = adapter.get_info();
         let offered = adapter.features();
         let mut want = wgpu::Features::empty();
@@ -244,7 +264,7 @@ impl Gpu {
         if cache_file.is_some() {
             want |= wgpu::Features::PIPELINE_CACHE;
         }
-        if !opts.no_optional_features {
+        if !opts.no_optional_features && !cfg!(target_arch = "wasm32") {
             for f in [
                 wgpu::Features::SHADER_F16,
                 wgpu::Features::SUBGROUP,
@@ -269,15 +289,17 @@ impl Gpu {
             limits.max_buffer_size = limits.max_buffer_size.min(l);
         }
         check_limits(&info, &limits)?;
-        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("drnet-wgpu"),
-            required_features: want,
-            required_limits: limits.clone(),
-            experimental_features: wgpu::ExperimentalFeatures::disabled(),
-            memory_hints: wgpu::MemoryHints::Performance,
-            trace: wgpu::Trace::Off,
-        }))
-        .map_err(|source| Error::RequestDevice { adapter: describe(&info), source })?;
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("drnet-wgpu"),
+                required_features: want,
+                required_limits: limits.clone(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await
+            .map_err(|source| Error::RequestDevice { adapter: describe(&info), source })?;
         let mut gpu = Self::from_device(device, queue, info);
         if let Some(file) = cache_file {
             let data = file.load();
@@ -403,7 +425,19 @@ impl Gpu {
     /// [`Error::Device`] naming `what` ("allocating the graph for 960x544"), so a device that
     /// refuses an allocation is an error value and never a panic. An error `f` returns itself
     /// comes first. The scopes belong to this thread (wgpu's error scopes are thread-local).
+    ///
+    /// In a browser (wasm32) a scope's answer comes only through the event loop, which this
+    /// cannot wait for: there `f` runs with no scope, and what the browser reports reaches
+    /// [`Gpu::check`] (the next [`Gpu::wait`]) through the uncaptured-error handler.
     pub fn scoped<T>(&self, what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        if cfg!(target_arch = "wasm32") {
+            let result = f()?;
+            self.check().map_err(|e| match e {
+                Error::Device { detail, .. } => Error::Device { what: what.to_string(), detail },
+                e => e,
+            })?;
+            return Ok(result);
+        }
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let internal = self.device.push_error_scope(wgpu::ErrorFilter::Internal);
@@ -576,7 +610,15 @@ fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
+/// The largest device-local heap of a Vulkan device, as its driver reports it (none in a
+/// browser).
+#[cfg(target_arch = "wasm32")]
+fn vulkan_device_heap(_device: &wgpu::Device) -> Option<u64> {
+    None
+}
+
 /// The largest device-local heap of a Vulkan device, as its driver reports it.
+#[cfg(not(target_arch = "wasm32"))]
 fn vulkan_device_heap(device: &wgpu::Device) -> Option<u64> {
     // SAFETY: the raw handles are only read (one property query); nothing is destroyed
     unsafe {

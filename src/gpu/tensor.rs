@@ -140,15 +140,25 @@ impl Tensor {
 
     /// Reads the tensor back in (C, D, H, W) order. Blocks.
     pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
-        let texels = self.read_texels(gpu)?;
+        pollster::block_on(self.read_async(gpu))
+    }
+
+    /// [`Tensor::read`] without blocking (see [`map_read_async`]).
+    pub async fn read_async(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        let texels = self.read_texels_async(gpu).await?;
         Ok(from_texels(self.shape, &texels))
     }
 
-    /// Reads every texel back, padding channels included, in layer/row/column order.
+    /// Reads every texel back, padding channels included, in layer/row/column order. Blocks.
     pub fn read_texels(&self, gpu: &Gpu) -> Result<Vec<[f32; 4]>> {
+        pollster::block_on(self.read_texels_async(gpu))
+    }
+
+    /// [`Tensor::read_texels`] without blocking.
+    pub async fn read_texels_async(&self, gpu: &Gpu) -> Result<Vec<[f32; 4]>> {
         let s = self.shape;
         let extent = wgpu::Extent3d { width: s.w, height: s.h, depth_or_array_layers: s.layers() };
-        let bytes = read_texture(gpu, &self.texture, TEXEL_BYTES, wgpu::Origin3d::ZERO, extent)?;
+        let bytes = read_texture_async(gpu, &self.texture, TEXEL_BYTES, wgpu::Origin3d::ZERO, extent).await?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 }
@@ -157,6 +167,11 @@ impl Tensor {
 /// `texel_bytes` bytes back, tightly packed in layer/row/column order. Blocks. Copies go
 /// through staging buffers of at most 64 MiB.
 pub fn read_texture(gpu: &Gpu, texture: &wgpu::Texture, texel_bytes: u32, origin: wgpu::Origin3d, extent: wgpu::Extent3d) -> Result<Vec<u8>> {
+    pollster::block_on(read_texture_async(gpu, texture, texel_bytes, origin, extent))
+}
+
+/// [`read_texture`] without blocking.
+pub async fn read_texture_async(gpu: &Gpu, texture: &wgpu::Texture, texel_bytes: u32, origin: wgpu::Origin3d, extent: wgpu::Extent3d) -> Result<Vec<u8>> {
     let (w, h, layers) = (extent.width, extent.height, extent.depth_or_array_layers);
     let row = w * texel_bytes;
     let padded_row = row.next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
@@ -191,7 +206,7 @@ pub fn read_texture(gpu: &Gpu, texture: &wgpu::Texture, texel_bytes: u32, origin
             wgpu::Extent3d { width: w, height: h, depth_or_array_layers: n },
         );
         gpu.queue.submit([enc.finish()]);
-        let bytes = map_read(gpu, &staging)?;
+        let bytes = map_read_async(gpu, &staging).await?;
         for l in 0..n as usize {
             for y in 0..h as usize {
                 let start = l * layer_bytes as usize + y * padded_row as usize;
@@ -253,21 +268,74 @@ impl Tensor {
 
 /// Maps a MAP_READ buffer and returns its bytes. Blocks.
 pub fn map_read(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
+    pollster::block_on(map_read_async(gpu, buffer))
+}
+
+/// [`map_read`] without blocking: every readback of the engine comes here. On native targets
+/// it waits for the device (the map is answered while it does), so the future is ready at
+/// once; in a browser the map is answered through the event loop, which awaiting it yields to.
+pub async fn map_read_async(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
     let slice = buffer.slice(..);
-    let (tx, rx) = std::sync::mpsc::channel();
-    slice.map_async(wgpu::MapMode::Read, move |r| {
-        let _ = tx.send(r);
-    });
+    let answer = Answer::default();
+    let tx = answer.clone();
+    slice.map_async(wgpu::MapMode::Read, move |r| tx.send(r));
     gpu.wait()?;
-    rx.recv()
-        .map_err(|_| Error::Gpu("buffer mapping was never answered".into()))?
-        .map_err(|e| Error::Gpu(format!("mapping a readback buffer: {e}")))?;
+    // (native: the wait ran the callback, or it never will)
+    #[cfg(not(target_arch = "wasm32"))]
+    let mapped = answer.take().ok_or_else(|| Error::Gpu("buffer mapping was never answered".into()))?;
+    #[cfg(target_arch = "wasm32")]
+    let mapped = answer.await;
+    mapped.map_err(|e| Error::Gpu(format!("mapping a readback buffer: {e}")))?;
     let bytes = slice
         .get_mapped_range()
         .map_err(|e| Error::Gpu(format!("reading a mapped buffer: {e}")))?
         .to_vec();
     buffer.unmap();
     Ok(bytes)
+}
+
+/// A value another callback sends once (the answer of `map_async`), as a future.
+struct Answer<T>(std::sync::Arc<std::sync::Mutex<(Option<T>, Option<std::task::Waker>)>>);
+
+impl<T> Default for Answer<T> {
+    fn default() -> Self {
+        Answer(Default::default())
+    }
+}
+
+impl<T> Clone for Answer<T> {
+    fn clone(&self) -> Self {
+        Answer(self.0.clone())
+    }
+}
+
+impl<T> Answer<T> {
+    #[cfg_attr(target_arch = "wasm32", allow(dead_code))]
+    fn take(&self) -> Option<T> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner()).0.take()
+    }
+
+    fn send(&self, value: T) {
+        let mut s = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        s.0 = Some(value);
+        if let Some(w) = s.1.take() {
+            w.wake();
+        }
+    }
+}
+
+impl<T> std::future::Future for Answer<T> {
+    type Output = T;
+    fn poll(self: std::pin::Pin<&mut Self>, cx: &mut std::task::Context<'_>) -> std::task::Poll<T> {
+        let mut s = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        match s.0.take() {
+            Some(v) => std::task::Poll::Ready(v),
+            None => {
+                s.1 = Some(cx.waker().clone());
+                std::task::Poll::Pending
+            }
+        }
+    }
 }
 
 fn extent(s: Shape) -> wgpu::Extent3d {

@@ -138,12 +138,7 @@ pub fn image_size(path: impl AsRef<Path>) -> Result<(u32, u32)> {
 pub(crate) fn open_image(path: &Path) -> Result<DynamicImage> {
     image_size(path)?;
     let mut reader = reader(path)?;
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(MAX_IMAGE_SIDE);
-    limits.max_image_height = Some(MAX_IMAGE_SIDE);
-    // 16-bit RGBA, the widest format these files hold
-    limits.max_alloc = Some(MAX_IMAGE_PIXELS * 8);
-    reader.limits(limits);
+    reader.limits(decode_limits());
     reader.decode().map_err(|e| Error::Image {
         path: path.to_path_buf(),
         message: format!("cannot decode image: {e}"),
@@ -155,8 +150,40 @@ pub(crate) fn open_image(path: &Path) -> Result<DynamicImage> {
 /// values / 65535). A missing or unreadable file is [`Error::Io`]; a file that is not a
 /// decodable image is [`Error::Image`]; both name the path.
 pub fn load_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
-    let path = path.as_ref();
-    let img = open_image(path)?;
+    Ok(to_rgb(&open_image(path.as_ref())?))
+}
+
+/// [`load_rgb`] of a file's bytes already in memory (a browser's file), under the same size
+/// limits; `name` stands for the path in errors.
+pub fn decode_rgb(name: &str, bytes: &[u8]) -> Result<RgbImage> {
+    let path = Path::new(name);
+    let bad = |message: String| Error::Image { path: path.to_path_buf(), message };
+    let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    if reader.format().is_none() {
+        return Err(bad("not a PNG or JPEG image (unrecognised file contents)".into()));
+    }
+    let (w, h) = reader.into_dimensions().map_err(|e| bad(format!("cannot read image header: {e}")))?;
+    check_image_size(path, w, h)?;
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    reader.limits(decode_limits());
+    Ok(to_rgb(&reader.decode().map_err(|e| bad(format!("cannot decode image: {e}")))?))
+}
+
+/// The decoder's limits: the image size limits, in case a header is not what the decoder
+/// then reads.
+fn decode_limits() -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    // 16-bit RGBA, the widest format these files hold
+    limits.max_alloc = Some(MAX_IMAGE_PIXELS * 8);
+    limits
+}
+
+/// A decoded image as [`load_rgb`] returns it.
+fn to_rgb(img: &DynamicImage) -> RgbImage {
     let (width, height) = (img.width() as usize, img.height() as usize);
     let n = width * height;
     let mut data = Vec::with_capacity(n * 3);
@@ -173,7 +200,7 @@ pub fn load_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
     let s8 = |v: u8| v as f32 / 255.0;
     let s16 = |v: u16| v as f32 / 65535.0;
     let sf = |v: f32| v;
-    match &img {
+    match img {
         DynamicImage::ImageLuma8(b) => push(&mut data, b.as_raw(), 1, s8),
         DynamicImage::ImageLumaA8(b) => push(&mut data, b.as_raw(), 2, s8),
         DynamicImage::ImageRgb8(b) => push(&mut data, b.as_raw(), 3, s8),
@@ -187,7 +214,7 @@ pub fn load_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
         other => push(&mut data, other.to_rgb32f().as_raw(), 3, sf),
     }
     debug_assert_eq!(data.len(), n * 3);
-    Ok(RgbImage { width, height, data })
+    RgbImage { width, height, data }
 }
 
 /// Loads a single-channel 8-bit image (for example a Middlebury / ETH3D `mask0nocc.png`):

@@ -25,7 +25,7 @@ pub use self::disparity::{
     write_pfm_map, write_point_cloud_ply, write_rgb8_png, Camera, FloatMap, PfmImage, PlyFormat, TURBO,
 };
 pub use self::mesh::Mesh;
-pub use self::image::{check_image_size, check_same_size, image_size, load_gray8, load_rgb, RgbImage, MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE};
+pub use self::image::{check_image_size, check_same_size, decode_rgb, image_size, load_gray8, load_rgb, RgbImage, MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE};
 pub use self::ply::{parse_ply, read_ply, write_mesh_ply, write_points_ply};
 
 use crate::error::{Error, Result};

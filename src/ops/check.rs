@@ -14,13 +14,17 @@ use crate::spec::ConvWeights;
 
 /// Where a check's kernel writes: something the check reads back.
 pub trait CheckOutput {
-    /// The values the check compares, in (C, D, H, W) order.
-    fn values(&self, gpu: &Gpu) -> Result<Vec<f32>>;
+    /// The values the check compares, in (C, D, H, W) order (a future: in a browser the
+    /// readback is awaited, [`crate::gpu::tensor::map_read_async`]).
+    fn values<'a>(&'a self, gpu: &'a Gpu) -> Values<'a>;
 }
 
+/// What [`CheckOutput::values`] returns.
+pub type Values<'a> = std::pin::Pin<Box<dyn std::future::Future<Output = Result<Vec<f32>>> + 'a>>;
+
 impl CheckOutput for Tensor {
-    fn values(&self, gpu: &Gpu) -> Result<Vec<f32>> {
-        self.read(gpu)
+    fn values<'a>(&'a self, gpu: &'a Gpu) -> Values<'a> {
+        Box::pin(self.read_async(gpu))
     }
 }
 
@@ -32,8 +36,8 @@ pub struct TopLeft {
 }
 
 impl CheckOutput for TopLeft {
-    fn values(&self, gpu: &Gpu) -> Result<Vec<f32>> {
-        Ok(reference::image::crop(&self.tensor.read(gpu)?, self.tensor.shape, self.h, self.w))
+    fn values<'a>(&'a self, gpu: &'a Gpu) -> Values<'a> {
+        Box::pin(async move { Ok(reference::image::crop(&self.tensor.read_async(gpu).await?, self.tensor.shape, self.h, self.w)) })
     }
 }
 
@@ -69,8 +73,8 @@ impl Check {
     }
 
     /// The output as the check compares it.
-    pub(crate) fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
-        self.out.values(gpu)
+    pub(crate) async fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        self.out.values(gpu).await
     }
 
     /// The first element of `got` that differs from `want`, if more than `allowed_off` of them

@@ -12,8 +12,8 @@ use crate::gpu::Gpu;
 use crate::error::{Error, Result};
 use crate::gpu::kernel::{groups, Dispatch, Op};
 use crate::gpu::tensor::{check_output, Chans};
-use crate::gpu::tensor::{map_read, Shape, View};
-use crate::ops::check::{poisoned, seeded, upload, Check, CheckOutput};
+use crate::gpu::tensor::{map_read_async, Shape, View};
+use crate::ops::check::{poisoned, seeded, upload, Check, CheckOutput, Values};
 use crate::ops::node::OpDecl;
 use crate::reference;
 pub use crate::spec::image::{padded_size, IMAGENET_MEAN, IMAGENET_STD, PAD_MULTIPLE};
@@ -233,6 +233,17 @@ impl CropOutput {
 
     /// Reads the values back in (C, h, w) order. Blocks.
     pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        pollster::block_on(self.read_async(gpu))
+    }
+
+    /// [`CropOutput::read`] without blocking (see [`crate::gpu::tensor::map_read_async`]).
+    pub async fn read_async(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        self.stage(gpu)?.read_async(gpu).await
+    }
+
+    /// Submits a copy of the values into a buffer of their own, to be read with
+    /// [`Staged::read_async`]: what is read is what the buffer held when this was submitted.
+    pub fn stage(&self, gpu: &Gpu) -> Result<Staged> {
         let staging = gpu.scoped("reading an output back", || {
             let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("crop readback"),
@@ -245,7 +256,17 @@ impl CropOutput {
             gpu.queue.submit([enc.finish()]);
             Ok(staging)
         })?;
-        Ok(bytemuck::cast_slice(&map_read(gpu, &staging)?).to_vec())
+        Ok(Staged(staging))
+    }
+}
+
+/// A copy of a [`CropOutput`] on its way back to the host ([`CropOutput::stage`]).
+pub struct Staged(wgpu::Buffer);
+
+impl Staged {
+    /// The values, in (C, h, w) order.
+    pub async fn read_async(self, gpu: &Gpu) -> Result<Vec<f32>> {
+        Ok(bytemuck::pod_collect_to_vec(&map_read_async(gpu, &self.0).await?))
     }
 }
 
@@ -309,8 +330,8 @@ pub fn crop(gpu: &Gpu, src: Chans<'_>, from: CropFrom, out: &CropOutput) -> Resu
 }
 
 impl CheckOutput for CropOutput {
-    fn values(&self, gpu: &Gpu) -> Result<Vec<f32>> {
-        self.read(gpu)
+    fn values<'a>(&'a self, gpu: &'a Gpu) -> Values<'a> {
+        Box::pin(self.read_async(gpu))
     }
 }
 
