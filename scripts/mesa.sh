@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# Runs a command on a chosen Mesa lavapipe (the CPU Vulkan driver) without touching the
-# system's driver.
+# Runs a command on a chosen Mesa lavapipe (the CPU Vulkan driver), or on SwiftShader, without
+# touching the system's driver.
 #
 #   scripts/mesa.sh system -- cargo test --release --test pool   # the installed lavapipe
 #   scripts/mesa.sh 25 -- cargo test --release --test pool       # Debian bookworm-backports Mesa 25
+#   scripts/mesa.sh swiftshader -- cargo test --release --test pool   # Google's SwiftShader
 #   eval "$(scripts/mesa.sh 25)"                                 # export the variables into this shell
 #
 # `25` downloads mesa-vulkan-drivers from Debian bookworm-backports with a private
@@ -20,6 +21,10 @@
 #
 # `system` selects the installed lavapipe (Debian 12: Mesa 22.3.6) as the only Vulkan driver.
 #
+# `swiftshader` selects SwiftShader, Google's CPU Vulkan driver (not Mesa: its own compiler,
+# Subzero; 4-lane subgroups), which Debian's chromium package installs beside the browser
+# (/usr/lib/chromium/vk_swiftshader_icd.json; `apt-get install chromium`).
+#
 # Either way the command runs with VK_ICD_FILENAMES / VK_DRIVER_FILES naming that driver's ICD
 # file alone, so no other driver on the machine is picked by mistake, and with a Mesa shader
 # cache of its own (MESA_SHADER_CACHE_DIR, unless set: target/mesa/cache/<driver>-<vector width>). Any failure (no network,
@@ -30,7 +35,7 @@ set -euo pipefail
 die() { echo "mesa.sh: $*" >&2; exit 1; }
 
 usage() {
-    sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//' >&2
+    sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//' >&2
     exit 2
 }
 
@@ -110,8 +115,14 @@ case "$which" in
         exports=("VK_ICD_FILENAMES=$dir/lvp_icd.json" "VK_DRIVER_FILES=$dir/lvp_icd.json")
         label="Mesa $(cat "$dir/version") lavapipe from bookworm-backports ($dir)"
         ;;
+    swiftshader)
+        icd=/usr/lib/chromium/vk_swiftshader_icd.json
+        [ -f "$icd" ] || die "no $icd: SwiftShader comes with Debian's chromium (apt-get install chromium)"
+        exports=("VK_ICD_FILENAMES=$icd" "VK_DRIVER_FILES=$icd")
+        label="SwiftShader from Debian's chromium ($icd)"
+        ;;
     -h|--help) usage ;;
-    *) die "unknown driver '$which' (system or 25)" ;;
+    *) die "unknown driver '$which' (system, 25 or swiftshader)" ;;
 esac
 
 # A shader cache of its own per driver and vector width: Mesa's llvmpipe reuses machine code

@@ -35,6 +35,14 @@ if ! have_vulkan_icd; then
     DEBIAN_FRONTEND=noninteractive sudo_if_needed apt-get install -y -qq mesa-vulkan-drivers >/dev/null
 fi
 
+# wgpu's GL backend needs EGL and a GL driver: the engine refuses that backend, and a test checks
+# the refusal (tests/backends.rs)
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa\.so\.0'; then
+    echo "setup: installing Mesa's EGL and GL drivers (wgpu's GL backend, tests/backends.rs)"
+    sudo_if_needed apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive sudo_if_needed apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null
+fi
+
 if ! command -v cargo >/dev/null 2>&1; then
     echo "setup: no Rust toolchain; installing one with rustup"
     curl -sSf https://sh.rustup.rs | sh -s -- -y --profile minimal

@@ -4,6 +4,10 @@
 #   25          Debian bookworm-backports' Mesa 25 lavapipe, unpacked by scripts/mesa.sh
 #   25@512      the same at LP_NATIVE_VECTOR_WIDTH=512 (16-lane subgroups); needs AVX-512, and
 #               is skipped with a message on a CPU without it
+#   swiftshader Google's SwiftShader (Debian's chromium package, installed here when missing;
+#               not Mesa: 4-lane subgroups, so the kernels' plain variants); with --kernels in
+#               CI (docs/drivers.md says what the rest would cost: each CLI run compiles every
+#               shader again, SwiftShader keeping no shader cache between processes)
 # Each run uses a Mesa shader cache of its own (scripts/mesa.sh), so no run reuses another's
 # compiled code. Every configuration runs even when one fails; the script fails if any did.
 #
@@ -30,7 +34,7 @@ cd "$(dirname "$0")/.."
 install_test_tools
 
 KERNEL_TESTS=(conv cost_conv cost_volume deconv3d elementwise image median pool regression subpixel warp
-              winograd device drivers gpu_io model default_weights fusion_gpu fusion_stereo fusion_tracking)
+              winograd device drivers backends gpu_io model default_weights fusion_gpu fusion_stereo fusion_tracking)
 selection=(--no-fail-fast)
 if [ "${1:-}" = --kernels ]; then
     shift
@@ -38,6 +42,12 @@ if [ "${1:-}" = --kernels ]; then
 fi
 configs=("$@")
 if [ ${#configs[@]} -eq 0 ]; then configs=(system 25 25@512); fi
+
+if [[ " ${configs[*]} " == *" swiftshader "* ]] && [ ! -f /usr/lib/chromium/vk_swiftshader_icd.json ]; then
+    echo "test-drivers: installing Debian's chromium for its SwiftShader Vulkan driver"
+    sudo_if_needed apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive sudo_if_needed apt-get install -y -qq chromium >/dev/null
+fi
 
 # fetch and unpack the backports driver first, so a download failure shows before any build
 for c in "${configs[@]}"; do

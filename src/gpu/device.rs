@@ -315,7 +315,87 @@ impl Gpu {
             gpu.cache_file = Some((file, Mutex::new(loaded)));
         }
         gpu.catch_errors();
+        if gpu.info.backend == wgpu::Backend::Gl && !gpu.writes_every_layer().await? {
+            return Err(Error::AdapterTooWeak {
+                adapter: gpu.describe(),
+                what: "a kernel's writes to a 3D storage texture reach its first layer only (wgpu 30's GL backend \
+                       binds a 3D storage texture view as a single layer: glBindImageTexture with layered = false), \
+                       and every activation of the engine is a 3D storage texture written by its kernels. Use a \
+                       Vulkan, Metal or DX12 adapter (without a GPU: Mesa's lavapipe, `apt-get install \
+                       mesa-vulkan-drivers`)"
+                    .into(),
+            });
+        }
         Ok(gpu)
+    }
+
+    /// Whether one dispatch's writes reach every layer of a 3D storage texture: a kernel
+    /// stores `z + 1` into each texel of a 1 x 1 x 2 rgba32float texture, which is read back.
+    /// False on wgpu 30's GL backend (layer 1 keeps its zeros), which [`Gpu::new`] refuses
+    /// with that reason; true on the Vulkan drivers the engine is tested on.
+    pub async fn writes_every_layer(&self) -> Result<bool> {
+        const PROBE: &str = "@group(0) @binding(0) var dst: texture_storage_3d<rgba32float, write>;
+            @compute @workgroup_size(1) fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+                textureStore(dst, id, vec4<f32>(f32(id.z) + 1.0));
+            }";
+        let readback = self.scoped("probing 3D storage texture writes", || {
+            let d = &self.device;
+            let texture = d.create_texture(&wgpu::TextureDescriptor {
+                label: Some("layer probe"),
+                size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 2 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D3,
+                format: wgpu::TextureFormat::Rgba32Float,
+                usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::COPY_SRC,
+                view_formats: &[],
+            });
+            let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("layer probe"),
+                source: wgpu::ShaderSource::Wgsl(PROBE.into()),
+            });
+            let pipeline = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some("layer probe"),
+                layout: None,
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+            let view = texture.create_view(&Default::default());
+            let bind_group = d.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("layer probe"),
+                layout: &pipeline.get_bind_group_layout(0),
+                entries: &[wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&view) }],
+            });
+            let row = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+            let readback = d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("layer probe readback"),
+                size: 2 * row as u64,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            });
+            let mut enc = d.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                pass.set_pipeline(&pipeline);
+                pass.set_bind_group(0, &bind_group, &[]);
+                pass.dispatch_workgroups(1, 1, 2);
+            }
+            enc.copy_texture_to_buffer(
+                texture.as_image_copy(),
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &readback,
+                    layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(row), rows_per_image: Some(1) },
+                },
+                wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 2 },
+            );
+            self.queue.submit([enc.finish()]);
+            Ok(readback)
+        })?;
+        let bytes = map_read_async(self, &readback).await?;
+        let texel = |layer: usize| -> [f32; 4] { bytemuck::pod_read_unaligned(&bytes[layer * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as usize..][..16]) };
+        Ok(texel(0) == [1.0; 4] && texel(1) == [2.0; 4])
     }
 
     /// Wraps a device and queue the application already has. The engine uses the optional
@@ -603,6 +683,78 @@ impl Gpu {
             .map(|_| ())
             .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
         self.check()
+    }
+}
+
+/// Maps a MAP_READ buffer and returns its bytes. Blocks.
+pub fn map_read(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
+    pollster::block_on(map_read_async(gpu, buffer))
+}
+
+/// [`map_read`] without blocking: every readback of the engine comes here. On native targets
+/// it waits for the device, which answers the map then (or a moment later, when another
+/// thread's wait collected the answer), so the future is ready at once or soon; in a browser
+/// the map is answered through the event loop, which awaiting it yields to.
+pub async fn map_read_async(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
+    let slice = buffer.slice(..);
+    let (tx, rx) = answer();
+    slice.map_async(wgpu::MapMode::Read, move |r| tx.send(r));
+    gpu.wait()?;
+    rx.await
+        .ok_or_else(|| Error::Gpu("buffer mapping was never answered".into()))?
+        .map_err(|e| Error::Gpu(format!("mapping a readback buffer: {e}")))?;
+    let bytes = slice
+        .get_mapped_range()
+        .map_err(|e| Error::Gpu(format!("reading a mapped buffer: {e}")))?
+        .to_vec();
+    buffer.unmap();
+    Ok(bytes)
+}
+
+/// What a callback sends once and a future waits for: `None` when the sender is dropped
+/// unsent (a callback wgpu drops without calling).
+struct Slot<T> {
+    value: Option<T>,
+    closed: bool,
+    waker: Option<std::task::Waker>,
+}
+
+type Shared<T> = Arc<Mutex<Slot<T>>>;
+
+struct AnswerTx<T>(Shared<T>);
+struct AnswerRx<T>(Shared<T>);
+
+fn answer<T>() -> (AnswerTx<T>, AnswerRx<T>) {
+    let s = Arc::new(Mutex::new(Slot { value: None, closed: false, waker: None }));
+    (AnswerTx(s.clone()), AnswerRx(s))
+}
+
+impl<T> AnswerTx<T> {
+    fn send(self, value: T) {
+        self.0.lock().unwrap_or_else(|p| p.into_inner()).value = Some(value);
+        // (dropping self closes the slot and wakes the receiver)
+    }
+}
+
+impl<T> Drop for AnswerTx<T> {
+    fn drop(&mut self) {
+        let mut s = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        s.closed = true;
+        if let Some(w) = s.waker.take() {
+            w.wake();
+        }
+    }
+}
+
+impl<T> std::future::Future for AnswerRx<T> {
+    type Output = Option<T>;
+    fn poll(self: std::pin::Pin<&mut Self>, cx: &mut std::task::Context<'_>) -> std::task::Poll<Option<T>> {
+        let mut s = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        if s.value.is_some() || s.closed {
+            return std::task::Poll::Ready(s.value.take());
+        }
+        s.waker = Some(cx.waker().clone());
+        std::task::Poll::Pending
     }
 }
 

@@ -16,6 +16,7 @@
 //! are kept at zero by every kernel.
 
 use crate::error::{Error, Result};
+pub use crate::gpu::device::{map_read, map_read_async};
 use crate::gpu::device::Gpu;
 use crate::spec::shape::TEXEL_BYTES;
 pub use crate::spec::Shape;
@@ -263,78 +264,6 @@ impl Tensor {
             ));
         }
         Ok(View { tensor: self, group: begin / 4, c })
-    }
-}
-
-/// Maps a MAP_READ buffer and returns its bytes. Blocks.
-pub fn map_read(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
-    pollster::block_on(map_read_async(gpu, buffer))
-}
-
-/// [`map_read`] without blocking: every readback of the engine comes here. On native targets
-/// it waits for the device (the map is answered while it does), so the future is ready at
-/// once; in a browser the map is answered through the event loop, which awaiting it yields to.
-pub async fn map_read_async(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
-    let slice = buffer.slice(..);
-    let answer = Answer::default();
-    let tx = answer.clone();
-    slice.map_async(wgpu::MapMode::Read, move |r| tx.send(r));
-    gpu.wait()?;
-    // (native: the wait ran the callback, or it never will)
-    #[cfg(not(target_arch = "wasm32"))]
-    let mapped = answer.take().ok_or_else(|| Error::Gpu("buffer mapping was never answered".into()))?;
-    #[cfg(target_arch = "wasm32")]
-    let mapped = answer.await;
-    mapped.map_err(|e| Error::Gpu(format!("mapping a readback buffer: {e}")))?;
-    let bytes = slice
-        .get_mapped_range()
-        .map_err(|e| Error::Gpu(format!("reading a mapped buffer: {e}")))?
-        .to_vec();
-    buffer.unmap();
-    Ok(bytes)
-}
-
-/// A value another callback sends once (the answer of `map_async`), as a future.
-struct Answer<T>(std::sync::Arc<std::sync::Mutex<(Option<T>, Option<std::task::Waker>)>>);
-
-impl<T> Default for Answer<T> {
-    fn default() -> Self {
-        Answer(Default::default())
-    }
-}
-
-impl<T> Clone for Answer<T> {
-    fn clone(&self) -> Self {
-        Answer(self.0.clone())
-    }
-}
-
-impl<T> Answer<T> {
-    #[cfg_attr(target_arch = "wasm32", allow(dead_code))]
-    fn take(&self) -> Option<T> {
-        self.0.lock().unwrap_or_else(|p| p.into_inner()).0.take()
-    }
-
-    fn send(&self, value: T) {
-        let mut s = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        s.0 = Some(value);
-        if let Some(w) = s.1.take() {
-            w.wake();
-        }
-    }
-}
-
-impl<T> std::future::Future for Answer<T> {
-    type Output = T;
-    fn poll(self: std::pin::Pin<&mut Self>, cx: &mut std::task::Context<'_>) -> std::task::Poll<T> {
-        let mut s = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        match s.0.take() {
-            Some(v) => std::task::Poll::Ready(v),
-            None => {
-                s.1 = Some(cx.waker().clone());
-                std::task::Poll::Pending
-            }
-        }
     }
 }
 
