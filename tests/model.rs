@@ -135,6 +135,7 @@ fn golden_gpu_vs_cpu_graph(regression: Regression) -> (Vec<f32>, Engine) {
         assert!(e < 1e-4, "CPU graph vs PyTorch: {e:.3e}");
     }
     for &(name, e) in &check.errors {
+        eprintln!("GPU vs CPU graph ({regression}), {name}: relative L2 {e:.3e}");
         assert!(e < 1e-5, "GPU vs CPU graph ({regression}), {name}: relative L2 {e:.3e}");
     }
     (refined.to_vec(), check.engine)

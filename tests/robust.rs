@@ -221,6 +221,14 @@ fn a_4k_pair_on_lavapipe_stops_before_any_work() {
         println!("this device takes a 4K pair: {err}");
         return;
     }
+    if err.contains("over this device's limit of") {
+        // a device whose 3D textures are too small for it (SwiftShader: 2048 a side), refused
+        // from the memory plan, before any work, naming the texture and the limit
+        fails(&o, 2, "needs a 3D texture of 3840 x 2176 x");
+        assert!(err.contains("use a smaller input"), "the error does not say what to do: {err}");
+        nothing_done(&o, &out);
+        return;
+    }
     fails(&o, 2, "a 3840x2160 pair (network at 3840x2176) needs");
     assert!(err.contains("--scale"), "the error does not say what to do: {err}");
     nothing_done(&o, &out);

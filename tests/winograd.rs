@@ -171,10 +171,11 @@ fn which_layers_take_winograd() {
     assert_eq!(choose(&conv_weights(1, 32, 32, [1, 3, 3], false), &d2, s, Role::AfterRegression), Some(Variant::F4x4));
     assert_eq!(choose(&conv_weights(1, 32, 32, [1, 3, 3], false), &ConvSpec::d2(3, 1, 8, true), s, Role::AfterRegression), Some(Variant::F4x4));
     assert_eq!(choose(&conv_weights(1, 2, 32, [1, 3, 3], false), &d2, s, Role::AfterRegression), None);
-    // the 128-channel feature blocks: F(4x4, 3x3) too, dilated or not; their 1x1 downsample direct
+    // the 128-channel feature blocks: F(2x2, 3x3) as before the regression, dilated or not (F(4x4)
+    // there is over the occlusion's bound on SwiftShader); their 1x1 downsample direct
     const F: Role = Role::Features128;
-    assert_eq!(choose(&conv_weights(1, 128, 128, [1, 3, 3], false), &d2, s, F), Some(Variant::F4x4));
-    assert_eq!(choose(&conv_weights(1, 128, 128, [1, 3, 3], false), &ConvSpec::d2(3, 1, 2, true), s, F), Some(Variant::F4x4));
+    assert_eq!(choose(&conv_weights(1, 128, 128, [1, 3, 3], false), &d2, s, F), Some(Variant::F2x2));
+    assert_eq!(choose(&conv_weights(1, 128, 128, [1, 3, 3], false), &ConvSpec::d2(3, 1, 2, true), s, F), Some(Variant::F2x2));
     assert_eq!(choose(&conv_weights(1, 128, 64, [1, 1, 1], false), &ConvSpec::d2(1, 1, 1, false), s, F), None);
 }
 

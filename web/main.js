@@ -154,7 +154,14 @@ async function run(left, right, label) {
 async function sample() {
   const l = params.get('left') || 'samples/left.png', r = params.get('right') || 'samples/right.png';
   const label = params.has('left') ? `${l} / ${r}` : 'the bundled sample (Middlebury 2014 Motorcycle)';
-  await run(await fetchBytes(l), await fetchBytes(r), label);
+  const [lb, rb] = [await fetchBytes(l), await fetchBytes(r)];
+  // ?runs=N runs it N times (the first forward compiles the pipelines; scripts/stacks.sh)
+  window.drnet.times = [];
+  for (let i = 0, n = Math.max(1, Number(params.get('runs') || 1)); i < n; i++) {
+    await run(lb, rb, label);
+    if (document.body.dataset.state !== 'done') return;
+    window.drnet.times.push(window.drnet.result.networkSeconds);
+  }
 }
 
 async function main() {

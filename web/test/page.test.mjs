@@ -11,33 +11,15 @@
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
-import http from 'node:http';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { chromium } from 'playwright-core';
+import { launch, open, serve } from './browser.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const dist = path.resolve(process.env.DRNET_WEB_DIST || path.join(here, '..', 'dist'));
 const screenshot = path.resolve(process.env.DRNET_WEB_SCREENSHOT || path.join(here, '..', '..', 'target', 'web', 'page.png'));
 const BOUND = 1e-5;
 const TIMEOUT_MS = 20 * 60 * 1000;
-
-const TYPES = { '.html': 'text/html', '.js': 'text/javascript', '.wasm': 'application/wasm', '.png': 'image/png' };
-
-/** A static server of `dist` on a free loopback port. */
-function serve() {
-  const server = http.createServer((req, res) => {
-    const url = new URL(req.url, 'http://localhost');
-    const file = path.join(dist, decodeURIComponent(url.pathname === '/' ? '/index.html' : url.pathname));
-    if (!file.startsWith(dist + path.sep) || !fs.existsSync(file) || !fs.statSync(file).isFile()) {
-      res.writeHead(404).end('not found');
-      return;
-    }
-    res.writeHead(200, { 'content-type': TYPES[path.extname(file)] || 'application/octet-stream' });
-    fs.createReadStream(file).pipe(res);
-  });
-  return new Promise((resolve) => server.listen(0, '127.0.0.1', () => resolve(server)));
-}
 
 /** A PFM file (the native engine's `_disp.pfm`) as {width, height, data} rows top first. */
 function readPfm(file) {
@@ -68,14 +50,9 @@ let server, browser, base;
 
 before(async () => {
   assert.ok(fs.existsSync(path.join(dist, 'pkg', 'drnet_web_bg.wasm')), `${dist} has no built page: run scripts/build-web.sh`);
-  server = await serve();
+  server = await serve(dist);
   base = `http://127.0.0.1:${server.address().port}/`;
-  browser = await chromium.launch({
-    executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
-    headless: true,
-    args: ['--no-sandbox', '--enable-unsafe-webgpu', '--enable-features=Vulkan', '--disable-quic', '--no-first-run',
-      '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-  });
+  browser = await launch();
 });
 
 after(async () => {
@@ -83,15 +60,7 @@ after(async () => {
   server?.close();
 });
 
-async function load(query) {
-  const page = await browser.newPage({ viewport: { width: 1280, height: 1100 } });
-  const logs = [];
-  page.on('console', (m) => logs.push(`${m.type()}: ${m.text()}`));
-  page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
-  await page.goto(base + query);
-  await page.waitForFunction(() => ['done', 'error'].includes(document.body.dataset.state), null, { timeout: TIMEOUT_MS, polling: 500 });
-  return { page, logs };
-}
+const load = (query) => open(browser, base, query, () => ['done', 'error'].includes(document.body.dataset.state), TIMEOUT_MS);
 
 test('the page runs the sample on WebGPU and its disparity equals the native engine\'s', { timeout: TIMEOUT_MS }, async () => {
   const reference = process.env.DRNET_WEB_REFERENCE;

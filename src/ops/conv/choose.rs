@@ -103,9 +103,11 @@ pub enum Role {
     /// volume, which amplifies it (feature extraction, pooling, cost filtering).
     BeforeRegression,
     /// The feature extractor's 128-channel residual blocks (rows 23-28): before the
-    /// regression too, but F(4x4)'s error there keeps every output within its bounds, where
-    /// on the 32- and 64-channel stages or on the pooling's convolutions it does not
-    /// (measured layer group by layer group: docs/performance.md).
+    /// regression too. F(4x4)'s error there keeps every output within its bounds on Mesa's
+    /// lavapipe (occlusion GPU/CPU 8.5e-6 of 1e-5), where on the 32- and 64-channel stages or
+    /// on the pooling's convolutions it does not (measured layer group by layer group:
+    /// docs/performance.md); on SwiftShader it does not either (1.03e-5, docs/drivers.md), so
+    /// the default runs F(2x2) here as before the regression (SwiftShader 9.3e-6).
     Features128,
     /// After it (the refinement network): its error adds to the outputs directly.
     AfterRegression,
@@ -115,11 +117,11 @@ pub enum Role {
 /// pays (measured on lavapipe: docs/performance.md), else None (the direct kernel).
 ///
 /// By default, before the disparity regression, F(2x4x4, 3x3x3) for the 3x3x3 convolutions and
-/// F(2x2, 3x3) for the 3x3 ones, except the 128-channel feature blocks; there and after the
-/// regression (the refinement network), F(4x4, 3x3). These keep the network's outputs within
-/// the bounds it is tested to against PyTorch and against the CPU reference graph: the larger
-/// float error of F(4, 3) is benign along two axes of the cost filtering, on the 128-channel
-/// feature blocks and after the regression, but not on the rest of the 2D layers the cost
+/// F(2x2, 3x3) for the 3x3 ones (the 128-channel feature blocks included: [`Role::Features128`]);
+/// after the regression (the refinement network), F(4x4, 3x3). These keep the network's outputs
+/// within the bounds it is tested to against PyTorch and against the CPU reference graph, on
+/// Mesa's lavapipe and on SwiftShader: the larger float error of F(4, 3) is benign along two
+/// axes of the cost filtering and after the regression, but not on the 2D layers the cost
 /// volume is built from (docs/performance.md has the measurements). The other settings of
 /// `policy` run every layer on the direct kernel, at F(2) or at F(4) ([`Winograd`]).
 pub fn choose(cw: &ConvWeights, spec: &ConvSpec, slabs: &Slabs, role: Role, policy: Winograd) -> Option<Variant> {
@@ -133,7 +135,7 @@ pub fn choose(cw: &ConvWeights, spec: &ConvSpec, slabs: &Slabs, role: Role, poli
         ([3, 3, 3], Winograd::F2, _) => &[F2x2x2],
         ([3, 3, 3], Winograd::F4, _) => &[F4x4x4, F2x2x2],
         ([3, 3, 3], Winograd::Default, _) => &[F2x4x4, F2x2x2],
-        ([1, 3, 3], Winograd::F2, _) | ([1, 3, 3], Winograd::Default, Role::BeforeRegression) => &[F2x2],
+        ([1, 3, 3], Winograd::F2, _) | ([1, 3, 3], Winograd::Default, Role::BeforeRegression | Role::Features128) => &[F2x2],
         ([1, 3, 3], _, _) => &[F4x4, F2x2],
         _ => &[],
     };
