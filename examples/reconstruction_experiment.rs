@@ -7,6 +7,8 @@
 //!   (c) the refined disparity without any of them,
 //!   (d) the unrefined disparity d3 (the network before its refinement stage),
 //!   (e) OpenCV SGBM's disparity (when SEQ/sgbm/ holds it: weights-tools/sgbm_sequence.py),
+//!   (f) the paper's system with the network's confidence (`Output::confidence`) as a mask and a
+//!       weight, (g) with the left-right check (the network's own right view), and both,
 //! each at the ground-truth poses and tracked by ICP from the first frame's pose; scored by the
 //! point-to-plane RMSE, accuracy, completeness and F-score against the part of the ground-truth
 //! mesh the video saw, and the trajectory error (ATE). Also the single-frame surface-normal error
@@ -14,9 +16,10 @@
 //!
 //! `cargo run --release --example reconstruction_experiment -- SEQ [--out SEQ/experiment] [--voxel 0.02]`
 //!
-//! The network runs once per frame (`InferOptions { all_heads: true }` gives the refined
-//! disparity, the occlusion and d3 in one pass); its outputs are kept in OUT/network/ and reused
-//! on a second run. Writes OUT/results.md (the tables), OUT/results.json, OUT/meshes/*.ply, the
+//! The network runs once per frame (`InferOptions { all_heads, confidence }` gives the refined
+//! disparity, the occlusion, d3 of both views and the confidence in one pass); its outputs are
+//! kept in OUT/network/ and reused on a second run. `--confidence-mask T` and `--lr-check PX`
+//! set (f)-(g)'s thresholds (chosen on other rooms: docs/reconstruction.md). Writes OUT/results.md (the tables), OUT/results.json, OUT/meshes/*.ply, the
 //! shaded raycasts OUT/previews/*.png and OUT/meshes.png (a 3 x 2 panel: exact depth, paper,
 //! no weights / d3, SGBM, ICP paper).
 
@@ -30,7 +33,7 @@ use drnet_wgpu::fusion::frame::{preview, write_preview_png};
 use drnet_wgpu::fusion::sequence::{StereoOptions, StereoSequence};
 use drnet_wgpu::fusion::depth::DepthParams;
 use drnet_wgpu::fusion::trajectory::{ate, Ate};
-use drnet_wgpu::fusion::{Pose, PreviewMode, Reconstruction, ReconstructionParams, TsdfParams};
+use drnet_wgpu::fusion::{NetworkMaps, Pose, PreviewMode, Reconstruction, ReconstructionParams, TsdfParams};
 use drnet_wgpu::io::{read_pfm, read_pfm_map, write_pfm_map, FloatMap};
 use drnet_wgpu::{Engine, Gpu, InferOptions};
 use serde::Serialize;
@@ -66,7 +69,18 @@ struct Args {
     /// Only these configurations (comma-separated slugs, e.g. gt,paper,plain)
     #[arg(long)]
     only: Option<String>,
+    /// (f): pixels whose confidence is under this are not fused
+    #[arg(long, default_value_t = CONFIDENCE_MASK)]
+    confidence_mask: f32,
+    /// (g): pixels whose views disagree by more than this (px) are not fused
+    #[arg(long, default_value_t = LR_CHECK)]
+    lr_check: f32,
 }
+
+/// The thresholds of (f) and (g) (chosen on rooms other than the experiment's:
+/// docs/reconstruction.md, "Confidence and the left-right check").
+const CONFIDENCE_MASK: f32 = 0.5;
+const LR_CHECK: f32 = 1.0;
 
 /// Where a configuration's depth comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -85,17 +99,30 @@ struct Config {
     mask: bool,
     occlusion_weight: bool,
     angle_weight: bool,
+    /// The confidence as a mask (at --confidence-mask) and as a weight.
+    confidence: bool,
+    /// The left-right check (at --lr-check).
+    lr: bool,
 }
 
+const fn cfg(slug: &'static str, name: &'static str, source: Source, mask: bool, occlusion_weight: bool, angle_weight: bool) -> Config {
+    Config { slug, name, source, mask, occlusion_weight, angle_weight, confidence: false, lr: false }
+}
+
+const PAPER: Config = cfg("paper", "(b) refined + occlusion mask + occlusion & view-angle weights", Source::Refined, true, true, true);
+
 const CONFIGS: &[Config] = &[
-    Config { slug: "gt", name: "(a) exact depth", source: Source::GtDepth, mask: false, occlusion_weight: false, angle_weight: false },
-    Config { slug: "paper", name: "(b) refined + occlusion mask + occlusion & view-angle weights", source: Source::Refined, mask: true, occlusion_weight: true, angle_weight: true },
-    Config { slug: "mask", name: "(b1) refined + occlusion mask", source: Source::Refined, mask: true, occlusion_weight: false, angle_weight: false },
-    Config { slug: "occw", name: "(b2) refined + occlusion mask + occlusion weight", source: Source::Refined, mask: true, occlusion_weight: true, angle_weight: false },
-    Config { slug: "angle", name: "(b3) refined + view-angle weight", source: Source::Refined, mask: false, occlusion_weight: false, angle_weight: true },
-    Config { slug: "plain", name: "(c) refined, no mask, no weights", source: Source::Refined, mask: false, occlusion_weight: false, angle_weight: false },
-    Config { slug: "d3", name: "(d) unrefined d3, no weights", source: Source::D3, mask: false, occlusion_weight: false, angle_weight: false },
-    Config { slug: "sgbm", name: "(e) OpenCV SGBM, no weights", source: Source::Sgbm, mask: false, occlusion_weight: false, angle_weight: false },
+    cfg("gt", "(a) exact depth", Source::GtDepth, false, false, false),
+    PAPER,
+    cfg("mask", "(b1) refined + occlusion mask", Source::Refined, true, false, false),
+    cfg("occw", "(b2) refined + occlusion mask + occlusion weight", Source::Refined, true, true, false),
+    cfg("angle", "(b3) refined + view-angle weight", Source::Refined, false, false, true),
+    cfg("plain", "(c) refined, no mask, no weights", Source::Refined, false, false, false),
+    cfg("d3", "(d) unrefined d3, no weights", Source::D3, false, false, false),
+    cfg("sgbm", "(e) OpenCV SGBM, no weights", Source::Sgbm, false, false, false),
+    Config { slug: "conf", name: "(f) the paper's system + confidence mask and weight", confidence: true, ..PAPER },
+    Config { slug: "lr", name: "(g) the paper's system + left-right check", lr: true, ..PAPER },
+    Config { slug: "conf-lr", name: "(h) the paper's system + confidence + left-right check", confidence: true, lr: true, ..PAPER },
 ];
 
 /// One frame's inputs, loaded once.
@@ -110,6 +137,9 @@ struct Frame {
     refined: Vec<f32>,
     occlusion: Vec<f32>,
     d3: Vec<f32>,
+    /// d3's right view, for the left-right check.
+    d3_right: Vec<f32>,
+    confidence: Vec<f32>,
     sgbm: Option<Vec<f32>>,
 }
 
@@ -175,19 +205,22 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
         let stem = Path::new(&f.name).file_stem().unwrap().to_string_lossy().into_owned();
         let cache = |what: &str| out.join("network").join(format!("{stem}-{what}.pfm"));
         let (l, r) = seq.load(i)?;
-        if !(cache("refined").is_file() && cache("occlusion").is_file() && cache("d3").is_file()) {
+        if !["refined", "occlusion", "d3", "d3-right", "confidence"].iter().all(|w| cache(w).is_file()) {
             let e = match &mut engine {
                 Some(e) => e,
                 None => engine.insert(Engine::from_file(gpu.clone(), &a.weights)?),
             };
             let t = Instant::now();
-            let o = e.infer(&l, &r, &InferOptions { all_heads: true, ..Default::default() })?;
+            let o = e.infer(&l, &r, &InferOptions { all_heads: true, confidence: true, ..Default::default() })?;
             net_s.push(t.elapsed().as_secs_f64());
             let map = |data: Vec<f32>| FloatMap { width: k.width as usize, height: k.height as usize, data };
             let plane = (k.width * k.height) as usize;
             write_pfm_map(cache("refined"), &map(o.disparity.clone()))?;
             write_pfm_map(cache("occlusion"), &map(o.occlusion.clone().unwrap_or_else(|| vec![0.0; plane])))?;
-            write_pfm_map(cache("d3"), &map(o.heads[&drnet_wgpu::model::GraphOutput::Disp3][..plane].to_vec()))?;
+            let d3 = &o.heads[&drnet_wgpu::model::GraphOutput::Disp3];
+            write_pfm_map(cache("d3"), &map(d3[..plane].to_vec()))?;
+            write_pfm_map(cache("d3-right"), &map(d3[plane..].to_vec()))?;
+            write_pfm_map(cache("confidence"), &map(o.confidence.clone().unwrap_or_default()))?;
             eprint!("\rnetwork: frame {}/{n} ({:.1} s)", i + 1, net_s.last().unwrap());
         }
         let gt = |sub: &str, ext: &str| a.seq.join("gt").join(sub).join(format!("{stem}.{ext}"));
@@ -205,6 +238,8 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
             refined: read_pfm_map(cache("refined"))?.data,
             occlusion: read_pfm_map(cache("occlusion"))?.data,
             d3: read_pfm_map(cache("d3"))?.data,
+            d3_right: read_pfm_map(cache("d3-right"))?.data,
+            confidence: read_pfm_map(cache("confidence"))?.data,
             sgbm: sgbm_path.is_file().then(|| read_pfm_map(&sgbm_path).map(|m| finite_or_zero(m.data))).transpose()?,
         });
     }
@@ -326,16 +361,26 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
                 occlusion_mask: c.mask.then_some(0.5),
                 occlusion_weight: c.occlusion_weight,
                 angle_weight: c.angle_weight,
+                confidence_mask: c.confidence.then_some(a.confidence_mask),
+                confidence_weight: c.confidence,
             };
             let mut rec = Reconstruction::new(gpu.clone(), &k, ReconstructionParams::new(tsdf, depth))?;
             for (i, f) in frames.iter().enumerate() {
                 let pose = (!tracked || i == 0).then_some(f.pose);
-                let occ = depth.uses_occlusion().then_some(f.occlusion.as_slice());
+                let occlusion = depth.uses_occlusion().then_some(f.occlusion.as_slice());
+                let confidence = depth.uses_confidence().then_some(f.confidence.as_slice());
+                // the left-right check: the pixels whose views disagree are not fused
+                let checked = |d: &[f32]| -> Vec<f32> {
+                    let off = drnet_wgpu::metrics::lr_discrepancy(d, &f.d3_right, k.width as usize);
+                    d.iter().zip(&off).map(|(&x, &e)| if e <= a.lr_check { x } else { 0.0 }).collect()
+                };
+                let refined = if c.lr { checked(&f.refined) } else { f.refined.clone() };
+                let net = |disparity| NetworkMaps { disparity, occlusion, confidence };
                 match c.source {
                     Source::GtDepth => rec.add_depth_frame(&f.gt_depth, Some(&f.rgb), f.timestamp, pose)?,
-                    Source::Refined => rec.add_disparity_frame(&f.refined, occ, Some(&f.rgb), f.timestamp, pose)?,
-                    Source::D3 => rec.add_disparity_frame(&f.d3, None, Some(&f.rgb), f.timestamp, pose)?,
-                    Source::Sgbm => rec.add_disparity_frame(f.sgbm.as_deref().unwrap_or_default(), None, Some(&f.rgb), f.timestamp, pose)?,
+                    Source::Refined => rec.add_disparity_frame(net(&refined), Some(&f.rgb), f.timestamp, pose)?,
+                    Source::D3 => rec.add_disparity_frame(NetworkMaps { disparity: &f.d3, ..Default::default() }, Some(&f.rgb), f.timestamp, pose)?,
+                    Source::Sgbm => rec.add_disparity_frame(NetworkMaps { disparity: f.sgbm.as_deref().unwrap_or_default(), ..Default::default() }, Some(&f.rgb), f.timestamp, pose)?,
                 };
             }
             let poses = if tracked { "ICP" } else { "GT" };

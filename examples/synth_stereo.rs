@@ -1,5 +1,5 @@
 //! Writes a synthetic stereo video with exact ground truth, the folder `drnet-wgpu reconstruct`
-//! reads: the furnished room (`--scene room`, default) seen along a handheld arc around its
+//! reads: the furnished room (`--scene room`, default; `--seed N` another room, drawn) seen along a handheld arc around its
 //! table, or the table-top scene (`--scene table`) along its orbit; rectified pairs in `left/`
 //! and `right/`, `camera.txt` with the baseline, `poses.txt`, and per frame the exact depth,
 //! disparity, occlusion and normals under `gt/`, the scene's mesh `gt_mesh.ply` and
@@ -12,7 +12,7 @@
 //! room's nearest surfaces (about 1 m) near 52 px and its walls (4 m) at 13 px.
 
 use clap::Parser;
-use drnet_synthetic::{default_intrinsics, room_path, room_scene, table_orbit, table_scene, write_stereo_sequence, StereoRender};
+use drnet_synthetic::{default_intrinsics, random_room, table_orbit, table_scene, write_stereo_sequence, StereoRender};
 use drnet_wgpu::fusion::trajectory::StampedPose;
 
 #[derive(Parser)]
@@ -23,6 +23,9 @@ struct Args {
     /// room or table
     #[arg(long, default_value = "room")]
     scene: String,
+    /// The room drawn from this seed (0: the bundled room; drnet_synthetic::random_room)
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
     #[arg(long, default_value_t = 40)]
     frames: usize,
     #[arg(long, default_value_t = 320)]
@@ -54,7 +57,10 @@ fn main() {
     let run = || -> drnet_wgpu::Result<()> {
         let k = default_intrinsics(a.width, a.height);
         let (scene, poses): (_, Vec<StampedPose>) = match a.scene.as_str() {
-            "room" => (room_scene(), room_path(a.sweep.to_radians()).poses(a.frames, a.fps, 0.0)?),
+            "room" => {
+                let (scene, path) = random_room(a.seed, a.sweep.to_radians());
+                (scene, path.poses(a.frames, a.fps, 0.0)?)
+            }
             "table" => (table_scene(), table_orbit().poses(a.frames, a.fps, 0.0)?),
             s => return Err(drnet_wgpu::Error::InvalidArgument(format!("--scene {s}: room or table"))),
         };

@@ -1,8 +1,9 @@
 // Depth and fusion weights from a stereo network's output (src/fusion/stereo.rs), on the device:
 // `depth` turns the left disparity into depth z = fx B / (d + doffs), 0 where the pixel is not
-// fused (disparity not finite, <= 0 or over the maximum, depth out of range, occluded);
+// fused (disparity not finite, <= 0 or over the maximum, depth out of range, occluded, not
+// confident);
 // `weight` gives each fused pixel its update weight, the product of the switched-on terms:
-// 1 - occlusion probability, and the cosine between the depth map's normal (a normal map made
+// 1 - occlusion probability, the network's confidence, and the cosine between the depth map's normal (a normal map made
 // from it, the tracker's: KinectFusion's normals of the bilateral-filtered depth) and the ray;
 // `pack_color` packs the left image into the volume's RGBA8 colour input. The CPU reference
 // (fusion::stereo::reference) evaluates the same f32 expressions in the same order.
@@ -18,6 +19,7 @@
 @group(0) @binding(6) var left: texture_2d<f32>;
 @group(0) @binding(7) var<storage, read_write> color_out: array<u32>;
 @group(0) @binding(8) var normals: texture_3d<f32>;
+@group(0) @binding(9) var<storage, read> confidence: array<f32>;
 
 fn finite(x: f32) -> bool {
     return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
@@ -47,6 +49,12 @@ fn depth(@builtin(global_invocation_id) gid: vec3<u32>) {
             z = 0.0;
         }
     }
+    if (has(F_CONFIDENCE_MASK)) {
+        let c = confidence[i];
+        if (!(finite(c) && c >= p.range.z)) {
+            z = 0.0;
+        }
+    }
     depth_out[i] = z;
 }
 
@@ -64,6 +72,14 @@ fn weight(@builtin(global_invocation_id) gid: vec3<u32>) {
             let o = occlusion[i];
             if (finite(o)) {
                 w = w * (1.0 - clamp(o, 0.0, 1.0));
+            } else {
+                w = 0.0;
+            }
+        }
+        if (has(F_CONFIDENCE_WEIGHT)) {
+            let c = confidence[i];
+            if (finite(c)) {
+                w = w * clamp(c, 0.0, 1.0);
             } else {
                 w = 0.0;
             }

@@ -44,6 +44,19 @@ pub struct InferOptions {
     pub confidence: bool,
 }
 
+/// Where [`Engine::infer_gpu`] writes: the application's buffers (STORAGE usage, `w * h` f32
+/// each, row-major).
+#[derive(Clone, Copy, Debug)]
+pub struct OutputBuffers<'a> {
+    /// The left disparity (refined when the model refines, then post-processed as the engine
+    /// is set up).
+    pub disparity: &'a wgpu::Buffer,
+    /// The occlusion probability (models with refinement).
+    pub occlusion: Option<&'a wgpu::Buffer>,
+    /// The confidence of the disparity ([`Output::confidence`]).
+    pub confidence: Option<&'a wgpu::Buffer>,
+}
+
 /// Results at the input size, row-major H x W.
 #[derive(Clone, Debug, Default)]
 pub struct Output {
@@ -634,26 +647,16 @@ impl Engine {
     }
 
     /// The GPU-resident path: a stereo pair already in the application's 2D textures (`w x h`,
-    /// any float-sampleable format, RGB in [0, 1]) in, and the left disparity (refined when
-    /// the model refines, then post-processed as the engine is set up; `w * h` f32, row-major)
-    /// and optionally the occlusion probability
-    /// written into the application's buffers (STORAGE usage), with no readback. The work is
-    /// submitted on the engine's queue before this returns; later submissions that read the
-    /// buffers see the results.
-    pub fn infer_gpu(
-        &self,
-        left: &wgpu::TextureView,
-        right: &wgpu::TextureView,
-        w: u32,
-        h: u32,
-        disparity: &wgpu::Buffer,
-        occlusion: Option<&wgpu::Buffer>,
-    ) -> Result<()> {
+    /// any float-sampleable format, RGB in [0, 1]) in, and the answer written into the
+    /// application's buffers ([`OutputBuffers`]) with no readback. The work is submitted on the
+    /// engine's queue before this returns; later submissions that read the buffers see the
+    /// results.
+    pub fn infer_gpu(&self, left: &wgpu::TextureView, right: &wgpu::TextureView, w: u32, h: u32, out: OutputBuffers<'_>) -> Result<()> {
         if w == 0 || h == 0 {
             return Err(Error::InvalidArgument("empty image".into()));
         }
         let refine = self.net.config.refinement;
-        if occlusion.is_some() && !refine {
+        if out.occlusion.is_some() && !refine {
             return Err(Error::InvalidArgument("this model has no refinement, so no occlusion output".into()));
         }
         if self.auto_scale {
@@ -661,20 +664,24 @@ impl Engine {
                 infer_gpu needs a fixed one (Engine::with_auto_scale(false))".into()));
         }
         let gpu = &self.gpu;
-        self.with_cached(h, w, self.graph_options(), self.scale, |c| {
+        let opts = GraphOptions { confidence: out.confidence.is_some(), ..self.graph_options() };
+        self.with_cached(h, w, opts, self.scale, |c| {
             let g = &c.graph;
             let (tl, tr) = g.inputs();
             let upload = [
                 img_ops::normalize_pad_texture(gpu, left, w, h, c.fit, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
                 img_ops::normalize_pad_texture(gpu, right, w, h, c.fit, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
             ];
-            let disp_out = CropOutput::from_buffer(disparity.clone(), 1, h, w)?;
+            let disp_out = CropOutput::from_buffer(out.disparity.clone(), 1, h, w)?;
             let maps = (c.post_maps.0.as_ref(), c.post_maps.1.as_ref());
             let mut crops = answer_ops(gpu, g, self.post, maps, crop_from(c.fit, w, true), &disp_out)?;
-            if let Some(b) = occlusion {
-                let occ_out = CropOutput::from_buffer(b.clone(), 1, h, w)?;
-                let t = g.output(GraphOutput::Occlusion).ok_or_else(|| Error::Gpu("graph has no occlusion output".into()))?;
-                crops.push(img_ops::crop(gpu, t.into(), crop_from(c.fit, w, false), &occ_out)?);
+            for (name, buffer) in [(GraphOutput::Occlusion, out.occlusion), (GraphOutput::Confidence, out.confidence)] {
+                if let Some(b) = buffer {
+                    let into = CropOutput::from_buffer(b.clone(), 1, h, w)?;
+                    let t = g.output(name).ok_or_else(|| Error::Gpu(format!("graph has no {name} output")))?;
+                    // the left view's channel (the confidence has both views')
+                    crops.push(img_ops::crop(gpu, Chans::channel(t, 0)?, crop_from(c.fit, w, false), &into)?);
+                }
             }
             self.submit(g, &upload, &crops)
         })

@@ -24,7 +24,7 @@ pub mod reference;
 pub mod selfcheck;
 pub mod spec;
 
-pub use engine::{Engine, InferOptions, Output};
+pub use engine::{Engine, InferOptions, Output, OutputBuffers};
 pub use error::{Error, Result};
 pub use gpu::{AdapterChoice, Gpu, GpuOptions, Shape, Tensor, View};
 pub use io::RgbImage;

@@ -47,7 +47,8 @@ fn a_stereo_frame_on_the_device_equals_the_host_path() {
     let k = default_intrinsics(64, 48);
     let pose = room_path(0.1).pose(0.0).unwrap();
     let frame = room_scene().render_stereo(&k, 0.2, &pose, &StereoRender::default(), 0);
-    let depth = DepthParams { baseline: 0.2, doffs: 0.0, depth_min: 0.05, depth_max: 50.0, max_disparity: 30.0, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true };
+    // every rule on, the confidence's too: the network writes disparity, occlusion and confidence
+    let depth = DepthParams { confidence_mask: Some(0.2), confidence_weight: true, ..DepthParams::new(0.2, 0.05, 50.0, 30.0) };
     let mut rec = Reconstruction::new(gpu.clone(), &k, ReconstructionParams::new(tsdf(0.05), depth)).unwrap();
     let tex = PairTextures::new(&gpu, k.width, k.height);
     tex.write(&gpu, &frame.left.color, &frame.right).unwrap();
@@ -55,12 +56,12 @@ fn a_stereo_frame_on_the_device_equals_the_host_path() {
     let out = rec.add_stereo_frame(&engine, &tex.left_view, &tex.right_view, 0.0, Some(pose)).unwrap();
     let got_d = rec.stereo().read_f32(&rec.stereo().depth).unwrap();
     let got_w = rec.stereo().read_f32(&rec.stereo().weight).unwrap();
-    let host = engine.infer(&frame.left.color, &frame.right, &InferOptions::default()).unwrap();
-    let want_d = sref::depth(&host.disparity, host.occlusion.as_deref(), &k, &depth);
+    let host = engine.infer(&frame.left.color, &frame.right, &InferOptions { confidence: true, ..Default::default() }).unwrap();
+    let want_d = sref::depth(&host.disparity, host.occlusion.as_deref(), host.confidence.as_deref(), &k, &depth);
     // the view-angle weight's normals: the tracker's normal map of this depth (its pyramid's
     // agreement with the reference is tests/fusion_tracking.rs's)
     let normals = rec.tracker().read_level(0).unwrap().2;
-    let want_w = sref::weight(&want_d, Some(&normals), host.occlusion.as_deref(), &k, &depth);
+    let want_w = sref::weight(&want_d, Some(&normals), host.occlusion.as_deref(), host.confidence.as_deref(), &k, &depth);
     let (mut fused, mut ed, mut ew) = (0, 0.0f32, 0.0f32);
     for i in 0..want_d.len() {
         assert!(got_d[i].is_finite() && got_w[i].is_finite(), "pixel {i} not written");

@@ -9,7 +9,7 @@ use std::sync::{Arc, OnceLock};
 use drnet_wgpu::fusion::depth::DepthParams;
 use drnet_wgpu::fusion::icp::IcpParams;
 use drnet_wgpu::fusion::reference::stereo as sref;
-use drnet_wgpu::fusion::stereo::StereoDepth;
+use drnet_wgpu::fusion::stereo::{NetworkMaps, StereoDepth};
 use drnet_wgpu::fusion::tracking::Tracker;
 use drnet_wgpu::fusion::Intrinsics;
 use drnet_wgpu::fusion::reconstruction::PairTextures;
@@ -32,11 +32,12 @@ fn k() -> Intrinsics {
 /// A smooth disparity field (a tilted plane plus a bump, 5-60 px) with seeded noise, 4 % of the
 /// pixels invalid (NaN, inf, 0, negative, over the maximum), and an occlusion map in [0, 1] with
 /// values either side of the threshold and 1 % NaN.
-fn seeded(seed: u64) -> (Vec<f32>, Vec<f32>) {
+/// A disparity map (with bad values), an occlusion map and a confidence map (a few NaN each).
+fn seeded(seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let k = k();
     let mut rng = SmallRng::seed_from_u64(seed);
     let bad = [f32::NAN, f32::INFINITY, 0.0, -3.0, 200.0];
-    let (mut d, mut o) = (Vec::new(), Vec::new());
+    let (mut d, mut o, mut c) = (Vec::new(), Vec::new(), Vec::new());
     for y in 0..k.height {
         for x in 0..k.width {
             let (fx, fy) = (x as f32 / k.width as f32, y as f32 / k.height as f32);
@@ -44,9 +45,10 @@ fn seeded(seed: u64) -> (Vec<f32>, Vec<f32>) {
             let v = 5.0 + 30.0 * fx + 10.0 * fy + bump + rng.gen_range(-0.3f32..0.3);
             d.push(if rng.gen_bool(0.04) { bad[rng.gen_range(0..bad.len())] } else { v });
             o.push(if rng.gen_bool(0.01) { f32::NAN } else { rng.gen_range(0.0f32..1.0).powi(3) });
+            c.push(if rng.gen_bool(0.01) { f32::NAN } else { rng.gen_range(0.0f32..1.0).sqrt() });
         }
     }
-    (d, o)
+    (d, o, c)
 }
 
 fn params(mask: bool, occ_w: bool, angle_w: bool) -> DepthParams {
@@ -59,24 +61,27 @@ fn params(mask: bool, occ_w: bool, angle_w: bool) -> DepthParams {
         occlusion_mask: mask.then_some(0.5),
         occlusion_weight: occ_w,
         angle_weight: angle_w,
+        confidence_mask: None,
+        confidence_weight: false,
     }
 }
 
-/// Every combination of the three switches, GPU against the reference: every output written
-/// (poisoned first), the fused set identical, depth to 2 ulp (one division, which Vulkan allows
-/// 2.5 ulp), weights to 1e-5 (a product of an occlusion term and a cosine whose square root and
-/// division are each within a few ulp). The view-angle weight's normals are the tracker's normal
-/// map of the depth (read back for the reference).
+/// Every combination of the five switches (occlusion mask and weight, view-angle weight,
+/// confidence mask and weight), GPU against the reference: every output written (poisoned
+/// first), the fused set identical, depth to 2 ulp (one division, which Vulkan allows 2.5 ulp),
+/// weights to 1e-5 (a product of the terms, a cosine whose square root and division are each
+/// within a few ulp). The view-angle weight's normals are the tracker's normal map of the depth
+/// (read back for the reference).
 #[test]
 fn depth_and_weight_kernels_match_the_reference() {
     let gpu = device();
     let k = k();
-    let (disp, occ) = seeded(5);
+    let (disp, occ, conf) = seeded(5);
     let sd = StereoDepth::new(gpu.clone(), &k).unwrap();
     let mut tracker = Tracker::new(gpu, &k, IcpParams { depth_min: 0.5, depth_max: 5.0, ..IcpParams::default() }).unwrap();
-    sd.upload(&disp, Some(&occ)).unwrap();
-    for combo in 0..8 {
-        let p = params(combo & 1 != 0, combo & 2 != 0, combo & 4 != 0);
+    sd.upload(NetworkMaps { disparity: &disp, occlusion: Some(&occ), confidence: Some(&conf) }).unwrap();
+    for combo in 0..32 {
+        let p = DepthParams { confidence_mask: (combo & 8 != 0).then_some(0.4), confidence_weight: combo & 16 != 0, ..params(combo & 1 != 0, combo & 2 != 0, combo & 4 != 0) };
         sd.poison();
         sd.run_depth(&p, None).unwrap();
         tracker.set_frame_device(&sd.depth).unwrap();
@@ -84,8 +89,8 @@ fn depth_and_weight_kernels_match_the_reference() {
         let got_d = sd.read_f32(&sd.depth).unwrap();
         let got_w = sd.read_f32(&sd.weight).unwrap();
         let normals = tracker.read_level(0).unwrap().2;
-        let want_d = sref::depth(&disp, Some(&occ), &k, &p);
-        let want_w = sref::weight(&want_d, Some(&normals), Some(&occ), &k, &p);
+        let want_d = sref::depth(&disp, Some(&occ), Some(&conf), &k, &p);
+        let want_w = sref::weight(&want_d, Some(&normals), Some(&occ), Some(&conf), &k, &p);
         let (mut ed, mut ew, mut fused, mut weighted_below_1) = (0.0f32, 0.0f32, 0, 0);
         for i in 0..disp.len() {
             assert!(got_d[i].is_finite() && got_w[i].is_finite(), "combo {combo} pixel {i}: not written ({} {})", got_d[i], got_w[i]);
@@ -98,12 +103,29 @@ fn depth_and_weight_kernels_match_the_reference() {
             ew = ew.max((got_w[i] - want_w[i]).abs());
             weighted_below_1 += (want_w[i] > 0.0 && want_w[i] < 0.999) as usize;
         }
-        println!("mask {} occlusion weight {} angle weight {}: {fused} fused, {weighted_below_1} weighted under 1; depth {ed:.2e} relative, weight {ew:.2e}", combo & 1, (combo >> 1) & 1, (combo >> 2) & 1);
-        assert!(fused > disp.len() / 3, "combo {combo}: only {fused} fused");
+        println!("switches {combo:05b}: {fused} fused, {weighted_below_1} weighted under 1; depth {ed:.2e} relative, weight {ew:.2e}");
+        assert!(fused > disp.len() / 4, "combo {combo}: only {fused} fused");
         assert!(ed <= 2.5e-7, "combo {combo}: depth {ed}");
         assert!(ew < 1e-5, "combo {combo}: weight {ew}");
-        assert_eq!(weighted_below_1 > 0, combo & 6 != 0, "combo {combo}: a weight term on must weight");
+        assert_eq!(weighted_below_1 > 0, combo & 22 != 0, "combo {combo}: a weight term on must weight");
     }
+}
+
+/// The confidence's rules, hand-computed: the mask drops a pixel under its threshold or not
+/// finite; the weight multiplies by the confidence, clamped to [0, 1], 0 where not finite.
+#[test]
+fn confidence_mask_and_weight_hand_computed() {
+    let k = Intrinsics { fx: 500.0, fy: 500.0, cx: 1.0, cy: 0.0, width: 4, height: 1 };
+    let p = DepthParams { confidence_mask: Some(0.5), confidence_weight: true, ..params(false, false, false) };
+    let disp = [25.0f32; 4];
+    let conf = [0.9f32, 0.4, f32::NAN, 1.5];
+    let z = sref::depth(&disp, None, Some(&conf), &k, &p);
+    assert!(z[0] > 0.0 && z[1] == 0.0 && z[2] == 0.0 && z[3] > 0.0, "{z:?}");
+    let w = sref::weight(&[2.0; 4], None, None, Some(&conf), &k, &DepthParams { confidence_mask: None, ..p });
+    assert_eq!(w, [0.9, 0.4, 0.0, 1.0]);
+    // a threshold outside [0, 1] is refused
+    let bad = DepthParams { confidence_mask: Some(1.5), ..p };
+    assert!(bad.validate().is_err());
 }
 
 /// Hand-computed values: z = fx B / (d + doffs); each rule that drops a pixel; the view-angle
@@ -111,22 +133,22 @@ fn depth_and_weight_kernels_match_the_reference() {
 #[test]
 fn hand_computed_cases() {
     let k = Intrinsics { fx: 500.0, fy: 500.0, cx: 2.0, cy: 2.0, width: 5, height: 5 };
-    let p = DepthParams { baseline: 0.1, doffs: 0.0, depth_min: 0.5, depth_max: 4.0, max_disparity: 80.0, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true };
+    let p = DepthParams { baseline: 0.1, doffs: 0.0, depth_min: 0.5, depth_max: 4.0, max_disparity: 80.0, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true, confidence_mask: None, confidence_weight: false };
     // 25 px -> 2 m; 10 px -> 5 m (over the range); 90 px over the maximum; 0.6 occluded
     let mut disp = vec![25.0f32; 25];
     let mut occ = vec![0.2f32; 25];
     disp[0] = 10.0;
     disp[1] = 90.0;
     occ[2] = 0.6;
-    let z = sref::depth(&disp, Some(&occ), &k, &p);
+    let z = sref::depth(&disp, Some(&occ), None, &k, &p);
     assert_eq!(z[12], 2.0);
     assert_eq!(&z[..3], &[0.0, 0.0, 0.0]);
     let p_doffs = DepthParams { doffs: 25.0, ..p };
-    assert_eq!(sref::depth(&[25.0], Some(&[0.0]), &Intrinsics { width: 1, height: 1, ..k }, &p_doffs)[0], 1.0);
+    assert_eq!(sref::depth(&[25.0], Some(&[0.0]), None, &Intrinsics { width: 1, height: 1, ..k }, &p_doffs)[0], 1.0);
     // a fronto-parallel plane: the centre pixel's ray is the normal: weight (1 - 0.2) * 1
     let flat = vec![2.0f32; 25];
     let facing = vec![[0.0, 0.0, -1.0, 1.0]; 25];
-    let w = sref::weight(&flat, Some(&facing), Some(&occ), &k, &p);
+    let w = sref::weight(&flat, Some(&facing), Some(&occ), None, &k, &p);
     assert!((w[12] - 0.8).abs() < 1e-6, "{}", w[12]);
     // the pixel one to the right: cos = 1 / sqrt(1 + (1/500)^2)
     let want = 0.8 / (1.0f32 + 1.0 / 250000.0).sqrt();
@@ -134,22 +156,22 @@ fn hand_computed_cases() {
     // a plane turned by 60 degrees: cos 0.5 at the centre
     let turned = vec![[3f32.sqrt() / 2.0, 0.0, -0.5, 1.0]; 25];
     let p_angle = DepthParams { occlusion_weight: false, occlusion_mask: None, ..p };
-    let w = sref::weight(&flat, Some(&turned), None, &k, &p_angle);
+    let w = sref::weight(&flat, Some(&turned), None, None, &k, &p_angle);
     assert!((w[12] - 0.5).abs() < 1e-6, "{}", w[12]);
     // no weights: 1 wherever there is depth
     let p_none = DepthParams { occlusion_weight: false, angle_weight: false, occlusion_mask: None, ..p };
-    assert!(sref::weight(&flat, None, None, &k, &p_none).iter().all(|&w| w == 1.0));
+    assert!(sref::weight(&flat, None, None, None, &k, &p_none).iter().all(|&w| w == 1.0));
     // no normal: not fused with the view-angle weight
     let mut some = facing.clone();
     some[12][3] = 0.0;
-    assert_eq!(sref::weight(&flat, Some(&some), None, &k, &p_angle)[12], 0.0);
+    assert_eq!(sref::weight(&flat, Some(&some), None, None, &k, &p_angle)[12], 0.0);
 }
 
 #[test]
 fn bad_input_is_an_error() {
     let gpu = device();
     let sd = StereoDepth::new(gpu, &k()).unwrap();
-    assert!(sd.upload(&[1.0; 10], None).is_err());
+    assert!(sd.upload(NetworkMaps { disparity: &[1.0; 10], ..Default::default() }).is_err());
     assert!(sd.upload_color(&[0.5; 10]).is_err());
     let bad = DepthParams { baseline: -0.1, ..params(true, true, true) };
     assert!(sd.run_depth(&bad, None).is_err());
@@ -175,8 +197,8 @@ fn colour_is_packed_as_the_volume_packs_it() {
     let pair = PairTextures::new(&gpu, k.width, k.height);
     pair.write(&gpu, &image, &image).unwrap();
     let sd = StereoDepth::new(gpu, &k).unwrap();
-    let (disp, occ) = seeded(1);
-    sd.upload(&disp, Some(&occ)).unwrap();
+    let (disp, occ, _) = seeded(1);
+    sd.upload(NetworkMaps { disparity: &disp, occlusion: Some(&occ), confidence: None }).unwrap();
     sd.poison();
     sd.run_depth(&params(true, true, true), Some(&pair.left_view)).unwrap();
     let got = sd.read(&sd.color).unwrap();

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use drnet_wgpu::gpu::run;
-use drnet_wgpu::{Engine, Gpu, RgbImage};
+use drnet_wgpu::{Engine, Gpu, InferOptions, OutputBuffers, RgbImage};
 
 fn texture(gpu: &Gpu, w: u32, h: u32, rgba: &[u8]) -> wgpu::Texture {
     use wgpu::util::DeviceExt;
@@ -69,23 +69,25 @@ fn textures_in_buffers_out_equals_host_path() {
         gpu.queue.write_buffer(&b, 0, bytemuck::cast_slice(&vec![f32::NAN; (w * h) as usize]));
         b
     };
-    let (disp, occ) = (buffer("disparity"), buffer("occlusion"));
+    let (disp, occ, conf) = (buffer("disparity"), buffer("occlusion"), buffer("confidence"));
     let view = |t: &wgpu::Texture| t.create_view(&Default::default());
-    engine.infer_gpu(&view(&lt), &view(&rt), w, h, &disp, Some(&occ)).unwrap();
-    let (gd, go) = (read(&gpu, &disp), read(&gpu, &occ));
+    let only = |d| OutputBuffers { disparity: d, occlusion: None, confidence: None };
+    engine.infer_gpu(&view(&lt), &view(&rt), w, h, OutputBuffers { disparity: &disp, occlusion: Some(&occ), confidence: Some(&conf) }).unwrap();
+    let (gd, go, gc) = (read(&gpu, &disp), read(&gpu, &occ), read(&gpu, &conf));
     let (li, ri) = (RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap());
-    let host = engine.infer(&li, &ri, &Default::default()).unwrap();
+    let host = engine.infer(&li, &ri, &InferOptions { confidence: true, ..Default::default() }).unwrap();
     // the sampler's unorm8 -> float conversion may differ from byte / 255 in the last bit,
     // and the network amplifies that: outputs agree within the bound the network has
     // against PyTorch
     assert_close("disparity", &gd, &host.disparity, 1e-4);
     assert_close("occlusion", &go, host.occlusion.as_ref().unwrap(), 1e-4);
+    assert_close("confidence", &gc, host.confidence.as_ref().unwrap(), 1e-4);
     // with the post-processing (sub-pixel refinement, median filter) the texture path
     // processes too
     let f = drnet_wgpu::ops::median::MedianFilter::new(5).unwrap();
     let filtered = Engine::from_file(gpu.clone(), &weights).unwrap().with_subpixel(true).with_median(Some(f));
     let disp_f = buffer("filtered disparity");
-    filtered.infer_gpu(&view(&lt), &view(&rt), w, h, &disp_f, None).unwrap();
+    filtered.infer_gpu(&view(&lt), &view(&rt), w, h, only(&disp_f)).unwrap();
     let host_f = filtered.infer(&li, &ri, &Default::default()).unwrap();
     // the sub-pixel choice and the median's selection are discontinuous, so the texture path's
     // last-bit input differences can move a filtered pixel by a fraction of a pixel (one of
@@ -103,10 +105,10 @@ fn textures_in_buffers_out_equals_host_path() {
     assert!(rel_l2(&host_f.disparity, &host.disparity) > 1e-4, "the post-processing changed nothing");
     // a buffer that is too small is refused
     let small = gpu.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false });
-    assert!(engine.infer_gpu(&view(&lt), &view(&rt), w, h, &small, None).is_err());
+    assert!(engine.infer_gpu(&view(&lt), &view(&rt), w, h, only(&small)).is_err());
     // the automatic scale chooses from answers read back: the texture path refuses it
     let auto = Engine::from_file(gpu.clone(), &weights).unwrap().with_auto_scale(true);
-    let e = auto.infer_gpu(&view(&lt), &view(&rt), w, h, &disp, None).unwrap_err();
+    let e = auto.infer_gpu(&view(&lt), &view(&rt), w, h, only(&disp)).unwrap_err();
     assert!(e.to_string().contains("automatic scale"), "{e}");
 }
 

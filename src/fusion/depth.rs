@@ -7,11 +7,13 @@
 //! A pixel is not fused (depth 0) when `d` is not finite, `d <= 0` or `d >`
 //! [`DepthParams::max_disparity`] (what the network can answer: its `maxdisp` at the network's
 //! scale, less a margin where the soft-argmax is truncated), when `z` is outside the depth
-//! range, or, with [`DepthParams::occlusion_mask`], when the occlusion probability is over the
-//! threshold (or not finite).
+//! range, with [`DepthParams::occlusion_mask`] when the occlusion probability is over the
+//! threshold (or not finite), or with [`DepthParams::confidence_mask`] when the network's
+//! confidence ([`crate::engine::Output::confidence`]) is under its threshold (or not finite).
 //!
 //! **Weight** of a fused pixel: the product of the terms switched on, 1 with none:
 //! * occlusion ([`DepthParams::occlusion_weight`]): `1 - clamp(p, 0, 1)`;
+//! * confidence ([`DepthParams::confidence_weight`]): `clamp(c, 0, 1)` (0 where not finite);
 //! * view angle ([`DepthParams::angle_weight`]): `|n . r| / |r|`, the cosine between the depth
 //!   map's unit normal `n` and the pixel's ray `r = ((x - cx) / fx, (y - cy) / fy, 1)`; weight 0
 //!   where the normal map has no normal. The normal map is KinectFusion's, made by the tracker
@@ -42,17 +44,37 @@ pub struct DepthParams {
     pub occlusion_weight: bool,
     /// Weight by the cosine of the view angle.
     pub angle_weight: bool,
+    /// Pixels whose confidence is under this are not fused (`None`: no mask). Not in the paper.
+    pub confidence_mask: Option<f32>,
+    /// Weight by the confidence. Not in the paper.
+    pub confidence_weight: bool,
 }
 
 impl DepthParams {
     /// The paper's configuration: occluded pixels (probability over 0.5) not fused, both weights on.
     pub fn new(baseline: f64, depth_min: f32, depth_max: f32, max_disparity: f32) -> DepthParams {
-        DepthParams { baseline, doffs: 0.0, depth_min, depth_max, max_disparity, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true }
+        DepthParams {
+            baseline,
+            doffs: 0.0,
+            depth_min,
+            depth_max,
+            max_disparity,
+            occlusion_mask: Some(0.5),
+            occlusion_weight: true,
+            angle_weight: true,
+            confidence_mask: None,
+            confidence_weight: false,
+        }
     }
 
     /// Whether the occlusion map is read.
     pub fn uses_occlusion(&self) -> bool {
         self.occlusion_mask.is_some() || self.occlusion_weight
+    }
+
+    /// Whether the confidence map is read.
+    pub fn uses_confidence(&self) -> bool {
+        self.confidence_mask.is_some() || self.confidence_weight
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -66,10 +88,11 @@ impl DepthParams {
             && p.depth_max > p.depth_min
             && p.max_disparity.is_finite()
             && p.max_disparity > 0.0
-            && p.occlusion_mask.is_none_or(|t| (0.0..=1.0).contains(&t));
+            && p.occlusion_mask.is_none_or(|t| (0.0..=1.0).contains(&t))
+            && p.confidence_mask.is_none_or(|t| (0.0..=1.0).contains(&t));
         if !ok {
             return Err(Error::InvalidArgument(format!(
-                "stereo depth parameters {p:?}: need a positive baseline, a finite doffs, 0 <= depth min < depth max, a positive maximum disparity and an occlusion threshold in [0, 1]"
+                "stereo depth parameters {p:?}: need a positive baseline, a finite doffs, 0 <= depth min < depth max, a positive maximum disparity and occlusion and confidence thresholds in [0, 1]"
             )));
         }
         Ok(())

@@ -50,6 +50,7 @@ pub use frame::{DepthFrame, PreviewMode, RaycastMaps};
 pub use mesh::{marching_cubes, MeshParams};
 pub use input::{Input, InputFrame};
 pub use reconstruction::{FrameOutcome, Poses, Reconstruction, ReconstructionParams, StageMs};
+pub use stereo::NetworkMaps;
 pub use tsdf::{block_of, HostVolume, TsdfParams, Voxel, BLOCK, BLOCK_VOXELS};
 pub use volume::{DeviceFrame, FrameReport, RaycastView, Volume, VolumeStats};
 

@@ -48,7 +48,7 @@ use crate::fusion::icp::{IcpParams, TrackFailure, TrackReport};
 use crate::fusion::input::{Input, InputFrame};
 use crate::fusion::mesh::MeshParams;
 use crate::fusion::sequence::StereoCamera;
-use crate::fusion::stereo::StereoDepth;
+use crate::fusion::stereo::{NetworkMaps, StereoDepth};
 use crate::fusion::tracking::{ModelMaps, Tracker};
 use crate::fusion::trajectory::{ate, Ate, StampedPose};
 use crate::fusion::tsdf::TsdfParams;
@@ -281,8 +281,7 @@ impl Reconstruction {
         }
         let mut ms = StageMs::default();
         let t = Instant::now();
-        let occlusion = refine.then_some(&self.stereo.occlusion);
-        engine.infer_gpu(left, right, self.k.width, self.k.height, &self.stereo.disparity, occlusion)?;
+        engine.infer_gpu(left, right, self.k.width, self.k.height, self.stereo.output_buffers(&self.params.depth))?;
         self.wait()?;
         ms.network = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
@@ -361,15 +360,18 @@ impl Reconstruction {
         Ok(())
     }
 
-    /// A frame's disparity (and occlusion, and RGB in [0, 1] 3 values a pixel) from the host:
-    /// the same depth and weight kernels, then as [`Reconstruction::add_stereo_frame`].
-    pub fn add_disparity_frame(&mut self, disparity: &[f32], occlusion: Option<&[f32]>, rgb: Option<&[f32]>, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
-        if self.params.depth.uses_occlusion() && occlusion.is_none() {
+    /// A frame's answer of the network from the host (and RGB in [0, 1], 3 values a pixel): the
+    /// same depth and weight kernels, then as [`Reconstruction::add_stereo_frame`].
+    pub fn add_disparity_frame(&mut self, maps: NetworkMaps<'_>, rgb: Option<&[f32]>, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
+        if self.params.depth.uses_occlusion() && maps.occlusion.is_none() {
             return Err(Error::InvalidArgument("reconstruction: the occlusion mask or weight is on but the frame has no occlusion map".into()));
+        }
+        if self.params.depth.uses_confidence() && maps.confidence.is_none() {
+            return Err(Error::InvalidArgument("reconstruction: the confidence mask or weight is on but the frame has no confidence map".into()));
         }
         let mut ms = StageMs::default();
         let t = Instant::now();
-        self.stereo.upload(disparity, occlusion)?;
+        self.stereo.upload(maps)?;
         let color = self.params.color && rgb.is_some();
         if let (true, Some(c)) = (color, rgb) {
             self.stereo.upload_color(c)?;

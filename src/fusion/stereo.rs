@@ -13,6 +13,7 @@ use crate::fusion::volume::{pack_rgb, DeviceFrame};
 use crate::gpu::buffers::{read_buffer, storage_buffer, ParamsBuffer};
 use crate::gpu::kernel::{groups, Dispatch};
 use crate::gpu::shader::{Interface, Shader};
+use crate::engine::OutputBuffers;
 use crate::gpu::{Gpu, Tensor};
 use crate::gpu::shader::wgsl_struct;
 
@@ -21,6 +22,8 @@ mod consts {
         F_OCCLUSION_MASK: u32 = 1,
         F_OCCLUSION_WEIGHT: u32 = 2,
         F_ANGLE_WEIGHT: u32 = 4,
+        F_CONFIDENCE_MASK: u32 = 8,
+        F_CONFIDENCE_WEIGHT: u32 = 16,
     }
 }
 use consts::*;
@@ -32,7 +35,7 @@ wgsl_struct! {
         intr: [f32; 4],
         /// fx * baseline, doffs, max disparity, occlusion threshold
         stereo: [f32; 4],
-        /// depth min, depth max, 0, 0
+        /// depth min, depth max, confidence threshold, 0
         range: [f32; 4],
         /// width, height, flags (F_*), 0
         size: [u32; 4],
@@ -58,6 +61,12 @@ fn flags(p: &DepthParams) -> u32 {
     if p.angle_weight {
         f |= F_ANGLE_WEIGHT;
     }
+    if p.confidence_mask.is_some() {
+        f |= F_CONFIDENCE_MASK;
+    }
+    if p.confidence_weight {
+        f |= F_CONFIDENCE_WEIGHT;
+    }
     f
 }
 
@@ -67,12 +76,23 @@ fn uniforms(p: &DepthParams, k: &Intrinsics) -> Params {
     Params {
         intr: [c.fx, c.fy, c.cx, c.cy],
         stereo: [p.focal_baseline(k), p.doffs as f32, p.max_disparity, p.occlusion_mask.unwrap_or(1.0)],
-        range: [p.depth_min, p.depth_max, 0.0, 0.0],
+        range: [p.depth_min, p.depth_max, p.confidence_mask.unwrap_or(0.0), 0.0],
         size: [k.width, k.height, flags(p), 0],
     }
 }
 
-/// The device buffers of one frame size: the network's outputs in (disparity, occlusion) and
+/// A stereo network's answer for one frame, on the host (`width * height` values each,
+/// row-major): the left disparity, and the occlusion probability and the confidence where the
+/// depth rule reads them.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NetworkMaps<'a> {
+    pub disparity: &'a [f32],
+    pub occlusion: Option<&'a [f32]>,
+    pub confidence: Option<&'a [f32]>,
+}
+
+/// The device buffers of one frame size: the network's outputs in (disparity, occlusion,
+/// confidence) and
 /// the volume's frame out (depth, weight, colour), and the kernels between them.
 pub struct StereoDepth {
     gpu: Arc<Gpu>,
@@ -82,6 +102,8 @@ pub struct StereoDepth {
     pub disparity: wgpu::Buffer,
     /// f32 occlusion probability, `width * height`.
     pub occlusion: wgpu::Buffer,
+    /// f32 confidence of the disparity, `width * height` ([`crate::engine::Output::confidence`]).
+    pub confidence: wgpu::Buffer,
     /// f32 depth (metres, 0: not fused), for [`DeviceFrame::depth`] and the tracker.
     pub depth: wgpu::Buffer,
     /// f32 update weight (0: not fused).
@@ -102,6 +124,7 @@ impl StereoDepth {
         Ok(StereoDepth {
             disparity: storage("stereo disparity"),
             occlusion: storage("stereo occlusion"),
+            confidence: storage("stereo confidence"),
             depth: storage("stereo depth"),
             weight: storage("stereo weight"),
             color: storage("stereo colour"),
@@ -117,20 +140,36 @@ impl StereoDepth {
 
     /// Device memory of the buffers.
     pub fn bytes(&self) -> u64 {
-        5 * 4 * self.k.width as u64 * self.k.height as u64
+        6 * 4 * self.k.width as u64 * self.k.height as u64
     }
 
-    /// Writes host disparity (and occlusion) into the input buffers.
-    pub fn upload(&self, disparity: &[f32], occlusion: Option<&[f32]>) -> Result<()> {
+    /// Writes a host answer of the network into the input buffers.
+    pub fn upload(&self, maps: NetworkMaps<'_>) -> Result<()> {
         let n = (self.k.width * self.k.height) as usize;
-        if disparity.len() != n || occlusion.is_some_and(|o| o.len() != n) {
-            return Err(Error::shape("stereo depth", format!("{} disparities and {:?} occlusion values for a {}x{} frame", disparity.len(), occlusion.map(|o| o.len()), self.k.width, self.k.height)));
+        let NetworkMaps { disparity, occlusion, confidence } = maps;
+        if disparity.len() != n || occlusion.is_some_and(|o| o.len() != n) || confidence.is_some_and(|c| c.len() != n) {
+            return Err(Error::shape(
+                "stereo depth",
+                format!("{} disparities, {:?} occlusion and {:?} confidence values for a {}x{} frame", disparity.len(), occlusion.map(|o| o.len()), confidence.map(|c| c.len()), self.k.width, self.k.height),
+            ));
         }
         self.gpu.queue.write_buffer(&self.disparity, 0, bytemuck::cast_slice(disparity));
-        if let Some(o) = occlusion {
-            self.gpu.queue.write_buffer(&self.occlusion, 0, bytemuck::cast_slice(o));
+        for (buffer, values) in [(&self.occlusion, occlusion), (&self.confidence, confidence)] {
+            if let Some(v) = values {
+                self.gpu.queue.write_buffer(buffer, 0, bytemuck::cast_slice(v));
+            }
         }
         Ok(())
+    }
+
+    /// Where [`crate::Engine::infer_gpu`] writes the network's answer for these kernels: the
+    /// disparity, and the occlusion and the confidence when `depth` reads them.
+    pub fn output_buffers(&self, depth: &DepthParams) -> OutputBuffers<'_> {
+        OutputBuffers {
+            disparity: &self.disparity,
+            occlusion: depth.uses_occlusion().then_some(&self.occlusion),
+            confidence: depth.uses_confidence().then_some(&self.confidence),
+        }
     }
 
     /// Writes host RGB (in [0, 1], row-major, 3 values a pixel) into the colour buffer.
@@ -156,6 +195,7 @@ impl StereoDepth {
             ("p", self.params.binding()),
             ("disparity", self.disparity.as_entire_binding()),
             ("occlusion", self.occlusion.as_entire_binding()),
+            ("confidence", self.confidence.as_entire_binding()),
             ("depth_out", self.depth.as_entire_binding()),
         ])?;
         let depth = Dispatch { pipeline, bind_group, workgroups: wg };
@@ -198,6 +238,7 @@ impl StereoDepth {
         let bind_group = self.gpu.bind_group(&pipeline, &[
             ("p", self.params.binding()),
             ("occlusion", self.occlusion.as_entire_binding()),
+            ("confidence", self.confidence.as_entire_binding()),
             ("depth_in", self.depth.as_entire_binding()),
             ("weight_out", self.weight.as_entire_binding()),
             ("normals", wgpu::BindingResource::TextureView(normals)),

@@ -29,7 +29,9 @@
 //!   a hand's shake).
 //! * the bundled scenes: [`table_scene`] with [`table_orbit`] (a few objects on a table top
 //!   seen from 0.6-1.5 m, the RGB-D benchmark's), [`room_scene`] with [`room_path`] (a
-//!   furnished room, the stereo video's), [`default_intrinsics`].
+//!   furnished room, the stereo video's), [`default_intrinsics`]; [`random_room`]: rooms drawn
+//!   from a seed (seed 0 the bundled one) with their camera arcs, for experiments on rooms a
+//!   method was not tuned on.
 //! * writers: [`write_sequence`] renders a path and writes a TUM RGB-D folder (`rgb/`, `depth/`
 //!   16-bit PNGs at the depth scale, `rgb.txt`, `depth.txt`, `groundtruth.txt`, `camera.txt`);
 //!   [`write_stereo_sequence`] a stereo video folder (`left/`, `right/`, `camera.txt`,
@@ -42,12 +44,14 @@
 
 mod paths;
 mod render;
+mod rooms;
 mod scene;
 mod scenes;
 mod tessellate;
 mod write;
 
 pub use paths::{look_at, Handheld, Orbit};
+pub use rooms::{random_room, room_bounds};
 pub use render::{right_pose, StereoFrame, StereoRender, View, AMBIENT, LIGHT_DIR};
 pub use scene::{Object, Pattern, Scene, Solid, SurfacePoint, Texture};
 pub use scenes::{default_intrinsics, room_path, room_scene, table_orbit, table_scene, ROOM_ORIGIN, ROOM_TABLE, TABLE_ORIGIN};

@@ -4,8 +4,9 @@
 use crate::fusion::camera::{Camera32, Intrinsics};
 use crate::fusion::depth::DepthParams;
 
-/// Depth from disparity (see the module documentation); `occlusion` is read only with the mask.
-pub fn depth(disparity: &[f32], occlusion: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
+/// Depth from disparity (see the module documentation); `occlusion` and `confidence` are read
+/// only with their masks.
+pub fn depth(disparity: &[f32], occlusion: Option<&[f32]>, confidence: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
     let (fb, doffs, maxd, thr) = (p.focal_baseline(k), p.doffs as f32, p.max_disparity, p.occlusion_mask.unwrap_or(1.0));
     disparity
         .iter()
@@ -24,6 +25,12 @@ pub fn depth(disparity: &[f32], occlusion: Option<&[f32]>, k: &Intrinsics, p: &D
                     z = 0.0;
                 }
             }
+            if let Some(t) = p.confidence_mask {
+                let c = confidence.map_or(f32::NAN, |c| c[i]);
+                if !(c.is_finite() && c >= t) {
+                    z = 0.0;
+                }
+            }
             z
         })
         .collect()
@@ -31,7 +38,7 @@ pub fn depth(disparity: &[f32], occlusion: Option<&[f32]>, k: &Intrinsics, p: &D
 
 /// Weights of the depth map `depth` with its normal map `normals` (texels, `w` = 1 where
 /// there is a normal; needed for the view-angle weight) (see the module documentation).
-pub fn weight(depth: &[f32], normals: Option<&[[f32; 4]]>, occlusion: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
+pub fn weight(depth: &[f32], normals: Option<&[[f32; 4]]>, occlusion: Option<&[f32]>, confidence: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
     let c = Camera32::from(k);
     let w = c.width;
     let mut out = vec![0.0f32; depth.len()];
@@ -44,6 +51,10 @@ pub fn weight(depth: &[f32], normals: Option<&[[f32; 4]]>, occlusion: Option<&[f
         if p.occlusion_weight {
             let o = occlusion.map_or(f32::NAN, |o| o[i]);
             wt = if o.is_finite() { wt * (1.0 - o.clamp(0.0, 1.0)) } else { 0.0 };
+        }
+        if p.confidence_weight {
+            let c = confidence.map_or(f32::NAN, |c| c[i]);
+            wt = if c.is_finite() { wt * c.clamp(0.0, 1.0) } else { 0.0 };
         }
         if p.angle_weight {
             let n = normals.map_or([0.0; 4], |n| n[i]);
