@@ -8,6 +8,16 @@
 // Written for CPU drivers too, where a SIMD group pays for every branch one of its lanes takes:
 // no arrays in registers, the eight corners spelled out, the block slots around the current
 // cell cached and looked up again only when the cell's block changes.
+//
+// Empty space is skipped with a range map (as Open3D and InfiniTAM do): `range_blocks`, one
+// invocation per allocated block, projects the block's box (widened by RANGE_PAD voxels, clipped
+// to z >= depth min) into the view and widens the camera-depth interval [z_min, z_max] of every
+// tile of RANGE_TILE x RANGE_TILE pixels it covers. A ray of a tile then marches only over
+// [z_min n - RANGE_LEAD v, z_max n + v] (n = |r|, so t = z n): before and after it every block
+// on the ray is unallocated, where the reference's rule only steps from block to block and
+// cannot hit. Its block steps depend on the block alone (the exit point of the block the ray is
+// in), so a march started RANGE_LEAD voxels (four blocks) early takes the reference's steps
+// from the first block both visit, before it reaches an allocated one.
 
 // Params and the constants come from src/fusion/volume/raycast.rs and table.rs.
 
@@ -21,12 +31,21 @@
 @group(0) @binding(5) var out_vertex: texture_storage_3d<rgba32float, write>;
 @group(0) @binding(6) var out_normal: texture_storage_3d<rgba32float, write>;
 @group(0) @binding(7) var out_color: texture_storage_3d<rgba32float, write>;
+// the view's range map, 2 words a tile: !bits(z_min) (0: no block in the tile) and bits(z_max),
+// widened with atomicMax (positive floats order as their bits); read by the raycast as `range`
+@group(0) @binding(9) var<storage, read_write> range_rw: array<atomic<u32>>;
+@group(0) @binding(10) var<storage, read> range: array<u32>;
+// the volume's block keys by atlas slot (0: a slot lost to a full table), its counters (the
+// slots handed out) and the range pass's indirect arguments
+@group(0) @binding(11) var<storage, read> block_keys: array<u32>;
+@group(0) @binding(12) var<storage, read_write> counts: Counts;
+@group(0) @binding(13) var<storage, read_write> args: array<u32>;
 
 // #include fusion
 
-// The slots of blocks k + (dx, dy, dz), d in {0, 1}^3, for the block k = `cached` of the cell the
-// last sample was in (NONE where not allocated; the seven neighbours are looked up only when k
-// itself is allocated).
+// The atlas tiles (slot_tile) of blocks k + (dx, dy, dz), d in {0, 1}^3, for the block k =
+// `cached` of the cell the last sample was in (NONE where not allocated; the seven neighbours
+// are looked up only when k itself is allocated).
 var<private> cached: vec3<i32>;
 var<private> cache_valid: bool;
 var<private> s000: u32;
@@ -48,6 +67,11 @@ fn may_be_allocated(k: vec3<i32>) -> bool {
     return (textureLoad(occupancy_tex, vec2<u32>(w % TABLE_TEX_W, w / TABLE_TEX_W)).x & (1u << (o & 31u))) != 0u;
 }
 
+// The atlas tile of slot s, or NONE.
+fn tile_of(s: u32) -> u32 {
+    return select(slot_tile(s, p.size.w), NONE, s == NONE);
+}
+
 fn refresh(k: vec3<i32>) {
     if (cache_valid && all(k == cached)) {
         return;
@@ -56,7 +80,7 @@ fn refresh(k: vec3<i32>) {
     cache_valid = true;
     s000 = NONE;
     if (may_be_allocated(k)) {
-        s000 = lookup(k, p.size.z);
+        s000 = tile_of(lookup(k, p.size.z));
     }
     s100 = NONE;
     s010 = NONE;
@@ -71,7 +95,7 @@ fn refresh(k: vec3<i32>) {
     // one copy of the lookup for the seven neighbours (code size matters on CPU drivers)
     for (var c = 1u; c < 8u; c++) {
         let d = vec3<u32>(c & 1u, (c >> 1u) & 1u, c >> 2u);
-        let s = lookup(k + vec3<i32>(d), p.size.z);
+        let s = tile_of(lookup(k + vec3<i32>(d), p.size.z));
         s100 = select(s100, s, c == 1u);
         s010 = select(s010, s, c == 2u);
         s110 = select(s110, s, c == 3u);
@@ -91,7 +115,7 @@ fn corner_texel(g: vec3<i32>) -> vec3<u32> {
     if (s == NONE) {
         return vec3<u32>(NONE);
     }
-    return voxel_texel(s, vec3<u32>(g & vec3<i32>(7)), p.size.w);
+    return tile_texel(s, vec3<u32>(g & vec3<i32>(7)));
 }
 
 // (weight, tsdf) of voxel g (weight 0 when its block is not allocated).
@@ -218,6 +242,101 @@ fn block_exit(k: vec3<i32>, t: f32, o: vec3<f32>, dir: vec3<f32>, side: vec3<i32
     return max(min(min(ta.x, ta.y), ta.z), t) + v / BLOCK_EXIT_DIVISOR;
 }
 
+// ----------------------------------------------------------------------------- range map
+
+// One invocation: the range pass's workgroup counts for the slots handed out.
+@compute @workgroup_size(1, 1, 1)
+fn prepare_range() {
+    let n = (min(atomicLoad(&counts.allocated), p.tiles.w) + 63u) / 64u;
+    args[0] = min(n, 65535u);
+    args[1] = (n + 65534u) / 65535u;
+    args[2] = 1u;
+}
+
+// The camera-frame corner c (bits: x, y, z) of the widened box of the block whose low corner is
+// `b0` (camera frame) with edges `ex`, `ey`, `ez`.
+fn box_corner(c: u32, b0: vec3<f32>, ex: vec3<f32>, ey: vec3<f32>, ez: vec3<f32>) -> vec3<f32> {
+    return b0 + select(vec3<f32>(0.0), ex, (c & 1u) != 0u) + select(vec3<f32>(0.0), ey, (c & 2u) != 0u)
+        + select(vec3<f32>(0.0), ez, (c & 4u) != 0u);
+}
+
+// One invocation per atlas slot: the block's box, widened by RANGE_PAD voxels, clipped to
+// z >= depth min; its camera-depth interval widens the range of every tile whose pixel centres
+// its projection (the bounding box of the clipped corners' projections, one pixel more) covers.
+@compute @workgroup_size(64, 1, 1)
+fn range_blocks(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x + gid.y * 65535u * 64u;
+    if (i >= min(atomicLoad(&counts.allocated), p.tiles.w)) {
+        return;
+    }
+    let key = block_keys[i];
+    if (key == 0u) {
+        return;
+    }
+    let v = p.vol.x;
+    let k = unpack_key(key);
+    let lo = vec3<f32>(k * 8) * v - vec3<f32>(RANGE_PAD * v);
+    let side = 8.0 * v + 2.0 * RANGE_PAD * v;
+    let b0 = transform(p.t_cw, lo);
+    let ex = vec3<f32>(p.t_cw[0].x, p.t_cw[1].x, p.t_cw[2].x) * side;
+    let ey = vec3<f32>(p.t_cw[0].y, p.t_cw[1].y, p.t_cw[2].y) * side;
+    let ez = vec3<f32>(p.t_cw[0].z, p.t_cw[1].z, p.t_cw[2].z) * side;
+    // the march's nearest depth, kept off 0 so that projections stay finite
+    let zc = max(p.vol.z, 1e-6);
+    var zmin = bitcast<f32>(0x7f800000u);
+    var zmax = 0.0;
+    var umin = vec2<f32>(bitcast<f32>(0x7f800000u));
+    var umax = -umin;
+    for (var c = 0u; c < 8u; c++) {
+        let q = box_corner(c, b0, ex, ey, ez);
+        zmin = min(zmin, q.z);
+        zmax = max(zmax, q.z);
+        if (q.z >= zc) {
+            let u = vec2<f32>(p.intr.x * q.x / q.z + p.intr.z, p.intr.y * q.y / q.z + p.intr.w);
+            umin = min(umin, u);
+            umax = max(umax, u);
+        }
+        // the box's edges from corner c that cross the plane z = zc: the clipped box's corners there
+        for (var a = 0u; a < 3u; a++) {
+            let bit = 1u << a;
+            if ((c & bit) != 0u) {
+                continue;
+            }
+            let e = box_corner(c | bit, b0, ex, ey, ez);
+            if ((q.z < zc) != (e.z < zc)) {
+                let s = (zc - q.z) / (e.z - q.z);
+                let x = q + s * (e - q);
+                let u = vec2<f32>(p.intr.x * x.x / zc + p.intr.z, p.intr.y * x.y / zc + p.intr.w);
+                umin = min(umin, u);
+                umax = max(umax, u);
+            }
+        }
+    }
+    if (zmax < zc || zmin > p.vol.w) {
+        return;
+    }
+    zmin = max(zmin, zc);
+    zmax = min(zmax, p.vol.w);
+    // pixel centres (integers) within the projection, one pixel wider for rounding, in the view
+    let size = vec2<f32>(f32(p.size.x), f32(p.size.y));
+    let plo = max(ceil(umin - vec2<f32>(1.0)), vec2<f32>(0.0));
+    let phi = min(floor(umax + vec2<f32>(1.0)), size - vec2<f32>(1.0));
+    if (any(plo > phi)) {
+        return;
+    }
+    let tlo = vec2<u32>(plo) / RANGE_TILE;
+    let thi = vec2<u32>(phi) / RANGE_TILE;
+    let zlo = ~bitcast<u32>(zmin);
+    let zhi = bitcast<u32>(zmax);
+    for (var ty = tlo.y; ty <= thi.y; ty++) {
+        for (var tx = tlo.x; tx <= thi.x; tx++) {
+            let t = ty * p.tiles.x + tx;
+            atomicMax(&range_rw[2u * t], zlo);
+            atomicMax(&range_rw[2u * t + 1u], zhi);
+        }
+    }
+}
+
 @compute @workgroup_size(8, 8, 1)
 fn raycast(@builtin(global_invocation_id) gid: vec3<u32>) {
     let col = gid.x;
@@ -235,8 +354,14 @@ fn raycast(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o = vec3<f32>(p.t_wc[0].w, p.t_wc[1].w, p.t_wc[2].w);
     // the exit plane of a block along each axis: the block's far side in the ray's direction
     let side = vec3<i32>(dir > vec3<f32>(0.0));
-    var t = p.vol.z * n;
-    let t_end = p.vol.w * n;
+    // the tile's range: no block, no march
+    let tile = (row / RANGE_TILE) * p.tiles.x + col / RANGE_TILE;
+    let zlo = range[2u * tile];
+    var t = max(p.vol.z * n, bitcast<f32>(~zlo) * n - RANGE_LEAD * v);
+    var t_end = min(p.vol.w * n, bitcast<f32>(range[2u * tile + 1u]) * n + v);
+    if (zlo == 0u) {
+        t_end = -1.0;
+    }
     var have_prev = false;
     var tp = 0.0;
     var fp = 0.0;

@@ -206,7 +206,10 @@ fn raycast_matches_the_reference_raycast_of_the_same_volume() {
     let vol = fused_scene(&k, params(0.01, 0.04, 1 << 14));
     let back = vol.to_host().unwrap();
     let novel = look_at([0.35, -0.3, 0.2], [0.0, 0.05, 1.05]);
-    for (name, pose) in [("fusing view", arc_poses()[1]), ("new view", novel)] {
+    // from within the sphere's band: blocks beside and behind the camera and across the near
+    // plane, which the range map clips
+    let inside = look_at([-0.2, 0.05, 0.78], [0.25, 0.0, 1.1]);
+    for (name, pose) in [("fusing view", arc_poses()[1]), ("new view", novel), ("view from among the blocks", inside)] {
         let want = fref::raycast(&back, &k, &pose).unwrap();
         let mut view = RaycastView::new(device(), &k).unwrap();
         view.poison();

@@ -30,7 +30,6 @@ use crate::fusion::frame::{DepthFrame, RaycastMaps};
 use crate::fusion::mesh::{marching_cubes, MeshParams};
 use crate::fusion::trajectory::StampedPose;
 use crate::fusion::tsdf::{AllocationReport, HostVolume, TsdfParams};
-use crate::gpu::buffers::ParamsBuffer;
 use crate::gpu::memory::MemoryNeed;
 use crate::gpu::tensor::live_texture_bytes;
 use crate::gpu::Gpu;
@@ -71,8 +70,8 @@ pub struct Volume {
     storage: storage::Storage,
     /// The frame's kernels and their buffers.
     stage: integrate::FrameStage,
-    /// The raycast's parameters.
-    view_params: ParamsBuffer<raycast::Params>,
+    /// The raycast's parameters and buffers.
+    view_stage: raycast::RaycastStage,
     /// Blocks allocated, as of the last frame's report.
     blocks: usize,
 }
@@ -91,8 +90,8 @@ impl Volume {
         gpu.scoped("allocating the fusion volume", || {
             let storage = storage::Storage::new(&gpu, params, atlas)?;
             let stage = integrate::FrameStage::new(&gpu, params.block_budget, &storage.table)?;
-            let view_params = raycast::params_buffer(&gpu);
-            Ok(Volume { gpu: gpu.clone(), storage, stage, view_params, blocks: 0 })
+            let view_stage = raycast::RaycastStage::new(&gpu);
+            Ok(Volume { gpu: gpu.clone(), storage, stage, view_stage, blocks: 0 })
         })
     }
 
@@ -179,7 +178,7 @@ impl Volume {
     /// Raycasts the volume from `pose` into `view` (maps of `view.intrinsics`' size), on the
     /// device; nothing is read back.
     pub fn raycast_into(&self, view: &mut RaycastView, pose: &Pose) -> Result<()> {
-        raycast::raycast_into(&self.gpu, &self.storage, &self.view_params, view, pose)
+        raycast::raycast_into(&self.gpu, &self.storage, &self.view_stage, &self.stage.counts, view, pose)
     }
 
     /// Raycasts the volume from `pose` with intrinsics `k` and reads the maps back.

@@ -1,18 +1,26 @@
 //! The volume's raycast (`shaders/fusion_raycast.wgsl`): per pixel the oracle's marching rule
 //! ([`crate::fusion::reference::raycast`]), into maps that stay on the device
 //! ([`RaycastView`]) for the application or the tracker to bind, or to read back.
+//!
+//! One submission: `range_blocks` (one invocation per allocated block, dispatched indirectly
+//! from the slots handed out) writes the view's range map, the camera-depth interval of the
+//! allocated blocks each tile of [`RANGE_TILE`]^2 pixels sees; `raycast` then marches each ray
+//! over its tile's interval only. Outside it every block on the ray is unallocated, where the
+//! oracle's rule only steps from block to block and cannot hit, so the maps are the oracle's
+//! (`docs/fusion.md`, "Raycasting").
 
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::fusion::camera::{Camera32, Intrinsics, Pose};
 use crate::fusion::frame::{write_preview_png, PreviewMode, RaycastMaps};
-use crate::gpu::buffers::ParamsBuffer;
-use crate::gpu::kernel::{groups, Dispatch};
+use crate::gpu::buffers::{storage_buffer, ParamsBuffer};
+use crate::gpu::kernel::{groups, Dispatch, IndirectDispatch};
 use crate::gpu::shader::{Interface, Shader};
 use crate::gpu::{Gpu, Shape, Tensor};
 use crate::gpu::shader::wgsl_struct;
 
+use super::integrate::Counts;
 use super::storage::Storage;
 use super::table::TABLE;
 
@@ -24,8 +32,21 @@ mod consts {
         /// [`crate::fusion::tsdf::BLOCK_EXIT_DIVISOR`]
         BLOCK_EXIT_DIVISOR: f32 = crate::fusion::tsdf::BLOCK_EXIT_DIVISOR,
     }
+    crate::gpu::shader::wgsl_consts! { RANGE:
+        /// Pixels a side of a range map tile (Open3D's `range_map_down_factor` 8).
+        RANGE_TILE: u32 = super::RANGE_TILE,
+        /// Voxels a block's box is widened by on each side in the range map (f32 rounding of
+        /// the march's points and of the projection is far below it).
+        RANGE_PAD: f32 = 0.25,
+        /// Voxels before its tile's nearest block that a ray starts marching (four blocks: the
+        /// march takes the oracle's block steps from the first block both visit).
+        RANGE_LEAD: f32 = 32.0,
+    }
 }
-use consts::MARCH;
+use consts::{MARCH, RANGE};
+
+/// Pixels a side of a tile of the raycast's range map.
+pub const RANGE_TILE: u32 = 8;
 
 wgsl_struct! {
     /// The raycast's parameters (a uniform buffer: it measured faster than a storage one here,
@@ -33,25 +54,42 @@ wgsl_struct! {
     pub(crate) struct Params {
         /// the view's camera-to-world rows, f32
         t_wc: [[f32; 4]; 3],
+        /// world-to-camera rows, inverted in f64, then rounded (the range map)
+        t_cw: [[f32; 4]; 3],
         /// fx, fy, cx, cy
         intr: [f32; 4],
         /// voxel size, truncation, depth min, depth max
         vol: [f32; 4],
         /// width, height, block table capacity - 1, atlas blocks per slice
         size: [u32; 4],
+        /// range map tiles a row, tile rows, 0, block budget
+        tiles: [u32; 4],
     }
 }
 
 fn interface() -> Interface {
-    Interface::of::<Params>().constants(TABLE).constants(MARCH)
+    Interface::of::<Params>().and::<Counts>().constants(TABLE).constants(MARCH).constants(RANGE)
 }
 
 /// `shaders/fusion_raycast.wgsl`.
 pub static SHADER: Shader = Shader { name: "fusion_raycast", source: include_str!("../../../shaders/fusion_raycast.wgsl"), interface };
 
-/// The raycast's parameter buffer of a volume.
-pub(super) fn params_buffer(gpu: &Gpu) -> ParamsBuffer<Params> {
-    ParamsBuffer::uniform(gpu, "fusion view params")
+/// A volume's raycast resources: the parameters and the range pass's indirect arguments.
+pub(super) struct RaycastStage {
+    params: ParamsBuffer<Params>,
+    args: wgpu::Buffer,
+}
+
+impl RaycastStage {
+    pub fn new(gpu: &Gpu) -> RaycastStage {
+        let args = storage_buffer(gpu, "fusion range args", 16, wgpu::BufferUsages::INDIRECT);
+        RaycastStage { params: ParamsBuffer::uniform(gpu, "fusion view params"), args }
+    }
+}
+
+/// Tiles a side of a range map for `w x h` views.
+fn range_tiles(w: u32, h: u32) -> [u32; 2] {
+    [w.div_ceil(RANGE_TILE), h.div_ceil(RANGE_TILE)]
 }
 
 /// Raycast maps on the device: 4-channel rgba32float tensors of `height x width`
@@ -66,6 +104,8 @@ pub struct RaycastView {
     pub vertex: Tensor,
     pub normal: Tensor,
     pub color: Tensor,
+    /// The range map of the last raycast (2 words a tile of [`RANGE_TILE`]^2 pixels).
+    range: wgpu::Buffer,
 }
 
 impl RaycastView {
@@ -76,7 +116,9 @@ impl RaycastView {
         let vertex = Tensor::new(&gpu, s, "raycast vertex")?;
         let normal = Tensor::new(&gpu, s, "raycast normal")?;
         let color = Tensor::new(&gpu, s, "raycast colour")?;
-        Ok(RaycastView { gpu, intrinsics: *k, origin: [0.0; 3], vertex, normal, color })
+        let [tx, ty] = range_tiles(k.width, k.height);
+        let range = storage_buffer(&gpu, "raycast range map", 8 * tx as u64 * ty as u64, wgpu::BufferUsages::COPY_DST);
+        Ok(RaycastView { gpu, intrinsics: *k, origin: [0.0; 3], vertex, normal, color, range })
     }
 
     /// Fills every output with NaN (tests: every element must then be written).
@@ -110,9 +152,9 @@ impl RaycastView {
     }
 }
 
-/// Raycasts `st` from `pose` into `view` with the parameter buffer `params`
+/// Raycasts `st` (its counters `counts`) from `pose` into `view`
 /// ([`crate::fusion::Volume::raycast_into`]).
-pub(super) fn raycast_into(gpu: &Arc<Gpu>, st: &Storage, params: &ParamsBuffer<Params>, view: &mut RaycastView, pose: &Pose) -> Result<()> {
+pub(super) fn raycast_into(gpu: &Arc<Gpu>, st: &Storage, stage: &RaycastStage, counts: &wgpu::Buffer, view: &mut RaycastView, pose: &Pose) -> Result<()> {
     pose.validate()?;
     if !Arc::ptr_eq(&view.gpu, gpu) {
         return Err(Error::InvalidArgument("raycast: the view's maps are on another device than the volume".into()));
@@ -120,13 +162,34 @@ pub(super) fn raycast_into(gpu: &Arc<Gpu>, st: &Storage, params: &ParamsBuffer<P
     let k = view.intrinsics;
     let (p, cam) = (&st.params, Camera32::from(&k));
     let m = pose.matrix_f32();
+    let m_cw = pose.inverse().matrix_f32();
+    let [tx, ty] = range_tiles(k.width, k.height);
+    let params = &stage.params;
     params.write(gpu, &Params {
         t_wc: [m[0], m[1], m[2]],
+        t_cw: [m_cw[0], m_cw[1], m_cw[2]],
         intr: [cam.fx, cam.fy, cam.cx, cam.cy],
         vol: [p.voxel_size, p.truncation, p.depth_min, p.depth_max],
         size: [k.width, k.height, st.table.capacity - 1, st.atlas.rows],
+        tiles: [tx, ty, 0, p.block_budget],
     });
     let tv = wgpu::BindingResource::TextureView;
+    // each dispatch on the pipeline its bind group was made from
+    let prepare = {
+        let pipeline = gpu.pipeline(&SHADER, &[], "prepare_range", &[])?;
+        let bind_group = gpu.bind_group(&pipeline, &[("p", params.binding()), ("counts", counts.as_entire_binding()), ("args", stage.args.as_entire_binding())])?;
+        Dispatch { pipeline, bind_group, workgroups: [1, 1, 1] }
+    };
+    let range = {
+        let pipeline = gpu.pipeline(&SHADER, &[], "range_blocks", &[])?;
+        let bind_group = gpu.bind_group(&pipeline, &[
+            ("p", params.binding()),
+            ("counts", counts.as_entire_binding()),
+            ("block_keys", st.table.block_keys.as_entire_binding()),
+            ("range_rw", view.range.as_entire_binding()),
+        ])?;
+        IndirectDispatch { pipeline, bind_group, args: stage.args.clone(), offset: 0 }
+    };
     let pipeline = gpu.pipeline(&SHADER, &[], "raycast", &[])?;
     let [tsdf, weight, color] = st.voxels.bindings();
     let bind_group = gpu.bind_group(&pipeline, &[
@@ -139,10 +202,17 @@ pub(super) fn raycast_into(gpu: &Arc<Gpu>, st: &Storage, params: &ParamsBuffer<P
         ("out_vertex", tv(&view.vertex.view)),
         ("out_normal", tv(&view.normal.view)),
         ("out_color", tv(&view.color.view)),
+        ("range", view.range.as_entire_binding()),
     ])?;
     let d = Dispatch { pipeline, bind_group, workgroups: [groups(k.width, 8), groups(k.height, 8), 1] };
     let mut enc = gpu.device.create_command_encoder(&Default::default());
     st.table.sync(&mut enc);
+    enc.clear_buffer(&view.range, 0, None);
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        prepare.encode(&mut pass);
+        range.encode(&mut pass);
+    }
     d.encode(&mut enc.begin_compute_pass(&Default::default()));
     gpu.queue.submit([enc.finish()]);
     view.origin = [m[0][3], m[1][3], m[2][3]];
