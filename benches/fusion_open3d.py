@@ -12,9 +12,12 @@ intrinsics, the same camera-to-world poses (groundtruth.txt, associated by times
 0.02 s as TUM's associate.py does), depth_max, voxel size and truncation
 (trunc_voxel_multiplier = truncation / voxel), on 2 CPU threads (OMP_NUM_THREADS, set before
 Open3D loads). Images are read before the clock starts. Printed: ms per frame for block
-activation (compute_unique_block_coordinates) and integration, ms to extract the mesh, the
-volume's size, and the mesh's figures from our scorer (`drnet-wgpu eval-mesh --json`)
-against the folder's gt_mesh.ply.
+activation (compute_unique_block_coordinates) and integration, ms to raycast one view of the
+fused volume (ray_cast over all its blocks: depth, normal and colour, range_map_down_factor 8,
+from the pose of frame --raycast-frame, the median of --raycasts runs), ms to extract the
+mesh, the volume's size, and the mesh's figures from our scorer (`drnet-wgpu eval-mesh --json`)
+against the folder's gt_mesh.ply. `cargo bench --bench fusion -- --open3d` runs it on the
+frames it fuses and prints the ratios.
 
 With --ours-json FILE (the output of `drnet-wgpu fuse SEQ ... --json`) the two are printed
 side by side; its mesh is scored the same way (--ours-mesh, else the JSON's mesh.path).
@@ -48,6 +51,9 @@ def parse_args():
                         "half a pixel off the pixel-centre convention its own unprojection (and ours) uses; this makes it round")
     p.add_argument("--threads", type=int, default=2, help="OpenMP threads (default 2)")
     p.add_argument("--frames", type=int, default=0, help="fuse only the first N frames (default all)")
+    p.add_argument("--raycast-frame", type=int, default=None, help="raycast from this fused frame's pose (default: a third of the way)")
+    p.add_argument("--raycasts", type=int, default=5, help="raycasts timed, the median reported (default 5; 0: none)")
+    p.add_argument("--depth-min", type=float, default=0.1, help="the raycast's nearest depth, metres (default 0.1)")
     p.add_argument("--tau", type=float, default=0.005, help="precision/recall threshold, metres (default 0.005)")
     p.add_argument("--out", default=None, help="Open3D mesh PLY to write (default SEQ/open3d_mesh.ply)")
     p.add_argument("--gt", default=None, help="ground-truth mesh (default SEQ/gt_mesh.ply)")
@@ -166,8 +172,9 @@ def main():
         device=o3c.Device("CPU:0"),
     )
     mult = trunc / a.voxel
-    act_ms, int_ms = [], []
+    act_ms, int_ms, int_cpu_ms = [], [], []
     for depth_img, color_img, extrinsic in images:
+        c0 = time.process_time()
         t0 = time.perf_counter()
         coords = vbg.compute_unique_block_coordinates(depth_img, K, extrinsic, cam["depth_scale"], a.depth_max, mult)
         t1 = time.perf_counter()
@@ -175,6 +182,21 @@ def main():
         t2 = time.perf_counter()
         act_ms.append(1e3 * (t1 - t0))
         int_ms.append(1e3 * (t2 - t1))
+        int_cpu_ms.append(1e3 * (time.process_time() - c0))
+    ray_ms, ray_cpu_ms, ray_hits = [], [], None
+    if a.raycasts > 0:
+        ri = a.raycast_frame if a.raycast_frame is not None else len(images) // 3
+        ri = min(max(ri, 0), len(images) - 1)
+        keys = vbg.hashmap().key_tensor()
+        for _ in range(a.raycasts + 1):
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            r = vbg.ray_cast(keys, K, images[ri][2], int(cam["width"]), int(cam["height"]), ["depth", "normal", "color"],
+                             cam["depth_scale"], a.depth_min, a.depth_max, a.weight_threshold, mult, 8)
+            ray_ms.append(1e3 * (time.perf_counter() - t0))
+            ray_cpu_ms.append(1e3 * (time.process_time() - c0))
+        ray_ms, ray_cpu_ms = ray_ms[1:], ray_cpu_ms[1:]  # the first run warms up
+        ray_hits = int((r["depth"].numpy() > 0).sum())
     t0 = time.perf_counter()
     mesh = vbg.extract_triangle_mesh(weight_threshold=a.weight_threshold)
     mesh_ms = 1e3 * (time.perf_counter() - t0)
@@ -196,7 +218,12 @@ def main():
         "weight_threshold": a.weight_threshold,
         "round_pixels": a.round_pixels,
         "ms_per_frame": {"activate": stats(act_ms), "integrate": stats(int_ms), "total": stats(total)},
+        # CPU time of the process (both threads), for a machine where other jobs share the cores
+        "cpu_ms_per_frame": stats(int_cpu_ms[1:] or int_cpu_ms),
         "first_frame_ms": total[0],
+        "raycast_ms": stats(ray_ms) if ray_ms else None,
+        "raycast_cpu_ms": stats(ray_cpu_ms) if ray_cpu_ms else None,
+        "raycast_hits": ray_hits,
         "mesh_ms": mesh_ms,
         "blocks": blocks,
         "volume_bytes": blocks * a.block_resolution ** 3 * voxel_bytes,
@@ -221,6 +248,11 @@ def main():
     for k in ("activate", "integrate", "total"):
         s = f["ms_per_frame"][k]
         print(f"  {k:<10} ms/frame  mean {s['mean']:7.2f}  median {s['median']:7.2f}  min {s['min']:7.2f}  max {s['max']:7.2f}")
+    print(f"  total      CPU-ms/frame median {f['cpu_ms_per_frame']['median']:7.2f} (both threads; frames after the first)")
+    if f["raycast_ms"]:
+        s = f["raycast_ms"]
+        print(f"  raycast ms  median {s['median']:7.2f}  min {s['min']:7.2f}  max {s['max']:7.2f}; CPU-ms median "
+              f"{f['raycast_cpu_ms']['median']:7.2f} ({ray_hits} pixels hit)")
     print(f"  first frame {f['first_frame_ms']:.1f} ms; mesh extraction {mesh_ms:.1f} ms "
           f"({f['mesh']['vertices']} vertices, {f['mesh']['triangles']} triangles, weight >= {a.weight_threshold:g})")
     print(f"  volume: {blocks} blocks, {f['volume_bytes'] / 2**20:.1f} MiB of voxels (tsdf, weight, rgb as f32)")
@@ -238,7 +270,7 @@ def main():
     ours_mesh_ms = g(ours, "mesh_ms") if g(ours, "mesh_ms") is not None else g(ours, "ms_per_frame", "mesh")
     print(f"\n  {'':<28} {'Open3D':>14} {'drnet-wgpu':>16}")
     row("integrate ms/frame (mean)", f["ms_per_frame"]["total"]["mean"], g(ours, "ms_per_frame", "integrate"), lambda v: f"{v:.2f}")  # both with block allocation
-    row("raycast ms/frame (mean)", None, g(ours, "ms_per_frame", "raycast"), lambda v: f"{v:.2f}")
+    row("raycast ms (median)", (f["raycast_ms"] or {}).get("median"), g(ours, "ms_per_frame", "raycast"), lambda v: f"{v:.2f}")
     row("mesh ms", mesh_ms, ours_mesh_ms, lambda v: f"{v:.1f}")
     row("volume MiB", f["volume_bytes"] / 2**20, _scale(ours_vol, 2**-20), lambda v: f"{v:.1f}")
     row("point-to-plane RMSE mm", m["point_to_plane_rmse_m"] * 1e3, _scale(um.get("point_to_plane_rmse_m"), 1e3), lambda v: f"{v:.3f}")

@@ -346,6 +346,14 @@ fn allocate(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 // --------------------------------------------------------------------------- integrate
 
+// An observed voxel's tsdf as the atlas stores it: a 0 as -0.0 (the same number), so that the
+// bits are 0 exactly where the weight is 0 and the raycast reads no weights (atlas.rs). On the
+// bits: a compiler may treat the signs of zeros as interchangeable.
+fn stored_tsdf(f: f32) -> f32 {
+    let b = bitcast<u32>(f);
+    return bitcast<f32>(select(b, 0x80000000u, b == 0u));
+}
+
 @compute @workgroup_size(1, 1, 1)
 fn prepare_integrate() {
     // the allocation counter may have passed the budget while racing: clamp it
@@ -423,7 +431,7 @@ fn integrate(
             let w_old = textureLoad(weight, t).x;
             let f_old = textureLoad(tsdf, t).x;
             let w_sum = w_old + w_obs;
-            textureStore(tsdf, t, vec4<f32>((f_old * w_old + obs * w_obs) / w_sum, 0.0, 0.0, 0.0));
+            textureStore(tsdf, t, vec4<f32>(stored_tsdf((f_old * w_old + obs * w_obs) / w_sum), 0.0, 0.0, 0.0));
             if (with_color) {
                 let c_old = unpack4x8unorm(textureLoad(color, t).x).xyz;
                 let c_obs = unpack4x8unorm(textureLoad(frame_color, at).x).xyz;

@@ -26,7 +26,8 @@
 // one bit per superblock of 8^3 blocks, set when one of its blocks is allocated
 @group(0) @binding(8) var occupancy_tex: texture_storage_2d<r32uint, read>;
 @group(0) @binding(2) var tsdf: texture_storage_3d<r32float, read>;
-@group(0) @binding(3) var weight: texture_storage_3d<r32float, read>;
+// (no weight atlas: an observed voxel's tsdf is never stored as +0.0, a 0 is stored as -0.0,
+// so the tsdf's bits are 0 exactly where the weight is 0; src/fusion/volume/atlas.rs)
 @group(0) @binding(4) var color: texture_storage_3d<r32uint, read>;
 @group(0) @binding(5) var out_vertex: texture_storage_3d<rgba32float, write>;
 @group(0) @binding(6) var out_normal: texture_storage_3d<rgba32float, write>;
@@ -44,10 +45,13 @@
 // #include fusion
 
 // The atlas tiles (slot_tile) of blocks k + (dx, dy, dz), d in {0, 1}^3, for the block k =
-// `cached` of the cell the last sample was in (NONE where not allocated; the seven neighbours
-// are looked up only when k itself is allocated).
+// `cached` of the cell the last sample was in (NONE where not allocated). A neighbour is looked
+// up only when a cell needs it (a cell of local coordinate 7 along an axis reaches into the next
+// block along it) and k itself is allocated; `looked` has bit c = dx + 2 dy + 4 dz set for the
+// tiles looked up since k became `cached`.
 var<private> cached: vec3<i32>;
 var<private> cache_valid: bool;
+var<private> looked: u32;
 var<private> s000: u32;
 var<private> s100: u32;
 var<private> s010: u32;
@@ -78,6 +82,7 @@ fn refresh(k: vec3<i32>) {
     }
     cached = k;
     cache_valid = true;
+    looked = 1u;
     s000 = NONE;
     if (may_be_allocated(k)) {
         s000 = tile_of(lookup(k, p.size.z));
@@ -89,13 +94,31 @@ fn refresh(k: vec3<i32>) {
     s101 = NONE;
     s011 = NONE;
     s111 = NONE;
+}
+
+// The neighbours of `cached` the cell at g0 (in block `cached`) reaches into, looked up if not
+// yet: the non-empty subsets c of the axes along which g0's local coordinate is 7.
+fn refresh_cell(g0: vec3<i32>) {
     if (s000 == NONE) {
+        // no sample of this block's cells is known: no neighbour is needed
         return;
     }
-    // one copy of the lookup for the seven neighbours (code size matters on CPU drivers)
-    for (var c = 1u; c < 8u; c++) {
+    let l = g0 & vec3<i32>(7);
+    let e = select(0u, 1u, l.x == 7) | select(0u, 2u, l.y == 7) | select(0u, 4u, l.z == 7);
+    // the non-empty subsets of e as a bit set, 8 bits for each e: 0, {1}, {2}, {1 2 3}, {4},
+    // {1 4 5}, {2 4 6}, {1 .. 7}
+    let subsets = (select(0x0e040200u, 0xfe543210u, e >= 4u) >> (8u * (e & 3u))) & 0xffu;
+    var todo = subsets & ~looked;
+    looked |= todo;
+    // one copy of the lookup (code size matters on CPU drivers)
+    loop {
+        if (todo == 0u) {
+            break;
+        }
+        let c = firstTrailingBit(todo);
+        todo &= todo - 1u;
         let d = vec3<u32>(c & 1u, (c >> 1u) & 1u, c >> 2u);
-        let s = tile_of(lookup(k + vec3<i32>(d), p.size.z));
+        let s = tile_of(lookup(cached + vec3<i32>(d), p.size.z));
         s100 = select(s100, s, c == 1u);
         s010 = select(s010, s, c == 2u);
         s110 = select(s110, s, c == 3u);
@@ -118,13 +141,15 @@ fn corner_texel(g: vec3<i32>) -> vec3<u32> {
     return tile_texel(s, vec3<u32>(g & vec3<i32>(7)));
 }
 
-// (weight, tsdf) of voxel g (weight 0 when its block is not allocated).
+// The tsdf of voxel g and whether it was observed (W > 0: its bits are not 0), as
+// (1 or 0, tsdf); 0 when its block is not allocated.
 fn corner_value(g: vec3<i32>) -> vec2<f32> {
     let t = corner_texel(g);
     if (t.x == NONE) {
         return vec2<f32>(0.0);
     }
-    return vec2<f32>(textureLoad(weight, t).x, textureLoad(tsdf, t).x);
+    let f = textureLoad(tsdf, t).x;
+    return vec2<f32>(select(0.0, 1.0, bitcast<u32>(f) != 0u), f);
 }
 
 fn lerp(a: f32, b: f32, t: f32) -> f32 {
@@ -144,6 +169,7 @@ fn sample_lattice(s: vec3<f32>) -> Sample {
     let f = s - g0f;
     let g0 = vec3<i32>(g0f);
     refresh(g0 >> vec3<u32>(3u));
+    refresh_cell(g0);
     let c0 = corner_value(g0);
     let c1 = corner_value(g0 + vec3<i32>(1, 0, 0));
     let c2 = corner_value(g0 + vec3<i32>(0, 1, 0));
@@ -169,13 +195,14 @@ fn sample(q: vec3<f32>) -> Sample {
     return sample_lattice(lattice(q));
 }
 
-// RGB of voxel g (w = its weight, 0 when its block is not allocated).
+// RGB of voxel g (w = 1 where it was observed, 0 where not or its block is not allocated).
 fn corner_color(g: vec3<i32>) -> vec4<f32> {
     let t = corner_texel(g);
     if (t.x == NONE) {
         return vec4<f32>(0.0);
     }
-    return vec4<f32>(unpack4x8unorm(textureLoad(color, t).x).xyz, textureLoad(weight, t).x);
+    let observed = bitcast<u32>(textureLoad(tsdf, t).x) != 0u;
+    return vec4<f32>(unpack4x8unorm(textureLoad(color, t).x).xyz, select(0.0, 1.0, observed));
 }
 
 fn lerp3(a: vec3<f32>, b: vec3<f32>, t: f32) -> vec3<f32> {
@@ -189,6 +216,7 @@ fn sample_color(q: vec3<f32>) -> vec3<f32> {
     let f = s - g0f;
     let g0 = vec3<i32>(g0f);
     refresh(g0 >> vec3<u32>(3u));
+    refresh_cell(g0);
     let c0 = corner_color(g0);
     let c1 = corner_color(g0 + vec3<i32>(1, 0, 0));
     let c2 = corner_color(g0 + vec3<i32>(0, 1, 0));

@@ -4,8 +4,11 @@
 //! contiguous run of each texture where textures are linear (CPU drivers). Textures are
 //! zero-initialised; a voxel of weight 0 is unobserved whatever its tsdf (a new
 //! [`Voxel::EMPTY`](crate::fusion::tsdf::Voxel::EMPTY) holds tsdf 1, which the update never
-//! reads: `tsdf * 0`), so a new block needs no clearing. Colour is stored with 8 bits a channel
-//! after each update (as InfiniTAM and nvblox do): each update rounds to the nearest 1/255.
+//! reads: `tsdf * 0`), so a new block needs no clearing. An observed voxel's tsdf is never
+//! stored as +0.0 (a 0 is stored as -0.0, the same number: [`stored_tsdf_bits`]), so a voxel's
+//! tsdf bits are 0 exactly where its weight is 0 and the raycast reads the tsdf atlas alone.
+//! Colour is stored with 8 bits a channel after each update (as InfiniTAM and nvblox do): each
+//! update rounds to the nearest 1/255.
 
 use crate::error::{Error, Result};
 use crate::fusion::tsdf::{BLOCK, BLOCK_VOXELS};
@@ -79,6 +82,15 @@ impl Atlas {
         let e = BLOCK as u32;
         let [x, y, z] = self.texel(s, [i % e, (i / e) % e, i / (e * e)]);
         ((z * extent.height + y) * extent.width + x) as usize
+    }
+}
+
+/// The bits the tsdf atlas holds for an observed voxel of tsdf `f`: `f`'s, with +0.0 stored as
+/// -0.0, so that 0 bits mean "never observed" (what the integration kernel's `stored_tsdf` does).
+pub fn stored_tsdf_bits(f: f32) -> u32 {
+    match f.to_bits() {
+        0 => (-0.0f32).to_bits(),
+        b => b,
     }
 }
 

@@ -191,13 +191,13 @@ pub(super) fn raycast_into(gpu: &Arc<Gpu>, st: &Storage, stage: &RaycastStage, c
         IndirectDispatch { pipeline, bind_group, args: stage.args.clone(), offset: 0 }
     };
     let pipeline = gpu.pipeline(&SHADER, &[], "raycast", &[])?;
-    let [tsdf, weight, color] = st.voxels.bindings();
+    // no weight atlas: the tsdf's bits say which voxels were observed (atlas.rs)
+    let [tsdf, _, color] = st.voxels.bindings();
     let bind_group = gpu.bind_group(&pipeline, &[
         ("p", params.binding()),
         ("table_tex", tv(&st.table.table_view)),
         ("occupancy_tex", tv(&st.table.occupancy_view)),
         tsdf,
-        weight,
         color,
         ("out_vertex", tv(&view.vertex.view)),
         ("out_normal", tv(&view.normal.view)),

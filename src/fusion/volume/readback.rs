@@ -11,7 +11,7 @@ use crate::gpu::buffers::read_buffer;
 use crate::gpu::tensor::read_texture;
 use crate::gpu::Gpu;
 
-use super::atlas::{pack_rgb, unpack_rgb};
+use super::atlas::{pack_rgb, stored_tsdf_bits, unpack_rgb};
 use super::storage::Storage;
 use super::table::unpack_key;
 
@@ -57,7 +57,7 @@ impl BlockData {
     }
 
     /// A [`HostVolume`]'s blocks as the device would store them (colours rounded to 8 bits;
-    /// unobserved voxels, weight 0, as zeros).
+    /// unobserved voxels, weight 0, as zeros; an observed tsdf of 0 as -0.0, the atlas's rule).
     pub fn from_host(volume: &HostVolume) -> BlockData {
         let keys = volume.block_coords();
         let n = keys.len() * BLOCK_VOXELS;
@@ -67,7 +67,7 @@ impl BlockData {
             for (i, vox) in block.voxels.iter().enumerate() {
                 if vox.weight > 0.0 {
                     let j = b * BLOCK_VOXELS + i;
-                    (out.tsdf[j], out.weight[j], out.color[j]) = (vox.tsdf, vox.weight, pack_rgb(vox.color));
+                    (out.tsdf[j], out.weight[j], out.color[j]) = (f32::from_bits(stored_tsdf_bits(vox.tsdf)), vox.weight, pack_rgb(vox.color));
                 }
             }
         }
@@ -146,9 +146,11 @@ pub(super) fn write_blocks(gpu: &Gpu, st: &Storage, keys: &[u32], data: &BlockDa
         .filter_map(|(s, &k)| data.keys.binary_search(&unpack_key(k)).ok().map(|b| (s as u32, b)))
         .collect();
     let v = &st.voxels;
-    let tsdf: &[u32] = bytemuck::cast_slice(&data.tsdf);
+    // the atlas's rule (atlas.rs): tsdf bits 0 exactly where the weight is 0, an observed 0
+    // as -0.0 (the identity on blocks read from a device)
+    let tsdf: Vec<u32> = data.tsdf.iter().zip(&data.weight).map(|(&t, &w)| if w > 0.0 { stored_tsdf_bits(t) } else { 0 }).collect();
     let weight: &[u32] = bytemuck::cast_slice(&data.weight);
-    for (t, src) in [(&v.tsdf, tsdf), (&v.weight, weight), (&v.color, &data.color[..])] {
+    for (t, src) in [(&v.tsdf, &tsdf[..]), (&v.weight, weight), (&v.color, &data.color[..])] {
         let mut texture = vec![0u32; texels];
         for &(s, b) in &slots {
             for i in 0..BLOCK_VOXELS {
