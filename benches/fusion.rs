@@ -160,16 +160,18 @@ fn main() {
     vol.raycast_into(&mut view, &pose).unwrap();
     gpu.wait().unwrap();
     println!("raycast, first (shader compile included): {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
-    let (mut times, mut cpu_ms) = (Vec::new(), Vec::new());
-    for _ in 0..arg(&args, "--raycasts", 5) {
-        let (t, c) = (Instant::now(), cpu_seconds());
+    let mut times = Vec::new();
+    let runs = arg(&args, "--raycasts", 5).max(1);
+    let c = cpu_seconds();
+    for _ in 0..runs {
+        let t = Instant::now();
         vol.raycast_into(&mut view, &pose).unwrap();
         gpu.wait().unwrap();
         times.push(t.elapsed().as_secs_f64() * 1e3);
-        cpu_ms.push((cpu_seconds() - c) * 1e3);
     }
+    let cpu_ms = (cpu_seconds() - c) * 1e3 / runs as f64;
     let hits = view.read().unwrap().depth.iter().filter(|&&d| d > 0.0).count();
-    println!("raycast one 640x480 view: median {:.1} ms wall, {:.0} CPU-ms ({hits} pixels hit)", median(&mut times), median(&mut cpu_ms));
+    println!("raycast one 640x480 view: median {:.1} ms wall, {cpu_ms:.0} CPU-ms (mean of {runs}; {hits} pixels hit)", median(&mut times));
     let back = vol.to_host().unwrap();
     let t = Instant::now();
     let maps = fref::raycast(&back, &k, &pose).unwrap();

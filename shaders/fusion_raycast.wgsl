@@ -76,15 +76,18 @@ fn tile_of(s: u32) -> u32 {
     return select(slot_tile(s, p.size.w), NONE, s == NONE);
 }
 
-fn refresh(k: vec3<i32>) {
-    if (cache_valid && all(k == cached)) {
-        return;
-    }
+// Whether block k is the cached one.
+fn is_cached(k: vec3<i32>) -> bool {
+    return cache_valid && all(k == cached);
+}
+
+// Caches block k (its tile: NONE unless `occupied`, its superblock's bit, and the table has it).
+fn cache_block(k: vec3<i32>, occupied: bool) {
     cached = k;
     cache_valid = true;
     looked = 1u;
     s000 = NONE;
-    if (may_be_allocated(k)) {
+    if (occupied) {
         s000 = tile_of(lookup(k, p.size.z));
     }
     s100 = NONE;
@@ -94,6 +97,12 @@ fn refresh(k: vec3<i32>) {
     s101 = NONE;
     s011 = NONE;
     s111 = NONE;
+}
+
+fn refresh(k: vec3<i32>) {
+    if (!is_cached(k)) {
+        cache_block(k, may_be_allocated(k));
+    }
 }
 
 // The neighbours of `cached` the cell at g0 (in block `cached`) reaches into, looked up if not
@@ -129,22 +138,50 @@ fn refresh_cell(g0: vec3<i32>) {
     }
 }
 
-// The texel of voxel g, a corner of the cell whose block is `cached`, or x = NONE when its
-// block is not allocated.
-fn corner_texel(g: vec3<i32>) -> vec3<u32> {
-    let d = (g >> vec3<u32>(3u)) - cached;
-    let s = select(select(select(s000, s100, d.x == 1), select(s010, s110, d.x == 1), d.y == 1),
-                   select(select(s001, s101, d.x == 1), select(s011, s111, d.x == 1), d.y == 1), d.z == 1);
-    if (s == NONE) {
-        return vec3<u32>(NONE);
-    }
-    return tile_texel(s, vec3<u32>(g & vec3<i32>(7)));
+// The texels of a cell's corners: per axis the local coordinates of its low and high corners
+// (x, y, and 8 z, the tile's layout) and the tile of each corner (the neighbour block along the
+// axes where its high coordinate wraps to 0; NONE where not allocated).
+struct Cell {
+    x0: u32,
+    x1: u32,
+    y0: u32,
+    y1: u32,
+    z0: u32,
+    z1: u32,
+    t000: u32,
+    t100: u32,
+    t010: u32,
+    t110: u32,
+    t001: u32,
+    t101: u32,
+    t011: u32,
+    t111: u32,
 }
 
-// The tsdf of voxel g and whether it was observed (W > 0: its bits are not 0), as
-// (1 or 0, tsdf); 0 when its block is not allocated.
-fn corner_value(g: vec3<i32>) -> vec2<f32> {
-    let t = corner_texel(g);
+// The cell at voxel g0, whose block is `cached` (refresh, refresh_cell).
+fn cell(g0: vec3<i32>) -> Cell {
+    let l = vec3<u32>(g0 & vec3<i32>(7));
+    let h = (l + vec3<u32>(1u)) & vec3<u32>(7u);
+    let e = l == vec3<u32>(7u);
+    let y0 = select(select(s000, s100, e.x), select(s010, s110, e.x), e.y);
+    let y1 = select(select(s001, s101, e.x), select(s011, s111, e.x), e.y);
+    return Cell(l.x, h.x, l.y, h.y, 8u * l.z, 8u * h.z,
+        s000, select(s000, s100, e.x), select(s000, s010, e.y), y0,
+        select(s000, s001, e.z), select(select(s000, s100, e.x), select(s001, s101, e.x), e.z),
+        select(select(s000, s010, e.y), select(s001, s011, e.y), e.z), select(y0, y1, e.z));
+}
+
+// The texel at local x + 8 z (xz) and y of a tile, or x = NONE for no tile.
+fn tile_at(tile: u32, xz: u32, y: u32) -> vec3<u32> {
+    if (tile == NONE) {
+        return vec3<u32>(NONE);
+    }
+    return vec3<u32>(xz, (tile & 0xffffu) + y, tile >> 16u);
+}
+
+// The tsdf at texel t and whether it was observed (W > 0: its bits are not 0), as
+// (1 or 0, tsdf); 0 for no texel.
+fn corner_value(t: vec3<u32>) -> vec2<f32> {
     if (t.x == NONE) {
         return vec2<f32>(0.0);
     }
@@ -170,14 +207,15 @@ fn sample_lattice(s: vec3<f32>) -> Sample {
     let g0 = vec3<i32>(g0f);
     refresh(g0 >> vec3<u32>(3u));
     refresh_cell(g0);
-    let c0 = corner_value(g0);
-    let c1 = corner_value(g0 + vec3<i32>(1, 0, 0));
-    let c2 = corner_value(g0 + vec3<i32>(0, 1, 0));
-    let c3 = corner_value(g0 + vec3<i32>(1, 1, 0));
-    let c4 = corner_value(g0 + vec3<i32>(0, 0, 1));
-    let c5 = corner_value(g0 + vec3<i32>(1, 0, 1));
-    let c6 = corner_value(g0 + vec3<i32>(0, 1, 1));
-    let c7 = corner_value(g0 + vec3<i32>(1, 1, 1));
+    let c = cell(g0);
+    let c0 = corner_value(tile_at(c.t000, c.z0 + c.x0, c.y0));
+    let c1 = corner_value(tile_at(c.t100, c.z0 + c.x1, c.y0));
+    let c2 = corner_value(tile_at(c.t010, c.z0 + c.x0, c.y1));
+    let c3 = corner_value(tile_at(c.t110, c.z0 + c.x1, c.y1));
+    let c4 = corner_value(tile_at(c.t001, c.z1 + c.x0, c.y0));
+    let c5 = corner_value(tile_at(c.t101, c.z1 + c.x1, c.y0));
+    let c6 = corner_value(tile_at(c.t011, c.z1 + c.x0, c.y1));
+    let c7 = corner_value(tile_at(c.t111, c.z1 + c.x1, c.y1));
     let w_min = min(min(min(c0.x, c1.x), min(c2.x, c3.x)), min(min(c4.x, c5.x), min(c6.x, c7.x)));
     let c00 = lerp(c0.y, c1.y, f.x);
     let c10 = lerp(c2.y, c3.y, f.x);
@@ -195,9 +233,8 @@ fn sample(q: vec3<f32>) -> Sample {
     return sample_lattice(lattice(q));
 }
 
-// RGB of voxel g (w = 1 where it was observed, 0 where not or its block is not allocated).
-fn corner_color(g: vec3<i32>) -> vec4<f32> {
-    let t = corner_texel(g);
+// RGB at texel t (w = 1 where it was observed, 0 where not or for no texel).
+fn corner_color(t: vec3<u32>) -> vec4<f32> {
     if (t.x == NONE) {
         return vec4<f32>(0.0);
     }
@@ -217,14 +254,15 @@ fn sample_color(q: vec3<f32>) -> vec3<f32> {
     let g0 = vec3<i32>(g0f);
     refresh(g0 >> vec3<u32>(3u));
     refresh_cell(g0);
-    let c0 = corner_color(g0);
-    let c1 = corner_color(g0 + vec3<i32>(1, 0, 0));
-    let c2 = corner_color(g0 + vec3<i32>(0, 1, 0));
-    let c3 = corner_color(g0 + vec3<i32>(1, 1, 0));
-    let c4 = corner_color(g0 + vec3<i32>(0, 0, 1));
-    let c5 = corner_color(g0 + vec3<i32>(1, 0, 1));
-    let c6 = corner_color(g0 + vec3<i32>(0, 1, 1));
-    let c7 = corner_color(g0 + vec3<i32>(1, 1, 1));
+    let c = cell(g0);
+    let c0 = corner_color(tile_at(c.t000, c.z0 + c.x0, c.y0));
+    let c1 = corner_color(tile_at(c.t100, c.z0 + c.x1, c.y0));
+    let c2 = corner_color(tile_at(c.t010, c.z0 + c.x0, c.y1));
+    let c3 = corner_color(tile_at(c.t110, c.z0 + c.x1, c.y1));
+    let c4 = corner_color(tile_at(c.t001, c.z1 + c.x0, c.y0));
+    let c5 = corner_color(tile_at(c.t101, c.z1 + c.x1, c.y0));
+    let c6 = corner_color(tile_at(c.t011, c.z1 + c.x0, c.y1));
+    let c7 = corner_color(tile_at(c.t111, c.z1 + c.x1, c.y1));
     let w_min = min(min(min(c0.w, c1.w), min(c2.w, c3.w)), min(min(c4.w, c5.w), min(c6.w, c7.w)));
     if (!(w_min > 0.0)) {
         return vec3<f32>(nan());
@@ -401,7 +439,8 @@ fn raycast(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         let s = lattice(o + t * dir);
         let k = vec3<i32>(floor(s)) >> vec3<u32>(3u);
-        if (!may_be_allocated(k)) {
+        let known_block = is_cached(k);
+        if (!known_block && !may_be_allocated(k)) {
             // no block of this superblock is allocated: walk its blocks (the rule's steps, one
             // block at a time) without looking any up
             have_prev = false;
@@ -415,7 +454,9 @@ fn raycast(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             continue;
         }
-        refresh(k);
+        if (!known_block) {
+            cache_block(k, true);
+        }
         if (s000 == NONE) {
             // no sample in this block's cells can be known: skip to where the ray leaves it
             have_prev = false;

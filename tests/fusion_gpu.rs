@@ -380,6 +380,42 @@ fn blocks_that_collide_in_the_hash_are_all_found() {
     assert_eq!(small.block_coords().unwrap().len(), 80);
 }
 
+/// The raycast reads which voxels were observed from the tsdf atlas alone (an observed 0 is
+/// stored as -0.0, so 0 bits mean weight 0): a plane field whose zero lies on a layer of
+/// voxels (tsdf exactly 0 there, weight 1) raycasts as the reference raycasts it, every pixel
+/// hit, and reads back with those voxels observed and 0.
+#[test]
+fn voxels_of_tsdf_zero_are_observed() {
+    let (v, mu) = (0.01f32, 0.04f32);
+    let mut cpu = HostVolume::new(params(v, mu, 256)).unwrap();
+    let blocks: Vec<[i32; 3]> = (-2..2).flat_map(|x| (-2..2).flat_map(move |y| (0..3).map(move |z| [x, y, z]))).collect();
+    cpu.allocate_blocks(blocks.iter().copied());
+    for &b in &blocks {
+        let blk = cpu.block_mut(b).unwrap();
+        for (j, vox) in blk.voxels.iter_mut().enumerate() {
+            // the plane z = 8 v: tsdf (8 - g.z) v / mu, exactly 0 on the layer g.z = 8
+            let g = block_voxel(b, j);
+            *vox = Voxel { tsdf: ((8 - g[2]) as f32 * (v / mu)).clamp(-1.0, 1.0), weight: 1.0, color: [0.25, 0.5, 0.75] };
+        }
+    }
+    let gpu_vol = Volume::from_host(device(), &cpu).unwrap();
+    let back = gpu_vol.to_host().unwrap();
+    let zeros = back.block([0, 0, 1]).unwrap().voxels.iter().filter(|x| x.weight == 1.0 && x.tsdf == 0.0).count();
+    assert_eq!(zeros, 64, "the layer g.z = 8 of block (0, 0, 1) reads back observed, tsdf 0");
+    let k = camera(32, 24, 40.0);
+    let pose = translation([0.003, 0.004, -0.1]);
+    let want = fref::raycast(&cpu, &k, &pose).unwrap();
+    let mut view = RaycastView::new(device(), &k).unwrap();
+    view.poison();
+    gpu_vol.raycast_into(&mut view, &pose).unwrap();
+    let got = view.read().unwrap();
+    assert!(want.depth.iter().all(|&d| d > 0.0), "the reference hits the plane at every pixel");
+    for (i, (g, w)) in got.depth.iter().zip(&want.depth).enumerate() {
+        assert!((g - w).abs() <= 1e-5, "pixel {i}: depth {g}, the reference's {w}");
+    }
+    assert!(got.normals.iter().chain(&got.colors).all(|n| n[0].is_finite()), "every normal and colour known");
+}
+
 /// Bands that reach outside the key range ([-512, 512) blocks an axis: +-4.096 m at 1 mm voxels)
 /// are clipped there and the pixels counted, never wrapped: the allocated blocks are exactly
 /// the reference's blocks that lie inside the range.

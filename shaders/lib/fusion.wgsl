@@ -43,15 +43,11 @@ fn voxel_texel(s: u32, l: vec3<u32>, rows: u32) -> vec3<u32> {
     return vec3<u32>(8u * l.z + l.x, 8u * (s % rows) + l.y, s / rows);
 }
 
-// voxel_texel in two halves, for a kernel that reads many voxels of few slots: slot s's tile
-// packed as its slice << 16 | its first row (the divisions done once a slot), then voxel l's
-// texel in it.
+// For a kernel that reads many voxels of few slots: slot s's tile packed as its slice << 16 |
+// its first row (the divisions done once a slot); voxel l is then texel
+// (8 l.z + l.x, (tile & 0xffff) + l.y, tile >> 16).
 fn slot_tile(s: u32, rows: u32) -> u32 {
     return ((s / rows) << 16u) | (8u * (s % rows));
-}
-
-fn tile_texel(tile: u32, l: vec3<u32>) -> vec3<u32> {
-    return vec3<u32>(8u * l.z + l.x, (tile & 0xffffu) + l.y, tile >> 16u);
 }
 
 // Word i of the block table (keys in [0, capacity), block slot indices in [capacity,
