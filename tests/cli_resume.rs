@@ -53,6 +53,23 @@ fn checkpoint_frames(out: &Path) -> Option<usize> {
 /// each at a seeded moment within `window` after a new checkpoint appeared (the write of the
 /// next one may be under way); then lets it finish. Returns the frames each kill found saved.
 fn run_with_kills(args: &[&dyn AsRef<std::ffi::OsStr>], out: &Path, kills: usize, window: Duration, seed: u64) -> Vec<Option<usize>> {
+    // On a fast machine a whole run can end before the kills it was meant to get: each try that
+    // ends with fewer than `kills + 1` kills starts again from nothing with every moment (the
+    // first kill's and the window) halved; the fifth try's moments are 1/16 of the first's.
+    let mut seen = Vec::new();
+    for t in 0..5 {
+        let _ = std::fs::remove_dir_all(out);
+        seen = run_with_kills_once(args, out, kills, window / (1 << t), 1.0 / f64::from(1u32 << t), seed + t);
+        if seen.len() > kills {
+            break;
+        }
+        println!("try {t}: the run ended after {} kills; again with moments halved", seen.len());
+    }
+    seen
+}
+
+/// One try of [`run_with_kills`]: the first kill at a seeded moment in `scale` x (50 ms to 1 s).
+fn run_with_kills_once(args: &[&dyn AsRef<std::ffi::OsStr>], out: &Path, kills: usize, window: Duration, scale: f64, seed: u64) -> Vec<Option<usize>> {
     let mut rng = SmallRng::seed_from_u64(seed);
     let mut seen = Vec::new();
     for attempt in 0..=kills + 1 {
@@ -63,7 +80,7 @@ fn run_with_kills(args: &[&dyn AsRef<std::ffi::OsStr>], out: &Path, kills: usize
         let mut child = c.arg("--resume").stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
         let before = checkpoint_frames(out);
         let kill_at = if attempt == 0 {
-            Some(Instant::now() + Duration::from_millis(rng.gen_range(50..1000)))
+            Some(Instant::now() + Duration::from_secs_f64(scale * rng.gen_range(0.05..1.0)))
         } else {
             None
         };
