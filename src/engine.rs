@@ -157,6 +157,22 @@ enum Readout {
     PostProcessed,
 }
 
+/// Which of the network's stages a submission runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Part {
+    /// The pair's upload, every stage, the readout.
+    Whole,
+    /// The pair's upload, every stage before the refinement, the readout (of d3): what the
+    /// automatic scale's choice reads.
+    ToD3,
+    /// The refinement stage and the readout, after a [`Part::ToD3`] run of the same graph
+    /// with no run between ([`Cached::last_run`]), so its tensors still hold that run's values.
+    Refinement,
+}
+
+/// Numbers every submission of a run ([`Cached::last_run`]).
+static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
 /// What a recorded graph depends on: the input size and everything that changes the ops.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct GraphKey {
@@ -185,6 +201,8 @@ struct Cached {
     /// Every full-resolution output, cropped into a compact buffer (by the ops that write
     /// it); with post-processing also the processed left disparity.
     crops: BTreeMap<Readout, (CropOutput, Vec<Op>)>,
+    /// The number ([`RUNS`]) of the last submission that ran on this graph.
+    last_run: std::sync::atomic::AtomicU64,
 }
 
 impl Cached {
@@ -222,7 +240,7 @@ impl Cached {
             let ops = answer_ops(gpu, &graph, post, (post_maps.0.as_ref(), post_maps.1.as_ref()), crop_from(fit, w, true), &out)?;
             crops.insert(Readout::PostProcessed, (out, ops));
         }
-        Ok(Cached { key, graph, left, right, upload, fit, post_maps, crops })
+        Ok(Cached { key, graph, left, right, upload, fit, post_maps, crops, last_run: Default::default() })
     }
 
     /// Device memory of the post-processing's maps.
@@ -417,7 +435,9 @@ impl Engine {
     /// allows (see [`AUTO_QUANTILE`]) and that fits the device's memory, and the answer whose
     /// d3 is the most consistent between the two views ([`lr_consistency`]) is kept. Not in
     /// the paper; `weights/README.md` says how the rule was derived (on synthetic scenes) and
-    /// what it does. Costs the sum of the candidates' squares: 3.25x the time with both.
+    /// what it does. The choice reads d3, so a later candidate runs without the refinement
+    /// first, and its refinement runs only if it is kept: both scales cost 1 + 1.5^2 = 3.25 runs
+    /// when 1.5 is kept, about 2.95 when 1 is (the refinement is 10-13 % of a run on lavapipe).
     /// [`Engine::infer_gpu`] refuses an engine with it on (it reads nothing back to choose
     /// by); the other paths run at [`Engine::scale`].
     pub fn with_auto_scale(mut self, on: bool) -> Engine {
@@ -615,28 +635,53 @@ impl Engine {
     }
 
     /// Uploads the pair, runs the network and crops the outputs `crops` in one submission.
-    fn run(&self, c: &Cached, left: &RgbImage, right: &RgbImage, crops: &[Readout]) -> Result<()> {
-        c.left.write_rgb_f32(&self.gpu, &left.data)?;
-        c.right.write_rgb_f32(&self.gpu, &right.data)?;
+    fn run(&self, c: &Cached, left: &RgbImage, right: &RgbImage, crops: &[Readout]) -> Result<u64> {
+        self.run_part(c, Some((left, right)), crops, Part::Whole)
+    }
+
+    /// [`Engine::run`] of `part` of the network: the pair uploaded first (`pair`) unless the
+    /// part is the refinement, which goes on from a [`Part::ToD3`] run of the same graph.
+    /// Returns the run's number ([`Cached::last_run`]).
+    fn run_part(&self, c: &Cached, pair: Option<(&RgbImage, &RgbImage)>, crops: &[Readout], part: Part) -> Result<u64> {
+        let upload: &[Op] = match pair {
+            Some((left, right)) => {
+                c.left.write_rgb_f32(&self.gpu, &left.data)?;
+                c.right.write_rgb_f32(&self.gpu, &right.data)?;
+                &c.upload
+            }
+            None => &[],
+        };
         let mut ops: Vec<&Op> = Vec::new();
         for name in crops {
             let (_, o) = c.crops.get(name).ok_or_else(|| Error::Gpu(format!("graph has no output {name:?}")))?;
             ops.extend(o);
         }
-        self.submit(&c.graph, c.upload.iter(), ops)
+        let id = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        c.last_run.store(id, std::sync::atomic::Ordering::Relaxed);
+        self.submit_part(&c.graph, upload, ops, part)?;
+        Ok(id)
     }
 
     /// The one submission of a run: the ops that bring the pair in, the network, the ops that
     /// take the results out (errors the device reports on it, a lost device included, are
     /// values).
     fn submit<'a>(&self, graph: &GpuGraph, upload: impl IntoIterator<Item = &'a Op>, readout: impl IntoIterator<Item = &'a Op>) -> Result<()> {
+        self.submit_part(graph, upload, readout, Part::Whole)
+    }
+
+    /// [`Engine::submit`] of the network's stages that `part` names.
+    fn submit_part<'a>(&self, graph: &GpuGraph, upload: impl IntoIterator<Item = &'a Op>, readout: impl IntoIterator<Item = &'a Op>, part: Part) -> Result<()> {
         self.gpu.scoped("running the network", || {
             let mut enc = self.gpu.device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 upload.into_iter().for_each(|op| op.encode(&mut pass));
             }
-            graph.encode(&mut enc, None);
+            match part {
+                Part::Whole => graph.encode(&mut enc, None),
+                Part::ToD3 => graph.encode_stages(&mut enc, None, |stage| stage != graph::REFINEMENT),
+                Part::Refinement => graph.encode_stages(&mut enc, None, |stage| stage == graph::REFINEMENT),
+            }
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 readout.into_iter().for_each(|op| op.encode(&mut pass));
@@ -717,10 +762,25 @@ impl Engine {
             if m * top > self.disparity_limit() || !SCALE_RANGE.contains(&scale) || self.check_need(h, w, gopts, scale, self.freed_for(h, w, gopts, scale)).is_err() {
                 continue;
             }
-            let (lr, out) = run(scale).await?;
+            if !self.net.config.refinement {
+                let (lr, out) = run(scale).await?;
+                trials.push((scale, lr));
+                if lr < best.0 {
+                    best = (lr, out);
+                }
+                continue;
+            }
+            // the choice reads d3 only: the refinement runs for the candidate kept
+            let d3 = Readout::Graph(GraphOutput::Disp3);
+            let (staged, run_id) = self.with_cached(h, w, gopts, scale, |c| {
+                let id = self.run_part(c, Some((left, right)), &[d3], Part::ToD3)?;
+                Ok((c.crops[&d3].0.stage(&self.gpu)?, id))
+            })?;
+            let d3 = staged.read_async(&self.gpu).await?;
+            let lr = lr_consistency(&d3[..plane], &d3[plane..], w as usize);
             trials.push((scale, lr));
             if lr < best.0 {
-                best = (lr, out);
+                best = (lr, self.answer(left, right, opts, scale, false, Some((d3, run_id))).await?.0);
             }
         }
         let mut out = best.1;
@@ -742,6 +802,13 @@ impl Engine {
 
     /// [`Engine::infer`] at `scale`, with d3 (both views, at the input size) too when `d3`.
     async fn infer_at(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions, scale: f32, want_d3: bool) -> Result<(Output, Option<Vec<f32>>)> {
+        self.answer(left, right, opts, scale, want_d3, None).await
+    }
+
+    /// [`Engine::infer_at`]; `after`: the d3 a [`Part::ToD3`] run of the pair at this scale
+    /// read back and that run's number, so that only the refinement and the readout run (the
+    /// whole network again if another run used the graph since).
+    async fn answer(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions, scale: f32, want_d3: bool, after: Option<(Vec<f32>, u64)>) -> Result<(Output, Option<Vec<f32>>)> {
         let (h, w) = check_pair(left, right)?;
         let refine = self.net.config.refinement;
         let gopts = self.graph_options_for(opts);
@@ -756,7 +823,7 @@ impl Engine {
         if refine {
             wanted.push(Readout::Graph(GraphOutput::Occlusion));
         }
-        if opts.right_disparity || want_d3 {
+        if after.is_none() && (opts.right_disparity || want_d3) {
             wanted.push(d3);
         }
         if opts.all_heads {
@@ -769,7 +836,12 @@ impl Engine {
         wanted.dedup();
         // the run and the copies of its results, under the graph's lock; then the reads
         let staged = self.with_cached(h, w, gopts, scale, |c| {
-            self.run(c, left, right, &wanted)?;
+            match &after {
+                Some((_, id)) if c.last_run.load(std::sync::atomic::Ordering::Relaxed) == *id => {
+                    self.run_part(c, None, &wanted, Part::Refinement)?
+                }
+                _ => self.run(c, left, right, &wanted)?,
+            };
             wanted.iter().map(|&name| Ok((name, c.crops[&name].0.stage(&self.gpu)?))).collect::<Result<Vec<_>>>()
         })?;
         let mut got = BTreeMap::new();
@@ -778,7 +850,11 @@ impl Engine {
         }
         let mut read = |name: Readout| got.remove(&name).ok_or_else(|| Error::Gpu(format!("{name:?} was not read back")));
         let plane = (h * w) as usize;
-        let d3 = if wanted.contains(&d3) { Some(read(d3)?) } else { None };
+        let d3 = match after {
+            Some((known, _)) => Some(known),
+            None if wanted.contains(&d3) => Some(read(d3)?),
+            None => None,
+        };
         let mut out = Output { width: w, height: h, scale, ..Default::default() };
         out.disparity = match (answer, &d3) {
             (Readout::Graph(GraphOutput::Disp3), Some(d3)) => d3[..plane].to_vec(),

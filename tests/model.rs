@@ -285,6 +285,7 @@ fn auto_scale_in_infer() {
     };
     let default = WeightFile::open(&repo.join("weights/drnet-default.safetensors")).unwrap();
     let mut branches = Vec::new();
+    let mut kept = Vec::new();
     for (file, left, right) in [(&file, left, right), (&default, half("left.png"), half("right.png"))] {
         let (h, w) = (left.height as u32, left.width as u32);
         let plane = (h * w) as usize;
@@ -312,11 +313,16 @@ fn auto_scale_in_infer() {
             }
         }
         assert_eq!(out.scale, best.1);
+        kept.push(out.scale);
         let chosen = at(best.1);
         assert_eq!(out.disparity, chosen.disparity, "the answer of the scale kept");
         assert_eq!(out.occlusion, chosen.occlusion);
     }
     assert_eq!(branches, [false, true], "each side of the range check ran once");
+    // the second case keeps 1.5: its answer came from the refinement run after the candidate's
+    // run to d3 (Engine::infer runs a later candidate without the refinement first), and equals
+    // the fixed-scale run's
+    assert_eq!(kept, [1.0, 1.5], "which scale each case kept");
 }
 
 /// On a device whose largest allocation is under one tensor of row 37's maps (what a 4K pair

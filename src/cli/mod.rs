@@ -55,7 +55,7 @@ pub const SUBPIXEL_HELP: &str = "Refine the disparity to sub-pixel precision by 
 /// Help of the subcommands' `--scale`.
 pub const SCALE_HELP: &str = "Run the network on the pair resized by S (0.25-4) and resize its outputs back, \
 disparities in the input's pixels; or `auto`, the default of infer and eval: the network at 1 and, where the \
-pair's disparities leave room, at 1.5, keeping the answer whose two views agree best (about 3.25x the time; the \
+pair's disparities leave room, at 1.5, keeping the answer whose two views agree best (about 3.25x the time when 1.5 is kept, 2.95x when 1 is; the \
 rule was derived on synthetic scenes: weights/README.md). Above 1 the network sees finer structure; S times the \
 largest disparity must stay under the model's maxdisp, so S under 1 fits pairs with larger disparities. \
 Costs about S^2 the time and memory. bench and reconstruct run at one scale: 1 unless given";

@@ -181,7 +181,14 @@ impl GpuGraph {
     /// Records the whole network, one compute pass per stage. With `timestamps`, pass `i`
     /// writes its begin and end into queries `2i` and `2i + 1`.
     pub fn encode(&self, enc: &mut wgpu::CommandEncoder, timestamps: Option<&wgpu::QuerySet>) {
-        for (i, stage) in self.stages.iter().enumerate() {
+        self.encode_stages(enc, timestamps, |_| true)
+    }
+
+    /// [`GpuGraph::encode`] of the stages whose name `keep` accepts, in order (the automatic
+    /// scale runs a candidate without the refinement stage, and the refinement only for the
+    /// candidate it keeps); stage `i`'s timestamps go to queries `2i` and `2i + 1` still.
+    pub fn encode_stages(&self, enc: &mut wgpu::CommandEncoder, timestamps: Option<&wgpu::QuerySet>, keep: impl Fn(&str) -> bool) {
+        for (i, stage) in self.stages.iter().enumerate().filter(|(_, s)| keep(s.name)) {
             let tw = timestamps.map(|q| wgpu::ComputePassTimestampWrites {
                 query_set: q,
                 beginning_of_pass_write_index: Some(2 * i as u32),
