@@ -28,4 +28,5 @@ pub use engine::{Engine, InferOptions, Output, OutputBuffers};
 pub use error::{Error, Result};
 pub use gpu::{AdapterChoice, Gpu, GpuOptions, Shape, Tensor, View};
 pub use io::RgbImage;
+pub use ops::conv::Winograd;
 pub use spec::Regression;

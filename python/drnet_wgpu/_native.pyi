@@ -28,6 +28,7 @@ class InferResult(TypedDict, total=False):
     occlusion: F32  # H x W probability (models with refinement)
     depth: F32  # H x W metres, inf where the disparity is not valid (with focal and baseline)
     disparity_right: F32  # H x W (with right_disparity)
+    confidence: F32  # H x W in [0, 1], the network's certainty of each disparity (with confidence)
     scale: float  # the scale the network ran at
 
 class Engine:
@@ -42,9 +43,10 @@ class Engine:
         subpixel: bool = False,
         median: Optional[int] = None,
         max_memory: Optional[int] = None,
+        winograd: Optional[str] = None,  # "default", "off", "f2", "f4"
     ) -> None: ...
-    def infer(self, left: ImageLike, right: ImageLike, focal: Optional[float] = None, baseline: Optional[float] = None, right_disparity: bool = False) -> InferResult: ...
-    def infer_batch(self, lefts: Sequence[ImageLike], rights: Sequence[ImageLike], focal: Optional[float] = None, baseline: Optional[float] = None) -> List[InferResult]: ...
+    def infer(self, left: ImageLike, right: ImageLike, focal: Optional[float] = None, baseline: Optional[float] = None, right_disparity: bool = False, confidence: bool = False) -> InferResult: ...
+    def infer_batch(self, lefts: Sequence[ImageLike], rights: Sequence[ImageLike], focal: Optional[float] = None, baseline: Optional[float] = None, confidence: bool = False) -> List[InferResult]: ...
     def info(self) -> Dict[str, Any]: ...
 
 class FrameReport(TypedDict):

@@ -3,7 +3,7 @@
 
 use drnet_wgpu::io::{disparity_to_depth, Camera, FloatMap};
 use drnet_wgpu::ops::median::MedianFilter;
-use drnet_wgpu::{Engine, InferOptions, Output, Regression, RgbImage};
+use drnet_wgpu::{Engine, InferOptions, Output, Regression, RgbImage, Winograd};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 
@@ -18,7 +18,7 @@ static DEFAULT_WEIGHTS: &[u8] = include_bytes!("../../weights/drnet-default.safe
 /// StereoDRNet on one device: disparity, occlusion and depth of rectified stereo pairs.
 ///
 /// Engine(weights=None, adapter=None, scale="auto", mode_window=None, subpixel=False,
-///        median=None, max_memory=None)
+///        median=None, max_memory=None, winograd=None)
 ///
 /// weights: a safetensors weight file (weights-tools/export.py writes one); None: the default
 ///     weights, built into the module. adapter: "auto" (the best GPU, else a CPU adapter),
@@ -29,7 +29,8 @@ static DEFAULT_WEIGHTS: &[u8] = include_bytes!("../../weights/drnet-default.safe
 ///     network at 1 and, where the pair's disparities leave room, at 1.5, keeping the answer
 ///     whose two views agree best) or a number in 0.25-4. mode_window, subpixel, median,
 ///     max_memory (bytes): as the command line's --mode-window, --subpixel, --median and
-///     --max-memory.
+///     --max-memory. winograd: the convolution algorithms, "default", "off", "f2" or "f4"
+///     (as the command line's DRNET_WINOGRAD; None: "default", within every tested bound).
 ///
 /// Raises ValueError for bad options or a bad weight file, OSError when the file cannot be
 /// read, DeviceError when no usable device opens.
@@ -77,6 +78,9 @@ fn result<'py>(py: Python<'py>, out: Output, cam: Option<Camera>) -> PyResult<Bo
     if let Some(r) = out.disparity_right {
         d.set_item("disparity_right", array2(py, r, h, w)?)?;
     }
+    if let Some(c) = out.confidence {
+        d.set_item("confidence", array2(py, c, h, w)?)?;
+    }
     d.set_item("scale", out.scale)?;
     Ok(d)
 }
@@ -84,7 +88,7 @@ fn result<'py>(py: Python<'py>, out: Output, cam: Option<Camera>) -> PyResult<Bo
 #[pymethods]
 impl PyEngine {
     #[new]
-    #[pyo3(signature = (weights=None, adapter=None, scale=None, mode_window=None, subpixel=false, median=None, max_memory=None))]
+    #[pyo3(signature = (weights=None, adapter=None, scale=None, mode_window=None, subpixel=false, median=None, max_memory=None, winograd=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -95,6 +99,7 @@ impl PyEngine {
         subpixel: bool,
         median: Option<u32>,
         max_memory: Option<u64>,
+        winograd: Option<String>,
     ) -> PyResult<PyEngine> {
         // the options first: a bad one fails before the device opens
         let auto = match scale {
@@ -106,6 +111,7 @@ impl PyEngine {
             Some(s) => Some(s.extract::<f32>().map_err(|_| value_error("scale: give a number (0.25-4) or \"auto\""))?),
         };
         let median = median.map(MedianFilter::new).transpose().py()?;
+        let winograd: Winograd = winograd.as_deref().map(str::parse).transpose().py()?.unwrap_or_default();
         if mode_window == Some(0) {
             return Err(value_error("mode_window 0: give a radius of at least 1 px, or None for the paper's soft-argmax"));
         }
@@ -126,14 +132,14 @@ impl PyEngine {
                     Some(s) => e.with_scale(s)?,
                 };
                 let regression = mode_window.map_or(Regression::SoftArgmax, |radius| Regression::ModeWindow { radius });
-                Ok(e.with_regression(regression).with_subpixel(subpixel).with_median(median).with_max_memory(max_memory))
+                Ok(e.with_winograd(winograd)?.with_regression(regression).with_subpixel(subpixel).with_median(median).with_max_memory(max_memory))
             })
             .py()?;
         let weights = weights.map_or("drnet-default (built in)".to_string(), |p| p.display().to_string());
         Ok(PyEngine { engine, weights })
     }
 
-    /// infer(left, right, focal=None, baseline=None, right_disparity=False) -> dict
+    /// infer(left, right, focal=None, baseline=None, right_disparity=False, confidence=False) -> dict
     ///
     /// The disparity of a rectified stereo pair. left, right: H x W x 3 arrays (H x W grey, and
     /// 1, 2 or 4 channels, taken as the command line takes image files), uint8 (0-255), uint16
@@ -142,9 +148,11 @@ impl PyEngine {
     /// Returns a dict: "disparity" (H x W float32, pixels in the left view), "occlusion" (H x W
     /// float32 probability, models with refinement), with focal (px) and baseline (m) "depth"
     /// (H x W float32 metres, inf where the disparity is not valid: as the command line's
-    /// depth PFM), with right_disparity "disparity_right", and "scale" (the scale the network
-    /// ran at). The GIL is released while the device works.
-    #[pyo3(signature = (left, right, focal=None, baseline=None, right_disparity=false))]
+    /// depth PFM), with right_disparity "disparity_right", with confidence "confidence" (H x W
+    /// float32 in [0, 1]: the network's certainty of each pixel's disparity, the mass of its
+    /// disparity distribution within about 2 px of the answer), and "scale" (the scale the
+    /// network ran at). The GIL is released while the device works.
+    #[pyo3(signature = (left, right, focal=None, baseline=None, right_disparity=false, confidence=false))]
     fn infer<'py>(
         &self,
         py: Python<'py>,
@@ -153,20 +161,21 @@ impl PyEngine {
         focal: Option<f32>,
         baseline: Option<f32>,
         right_disparity: bool,
+        confidence: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         let cam = camera(focal, baseline)?;
         let (l, r) = pair(left, right)?;
-        let opts = InferOptions { right_disparity, ..Default::default() };
+        let opts = InferOptions { right_disparity, confidence, ..Default::default() };
         let out = py.detach(|| self.engine.infer(&l, &r, &opts)).py()?;
         result(py, out, cam)
     }
 
-    /// infer_batch(lefts, rights, focal=None, baseline=None) -> list of dicts
+    /// infer_batch(lefts, rights, focal=None, baseline=None, confidence=False) -> list of dicts
     ///
     /// infer over pairs: two sequences of images (or two N x H x W x 3 arrays); the pairs may
     /// have different sizes (a size that repeats reuses its recorded graph). One dict per pair,
     /// as infer returns; the GIL is released for the whole batch.
-    #[pyo3(signature = (lefts, rights, focal=None, baseline=None))]
+    #[pyo3(signature = (lefts, rights, focal=None, baseline=None, confidence=false))]
     fn infer_batch<'py>(
         &self,
         py: Python<'py>,
@@ -174,6 +183,7 @@ impl PyEngine {
         rights: &Bound<'py, PyAny>,
         focal: Option<f32>,
         baseline: Option<f32>,
+        confidence: bool,
     ) -> PyResult<Vec<Bound<'py, PyDict>>> {
         let cam = camera(focal, baseline)?;
         let (nl, nr) = (lefts.len()?, rights.len()?);
@@ -186,7 +196,10 @@ impl PyEngine {
             pairs.push((l, r));
         }
         let outs = py
-            .detach(|| pairs.iter().map(|(l, r)| self.engine.infer(l, r, &InferOptions::default())).collect::<drnet_wgpu::Result<Vec<_>>>())
+            .detach(|| {
+                let opts = InferOptions { confidence, ..Default::default() };
+                pairs.iter().map(|(l, r)| self.engine.infer(l, r, &opts)).collect::<drnet_wgpu::Result<Vec<_>>>()
+            })
             .py()?;
         outs.into_iter().map(|o| result(py, o, cam)).collect()
     }

@@ -59,6 +59,30 @@ def test_readme_example_equals_the_command_line(readme_out, cli_out):
     assert out["scale"] in (1.0, 1.5)
 
 
+def test_confidence_equals_the_command_line(readme_out, cli_out, sample_pair):
+    """confidence=True gives the network's confidence: the command line's <stem>_conf.png is it x 255."""
+    engine = readme_out["engine"]
+    out = engine.infer(*sample_pair, confidence=True)
+    c = out["confidence"]
+    assert c.shape == (250, 370) and c.dtype == np.float32
+    assert 0.0 <= c.min() and c.max() <= 1.0 and c.max() - c.min() > 0.5, (c.min(), c.max())
+    png = dw.load_image(cli_out / "left_conf.png")[..., 0]
+    # the writer's rounding: the product in f32, then half away from zero
+    y = (np.clip(c, 0, 1) * np.float32(255)).astype(np.float64)
+    np.testing.assert_array_equal(np.round(png * 255), np.floor(y + 0.5))
+    assert "confidence" not in engine.infer(*sample_pair)
+
+
+def test_winograd_option(sample_pair):
+    left, right = (a[:64, :128] for a in sample_pair)
+    base = dw.Engine(scale=1.0).infer(left, right)["disparity"]
+    off = dw.Engine(scale=1.0, winograd="off").infer(left, right)["disparity"]
+    # another algorithm, the same convolution: equal to rounding
+    assert np.abs(off - base).max() < 1e-2 and not np.array_equal(off, base)
+    with pytest.raises(ValueError, match="f4"):
+        dw.Engine(winograd="fast")
+
+
 def test_input_forms_give_the_same_answer(sample_pair):
     """uint8, float64, a non-contiguous view, HxWx4 and infer_batch: one answer (scale 1, cheap)."""
     engine = dw.Engine(scale=1.0)
