@@ -24,7 +24,7 @@ refined disparity and occlusion map become depth (z = fx B / (d + doffs)) and fu
 (1 - occlusion probability, times the cosine between the depth map's normal and the ray; occluded
 pixels, over the network's maximum disparity or outside the depth range are not fused), all on the
 GPU; the camera is tracked by KinectFusion's point-to-plane ICP against the model raycast from the
-previous pose (3-level pyramid, at most 10/5/4 iterations, distance and normal-angle gates); the frame is
+previous pose (3-level pyramid, 10/5/4 iterations, distance and normal-angle gates); the frame is
 fused into a sparse TSDF volume. A frame that fails to track is reported and skipped.
 
 The SEQUENCE folder holds left/ and right/ (PNG or JPEG, paired by file name), camera.txt (fx fy cx
