@@ -3,18 +3,27 @@
 //! one orbit at 0.6-1.5 m, `rgb/`, `depth/` (16-bit, 5000 per metre), `rgb.txt`,
 //! `depth.txt`, `groundtruth.txt`, `camera.txt`, `gt_mesh.ply` and `synthetic.json`.
 //!
-//! `cargo run --release --example synth_rgbd -- OUT [--frames 120] [--width 640 --height 480]`
+//! `cargo run --release --example synth_rgbd -- OUT [--frames 120] [--width 640 --height 480]
+//! [--scene table|room] [--sweep 40]` (`room`: the furnished room along a handheld arc, as
+//! `synth_stereo` writes it; the long runs of `docs/fusion.md` use it)
 //!
 //! The 640x480 sequence is the benchmark one (`benches/fusion_open3d.py` reads it).
 
 use clap::Parser;
-use drnet_synthetic::{default_intrinsics, table_orbit, table_scene, write_sequence};
+use drnet_synthetic::{default_intrinsics, room_path, room_scene, table_orbit, table_scene, write_sequence};
+use drnet_wgpu::fusion::trajectory::StampedPose;
 
 #[derive(Parser)]
 #[command(about = "Write a synthetic TUM RGB-D sequence with its ground-truth mesh")]
 struct Args {
     /// Output folder (created)
     out: std::path::PathBuf,
+    /// table or room
+    #[arg(long, default_value = "table")]
+    scene: String,
+    /// Degrees of the arc around the room's table (room scene)
+    #[arg(long, default_value_t = 40.0)]
+    sweep: f64,
     #[arg(long, default_value_t = 120)]
     frames: usize,
     #[arg(long, default_value_t = 640)]
@@ -36,9 +45,13 @@ fn main() {
     let a = Args::parse();
     let run = || -> drnet_wgpu::Result<()> {
         let k = default_intrinsics(a.width, a.height);
-        let poses = table_orbit().poses(a.frames, a.fps, 1000.0)?;
+        let (scene, poses): (_, Vec<StampedPose>) = match a.scene.as_str() {
+            "table" => (table_scene(), table_orbit().poses(a.frames, a.fps, 1000.0)?),
+            "room" => (room_scene(), room_path(a.sweep.to_radians()).poses(a.frames, a.fps, 1000.0)?),
+            s => return Err(drnet_wgpu::Error::InvalidArgument(format!("--scene {s}: table or room"))),
+        };
         let t = std::time::Instant::now();
-        let info = write_sequence(&a.out, &table_scene(), &k, &poses, a.depth_scale, a.tolerance, |i, n| {
+        let info = write_sequence(&a.out, &scene, &k, &poses, a.depth_scale, a.tolerance, |i, n| {
             if i % 10 == 0 || i == n {
                 eprint!("\rframe {i}/{n}");
             }

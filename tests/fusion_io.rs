@@ -144,6 +144,24 @@ fn ply_reader_errors_say_what_is_wrong() {
     assert!(matches!(io::read_ply(d.join("missing.ply")), Err(Error::Io { .. })));
 }
 
+/// The header's counts are the file's word, not trusted: the two inputs the fuzzer
+/// (tests/fuzz_readers.rs) found. A vertex count of 2^32 with four vertices of data asked for a
+/// 51 GB allocation up front (the process aborted); an element without properties and a count
+/// of 10^12 looped 10^12 times (a hang). Now the first is the truncation error it is, with no
+/// more memory than the file, and the second holds no bytes and is skipped at once.
+#[test]
+fn ply_header_counts_are_not_trusted() {
+    let huge = b"ply\nformat ascii 1.0\nelement vertex 4294967296\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 0 0\n";
+    let e = io::parse_ply(huge).unwrap_err();
+    assert!(e.contains("ends before"), "{e}");
+    let mut binary = b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    binary.extend([0u8; 24]);
+    assert!(io::parse_ply(&binary).unwrap_err().contains("truncated"));
+    let empty = b"ply\nformat ascii 1.0\nelement thing 1000000000000\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n";
+    let m = io::parse_ply(empty).unwrap();
+    assert_eq!(m.positions, vec![[1.0, 2.0, 3.0]]);
+}
+
 // ------------------------------------------------------------------------------- camera
 
 const CAMERA: &str = "# a camera\nfx 525.5\nfy 520\ncx = 319.5\ncy: 239.5  # centre\n\nwidth 640\nheight 480\ndepth_scale 1000\nbaseline 0.12\n";

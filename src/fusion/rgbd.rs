@@ -129,7 +129,11 @@ fn read_frame_list(path: &Path) -> Result<Vec<(f64, String)>> {
 /// `size`, the image must be that (width, height).
 pub fn read_depth_png(path: impl AsRef<Path>, depth_scale: f64, size: Option<(u32, u32)>) -> Result<FloatMap> {
     let path = path.as_ref();
-    let img = open_image(path).map_err(|e| frame_err(path, e))?;
+    depth_png_of(open_image(path).map_err(|e| frame_err(path, e))?, path, depth_scale, size)
+}
+
+/// A decoded image as [`read_depth_png`] reads it (`path` names it in errors).
+pub fn depth_png_of(img: DynamicImage, path: &Path, depth_scale: f64, size: Option<(u32, u32)>) -> Result<FloatMap> {
     let (w, h) = (img.width(), img.height());
     check_size(path, "depth", (w, h), size)?;
     let raw = match img {

@@ -243,7 +243,11 @@ fn write_png8(path: &Path, w: usize, h: usize, values: &[u8], color: ExtendedCol
 /// Reads a KITTI disparity PNG (16-bit grey, value / 256; 0 becomes `+inf`, invalid).
 pub fn read_kitti_disparity(path: impl AsRef<Path>) -> Result<FloatMap> {
     let path = path.as_ref();
-    let img = super::image::open_image(path)?;
+    kitti_disparity_of(super::image::open_image(path)?, path)
+}
+
+/// A decoded image as [`read_kitti_disparity`] reads it (`path` names it in errors).
+pub fn kitti_disparity_of(img: DynamicImage, path: &Path) -> Result<FloatMap> {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let raw = match img {
         DynamicImage::ImageLuma16(b) => b.into_raw(),

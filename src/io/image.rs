@@ -107,11 +107,9 @@ pub fn check_image_size(path: &Path, w: u32, h: u32) -> Result<()> {
     Ok(())
 }
 
-fn reader(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
-    let reader = image::ImageReader::open(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
-    let reader = reader
-        .with_guessed_format()
-        .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+/// An image reader with its format guessed from the contents; `path` names the file in errors.
+fn guessed<R: std::io::BufRead + std::io::Seek>(reader: image::ImageReader<R>, path: &Path) -> Result<image::ImageReader<R>> {
+    let reader = reader.with_guessed_format().map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
     if reader.format().is_none() {
         return Err(Error::Image {
             path: path.to_path_buf(),
@@ -121,11 +119,17 @@ fn reader(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::
     Ok(reader)
 }
 
-/// An image's (width, height) from its header, without decoding it, checked against the
-/// size limits ([`check_image_size`]).
-pub fn image_size(path: impl AsRef<Path>) -> Result<(u32, u32)> {
-    let path = path.as_ref();
-    let (w, h) = reader(path)?.into_dimensions().map_err(|e| Error::Image {
+fn reader(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
+    guessed(image::ImageReader::open(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?, path)
+}
+
+fn bytes_reader<'a>(bytes: &'a [u8], path: &Path) -> Result<image::ImageReader<std::io::Cursor<&'a [u8]>>> {
+    guessed(image::ImageReader::new(std::io::Cursor::new(bytes)), path)
+}
+
+/// The (width, height) a reader's header gives, checked against the size limits.
+fn header_size<R: std::io::BufRead + std::io::Seek>(reader: image::ImageReader<R>, path: &Path) -> Result<(u32, u32)> {
+    let (w, h) = reader.into_dimensions().map_err(|e| Error::Image {
         path: path.to_path_buf(),
         message: format!("cannot read image header: {e}"),
     })?;
@@ -133,16 +137,45 @@ pub fn image_size(path: impl AsRef<Path>) -> Result<(u32, u32)> {
     Ok((w, h))
 }
 
-/// Decodes an image whose header passed [`image_size`] (with the decoder held to the same
-/// limits, in case the header is not what the decoder then reads).
-pub(crate) fn open_image(path: &Path) -> Result<DynamicImage> {
-    image_size(path)?;
-    let mut reader = reader(path)?;
-    reader.limits(decode_limits());
+/// Decodes a reader whose header passed [`header_size`], with the decoder held to the same
+/// limits (in case the header is not what the decoder then reads).
+fn decode<R: std::io::BufRead + std::io::Seek>(mut reader: image::ImageReader<R>, path: &Path) -> Result<DynamicImage> {
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    // 16-bit RGBA, the widest format these files hold
+    limits.max_alloc = Some(MAX_IMAGE_PIXELS * 8);
+    reader.limits(limits);
     reader.decode().map_err(|e| Error::Image {
         path: path.to_path_buf(),
         message: format!("cannot decode image: {e}"),
     })
+}
+
+/// An image's (width, height) from its header, without decoding it, checked against the
+/// size limits ([`check_image_size`]).
+pub fn image_size(path: impl AsRef<Path>) -> Result<(u32, u32)> {
+    let path = path.as_ref();
+    header_size(reader(path)?, path)
+}
+
+/// [`image_size`] of a file's bytes (`path` names it in errors).
+pub fn image_size_of(bytes: &[u8], path: &Path) -> Result<(u32, u32)> {
+    header_size(bytes_reader(bytes, path)?, path)
+}
+
+/// Decodes an image whose header passed [`image_size`] (with the decoder held to the same
+/// limits, in case the header is not what the decoder then reads).
+pub(crate) fn open_image(path: &Path) -> Result<DynamicImage> {
+    image_size(path)?;
+    decode(reader(path)?, path)
+}
+
+/// [`open_image`] of a file's bytes (`path` names it in errors): what every image reader here
+/// decodes, for a caller holding the bytes (and the readers' fuzz tests).
+pub fn decode_image(bytes: &[u8], path: &Path) -> Result<DynamicImage> {
+    image_size_of(bytes, path)?;
+    decode(bytes_reader(bytes, path)?, path)
 }
 
 /// Loads a PNG or JPEG (8 or 16 bit; grey, grey+alpha, RGB or RGBA; alpha is dropped, grey
@@ -150,40 +183,17 @@ pub(crate) fn open_image(path: &Path) -> Result<DynamicImage> {
 /// values / 65535). A missing or unreadable file is [`Error::Io`]; a file that is not a
 /// decodable image is [`Error::Image`]; both name the path.
 pub fn load_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
-    Ok(to_rgb(&open_image(path.as_ref())?))
+    Ok(rgb_of(&open_image(path.as_ref())?))
 }
 
 /// [`load_rgb`] of a file's bytes already in memory (a browser's file), under the same size
 /// limits; `name` stands for the path in errors.
 pub fn decode_rgb(name: &str, bytes: &[u8]) -> Result<RgbImage> {
-    let path = Path::new(name);
-    let bad = |message: String| Error::Image { path: path.to_path_buf(), message };
-    let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
-    if reader.format().is_none() {
-        return Err(bad("not a PNG or JPEG image (unrecognised file contents)".into()));
-    }
-    let (w, h) = reader.into_dimensions().map_err(|e| bad(format!("cannot read image header: {e}")))?;
-    check_image_size(path, w, h)?;
-    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
-    reader.limits(decode_limits());
-    Ok(to_rgb(&reader.decode().map_err(|e| bad(format!("cannot decode image: {e}")))?))
+    Ok(rgb_of(&decode_image(bytes, Path::new(name))?))
 }
 
-/// The decoder's limits: the image size limits, in case a header is not what the decoder
-/// then reads.
-fn decode_limits() -> image::Limits {
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(MAX_IMAGE_SIDE);
-    limits.max_image_height = Some(MAX_IMAGE_SIDE);
-    // 16-bit RGBA, the widest format these files hold
-    limits.max_alloc = Some(MAX_IMAGE_PIXELS * 8);
-    limits
-}
-
-/// A decoded image as [`load_rgb`] returns it.
-fn to_rgb(img: &DynamicImage) -> RgbImage {
+/// A decoded image as [`load_rgb`] gives it.
+pub fn rgb_of(img: &DynamicImage) -> RgbImage {
     let (width, height) = (img.width() as usize, img.height() as usize);
     let n = width * height;
     let mut data = Vec::with_capacity(n * 3);
@@ -222,7 +232,11 @@ fn to_rgb(img: &DynamicImage) -> RgbImage {
 /// reduced to its high byte.
 pub fn load_gray8(path: impl AsRef<Path>) -> Result<(usize, usize, Vec<u8>)> {
     let path = path.as_ref();
-    let img = open_image(path)?;
+    gray8_of(open_image(path)?, path)
+}
+
+/// A decoded image as [`load_gray8`] gives it (`path` names it in errors).
+pub fn gray8_of(img: DynamicImage, path: &Path) -> Result<(usize, usize, Vec<u8>)> {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let data = match img {
         DynamicImage::ImageLuma8(b) => b.into_raw(),

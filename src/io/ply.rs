@@ -358,7 +358,15 @@ pub fn parse_ply(bytes: &[u8]) -> std::result::Result<Mesh, String> {
                 }
                 let has_n = nrm.iter().all(|i| i.is_some());
                 let has_c = rgb.iter().all(|i| i.is_some());
-                mesh.positions.reserve(el.count);
+                // the header's count is the file's word: reserve no more than its body can hold
+                let least: usize = match enc {
+                    Encoding::Ascii => 2 * el.props.len(),
+                    _ => el.props.iter().map(|p| match p {
+                        Property::Scalar { ty, .. } => ty.size(),
+                        Property::List { count, .. } => count.size(),
+                    }).sum(),
+                };
+                mesh.positions.reserve(el.count.min((bytes.len() - body.pos) / least.max(1)));
                 let mut vals = vec![0.0f64; el.props.len()];
                 for _ in 0..el.count {
                     for (k, p) in el.props.iter().enumerate() {
@@ -429,6 +437,8 @@ pub fn parse_ply(bytes: &[u8]) -> std::result::Result<Mesh, String> {
                     }
                 }
             }
+            // an element without properties holds no bytes, whatever its count
+            _ if el.props.is_empty() => {}
             _ => {
                 for _ in 0..el.count {
                     for p in &el.props {
