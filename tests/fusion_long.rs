@@ -108,7 +108,10 @@ fn two_thousand_frames_keep_memory_flat() {
         mib(end) - mib(warm),
         mib(j["memory"]["device_bytes"].as_u64().unwrap())
     );
-    assert!(fused as usize > FRAMES * 9 / 10, "{fused} of {FRAMES} frames tracked and fused");
+    // 1998 fused at ATE 30 mm when measured (64x48); an ICP that stopped its levels early
+    // fused 1933 at 233 mm: the bounds catch a tracker that drifts over the long run
+    let ate = j["ate"]["rmse"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(fused as usize >= FRAMES * 99 / 100 && ate < 0.06, "{fused} of {FRAMES} frames tracked and fused, ATE {:.1} mm", ate * 1e3);
     assert!(max < warm + (16 << 20), "reconstruct: resident memory grew from {warm} to {max} bytes after the warm-up");
 }
 
