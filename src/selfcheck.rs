@@ -24,7 +24,8 @@ use std::time::Duration;
 use web_time::Instant;
 
 use crate::error::{Error, Result};
-use crate::gpu::device::{describe, Gpu};
+use crate::gpu::adapter::describe;
+use crate::gpu::device::Gpu;
 use crate::gpu::kernel::{run, Op};
 pub use crate::ops::Check;
 use crate::ops::OPS;

@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use drnet_wgpu::gpu::device::{describe_with_driver, list_adapters};
+use drnet_wgpu::gpu::adapter::{describe_with_driver, list_adapters};
 use drnet_wgpu::gpu::driver::DriverSetup;
 use drnet_wgpu::model::weights::in_file;
 use drnet_wgpu::model::{Network, WeightFile};
@@ -152,9 +152,9 @@ fn print_weights(path: &Path) -> CliResult<()> {
 
 pub fn run(args: Args) -> CliResult<()> {
     say!("drnet-wgpu {}", env!("CARGO_PKG_VERSION"));
-    let choice_text = match (&args.device.adapter, std::env::var(drnet_wgpu::gpu::device::ADAPTER_ENV)) {
+    let choice_text = match (&args.device.adapter, std::env::var(drnet_wgpu::gpu::adapter::ADAPTER_ENV)) {
         (Some(a), _) => format!("--adapter {a}"),
-        (None, Ok(v)) => format!("{}={v}", drnet_wgpu::gpu::device::ADAPTER_ENV),
+        (None, Ok(v)) => format!("{}={v}", drnet_wgpu::gpu::adapter::ADAPTER_ENV),
         (None, Err(_)) => "auto".to_string(),
     };
     // the weight file is described even when no adapter can be opened

@@ -8,7 +8,7 @@
 //! `VK_ADD_DRIVER_FILES`: a user or `scripts/mesa.sh` choosing drivers, which is left alone),
 //! it looks for that copy and adds it to the drivers the loader loads (`VK_ADD_DRIVER_FILES`),
 //! so real GPUs and the installed drivers stay visible. The adapter ranking
-//! ([`crate::gpu::device::list_adapters`]) puts the project's lavapipe before the installed
+//! ([`crate::gpu::adapter::list_adapters`]) puts the project's lavapipe before the installed
 //! lavapipe, after every real GPU. A copy whose library is gone (a moved clone) is not added; a
 //! copy the loader cannot load is skipped by the loader; either way the installed driver runs.
 //!

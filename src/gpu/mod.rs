@@ -7,6 +7,7 @@
 //! Layers, each using only those before it: `shader` -> `pipeline` -> `disk_cache` -> `memory` -> `driver` -> `device`
 //! -> `tensor` -> `kernel`, `buffers`.
 
+pub mod adapter;
 pub mod buffers;
 pub mod device;
 pub mod disk_cache;
@@ -17,7 +18,8 @@ pub mod pipeline;
 pub mod shader;
 pub mod tensor;
 
-pub use device::{AdapterChoice, EngineFeatures, Gpu, GpuOptions};
+pub use adapter::AdapterChoice;
+pub use device::{EngineFeatures, Gpu, GpuOptions};
 pub use kernel::{groups, run, Dispatch, IndirectDispatch, Op};
 pub use memory::{DeviceMemory, MemoryNeed};
 pub use pipeline::{Pipeline, PipelineCache};

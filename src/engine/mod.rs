@@ -27,11 +27,17 @@ use crate::gpu::kernel::Op;
 use crate::model::{graph, Config, GraphOptions, GraphOutput, Network, WeightFile};
 use crate::gpu::tensor::Chans;
 use crate::ops::conv::Winograd;
-use crate::ops::median::{self, MedianFilter};
-use crate::ops::subpixel;
+use crate::ops::median::MedianFilter;
 use crate::spec::Regression;
-use crate::ops::image::{self as img_ops, CropFrom, CropOutput, ImageUpload, PixelFormat, IMAGENET_MEAN, IMAGENET_STD};
-use crate::gpu::tensor::{Shape, Tensor};
+use crate::ops::image::{self as img_ops, CropOutput, IMAGENET_MEAN, IMAGENET_STD};
+use crate::gpu::tensor::Shape;
+
+mod auto_scale;
+mod cached;
+
+pub use self::auto_scale::{lr_consistency, AUTO_MARGIN, AUTO_QUANTILE, AUTO_SCALES};
+use self::auto_scale::lower_quantile;
+use self::cached::{answer_ops, crop_from, Cached, GraphKey, Part, PostProcess, Readout};
 
 /// What to compute and read back beyond the left disparity (and occlusion).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -113,142 +119,6 @@ fn check_pair(left: &RgbImage, right: &RgbImage) -> Result<(u32, u32)> {
     Ok((left.height as u32, left.width as u32))
 }
 
-/// What runs on the network's disparity before it is read (all off by default; not in the
-/// paper): sub-pixel refinement, then the weighted median filter.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-struct PostProcess {
-    subpixel: bool,
-    median: Option<MedianFilter>,
-}
-
-impl PostProcess {
-    fn any(&self) -> bool {
-        self.subpixel || self.median.is_some()
-    }
-}
-
-/// The ops from the graph's disparity to the answer in `out`: the sub-pixel refinement
-/// into `maps.0`, then the median filter into `maps.1` (the maps [`Cached::new`] makes for
-/// `post`), at the network's size `fit`, then the crop (resized to the image, `from`).
-fn answer_ops(gpu: &Gpu, graph: &GpuGraph, post: PostProcess, maps: (Option<&Tensor>, Option<&Tensor>), from: CropFrom, out: &CropOutput) -> Result<Vec<Op>> {
-    let (tl, tr) = graph.inputs();
-    let (h, w) = from.fit;
-    let missing = || Error::Gpu("no map for the post-processing".into());
-    let mut ops = Vec::new();
-    let mut src = Chans::channel(disparity_of(graph)?, 0)?;
-    if post.subpixel {
-        let t = maps.0.ok_or_else(missing)?;
-        ops.push(subpixel::refine(gpu, src, tl.into(), tr.into(), IMAGENET_STD, t, h, w)?);
-        src = Chans::channel(t, 0)?;
-    }
-    if let Some(f) = post.median {
-        let t = maps.1.ok_or_else(missing)?;
-        ops.push(median::weighted_median(gpu, src, tl.into(), IMAGENET_STD, t, h, w, f)?);
-        src = Chans::channel(t, 0)?;
-    }
-    ops.push(img_ops::crop(gpu, src, from, out)?);
-    Ok(ops)
-}
-
-/// A result read back from the device: a graph output, or the post-processed disparity.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-enum Readout {
-    Graph(GraphOutput),
-    PostProcessed,
-}
-
-/// Which of the network's stages a submission runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Part {
-    /// The pair's upload, every stage, the readout.
-    Whole,
-    /// The pair's upload, every stage before the refinement, the readout (of d3): what the
-    /// automatic scale's choice reads.
-    ToD3,
-    /// The refinement stage and the readout, after a [`Part::ToD3`] run of the same graph
-    /// with no run between ([`Cached::last_run`]), so its tensors still hold that run's values.
-    Refinement,
-}
-
-/// Numbers every submission of a run ([`Cached::last_run`]).
-static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
-
-/// What a recorded graph depends on: the input size and everything that changes the ops.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct GraphKey {
-    height: u32,
-    width: u32,
-    opts: GraphOptions,
-    post: PostProcess,
-    /// `f32::to_bits` of the scale.
-    scale: u32,
-}
-
-/// The recorded graph of one input size, with its upload buffers and the ops that move
-/// images in (resize to the network's size + normalise + pad) and results out (crop, resized
-/// back to the input size).
-struct Cached {
-    key: GraphKey,
-    graph: GpuGraph,
-    left: ImageUpload,
-    right: ImageUpload,
-    upload: [Op; 2],
-    /// The network's size (the input's, or resized by the engine's scale).
-    fit: (u32, u32),
-    /// The post-processing's outputs at the graph's padded size: the sub-pixel refinement's
-    /// (with `--subpixel`) and the median filter's (with `--median`).
-    post_maps: (Option<Tensor>, Option<Tensor>),
-    /// Every full-resolution output, cropped into a compact buffer (by the ops that write
-    /// it); with post-processing also the processed left disparity.
-    crops: BTreeMap<Readout, (CropOutput, Vec<Op>)>,
-    /// The number ([`RUNS`]) of the last submission that ran on this graph.
-    last_run: std::sync::atomic::AtomicU64,
-}
-
-impl Cached {
-    #[allow(clippy::too_many_arguments)]
-    fn new(gpu: &Gpu, weights: &DeviceLayers, config: &Config, key: GraphKey) -> Result<Cached> {
-        let GraphKey { height: h, width: w, opts, post, scale } = key;
-        let fit = network_size(h, w, f32::from_bits(scale));
-        let (hp, wp) = config.padded(fit.0, fit.1);
-        let graph = GpuGraph::new(gpu, weights, graph::build(config, hp, wp, opts)?)?;
-        let left = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
-        let right = ImageUpload::new(gpu, w, h, PixelFormat::RgbF32)?;
-        let (tl, tr) = graph.inputs();
-        let upload = [
-            img_ops::normalize_pad(gpu, &left, fit, tl.into(), IMAGENET_MEAN, IMAGENET_STD)?,
-            img_ops::normalize_pad(gpu, &right, fit, tr.into(), IMAGENET_MEAN, IMAGENET_STD)?,
-        ];
-        let mut crops = BTreeMap::new();
-        for name in [GraphOutput::Disp1, GraphOutput::Disp2, GraphOutput::Disp3, GraphOutput::DispRefined, GraphOutput::Occlusion, GraphOutput::Confidence] {
-            if let Some(t) = graph.output(name) {
-                let out = CropOutput::new(gpu, t.shape.c, h, w)?;
-                let is_disparity = !matches!(name, GraphOutput::Occlusion | GraphOutput::Confidence);
-                let op = img_ops::crop(gpu, t.into(), crop_from(fit, w, is_disparity), &out)?;
-                crops.insert(Readout::Graph(name), (out, vec![op]));
-            }
-        }
-        let map = |on: bool, label| -> Result<Option<Tensor>> {
-            if !on {
-                return Ok(None);
-            }
-            Ok(Some(Tensor::new(gpu, disparity_of(&graph)?.shape.with_c(1), label)?))
-        };
-        let post_maps = (map(post.subpixel, "disp_subpixel")?, map(post.median.is_some(), "disp_median")?);
-        if post.any() {
-            let out = CropOutput::new(gpu, 1, h, w)?;
-            let ops = answer_ops(gpu, &graph, post, (post_maps.0.as_ref(), post_maps.1.as_ref()), crop_from(fit, w, true), &out)?;
-            crops.insert(Readout::PostProcessed, (out, ops));
-        }
-        Ok(Cached { key, graph, left, right, upload, fit, post_maps, crops, last_run: Default::default() })
-    }
-
-    /// Device memory of the post-processing's maps.
-    fn post_bytes(&self) -> u64 {
-        [&self.post_maps.0, &self.post_maps.1].iter().filter_map(|t| t.as_ref()).map(|t| t.shape.bytes()).sum()
-    }
-}
-
 /// The network's size for an `h x w` input at `scale`: each side times the scale, rounded
 /// half away from zero, at least 1 px (`weights-tools/drnet_tools/engine_ops.py: network_size` mirrors it).
 /// A side past `u32::MAX` saturates; [`Engine::check_size`] refuses such sizes first.
@@ -260,17 +130,6 @@ pub fn network_size(h: u32, w: u32, scale: f32) -> (u32, u32) {
 /// The largest image side the engine takes (before any device limit): sizes and byte counts
 /// of every buffer stay far from integer overflow.
 pub const MAX_SIDE: u32 = 1 << 20;
-
-/// How a network output of size `fit` goes back to an image `w` px wide: resized, and
-/// disparities (`is_disparity`) multiplied by `w / w'` as they scale with the image.
-fn crop_from(fit: (u32, u32), w: u32, is_disparity: bool) -> CropFrom {
-    CropFrom { fit, gain: if is_disparity { w as f32 / fit.1 as f32 } else { 1.0 } }
-}
-
-/// The graph's answer: the refined left disparity, or d3 (channel 0) without refinement.
-fn disparity_of(graph: &GpuGraph) -> Result<&crate::gpu::tensor::Tensor> {
-    graph.output(GraphOutput::DispRefined).or_else(|| graph.output(GraphOutput::Disp3)).ok_or_else(|| Error::Gpu("graph has no disparity output".into()))
-}
 
 /// StereoDRNet on one device.
 pub struct Engine {
@@ -289,49 +148,6 @@ pub struct Engine {
 
 /// The range of [`Engine::with_scale`].
 pub const SCALE_RANGE: std::ops::RangeInclusive<f32> = 0.25..=4.0;
-
-/// The scales the automatic choice ([`Engine::with_auto_scale`]) tries, as multiples of the
-/// engine's scale, in order; the first always runs.
-pub const AUTO_SCALES: [f32; 2] = [1.0, 1.5];
-/// The automatic choice runs a candidate `s` only when `s` times this quantile of the first
-/// candidate's answer stays at or under the model's maxdisp minus [`AUTO_MARGIN`].
-pub const AUTO_QUANTILE: f32 = 0.995;
-/// Pixels under maxdisp that a candidate's enlarged disparities must keep free (one plane of
-/// the cost volume).
-pub const AUTO_MARGIN: f32 = 4.0;
-
-/// The automatic scale's criterion: the mean over the left pixels whose match `x - dL` lies
-/// in `[0, w - 1]` of `|dL - dR(x - dL)|` (`dR` sampled linearly along the row), for a left
-/// and right disparity map (`w * h` each, row-major, px); infinite when no pixel counts.
-/// `weights-tools/drnet_tools/engine_ops.py: lr_consistency` mirrors it.
-pub fn lr_consistency(left: &[f32], right: &[f32], w: usize) -> f32 {
-    let (mut sum, mut n) = (0.0f64, 0u64);
-    for (row_l, row_r) in left.chunks_exact(w).zip(right.chunks_exact(w)) {
-        for (x, &dl) in row_l.iter().enumerate() {
-            let xr = x as f64 - dl as f64;
-            if !(xr >= 0.0 && xr <= (w - 1) as f64) {
-                continue;
-            }
-            let x0 = xr.floor() as usize;
-            let x1 = (x0 + 1).min(w - 1);
-            let f = xr - x0 as f64;
-            let v = row_r[x0] as f64 * (1.0 - f) + row_r[x1] as f64 * f;
-            sum += (dl as f64 - v).abs();
-            n += 1;
-        }
-    }
-    if n == 0 { f32::INFINITY } else { (sum / n as f64) as f32 }
-}
-
-/// The value of rank `floor(q (n - 1))` among `values` sorted (NaN last); 0 for none.
-fn lower_quantile(values: &[f32], q: f32) -> f32 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    let mut v = values.to_vec();
-    let k = ((q as f64) * (v.len() - 1) as f64).floor() as usize;
-    *v.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
-}
 
 impl Engine {
     /// Loads a weight file (see `weights-tools/export.py`) onto `gpu`.
@@ -634,63 +450,6 @@ impl Engine {
         })
     }
 
-    /// Uploads the pair, runs the network and crops the outputs `crops` in one submission.
-    fn run(&self, c: &Cached, left: &RgbImage, right: &RgbImage, crops: &[Readout]) -> Result<u64> {
-        self.run_part(c, Some((left, right)), crops, Part::Whole)
-    }
-
-    /// [`Engine::run`] of `part` of the network: the pair uploaded first (`pair`) unless the
-    /// part is the refinement, which goes on from a [`Part::ToD3`] run of the same graph.
-    /// Returns the run's number ([`Cached::last_run`]).
-    fn run_part(&self, c: &Cached, pair: Option<(&RgbImage, &RgbImage)>, crops: &[Readout], part: Part) -> Result<u64> {
-        let upload: &[Op] = match pair {
-            Some((left, right)) => {
-                c.left.write_rgb_f32(&self.gpu, &left.data)?;
-                c.right.write_rgb_f32(&self.gpu, &right.data)?;
-                &c.upload
-            }
-            None => &[],
-        };
-        let mut ops: Vec<&Op> = Vec::new();
-        for name in crops {
-            let (_, o) = c.crops.get(name).ok_or_else(|| Error::Gpu(format!("graph has no output {name:?}")))?;
-            ops.extend(o);
-        }
-        let id = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        c.last_run.store(id, std::sync::atomic::Ordering::Relaxed);
-        self.submit_part(&c.graph, upload, ops, part)?;
-        Ok(id)
-    }
-
-    /// The one submission of a run: the ops that bring the pair in, the network, the ops that
-    /// take the results out (errors the device reports on it, a lost device included, are
-    /// values).
-    fn submit<'a>(&self, graph: &GpuGraph, upload: impl IntoIterator<Item = &'a Op>, readout: impl IntoIterator<Item = &'a Op>) -> Result<()> {
-        self.submit_part(graph, upload, readout, Part::Whole)
-    }
-
-    /// [`Engine::submit`] of the network's stages that `part` names.
-    fn submit_part<'a>(&self, graph: &GpuGraph, upload: impl IntoIterator<Item = &'a Op>, readout: impl IntoIterator<Item = &'a Op>, part: Part) -> Result<()> {
-        self.gpu.scoped("running the network", || {
-            let mut enc = self.gpu.device.create_command_encoder(&Default::default());
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                upload.into_iter().for_each(|op| op.encode(&mut pass));
-            }
-            match part {
-                Part::Whole => graph.encode(&mut enc, None),
-                Part::ToD3 => graph.encode_stages(&mut enc, None, |stage| stage != graph::REFINEMENT),
-                Part::Refinement => graph.encode_stages(&mut enc, None, |stage| stage == graph::REFINEMENT),
-            }
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                readout.into_iter().for_each(|op| op.encode(&mut pass));
-            }
-            self.gpu.queue.submit([enc.finish()]);
-            Ok(())
-        })
-    }
-
     /// The GPU-resident path: a stereo pair already in the application's 2D textures (`w x h`,
     /// any float-sampleable format, RGB in [0, 1]) in, and the answer written into the
     /// application's buffers ([`OutputBuffers`]) with no readback. The work is submitted on the
@@ -741,57 +500,10 @@ impl Engine {
     /// [`Engine::infer`] without blocking: the results are read back through the event loop
     /// in a browser (on native targets the future is ready when first polled).
     pub async fn infer_async(&self, left: &RgbImage, right: &RgbImage, opts: &InferOptions) -> Result<Output> {
-        if !self.auto_scale {
-            return Ok(self.infer_at(left, right, opts, self.scale, false).await?.0);
+        if self.auto_scale {
+            return self.infer_auto(left, right, opts).await;
         }
-        let (h, w) = check_pair(left, right)?;
-        let plane = (h * w) as usize;
-        let run = async |scale: f32| -> Result<(f32, Output)> {
-            let (out, d3) = self.infer_at(left, right, opts, scale, true).await?;
-            let d3 = d3.ok_or_else(|| Error::Gpu("no d3 read back".into()))?;
-            Ok((lr_consistency(&d3[..plane], &d3[plane..], w as usize), out))
-        };
-        let mut best = run(self.scale).await?;
-        let top = best.1.range_top();
-        let mut trials = vec![(self.scale, best.0)];
-        let gopts = self.graph_options_for(opts);
-        for m in &AUTO_SCALES[1..] {
-            let scale = m * self.scale;
-            // the enlarged pair's disparities must stay inside the network's range, and the
-            // run must fit (a candidate that does not is left out)
-            if m * top > self.disparity_limit() || !SCALE_RANGE.contains(&scale) || self.check_need(h, w, gopts, scale, self.freed_for(h, w, gopts, scale)).is_err() {
-                continue;
-            }
-            if !self.net.config.refinement {
-                let (lr, out) = run(scale).await?;
-                trials.push((scale, lr));
-                if lr < best.0 {
-                    best = (lr, out);
-                }
-                continue;
-            }
-            // the choice reads d3 only: the refinement runs for the candidate kept
-            let d3 = Readout::Graph(GraphOutput::Disp3);
-            let (staged, run_id) = self.with_cached(h, w, gopts, scale, |c| {
-                let id = self.run_part(c, Some((left, right)), &[d3], Part::ToD3)?;
-                Ok((c.crops[&d3].0.stage(&self.gpu)?, id))
-            })?;
-            let d3 = staged.read_async(&self.gpu).await?;
-            let lr = lr_consistency(&d3[..plane], &d3[plane..], w as usize);
-            trials.push((scale, lr));
-            if lr < best.0 {
-                best = (lr, self.answer(left, right, opts, scale, false, Some((d3, run_id))).await?.0);
-            }
-        }
-        let mut out = best.1;
-        out.scale_trials = trials;
-        Ok(out)
-    }
-
-    /// The largest disparity the network's answers may reach, as it sees them (px at the
-    /// scale it runs at), with [`AUTO_MARGIN`] to spare: maxdisp minus the margin.
-    pub fn disparity_limit(&self) -> f32 {
-        self.net.config.maxdisp as f32 - AUTO_MARGIN
+        Ok(self.infer_at(left, right, opts, self.scale, false).await?.0)
     }
 
     /// The graph options `infer` runs with for `opts` (what to pass to [`Engine::with_graph`]
