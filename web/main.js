@@ -198,4 +198,8 @@ async function main() {
   await sample();
 }
 
+// a trap in the engine (a Rust panic: its message is in window.drnet.panic) is an uncaught error
+// that leaves the awaited promise pending: it stops the page here
+window.addEventListener('error', (e) => fail(window.drnet.panic || (e.error && e.error.message) || e.message));
+window.addEventListener('unhandledrejection', (e) => fail(window.drnet.panic || e.reason));
 main().catch(fail);

@@ -117,7 +117,7 @@ impl PipelineCache {
             (m.module.clone(), m.bindings.clone())
         };
         let label = format!("{}:{entry}", shader.name);
-        let t0 = std::time::Instant::now();
+        let t0 = web_time::Instant::now(); // (std's clock panics in a browser)
         let compute = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(&label),
             layout: None,

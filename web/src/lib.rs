@@ -128,7 +128,13 @@ fn console_panics() {
     static HOOK: Once = Once::new();
     HOOK.call_once(|| {
         std::panic::set_hook(Box::new(|info| {
-            web_sys_log(&format!("drnet-web panicked: {info}"));
+            let msg = format!("drnet-web panicked: {info}");
+            web_sys_log(&msg);
+            // the page's error handler shows it (a panic inside a future leaves its promise
+            // pending: the trap that follows is all the page would see)
+            if let Ok(drnet) = js_sys::Reflect::get(&js_sys::global(), &JsValue::from_str("drnet")) {
+                let _ = js_sys::Reflect::set(&drnet, &JsValue::from_str("panic"), &JsValue::from_str(&msg));
+            }
         }));
     });
 }
