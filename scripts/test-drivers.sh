@@ -35,9 +35,18 @@ install_test_tools
 
 KERNEL_TESTS=(conv cost_conv cost_volume deconv3d elementwise image median pool regression subpixel warp
               winograd device drivers backends gpu_io model default_weights fusion_gpu fusion_stereo fusion_tracking)
+# With --kernels (CI) two kinds of test are left out where they only repeat the default
+# driver's check at a high price: F(4) everywhere on the shipped weights (an opt-in policy; on
+# every driver but the default), and on Debian's Mesa 22 the 3D Winograd shape tests, whose
+# kernels Mesa 22 compiles in about 270 s (Mesa 25: 5 s); the network's tests still run its
+# default 3D tiles there.
+SKIP_SECONDARY=(default_weights_with_f4_everywhere_stay_within_the_bound)
+SKIP_SYSTEM=(f2x2x2_f2x4x4_and_f4x4x4_odd_channels_bias_and_tiny_volumes f2x2x2_f2x4x4_and_f4x4x4_the_cost_filter_shapes)
+kernels=0
 selection=(--no-fail-fast)
 if [ "${1:-}" = --kernels ]; then
     shift
+    kernels=1
     for t in "${KERNEL_TESTS[@]}"; do selection+=(--test "$t"); done
 fi
 configs=("$@")
@@ -75,8 +84,14 @@ for c in "${configs[@]}"; do
     echo "=== test-drivers: $c"
     env "${env_width[@]}" scripts/mesa.sh "$driver" -- ./target/release/drnet-wgpu info \
         | grep -E '^  0: |^self-check' || true
+    skips=()
+    if [ "$kernels" = 1 ] && [ "$c" != 25 ]; then
+        for t in "${SKIP_SECONDARY[@]}"; do skips+=(--skip "$t"); done
+        if [ "$c" = system ]; then for t in "${SKIP_SYSTEM[@]}"; do skips+=(--skip "$t"); done; fi
+        echo "test-drivers: $c leaves out ${skips[*]}"
+    fi
     start=$(date +%s)
-    if env "${env_width[@]}" scripts/mesa.sh "$driver" -- cargo test --release --locked "${selection[@]}"; then
+    if env "${env_width[@]}" scripts/mesa.sh "$driver" -- cargo test --release --locked "${selection[@]}" -- "${skips[@]}"; then
         results+=("$c: passed ($(( $(date +%s) - start )) s)")
     else
         results+=("$c: FAILED ($(( $(date +%s) - start )) s)")
