@@ -2,7 +2,7 @@
 //! when the device opens, with the reason, and the probe behind that refusal passes on the
 //! Vulkan drivers the suite runs on.
 
-use drnet_wgpu::gpu::device::list_adapters;
+use drnet_wgpu::gpu::adapter::list_adapters;
 use drnet_wgpu::{AdapterChoice, Error, Gpu, GpuOptions};
 
 /// wgpu 30's GL backend binds a 3D storage texture view as one layer, so the engine's kernels

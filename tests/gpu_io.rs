@@ -143,7 +143,7 @@ fn normalize_pad_from_a_texture() {
 /// An application that already has a wgpu device and queue hands them to the engine.
 #[test]
 fn engine_on_the_applications_own_device() {
-    let adapter = drnet_wgpu::gpu::device::list_adapters().into_iter().next().expect("an adapter");
+    let adapter = drnet_wgpu::gpu::adapter::list_adapters().into_iter().next().expect("an adapter");
     let info = adapter.get_info();
     let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
         label: Some("the app's device"),
