@@ -521,3 +521,30 @@ fn infer_right_view_and_left_right_check() {
     let bad = run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &checked, &"--lr-check", &"-1"]);
     assert_eq!(bad.status.code(), Some(2), "{}", text(&bad.stderr));
 }
+
+/// `--estimate` prints the run's cost before it starts (a large pair gets it by itself): the
+/// work in GMac, equal to the network's at that size, the plan's device memory and a time
+/// from a calibration run; the run then goes on as without it. A small pair without the flag
+/// gets no estimate.
+#[test]
+fn infer_estimates_the_cost_first() {
+    let d = temp_dir("infer-estimate");
+    let (l, r) = write_pair(&d, "scene.png", "scene_r.png", 5);
+    let weights = tiny_weights();
+    let stdout = ok(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &d.join("e"), &"--outputs", &"pfm", &"--scale", &"1", &"--estimate"]));
+    let line = stdout.lines().find(|s| s.starts_with("estimate for the ")).unwrap_or_else(|| panic!("no estimate: {stdout}"));
+    assert!(line.contains(" s a run") && line.contains("device memory") && line.contains("calibration run"), "{line}");
+    let gmac: f64 = line.split("; ").find_map(|p| p.strip_suffix(" GMac")).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{line}"));
+    assert!(gmac > 0.0, "{line}");
+    assert!(!line.contains("automatic scale"), "a fixed scale runs once: {line}");
+    io::read_pfm_map(d.join("e").join("scene_disp.pfm")).unwrap();
+    let plain = ok(&run(&[&"infer", &l, &r, &"--weights", &weights, &"--out", &d.join("p"), &"--outputs", &"pfm", &"--scale", &"1"]));
+    assert!(!plain.contains("estimate for"), "{plain}");
+    // the same work as the network's at that size (bench counts it from the recorded graph)
+    let j = d.join("bench.json");
+    let (w, h) = image::image_dimensions(&l).unwrap();
+    ok(&run(&[&"bench", &"--weights", &weights, &"--width", &w.to_string(), &"--height", &h.to_string(), &"--runs", &"1", &"--warmup", &"0", &"--json", &j]));
+    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    let macs = b["total_gmac"].as_f64().unwrap_or_else(|| panic!("no total_gmac in {b}")) * 1e9;
+    assert!((macs / 1e9 - gmac).abs() <= 0.05 + 1e-3 * gmac, "estimate {gmac} GMac, bench {} GMac", macs / 1e9);
+}

@@ -101,6 +101,11 @@ pub struct Args {
     /// the others are written as invalid
     #[arg(long, value_name = "PX")]
     pub lr_check: Option<f32>,
+    /// Print what the run will cost before it starts (device memory, and a time scaled from a
+    /// small calibration run on this device) even for a small pair: it is printed by itself
+    /// when the network's input is over 2 Mpx
+    #[arg(long)]
+    pub estimate: bool,
     /// Expected maximum disparity: fixed by the weights' config, so this only checks that
     /// the weight file was made for it
     #[arg(long, value_name = "N")]
@@ -296,14 +301,19 @@ struct Job<'a> {
     lr_check: Option<f32>,
 }
 
+/// What `infer` asks of the engine for the outputs `kinds`.
+fn infer_options(kinds: &[OutputKind], lr_check: Option<f32>) -> InferOptions {
+    InferOptions {
+        confidence: kinds.contains(&OutputKind::Conf),
+        right_disparity: kinds.contains(&OutputKind::Right) || lr_check.is_some(),
+        ..Default::default()
+    }
+}
+
 fn run_pair(job: &Job, p: &PairSpec) -> CliResult<PairReport> {
     let pair = load_pair(&p.left, &p.right)?;
     let (w, h) = (pair.width(), pair.height());
-    let opts = InferOptions {
-        confidence: job.kinds.contains(&OutputKind::Conf),
-        right_disparity: job.kinds.contains(&OutputKind::Right) || job.lr_check.is_some(),
-        ..Default::default()
-    };
+    let opts = infer_options(job.kinds, job.lr_check);
     let t = Instant::now();
     job.engine.with_graph(h as u32, w as u32, job.engine.graph_options_for(&opts), |_| Ok(()))?;
     let build_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -441,6 +451,9 @@ pub fn run(args: Args) -> CliResult<()> {
     run_into(&args, pairs, cam, crange)
 }
 
+/// Networks over this many pixels (about 1920x1088) get a cost estimate before they run.
+const ESTIMATE_ABOVE_PX: u64 = 2_100_000;
+
 fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Option<(f32, f32)>) -> CliResult<()> {
     let (weights, gpu, engine) = args.engine.load(super::ScaleArg::Auto)?;
     let cfg = engine.config().clone();
@@ -462,7 +475,7 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
     }
     // every size the pairs have fits the device (memory, texture limits) before any is decoded
     let sizes: BTreeSet<(u32, u32)> = pairs.iter().map(|p| p.size).collect();
-    for (w, h) in sizes {
+    for &(w, h) in &sizes {
         engine.check_size(h, w)?;
     }
     say!("adapter: {}", gpu.describe_with_driver());
@@ -473,6 +486,29 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
         if cfg.refinement { "with refinement" } else { "no refinement" },
         super::answer_desc(&engine)
     );
+    // a long run says what it will cost first: the largest pair's
+    let largest = sizes.iter().copied().max_by_key(|&(w, h)| w as u64 * h as u64);
+    let mut about = None;
+    if let Some((w, h)) = largest {
+        let (fh, fw) = drnet_wgpu::engine::network_size(h, w, engine.scale());
+        if args.estimate || fh as u64 * fw as u64 > ESTIMATE_ABOVE_PX {
+            let sp = spinner("estimating the run's cost (a small calibration run)");
+            let e = engine.estimate(h, w, &infer_options(&kinds, args.lr_check))?;
+            sp.finish_and_clear();
+            let ((ch, cw), _, cal_s) = e.calibration;
+            let secs = |s: f64| if s < 10.0 { format!("{s:.1}") } else { format!("{s:.0}") };
+            let auto = if e.seconds_max > e.seconds { format!(", up to {} s with the automatic scale's second size", secs(e.seconds_max)) } else { String::new() };
+            say!(
+                "estimate for the {w}x{h} pair: about {} s a run{auto}; {:.1} GMac; device memory {} (the plan; host memory on a CPU adapter) \
+                 (from a {cw}x{ch} calibration run of {:.2} s)",
+                secs(e.seconds),
+                e.macs as f64 / 1e9,
+                drnet_wgpu::error::mib(e.device_bytes),
+                cal_s
+            );
+            about = Some(e.seconds_max);
+        }
+    }
     let job = Job {
         engine: &engine,
         out: &args.out,
@@ -487,7 +523,10 @@ fn run_into(args: &Args, pairs: Vec<PairSpec>, cam: Option<Camera>, crange: Opti
     let pb = if many {
         progress_bar(pairs.len() as u64, "infer")
     } else {
-        spinner(&format!("{}: running the network", pairs[0].stem))
+        match about {
+            Some(s) => spinner(&format!("{}: running the network (estimate: up to {s:.0} s)", pairs[0].stem)),
+            None => spinner(&format!("{}: running the network", pairs[0].stem)),
+        }
     };
     let mut infer_total = 0.0;
     for p in &pairs {

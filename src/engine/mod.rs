@@ -34,8 +34,10 @@ use crate::gpu::tensor::Shape;
 
 mod auto_scale;
 mod cached;
+mod estimate;
 
 pub use self::auto_scale::{lr_consistency, AUTO_MARGIN, AUTO_QUANTILE, AUTO_SCALES};
+pub use self::estimate::{Estimate, CALIBRATION_SIZE};
 use self::auto_scale::lower_quantile;
 use self::cached::{answer_ops, crop_from, Cached, GraphKey, Part, PostProcess, Readout};
 
