@@ -70,7 +70,7 @@ def test_confidence_equals_the_command_line(readme_out, cli_out, sample_pair):
     # the writer's rounding: the product in f32, then half away from zero
     y = (np.clip(c, 0, 1) * np.float32(255)).astype(np.float64)
     np.testing.assert_array_equal(np.round(png * 255), np.floor(y + 0.5))
-    assert "confidence" not in engine.infer(*sample_pair)
+    assert "confidence" not in engine.infer(*(a[:64, :96] for a in sample_pair))
 
 
 def test_winograd_option(sample_pair):
@@ -84,9 +84,10 @@ def test_winograd_option(sample_pair):
 
 
 def test_input_forms_give_the_same_answer(sample_pair):
-    """uint8, float64, a non-contiguous view, HxWx4 and infer_batch: one answer (scale 1, cheap)."""
+    """uint8, float64, a non-contiguous view, HxWx4 and infer_batch: one answer (scale 1, on a
+    128x192 crop of the sample: seven runs, cheap)."""
     engine = dw.Engine(scale=1.0)
-    left, right = sample_pair
+    left, right = (a[:128, :192] for a in sample_pair)
     ref = engine.infer(left, right)["disparity"]
     assert np.isfinite(ref).all() and ref.std() > 0.5
     u8 = [np.round(x * 255).astype(np.uint8) for x in (left, right)]
