@@ -35,12 +35,14 @@ install_test_tools
 
 KERNEL_TESTS=(conv cost_conv cost_volume deconv3d elementwise image median pool regression subpixel warp
               winograd device drivers backends gpu_io model default_weights fusion_gpu fusion_stereo fusion_tracking)
-# With --kernels (CI) two kinds of test are left out where they only repeat the default
-# driver's check at a high price: F(4) everywhere on the shipped weights (an opt-in policy; on
-# every driver but the default), and on Debian's Mesa 22 the 3D Winograd shape tests, whose
-# kernels Mesa 22 compiles in about 270 s (Mesa 25: 5 s); the network's tests still run its
-# default 3D tiles there.
-SKIP_SECONDARY=(default_weights_with_f4_everywhere_stay_within_the_bound)
+# With --kernels (CI) some tests are left out where they only repeat the default driver's
+# check at a high price: on every driver but the default, F(4) everywhere on the shipped
+# weights (an opt-in policy) and the automatic scale's choice (host logic over the default
+# network's kernels, which default_weights_gpu_graph_equals_cpu_graph checks on each driver;
+# 93 s on SwiftShader), and on Debian's Mesa 22 the 3D Winograd shape tests, whose kernels
+# Mesa 22 compiles in about 270 s (Mesa 25: 5 s); the network's tests still run its default
+# 3D tiles there.
+SKIP_SECONDARY=(default_weights_with_f4_everywhere_stay_within_the_bound auto_scale_in_infer)
 SKIP_SYSTEM=(f2x2x2_f2x4x4_and_f4x4x4_odd_channels_bias_and_tiny_volumes f2x2x2_f2x4x4_and_f4x4x4_the_cost_filter_shapes)
 kernels=0
 selection=(--no-fail-fast)
