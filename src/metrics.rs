@@ -328,10 +328,22 @@ impl Accumulator {
 /// over a threshold (a pixel or two) are occluded or wrong in one of the views.
 pub fn lr_discrepancy(left: &[f32], right: &[f32], w: usize) -> Vec<f32> {
     let mut out = vec![f32::INFINITY; left.len()];
+    for_each_lr_match(left, right, w, |i, e| {
+        if e.is_finite() {
+            out[i] = e as f32;
+        }
+    });
+    out
+}
+
+/// `f(i, |dL - dR(x - dL)|)` (in f64) for each left pixel `i` whose match `x - dL` lies in
+/// `[0, w - 1]` (`dR` sampled linearly along the row): what [`lr_discrepancy`] and the
+/// automatic scale's [`crate::engine::lr_consistency`] are made of.
+pub(crate) fn for_each_lr_match(left: &[f32], right: &[f32], w: usize, mut f: impl FnMut(usize, f64)) {
     if w == 0 {
-        return out;
+        return;
     }
-    for ((row_l, row_r), row_o) in left.chunks_exact(w).zip(right.chunks_exact(w)).zip(out.chunks_exact_mut(w)) {
+    for (y, (row_l, row_r)) in left.chunks_exact(w).zip(right.chunks_exact(w)).enumerate() {
         for (x, &dl) in row_l.iter().enumerate() {
             let xr = x as f64 - dl as f64;
             if !(xr >= 0.0 && xr <= (w - 1) as f64) {
@@ -339,13 +351,9 @@ pub fn lr_discrepancy(left: &[f32], right: &[f32], w: usize) -> Vec<f32> {
             }
             let x0 = xr.floor() as usize;
             let x1 = (x0 + 1).min(w - 1);
-            let f = xr - x0 as f64;
-            let v = row_r[x0] as f64 * (1.0 - f) + row_r[x1] as f64 * f;
-            let e = (dl as f64 - v).abs();
-            if e.is_finite() {
-                row_o[x] = e as f32;
-            }
+            let t = xr - x0 as f64;
+            let v = row_r[x0] as f64 * (1.0 - t) + row_r[x1] as f64 * t;
+            f(y * w + x, (dl as f64 - v).abs());
         }
     }
-    out
 }

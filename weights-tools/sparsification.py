@@ -21,6 +21,7 @@ import numpy as np
 from PIL import Image
 
 from drnet_tools.datasets import aloe, motorcycle, read_pfm
+from drnet_tools.engine_ops import lr_discrepancy
 from drnet_tools.evaluation import REAL_PAIRS, sgbm
 
 FRACTIONS = np.linspace(0.05, 1.0, 20)
@@ -39,21 +40,6 @@ def curve(err, score, fractions=FRACTIONS):
 
 def auc(c, fractions=FRACTIONS):
     return float(np.trapezoid([b for b, _ in c], fractions) / (fractions[-1] - fractions[0]))
-
-
-def lr_discrepancy(left, right):
-    """|dL(x) - dR(x - dL)| with dR read linearly along the row; inf outside (metrics::lr_discrepancy)."""
-    h, w = left.shape
-    xs = np.arange(w)[None, :] - left
-    ok = np.isfinite(xs) & (xs >= 0) & (xs <= w - 1)
-    xs = np.where(ok, xs, 0)
-    x0 = np.floor(xs).astype(int)
-    x1 = np.minimum(x0 + 1, w - 1)
-    f = xs - x0
-    rows = np.arange(h)[:, None]
-    v = right[rows, x0] * (1 - f) + right[rows, x1] * f
-    out = np.abs(left - v)
-    return np.where(ok & np.isfinite(out), out, np.inf)
 
 
 def engine_outputs(engine, left01, right01, tmp, name):

@@ -24,20 +24,10 @@ pub const AUTO_MARGIN: f32 = 4.0;
 /// `weights-tools/drnet_tools/engine_ops.py: lr_consistency` mirrors it.
 pub fn lr_consistency(left: &[f32], right: &[f32], w: usize) -> f32 {
     let (mut sum, mut n) = (0.0f64, 0u64);
-    for (row_l, row_r) in left.chunks_exact(w).zip(right.chunks_exact(w)) {
-        for (x, &dl) in row_l.iter().enumerate() {
-            let xr = x as f64 - dl as f64;
-            if !(xr >= 0.0 && xr <= (w - 1) as f64) {
-                continue;
-            }
-            let x0 = xr.floor() as usize;
-            let x1 = (x0 + 1).min(w - 1);
-            let f = xr - x0 as f64;
-            let v = row_r[x0] as f64 * (1.0 - f) + row_r[x1] as f64 * f;
-            sum += (dl as f64 - v).abs();
-            n += 1;
-        }
-    }
+    crate::metrics::for_each_lr_match(left, right, w, |_, e| {
+        sum += e;
+        n += 1;
+    });
     if n == 0 { f32::INFINITY } else { (sum / n as f64) as f32 }
 }
 

@@ -155,18 +155,32 @@ def auto_scale_allows(scale, first_answer, maxdisp):
     return scale * lower_quantile(first_answer, AUTO_QUANTILE) <= maxdisp - AUTO_MARGIN
 
 
-def lr_consistency(disp_left, disp_right):
-    """The automatic scale's criterion (src/engine.rs: lr_consistency): the mean over the left
-    pixels whose match x - dL lies in [0, w - 1] of |dL - dR(x - dL)|, dR sampled linearly
-    along the row; +inf when no pixel counts. disp_left, disp_right (H, W) in px."""
+def _lr_match(disp_left, disp_right):
+    """|dL - dR(x - dL)| (float64, dR sampled linearly along the row) for every left pixel, and
+    where its match x - dL lies in [0, w - 1] (src/metrics.rs: for_each_lr_match)."""
     dl = np.asarray(disp_left, np.float64)
     dr = np.asarray(disp_right, np.float64)
     h, w = dl.shape
     xr = np.arange(w)[None, :] - dl
     ok = (xr >= 0) & (xr <= w - 1)
-    x0 = np.clip(np.floor(xr), 0, w - 1).astype(np.int64)
+    x0 = np.clip(np.floor(np.where(ok, xr, 0)), 0, w - 1).astype(np.int64)
     x1 = np.minimum(x0 + 1, w - 1)
     f = np.clip(xr - x0, 0, 1)
     rows = np.arange(h)[:, None]
     v = dr[rows, x0] * (1 - f) + dr[rows, x1] * f
-    return float(np.abs(dl - v)[ok].mean()) if ok.any() else float("inf")
+    return np.abs(dl - v), ok
+
+
+def lr_consistency(disp_left, disp_right):
+    """The automatic scale's criterion (src/engine/auto_scale.rs: lr_consistency): the mean over
+    the left pixels whose match x - dL lies in [0, w - 1] of |dL - dR(x - dL)|, dR sampled
+    linearly along the row; +inf when no pixel counts. disp_left, disp_right (H, W) in px."""
+    err, ok = _lr_match(disp_left, disp_right)
+    return float(err[ok].mean()) if ok.any() else float("inf")
+
+
+def lr_discrepancy(disp_left, disp_right):
+    """The left-right check per pixel (src/metrics.rs: lr_discrepancy): |dL - dR(x - dL)|, +inf
+    where the match leaves [0, w - 1] or the value is not finite. (H, W) float64."""
+    err, ok = _lr_match(disp_left, disp_right)
+    return np.where(ok & np.isfinite(err), err, np.inf)

@@ -26,7 +26,7 @@ def test_the_oracle_is_the_lowest_curve_and_a_good_ranking_beats_a_random_one():
 def test_lr_discrepancy_by_hand():
     left = np.array([[1.0, 1.0, 0.5, 0.0]], dtype=np.float32)
     right = np.array([[1.0, 2.0, 4.0, 8.0]], dtype=np.float32)
-    got = sp.lr_discrepancy(left, right)
+    got = sp.lr_discrepancy(left, right)  # drnet_tools.engine_ops's
     # x=0: x - dL = -1, outside; x=1: dR(0) = 1 -> 0; x=2: dR(1.5) = 3 -> 2.5; x=3: dR(3) = 8 -> 8
     assert np.isinf(got[0, 0])
     np.testing.assert_allclose(got[0, 1:], [0.0, 2.5, 8.0])
