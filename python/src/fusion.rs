@@ -218,6 +218,16 @@ pub struct PyRgbdSequence {
     seq: RgbdSequence,
 }
 
+/// A Python index (negative from the end) into a sequence of `n` frames, or IndexError.
+fn frame_index(i: isize, n: usize) -> PyResult<usize> {
+    let n = n as isize;
+    let j = if i < 0 { i + n } else { i };
+    if !(0..n).contains(&j) {
+        return Err(pyo3::exceptions::PyIndexError::new_err(format!("frame {i} of a {n}-frame sequence")));
+    }
+    Ok(j as usize)
+}
+
 #[pymethods]
 impl PyRgbdSequence {
     #[new]
@@ -232,12 +242,8 @@ impl PyRgbdSequence {
     }
 
     fn __getitem__<'py>(&self, py: Python<'py>, i: isize) -> PyResult<Bound<'py, PyDict>> {
-        let n = self.seq.len() as isize;
-        let j = if i < 0 { i + n } else { i };
-        if !(0..n).contains(&j) {
-            return Err(pyo3::exceptions::PyIndexError::new_err(format!("frame {i} of a {n}-frame sequence")));
-        }
-        let f = py.detach(|| self.seq.frame(j as usize)).py()?;
+        let j = frame_index(i, self.seq.len())?;
+        let f = py.detach(|| self.seq.frame(j)).py()?;
         let d = PyDict::new(py);
         d.set_item("depth", array2(py, f.depth.data, f.depth.height, f.depth.width)?)?;
         if let Some(c) = &f.color {
@@ -284,13 +290,9 @@ impl PyStereoSequence {
     }
 
     fn __getitem__<'py>(&self, py: Python<'py>, i: isize) -> PyResult<Bound<'py, PyDict>> {
-        let n = self.seq.len() as isize;
-        let j = if i < 0 { i + n } else { i };
-        if !(0..n).contains(&j) {
-            return Err(pyo3::exceptions::PyIndexError::new_err(format!("frame {i} of a {n}-frame sequence")));
-        }
-        let (l, r) = py.detach(|| self.seq.load(j as usize)).py()?;
-        let f = &self.seq.frames[j as usize];
+        let j = frame_index(i, self.seq.len())?;
+        let (l, r) = py.detach(|| self.seq.load(j)).py()?;
+        let f = &self.seq.frames[j];
         let d = PyDict::new(py);
         d.set_item("left", image_array(py, &l)?)?;
         d.set_item("right", image_array(py, &r)?)?;
