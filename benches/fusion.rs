@@ -6,7 +6,7 @@
 //! 1 cm (from the reference's allocation of views of it).
 //!
 //! `cargo bench --bench fusion [-- --frames N --voxel M --trunc VOXELS --budget BLOCKS
-//! --only integrate,raycast,mesh,cpu --no-color --room]`; `DRNET_ADAPTER` picks the adapter.
+//! --only integrate,raycast,track,mesh,cpu --no-color --room]`; `DRNET_ADAPTER` picks the adapter.
 //! Side by side with Open3D on the same frames: `synth_rgbd` writes them as a TUM folder,
 //! `drnet-wgpu fuse --json` and `benches/fusion_open3d.py` fuse it (see docs/fusion.md).
 
@@ -14,6 +14,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use drnet_wgpu::fusion::reference as fref;
+use drnet_wgpu::fusion::icp::{IcpParams, LEVELS};
+use drnet_wgpu::fusion::tracking::{ModelMaps, Tracker};
 use drnet_wgpu::fusion::{DepthFrame, HostVolume, MeshParams, Pose, RaycastView, TsdfParams, Volume};
 use drnet_wgpu::Gpu;
 
@@ -81,7 +83,7 @@ fn main() {
     let voxel: f32 = arg(&args, "--voxel", 0.002);
     let trunc: f32 = arg(&args, "--trunc", 4.0);
     let budget: u32 = arg(&args, "--budget", 1 << 16);
-    let only: String = arg(&args, "--only", "integrate,raycast,mesh,cpu".to_string());
+    let only: String = arg(&args, "--only", "integrate,raycast,track,mesh,cpu".to_string());
     let want = |stage: &str| only.split(',').any(|s| s == stage);
     let color = !args.iter().any(|a| a == "--no-color");
     let gpu = Arc::new(Gpu::from_env().expect("a wgpu adapter"));
@@ -177,6 +179,52 @@ fn main() {
     let maps = fref::raycast(&back, &k, &pose).unwrap();
     let hits = maps.depth.iter().filter(|&&d| d > 0.0).count();
     println!("  the CPU reference's raycast of the same view (one thread): {:.1} ms ({hits} pixels hit)", t.elapsed().as_secs_f64() * 1e3);
+    }
+    if want("track") {
+    // ICP of the next frame against the model raycast from this one's pose: per level the time
+    // of one iteration's reduction (submission, device sums, read back), and a whole `track`
+    let i = frames / 3;
+    let mut view = RaycastView::new(gpu.clone(), &k).unwrap();
+    vol.raycast_into(&mut view, &poses[i]).unwrap();
+    let mut tracker = Tracker::new(gpu.clone(), &k, IcpParams::for_voxel(voxel)).unwrap();
+    tracker.set_frame(&views[i + 1].depth.data).unwrap();
+    let model = ModelMaps::from_view(&view, &poses[i]);
+    tracker.track(&model, &poses[i]).unwrap();
+    let runs = arg(&args, "--raycasts", 5).max(1) * 2;
+    let mut line = String::new();
+    for l in (0..LEVELS).rev() {
+        let lk = tracker.level_intrinsics(l);
+        let mut times = Vec::new();
+        let c = cpu_seconds();
+        for _ in 0..runs {
+            let t = Instant::now();
+            tracker.reduce(l, &model, &poses[i]).unwrap();
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        let cpu_ms = (cpu_seconds() - c) * 1e3 / runs as f64;
+        let least = times.iter().copied().fold(f64::INFINITY, f64::min);
+         line += &format!("{}level {l} ({}x{}) {:.2} ms (least {least:.2}; {cpu_ms:.1} CPU-ms)", if line.is_empty() { "" } else { ", " }, lk.width, lk.height, median(&mut times));
+    }
+    println!("ICP reduction, one iteration (median of {runs}): {line}");
+    let mut times = Vec::new();
+    let mut rep = None;
+    for _ in 0..runs {
+        let t = Instant::now();
+        rep = Some(tracker.track(&model, &poses[i]).unwrap());
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let rep = rep.unwrap();
+    let (dt, dr) = drnet_wgpu::fusion::icp::pose_distance(&rep.pose, &poses[i + 1]);
+    println!(
+        "track frame {} against the model from frame {i}'s pose: median {:.1} ms ({} iterations; {} inliers of {} valid; error to the true pose {:.2} mm, {:.3} degrees)",
+        i + 1,
+        median(&mut times),
+        rep.iterations,
+        rep.inliers,
+        rep.valid,
+        dt * 1e3,
+        dr
+    );
     }
     if want("mesh") {
 

@@ -184,3 +184,26 @@ fn a_depth_video_is_tracked_and_a_lost_frame_skipped() {
     println!("mesh: {} vertices, distance to the room's surface median {:.2} mm, 90 % {:.2} mm", d.len(), med * 1e3, p90 * 1e3);
     assert!(med < 2e-3 && p90 < 1e-2, "median {med}, 90 % {p90}");
 }
+
+#[test]
+fn the_model_maps_at_the_frame_s_and_at_half_its_resolution_both_track() {
+    let gpu = device();
+    let k = default_intrinsics(128, 96);
+    let scene = room_scene();
+    let poses = room_path(0.1).steady().poses(6, 30.0, 0.0).unwrap();
+    for level in [0, 1] {
+        let params = ReconstructionParams { model_level: level, ..ReconstructionParams::new(tsdf(0.02), DepthParams::new(0.1, 0.1, 8.0, 90.0)) };
+        let mut rec = Reconstruction::new(gpu.clone(), &k, params).unwrap();
+        assert_eq!(rec.preview().intrinsics.width, 128 >> level);
+        for (i, sp) in poses.iter().enumerate() {
+            let view = scene.render(&k, &sp.pose);
+            let out = rec.add_depth_frame(&view.depth.data, None, sp.timestamp, (i == 0).then_some(sp.pose)).unwrap();
+            assert!(out.fused(), "model level {level}, frame {i}: {:?}", out.failure());
+        }
+        let a = ate(&rec.trajectory(), &poses, 0.005).unwrap();
+        println!("model maps at level {level}: ATE {:.3} mm (max {:.3} mm)", a.rmse * 1e3, a.max * 1e3);
+        assert!(a.rmse < 3e-3, "level {level}: {a:?}");
+    }
+    let params = ReconstructionParams { model_level: 3, ..ReconstructionParams::new(tsdf(0.02), DepthParams::new(0.1, 0.1, 8.0, 90.0)) };
+    assert!(Reconstruction::new(gpu, &k, params).is_err(), "a level past the pyramid");
+}

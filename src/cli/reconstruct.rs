@@ -24,7 +24,8 @@ refined disparity and occlusion map become depth (z = fx B / (d + doffs)) and fu
 (1 - occlusion probability, times the cosine between the depth map's normal and the ray; occluded
 pixels, over the network's maximum disparity or outside the depth range are not fused), all on the
 GPU; the camera is tracked by KinectFusion's point-to-plane ICP against the model raycast from the
-previous pose (3-level pyramid, 10/5/4 iterations, distance and normal-angle gates); the frame is
+previous pose (3-level pyramid, 10/5/4 iterations, distance and normal-angle gates; the model raycast
+at half the frame's resolution, --model-level); the frame is
 fused into a sparse TSDF volume. A frame that fails to track is reported and skipped.
 
 The SEQUENCE folder holds left/ and right/ (PNG or JPEG, paired by file name), camera.txt (fx fy cx
@@ -79,6 +80,10 @@ pub struct Args {
     /// Start tracking each frame from a constant-velocity prediction instead of the previous pose
     #[arg(long)]
     pub constant_velocity: bool,
+    /// Resolution of the model raycast each frame to track the next against, as a level of the
+    /// tracking pyramid: 0 the frame's (KinectFusion's), 1 half of it, 2 a quarter
+    #[arg(long, value_name = "LEVEL", default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..3))]
+    pub model_level: u8,
     /// Disparities over this (pixels) are not fused [default: 95 % of the model's maxdisp / scale]
     #[arg(long, value_name = "PX")]
     pub max_disparity: Option<f32>,
@@ -142,6 +147,7 @@ impl Args {
         params.icp = self.icp(&tsdf)?;
         params.color = !self.no_color;
         params.constant_velocity = self.constant_velocity;
+        params.model_level = self.model_level as usize;
         if input.stereo_camera().is_some() {
             let depth = &mut params.depth;
             if let Some(d) = self.max_disparity {
@@ -340,9 +346,10 @@ fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruct
     let run_frames = frames.len() - resumed;
     let fused = frames.iter().filter(|f| f.fused()).count();
     let skipped = frames.len() - fused;
-    rec.pose().ok_or_else(|| CliError::failure("no frame was fused"))?;
     let preview = args.out.join("preview.png");
-    let maps = rec.preview().read()?;
+    // at the frames' resolution (the model maps tracking uses may be coarser)
+    let last = rec.pose().ok_or_else(|| CliError::failure("no frame was fused"))?;
+    let maps = rec.raycast(rec.intrinsics(), &last)?;
     ensure_out_dir(&args.out)?;
     write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
     let t = Instant::now();

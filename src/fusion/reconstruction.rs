@@ -44,7 +44,7 @@ use crate::error::{Error, Result};
 use crate::fusion::camera::{Intrinsics, Pose};
 use crate::fusion::depth::DepthParams;
 use crate::fusion::frame::RaycastMaps;
-use crate::fusion::icp::{IcpParams, TrackFailure, TrackReport};
+use crate::fusion::icp::{pyramid_intrinsics, IcpParams, TrackFailure, TrackReport, LEVELS};
 use crate::fusion::input::{Input, InputFrame};
 use crate::fusion::mesh::MeshParams;
 use crate::fusion::sequence::StereoCamera;
@@ -69,6 +69,11 @@ pub struct ReconstructionParams {
     /// Start each frame's tracking from the previous pose moved by the last frame-to-frame
     /// motion (constant velocity) instead of the previous pose (KinectFusion's).
     pub constant_velocity: bool,
+    /// The tracking pyramid level whose resolution the model maps are raycast at, each frame,
+    /// for the next frame to track against: 0 the frame's (KinectFusion's), 1 (the default) half
+    /// of it each way, a quarter of the rays (docs/reconstruction.md: the same trajectory error
+    /// on the project's sequences, the frame rate doubled on a CPU driver).
+    pub model_level: usize,
 }
 
 impl ReconstructionParams {
@@ -76,7 +81,7 @@ impl ReconstructionParams {
     /// ([`IcpParams::for_voxel`]) over the volume's depth range, colour on.
     pub fn new(tsdf: TsdfParams, depth: DepthParams) -> ReconstructionParams {
         let icp = IcpParams { depth_min: tsdf.depth_min, depth_max: tsdf.depth_max, ..IcpParams::for_voxel(tsdf.voxel_size) };
-        ReconstructionParams { tsdf, icp, depth, color: true, constant_velocity: false }
+        ReconstructionParams { tsdf, icp, depth, color: true, constant_velocity: false, model_level: 1 }
     }
 
     /// The paper's system for `engine`'s answers on a stereo rig `camera` (baseline, doffs):
@@ -197,7 +202,10 @@ impl Reconstruction {
         let volume = Volume::new(gpu.clone(), params.tsdf)?;
         let tracker = Tracker::new(gpu.clone(), k, params.icp)?;
         let stereo = StereoDepth::new(gpu.clone(), k)?;
-        let view = RaycastView::new(gpu.clone(), k)?;
+        if params.model_level >= LEVELS {
+            return Err(Error::InvalidArgument(format!("model level {} of a {LEVELS}-level tracking pyramid", params.model_level)));
+        }
+        let view = RaycastView::new(gpu.clone(), &pyramid_intrinsics(k)?[params.model_level])?;
         Ok(Reconstruction { gpu, k: *k, params, volume, tracker, stereo, view, last: None, before_last: None, frames: Vec::new(), timing: false, pyramid_ready: false, textures: None })
     }
 
@@ -528,7 +536,8 @@ impl Reconstruction {
     }
 
     /// The model maps raycast from the last fused pose (on the device; the next frame is tracked
-    /// against them): bind them, or read them back ([`RaycastView::read`]).
+    /// against them), at the resolution of [`ReconstructionParams::model_level`]: bind them, or
+    /// read them back ([`RaycastView::read`]). A full-resolution view: [`Reconstruction::raycast`].
     pub fn preview(&self) -> &RaycastView {
         &self.view
     }
