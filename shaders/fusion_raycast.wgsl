@@ -16,7 +16,7 @@
 // [z_min n - RANGE_LEAD v, z_max n + v] (n = |r|, so t = z n): before and after it every block
 // on the ray is unallocated, where the reference's rule only steps from block to block and
 // cannot hit. Its block steps depend on the block alone (the exit point of the block the ray is
-// in), so a march started RANGE_LEAD voxels (four blocks) early takes the reference's steps
+// in), so a march started RANGE_LEAD voxels (more than a block's diagonal) early takes the reference's steps
 // from the first block both visit, before it reaches an allocated one.
 
 // Params and the constants come from src/fusion/volume/raycast.rs and table.rs.

@@ -38,9 +38,11 @@ mod consts {
         /// Voxels a block's box is widened by on each side in the range map (f32 rounding of
         /// the march's points and of the projection is far below it).
         RANGE_PAD: f32 = 0.25,
-        /// Voxels before its tile's nearest block that a ray starts marching (four blocks: the
-        /// march takes the oracle's block steps from the first block both visit).
-        RANGE_LEAD: f32 = 32.0,
+        /// Voxels before its tile's nearest block that a ray starts marching: more than a
+        /// block's diagonal (8 sqrt(3)), so the march starts at least one unallocated block
+        /// before the one leading into the nearest allocated block, and takes the oracle's
+        /// block steps from the first block both visit.
+        RANGE_LEAD: f32 = 16.0,
     }
 }
 use consts::{MARCH, RANGE};
