@@ -191,6 +191,14 @@ fn main() {
     let model = ModelMaps::from_view(&view, &poses[i]);
     tracker.track(&model, &poses[i]).unwrap();
     let runs = arg(&args, "--raycasts", 5).max(1) * 2;
+    let mut times = Vec::new();
+    for _ in 0..runs {
+        let t = Instant::now();
+        tracker.set_frame(&views[i + 1].depth.data).unwrap();
+        gpu.wait().unwrap();
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    println!("ICP pyramid of a frame (upload, bilateral filter, downsampling, vertex and normal maps): median {:.2} ms", median(&mut times));
     let mut line = String::new();
     for l in (0..LEVELS).rev() {
         let lk = tracker.level_intrinsics(l);

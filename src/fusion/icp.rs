@@ -13,6 +13,9 @@
 //! Jacobian `J = (q x n_m, n_m)` for the increment `x = (w, t)`: `p' = R(w) (p - c) + c + t`. The
 //! sums are `J J^T` (upper triangle), `J r`, `r^2` and the counts; [`solve`] solves
 //! `(sum J J^T) x = -sum J r` in f64 (Cholesky), [`apply_increment`] applies `x` as `T <- T_x T`.
+//! The finest level stops before its last iteration once an update is under
+//! [`IcpParams::converged_translation`] and [`IcpParams::converged_rotation_deg`] (the coarser
+//! levels, a sixteenth and a quarter of the pixels, always run theirs).
 //!
 //! **Failure**: a level with fewer inliers than [`IcpParams::min_inlier_fraction`] of its valid
 //! pixels (or [`IcpParams::min_inliers`]), a singular system, a non-finite update, or a final pose
@@ -35,6 +38,11 @@ pub const N_SUMS: usize = 32;
 pub struct IcpParams {
     /// Iterations per level, finest first (KinectFusion: 10, 5, 4); run coarse to fine.
     pub iterations: [u32; LEVELS],
+    /// The finest level stops before its last iteration once an update moves the estimate by
+    /// less than this (metres)...
+    pub converged_translation: f64,
+    /// ... and turns it by less than this (degrees); 0 for either: every iteration runs.
+    pub converged_rotation_deg: f64,
     /// Largest distance (metres) between a point and its model point.
     pub distance_gate: f32,
     /// Largest angle (degrees) between a point's normal and its model point's.
@@ -65,13 +73,16 @@ impl Default for IcpParams {
 
 impl IcpParams {
     /// KinectFusion's settings for a volume of voxel edge `voxel` (metres): 10 / 5 / 4
-    /// iterations, a 20 degree normal gate and a distance gate of 10 mm at voxels up to 4 mm
+    /// iterations at most (the finest level stops once an update moves the estimate less than
+    /// 0.5 % of a voxel and turns it less than 0.001 degrees), a 20 degree normal gate and a distance gate of 10 mm at voxels up to 4 mm
     /// (KinectFusion's 10 mm at 5.9 mm voxels, KinectFusionLib's 10 mm at 2 mm), 2.5 voxels
     /// above (a coarser volume is chosen for noisier depth, whose points lie farther from the
     /// model); a 5x5 bilateral window, sigma 1.5 px and 2 % of the depth.
     pub fn for_voxel(voxel: f32) -> IcpParams {
         IcpParams {
             iterations: [10, 5, 4],
+            converged_translation: 0.005 * voxel as f64,
+            converged_rotation_deg: 1e-3,
             distance_gate: (2.5 * voxel).max(0.01),
             angle_gate_deg: 20.0,
             filter_radius: 2,
@@ -104,12 +115,17 @@ impl IcpParams {
             && p.max_translation > 0.0
             && p.max_rotation_deg.is_finite()
             && p.max_rotation_deg > 0.0
+            && p.converged_translation.is_finite()
+            && p.converged_translation >= 0.0
+            && p.converged_rotation_deg.is_finite()
+            && p.converged_rotation_deg >= 0.0
             && p.filter_radius <= 16
             && p.iterations.iter().any(|&i| i > 0);
         if !ok {
             return Err(Error::InvalidArgument(format!(
                 "ICP parameters {p:?}: need positive gates (angle under 90 degrees), filter sigmas, motion limits, \
-                 0 <= depth min < depth max, an inlier fraction in [0, 1], a filter radius up to 16 and some iterations"
+                 0 <= depth min < depth max, an inlier fraction in [0, 1], a filter radius up to 16, some iterations and \
+                 convergence thresholds >= 0"
             )));
         }
         Ok(())
@@ -356,8 +372,19 @@ impl TrackReport {
     }
 }
 
+/// Iterations the finest level runs before it may stop converged.
+const MIN_FINEST_ITERATIONS: u32 = 3;
+
+/// Whether the update `x` (rotation vector, radians, then translation, metres) is under both of
+/// `params`' convergence thresholds.
+fn converged(params: &IcpParams, x: &[f64; 6]) -> bool {
+    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    norm(&x[3..]) < params.converged_translation && norm(&x[..3]).to_degrees() < params.converged_rotation_deg
+}
+
 /// The ICP loop shared by the GPU tracker and the CPU reference: `reduce(level, estimate)`
-/// gives an iteration's sums; levels coarse to fine, the checks of [`TrackFailure`].
+/// gives an iteration's sums; levels coarse to fine, the finest stopping once converged, the
+/// checks of [`TrackFailure`].
 pub fn run_icp(params: &IcpParams, initial: &Pose, mut reduce: impl FnMut(usize, &Pose) -> Result<Sums>) -> Result<TrackReport> {
     let mut est = *initial;
     let mut report = TrackReport { pose: *initial, failure: None, inliers: 0, valid: 0, rmse: 0.0, iterations: 0 };
@@ -367,7 +394,7 @@ pub fn run_icp(params: &IcpParams, initial: &Pose, mut reduce: impl FnMut(usize,
         Ok(r)
     };
     for l in (0..LEVELS).rev() {
-        for _ in 0..params.iterations[l] {
+        for it in 0..params.iterations[l] {
             let s = reduce(l, &est)?;
             report.iterations += 1;
             report.inliers = s.inliers;
@@ -384,6 +411,9 @@ pub fn run_icp(params: &IcpParams, initial: &Pose, mut reduce: impl FnMut(usize,
             est = apply_increment(&est, &x, est.t);
             if est.validate().is_err() {
                 return fail(report, TrackFailure::NonFinite { level: l });
+            }
+            if l == 0 && it + 1 >= MIN_FINEST_ITERATIONS && converged(params, &x) {
+                break;
             }
         }
     }
