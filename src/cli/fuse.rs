@@ -8,7 +8,7 @@ use drnet_wgpu::fusion::rgbd::{RgbdOptions, RgbdSequence};
 use drnet_wgpu::fusion::trajectory::{write_tum, StampedPose, DEFAULT_MAX_DT};
 use drnet_wgpu::fusion::frame::write_preview_png;
 use drnet_wgpu::fusion::volume::{VolumeExtra, VolumeFile};
-use drnet_wgpu::fusion::{DepthFrame, MeshParams, PreviewMode, Volume};
+use drnet_wgpu::fusion::{DepthFrame, MeshParams, PreviewMode, RaycastView, Volume};
 use drnet_wgpu::io::{self, PlyFormat};
 use serde_json::json;
 
@@ -240,11 +240,22 @@ pub fn run(args: Args) -> CliResult<()> {
         say!("warning: {warned} frames were not fused whole ({refused} blocks refused in all; see the first 5 above)");
     }
 
-    // a raycast from the last pose: the preview, and the raycast's time
+    // a raycast from the last pose: the preview; then the raycast's time, the median of three
+    // more into the same maps (the first also creates its pipeline and the maps are read back)
     let last_pose = last_pose.ok_or_else(|| CliError::failure("no frame was fused"))?;
     let t = Instant::now();
-    let maps = volume.raycast(&k, &last_pose)?;
-    let raycast_ms = t.elapsed().as_secs_f64() * 1e3;
+    let mut view = RaycastView::new(gpu.clone(), &k)?;
+    volume.raycast_into(&mut view, &last_pose)?;
+    let maps = view.read()?;
+    let first_raycast_ms = t.elapsed().as_secs_f64() * 1e3;
+    let mut times = Vec::new();
+    for _ in 0..3 {
+        let t = Instant::now();
+        volume.raycast_into(&mut view, &last_pose)?;
+        gpu.wait()?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let raycast_ms = median_ms(&times);
     ensure_out_dir(&args.out)?;
     let preview = args.out.join("preview.png");
     write_preview_png(&preview, &maps, PreviewMode::Shaded).map_err(CliError::output)?;
@@ -275,7 +286,7 @@ pub fn run(args: Args) -> CliResult<()> {
     if !stage_ms.is_empty() {
         say!("    on the device: touch {:.2} + allocate {:.2} + integrate {:.2} ms (median, GPU timestamps)", med(0), med(1), med(2));
     }
-    say!("  raycast one {}x{} view       {:>9.2} ms", k.width, k.height, raycast_ms);
+    say!("  raycast one {}x{} view       {:>9.2} ms median of 3 (the first, with its pipeline and the maps read back: {first_raycast_ms:.0} ms)", k.width, k.height, raycast_ms);
     say!("  mesh: read back {:.0} ms + marching cubes {:.0} ms", read_s * 1e3, mesh_s * 1e3);
     say!(
         "volume: {} of {} blocks ({:.1} %), device memory {} (voxels {} + tables {} + frame {})",
@@ -319,6 +330,7 @@ pub fn run(args: Args) -> CliResult<()> {
                 "device_allocate": stage(1),
                 "device_integrate": stage(2),
                 "raycast": raycast_ms,
+                "raycast_first_with_readback": first_raycast_ms,
             },
             "mesh_ms": (read_s + mesh_s) * 1e3,
             "mesh_readback_ms": read_s * 1e3,
