@@ -318,9 +318,13 @@ impl Reconstruction {
     pub fn add_input_frame(&mut self, engine: Option<&Engine>, input: &Input, i: usize, pose: Option<Pose>) -> Result<FrameOutcome> {
         let t = Instant::now();
         let frame = input.load(i)?;
-        let load = t.elapsed().as_secs_f64() * 1e3;
+        self.add_loaded_frame(engine, input, i, &frame, t.elapsed().as_secs_f64() * 1e3, pose)
+    }
+
+    /// Frame `i` of `input`, `frame` its files as read in `load` ms.
+    fn add_loaded_frame(&mut self, engine: Option<&Engine>, input: &Input, i: usize, frame: &InputFrame, load: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
         let timestamp = input.timestamp(i);
-        let mut out = match &frame {
+        let mut out = match frame {
             InputFrame::Stereo { left, right } => {
                 let engine = engine.ok_or_else(|| Error::InvalidArgument("reconstruction: a stereo video needs the network (an engine)".into()))?;
                 self.add_stereo_pair(engine, left, right, timestamp, pose)?
@@ -342,7 +346,8 @@ impl Reconstruction {
     /// calling `each` with this reconstruction and the frame's outcome after each frame (for
     /// progress, notes, or writing the frame's depth); an error of `each` (of the caller's error
     /// type) stops the run. A frame that fails to track is skipped (its outcome says why) and the
-    /// run goes on.
+    /// run goes on. The next frame's files are read on a second thread while a frame is
+    /// reconstructed (a frame's [`StageMs::load`] overlaps the previous frame's stages).
     pub fn run<E: From<Error>>(
         &mut self,
         engine: Option<&Engine>,
@@ -356,16 +361,31 @@ impl Reconstruction {
                 return Err(Error::InvalidArgument(format!("{}: frame {i} has no pose to fuse at", input.root().display())).into());
             }
         }
-        for &i in frames {
-            let pose = match poses {
-                Poses::Given => input.pose(i),
-                Poses::Track if self.frames.is_empty() => input.pose(i),
-                Poses::Track => None,
-            };
-            let out = self.add_input_frame(engine, input, i, pose)?;
-            each(self, &out)?;
-        }
-        Ok(())
+        std::thread::scope(|s| {
+            // one frame read ahead; when this loop stops early the receiver is dropped, the
+            // reader's next send fails and it ends
+            let (tx, rx) = std::sync::mpsc::sync_channel::<(Result<InputFrame>, f64)>(1);
+            s.spawn(move || {
+                for &i in frames {
+                    let t = Instant::now();
+                    let frame = input.load(i);
+                    if tx.send((frame, t.elapsed().as_secs_f64() * 1e3)).is_err() {
+                        break;
+                    }
+                }
+            });
+            for &i in frames {
+                let pose = match poses {
+                    Poses::Given => input.pose(i),
+                    Poses::Track if self.frames.is_empty() => input.pose(i),
+                    Poses::Track => None,
+                };
+                let (frame, load) = rx.recv().map_err(|_| Error::Gpu("reconstruction: the frame reader stopped".into()))?;
+                let out = self.add_loaded_frame(engine, input, i, &frame?, load, pose)?;
+                each(self, &out)?;
+            }
+            Ok(())
+        })
     }
 
     /// A frame's answer of the network from the host (and RGB in [0, 1], 3 values a pixel): the
