@@ -51,7 +51,7 @@ def parse_args():
                         "half a pixel off the pixel-centre convention its own unprojection (and ours) uses; this makes it round")
     p.add_argument("--threads", type=int, default=2, help="OpenMP threads (default 2)")
     p.add_argument("--frames", type=int, default=0, help="fuse only the first N frames (default all)")
-    p.add_argument("--raycast-frame", type=int, default=None, help="raycast from this fused frame's pose (default: a third of the way)")
+    p.add_argument("--raycast-frame", type=int, default=None, help="raycast from this fused frame's pose (default: the last, the view `drnet-wgpu fuse` raycasts)")
     p.add_argument("--raycasts", type=int, default=5, help="raycasts timed, the median reported (default 5; 0: none)")
     p.add_argument("--depth-min", type=float, default=0.1, help="the raycast's nearest depth, metres (default 0.1)")
     p.add_argument("--tau", type=float, default=0.005, help="precision/recall threshold, metres (default 0.005)")
@@ -185,7 +185,7 @@ def main():
         int_cpu_ms.append(1e3 * (time.process_time() - c0))
     ray_ms, ray_cpu_ms, ray_hits = [], [], None
     if a.raycasts > 0:
-        ri = a.raycast_frame if a.raycast_frame is not None else len(images) // 3
+        ri = a.raycast_frame if a.raycast_frame is not None else len(images) - 1
         ri = min(max(ri, 0), len(images) - 1)
         keys = vbg.hashmap().key_tensor()
         for _ in range(a.raycasts + 1):
@@ -257,10 +257,11 @@ def main():
           f"({f['mesh']['vertices']} vertices, {f['mesh']['triangles']} triangles, weight >= {a.weight_threshold:g})")
     print(f"  volume: {blocks} blocks, {f['volume_bytes'] / 2**20:.1f} MiB of voxels (tsdf, weight, rgb as f32)")
 
-    def row(name, o3d_v, ours_v, fmt):
+    def row(name, o3d_v, ours_v, fmt, ratio=False):
         o = fmt(o3d_v) if o3d_v is not None else "-"
         u = fmt(ours_v) if ours_v is not None else "-"
-        print(f"  {name:<28} {o:>14} {u:>16}")
+        r = f"{ours_v / o3d_v:.2f}x" if ratio and o3d_v and ours_v is not None else ""
+        print(f"  {name:<36} {o:>14} {u:>16} {r:>14}")
 
     m, um = f["metrics"], (ours or {}).get("metrics", {})
     def g(d, *ks):
@@ -268,10 +269,11 @@ def main():
 
     ours_vol = g(ours, "memory", "volume_bytes")
     ours_mesh_ms = g(ours, "mesh_ms") if g(ours, "mesh_ms") is not None else g(ours, "ms_per_frame", "mesh")
-    print(f"\n  {'':<28} {'Open3D':>14} {'drnet-wgpu':>16}")
-    row("integrate ms/frame (mean)", f["ms_per_frame"]["total"]["mean"], g(ours, "ms_per_frame", "integrate"), lambda v: f"{v:.2f}")  # both with block allocation
-    row("raycast ms (median)", (f["raycast_ms"] or {}).get("median"), g(ours, "ms_per_frame", "raycast"), lambda v: f"{v:.2f}")
-    row("mesh ms", mesh_ms, ours_mesh_ms, lambda v: f"{v:.1f}")
+    print(f"\n  {'':<36} {'Open3D':>14} {'drnet-wgpu':>16} {'drnet / Open3D':>14}")
+    # both with block allocation; ours is fuse's median a frame
+    row("integrate ms/frame (mean / median)", f["ms_per_frame"]["total"]["mean"], g(ours, "ms_per_frame", "integrate"), lambda v: f"{v:.2f}", True)
+    row("raycast ms (median)", (f["raycast_ms"] or {}).get("median"), g(ours, "ms_per_frame", "raycast"), lambda v: f"{v:.2f}", True)
+    row("mesh ms", mesh_ms, ours_mesh_ms, lambda v: f"{v:.1f}", True)
     row("volume MiB", f["volume_bytes"] / 2**20, _scale(ours_vol, 2**-20), lambda v: f"{v:.1f}")
     row("point-to-plane RMSE mm", m["point_to_plane_rmse_m"] * 1e3, _scale(um.get("point_to_plane_rmse_m"), 1e3), lambda v: f"{v:.3f}")
     row("accuracy mm", m["accuracy_m"] * 1e3, _scale(um.get("accuracy_m"), 1e3), lambda v: f"{v:.3f}")
