@@ -333,11 +333,13 @@ impl PyStereoSequence {
 ///                blocks=65536, depth_min=0.1, depth_max=4.0, weight_cap=64.0, doffs=0.0,
 ///                max_disparity=None, occlusion_threshold=0.5, occlusion_mask=True,
 ///                occlusion_weight=True, angle_weight=True, color=True,
-///                constant_velocity=False)
+///                constant_velocity=False, model_level=1)
 ///
 /// shape: (H, W) of the frames; baseline (m) and engine (an Engine at a fixed scale, on the
 /// device the reconstruction uses: its adapter) for stereo frames; max_disparity defaults to
-/// 95 % of the model's maxdisp over its scale, as the command line's.
+/// 95 % of the model's maxdisp over its scale, as the command line's; model_level is the tracking
+/// pyramid level whose resolution the model is raycast at for the next frame to track against (0
+/// the frame's, 1 half of it, 2 a quarter).
 #[pyclass(name = "Reconstruction", module = "drnet_wgpu", frozen)]
 pub struct PyReconstruction {
     /// Locked only without the GIL (inside `py.detach`), so a thread waiting for it never
@@ -416,7 +418,7 @@ impl PyReconstruction {
     #[new]
     #[pyo3(signature = (intrinsics, shape, baseline=None, engine=None, voxel=0.01, truncation=None, blocks=65536, depth_min=0.1, depth_max=4.0,
                         weight_cap=64.0, doffs=0.0, max_disparity=None, occlusion_threshold=0.5, occlusion_mask=true, occlusion_weight=true,
-                        angle_weight=true, color=true, constant_velocity=false))]
+                        angle_weight=true, color=true, constant_velocity=false, model_level=1))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -438,6 +440,7 @@ impl PyReconstruction {
         angle_weight: bool,
         color: bool,
         constant_velocity: bool,
+        model_level: usize,
     ) -> PyResult<PyReconstruction> {
         let k = crate::convert::intrinsics(intrinsics, shape)?;
         let t = tsdf(voxel, truncation, blocks, depth_min, depth_max, weight_cap)?;
@@ -465,6 +468,10 @@ impl PyReconstruction {
         };
         params.color = color;
         params.constant_velocity = constant_velocity;
+        if model_level >= drnet_wgpu::fusion::icp::LEVELS {
+            return Err(value_error(format!("model_level {model_level}: need 0, 1 or 2 (a level of the 3-level tracking pyramid)")));
+        }
+        params.model_level = model_level;
         let rec = py
             .detach(|| -> drnet_wgpu::Result<_> {
                 let mut rec = Reconstruction::new(gpu, &k, params)?;

@@ -190,6 +190,8 @@ def test_bad_fusion_input_raises_value_error(synth_rgbd):
             dw.Volume(**kw)
     with pytest.raises(ValueError, match="shape"):
         vol.raycast(k, pose)  # no frame yet: the size is needed
+    with pytest.raises(ValueError, match="model_level 3"):
+        dw.Reconstruction(k, depth.shape, voxel=VOXEL, model_level=3)
     with pytest.raises(ValueError, match="not a folder"):
         dw.RgbdSequence(synth_rgbd / "missing")
     # a full block budget warns and fuses what fits
