@@ -13,9 +13,9 @@
 //! Jacobian `J = (q x n_m, n_m)` for the increment `x = (w, t)`: `p' = R(w) (p - c) + c + t`. The
 //! sums are `J J^T` (upper triangle), `J r`, `r^2` and the counts; [`solve`] solves
 //! `(sum J J^T) x = -sum J r` in f64 (Cholesky), [`apply_increment`] applies `x` as `T <- T_x T`.
-//! The finest level stops before its last iteration once an update is under
-//! [`IcpParams::converged_translation`] and [`IcpParams::converged_rotation_deg`] (the coarser
-//! levels, a sixteenth and a quarter of the pixels, always run theirs).
+//! The finest level stops before its last iteration, after at least three, once an update is
+//! under [`IcpParams::converged_translation`] and [`IcpParams::converged_rotation_deg`] (the
+//! coarser levels, a sixteenth and a quarter of the pixels, always run theirs).
 //!
 //! **Failure**: a level with fewer inliers than [`IcpParams::min_inlier_fraction`] of its valid
 //! pixels (or [`IcpParams::min_inliers`]), a singular system, a non-finite update, or a final pose
@@ -38,8 +38,8 @@ pub const N_SUMS: usize = 32;
 pub struct IcpParams {
     /// Iterations per level, finest first (KinectFusion: 10, 5, 4); run coarse to fine.
     pub iterations: [u32; LEVELS],
-    /// The finest level stops before its last iteration once an update moves the estimate by
-    /// less than this (metres)...
+    /// The finest level stops before its last iteration, after at least three, once an update
+    /// moves the estimate by less than this (metres)...
     pub converged_translation: f64,
     /// ... and turns it by less than this (degrees); 0 for either: every iteration runs.
     pub converged_rotation_deg: f64,
@@ -74,10 +74,11 @@ impl Default for IcpParams {
 impl IcpParams {
     /// KinectFusion's settings for a volume of voxel edge `voxel` (metres): 10 / 5 / 4
     /// iterations at most (the finest level stops once an update moves the estimate less than
-    /// 0.5 % of a voxel and turns it less than 0.001 degrees), a 20 degree normal gate and a distance gate of 10 mm at voxels up to 4 mm
-    /// (KinectFusion's 10 mm at 5.9 mm voxels, KinectFusionLib's 10 mm at 2 mm), 2.5 voxels
-    /// above (a coarser volume is chosen for noisier depth, whose points lie farther from the
-    /// model); a 5x5 bilateral window, sigma 1.5 px and 2 % of the depth.
+    /// 0.5 % of a voxel and turns it less than 0.001 degrees), a 20 degree normal gate and a
+    /// distance gate of 10 mm at voxels up to 4 mm (KinectFusion's 10 mm at 5.9 mm voxels,
+    /// KinectFusionLib's 10 mm at 2 mm), 2.5 voxels above (a coarser volume is chosen for
+    /// noisier depth, whose points lie farther from the model); a 5x5 bilateral window, sigma
+    /// 1.5 px and 2 % of the depth.
     pub fn for_voxel(voxel: f32) -> IcpParams {
         IcpParams {
             iterations: [10, 5, 4],

@@ -71,8 +71,9 @@ pub struct ReconstructionParams {
     pub constant_velocity: bool,
     /// The tracking pyramid level whose resolution the model maps are raycast at, each frame,
     /// for the next frame to track against: 0 the frame's (KinectFusion's), 1 (the default) half
-    /// of it each way, a quarter of the rays (docs/reconstruction.md: the same trajectory error
-    /// on the project's sequences, the frame rate doubled on a CPU driver).
+    /// of it each way, a quarter of the rays (docs/reconstruction.md: at 640x480 the same
+    /// trajectory error and 1.6-1.7x the frame rate on a CPU driver; on frames as small as
+    /// 128x96 a larger error, as the test of both levels shows).
     pub model_level: usize,
 }
 
