@@ -19,7 +19,8 @@
 //! The network runs once per frame (`InferOptions { all_heads, confidence }` gives the refined
 //! disparity, the occlusion, d3 of both views and the confidence in one pass); its outputs are
 //! kept in OUT/network/ and reused on a second run. `--confidence-mask T` and `--lr-check PX`
-//! set (f)-(g)'s thresholds (chosen on other rooms: docs/reconstruction.md). Writes OUT/results.md (the tables), OUT/results.json, OUT/meshes/*.ply, the
+//! set (f)-(g)'s thresholds (chosen on room seed 101: docs/usage.md). Writes OUT/results.md
+//! (the tables), OUT/results.json, OUT/meshes/*.ply, the
 //! shaded raycasts OUT/previews/*.png and OUT/meshes.png (a 3 x 2 panel: exact depth, paper,
 //! no weights / d3, SGBM, ICP paper).
 
@@ -77,8 +78,8 @@ struct Args {
     lr_check: f32,
 }
 
-/// The thresholds of (f) and (g) (chosen on rooms other than the experiment's:
-/// docs/reconstruction.md, "Confidence and the left-right check").
+/// The thresholds of (f) and (g) (chosen on room seed 101, not the experiment's: docs/usage.md,
+/// "Confidence and the left-right check"; held-out rooms: docs/reconstruction.md).
 const CONFIDENCE_MASK: f32 = 0.5;
 const LR_CHECK: f32 = 1.0;
 
