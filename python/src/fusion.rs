@@ -468,9 +468,6 @@ impl PyReconstruction {
         };
         params.color = color;
         params.constant_velocity = constant_velocity;
-        if model_level >= drnet_wgpu::fusion::icp::LEVELS {
-            return Err(value_error(format!("model_level {model_level}: need 0, 1 or 2 (a level of the 3-level tracking pyramid)")));
-        }
         params.model_level = model_level;
         let rec = py
             .detach(|| -> drnet_wgpu::Result<_> {

@@ -200,12 +200,12 @@ impl Reconstruction {
     pub fn new(gpu: Arc<Gpu>, k: &Intrinsics, params: ReconstructionParams) -> Result<Reconstruction> {
         k.validate()?;
         params.depth.validate()?;
+        if params.model_level >= LEVELS {
+            return Err(Error::InvalidArgument(format!("model_level {}: the tracking pyramid's levels are 0 to {}", params.model_level, LEVELS - 1)));
+        }
         let volume = Volume::new(gpu.clone(), params.tsdf)?;
         let tracker = Tracker::new(gpu.clone(), k, params.icp)?;
         let stereo = StereoDepth::new(gpu.clone(), k)?;
-        if params.model_level >= LEVELS {
-            return Err(Error::InvalidArgument(format!("model level {} of a {LEVELS}-level tracking pyramid", params.model_level)));
-        }
         let view = RaycastView::new(gpu.clone(), &pyramid_intrinsics(k)?[params.model_level])?;
         Ok(Reconstruction { gpu, k: *k, params, volume, tracker, stereo, view, last: None, before_last: None, frames: Vec::new(), timing: false, pyramid_ready: false, textures: None })
     }
