@@ -33,6 +33,16 @@ fn tsdf(v: f32) -> TsdfParams {
     TsdfParams { voxel_size: v, truncation: 4.0 * v, depth_min: 0.1, depth_max: 8.0, weight_cap: 64.0, block_budget: 1 << 15 }
 }
 
+/// The depth videos of the room: 2 cm voxels (depth frames: the stereo rule is not used).
+fn room_video_params() -> ReconstructionParams {
+    ReconstructionParams::new(tsdf(0.02), DepthParams::new(0.1, 0.1, 8.0, 90.0))
+}
+
+/// Six poses evenly along a steady walk through the room, timestamped at 30 frames a second.
+fn room_video_poses() -> Vec<drnet_wgpu::fusion::trajectory::StampedPose> {
+    room_path(0.1).steady().poses(6, 30.0, 0.0).unwrap()
+}
+
 /// A stereo pair through `add_stereo_frame` (textures in, the network writing into the
 /// reconstruction's buffers, the depth and weight kernels, no readback) gives the depth and
 /// weights the CPU reference computes from the host path's disparity and occlusion
@@ -144,9 +154,8 @@ fn a_depth_video_is_tracked_and_a_lost_frame_skipped() {
     let gpu = device();
     let k = default_intrinsics(128, 96);
     let scene = room_scene();
-    let poses = room_path(0.1).steady().poses(6, 30.0, 0.0).unwrap();
-    let params = ReconstructionParams::new(tsdf(0.02), DepthParams::new(0.1, 0.1, 8.0, 90.0));
-    let mut rec = Reconstruction::new(gpu, &k, params).unwrap();
+    let poses = room_video_poses();
+    let mut rec = Reconstruction::new(gpu, &k, room_video_params()).unwrap();
     let mut fused_poses = Vec::new();
     for (i, sp) in poses.iter().enumerate() {
         let view = scene.render(&k, &sp.pose);
@@ -190,9 +199,9 @@ fn the_model_maps_at_the_frame_s_and_at_half_its_resolution_both_track() {
     let gpu = device();
     let k = default_intrinsics(128, 96);
     let scene = room_scene();
-    let poses = room_path(0.1).steady().poses(6, 30.0, 0.0).unwrap();
+    let poses = room_video_poses();
     for level in [0, 1] {
-        let params = ReconstructionParams { model_level: level, ..ReconstructionParams::new(tsdf(0.02), DepthParams::new(0.1, 0.1, 8.0, 90.0)) };
+        let params = ReconstructionParams { model_level: level, ..room_video_params() };
         let mut rec = Reconstruction::new(gpu.clone(), &k, params).unwrap();
         assert_eq!(rec.preview().intrinsics.width, 128 >> level);
         for (i, sp) in poses.iter().enumerate() {
@@ -204,6 +213,6 @@ fn the_model_maps_at_the_frame_s_and_at_half_its_resolution_both_track() {
         println!("model maps at level {level}: ATE {:.3} mm (max {:.3} mm)", a.rmse * 1e3, a.max * 1e3);
         assert!(a.rmse < 3e-3, "level {level}: {a:?}");
     }
-    let params = ReconstructionParams { model_level: 3, ..ReconstructionParams::new(tsdf(0.02), DepthParams::new(0.1, 0.1, 8.0, 90.0)) };
+    let params = ReconstructionParams { model_level: 3, ..room_video_params() };
     assert!(Reconstruction::new(gpu, &k, params).is_err(), "a level past the pyramid");
 }
