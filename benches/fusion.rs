@@ -32,6 +32,17 @@ fn cpu_seconds() -> f64 {
     f.get(10).zip(f.get(11)).map_or(0.0, |(u, s)| (u + s) / 100.0)
 }
 
+/// Wall-clock milliseconds of each of `runs` calls of `f`.
+fn times_ms(runs: usize, mut f: impl FnMut()) -> Vec<f64> {
+    (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect()
+}
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
     v[v.len() / 2]
@@ -162,15 +173,12 @@ fn main() {
     vol.raycast_into(&mut view, &pose).unwrap();
     gpu.wait().unwrap();
     println!("raycast, first (shader compile included): {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
-    let mut times = Vec::new();
     let runs = arg(&args, "--raycasts", 5).max(1);
     let c = cpu_seconds();
-    for _ in 0..runs {
-        let t = Instant::now();
+    let mut times = times_ms(runs, || {
         vol.raycast_into(&mut view, &pose).unwrap();
         gpu.wait().unwrap();
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-    }
+    });
     let cpu_ms = (cpu_seconds() - c) * 1e3 / runs as f64;
     let hits = view.read().unwrap().depth.iter().filter(|&&d| d > 0.0).count();
     println!("raycast one 640x480 view: median {:.1} ms wall, {cpu_ms:.0} CPU-ms (mean of {runs}; {hits} pixels hit)", median(&mut times));
@@ -191,37 +199,26 @@ fn main() {
     let model = ModelMaps::from_view(&view, &poses[i]);
     tracker.track(&model, &poses[i]).unwrap();
     let runs = arg(&args, "--raycasts", 5).max(1) * 2;
-    let mut times = Vec::new();
-    for _ in 0..runs {
-        let t = Instant::now();
+    let mut times = times_ms(runs, || {
         tracker.set_frame(&views[i + 1].depth.data).unwrap();
         gpu.wait().unwrap();
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-    }
+    });
     println!("ICP pyramid of a frame (upload, bilateral filter, downsampling, vertex and normal maps): median {:.2} ms", median(&mut times));
     let mut line = String::new();
     for l in (0..LEVELS).rev() {
         let lk = tracker.level_intrinsics(l);
-        let mut times = Vec::new();
         let c = cpu_seconds();
-        for _ in 0..runs {
-            let t = Instant::now();
+        let mut times = times_ms(runs, || {
             tracker.reduce(l, &model, &poses[i]).unwrap();
-            times.push(t.elapsed().as_secs_f64() * 1e3);
-        }
+        });
         let cpu_ms = (cpu_seconds() - c) * 1e3 / runs as f64;
         let least = times.iter().copied().fold(f64::INFINITY, f64::min);
-         line += &format!("{}level {l} ({}x{}) {:.2} ms (least {least:.2}; {cpu_ms:.1} CPU-ms)", if line.is_empty() { "" } else { ", " }, lk.width, lk.height, median(&mut times));
+        line += &format!("{}level {l} ({}x{}) {:.2} ms (least {least:.2}; {cpu_ms:.1} CPU-ms)", if line.is_empty() { "" } else { ", " }, lk.width, lk.height, median(&mut times));
     }
     println!("ICP reduction, one iteration (median of {runs}): {line}");
-    let mut times = Vec::new();
     let mut rep = None;
-    for _ in 0..runs {
-        let t = Instant::now();
-        rep = Some(tracker.track(&model, &poses[i]).unwrap());
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    let rep = rep.unwrap();
+    let mut times = times_ms(runs, || rep = Some(tracker.track(&model, &poses[i]).unwrap()));
+    let rep = rep.expect("at least one run");
     let (dt, dr) = drnet_wgpu::fusion::icp::pose_distance(&rep.pose, &poses[i + 1]);
     println!(
         "track frame {} against the model from frame {i}'s pose: median {:.1} ms ({} iterations; {} inliers of {} valid; error to the true pose {:.2} mm, {:.3} degrees)",
