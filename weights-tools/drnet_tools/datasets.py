@@ -294,6 +294,37 @@ class Middlebury(_PairDataset):
         return make_sample(l, r, dl, dr)
 
 
+class Rooms(_PairDataset):
+    """Stereo videos of synthetic rooms as ``examples/synth_stereo`` writes them (``scripts/
+    render-rooms.sh`` renders a training set): every frame of every folder under ``root`` that
+    holds ``left/``, ``right/`` and ``gt/disparity/`` (PFM, left view), with ``gt/occlusion/``
+    (PNG, 255 where the left pixel is hidden in the right view) as the occlusion target. The
+    right view's disparity is not written, so its loss terms see no valid pixel."""
+
+    def __init__(self, root, crop_hw=None, seed=0):
+        items = []
+        for lp in sorted(glob.glob(os.path.join(root, "**", "left", "*.png"), recursive=True)):
+            seq = os.path.dirname(os.path.dirname(lp))
+            name = os.path.splitext(os.path.basename(lp))[0]
+            rp = os.path.join(seq, "right", name + ".png")
+            dp = os.path.join(seq, "gt", "disparity", name + ".pfm")
+            op = os.path.join(seq, "gt", "occlusion", name + ".png")
+            if os.path.exists(rp) and os.path.exists(dp):
+                items.append((lp, rp, dp, op if os.path.exists(op) else None))
+        super().__init__(items, crop_hw, seed)
+
+    def load(self, i):
+        lp, rp, dp, op = self.items[i]
+        dl = read_pfm(dp)
+        s = make_sample(read_image(lp), read_image(rp), dl)
+        if op is not None:
+            occ = read_image(op)
+            occ = occ[..., 0] if occ.ndim == 3 else occ
+            s["occ_left"] = occ > 0.5
+            s["occ_valid"] = np.isfinite(dl)
+        return s
+
+
 def calib_ndisp(scene_dir: str):
     """Middlebury calib.txt 'ndisp' value, or None."""
     p = os.path.join(scene_dir, "calib.txt")

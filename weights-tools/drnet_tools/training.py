@@ -210,10 +210,33 @@ class DatasetStream:
         return _collate(items)
 
 
+class MixedStream:
+    """The synthetic stream with a share of its batches drawn from a second stream instead
+    (``--room-mix``): batch `step` comes from `other` when a draw seeded by (seed, step) falls
+    under `share`, so a resumed run sees the same batches."""
+
+    def __init__(self, synth_stream, other, share, seed=0):
+        self.synth, self.other, self.share, self.seed = synth_stream, other, share, seed
+
+    def source(self, step):
+        return "rooms" if np.random.default_rng([self.seed, step, 37]).random() < self.share else "synth"
+
+    def get(self, step):
+        return self.other.get(step) if self.source(step) == "rooms" else self.synth.get(step)
+
+
 def make_stream(args, maxdisp):
     crop = tuple(args.crop)
     if args.data == "synth":
-        return SynthStream(crop, args.batch, maxdisp, antialias_mix=args.antialias_mix, detail_mix=args.detail_mix)
+        stream = SynthStream(crop, args.batch, maxdisp, antialias_mix=args.antialias_mix, detail_mix=args.detail_mix)
+        if args.room_mix > 0:
+            from . import datasets
+
+            if not args.room_root:
+                raise SystemExit("--room-mix needs --room-root (scripts/render-rooms.sh renders one)")
+            rooms = DatasetStream(datasets.Rooms(args.room_root, crop), args.batch, args.seed)
+            stream = MixedStream(stream, rooms, args.room_mix, args.seed)
+        return stream
     from . import datasets
 
     if not args.data_root:
@@ -239,6 +262,26 @@ def validation_set(count, hw, maxdisp):
             "right": torch.from_numpy(s["right"].transpose(2, 0, 1).copy())[None],
             "disp_left": torch.from_numpy(s["disp_left"])[None, None],
             "occ_left": torch.from_numpy(s["occ_left"])[None, None],
+        })
+    return out
+
+
+def room_validation_set(root, count):
+    """Up to `count` frames of the held-out room videos under `root` (``--room-val``), spread
+    evenly over them, each cropped at its top left to a multiple of 32."""
+    from . import datasets
+
+    ds = datasets.Rooms(root)
+    idx = np.unique(np.linspace(0, len(ds) - 1, min(count, len(ds))).round().astype(int))
+    out = []
+    for i in idx:
+        s = ds.load(int(i))
+        h, w = (s["disp_left"].shape[0] // 32) * 32, (s["disp_left"].shape[1] // 32) * 32
+        out.append({
+            "left": torch.from_numpy(s["left"][:h, :w].transpose(2, 0, 1).copy())[None],
+            "right": torch.from_numpy(s["right"][:h, :w].transpose(2, 0, 1).copy())[None],
+            "disp_left": torch.from_numpy(np.ascontiguousarray(s["disp_left"][:h, :w]))[None, None],
+            "occ_left": torch.from_numpy(np.ascontiguousarray(s["occ_left"][:h, :w]))[None, None],
         })
     return out
 
@@ -406,6 +449,14 @@ def arg_parser():
                    help="--data synth: share of scenes drawn with twice the detail per pixel (synth.generate's "
                         "detail=2: the scene made at twice the size and box-filtered down, as photographs carry "
                         "more fine detail than scenes drawn at their own size)")
+    p.add_argument("--room-mix", type=float, default=0.0, metavar="P",
+                   help="--data synth: share of the batches drawn from the rendered rooms of --room-root "
+                        "(datasets.Rooms) instead of the layered scenes")
+    p.add_argument("--room-root", default=None,
+                   help="folder of room videos as examples/synth_stereo writes them (scripts/render-rooms.sh)")
+    p.add_argument("--room-val", default=None,
+                   help="folder of held-out room videos (seeds the training rooms do not use): --val-count of "
+                        "their frames are validated beside the synthetic scenes, as room_* columns of val_log.csv")
     p.add_argument("--clip-grad", type=float, default=0.0, help="max grad norm (0 = off)")
     p.add_argument("--steps", type=int, default=1_000_000, help="total steps (the run stops there)")
     p.add_argument("--max-minutes", type=float, default=0.0, help="stop after this long (0 = no limit)")
@@ -504,6 +555,7 @@ def train(args):
     m = cfg.pad_multiple
     val_hw = (max(m, val_hw[0] // m * m), max(m, val_hw[1] // m * m))
     vset = validation_set(args.val_count, val_hw, maxdisp) if args.val_count > 0 and args.val_every > 0 else []
+    room_vset = room_validation_set(args.room_val, args.val_count) if args.room_val and args.val_every > 0 else []
 
     def lr_at(s):
         lr = args.lr * (args.lr_gamma ** sum(1 for ms in args.lr_milestones if s >= ms))
@@ -529,7 +581,7 @@ def train(args):
     log_path = os.path.join(args.ckpt_dir, "train_log.csv")
     val_path = os.path.join(args.ckpt_dir, "val_log.csv")
     log_fields = ["step", "time", "elapsed_s", "lr", "loss", "disp1", "disp2", "disp3", "refined",
-                  "occlusion", "dist1", "dist2", "dist3", "epe", "bad3", "step_s", "skipped"]
+                  "occlusion", "dist1", "dist2", "dist3", "epe", "bad3", "step_s", "skipped", "rooms"]
     new_log = not os.path.exists(log_path)
     if not new_log:  # a resumed log keeps its columns
         with open(log_path, newline="") as f:
@@ -573,6 +625,9 @@ def train(args):
         terms["epe"], terms["bad3"] = met["epe"], met["bad3"]
         # the share of the logged steps whose update was skipped (a gradient not finite)
         terms["skipped"] = 0.0 if applied else 1.0
+        if isinstance(stream, MixedStream):
+            # the share of the logged steps drawn from the rooms
+            terms["rooms"] = 1.0 if stream.source(step - 1) == "rooms" else 0.0
         for k, v in terms.items():
             acc[k] = acc.get(k, 0.0) + (v if math.isfinite(v) else 0.0)
         n_acc += 1
@@ -592,6 +647,8 @@ def train(args):
         if vset and step % args.val_every == 0:
             tv = time.time()
             res = validate(model, vset, maxdisp, device)
+            if room_vset:
+                res.update({f"room_{k}": v for k, v in validate(model, room_vset, maxdisp, device).items()})
             res = {"step": step, "time": time.strftime("%Y-%m-%d %H:%M:%S"), **{k: round(v, 4) for k, v in res.items()}}
             new_val = not os.path.exists(val_path)
             with open(val_path, "a", newline="") as vf:

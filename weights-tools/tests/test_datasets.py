@@ -99,3 +99,57 @@ def test_aloe_pair_is_consistent():
         return np.abs(warped - left).mean(-1)[ok].mean()
 
     assert err(0) < 0.05 and err(0) * 2 < err(2), (err(0), err(2))
+
+
+def _write_room(seq, rng, frames=2, hw=(40, 64)):
+    """A folder in examples/synth_stereo's layout: left/, right/, gt/disparity/ and gt/occlusion/."""
+    import cv2
+
+    for sub in ("left", "right", "gt/disparity", "gt/occlusion"):
+        (seq / sub).mkdir(parents=True)
+    for i in range(frames):
+        name = f"{i:06d}"
+        im = (rng.random((*hw, 3)) * 255).astype(np.uint8)
+        cv2.imwrite(str(seq / "left" / f"{name}.png"), im)
+        cv2.imwrite(str(seq / "right" / f"{name}.png"), im[:, ::-1])
+        d = rng.uniform(2, 12, hw).astype(np.float32)
+        datasets.write_pfm(str(seq / "gt" / "disparity" / f"{name}.pfm"), d)
+        occ = np.zeros((*hw, 3), np.uint8)
+        occ[:, : 3 + i] = 255
+        cv2.imwrite(str(seq / "gt" / "occlusion" / f"{name}.png"), occ)
+
+
+def test_rooms_layout(tmp_path):
+    rng = np.random.default_rng(2)
+    _write_room(tmp_path / "room-10000", rng)
+    _write_room(tmp_path / "room-10001", rng, frames=1)
+    ds = datasets.Rooms(str(tmp_path), crop_hw=(32, 48))
+    assert len(ds) == 3
+    s = ds.load(1)
+    want = datasets.read_pfm(str(tmp_path / "room-10000" / "gt" / "disparity" / "000001.pfm"))
+    assert np.array_equal(s["disp_left"], want)
+    # the occlusion target is the PNG's, valid where the disparity is known; no right disparity
+    assert s["occ_left"][:, :4].all() and not s["occ_left"][:, 4:].any()
+    assert s["occ_valid"].all() and np.isinf(s["disp_right"]).all()
+    item = ds[0]
+    assert item["left"].shape == (3, 32, 48) and item["occ_valid"].shape == (1, 32, 48)
+    with pytest.raises(FileNotFoundError):
+        datasets.Rooms(str(tmp_path / "none"))
+
+
+def test_room_mix_is_a_seeded_share_of_the_batches(tmp_path):
+    rng = np.random.default_rng(3)
+    _write_room(tmp_path / "room-10000", rng, hw=(48, 96))
+    rooms = train.DatasetStream(datasets.Rooms(str(tmp_path), crop_hw=(32, 64)), 1)
+    synth = train.SynthStream((32, 64), 1, 16, scene_hw=(48, 96))
+    mixed = train.MixedStream(synth, rooms, 0.5, seed=0)
+    sources = [mixed.source(s) for s in range(400)]
+    assert 0.4 < sources.count("rooms") / 400 < 0.6
+    assert sources == [train.MixedStream(synth, rooms, 0.5, seed=0).source(s) for s in range(400)]
+    step = sources.index("rooms")
+    assert torch.equal(mixed.get(step)["disp_left"], rooms.get(step)["disp_left"])
+    step = sources.index("synth")
+    assert torch.equal(mixed.get(step)["disp_left"], synth.get(step)["disp_left"])
+    # the room validation frames are cropped to multiples of 32
+    val = train.room_validation_set(str(tmp_path), 8)
+    assert len(val) == 2 and val[0]["left"].shape == (1, 3, 32, 96)
