@@ -1,6 +1,6 @@
-//! The bundled default weights load in the engine and give a sane disparity on the bundled
-//! sample pair (Middlebury Motorcycle): finite, in range, with structure (the near ground at
-//! the bottom has larger disparity than the far wall at the top).
+//! The bundled weights (the default and the rooms fine-tune) load in the engine and give a sane
+//! disparity on the bundled sample pair (Middlebury Motorcycle): finite, in range, with
+//! structure (the near ground at the bottom has larger disparity than the far wall at the top).
 
 mod common;
 use std::path::Path;
@@ -22,7 +22,17 @@ fn median(mut v: Vec<f32>) -> f32 {
 
 #[test]
 fn default_weights_on_the_sample_pair() {
-    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/drnet-default.safetensors");
+    shipped_weights_on_the_sample_pair("weights/drnet-default.safetensors");
+}
+
+/// The snapshot fine-tuned on rooms (docs/training.md) is a weight file of the same model.
+#[test]
+fn rooms_weights_on_the_sample_pair() {
+    shipped_weights_on_the_sample_pair("weights/drnet-rooms.safetensors");
+}
+
+fn shipped_weights_on_the_sample_pair(file: &str) {
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
     let engine = Engine::from_file(Arc::new(Gpu::from_env().unwrap()), &weights).unwrap();
     let maxdisp = engine.config().maxdisp as f32;
     let (w, h) = (185, 125);
