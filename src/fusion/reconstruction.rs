@@ -366,7 +366,7 @@ impl Reconstruction {
             // one frame read ahead; when this loop stops early the receiver is dropped, the
             // reader's next send fails and it ends
             let (tx, rx) = std::sync::mpsc::sync_channel::<(Result<InputFrame>, f64)>(1);
-            s.spawn(move || {
+            let reader = s.spawn(move || {
                 for &i in frames {
                     let t = Instant::now();
                     let frame = input.load(i);
@@ -381,7 +381,12 @@ impl Reconstruction {
                     Poses::Track if self.frames.is_empty() => input.pose(i),
                     Poses::Track => None,
                 };
-                let (frame, load) = rx.recv().map_err(|_| Error::Gpu("reconstruction: the frame reader stopped".into()))?;
+                let (frame, load) = match rx.recv() {
+                    Ok(m) => m,
+                    // the reader sends one message a frame until this loop drops the receiver:
+                    // it can only have stopped by panicking, and the panic goes on here
+                    Err(_) => std::panic::resume_unwind(reader.join().expect_err("the frame reader sends a message for every frame")),
+                };
                 let out = self.add_loaded_frame(engine, input, i, &frame?, load, pose)?;
                 each(self, &out)?;
             }

@@ -129,7 +129,8 @@ impl PipelineCache {
         self.created.fetch_add(1, Ordering::Relaxed);
         log::debug!("pipeline {label} {defines:?} {constants:?}: created in {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
         let p = Arc::new(Pipeline { compute, label, bindings });
-        self.pipelines.lock().unwrap_or_else(|e| e.into_inner()).insert(key, p.clone());
-        Ok(p)
+        // two threads may have missed the same key and both created it: the first inserted is
+        // the one every caller gets
+        Ok(self.pipelines.lock().unwrap_or_else(|e| e.into_inner()).entry(key).or_insert(p).clone())
     }
 }
