@@ -2,7 +2,7 @@
 # Renders a training set of synthetic rooms for `train.py --room-mix P --room-root OUT`: COUNT
 # rooms drawn from seeds FIRST .. FIRST + COUNT - 1 (drnet_synthetic::random_room), FRAMES views
 # each along a 120-degree arc, at two image sizes and three baselines in turn, so that the
-# disparities spread over about 8-88 px (under the default weights' maxdisp of 96).
+# disparities spread over about 5-92 px (under the default weights' maxdisp of 96).
 #
 #   scripts/render-rooms.sh [OUT] [COUNT] [FIRST] [FRAMES]   (default: out/rooms 200 10000 4)
 #
