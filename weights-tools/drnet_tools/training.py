@@ -17,7 +17,9 @@ Data: the synthetic generator (synth.py, on the fly; default) or, through datase
 SceneFlow / KITTI / Middlebury folders. ``--antialias-mix P`` draws a share P of the synthetic
 scenes 2x2-supersampled (synth.generate's ``antialias=2``: boundary pixels mix the colours of
 both sides, as in a camera's image, instead of the hard edges of a one-sample render); the
-validation scenes stay hard-edged.
+validation scenes stay hard-edged. ``--room-mix P --room-root DIR`` draws a share P of the
+batches from rendered room videos instead (datasets.Rooms; scripts/render-rooms.sh renders
+them); ``--room-val DIR`` validates on held-out ones beside the synthetic scenes.
 
 Checkpoints (``--ckpt-dir DIR``): ``DIR/ckpt_latest.pt`` (model, optimizer, step, config,
 RNG states, arguments) is written every ``--save-every-min`` minutes, at the end, and on
