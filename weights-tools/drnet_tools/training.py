@@ -254,23 +254,29 @@ def make_stream(args, maxdisp):
     return DatasetStream(ds, args.batch, args.seed)
 
 
+def _validation_item(s, h=None, w=None):
+    """A numpy sample (left, right, disp_left, occ_left), its top left h x w (all of it by
+    default), as the batch of one that validate() reads."""
+    def crop(a):
+        return np.ascontiguousarray(a[:h, :w])
+
+    return {
+        "left": torch.from_numpy(crop(s["left"]).transpose(2, 0, 1).copy())[None],
+        "right": torch.from_numpy(crop(s["right"]).transpose(2, 0, 1).copy())[None],
+        "disp_left": torch.from_numpy(crop(s["disp_left"]))[None, None],
+        "occ_left": torch.from_numpy(crop(s["occ_left"]))[None, None],
+    }
+
+
 def validation_set(count, hw, maxdisp):
     """Fixed held-out synthetic scenes (seeds VAL_SEED_BASE..)."""
-    out = []
-    for i in range(count):
-        s = synth.generate(VAL_SEED_BASE + i, hw[0], hw[1], maxdisp)
-        out.append({
-            "left": torch.from_numpy(s["left"].transpose(2, 0, 1).copy())[None],
-            "right": torch.from_numpy(s["right"].transpose(2, 0, 1).copy())[None],
-            "disp_left": torch.from_numpy(s["disp_left"])[None, None],
-            "occ_left": torch.from_numpy(s["occ_left"])[None, None],
-        })
-    return out
+    return [_validation_item(synth.generate(VAL_SEED_BASE + i, hw[0], hw[1], maxdisp)) for i in range(count)]
 
 
-def room_validation_set(root, count):
+def room_validation_set(root, count, multiple=32):
     """Up to `count` frames of the held-out room videos under `root` (``--room-val``), spread
-    evenly over them, each cropped at its top left to a multiple of 32."""
+    evenly over them, each cropped at its top left to a multiple of `multiple` (the model's
+    pad multiple)."""
     from . import datasets
 
     ds = datasets.Rooms(root)
@@ -278,13 +284,8 @@ def room_validation_set(root, count):
     out = []
     for i in idx:
         s = ds.load(int(i))
-        h, w = (s["disp_left"].shape[0] // 32) * 32, (s["disp_left"].shape[1] // 32) * 32
-        out.append({
-            "left": torch.from_numpy(s["left"][:h, :w].transpose(2, 0, 1).copy())[None],
-            "right": torch.from_numpy(s["right"][:h, :w].transpose(2, 0, 1).copy())[None],
-            "disp_left": torch.from_numpy(np.ascontiguousarray(s["disp_left"][:h, :w]))[None, None],
-            "occ_left": torch.from_numpy(np.ascontiguousarray(s["occ_left"][:h, :w]))[None, None],
-        })
+        h, w = s["disp_left"].shape
+        out.append(_validation_item(s, h // multiple * multiple, w // multiple * multiple))
     return out
 
 
@@ -557,7 +558,7 @@ def train(args):
     m = cfg.pad_multiple
     val_hw = (max(m, val_hw[0] // m * m), max(m, val_hw[1] // m * m))
     vset = validation_set(args.val_count, val_hw, maxdisp) if args.val_count > 0 and args.val_every > 0 else []
-    room_vset = room_validation_set(args.room_val, args.val_count) if args.room_val and args.val_every > 0 else []
+    room_vset = room_validation_set(args.room_val, args.val_count, m) if args.room_val and args.val_every > 0 else []
 
     def lr_at(s):
         lr = args.lr * (args.lr_gamma ** sum(1 for ms in args.lr_milestones if s >= ms))
