@@ -30,6 +30,9 @@ export DRNET_PYTHON="$_drnet_venv/bin/python"
 
 # pip install -r FILE for each FILE (relative to the repository) whose contents changed since
 # it was last installed into the environment (a sha256 stamp per file in the environment).
+# pip keeps no copy of the downloads (--no-cache-dir): the registry's torch is a CUDA build whose
+# wheels (~3.5 GB) would otherwise stay in the cache beside the ~7 GB they install, on a disk that
+# also holds the Rust build; what the environment needs is said before it starts.
 python_env_require() {
     local f want stamp t0
     for f in "$@"; do
@@ -38,7 +41,8 @@ python_env_require() {
         if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
             echo "python-env: installing $f into $_drnet_venv"
             t0=$(date +%s)
-            "$DRNET_PYTHON" -m pip install -q --disable-pip-version-check -r "$_drnet_root/$f"
+            df -h "$_drnet_venv" | awk 'NR == 2 { print "python-env: " $4 " free on the disk that holds the environment" }'
+            "$DRNET_PYTHON" -m pip install -q --disable-pip-version-check --no-cache-dir -r "$_drnet_root/$f"
             echo "$want" >"$stamp"
             echo "python-env: $f installed in $(( $(date +%s) - t0 )) s"
         fi
