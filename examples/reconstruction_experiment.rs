@@ -34,6 +34,7 @@ use drnet_wgpu::fusion::frame::{preview, write_preview_png};
 use drnet_wgpu::fusion::sequence::{StereoOptions, StereoSequence};
 use drnet_wgpu::fusion::depth::DepthParams;
 use drnet_wgpu::fusion::trajectory::{ate, Ate};
+use drnet_wgpu::fusion::icp::LEVELS;
 use drnet_wgpu::fusion::{NetworkMaps, Pose, PreviewMode, Reconstruction, ReconstructionParams, TsdfParams};
 use drnet_wgpu::io::{read_pfm, read_pfm_map, write_pfm_map, FloatMap};
 use drnet_wgpu::{Engine, Gpu, InferOptions};
@@ -76,6 +77,25 @@ struct Args {
     /// (g): pixels whose views disagree by more than this (px) are not fused
     #[arg(long, default_value_t = LR_CHECK)]
     lr_check: f32,
+    /// Tracking: start each frame from a constant-velocity prediction (ReconstructionParams::constant_velocity)
+    #[arg(long)]
+    constant_velocity: bool,
+    /// Tracking: the normal gate, degrees [default: IcpParams::for_voxel's]
+    #[arg(long)]
+    angle_gate: Option<f32>,
+    /// Tracking: the distance gate at the finest level, metres [default: IcpParams::for_voxel's]
+    #[arg(long)]
+    distance_gate: Option<f32>,
+    /// Tracking: the photometric term's weight (IcpParams::photometric_weight; 0: the geometry alone)
+    #[arg(long, default_value_t = drnet_wgpu::fusion::icp::STEREO_PHOTOMETRIC_WEIGHT)]
+    photometric: f32,
+    /// Tracking: the photometric gate (IcpParams::photometric_gate)
+    #[arg(long)]
+    photometric_gate: Option<f32>,
+    /// Tracking: the photometric pass's iterations per level, finest first, e.g. 6,10,20
+    /// (IcpParams::photometric_iterations)
+    #[arg(long, value_delimiter = ',', value_name = "N,N,N")]
+    photometric_iterations: Option<Vec<u32>>,
 }
 
 /// The thresholds of (f) and (g) (chosen on room seed 101, not the experiment's: docs/usage.md,
@@ -365,7 +385,15 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
                 confidence_mask: c.confidence.then_some(a.confidence_mask),
                 confidence_weight: c.confidence,
             };
-            let mut rec = Reconstruction::new(gpu.clone(), &k, ReconstructionParams::new(tsdf, depth))?;
+            let mut params = ReconstructionParams { constant_velocity: a.constant_velocity, ..ReconstructionParams::new(tsdf, depth) };
+            params.icp.angle_gate_deg = a.angle_gate.unwrap_or(params.icp.angle_gate_deg);
+            params.icp.distance_gate = a.distance_gate.unwrap_or(params.icp.distance_gate);
+            params.icp.photometric_weight = a.photometric;
+            params.icp.photometric_gate = a.photometric_gate.unwrap_or(params.icp.photometric_gate);
+            if let Some(it) = &a.photometric_iterations {
+                params.icp.photometric_iterations = it.as_slice().try_into().map_err(|_| drnet_wgpu::Error::InvalidArgument(format!("--photometric-iterations: {} values, one per pyramid level ({LEVELS}) needed", it.len())))?;
+            }
+            let mut rec = Reconstruction::new(gpu.clone(), &k, params)?;
             for (i, f) in frames.iter().enumerate() {
                 let pose = (!tracked || i == 0).then_some(f.pose);
                 let occlusion = depth.uses_occlusion().then_some(f.occlusion.as_slice());

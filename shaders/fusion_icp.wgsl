@@ -12,8 +12,11 @@
 //   frame normal: camera-frame unit normal towards the camera, 1 (all 0 where invalid)
 //   model vertex: world x, y, z, camera depth (the raycast's: depth 0 where no hit)
 //   model normal: world unit normal (NaN where unknown)
+//   frame intensity: the level's luminance in .x (0..1)
+//   reference: the last fused frame's level image: I, dI/du, dI/dv, 1 (0: no gradient)
 // The sums (32 f32): J J^T's upper triangle row by row (21), J r (6), r^2, inliers, candidates
-// (pixels whose model pixel is known), valid pixels, 0.
+// (pixels whose model pixel is known), valid pixels, 0. With the photometric term on, an inlier
+// adds its weighted photometric row to J J^T and J r (r^2 stays the point-to-plane residual's).
 
 // Params comes from src/fusion/tracking.rs.
 
@@ -31,6 +34,8 @@
 @group(0) @binding(11) var<storage, read_write> partials: array<vec4<f32>>;
 @group(0) @binding(12) var<storage, read> partials_in: array<vec4<f32>>;
 @group(0) @binding(13) var<storage, read_write> sums: array<vec4<f32>>;
+@group(0) @binding(14) var frame_intensity: texture_3d<f32>;
+@group(0) @binding(15) var reference: texture_3d<f32>;
 
 // Finite by its bits (a compiler may assume comparisons never see NaN).
 fn finite(x: f32) -> bool {
@@ -205,20 +210,67 @@ fn accumulate(i: u32) {
     }
     acc[7].x += 1.0;
     let r = dot3(mn, diff);
-    let jr = cross3(pw - p.centre.xyz, mn);
+    let q = pw - p.centre.xyz;
+    add_row(cross3(q, mn), mn, r);
+    acc[6].w += r * r;
+    if (p.photo.x > 0.0) {
+        photometric(x, y, q, pm);
+    }
+}
+
+// Adds the row J = (jr, jt) with residual r to J J^T and J r.
+fn add_row(jr: vec3<f32>, jt: vec3<f32>, r: f32) {
     let j0 = jr.x;
     let j1 = jr.y;
     let j2 = jr.z;
-    let j3 = mn.x;
-    let j4 = mn.y;
-    let j5 = mn.z;
+    let j3 = jt.x;
+    let j4 = jt.y;
+    let j5 = jt.z;
     acc[0] += j0 * vec4<f32>(j0, j1, j2, j3);
     acc[1] += vec4<f32>(j0 * j4, j0 * j5, j1 * j1, j1 * j2);
     acc[2] += vec4<f32>(j1 * j3, j1 * j4, j1 * j5, j2 * j2);
     acc[3] += vec4<f32>(j2 * j3, j2 * j4, j2 * j5, j3 * j3);
     acc[4] += vec4<f32>(j3 * j4, j3 * j5, j4 * j4, j4 * j5);
     acc[5] += vec4<f32>(j5 * j5, j0 * r, j1 * r, j2 * r);
-    acc[6] += vec4<f32>(j3 * r, j4 * r, j5 * r, r * r);
+    acc[6] += vec4<f32>(j3 * r, j4 * r, j5 * r, 0.0);
+}
+
+// The photometric row of the inlier at level pixel (x, y), whose point is q + centre in the
+// world and pm in the model view's camera frame: r = I_ref(pi(pm)) - I(x, y), the reference
+// sampled bilinearly (with its gradient) at the point's projection with this level's intrinsics;
+// dr/dp (world) = R_model^T (dpi/dpm)^T grad I_ref = g, J = sqrt(w) (cross(q, g), g). Skipped
+// where a reference texel has no gradient or |r| is over the gate.
+fn photometric(x: u32, y: u32, q: vec3<f32>, pm: vec3<f32>) {
+    let u = p.intr.x * pm.x / pm.z + p.intr.z;
+    let v = p.intr.y * pm.y / pm.z + p.intr.w;
+    let u0 = floor(u);
+    let v0 = floor(v);
+    if (!(u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < f32(p.size.x) && v0 + 1.0 < f32(p.size.y))) {
+        return;
+    }
+    let fu = u - u0;
+    let fv = v - v0;
+    let a = vec3<u32>(u32(u0), u32(v0), 0u);
+    let t00 = textureLoad(reference, a, 0);
+    let t10 = textureLoad(reference, a + vec3<u32>(1u, 0u, 0u), 0);
+    let t01 = textureLoad(reference, a + vec3<u32>(0u, 1u, 0u), 0);
+    let t11 = textureLoad(reference, a + vec3<u32>(1u, 1u, 0u), 0);
+    if (min(min(t00.w, t10.w), min(t01.w, t11.w)) == 0.0) {
+        return;
+    }
+    let s = (t00 * (1.0 - fu) + t10 * fu) * (1.0 - fv) + (t01 * (1.0 - fu) + t11 * fu) * fv;
+    let r = s.x - textureLoad(frame_intensity, vec3<u32>(x, y, 0u), 0).x;
+    if (!(abs(r) <= p.photo.y)) {
+        return;
+    }
+    let iz = 1.0 / pm.z;
+    let gu = p.intr.x * s.y * iz;
+    let gv = p.intr.y * s.z * iz;
+    let gc = vec3<f32>(gu, gv, -(gu * pm.x + gv * pm.y) * iz);
+    let gw = gc.x * p.t_model[0].xyz + gc.y * p.t_model[1].xyz + gc.z * p.t_model[2].xyz;
+    let sw = sqrt(p.photo.x);
+    let g = sw * gw;
+    add_row(cross3(q, g), g, sw * r);
 }
 
 const REDUCE_GROUP: u32 = 64u;

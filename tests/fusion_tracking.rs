@@ -174,7 +174,7 @@ fn gpu_reduction_equals_the_cpu_reference() {
     for l in 0..LEVELS {
         let (_, v, n) = tracker.read_level(l).unwrap();
         let got = tracker.reduce(l, &model, &half).unwrap();
-        let want = tref::reduce(l, &v, &n, &host, &half, &p);
+        let want = tref::reduce(l, &v, &n, &host, &half, &p, None);
         println!("level {l}: {} inliers of {} candidates, {} valid; rmse {:.2e} m", want.inliers, want.candidates, want.valid, want.rmse());
         assert!(want.inliers > 50, "level {l}: {} inliers, the test proves little", want.inliers);
         assert_eq!((got.inliers, got.candidates, got.valid), (want.inliers, want.candidates, want.valid), "level {l} counts");
@@ -191,6 +191,116 @@ fn gpu_reduction_equals_the_cpu_reference() {
         println!("level {l}: largest sum error {worst:.2e} (relative to its magnitude); conditioning {:.2e}", icp::conditioning(&want));
         assert!(worst < 1e-5, "level {l}: sums differ by {worst:.2e}");
     }
+}
+
+/// A seeded texture on the scene's surfaces: RGB in [0, 1] at world point `q` (smooth blobs of a
+/// few centimetres, so an image has gradients everywhere, as a photograph's texture does).
+fn texture(q: [f64; 3]) -> [f32; 3] {
+    let f = |a: f64, b: f64, c: f64| (0.5 + 0.2 * (a * q[0] + 1.3).sin() * (b * q[1] - 0.7).cos() + 0.15 * (c * q[2] + 0.4 * a * q[0]).sin()) as f32;
+    [f(61.0, 47.0, 53.0), f(43.0, 67.0, 59.0), f(71.0, 39.0, 41.0)]
+}
+
+/// The colour image of `scene` from `pose`: the texture at each pixel's surface point (grey 0.2
+/// where nothing is hit).
+fn rgb_of(scene: &Scene, pose: &Pose) -> Vec<f32> {
+    let kk = k();
+    let mut out = Vec::with_capacity(3 * (W * H) as usize);
+    for (i, &z) in depth_of(scene, pose).iter().enumerate() {
+        let (x, y) = ((i % W as usize) as f64, (i / W as usize) as f64);
+        out.extend(if z > 0.0 { texture(pose.apply(kk.unproject(x, y, z as f64))) } else { [0.2; 3] });
+    }
+    out
+}
+
+/// The photometric rows: the GPU reduction with the photometric term equals the CPU reference's
+/// on the same maps and images at every level (bounds as for the geometric sums), and the term
+/// adds to the sums (the rows are there: the sums differ from the geometric ones).
+#[test]
+fn photometric_reduction_equals_the_cpu_reference() {
+    let gpu = device();
+    let scene = table_scene();
+    let truth = motion().compose(&pose0());
+    let depth = noisy(&depth_of(&scene, &truth), 12);
+    let (mv, mn) = model_texels(&scene, &pose0());
+    let (tv, tn) = (texels_tensor(&mv, "model vertex"), texels_tensor(&mn, "model normal"));
+    let model = ModelMaps { vertex: &tv, normal: &tn, intrinsics: k(), pose: pose0() };
+    let host = tref::HostModel { vertex: &mv, normal: &mn, intrinsics: k(), pose: pose0() };
+    let p = IcpParams { photometric_weight: 0.1, ..params() };
+    let mut tracker = Tracker::new(gpu, &k(), p).unwrap();
+    // the reference is the frame at pose0, then the moved frame is set
+    let (rgb0, rgb1) = (rgb_of(&scene, &pose0()), rgb_of(&scene, &truth));
+    tracker.set_intensity(Some(&rgb0)).unwrap();
+    tracker.keep_reference().unwrap();
+    tracker.set_frame(&depth).unwrap();
+    tracker.set_intensity(Some(&rgb1)).unwrap();
+    assert!(tracker.photometric());
+    let ks = icp::pyramid_intrinsics(&k()).unwrap();
+    let cur = icp::intensity_pyramid(&icp::luminance(&rgb1), &ks);
+    let refs = icp::intensity_pyramid(&icp::luminance(&rgb0), &ks);
+    let half = icp::apply_increment(&pose0(), &[0.01, -0.02, 0.015, 0.01, -0.007, 0.008], pose0().t);
+    for l in 0..LEVELS {
+        let (_, v, n) = tracker.read_level(l).unwrap();
+        let texels = icp::reference_texels(&refs[l], ks[l].width as usize, ks[l].height as usize);
+        let images = tref::HostPhotometric { intensity: &cur[l], reference: &texels, level: ks[l] };
+        let got = tracker.reduce(l, &model, &half).unwrap();
+        let want = tref::reduce(l, &v, &n, &host, &half, &p, Some(&images));
+        let geometric = tref::reduce(l, &v, &n, &host, &half, &p, None);
+        assert_eq!((got.inliers, got.candidates, got.valid), (want.inliers, want.candidates, want.valid), "level {l} counts");
+        let mut worst = 0.0f64;
+        let mut added = 0.0f64;
+        for i in 0..6 {
+            for j in 0..6 {
+                let scale = (want.a[i][i] * want.a[j][j]).sqrt();
+                worst = worst.max((got.a[i][j] - want.a[i][j]).abs() / scale);
+                added = added.max((want.a[i][j] - geometric.a[i][j]).abs() / scale);
+            }
+            let scale = (want.a[i][i] * want.r2).sqrt();
+            worst = worst.max((got.b[i] - want.b[i]).abs() / scale);
+        }
+        println!("level {l}: {} inliers; largest sum error {worst:.2e}; the photometric rows change the sums by up to {added:.2e}", want.inliers);
+        assert!(worst < 1e-5, "level {l}: sums differ by {worst:.2e}");
+        assert!(added > 1e-2, "level {l}: the photometric rows change the sums by only {added:.2e}");
+        assert_eq!(got.r2, tracker.reduce_with(l, &model, &half, false).unwrap().r2, "level {l}: r^2 is the point-to-plane residual's");
+    }
+}
+
+/// With the photometric pass the known motion is recovered from noisy filtered depth as well as by
+/// the geometry alone (the same bound), on the GPU and the CPU reference alike; a frame without
+/// colour is tracked by its geometry.
+#[test]
+fn photometric_tracking_recovers_a_known_motion() {
+    let gpu = device();
+    let scene = table_scene();
+    let truth = motion().compose(&pose0());
+    let (mv, mn) = model_texels(&scene, &pose0());
+    let (tv, tn) = (texels_tensor(&mv, "model vertex"), texels_tensor(&mn, "model normal"));
+    let model = ModelMaps { vertex: &tv, normal: &tn, intrinsics: k(), pose: pose0() };
+    let host = tref::HostModel { vertex: &mv, normal: &mn, intrinsics: k(), pose: pose0() };
+    let p = IcpParams { photometric_weight: 0.1, ..params() };
+    let depth = noisy(&depth_of(&scene, &truth), 3);
+    let (rgb0, rgb1) = (rgb_of(&scene, &pose0()), rgb_of(&scene, &truth));
+    let mut tracker = Tracker::new(gpu, &k(), p).unwrap();
+    tracker.set_intensity(Some(&rgb0)).unwrap();
+    tracker.keep_reference().unwrap();
+    tracker.set_frame(&depth).unwrap();
+    tracker.set_intensity(Some(&rgb1)).unwrap();
+    let got = tracker.track(&model, &pose0()).unwrap();
+    assert!(got.tracked(), "{:?}", got.failure);
+    let (er, et) = pose_error(&got.pose, &truth);
+    println!("photometric: rotation error {er:.4} degrees, translation error {:.3} mm; {} iterations", et * 1e3, got.iterations);
+    assert!(er < 0.15 && et < 1.5e-3, "{er} degrees, {et} m");
+    let cpu = tref::track(&depth, &k(), &host, &pose0(), &p, Some((&rgb1, &rgb0))).unwrap();
+    let (dr, dt) = pose_error(&cpu.pose, &got.pose);
+    println!("photometric: GPU vs CPU reference pose: {dr:.2e} degrees, {dt:.2e} m");
+    assert!(dr < 1e-3 && dt < 1e-5, "GPU and CPU tracking differ by {dr} degrees, {dt} m");
+    // no colour for the frame: the geometry alone, as a tracker without the term
+    tracker.set_intensity(None).unwrap();
+    assert!(!tracker.photometric());
+    let geometric = tracker.track(&model, &pose0()).unwrap();
+    let mut plain = Tracker::new(device(), &k(), params()).unwrap();
+    plain.set_frame(&depth).unwrap();
+    assert_eq!(geometric.pose, plain.track(&model, &pose0()).unwrap().pose);
+    assert!(got.iterations > geometric.iterations, "the photometric pass ran: {} iterations, {} without", got.iterations, geometric.iterations);
 }
 
 /// The rotation angle (degrees) and translation (m) between two poses.
@@ -239,7 +349,7 @@ fn icp_recovers_a_known_motion() {
         );
         assert!(er < bound_r && et < bound_t, "{what}: {er} degrees, {et} m");
         // the CPU reference tracks to the same pose (the sums differ by f32 rounding only)
-        let cpu = tref::track(&depth, &k(), &host, &pose0(), &p).unwrap();
+        let cpu = tref::track(&depth, &k(), &host, &pose0(), &p, None).unwrap();
         let (dr, dt) = pose_error(&cpu.pose, &got.pose);
         println!("{what}: GPU vs CPU reference pose: {dr:.2e} degrees, {dt:.2e} m");
         assert!(dr < 1e-3 && dt < 1e-5, "{what}: GPU and CPU tracking differ by {dr} degrees, {dt} m");

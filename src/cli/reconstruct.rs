@@ -80,6 +80,11 @@ pub struct Args {
     /// Start tracking each frame from a constant-velocity prediction instead of the previous pose
     #[arg(long)]
     pub constant_velocity: bool,
+    /// Weight of the tracker's photometric term (the frames' colour against the last fused
+    /// frame's, after the geometric ICP; 0: the geometry alone, KinectFusion's) [default: 0.1 for
+    /// a stereo video, 0 for an RGB-D sequence]
+    #[arg(long, value_name = "W")]
+    pub photometric: Option<f32>,
     /// Resolution of the model raycast each frame to track the next against, as a level of the
     /// tracking pyramid: 0 the frame's (KinectFusion's), 1 half of it, 2 a quarter
     #[arg(long, value_name = "LEVEL", default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..3))]
@@ -128,11 +133,12 @@ impl Args {
         let p = IcpParams {
             distance_gate: self.icp_distance.unwrap_or(base.distance_gate),
             angle_gate_deg: self.icp_angle,
+            photometric_weight: self.photometric.unwrap_or(if self.rgbd { 0.0 } else { drnet_wgpu::fusion::icp::STEREO_PHOTOMETRIC_WEIGHT }),
             depth_min: tsdf.depth_min,
             depth_max: tsdf.depth_max,
             ..base
         };
-        p.validate().map_err(|e| CliError::usage(format!("--icp-distance / --icp-angle: {e}")))?;
+        p.validate().map_err(|e| CliError::usage(format!("--icp-distance / --icp-angle / --photometric: {e}")))?;
         Ok(p)
     }
 
@@ -413,6 +419,7 @@ fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruct
                 "block_budget": tsdf.block_budget,
                 "icp_distance_gate_m": icp.distance_gate,
                 "icp_angle_gate_deg": icp.angle_gate_deg,
+                "icp_photometric_weight": icp.photometric_weight,
                 "max_disparity_px": depth.max_disparity,
                 "occlusion_mask": depth.occlusion_mask,
                 "occlusion_weight": depth.occlusion_weight,

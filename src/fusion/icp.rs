@@ -17,6 +17,20 @@
 //! under [`IcpParams::converged_translation`] and [`IcpParams::converged_rotation_deg`] (the
 //! coarser levels, a sixteenth and a quarter of the pixels, always run theirs).
 //!
+//! **The photometric term** (optional, [`IcpParams::photometric_weight`]; off in KinectFusion):
+//! point-to-plane ICP on stereo depth, whose errors are smooth, slides along walls and floors that
+//! its blurred edges no longer pin down. The term ties each inlier's colour to the reference frame
+//! (the last fused frame, whose pose the model maps are raycast from), as dense RGB-D odometry
+//! does (Steinbruecker et al., ICCV-W 2011; Kerl et al., ICRA 2013): with `I` the frame's
+//! luminance at the level, `I_ref` the reference's, sampled bilinearly with its Sobel gradient at
+//! the point's projection `u = pi(p_m)` (`p_m` the point in the model camera, this level's
+//! intrinsics), `r = I_ref(u) - I` and `J = sqrt(w) (q x g, g)` with
+//! `g = R_model^T (dpi/dp_m)^T grad I_ref`, added to the same normal equations (`r^2` and the
+//! counts stay the geometry's). Its linearisation holds within a pixel or two, so it runs as a
+//! second coarse-to-fine pass ([`IcpParams::photometric_iterations`]) from where the geometric
+//! pass ended. Residuals over [`IcpParams::photometric_gate`] are left out (occlusion,
+//! highlights).
+//!
 //! **Failure**: a level with fewer inliers than [`IcpParams::min_inlier_fraction`] of its valid
 //! pixels (or [`IcpParams::min_inliers`]), a singular system, a non-finite update, or a final pose
 //! farther from the initial estimate than [`IcpParams::max_translation`] /
@@ -31,6 +45,10 @@ pub type Texels = Vec<[f32; 4]>;
 
 /// Pyramid levels.
 pub const LEVELS: usize = 3;
+/// The photometric term's weight for stereo depth ([`crate::fusion::ReconstructionParams::for_stereo`],
+/// `drnet-wgpu reconstruct` on a stereo video; docs/reconstruction.md, "Tracking with the
+/// photometric term").
+pub const STEREO_PHOTOMETRIC_WEIGHT: f32 = 0.1;
 /// Values summed per iteration (see [`Sums`]).
 pub const N_SUMS: usize = 32;
 /// How the tracker matches, iterates and decides that a frame failed.
@@ -63,6 +81,18 @@ pub struct IcpParams {
     pub max_translation: f64,
     /// ... or turns by more than this (degrees).
     pub max_rotation_deg: f64,
+    /// Weight of the photometric term (0: off, KinectFusion's geometry alone; see the module
+    /// documentation): each inlier whose point also lands inside the reference image adds
+    /// `w (I_ref(pi(p_model)) - I(u))^2`, intensities in [0, 1], to the point-to-plane cost.
+    /// Needs the frames' colour ([`crate::fusion::tracking::Tracker::set_intensity`]).
+    pub photometric_weight: f32,
+    /// A pixel's photometric residual is used only under this (intensity, 0..1): occlusions,
+    /// highlights and pixels that left the view are not pulled in.
+    pub photometric_gate: f32,
+    /// Iterations per level, finest first, of the second pass with the photometric term, run
+    /// coarse to fine after the geometric pass from where it ended (the term's linearisation
+    /// holds within a pixel or two of the answer, not from the initial estimate).
+    pub photometric_iterations: [u32; LEVELS],
 }
 
 impl Default for IcpParams {
@@ -95,6 +125,9 @@ impl IcpParams {
             min_inliers: 12,
             max_translation: 0.2,
             max_rotation_deg: 20.0,
+            photometric_weight: 0.0,
+            photometric_gate: 0.2,
+            photometric_iterations: [6, 10, 20],
         }
     }
 
@@ -121,12 +154,15 @@ impl IcpParams {
             && p.converged_rotation_deg.is_finite()
             && p.converged_rotation_deg >= 0.0
             && p.filter_radius <= 16
+            && p.photometric_weight.is_finite()
+            && p.photometric_weight >= 0.0
+            && pos(p.photometric_gate)
             && p.iterations.iter().any(|&i| i > 0);
         if !ok {
             return Err(Error::InvalidArgument(format!(
                 "ICP parameters {p:?}: need positive gates (angle under 90 degrees), filter sigmas, motion limits, \
-                 0 <= depth min < depth max, an inlier fraction in [0, 1], a filter radius up to 16, some iterations and \
-                 convergence thresholds >= 0"
+                 0 <= depth min < depth max, an inlier fraction in [0, 1], a filter radius up to 16, some iterations, \
+                 convergence thresholds >= 0, a photometric weight >= 0 and a positive photometric gate"
             )));
         }
         Ok(())
@@ -157,6 +193,51 @@ pub fn pyramid_intrinsics(k: &Intrinsics) -> Result<[Intrinsics; LEVELS]> {
         }
     }
     Ok(out)
+}
+
+/// The luminance (Rec. 601) of RGB in [0, 1], 3 values a pixel: the photometric term's intensity.
+pub fn luminance(rgb: &[f32]) -> Vec<f32> {
+    rgb.chunks_exact(3).map(|c| 0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2]).collect()
+}
+
+/// The intensity at every pyramid level: level 0 the frame's, level `l + 1` the mean of level
+/// `l`'s 2x2 blocks (the levels' sizes of [`pyramid_intrinsics`]).
+pub fn intensity_pyramid(intensity: &[f32], ks: &[Intrinsics; LEVELS]) -> Vec<Vec<f32>> {
+    let mut out = vec![intensity.to_vec()];
+    for l in 1..LEVELS {
+        let (w, (wc, hc)) = (ks[l - 1].width as usize, (ks[l].width as usize, ks[l].height as usize));
+        let fine = &out[l - 1];
+        let mut level = vec![0.0f32; wc * hc];
+        for y in 0..hc {
+            for x in 0..wc {
+                let i = 2 * y * w + 2 * x;
+                level[y * wc + x] = 0.25 * ((fine[i] + fine[i + 1]) + (fine[i + w] + fine[i + w + 1]));
+            }
+        }
+        out.push(level);
+    }
+    out
+}
+
+/// A reference image for the photometric term: per pixel (I, dI/du, dI/dv, 1), the gradient by
+/// the 3x3 Sobel operator (divided by 8: intensity per pixel); the border pixels, which have no
+/// gradient, are (I, 0, 0, 0), not used.
+pub fn reference_texels(intensity: &[f32], width: usize, height: usize) -> Texels {
+    let at = |x: usize, y: usize| intensity[y * width + x];
+    let mut out = vec![[0.0f32; 4]; width * height];
+    for y in 0..height {
+        for x in 0..width {
+            let i = at(x, y);
+            out[y * width + x] = if x == 0 || y == 0 || x + 1 == width || y + 1 == height {
+                [i, 0.0, 0.0, 0.0]
+            } else {
+                let gx = (at(x + 1, y - 1) + 2.0 * at(x + 1, y) + at(x + 1, y + 1)) - (at(x - 1, y - 1) + 2.0 * at(x - 1, y) + at(x - 1, y + 1));
+                let gy = (at(x - 1, y + 1) + 2.0 * at(x, y + 1) + at(x + 1, y + 1)) - (at(x - 1, y - 1) + 2.0 * at(x, y - 1) + at(x + 1, y - 1));
+                [i, gx / 8.0, gy / 8.0, 1.0]
+            };
+        }
+    }
+    out
 }
 
 /// One iteration's sums, unpacked.
@@ -386,7 +467,7 @@ fn converged(params: &IcpParams, x: &[f64; 6]) -> bool {
 /// The ICP loop shared by the GPU tracker and the CPU reference: `reduce(level, estimate)`
 /// gives an iteration's sums; levels coarse to fine, the finest stopping once converged, the
 /// checks of [`TrackFailure`].
-pub fn run_icp(params: &IcpParams, initial: &Pose, mut reduce: impl FnMut(usize, &Pose) -> Result<Sums>) -> Result<TrackReport> {
+pub fn run_icp(params: &IcpParams, initial: &Pose, photometric: bool, mut reduce: impl FnMut(usize, &Pose, bool) -> Result<Sums>) -> Result<TrackReport> {
     let mut est = *initial;
     let mut report = TrackReport { pose: *initial, failure: None, inliers: 0, valid: 0, rmse: 0.0, iterations: 0 };
     let fail = |mut r: TrackReport, f: TrackFailure| {
@@ -394,9 +475,14 @@ pub fn run_icp(params: &IcpParams, initial: &Pose, mut reduce: impl FnMut(usize,
         r.failure = Some(f);
         Ok(r)
     };
+    // the geometry alone, coarse to fine; then, with the photometric term, coarse to fine again
+    // from there (within its basin: a pixel or two at the coarsest level)
+    let stages = [(params.iterations, false), (params.photometric_iterations, true)];
+    let run = if photometric && params.photometric_weight > 0.0 { 2 } else { 1 };
+    for (iterations, photo) in stages.into_iter().take(run) {
     for l in (0..LEVELS).rev() {
-        for it in 0..params.iterations[l] {
-            let s = reduce(l, &est)?;
+        for it in 0..iterations[l] {
+            let s = reduce(l, &est, photo)?;
             report.iterations += 1;
             report.inliers = s.inliers;
             report.valid = s.valid;
@@ -417,6 +503,7 @@ pub fn run_icp(params: &IcpParams, initial: &Pose, mut reduce: impl FnMut(usize,
                 break;
             }
         }
+    }
     }
     let (translation_m, rotation_deg) = pose_distance(initial, &est);
     if translation_m > params.max_translation || rotation_deg > params.max_rotation_deg {

@@ -89,7 +89,9 @@ impl ReconstructionParams {
     /// disparities up to 95 % of the network's `maxdisp` at its scale (where the soft-argmax is
     /// not truncated), over the volume's depth range; when the model has a refinement (and so an
     /// occlusion map) the occlusion mask (probability over 0.5) and both weights
-    /// ([`DepthParams::new`]), else the view-angle weight alone. Then as [`ReconstructionParams::new`].
+    /// ([`DepthParams::new`]), else the view-angle weight alone; the tracker's photometric term on
+    /// ([`crate::fusion::icp::STEREO_PHOTOMETRIC_WEIGHT`]: stereo depth's smooth errors let ICP
+    /// slide). Then as [`ReconstructionParams::new`].
     pub fn for_stereo(tsdf: TsdfParams, engine: &Engine, camera: &StereoCamera) -> ReconstructionParams {
         let max_disparity = 0.95 * engine.config().maxdisp as f32 / engine.scale();
         let mut depth = DepthParams { doffs: camera.doffs, ..DepthParams::new(camera.baseline, tsdf.depth_min, tsdf.depth_max, max_disparity) };
@@ -97,7 +99,9 @@ impl ReconstructionParams {
             depth.occlusion_mask = None;
             depth.occlusion_weight = false;
         }
-        ReconstructionParams::new(tsdf, depth)
+        let mut params = ReconstructionParams::new(tsdf, depth);
+        params.icp.photometric_weight = crate::fusion::icp::STEREO_PHOTOMETRIC_WEIGHT;
+        params
     }
 
     /// For depth frames ([`Reconstruction::add_depth_frame`], an RGB-D input), fused with weight
@@ -279,6 +283,12 @@ impl Reconstruction {
     /// into this reconstruction's buffers, the kernels make depth and weights, then the frame is
     /// tracked (unless `pose` is given) and fused. Nothing is read back but small reports.
     pub fn add_stereo_frame(&mut self, engine: &Engine, left: &wgpu::TextureView, right: &wgpu::TextureView, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
+        self.stereo_frame(engine, left, right, None, timestamp, pose)
+    }
+
+    /// [`Reconstruction::add_stereo_frame`], with the left image's colour on the host (RGB in
+    /// [0, 1]) for the tracker's photometric term when there is one.
+    fn stereo_frame(&mut self, engine: &Engine, left: &wgpu::TextureView, right: &wgpu::TextureView, rgb: Option<&[f32]>, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
         if !Arc::ptr_eq(engine.gpu(), &self.gpu) {
             return Err(Error::InvalidArgument("reconstruction: the engine is on another device than the reconstruction".into()));
         }
@@ -288,6 +298,7 @@ impl Reconstruction {
                 "the model has no refinement and so no occlusion map: turn the occlusion mask and weight off for it".into(),
             ));
         }
+        self.tracker.set_intensity(rgb)?;
         let mut ms = StageMs::default();
         let t = Instant::now();
         engine.infer_gpu(left, right, self.k.width, self.k.height, self.stereo.output_buffers(&self.params.depth))?;
@@ -308,7 +319,7 @@ impl Reconstruction {
             None => PairTextures::new(&self.gpu, self.k.width, self.k.height),
         };
         let written = textures.write(&self.gpu, left, right);
-        let out = written.and_then(|()| self.add_stereo_frame(engine, &textures.left_view, &textures.right_view, timestamp, pose));
+        let out = written.and_then(|()| self.stereo_frame(engine, &textures.left_view, &textures.right_view, Some(&left.data), timestamp, pose));
         self.textures = Some(textures);
         out
     }
@@ -403,6 +414,7 @@ impl Reconstruction {
         if self.params.depth.uses_confidence() && maps.confidence.is_none() {
             return Err(Error::InvalidArgument("reconstruction: the confidence mask or weight is on but the frame has no confidence map".into()));
         }
+        self.tracker.set_intensity(rgb)?;
         let mut ms = StageMs::default();
         let t = Instant::now();
         self.stereo.upload(maps)?;
@@ -423,6 +435,7 @@ impl Reconstruction {
         if depth.len() != n {
             return Err(Error::shape("reconstruction depth frame", format!("{} depth values for a {}x{} frame", depth.len(), self.k.width, self.k.height)));
         }
+        self.tracker.set_intensity(rgb)?;
         let mut ms = StageMs::default();
         let t = Instant::now();
         self.gpu.queue.write_buffer(&self.stereo.depth, 0, bytemuck::cast_slice(depth));
@@ -436,6 +449,7 @@ impl Reconstruction {
 
     /// A depth frame in the application's buffers ([`DeviceFrame`], the intrinsics' size).
     pub fn add_device_frame(&mut self, frame: DeviceFrame, timestamp: f64, pose: Option<Pose>) -> Result<FrameOutcome> {
+        self.tracker.set_intensity(None)?;
         self.process(Depth::Device(frame), timestamp, pose, StageMs::default())
     }
 
@@ -505,6 +519,7 @@ impl Reconstruction {
         self.volume.raycast_into(&mut self.view, &fuse_pose)?;
         self.wait()?;
         ms.raycast = t.elapsed().as_secs_f64() * 1e3;
+        self.tracker.keep_reference()?;
         self.before_last = self.last;
         self.last = Some(fuse_pose);
         let out = FrameOutcome { index, timestamp, pose: Some(fuse_pose), tracking, fusion: Some(report), ms };

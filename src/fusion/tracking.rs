@@ -23,7 +23,7 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::fusion::camera::{Camera32, Intrinsics, Pose};
-use crate::fusion::icp::{pyramid_intrinsics, run_icp, IcpParams, Sums, Texels, TrackReport, LEVELS, N_SUMS};
+use crate::fusion::icp::{intensity_pyramid, luminance, pyramid_intrinsics, reference_texels, run_icp, IcpParams, Sums, Texels, TrackReport, LEVELS, N_SUMS};
 use crate::fusion::volume::RaycastView;
 use crate::gpu::buffers::{readback_buffer, storage_buffer, ParamsBuffer};
 use crate::gpu::kernel::{groups, Dispatch};
@@ -60,6 +60,8 @@ wgsl_struct! {
         size: [u32; 4],
         /// bilateral radius, invocations of the reduction, workgroups of the reduction, 0
         misc: [u32; 4],
+        /// photometric weight (0: off), photometric gate, 0, 0
+        photo: [f32; 4],
     }
 }
 
@@ -71,7 +73,10 @@ fn interface() -> Interface {
 pub static SHADER: Shader = Shader { name: "fusion_icp", source: include_str!("../../shaders/fusion_icp.wgsl"), interface };
 
 /// The parameters of level `level_index` (intrinsics `level`) against `model` for `estimate`.
-fn uniforms(p: &IcpParams, level_index: usize, level: &Intrinsics, model: Option<(&Intrinsics, &Pose)>, estimate: &Pose, invocations: u32, groups: u32) -> Params {
+/// `photometric`: whether the frame and the reference have intensities (the term's weight is 0
+/// otherwise).
+#[allow(clippy::too_many_arguments)]
+fn uniforms(p: &IcpParams, level_index: usize, level: &Intrinsics, model: Option<(&Intrinsics, &Pose)>, estimate: &Pose, invocations: u32, groups: u32, photometric: bool) -> Params {
     let cam = Camera32::from(level);
     let rows = |m: [[f32; 4]; 4]| [m[0], m[1], m[2]];
     let (mk, t_model) = match model {
@@ -89,6 +94,7 @@ fn uniforms(p: &IcpParams, level_index: usize, level: &Intrinsics, model: Option
         bilat: [p.sigma_space, p.sigma_depth, p.depth_min, p.depth_max],
         size: [level.width, level.height, mk.width as u32, mk.height as u32],
         misc: [p.filter_radius, invocations, groups, 0],
+        photo: [if photometric { p.photometric_weight } else { 0.0 }, p.photometric_gate, 0.0, 0.0],
     }
 }
 
@@ -116,6 +122,10 @@ struct Level {
     depth: Tensor,
     vertex: Tensor,
     normal: Tensor,
+    /// the frame's intensity (1 channel) and the reference's (I, dI/du, dI/dv, 1) for the
+    /// photometric term
+    intensity: Tensor,
+    reference: Tensor,
     /// bilateral (level 0) or downsample from the level above
     make_depth: Dispatch,
     vertex_normal: Dispatch,
@@ -134,6 +144,11 @@ pub struct Tracker {
     partials: wgpu::Buffer,
     sums: wgpu::Buffer,
     readback: wgpu::Buffer,
+    /// The frame's intensity pyramid on the host, when the photometric term is on and the frame
+    /// has colour ([`Tracker::set_intensity`]).
+    intensity: Option<Vec<Vec<f32>>>,
+    /// Whether the levels' reference images are a kept frame's ([`Tracker::keep_reference`]).
+    has_reference: bool,
 }
 
 impl Tracker {
@@ -158,11 +173,13 @@ impl Tracker {
             let depth = Tensor::new(&gpu, Shape::map(1, kl.height, kl.width), "icp depth level")?;
             let vertex = Tensor::new(&gpu, s, "icp vertex level")?;
             let normal = Tensor::new(&gpu, s, "icp normal level")?;
+            let intensity = Tensor::new(&gpu, Shape::map(1, kl.height, kl.width), "icp intensity level")?;
+            let reference = Tensor::new(&gpu, s, "icp reference level")?;
             let pixels = kl.width * kl.height;
             let reduce_groups = groups(pixels, REDUCE_GROUP * PIXELS_PER_INVOCATION).clamp(1, MAX_GROUPS);
             let invocations = reduce_groups * REDUCE_GROUP;
             let uniform = ParamsBuffer::uniform(&gpu, "icp params");
-            uniform.write(&gpu, &uniforms(&params, l, kl, None, &Pose::IDENTITY, invocations, reduce_groups));
+            uniform.write(&gpu, &uniforms(&params, l, kl, None, &Pose::IDENTITY, invocations, reduce_groups, false));
             let wg = [groups(kl.width, 8), groups(kl.height, 8), 1];
             let make_depth = if l == 0 {
                 let pipeline = pipeline("bilateral")?;
@@ -182,9 +199,9 @@ impl Tracker {
                 ("out_normal", tv(&normal.view)),
             ])?;
             let vertex_normal = Dispatch { pipeline, bind_group, workgroups: wg };
-            levels.push(Level { k: *kl, uniform, depth, vertex, normal, make_depth, vertex_normal, invocations, groups: reduce_groups });
+            levels.push(Level { k: *kl, uniform, depth, vertex, normal, intensity, reference, make_depth, vertex_normal, invocations, groups: reduce_groups });
         }
-        Ok(Tracker { gpu, params, levels, depth_in, partials, sums, readback })
+        Ok(Tracker { gpu, params, levels, depth_in, partials, sums, readback, intensity: None, has_reference: false })
     }
 
     pub fn params(&self) -> &IcpParams {
@@ -202,7 +219,7 @@ impl Tracker {
 
     /// Device memory of the pyramid and buffers.
     pub fn bytes(&self) -> u64 {
-        let maps: u64 = self.levels.iter().map(|l| l.depth.shape.bytes() + l.vertex.shape.bytes() + l.normal.shape.bytes()).sum();
+        let maps: u64 = self.levels.iter().map(|l| l.depth.shape.bytes() + l.vertex.shape.bytes() + l.normal.shape.bytes() + l.intensity.shape.bytes() + l.reference.shape.bytes()).sum();
         maps + self.depth_in.size() + self.partials.size()
     }
 
@@ -248,6 +265,48 @@ impl Tracker {
         Ok(())
     }
 
+    /// The frame's colour for the photometric term (RGB in [0, 1], 3 values a pixel, the
+    /// intrinsics' size): its luminance pyramid is uploaded (and kept on the host for
+    /// [`Tracker::keep_reference`]). `None`, or a tracker whose photometric weight is 0: the frame
+    /// is tracked by its geometry alone.
+    pub fn set_intensity(&mut self, rgb: Option<&[f32]>) -> Result<()> {
+        self.intensity = None;
+        let Some(rgb) = rgb.filter(|_| self.params.photometric_weight > 0.0) else {
+            return Ok(());
+        };
+        let k = self.levels[0].k;
+        if rgb.len() != 3 * (k.width * k.height) as usize {
+            return Err(Error::shape("tracking colour", format!("{} values for a {}x{} RGB frame", rgb.len(), k.width, k.height)));
+        }
+        let ks: [Intrinsics; LEVELS] = std::array::from_fn(|l| self.levels[l].k);
+        let pyramid = intensity_pyramid(&luminance(rgb), &ks);
+        for (level, i) in self.levels.iter().zip(&pyramid) {
+            level.intensity.write(&self.gpu, i)?;
+        }
+        self.intensity = Some(pyramid);
+        Ok(())
+    }
+
+    /// Makes the frame last given to [`Tracker::set_intensity`] the photometric reference of the
+    /// frames that follow (the model maps they track against are raycast from its pose): call it
+    /// once the frame is fused. Without its intensity, the next frames have no photometric term.
+    pub fn keep_reference(&mut self) -> Result<()> {
+        self.has_reference = false;
+        if let Some(pyramid) = &self.intensity {
+            for (level, i) in self.levels.iter().zip(pyramid) {
+                let texels = reference_texels(i, level.k.width as usize, level.k.height as usize);
+                level.reference.write_texels_checked(&self.gpu, &texels)?;
+            }
+            self.has_reference = true;
+        }
+        Ok(())
+    }
+
+    /// Whether the next reduction uses the photometric term.
+    pub fn photometric(&self) -> bool {
+        self.params.photometric_weight > 0.0 && self.intensity.is_some() && self.has_reference
+    }
+
     /// Level 0's normal map (camera frame, towards the camera, `w` = 1 where there is a normal):
     /// KinectFusion's normals of the bilateral-filtered depth of the frame last set, on the
     /// device (the stereo kernels' view-angle weight reads it).
@@ -272,13 +331,19 @@ impl Tracker {
     /// One iteration's sums at level `l` for the estimate `estimate` against `model`: the
     /// correspondences, gates and the normal equations, summed on the device, read back. Blocks.
     pub fn reduce(&self, l: usize, model: &ModelMaps, estimate: &Pose) -> Result<Sums> {
+        self.reduce_with(l, model, estimate, self.photometric())
+    }
+
+    /// [`Tracker::reduce`] with the photometric term on (where the frame and the reference have
+    /// intensities) or off.
+    pub fn reduce_with(&self, l: usize, model: &ModelMaps, estimate: &Pose, photometric: bool) -> Result<Sums> {
         let level = self.levels.get(l).ok_or_else(|| Error::InvalidArgument(format!("pyramid level {l} of {LEVELS}")))?;
         let mk = &model.intrinsics;
         let s = Shape::map(4, mk.height, mk.width);
         if model.vertex.shape != s || model.normal.shape != s {
             return Err(Error::shape("tracking model maps", format!("vertex {} and normal {} maps for {}x{} intrinsics", model.vertex.shape, model.normal.shape, mk.width, mk.height)));
         }
-        let u = uniforms(&self.params, l, &level.k, Some((mk, &model.pose)), estimate, level.invocations, level.groups);
+        let u = uniforms(&self.params, l, &level.k, Some((mk, &model.pose)), estimate, level.invocations, level.groups, photometric && self.photometric());
         level.uniform.write(&self.gpu, &u);
         let tv = wgpu::BindingResource::TextureView;
         let (reduce, finish) = (self.gpu.pipeline(&SHADER, &[], "reduce", &[])?, self.gpu.pipeline(&SHADER, &[], "finish", &[])?);
@@ -289,6 +354,8 @@ impl Tracker {
                 ("frame_normal", tv(&level.normal.view)),
                 ("model_vertex", tv(&model.vertex.view)),
                 ("model_normal", tv(&model.normal.view)),
+                ("frame_intensity", tv(&level.intensity.view)),
+                ("reference", tv(&level.reference.view)),
                 ("partials", self.partials.as_entire_binding()),
             ])?,
             pipeline: reduce,
@@ -319,6 +386,6 @@ impl Tracker {
     /// Tracks the frame set by [`Tracker::set_frame`] / [`Tracker::set_frame_device`] against
     /// `model`, starting from `initial` (usually the previous frame's pose).
     pub fn track(&self, model: &ModelMaps, initial: &Pose) -> Result<TrackReport> {
-        run_icp(&self.params, initial, |l, est| self.reduce(l, model, est))
+        run_icp(&self.params, initial, self.photometric(), |l, est, photo| self.reduce_with(l, model, est, photo))
     }
 }

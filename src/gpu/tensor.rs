@@ -113,6 +113,18 @@ impl Tensor {
         Ok(())
     }
 
+    /// Uploads every texel, padding channels included, in layer/row/column order (as
+    /// [`Tensor::read_texels`] gives them).
+    pub fn write_texels_checked(&self, gpu: &Gpu, texels: &[[f32; 4]]) -> Result<()> {
+        let s = self.shape;
+        let n = s.layers() as usize * s.h as usize * s.w as usize;
+        if texels.len() != n {
+            return Err(Error::shape("Tensor::write_texels_checked", format!("{} texels for a tensor of shape {s}", texels.len())));
+        }
+        self.write_texels(gpu, texels);
+        Ok(())
+    }
+
     fn write_texels(&self, gpu: &Gpu, texels: &[[f32; 4]]) {
         let s = self.shape;
         gpu.queue.write_texture(
