@@ -16,7 +16,9 @@
 //   reference: the last fused frame's level image: I, dI/du, dI/dv, 1 (0: no gradient)
 // The sums (32 f32): J J^T's upper triangle row by row (21), J r (6), r^2, inliers, candidates
 // (pixels whose model pixel is known), valid pixels, 0. With the photometric term on, an inlier
-// adds its weighted photometric row to J J^T and J r (r^2 stays the point-to-plane residual's).
+// adds its weighted photometric row to J J^T and J r (r^2 stays the point-to-plane residual's):
+// the reduction's PHOTOMETRIC variant, a pipeline of its own, so that the choice is no branch on
+// a uniform (a CPU driver that inlines such uniforms compiles a variant per value, for minutes).
 
 // Params comes from src/fusion/tracking.rs.
 
@@ -34,8 +36,10 @@
 @group(0) @binding(11) var<storage, read_write> partials: array<vec4<f32>>;
 @group(0) @binding(12) var<storage, read> partials_in: array<vec4<f32>>;
 @group(0) @binding(13) var<storage, read_write> sums: array<vec4<f32>>;
+// #if PHOTOMETRIC
 @group(0) @binding(14) var frame_intensity: texture_3d<f32>;
 @group(0) @binding(15) var reference: texture_3d<f32>;
+// #endif
 
 // Finite by its bits (a compiler may assume comparisons never see NaN).
 fn finite(x: f32) -> bool {
@@ -213,9 +217,9 @@ fn accumulate(i: u32) {
     let q = pw - p.centre.xyz;
     add_row(cross3(q, mn), mn, r);
     acc[6].w += r * r;
-    if (p.photo.x > 0.0) {
-        photometric(x, y, q, pm);
-    }
+    // #if PHOTOMETRIC
+    photometric(x, y, q, pm);
+    // #endif
 }
 
 // Adds the row J = (jr, jt) with residual r to J J^T and J r.
@@ -235,6 +239,7 @@ fn add_row(jr: vec3<f32>, jt: vec3<f32>, r: f32) {
     acc[6] += vec4<f32>(j3 * r, j4 * r, j5 * r, 0.0);
 }
 
+// #if PHOTOMETRIC
 // The photometric row of the inlier at level pixel (x, y), whose point is q + centre in the
 // world and pm in the model view's camera frame: r = I_ref(pi(pm)) - I(x, y), the reference
 // sampled bilinearly (with its gradient) at the point's projection with this level's intrinsics;
@@ -272,6 +277,7 @@ fn photometric(x: u32, y: u32, q: vec3<f32>, pm: vec3<f32>) {
     let g = sw * gw;
     add_row(cross3(q, g), g, sw * r);
 }
+// #endif
 
 const REDUCE_GROUP: u32 = 64u;
 var<workgroup> shared_sums: array<array<vec4<f32>, 8>, 64>;

@@ -343,21 +343,25 @@ impl Tracker {
         if model.vertex.shape != s || model.normal.shape != s {
             return Err(Error::shape("tracking model maps", format!("vertex {} and normal {} maps for {}x{} intrinsics", model.vertex.shape, model.normal.shape, mk.width, mk.height)));
         }
-        let u = uniforms(&self.params, l, &level.k, Some((mk, &model.pose)), estimate, level.invocations, level.groups, photometric && self.photometric());
+        let photometric = photometric && self.photometric();
+        let u = uniforms(&self.params, l, &level.k, Some((mk, &model.pose)), estimate, level.invocations, level.groups, photometric);
         level.uniform.write(&self.gpu, &u);
         let tv = wgpu::BindingResource::TextureView;
-        let (reduce, finish) = (self.gpu.pipeline(&SHADER, &[], "reduce", &[])?, self.gpu.pipeline(&SHADER, &[], "finish", &[])?);
+        let defines: &[&'static str] = if photometric { &["PHOTOMETRIC"] } else { &[] };
+        let (reduce, finish) = (self.gpu.pipeline(&SHADER, defines, "reduce", &[])?, self.gpu.pipeline(&SHADER, &[], "finish", &[])?);
+        let mut entries = vec![
+            ("p", level.uniform.binding()),
+            ("frame_vertex", tv(&level.vertex.view)),
+            ("frame_normal", tv(&level.normal.view)),
+            ("model_vertex", tv(&model.vertex.view)),
+            ("model_normal", tv(&model.normal.view)),
+            ("partials", self.partials.as_entire_binding()),
+        ];
+        if photometric {
+            entries.extend([("frame_intensity", tv(&level.intensity.view)), ("reference", tv(&level.reference.view))]);
+        }
         let reduce = Dispatch {
-            bind_group: self.gpu.bind_group(&reduce, &[
-                ("p", level.uniform.binding()),
-                ("frame_vertex", tv(&level.vertex.view)),
-                ("frame_normal", tv(&level.normal.view)),
-                ("model_vertex", tv(&model.vertex.view)),
-                ("model_normal", tv(&model.normal.view)),
-                ("frame_intensity", tv(&level.intensity.view)),
-                ("reference", tv(&level.reference.view)),
-                ("partials", self.partials.as_entire_binding()),
-            ])?,
+            bind_group: self.gpu.bind_group(&reduce, &entries)?,
             pipeline: reduce,
             workgroups: [level.groups, 1, 1],
         };

@@ -90,6 +90,7 @@ fn add_row(s: &mut [f64; N_SUMS], jr: [f32; 3], jt: [f32; 3], r: f32) {
 /// An inlier's photometric row (as `photometric` in `shaders/fusion_icp.wgsl`): pixel `(x, y)`
 /// of the level, `q` its world point less the centre, `pm` the point in the model camera,
 /// `t_model` the model's world-to-camera.
+#[allow(clippy::too_many_arguments, clippy::neg_cmp_op_on_partial_ord)] // the kernel's arguments; NaN fails the gate
 fn photometric(s: &mut [f64; N_SUMS], ph: &HostPhotometric, x: usize, y: usize, q: [f32; 3], pm: [f32; 3], t_model: &Mat4, p: &IcpParams) {
     let k = Camera32::from(&ph.level);
     let (w, h) = (ph.level.width as usize, ph.level.height as usize);
