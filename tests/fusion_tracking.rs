@@ -6,7 +6,7 @@
 use std::sync::{Arc, OnceLock};
 
 use drnet_synthetic::{default_intrinsics, look_at, table_scene, Scene, TABLE_ORIGIN};
-use drnet_wgpu::fusion::icp::{self, IcpParams, TrackFailure, LEVELS};
+use drnet_wgpu::fusion::icp::{self, IcpParams, Sums, TrackFailure, LEVELS};
 use drnet_wgpu::fusion::normals::vertex_normal;
 use drnet_wgpu::fusion::reference::tracking as tref;
 use drnet_wgpu::fusion::tracking::{ModelMaps, Tracker};
@@ -86,6 +86,45 @@ fn texels_tensor(t: &[[f32; 4]], label: &str) -> Tensor {
     Tensor::from_data(&device(), Shape::map(4, H, W), &data, label).unwrap()
 }
 
+/// Exact model maps of `scene` from `pose`, on the device (for the tracker) and on the host (for
+/// the CPU reference).
+struct ExactModel {
+    vertex: Vec<[f32; 4]>,
+    normal: Vec<[f32; 4]>,
+    vertex_map: Tensor,
+    normal_map: Tensor,
+    pose: Pose,
+}
+
+impl ExactModel {
+    fn of(scene: &Scene, pose: &Pose) -> ExactModel {
+        let (vertex, normal) = model_texels(scene, pose);
+        let (vertex_map, normal_map) = (texels_tensor(&vertex, "model vertex"), texels_tensor(&normal, "model normal"));
+        ExactModel { vertex, normal, vertex_map, normal_map, pose: *pose }
+    }
+
+    fn maps(&self) -> ModelMaps<'_> {
+        ModelMaps { vertex: &self.vertex_map, normal: &self.normal_map, intrinsics: k(), pose: self.pose }
+    }
+
+    fn host(&self) -> tref::HostModel<'_> {
+        tref::HostModel { vertex: &self.vertex, normal: &self.normal, intrinsics: k(), pose: self.pose }
+    }
+}
+
+/// The largest difference between two reductions' sums, each relative to its magnitude: J J^T's
+/// (i, j) to sqrt(a_ii a_jj), J r's i to sqrt(a_ii r^2), r^2 to itself (`want`'s magnitudes).
+fn sums_error(got: &Sums, want: &Sums) -> f64 {
+    let mut worst = (got.r2 - want.r2).abs() / want.r2;
+    for i in 0..6 {
+        for j in 0..6 {
+            worst = worst.max((got.a[i][j] - want.a[i][j]).abs() / (want.a[i][i] * want.a[j][j]).sqrt());
+        }
+        worst = worst.max((got.b[i] - want.b[i]).abs() / (want.a[i][i] * want.r2).sqrt());
+    }
+    worst
+}
+
 /// Seeded noise (up to 1 mm) and 2 % invalid pixels (0, NaN, inf, negative, out of range).
 fn noisy(depth: &[f32], seed: u64) -> Vec<f32> {
     let mut rng = SmallRng::seed_from_u64(seed);
@@ -162,10 +201,8 @@ fn gpu_reduction_equals_the_cpu_reference() {
     let scene = table_scene();
     let truth = motion().compose(&pose0());
     let depth = noisy(&depth_of(&scene, &truth), 11);
-    let (mv, mn) = model_texels(&scene, &pose0());
-    let (tv, tn) = (texels_tensor(&mv, "model vertex"), texels_tensor(&mn, "model normal"));
-    let model = ModelMaps { vertex: &tv, normal: &tn, intrinsics: k(), pose: pose0() };
-    let host = tref::HostModel { vertex: &mv, normal: &mn, intrinsics: k(), pose: pose0() };
+    let exact = ExactModel::of(&scene, &pose0());
+    let (model, host) = (exact.maps(), exact.host());
     let p = params();
     let mut tracker = Tracker::new(gpu, &k(), p).unwrap();
     tracker.set_frame(&depth).unwrap();
@@ -178,16 +215,7 @@ fn gpu_reduction_equals_the_cpu_reference() {
         println!("level {l}: {} inliers of {} candidates, {} valid; rmse {:.2e} m", want.inliers, want.candidates, want.valid, want.rmse());
         assert!(want.inliers > 50, "level {l}: {} inliers, the test proves little", want.inliers);
         assert_eq!((got.inliers, got.candidates, got.valid), (want.inliers, want.candidates, want.valid), "level {l} counts");
-        let mut worst = 0.0f64;
-        for i in 0..6 {
-            for j in 0..6 {
-                let scale = (want.a[i][i] * want.a[j][j]).sqrt();
-                worst = worst.max((got.a[i][j] - want.a[i][j]).abs() / scale);
-            }
-            let scale = (want.a[i][i] * want.r2).sqrt();
-            worst = worst.max((got.b[i] - want.b[i]).abs() / scale);
-        }
-        worst = worst.max((got.r2 - want.r2).abs() / want.r2);
+        let worst = sums_error(&got, &want);
         println!("level {l}: largest sum error {worst:.2e} (relative to its magnitude); conditioning {:.2e}", icp::conditioning(&want));
         assert!(worst < 1e-5, "level {l}: sums differ by {worst:.2e}");
     }
@@ -221,10 +249,8 @@ fn photometric_reduction_equals_the_cpu_reference() {
     let scene = table_scene();
     let truth = motion().compose(&pose0());
     let depth = noisy(&depth_of(&scene, &truth), 12);
-    let (mv, mn) = model_texels(&scene, &pose0());
-    let (tv, tn) = (texels_tensor(&mv, "model vertex"), texels_tensor(&mn, "model normal"));
-    let model = ModelMaps { vertex: &tv, normal: &tn, intrinsics: k(), pose: pose0() };
-    let host = tref::HostModel { vertex: &mv, normal: &mn, intrinsics: k(), pose: pose0() };
+    let exact = ExactModel::of(&scene, &pose0());
+    let (model, host) = (exact.maps(), exact.host());
     let p = IcpParams { photometric_weight: 0.1, ..params() };
     let mut tracker = Tracker::new(gpu, &k(), p).unwrap();
     // the reference is the frame at pose0, then the moved frame is set
@@ -246,17 +272,7 @@ fn photometric_reduction_equals_the_cpu_reference() {
         let want = tref::reduce(l, &v, &n, &host, &half, &p, Some(&images));
         let geometric = tref::reduce(l, &v, &n, &host, &half, &p, None);
         assert_eq!((got.inliers, got.candidates, got.valid), (want.inliers, want.candidates, want.valid), "level {l} counts");
-        let mut worst = 0.0f64;
-        let mut added = 0.0f64;
-        for i in 0..6 {
-            for j in 0..6 {
-                let scale = (want.a[i][i] * want.a[j][j]).sqrt();
-                worst = worst.max((got.a[i][j] - want.a[i][j]).abs() / scale);
-                added = added.max((want.a[i][j] - geometric.a[i][j]).abs() / scale);
-            }
-            let scale = (want.a[i][i] * want.r2).sqrt();
-            worst = worst.max((got.b[i] - want.b[i]).abs() / scale);
-        }
+        let (worst, added) = (sums_error(&got, &want), sums_error(&geometric, &want));
         println!("level {l}: {} inliers; largest sum error {worst:.2e}; the photometric rows change the sums by up to {added:.2e}", want.inliers);
         assert!(worst < 1e-5, "level {l}: sums differ by {worst:.2e}");
         assert!(added > 1e-2, "level {l}: the photometric rows change the sums by only {added:.2e}");
@@ -272,10 +288,8 @@ fn photometric_tracking_recovers_a_known_motion() {
     let gpu = device();
     let scene = table_scene();
     let truth = motion().compose(&pose0());
-    let (mv, mn) = model_texels(&scene, &pose0());
-    let (tv, tn) = (texels_tensor(&mv, "model vertex"), texels_tensor(&mn, "model normal"));
-    let model = ModelMaps { vertex: &tv, normal: &tn, intrinsics: k(), pose: pose0() };
-    let host = tref::HostModel { vertex: &mv, normal: &mn, intrinsics: k(), pose: pose0() };
+    let exact = ExactModel::of(&scene, &pose0());
+    let (model, host) = (exact.maps(), exact.host());
     let p = IcpParams { photometric_weight: 0.1, ..params() };
     let depth = noisy(&depth_of(&scene, &truth), 3);
     let (rgb0, rgb1) = (rgb_of(&scene, &pose0()), rgb_of(&scene, &truth));
@@ -323,10 +337,8 @@ fn icp_recovers_a_known_motion() {
     let gpu = device();
     let scene = table_scene();
     let truth = motion().compose(&pose0());
-    let (mv, mn) = model_texels(&scene, &pose0());
-    let (tv, tn) = (texels_tensor(&mv, "model vertex"), texels_tensor(&mn, "model normal"));
-    let model = ModelMaps { vertex: &tv, normal: &tn, intrinsics: k(), pose: pose0() };
-    let host = tref::HostModel { vertex: &mv, normal: &mn, intrinsics: k(), pose: pose0() };
+    let exact = ExactModel::of(&scene, &pose0());
+    let (model, host) = (exact.maps(), exact.host());
     let (r0, t0) = pose_error(&pose0(), &truth);
     println!("motion to recover: {r0:.2} degrees, {:.1} mm", t0 * 1e3);
     let unfiltered = IcpParams { filter_radius: 0, ..params() };
@@ -380,9 +392,8 @@ fn tracking_failures_are_detected() {
     // a single plane (the table top seen from straight above, nothing else in view)
     let above = look_at([TABLE_ORIGIN[0] + 0.1, TABLE_ORIGIN[1] + 0.05, 0.5], [TABLE_ORIGIN[0] + 0.1, TABLE_ORIGIN[1] + 0.05 + 1e-3, 0.0], [0.0, 1.0, 0.0]).unwrap();
     let plane = Scene { objects: vec![table_scene().objects[0].clone()], support: None };
-    let (pv, pn) = model_texels(&plane, &above);
-    let (tv, tn) = (texels_tensor(&pv, "plane vertex"), texels_tensor(&pn, "plane normal"));
-    let model = ModelMaps { vertex: &tv, normal: &tn, intrinsics: k(), pose: above };
+    let plane_model = ExactModel::of(&plane, &above);
+    let model = plane_model.maps();
     let moved = icp::apply_increment(&above, &[0.0, 0.0, 0.01, 0.005, 0.003, 0.004], above.t);
     assert!(depth_of(&plane, &moved).iter().all(|&d| d > 0.0), "the plane must fill the view");
     tracker.set_frame(&depth_of(&plane, &moved)).unwrap();
@@ -395,10 +406,7 @@ fn tracking_failures_are_detected() {
     let strict = IcpParams { max_translation: 0.01, ..p };
     let mut t2 = Tracker::new(gpu, &k(), strict).unwrap();
     t2.set_frame(&depth).unwrap();
-    let (mv, mn) = model_texels(&scene, &pose0());
-    let (tv, tn) = (texels_tensor(&mv, "model vertex"), texels_tensor(&mn, "model normal"));
-    let model = ModelMaps { vertex: &tv, normal: &tn, intrinsics: k(), pose: pose0() };
-    let r = t2.track(&model, &pose0()).unwrap();
+    let r = t2.track(&ExactModel::of(&scene, &pose0()).maps(), &pose0()).unwrap();
     println!("over the limit: {:?}", r.failure);
     match r.failure {
         Some(TrackFailure::TooFar { translation_m, .. }) => assert!((translation_m - 0.02).abs() < 0.002, "{translation_m}"),
