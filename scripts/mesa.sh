@@ -58,10 +58,28 @@ system_icd() {
     return 1
 }
 
+# Writes $1/lvp_icd.json: the unpacked package's ICD file naming the unpacked library by its
+# absolute path. Run at every call, so a folder that was moved or copied (a clone moved with its
+# target/) names its own library again.
+write_icd() {
+    local dir="$1" unpacked="$1/root"
+    local lib
+    lib="$(find "$unpacked" -name libvulkan_lvp.so | head -n 1)"
+    [ -n "$lib" ] || die "no libvulkan_lvp.so in the unpacked packages"
+    lib="$(cd "$(dirname "$lib")" && pwd -P)/libvulkan_lvp.so"
+    if [ -f "$dir/lvp_icd.json" ] && grep -q "\"library_path\": \"$lib\"" "$dir/lvp_icd.json"; then return 0; fi
+    local icd_in
+    icd_in="$(find "$unpacked" -name 'lvp_icd*.json' | head -n 1)"
+    [ -n "$icd_in" ] || die "no lvp_icd.json in the unpacked packages"
+    sed "s|\"library_path\": *\"[^\"]*\"|\"library_path\": \"$lib\"|" "$icd_in" >"$dir/lvp_icd.json.tmp"
+    grep -q "\"library_path\": \"$lib\"" "$dir/lvp_icd.json.tmp" || die "could not rewrite library_path in $icd_in"
+    mv "$dir/lvp_icd.json.tmp" "$dir/lvp_icd.json"
+}
+
 # Downloads and unpacks the backports driver into $1 (once); prints nothing.
 unpack_backports() {
     local dir="$1" apt="$1/apt" debs="$1/debs" unpacked="$1/root"
-    if [ -f "$dir/ok" ]; then return 0; fi
+    if [ -f "$dir/ok" ]; then write_icd "$dir"; return 0; fi
     command -v apt-get >/dev/null && command -v dpkg-deb >/dev/null \
         || die "needs apt-get and dpkg-deb (a Debian 12 system)"
     rm -rf "$dir"
@@ -90,14 +108,7 @@ unpack_backports() {
         25.*) ;;
         *) die "bookworm-backports has mesa-vulkan-drivers $version, not a 25.x (set MESA_BACKPORTS_VERSION)" ;;
     esac
-    local lib
-    lib="$(find "$unpacked" -name libvulkan_lvp.so | head -n 1)"
-    [ -n "$lib" ] || die "no libvulkan_lvp.so in the unpacked packages"
-    local icd_in
-    icd_in="$(find "$unpacked" -name 'lvp_icd*.json' | head -n 1)"
-    [ -n "$icd_in" ] || die "no lvp_icd.json in the unpacked packages"
-    sed "s|\"library_path\": *\"[^\"]*\"|\"library_path\": \"$lib\"|" "$icd_in" >"$dir/lvp_icd.json"
-    grep -q "\"library_path\": \"$lib\"" "$dir/lvp_icd.json" || die "could not rewrite library_path in $icd_in"
+    write_icd "$dir"
     echo "$version" >"$dir/version"
     touch "$dir/ok"
     echo "mesa.sh: Mesa $version lavapipe unpacked in $dir" >&2
