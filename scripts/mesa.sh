@@ -11,7 +11,8 @@
 # apt configuration (its own package lists and cache; `apt-get download` installs nothing, and
 # neither the system's apt state nor its driver changes), unpacks it with `dpkg-deb -x` into
 # $DRNET_MESA_DIR/<version> (default target/mesa/25) and points the Vulkan loader at a copy of the
-# package's lvp_icd.json whose library_path is the unpacked libvulkan_lvp.so. A later call reuses
+# package's lvp_icd.json whose library_path names the unpacked libvulkan_lvp.so (relative to the
+# ICD file, so the folder can be moved). A later call reuses
 # the unpacked driver. It needs a Debian 12 (bookworm) system with its Mesa's dependencies
 # installed (scripts/setup.sh installs Debian's mesa-vulkan-drivers, which brings them; its
 # libvulkan_lvp.so resolves every symbol against them, bookworm's libdrm 2.4.114 included, so the
@@ -58,15 +59,16 @@ system_icd() {
     return 1
 }
 
-# Writes $1/lvp_icd.json: the unpacked package's ICD file naming the unpacked library by its
-# absolute path. Run at every call, so a folder that was moved or copied (a clone moved with its
-# target/) names its own library again.
+# Writes $1/lvp_icd.json: the unpacked package's ICD file naming the unpacked library by a path
+# relative to the ICD file (the Vulkan loader resolves it so), so the folder still works after it
+# is moved or copied (a clone moved with its target/). Rewritten when an older copy named an
+# absolute path.
 write_icd() {
     local dir="$1" unpacked="$1/root"
     local lib
-    lib="$(find "$unpacked" -name libvulkan_lvp.so | head -n 1)"
+    lib="$(cd "$unpacked" && find . -name libvulkan_lvp.so | head -n 1)"
     [ -n "$lib" ] || die "no libvulkan_lvp.so in the unpacked packages"
-    lib="$(cd "$(dirname "$lib")" && pwd -P)/libvulkan_lvp.so"
+    lib="root/${lib#./}"
     if [ -f "$dir/lvp_icd.json" ] && grep -q "\"library_path\": \"$lib\"" "$dir/lvp_icd.json"; then return 0; fi
     local icd_in
     icd_in="$(find "$unpacked" -name 'lvp_icd*.json' | head -n 1)"

@@ -9,8 +9,9 @@
 //! it looks for that copy and adds it to the drivers the loader loads (`VK_ADD_DRIVER_FILES`),
 //! so real GPUs and the installed drivers stay visible. The adapter ranking
 //! ([`crate::gpu::adapter::list_adapters`]) puts the project's lavapipe before the installed
-//! lavapipe, after every real GPU. A copy whose library is gone (a moved clone) is not added; a
-//! copy the loader cannot load is skipped by the loader; either way the installed driver runs.
+//! lavapipe, after every real GPU. The copy's ICD file names its library relative to itself, so
+//! a moved or copied clone keeps its driver. A copy whose library is gone is not added; a copy
+//! the loader cannot load is skipped by the loader; either way the installed driver runs.
 //!
 //! Where the copy is looked for: `$DRNET_MESA_DIR/25` when `DRNET_MESA_DIR` is set (the folder
 //! `scripts/mesa.sh` unpacks into), else `mesa/25` in the build folder of the running program
@@ -61,8 +62,9 @@ fn driver_in(dir: &Path) -> Option<ProjectDriver> {
     }
     let version = std::fs::read_to_string(dir.join("version")).ok()?.trim().to_string();
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&icd).ok()?).ok()?;
-    let lib = json.get("ICD")?.get("library_path")?.as_str()?;
-    if version.is_empty() || !Path::new(lib).is_file() {
+    // a relative path is relative to the ICD file, as the Vulkan loader reads it
+    let lib = dir.join(json.get("ICD")?.get("library_path")?.as_str()?);
+    if version.is_empty() || !lib.is_file() {
         return None;
     }
     Some(ProjectDriver { dir: dir.to_path_buf(), icd, version })
@@ -200,7 +202,7 @@ mod tests {
         std::fs::write(&exe, b"").unwrap();
         // nothing unpacked
         assert!(matches!(decide(env(&[]), Some(&exe)), DriverSetup::Installed(_)));
-        // unpacked, but its library gone (a moved clone)
+        // unpacked, but its library gone (an absolute path from a copy that moved)
         fake_driver(&root.join("target/mesa/25"), false);
         assert!(matches!(decide(env(&[]), Some(&exe)), DriverSetup::Installed(_)));
         // unpacked whole, but without its marker (an interrupted unpack)
@@ -214,6 +216,28 @@ mod tests {
         for v in LOADER_VARS {
             assert!(matches!(decide(env(&[(v, "/some/icd.json".into())]), Some(&exe)), DriverSetup::Installed(_)), "{v}");
         }
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_copy_naming_its_library_relative_to_itself_survives_a_move() {
+        let root = tmp("moved");
+        let dir = root.join("a/target/mesa/25");
+        fake_driver(&dir, true);
+        // as scripts/mesa.sh writes it: the library relative to the ICD file
+        let icd = "{\"ICD\": {\"api_version\": \"1.4.305\", \"library_path\": \"libvulkan_lvp.so\"}, \"file_format_version\": \"1.0.0\"}";
+        std::fs::write(dir.join("lvp_icd.json"), icd).unwrap();
+        std::fs::rename(root.join("a"), root.join("b")).unwrap();
+        let exe = root.join("b/target/release/drnet-wgpu");
+        std::fs::create_dir_all(exe.parent().unwrap()).unwrap();
+        std::fs::write(&exe, b"").unwrap();
+        match decide(env(&[]), Some(&exe)) {
+            DriverSetup::Project(d) => assert!(d.icd.starts_with(root.join("b").canonicalize().unwrap()), "{}", d.icd.display()),
+            s => panic!("{s:?}"),
+        }
+        // and without its library it is not used
+        std::fs::remove_file(root.join("b/target/mesa/25/libvulkan_lvp.so")).unwrap();
+        assert!(matches!(decide(env(&[]), Some(&exe)), DriverSetup::Installed(_)));
         let _ = std::fs::remove_dir_all(&root);
     }
 
