@@ -37,13 +37,16 @@ KERNEL_TESTS=(conv cost_conv cost_volume deconv3d elementwise image median pool 
               winograd device drivers backends gpu_io model default_weights fusion_gpu fusion_stereo fusion_tracking)
 # With --kernels (CI) some tests are left out where they only repeat the default driver's
 # check at a high price: on every driver but the default, F(4) everywhere on the shipped
-# weights (an opt-in policy) and the automatic scale's choice (host logic over the default
-# network's kernels, which default_weights_gpu_graph_equals_cpu_graph checks on each driver;
-# 93 s on SwiftShader), and on Debian's Mesa 22 the 3D Winograd shape tests, whose kernels
-# Mesa 22 compiles in about 270 s (Mesa 25: 5 s); the network's tests still run its default
-# 3D tiles there.
-SKIP_SECONDARY=(default_weights_with_f4_everywhere_stay_within_the_bound auto_scale_in_infer)
-SKIP_SYSTEM=(f2x2x2_f2x4x4_and_f4x4x4_odd_channels_bias_and_tiny_volumes f2x2x2_f2x4x4_and_f4x4x4_the_cost_filter_shapes)
+# weights (an opt-in policy), the automatic scale's choice and the scaled network (host logic
+# and the resize kernel, which tests/image.rs checks on each driver, around the network's
+# kernels, which default_weights_gpu_graph_equals_cpu_graph checks on each driver; 93 s for the
+# first on SwiftShader; the second builds six engines at three new sizes, 288 s alone on Mesa 22
+# with a cold shader cache); and on Debian's
+# Mesa 22 the 3D Winograd shape and slab tests, whose kernels Mesa 22 compiles in about 270 s
+# and 127 s (Mesa 25: 5 s and 10 s); the network's tests still run its default 3D tiles there.
+SKIP_SECONDARY=(default_weights_with_f4_everywhere_stay_within_the_bound auto_scale_in_infer scale_in_infer)
+SKIP_SYSTEM=(f2x2x2_f2x4x4_and_f4x4x4_odd_channels_bias_and_tiny_volumes f2x2x2_f2x4x4_and_f4x4x4_the_cost_filter_shapes
+             slabs_of_one_block_cover_a_volume)
 kernels=0
 selection=(--no-fail-fast)
 if [ "${1:-}" = --kernels ]; then
