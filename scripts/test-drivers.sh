@@ -43,7 +43,7 @@ KERNEL_TESTS=(conv cost_conv cost_volume deconv3d elementwise image median pool 
 # first on SwiftShader; the second builds six engines at three new sizes, 288 s alone on Mesa 22
 # with a cold shader cache); and on Debian's
 # Mesa 22 the 3D Winograd shape and slab tests, whose kernels Mesa 22 compiles in about 270 s
-# and 127 s (Mesa 25: 5 s and 10 s); the network's tests still run its default 3D tiles there.
+# and 127 s (Mesa 25: the whole winograd test under 10 s); the network's tests still run its default 3D tiles there.
 SKIP_SECONDARY=(default_weights_with_f4_everywhere_stay_within_the_bound auto_scale_in_infer scale_in_infer)
 SKIP_SYSTEM=(f2x2x2_f2x4x4_and_f4x4x4_odd_channels_bias_and_tiny_volumes f2x2x2_f2x4x4_and_f4x4x4_the_cost_filter_shapes
              slabs_of_one_block_cover_a_volume)
