@@ -382,7 +382,9 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
                 occlusion_mask: c.mask.then_some(0.5),
                 occlusion_weight: c.occlusion_weight,
                 angle_weight: c.angle_weight,
-                confidence_mask: c.confidence.then_some(a.confidence_mask),
+                // the left-right check is a confidence mask (below): its pixels are fused as the
+                // check says and tracked as every other pixel
+                confidence_mask: (c.confidence || c.lr).then_some(if c.confidence { a.confidence_mask } else { 0.5 }),
                 confidence_weight: c.confidence,
             };
             let mut params = ReconstructionParams { constant_velocity: a.constant_velocity, ..ReconstructionParams::new(tsdf, depth) };
@@ -397,17 +399,19 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
             for (i, f) in frames.iter().enumerate() {
                 let pose = (!tracked || i == 0).then_some(f.pose);
                 let occlusion = depth.uses_occlusion().then_some(f.occlusion.as_slice());
-                let confidence = depth.uses_confidence().then_some(f.confidence.as_slice());
-                // the left-right check: the pixels whose views disagree are not fused
-                let checked = |d: &[f32]| -> Vec<f32> {
-                    let off = drnet_wgpu::metrics::lr_discrepancy(d, &f.d3_right, k.width as usize);
-                    d.iter().zip(&off).map(|(&x, &e)| if e <= a.lr_check { x } else { 0.0 }).collect()
-                };
-                let refined = if c.lr { checked(&f.refined) } else { f.refined.clone() };
+                // the left-right check: the pixels whose views disagree get confidence 0, under
+                // the mask's threshold, so they are not fused (the others keep the network's
+                // confidence with --confidence, 1 without)
+                let checked: Option<Vec<f32>> = c.lr.then(|| {
+                    let off = drnet_wgpu::metrics::lr_discrepancy(&f.refined, &f.d3_right, k.width as usize);
+                    off.iter().enumerate().map(|(i, &e)| if e <= a.lr_check { if c.confidence { f.confidence[i] } else { 1.0 } } else { 0.0 }).collect()
+                });
+                let confidence = checked.as_deref().or(depth.uses_confidence().then_some(f.confidence.as_slice()));
+                let refined = &f.refined;
                 let net = |disparity| NetworkMaps { disparity, occlusion, confidence };
                 match c.source {
                     Source::GtDepth => rec.add_depth_frame(&f.gt_depth, Some(&f.rgb), f.timestamp, pose)?,
-                    Source::Refined => rec.add_disparity_frame(net(&refined), Some(&f.rgb), f.timestamp, pose)?,
+                    Source::Refined => rec.add_disparity_frame(net(refined), Some(&f.rgb), f.timestamp, pose)?,
                     Source::D3 => rec.add_disparity_frame(NetworkMaps { disparity: &f.d3, ..Default::default() }, Some(&f.rgb), f.timestamp, pose)?,
                     Source::Sgbm => rec.add_disparity_frame(NetworkMaps { disparity: f.sgbm.as_deref().unwrap_or_default(), ..Default::default() }, Some(&f.rgb), f.timestamp, pose)?,
                 };

@@ -1,7 +1,8 @@
 // Depth and fusion weights from a stereo network's output (src/fusion/stereo.rs), on the device:
 // `depth` turns the left disparity into depth z = fx B / (d + doffs), 0 where the pixel is not
 // fused (disparity not finite, <= 0 or over the maximum, depth out of range, occluded, not
-// confident);
+// confident), and the tracker's depth: the same before the occlusion and confidence masks (the
+// tracker aligns every depth in range; its gates reject the outliers);
 // `weight` gives each fused pixel its update weight, the product of the switched-on terms:
 // 1 - occlusion probability, the network's confidence, and the cosine between the depth map's normal (a normal map made
 // from it, the tracker's: KinectFusion's normals of the bilateral-filtered depth) and the ray;
@@ -20,6 +21,7 @@
 @group(0) @binding(7) var<storage, read_write> color_out: array<u32>;
 @group(0) @binding(8) var normals: texture_3d<f32>;
 @group(0) @binding(9) var<storage, read> confidence: array<f32>;
+@group(0) @binding(10) var<storage, read_write> track_out: array<f32>;
 
 fn finite(x: f32) -> bool {
     return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
@@ -43,6 +45,7 @@ fn depth(@builtin(global_invocation_id) gid: vec3<u32>) {
             z = 0.0;
         }
     }
+    track_out[i] = z;
     if (has(F_OCCLUSION_MASK)) {
         let o = occlusion[i];
         if (!(finite(o) && o <= p.stereo.w)) {

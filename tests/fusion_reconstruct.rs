@@ -216,3 +216,44 @@ fn the_model_maps_at_the_frame_s_and_at_half_its_resolution_both_track() {
     let params = ReconstructionParams { model_level: 3, ..room_video_params() };
     assert!(Reconstruction::new(gpu, &k, params).is_err(), "a level past the pyramid");
 }
+
+/// A stereo video is tracked on its depth before the occlusion mask, and fused with the mask:
+/// exact disparities of the room with an occlusion map that masks a seeded 90 % of the left
+/// 60 % of every frame (probability 0.9 there, 0.1 elsewhere). The tracker's finest level holds a
+/// depth wherever the unmasked depth has one (its filter keeps every valid pixel valid), more
+/// than twice the pixels fused; the fused pixels are the masked rule's; the frames are tracked.
+/// Bound on the pose: the depth video's 3 mm (above), with margin for a model made of under half
+/// of each view: 5 mm.
+#[test]
+fn a_stereo_video_is_tracked_on_its_depth_before_the_masks() {
+    use rand::{rngs::SmallRng, Rng, SeedableRng};
+    let k = default_intrinsics(96, 72);
+    let (w, h) = (k.width as usize, k.height as usize);
+    let baseline = 0.1;
+    let depth = DepthParams { occlusion_weight: false, ..DepthParams::new(baseline, 0.1, 8.0, 90.0) };
+    let mut rec = Reconstruction::new(device(), &k, ReconstructionParams::new(tsdf(0.02), depth)).unwrap();
+    let mut rng = SmallRng::seed_from_u64(37);
+    let poses = room_video_poses();
+    for (i, sp) in poses.iter().take(3).enumerate() {
+        let frame = room_scene().render_stereo(&k, baseline, &sp.pose, &StereoRender::default(), i as u64);
+        let occlusion: Vec<f32> = (0..w * h).map(|p| if p % w < w * 6 / 10 && rng.gen_bool(0.9) { 0.9 } else { 0.1 }).collect();
+        let maps = drnet_wgpu::fusion::stereo::NetworkMaps { disparity: &frame.disparity.data, occlusion: Some(&occlusion), confidence: None };
+        let out = rec.add_disparity_frame(maps, Some(&frame.left.color.data), sp.timestamp, (i == 0).then_some(sp.pose)).unwrap();
+        let fused_depth = rec.stereo().read_f32(&rec.stereo().depth).unwrap();
+        let want_fused = sref::depth(&frame.disparity.data, Some(&occlusion), None, &k, &depth);
+        assert!(fused_depth.iter().zip(&want_fused).all(|(a, b)| (*a > 0.0) == (*b > 0.0)), "frame {i}: the fused pixels are the masked rule's");
+        let fused = want_fused.iter().filter(|&&z| z > 0.0).count();
+        let unmasked = sref::depth(&frame.disparity.data, None, None, &k, &DepthParams { occlusion_mask: None, ..depth }).iter().filter(|&&z| z > 0.0).count();
+        if i == 0 {
+            continue;
+        }
+        let report = out.tracking.expect("tracked");
+        assert!(report.tracked(), "frame {i}: {:?}", report.failure);
+        let tracked_pixels = rec.tracker().read_level(0).unwrap().0.iter().filter(|&&z| z > 0.0).count();
+        let (dt, dr) = pose_distance(&out.pose.unwrap(), &sp.pose);
+        println!("frame {i}: {fused} pixels fused, {unmasked} in range, {tracked_pixels} in the tracker's finest level; {} valid, {} inliers; pose error {:.2} mm, {dr:.3} degrees", report.valid, report.inliers, dt * 1e3);
+        assert_eq!(tracked_pixels, unmasked, "frame {i}: the tracker holds the depth before the mask");
+        assert!(tracked_pixels > 2 * fused, "frame {i}: {tracked_pixels} tracked against {fused} fused");
+        assert!(dt < 5e-3 && dr < 0.5, "frame {i}: {dt} m, {dr} degrees");
+    }
+}

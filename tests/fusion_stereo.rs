@@ -68,7 +68,7 @@ fn params(mask: bool, occ_w: bool, angle_w: bool) -> DepthParams {
 
 /// Every combination of the five switches (occlusion mask and weight, view-angle weight,
 /// confidence mask and weight), GPU against the reference: every output written (poisoned
-/// first), the fused set identical, depth to 2 ulp (one division, which Vulkan allows 2.5 ulp),
+/// first), the fused set identical, the tracker's depth the depth before the masks, depth to 2 ulp (one division, which Vulkan allows 2.5 ulp),
 /// weights to 1e-5 (a product of the terms, a cosine whose square root and division are each
 /// within a few ulp). The view-angle weight's normals are the tracker's normal map of the depth
 /// (read back for the reference).
@@ -88,8 +88,21 @@ fn depth_and_weight_kernels_match_the_reference() {
         sd.run_weight(&p, Some(tracker.normal_map())).unwrap();
         let got_d = sd.read_f32(&sd.depth).unwrap();
         let got_w = sd.read_f32(&sd.weight).unwrap();
+        let got_t = sd.read_f32(&sd.track_depth).unwrap();
         let normals = tracker.read_level(0).unwrap().2;
         let want_d = sref::depth(&disp, Some(&occ), Some(&conf), &k, &p);
+        // the tracker's depth: the same rule with the masks off
+        let want_t = sref::depth(&disp, None, None, &k, &DepthParams { occlusion_mask: None, confidence_mask: None, ..p });
+        let mut masked_tracked = 0;
+        for i in 0..disp.len() {
+            assert!(got_t[i].is_finite(), "combo {combo} pixel {i}: tracking depth not written");
+            assert_eq!(got_t[i] > 0.0, want_t[i] > 0.0, "combo {combo} pixel {i}: tracking depth {} vs {}", got_t[i], want_t[i]);
+            assert!(want_t[i] == 0.0 || (got_t[i] - want_t[i]).abs() / want_t[i] <= 2.5e-7, "combo {combo} pixel {i}: tracking depth {} vs {}", got_t[i], want_t[i]);
+            assert!(want_d[i] == 0.0 || got_t[i] == got_d[i], "combo {combo} pixel {i}: a fused pixel's tracking depth is its depth");
+            masked_tracked += (want_d[i] == 0.0 && want_t[i] > 0.0) as usize;
+        }
+        let masks = p.occlusion_mask.is_some() || p.confidence_mask.is_some();
+        assert_eq!(masked_tracked > 0, masks, "combo {combo}: {masked_tracked} pixels masked from fusion but tracked");
         let want_w = sref::weight(&want_d, Some(&normals), Some(&occ), Some(&conf), &k, &p);
         let (mut ed, mut ew, mut fused, mut weighted_below_1) = (0.0f32, 0.0f32, 0, 0);
         for i in 0..disp.len() {

@@ -459,7 +459,9 @@ impl Reconstruction {
     fn stereo_weights(&mut self) -> Result<()> {
         if self.params.depth.angle_weight {
             self.tracker.set_frame_device(&self.stereo.depth)?;
-            self.pyramid_ready = true;
+            // the tracker's depth is this one where no mask is on
+            let d = &self.params.depth;
+            self.pyramid_ready = d.occlusion_mask.is_none() && d.confidence_mask.is_none();
             self.stereo.run_weight(&self.params.depth, Some(self.tracker.normal_map()))?;
         } else {
             self.stereo.run_weight(&self.params.depth, None)?;
@@ -480,6 +482,8 @@ impl Reconstruction {
         }
         let index = self.frames.len();
         let pyramid_ready = std::mem::take(&mut self.pyramid_ready);
+        // a stereo frame is tracked on its depth before the masks
+        let stereo = matches!(depth, Depth::Own { weight: true, .. });
         let frame = match depth {
             Depth::Own { color, weight } => DeviceFrame {
                 depth: &self.stereo.depth,
@@ -499,7 +503,7 @@ impl Reconstruction {
                     _ => last,
                 };
                 if !pyramid_ready {
-                    self.tracker.set_frame_device(frame.depth)?;
+                    self.tracker.set_frame_device(if stereo { &self.stereo.track_depth } else { frame.depth })?;
                 }
                 let report = self.tracker.track(&ModelMaps::from_view(&self.view, &last), &initial)?;
                 ms.tracking = t.elapsed().as_secs_f64() * 1e3;

@@ -104,8 +104,11 @@ pub struct StereoDepth {
     pub occlusion: wgpu::Buffer,
     /// f32 confidence of the disparity, `width * height` ([`crate::engine::Output::confidence`]).
     pub confidence: wgpu::Buffer,
-    /// f32 depth (metres, 0: not fused), for [`DeviceFrame::depth`] and the tracker.
+    /// f32 depth (metres, 0: not fused), for [`DeviceFrame::depth`].
     pub depth: wgpu::Buffer,
+    /// f32 depth before the occlusion and confidence masks (0 only where out of range), which
+    /// the tracker aligns: the masks keep pixels out of the model, not out of the alignment.
+    pub track_depth: wgpu::Buffer,
     /// f32 update weight (0: not fused).
     pub weight: wgpu::Buffer,
     /// RGBA8 colour of the left image.
@@ -126,6 +129,7 @@ impl StereoDepth {
             occlusion: storage("stereo occlusion"),
             confidence: storage("stereo confidence"),
             depth: storage("stereo depth"),
+            track_depth: storage("stereo tracking depth"),
             weight: storage("stereo weight"),
             color: storage("stereo colour"),
             params: ParamsBuffer::uniform(&gpu, "stereo depth params"),
@@ -140,7 +144,7 @@ impl StereoDepth {
 
     /// Device memory of the buffers.
     pub fn bytes(&self) -> u64 {
-        6 * 4 * self.k.width as u64 * self.k.height as u64
+        7 * 4 * self.k.width as u64 * self.k.height as u64
     }
 
     /// Writes a host answer of the network into the input buffers.
@@ -197,6 +201,7 @@ impl StereoDepth {
             ("occlusion", self.occlusion.as_entire_binding()),
             ("confidence", self.confidence.as_entire_binding()),
             ("depth_out", self.depth.as_entire_binding()),
+            ("track_out", self.track_depth.as_entire_binding()),
         ])?;
         let depth = Dispatch { pipeline, bind_group, workgroups: wg };
         let pack = match left {
@@ -270,7 +275,7 @@ impl StereoDepth {
     pub fn poison(&self) {
         let n = (self.k.width * self.k.height) as usize;
         let nan = vec![f32::NAN; n];
-        for b in [&self.depth, &self.weight, &self.color] {
+        for b in [&self.depth, &self.track_depth, &self.weight, &self.color] {
             self.gpu.queue.write_buffer(b, 0, bytemuck::cast_slice(&nan));
         }
     }
