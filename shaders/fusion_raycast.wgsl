@@ -233,21 +233,28 @@ fn sample(q: vec3<f32>) -> Sample {
     return sample_lattice(lattice(q));
 }
 
-// RGB at texel t (w = 1 where it was observed, 0 where not or for no texel).
-fn corner_color(t: vec3<u32>) -> vec4<f32> {
+// RGB at texel t (0 for no texel).
+fn corner_color(t: vec3<u32>) -> vec3<f32> {
     if (t.x == NONE) {
-        return vec4<f32>(0.0);
+        return vec3<f32>(0.0);
     }
-    let observed = bitcast<u32>(textureLoad(tsdf, t).x) != 0u;
-    return vec4<f32>(unpack4x8unorm(textureLoad(color, t).x).xyz, select(0.0, 1.0, observed));
+    return unpack4x8unorm(textureLoad(color, t).x).xyz;
 }
 
 fn lerp3(a: vec3<f32>, b: vec3<f32>, t: f32) -> vec3<f32> {
     return vec3<f32>(lerp(a.x, b.x, t), lerp(a.y, b.y, t), lerp(a.z, b.z, t));
 }
 
-// The trilinear colour at q (the same rule), or NaN.
+// Whether the 8 corners of the cell of the point gradient_normal was last given are observed
+// (it loads their tsdf; sample_color at the same point reads this instead).
+var<private> hit_cell_observed: bool;
+
+// The trilinear colour at q (the same rule), or NaN; q is the point gradient_normal was last
+// given.
 fn sample_color(q: vec3<f32>) -> vec3<f32> {
+    if (!hit_cell_observed) {
+        return vec3<f32>(nan());
+    }
     let s = lattice(q);
     let g0f = floor(s);
     let f = s - g0f;
@@ -263,35 +270,102 @@ fn sample_color(q: vec3<f32>) -> vec3<f32> {
     let c5 = corner_color(tile_at(c.t101, c.z1 + c.x1, c.y0));
     let c6 = corner_color(tile_at(c.t011, c.z1 + c.x0, c.y1));
     let c7 = corner_color(tile_at(c.t111, c.z1 + c.x1, c.y1));
-    let w_min = min(min(min(c0.w, c1.w), min(c2.w, c3.w)), min(min(c4.w, c5.w), min(c6.w, c7.w)));
-    if (!(w_min > 0.0)) {
-        return vec3<f32>(nan());
-    }
-    let c00 = lerp3(c0.xyz, c1.xyz, f.x);
-    let c10 = lerp3(c2.xyz, c3.xyz, f.x);
-    let c01 = lerp3(c4.xyz, c5.xyz, f.x);
-    let c11 = lerp3(c6.xyz, c7.xyz, f.x);
+    let c00 = lerp3(c0, c1, f.x);
+    let c10 = lerp3(c2, c3, f.x);
+    let c01 = lerp3(c4, c5, f.x);
+    let c11 = lerp3(c6, c7, f.x);
     return lerp3(lerp3(c00, c10, f.y), lerp3(c01, c11, f.y), f.z);
 }
 
-// normalize(F(q + v e_a) - F(q - v e_a)) over the axes, or NaN when a sample is unknown or the
-// gradient is 0.
+// The 8 corners of a cell, (W > 0 as 1 or 0, tsdf) each, in the order i + 2 j + 4 k.
+struct Corners {
+    c0: vec2<f32>,
+    c1: vec2<f32>,
+    c2: vec2<f32>,
+    c3: vec2<f32>,
+    c4: vec2<f32>,
+    c5: vec2<f32>,
+    c6: vec2<f32>,
+    c7: vec2<f32>,
+}
+
+// The corners of the cell at voxel g whose bit is set in `keep` (a constant at every call, so
+// the others' loads are not compiled); the others are 0.
+fn load_corners(g: vec3<i32>, keep: u32) -> Corners {
+    refresh(g >> vec3<u32>(3u));
+    refresh_cell(g);
+    let c = cell(g);
+    var r = Corners(vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0));
+    if ((keep & 1u) != 0u) { r.c0 = corner_value(tile_at(c.t000, c.z0 + c.x0, c.y0)); }
+    if ((keep & 2u) != 0u) { r.c1 = corner_value(tile_at(c.t100, c.z0 + c.x1, c.y0)); }
+    if ((keep & 4u) != 0u) { r.c2 = corner_value(tile_at(c.t010, c.z0 + c.x0, c.y1)); }
+    if ((keep & 8u) != 0u) { r.c3 = corner_value(tile_at(c.t110, c.z0 + c.x1, c.y1)); }
+    if ((keep & 16u) != 0u) { r.c4 = corner_value(tile_at(c.t001, c.z1 + c.x0, c.y0)); }
+    if ((keep & 32u) != 0u) { r.c5 = corner_value(tile_at(c.t101, c.z1 + c.x1, c.y0)); }
+    if ((keep & 64u) != 0u) { r.c6 = corner_value(tile_at(c.t011, c.z1 + c.x0, c.y1)); }
+    if ((keep & 128u) != 0u) { r.c7 = corner_value(tile_at(c.t111, c.z1 + c.x1, c.y1)); }
+    return r;
+}
+
+// The trilinear value of a cell's corners at fractions f (sample_lattice's order), and whether
+// all 8 are observed (.x: 1 or 0).
+fn trilerp(c: Corners, f: vec3<f32>) -> vec2<f32> {
+    let w = min(min(min(c.c0.x, c.c1.x), min(c.c2.x, c.c3.x)), min(min(c.c4.x, c.c5.x), min(c.c6.x, c.c7.x)));
+    let c00 = lerp(c.c0.y, c.c1.y, f.x);
+    let c10 = lerp(c.c2.y, c.c3.y, f.x);
+    let c01 = lerp(c.c4.y, c.c5.y, f.x);
+    let c11 = lerp(c.c6.y, c.c7.y, f.x);
+    return vec2<f32>(w, lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z));
+}
+
+// The reference's gradient_normal: with g0 = floor(q / v) and f = q / v - g0, per axis
+// F(g0 + e_a, f) - F(g0 - e_a, f), the trilinear tsdf of the cells next to q's along the axis
+// at q's fractions; normalised, or NaN when a cell has an unobserved corner or the gradient is
+// 0. The six cells have 32 distinct corners: the two along x are loaded whole (they hold q's
+// own cell's 8 corners), the four along y and z only their 4 outer corners each.
 fn gradient_normal(q: vec3<f32>) -> vec3<f32> {
-    let v = p.vol.x;
-    var g = vec3<f32>(0.0);
-    var known = true;
-    // one copy of the sample for the six (a loop, not unrolled: code size matters on CPU drivers)
-    for (var i = 0u; i < 6u; i++) {
-        let a = i >> 1u;
-        let e = select(vec3<f32>(0.0), vec3<f32>(v), vec3<u32>(a) == vec3<u32>(0u, 1u, 2u));
-        let sm = sample(select(q + e, q - e, (i & 1u) == 1u));
-        known = known && sm.ok;
-        let sign = select(1.0, -1.0, (i & 1u) == 1u);
-        g += select(vec3<f32>(0.0), vec3<f32>(sign * sm.f), vec3<u32>(a) == vec3<u32>(0u, 1u, 2u));
-    }
-    if (!known) {
+    let s = lattice(q);
+    let g0f = floor(s);
+    let f = s - g0f;
+    let g0 = vec3<i32>(g0f);
+    let ex = vec3<i32>(1, 0, 0);
+    let ey = vec3<i32>(0, 1, 0);
+    let ez = vec3<i32>(0, 0, 1);
+    let xm = load_corners(g0 - ex, 0xffu);
+    let xp = load_corners(g0 + ex, 0xffu);
+    // q's cell: corner (i, j, k) is xm's (1, j, k) for i = 0 and xp's (0, j, k) for i = 1
+    var ym = load_corners(g0 - ey, 0x33u);
+    ym.c2 = xm.c1;
+    ym.c3 = xp.c0;
+    ym.c6 = xm.c5;
+    ym.c7 = xp.c4;
+    var yp = load_corners(g0 + ey, 0xccu);
+    yp.c0 = xm.c3;
+    yp.c1 = xp.c2;
+    yp.c4 = xm.c7;
+    yp.c5 = xp.c6;
+    var zm = load_corners(g0 - ez, 0x0fu);
+    zm.c4 = xm.c1;
+    zm.c5 = xp.c0;
+    zm.c6 = xm.c3;
+    zm.c7 = xp.c2;
+    var zp = load_corners(g0 + ez, 0xf0u);
+    zp.c0 = xm.c5;
+    zp.c1 = xp.c4;
+    zp.c2 = xm.c7;
+    zp.c3 = xp.c6;
+    let fxp = trilerp(xp, f);
+    let fxm = trilerp(xm, f);
+    let fyp = trilerp(yp, f);
+    let fym = trilerp(ym, f);
+    let fzp = trilerp(zp, f);
+    let fzm = trilerp(zm, f);
+    hit_cell_observed = min(min(min(xm.c1.x, xm.c3.x), min(xm.c5.x, xm.c7.x)), min(min(xp.c0.x, xp.c2.x), min(xp.c4.x, xp.c6.x))) > 0.0;
+    let known = min(min(min(fxp.x, fxm.x), min(fyp.x, fym.x)), min(fzp.x, fzm.x));
+    if (!(known > 0.0)) {
         return vec3<f32>(nan());
     }
+    let g = vec3<f32>(fxp.y - fxm.y, fyp.y - fym.y, fzp.y - fzm.y);
     let n = sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
     if (!(n > 0.0 && finite(n))) {
         return vec3<f32>(nan());

@@ -61,17 +61,21 @@ pub fn sample_color(volume: &HostVolume, p: [f32; 3]) -> Option<[f32; 3]> {
     Some([0, 1, 2].map(|ch| trilerp(c.map(|c| c.color[ch]), f)))
 }
 
-/// The tsdf gradient at `p` by central differences: per axis `F(p + v e) - F(p - v e)`
-/// (unscaled), normalised; `None` unless all 6 samples are known and the gradient is not 0.
-/// It points towards positive tsdf (free space).
+/// The tsdf gradient at `p` by central differences one voxel either side: with `p`'s cell `g0`
+/// and fractions `f` ([`sample`]'s), per axis `F(g0 + e, f) - F(g0 - e, f)`, the trilinear tsdf
+/// of the neighbouring cells along the axis at `p`'s fractions (`F(p + v e) - F(p - v e)` up to
+/// the rounding of `p +- v`), unscaled, normalised; `None` unless the 6 cells' corners are all
+/// observed and the gradient is not 0. It points towards positive tsdf (free space). The six
+/// cells share corners (32 distinct), which the GPU kernel loads once each.
 pub fn gradient_normal(volume: &HostVolume, p: [f32; 3]) -> Option<[f32; 3]> {
-    let v = volume.voxel_size();
+    let (g0, f) = cell_of(p, volume.voxel_size());
     let mut g = [0.0f32; 3];
     for (a, ga) in g.iter_mut().enumerate() {
-        let (mut hi, mut lo) = (p, p);
-        hi[a] += v;
-        lo[a] -= v;
-        *ga = sample(volume, hi)? - sample(volume, lo)?;
+        let (mut hi, mut lo) = (g0, g0);
+        hi[a] += 1;
+        lo[a] -= 1;
+        let cell = |g| corners(volume, g).map(|c| trilerp(c.map(|c| c.tsdf), f));
+        *ga = cell(hi)? - cell(lo)?;
     }
     normalize(g)
 }
