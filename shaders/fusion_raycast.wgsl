@@ -113,7 +113,12 @@ fn refresh_cell(g0: vec3<i32>) {
         return;
     }
     let l = g0 & vec3<i32>(7);
-    let e = select(0u, 1u, l.x == 7) | select(0u, 2u, l.y == 7) | select(0u, 4u, l.z == 7);
+    look_up_neighbours(select(0u, 1u, l.x == 7) | select(0u, 2u, l.y == 7) | select(0u, 4u, l.z == 7));
+}
+
+// The neighbours cached + d of `cached` for the non-empty subsets d of the axes in e (bits x, y,
+// z), looked up if not yet.
+fn look_up_neighbours(e: u32) {
     // the non-empty subsets of e as a bit set, 8 bits for each e: 0, {1}, {2}, {1 2 3}, {4},
     // {1 4 5}, {2 4 6}, {1 .. 7}
     let subsets = (select(0x0e040200u, 0xfe543210u, e >= 4u) >> (8u * (e & 3u))) & 0xffu;
@@ -289,24 +294,6 @@ struct Corners {
     c7: vec2<f32>,
 }
 
-// The corners of the cell at voxel g whose bit is set in `keep` (a constant at every call, so
-// the others' loads are not compiled); the others are 0.
-fn load_corners(g: vec3<i32>, keep: u32) -> Corners {
-    refresh(g >> vec3<u32>(3u));
-    refresh_cell(g);
-    let c = cell(g);
-    var r = Corners(vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0));
-    if ((keep & 1u) != 0u) { r.c0 = corner_value(tile_at(c.t000, c.z0 + c.x0, c.y0)); }
-    if ((keep & 2u) != 0u) { r.c1 = corner_value(tile_at(c.t100, c.z0 + c.x1, c.y0)); }
-    if ((keep & 4u) != 0u) { r.c2 = corner_value(tile_at(c.t010, c.z0 + c.x0, c.y1)); }
-    if ((keep & 8u) != 0u) { r.c3 = corner_value(tile_at(c.t110, c.z0 + c.x1, c.y1)); }
-    if ((keep & 16u) != 0u) { r.c4 = corner_value(tile_at(c.t001, c.z1 + c.x0, c.y0)); }
-    if ((keep & 32u) != 0u) { r.c5 = corner_value(tile_at(c.t101, c.z1 + c.x1, c.y0)); }
-    if ((keep & 64u) != 0u) { r.c6 = corner_value(tile_at(c.t011, c.z1 + c.x0, c.y1)); }
-    if ((keep & 128u) != 0u) { r.c7 = corner_value(tile_at(c.t111, c.z1 + c.x1, c.y1)); }
-    return r;
-}
-
 // The trilinear value of a cell's corners at fractions f (sample_lattice's order), and whether
 // all 8 are observed (.x: 1 or 0).
 fn trilerp(c: Corners, f: vec3<f32>) -> vec2<f32> {
@@ -318,49 +305,61 @@ fn trilerp(c: Corners, f: vec3<f32>) -> vec2<f32> {
     return vec2<f32>(w, lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z));
 }
 
+// (W > 0 as 1 or 0, tsdf) of voxel g, whose block is cached + d for d in {0, 1}^3 with that
+// neighbour looked up (look_up_neighbours).
+fn voxel_value(g: vec3<i32>) -> vec2<f32> {
+    let d = vec3<u32>((g >> vec3<u32>(3u)) - cached);
+    let ex = d.x != 0u;
+    let ey = d.y != 0u;
+    let t = select(select(select(s000, s100, ex), select(s010, s110, ex), ey), select(select(s001, s101, ex), select(s011, s111, ex), ey), d.z != 0u);
+    let l = vec3<u32>(g & vec3<i32>(7));
+    return corner_value(tile_at(t, l.x + 8u * l.z, l.y));
+}
+
 // The reference's gradient_normal: with g0 = floor(q / v) and f = q / v - g0, per axis
 // F(g0 + e_a, f) - F(g0 - e_a, f), the trilinear tsdf of the cells next to q's along the axis
 // at q's fractions; normalised, or NaN when a cell has an unobserved corner or the gradient is
-// 0. The six cells have 32 distinct corners: the two along x are loaded whole (they hold q's
-// own cell's 8 corners), the four along y and z only their 4 outer corners each.
+// 0. The six cells have 32 distinct corners, within g0 - 1 .. g0 + 2 along each axis: at most
+// 2 x 2 x 2 blocks from the one of g0 - 1, looked up once each, then each corner loaded once.
 fn gradient_normal(q: vec3<f32>) -> vec3<f32> {
     let s = lattice(q);
     let g0f = floor(s);
     let f = s - g0f;
     let g0 = vec3<i32>(g0f);
-    let ex = vec3<i32>(1, 0, 0);
-    let ey = vec3<i32>(0, 1, 0);
-    let ez = vec3<i32>(0, 0, 1);
-    let xm = load_corners(g0 - ex, 0xffu);
-    let xp = load_corners(g0 + ex, 0xffu);
-    // q's cell: corner (i, j, k) is xm's (1, j, k) for i = 0 and xp's (0, j, k) for i = 1
-    var ym = load_corners(g0 - ey, 0x33u);
-    ym.c2 = xm.c1;
-    ym.c3 = xp.c0;
-    ym.c6 = xm.c5;
-    ym.c7 = xp.c4;
-    var yp = load_corners(g0 + ey, 0xccu);
-    yp.c0 = xm.c3;
-    yp.c1 = xp.c2;
-    yp.c4 = xm.c7;
-    yp.c5 = xp.c6;
-    var zm = load_corners(g0 - ez, 0x0fu);
-    zm.c4 = xm.c1;
-    zm.c5 = xp.c0;
-    zm.c6 = xm.c3;
-    zm.c7 = xp.c2;
-    var zp = load_corners(g0 + ez, 0xf0u);
-    zp.c0 = xm.c5;
-    zp.c1 = xp.c4;
-    zp.c2 = xm.c7;
-    zp.c3 = xp.c6;
+    let base = (g0 - vec3<i32>(1)) >> vec3<u32>(3u);
+    refresh(base);
+    let span = vec3<u32>(((g0 + vec3<i32>(2)) >> vec3<u32>(3u)) - base);
+    look_up_neighbours(span.x | (span.y << 1u) | (span.z << 2u));
+    // q's cell
+    let c000 = voxel_value(g0);
+    let c100 = voxel_value(g0 + vec3<i32>(1, 0, 0));
+    let c010 = voxel_value(g0 + vec3<i32>(0, 1, 0));
+    let c110 = voxel_value(g0 + vec3<i32>(1, 1, 0));
+    let c001 = voxel_value(g0 + vec3<i32>(0, 0, 1));
+    let c101 = voxel_value(g0 + vec3<i32>(1, 0, 1));
+    let c011 = voxel_value(g0 + vec3<i32>(0, 1, 1));
+    let c111 = voxel_value(g0 + vec3<i32>(1, 1, 1));
+    hit_cell_observed = min(min(min(c000.x, c100.x), min(c010.x, c110.x)), min(min(c001.x, c101.x), min(c011.x, c111.x))) > 0.0;
+    // the outer corners: x = g0.x - 1 and g0.x + 2 (then y and z alike), by their other two
+    // coordinates' offsets
+    let xm = Corners(voxel_value(g0 + vec3<i32>(-1, 0, 0)), c000, voxel_value(g0 + vec3<i32>(-1, 1, 0)), c010,
+        voxel_value(g0 + vec3<i32>(-1, 0, 1)), c001, voxel_value(g0 + vec3<i32>(-1, 1, 1)), c011);
+    let xp = Corners(c100, voxel_value(g0 + vec3<i32>(2, 0, 0)), c110, voxel_value(g0 + vec3<i32>(2, 1, 0)),
+        c101, voxel_value(g0 + vec3<i32>(2, 0, 1)), c111, voxel_value(g0 + vec3<i32>(2, 1, 1)));
+    let ym = Corners(voxel_value(g0 + vec3<i32>(0, -1, 0)), voxel_value(g0 + vec3<i32>(1, -1, 0)), c000, c100,
+        voxel_value(g0 + vec3<i32>(0, -1, 1)), voxel_value(g0 + vec3<i32>(1, -1, 1)), c001, c101);
+    let yp = Corners(c010, c110, voxel_value(g0 + vec3<i32>(0, 2, 0)), voxel_value(g0 + vec3<i32>(1, 2, 0)),
+        c011, c111, voxel_value(g0 + vec3<i32>(0, 2, 1)), voxel_value(g0 + vec3<i32>(1, 2, 1)));
+    let zm = Corners(voxel_value(g0 + vec3<i32>(0, 0, -1)), voxel_value(g0 + vec3<i32>(1, 0, -1)),
+        voxel_value(g0 + vec3<i32>(0, 1, -1)), voxel_value(g0 + vec3<i32>(1, 1, -1)), c000, c100, c010, c110);
+    let zp = Corners(c001, c101, c011, c111, voxel_value(g0 + vec3<i32>(0, 0, 2)), voxel_value(g0 + vec3<i32>(1, 0, 2)),
+        voxel_value(g0 + vec3<i32>(0, 1, 2)), voxel_value(g0 + vec3<i32>(1, 1, 2)));
     let fxp = trilerp(xp, f);
     let fxm = trilerp(xm, f);
     let fyp = trilerp(yp, f);
     let fym = trilerp(ym, f);
     let fzp = trilerp(zp, f);
     let fzm = trilerp(zm, f);
-    hit_cell_observed = min(min(min(xm.c1.x, xm.c3.x), min(xm.c5.x, xm.c7.x)), min(min(xp.c0.x, xp.c2.x), min(xp.c4.x, xp.c6.x))) > 0.0;
     let known = min(min(min(fxp.x, fxm.x), min(fyp.x, fym.x)), min(fzp.x, fzm.x));
     if (!(known > 0.0)) {
         return vec3<f32>(nan());
