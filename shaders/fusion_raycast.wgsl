@@ -203,6 +203,29 @@ struct Sample {
     f: f32,
 }
 
+// The 8 corners of a cell, (W > 0 as 1 or 0, tsdf) each, in the order i + 2 j + 4 k.
+struct Corners {
+    c0: vec2<f32>,
+    c1: vec2<f32>,
+    c2: vec2<f32>,
+    c3: vec2<f32>,
+    c4: vec2<f32>,
+    c5: vec2<f32>,
+    c6: vec2<f32>,
+    c7: vec2<f32>,
+}
+
+// The trilinear value of a cell's corners at fractions f (along x, then y, then z, each as
+// a (1 - t) + b t), and whether all 8 are observed (.x: 1 or 0).
+fn trilerp(c: Corners, f: vec3<f32>) -> vec2<f32> {
+    let w = min(min(min(c.c0.x, c.c1.x), min(c.c2.x, c.c3.x)), min(min(c.c4.x, c.c5.x), min(c.c6.x, c.c7.x)));
+    let c00 = lerp(c.c0.y, c.c1.y, f.x);
+    let c10 = lerp(c.c2.y, c.c3.y, f.x);
+    let c01 = lerp(c.c4.y, c.c5.y, f.x);
+    let c11 = lerp(c.c6.y, c.c7.y, f.x);
+    return vec2<f32>(w, lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z));
+}
+
 // The trilinear tsdf at the point whose lattice coordinates are s = q / v (the reference's
 // `sample`): g0 = floor(s), f = s - g0, corners in the order i + 2 j + 4 k, along x, then y,
 // then z; unknown unless the 8 corners are allocated with W > 0.
@@ -213,29 +236,17 @@ fn sample_lattice(s: vec3<f32>) -> Sample {
     refresh(g0 >> vec3<u32>(3u));
     refresh_cell(g0);
     let c = cell(g0);
-    let c0 = corner_value(tile_at(c.t000, c.z0 + c.x0, c.y0));
-    let c1 = corner_value(tile_at(c.t100, c.z0 + c.x1, c.y0));
-    let c2 = corner_value(tile_at(c.t010, c.z0 + c.x0, c.y1));
-    let c3 = corner_value(tile_at(c.t110, c.z0 + c.x1, c.y1));
-    let c4 = corner_value(tile_at(c.t001, c.z1 + c.x0, c.y0));
-    let c5 = corner_value(tile_at(c.t101, c.z1 + c.x1, c.y0));
-    let c6 = corner_value(tile_at(c.t011, c.z1 + c.x0, c.y1));
-    let c7 = corner_value(tile_at(c.t111, c.z1 + c.x1, c.y1));
-    let w_min = min(min(min(c0.x, c1.x), min(c2.x, c3.x)), min(min(c4.x, c5.x), min(c6.x, c7.x)));
-    let c00 = lerp(c0.y, c1.y, f.x);
-    let c10 = lerp(c2.y, c3.y, f.x);
-    let c01 = lerp(c4.y, c5.y, f.x);
-    let c11 = lerp(c6.y, c7.y, f.x);
-    return Sample(w_min > 0.0, lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z));
+    let v = trilerp(Corners(
+        corner_value(tile_at(c.t000, c.z0 + c.x0, c.y0)), corner_value(tile_at(c.t100, c.z0 + c.x1, c.y0)),
+        corner_value(tile_at(c.t010, c.z0 + c.x0, c.y1)), corner_value(tile_at(c.t110, c.z0 + c.x1, c.y1)),
+        corner_value(tile_at(c.t001, c.z1 + c.x0, c.y0)), corner_value(tile_at(c.t101, c.z1 + c.x1, c.y0)),
+        corner_value(tile_at(c.t011, c.z1 + c.x0, c.y1)), corner_value(tile_at(c.t111, c.z1 + c.x1, c.y1))), f);
+    return Sample(v.x > 0.0, v.y);
 }
 
 fn lattice(q: vec3<f32>) -> vec3<f32> {
     let v = p.vol.x;
     return vec3<f32>(q.x / v, q.y / v, q.z / v);
-}
-
-fn sample(q: vec3<f32>) -> Sample {
-    return sample_lattice(lattice(q));
 }
 
 // RGB at texel t (0 for no texel).
@@ -280,29 +291,6 @@ fn sample_color(q: vec3<f32>) -> vec3<f32> {
     let c01 = lerp3(c4, c5, f.x);
     let c11 = lerp3(c6, c7, f.x);
     return lerp3(lerp3(c00, c10, f.y), lerp3(c01, c11, f.y), f.z);
-}
-
-// The 8 corners of a cell, (W > 0 as 1 or 0, tsdf) each, in the order i + 2 j + 4 k.
-struct Corners {
-    c0: vec2<f32>,
-    c1: vec2<f32>,
-    c2: vec2<f32>,
-    c3: vec2<f32>,
-    c4: vec2<f32>,
-    c5: vec2<f32>,
-    c6: vec2<f32>,
-    c7: vec2<f32>,
-}
-
-// The trilinear value of a cell's corners at fractions f (sample_lattice's order), and whether
-// all 8 are observed (.x: 1 or 0).
-fn trilerp(c: Corners, f: vec3<f32>) -> vec2<f32> {
-    let w = min(min(min(c.c0.x, c.c1.x), min(c.c2.x, c.c3.x)), min(min(c.c4.x, c.c5.x), min(c.c6.x, c.c7.x)));
-    let c00 = lerp(c.c0.y, c.c1.y, f.x);
-    let c10 = lerp(c.c2.y, c.c3.y, f.x);
-    let c01 = lerp(c.c4.y, c.c5.y, f.x);
-    let c11 = lerp(c.c6.y, c.c7.y, f.x);
-    return vec2<f32>(w, lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z));
 }
 
 // (W > 0 as 1 or 0, tsdf) of voxel g, whose block is cached + d for d in {0, 1}^3 with that
