@@ -240,25 +240,31 @@ fn rgb_of(scene: &Scene, pose: &Pose) -> Vec<f32> {
     out
 }
 
+/// A tracker with the photometric term whose reference is the image `rgb0`, then given the
+/// frame `depth` and its image `rgb1`.
+fn photometric_tracker(p: IcpParams, depth: &[f32], rgb0: &[f32], rgb1: &[f32]) -> Tracker {
+    let mut tracker = Tracker::new(device(), &k(), p).unwrap();
+    tracker.set_intensity(Some(rgb0)).unwrap();
+    tracker.keep_reference().unwrap();
+    tracker.set_frame(depth).unwrap();
+    tracker.set_intensity(Some(rgb1)).unwrap();
+    tracker
+}
+
 /// The photometric rows: the GPU reduction with the photometric term equals the CPU reference's
 /// on the same maps and images at every level (bounds as for the geometric sums), and the term
 /// adds to the sums (the rows are there: the sums differ from the geometric ones).
 #[test]
 fn photometric_reduction_equals_the_cpu_reference() {
-    let gpu = device();
     let scene = table_scene();
     let truth = motion().compose(&pose0());
     let depth = noisy(&depth_of(&scene, &truth), 12);
     let exact = ExactModel::of(&scene, &pose0());
     let (model, host) = (exact.maps(), exact.host());
     let p = IcpParams { photometric_weight: 0.1, ..params() };
-    let mut tracker = Tracker::new(gpu, &k(), p).unwrap();
     // the reference is the frame at pose0, then the moved frame is set
     let (rgb0, rgb1) = (rgb_of(&scene, &pose0()), rgb_of(&scene, &truth));
-    tracker.set_intensity(Some(&rgb0)).unwrap();
-    tracker.keep_reference().unwrap();
-    tracker.set_frame(&depth).unwrap();
-    tracker.set_intensity(Some(&rgb1)).unwrap();
+    let tracker = photometric_tracker(p, &depth, &rgb0, &rgb1);
     assert!(tracker.photometric());
     let ks = icp::pyramid_intrinsics(&k()).unwrap();
     let cur = icp::intensity_pyramid(&icp::luminance(&rgb1), &ks);
@@ -285,7 +291,6 @@ fn photometric_reduction_equals_the_cpu_reference() {
 /// colour is tracked by its geometry.
 #[test]
 fn photometric_tracking_recovers_a_known_motion() {
-    let gpu = device();
     let scene = table_scene();
     let truth = motion().compose(&pose0());
     let exact = ExactModel::of(&scene, &pose0());
@@ -293,11 +298,7 @@ fn photometric_tracking_recovers_a_known_motion() {
     let p = IcpParams { photometric_weight: 0.1, ..params() };
     let depth = noisy(&depth_of(&scene, &truth), 3);
     let (rgb0, rgb1) = (rgb_of(&scene, &pose0()), rgb_of(&scene, &truth));
-    let mut tracker = Tracker::new(gpu, &k(), p).unwrap();
-    tracker.set_intensity(Some(&rgb0)).unwrap();
-    tracker.keep_reference().unwrap();
-    tracker.set_frame(&depth).unwrap();
-    tracker.set_intensity(Some(&rgb1)).unwrap();
+    let mut tracker = photometric_tracker(p, &depth, &rgb0, &rgb1);
     let got = tracker.track(&model, &pose0()).unwrap();
     assert!(got.tracked(), "{:?}", got.failure);
     let (er, et) = pose_error(&got.pose, &truth);
