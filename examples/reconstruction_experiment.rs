@@ -407,11 +407,10 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
                     off.iter().enumerate().map(|(i, &e)| if e <= a.lr_check { if c.confidence { f.confidence[i] } else { 1.0 } } else { 0.0 }).collect()
                 });
                 let confidence = checked.as_deref().or(depth.uses_confidence().then_some(f.confidence.as_slice()));
-                let refined = &f.refined;
                 let net = |disparity| NetworkMaps { disparity, occlusion, confidence };
                 match c.source {
                     Source::GtDepth => rec.add_depth_frame(&f.gt_depth, Some(&f.rgb), f.timestamp, pose)?,
-                    Source::Refined => rec.add_disparity_frame(net(refined), Some(&f.rgb), f.timestamp, pose)?,
+                    Source::Refined => rec.add_disparity_frame(net(&f.refined), Some(&f.rgb), f.timestamp, pose)?,
                     Source::D3 => rec.add_disparity_frame(NetworkMaps { disparity: &f.d3, ..Default::default() }, Some(&f.rgb), f.timestamp, pose)?,
                     Source::Sgbm => rec.add_disparity_frame(NetworkMaps { disparity: f.sgbm.as_deref().unwrap_or_default(), ..Default::default() }, Some(&f.rgb), f.timestamp, pose)?,
                 };
