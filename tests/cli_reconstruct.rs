@@ -1,5 +1,6 @@
 //! `drnet-wgpu reconstruct` end to end: a tiny synthetic stereo video through the default
-//! weights, tracking and fusion into a mesh near the scene; a synthetic RGB-D sequence tracked
+//! weights, tracking and fusion into a mesh near the scene (the confidence mask on by default,
+//! and off by its flags); a synthetic RGB-D sequence tracked
 //! (`--rgbd`); bad input (missing right image, mismatched sizes, bad calibration, no frames)
 //! one error line with exit code 2. `cargo test --release --test cli_reconstruct -- --nocapture`
 //! prints the figures.
@@ -72,6 +73,21 @@ fn reconstruct_turns_a_stereo_video_into_a_mesh_near_the_scene() {
     assert!(mesh_med <= depth_med + 0.02, "mesh median {mesh_med} m over the depth's {depth_med} m + a voxel");
     // tracking on the network's depth: within the depth's own error
     assert!(ate < depth_med, "ATE {ate} m");
+    // the network's confidence masks and weights by default; without it more pixels are fused
+    let p = &j["params"];
+    assert_eq!(p["confidence_mask"].as_f64(), Some(drnet_wgpu::fusion::depth::STEREO_CONFIDENCE_MASK as f64), "{p}");
+    assert_eq!(p["confidence_weight"].as_bool(), Some(true), "{p}");
+    let (plain, plain_json) = (d.join("plain"), d.join("plain.json"));
+    let o = run(&[&"reconstruct", &seq, &"--voxel", &"0.02", &"--out", &plain, &"--save-depth", &"--json", &plain_json, &"--no-confidence-mask", &"--no-confidence-weight"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&plain_json).unwrap()).unwrap();
+    assert_eq!((j["params"]["confidence_mask"].is_null(), j["params"]["confidence_weight"].as_bool()), (true, Some(false)), "{j}");
+    let fused = |dir: &Path| -> usize {
+        (0..3).map(|i| image::open(dir.join("depth").join(format!("{i:06}.png"))).unwrap().to_luma16().pixels().filter(|g| g.0[0] > 0).count()).sum()
+    };
+    let (masked, all) = (fused(&out), fused(&plain));
+    println!("fused pixels: {masked} with the confidence mask, {all} without");
+    assert!(masked < all, "the confidence mask fused {masked} pixels, none fewer than the {all} without it");
 }
 
 /// A TUM RGB-D folder (exact depth) tracked with --rgbd: the trajectory to the exact one within
@@ -144,5 +160,8 @@ fn reconstruct_bad_input_is_one_error_line() {
     // bad flags
     fails(&run(&[&"reconstruct", &seq, &"--every", &"0"]), 2, "--every");
     fails(&run(&[&"reconstruct", &seq, &"--occlusion-threshold", &"2"]), 2, "--occlusion-threshold");
+    fails(&run(&[&"reconstruct", &seq, &"--confidence-threshold", &"1.5"]), 2, "--confidence-threshold");
+    fails(&run(&[&"reconstruct", &seq, &"--confidence-threshold", &"0.3", &"--no-confidence-mask"]), 2, "--no-confidence-mask");
+    fails(&run(&[&"reconstruct", &seq, &"--rgbd", &"--no-confidence-weight"]), 2, "--rgbd");
     fails(&run(&[&"reconstruct", &seq, &"--voxel", &"0"]), 2, "voxel");
 }

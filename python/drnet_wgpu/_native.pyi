@@ -121,6 +121,9 @@ class Reconstruction:
         occlusion_mask: bool = True,
         occlusion_weight: bool = True,
         angle_weight: bool = True,
+        confidence_threshold: Optional[float] = None,  # None: 0.6 (drnet_wgpu::fusion::depth::STEREO_CONFIDENCE_MASK)
+        confidence_mask: bool = True,
+        confidence_weight: bool = True,
         color: bool = True,
         constant_velocity: bool = False,
         model_level: int = 1,

@@ -418,7 +418,8 @@ impl PyReconstruction {
     #[new]
     #[pyo3(signature = (intrinsics, shape, baseline=None, engine=None, voxel=0.01, truncation=None, blocks=65536, depth_min=0.1, depth_max=4.0,
                         weight_cap=64.0, doffs=0.0, max_disparity=None, occlusion_threshold=0.5, occlusion_mask=true, occlusion_weight=true,
-                        angle_weight=true, color=true, constant_velocity=false, model_level=1))]
+                        angle_weight=true, confidence_threshold=None, confidence_mask=true, confidence_weight=true, color=true,
+                        constant_velocity=false, model_level=1))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -438,6 +439,9 @@ impl PyReconstruction {
         occlusion_mask: bool,
         occlusion_weight: bool,
         angle_weight: bool,
+        confidence_threshold: Option<f32>,
+        confidence_mask: bool,
+        confidence_weight: bool,
         color: bool,
         constant_velocity: bool,
         model_level: usize,
@@ -446,6 +450,9 @@ impl PyReconstruction {
         let t = tsdf(voxel, truncation, blocks, depth_min, depth_max, weight_cap)?;
         if !(0.0..=1.0).contains(&occlusion_threshold) {
             return Err(value_error(format!("occlusion_threshold {occlusion_threshold}: need a probability in [0, 1]")));
+        }
+        if let Some(c) = confidence_threshold.filter(|c| !(0.0..=1.0).contains(c)) {
+            return Err(value_error(format!("confidence_threshold {c}: need a confidence in [0, 1]")));
         }
         let (mut params, gpu) = match &engine {
             Some(e) => {
@@ -461,6 +468,8 @@ impl PyReconstruction {
                 d.occlusion_mask = d.occlusion_mask.filter(|_| occlusion_mask).map(|_| occlusion_threshold);
                 d.occlusion_weight &= occlusion_weight;
                 d.angle_weight = angle_weight;
+                d.confidence_mask = d.confidence_mask.filter(|_| confidence_mask).map(|t| confidence_threshold.unwrap_or(t));
+                d.confidence_weight &= confidence_weight;
                 d.validate().map_err(|e| value_error(e.to_string()))?;
                 (p, e.gpu().clone())
             }

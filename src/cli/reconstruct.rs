@@ -21,9 +21,9 @@ const ABOUT: &str = "Reconstruct a stereo video (or an RGB-D sequence) into a me
 const LONG_ABOUT: &str = "\
 Turns a rectified stereo video into a 3D model as the paper's system does: per frame the network's
 refined disparity and occlusion map become depth (z = fx B / (d + doffs)) and fusion weights
-(1 - occlusion probability, times the cosine between the depth map's normal and the ray; occluded
-pixels, over the network's maximum disparity or outside the depth range are not fused), all on the
-GPU; the camera is tracked by KinectFusion's point-to-plane ICP against the model raycast from the
+(1 - occlusion probability, times the network's confidence, times the cosine between the depth
+map's normal and the ray; occluded or low-confidence pixels, over the network's maximum disparity
+or outside the depth range are not fused), all on the GPU; the camera is tracked by KinectFusion's point-to-plane ICP against the model raycast from the
 previous pose (3-level pyramid, 10/5/4 iterations at most, the finest level stopping once converged,
 distance and normal-angle gates; the model raycast at half the frame's resolution, --model-level);
 the frame is fused into a sparse TSDF volume. A frame that fails to track is reported and skipped.
@@ -104,6 +104,17 @@ pub struct Args {
     /// Do not weight by the cosine of the view angle
     #[arg(long)]
     pub no_angle_weight: bool,
+    /// Pixels whose confidence (the network's share of probability mass within 2 px of its
+    /// answer) is under this are not fused [default: 0.6, chosen on rooms the experiment does
+    /// not use]
+    #[arg(long, value_name = "C")]
+    pub confidence_threshold: Option<f32>,
+    /// Fuse low-confidence pixels too (no confidence mask)
+    #[arg(long)]
+    pub no_confidence_mask: bool,
+    /// Do not weight by the confidence
+    #[arg(long)]
+    pub no_confidence_weight: bool,
     /// Depth PNG units per metre (--rgbd), instead of the camera file's
     #[arg(long, value_name = "S")]
     pub depth_scale: Option<f64>,
@@ -162,6 +173,8 @@ impl Args {
             depth.occlusion_mask = depth.occlusion_mask.filter(|_| !self.no_occlusion_mask).map(|_| self.occlusion_threshold);
             depth.occlusion_weight &= !self.no_occlusion_weight;
             depth.angle_weight &= !self.no_angle_weight;
+            depth.confidence_mask = depth.confidence_mask.filter(|_| !self.no_confidence_mask).map(|t| self.confidence_threshold.unwrap_or(t));
+            depth.confidence_weight &= !self.no_confidence_weight;
         }
         Ok(params)
     }
@@ -172,11 +185,21 @@ impl Args {
         if !(0.0..=1.0).contains(&self.occlusion_threshold) {
             return Err(CliError::usage(format!("--occlusion-threshold {}: need a probability in [0, 1]", self.occlusion_threshold)));
         }
+        if let Some(c) = self.confidence_threshold {
+            if !(0.0..=1.0).contains(&c) {
+                return Err(CliError::usage(format!("--confidence-threshold {c}: need a confidence in [0, 1]")));
+            }
+            if self.no_confidence_mask {
+                return Err(CliError::usage("--confidence-threshold sets the mask that --no-confidence-mask turns off: give one of them"));
+            }
+        }
         if self.max_disparity.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
             return Err(CliError::usage("--max-disparity must be a positive number of pixels"));
         }
-        if self.rgbd && (self.no_occlusion_mask || self.no_occlusion_weight || self.no_angle_weight || self.max_disparity.is_some()) {
-            return Err(CliError::usage("--rgbd fuses the camera's depth: the network's flags (--max-disparity, --no-occlusion-*, --no-angle-weight) do not apply"));
+        let network_flags = self.no_occlusion_mask || self.no_occlusion_weight || self.no_angle_weight || self.max_disparity.is_some()
+            || self.confidence_threshold.is_some() || self.no_confidence_mask || self.no_confidence_weight;
+        if self.rgbd && network_flags {
+            return Err(CliError::usage("--rgbd fuses the camera's depth: the network's flags (--max-disparity, --no-occlusion-*, --no-angle-weight, --confidence-threshold, --no-confidence-*) do not apply"));
         }
         if !self.rgbd && self.depth_scale.is_some() {
             return Err(CliError::usage("--depth-scale is for --rgbd sequences"));
@@ -316,14 +339,16 @@ fn print_setup(input: &Input, picked: usize, params: &ReconstructionParams, gpu:
     say!("sequence: {} ({} frames, using {picked}; {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1})", input.root().display(), input.len(), k.width, k.height, k.fx, k.fy, k.cx, k.cy);
     if let Some(camera) = input.stereo_camera() {
         say!(
-            "stereo: baseline {} m, doffs {} px; fused: disparity up to {:.1} px, depth {}-{} m, occlusion mask {}, weights: occlusion {}, view angle {}",
+            "stereo: baseline {} m, doffs {} px; fused: disparity up to {:.1} px, depth {}-{} m, occlusion mask {}, confidence mask {}, weights: occlusion {}, confidence {}, view angle {}",
             camera.baseline,
             camera.doffs,
             depth.max_disparity,
             tsdf.depth_min,
             tsdf.depth_max,
             depth.occlusion_mask.map_or("off".to_string(), |t| format!("> {t}")),
+            depth.confidence_mask.map_or("off".to_string(), |t| format!("< {t}")),
             if depth.occlusion_weight { "on" } else { "off" },
+            if depth.confidence_weight { "on" } else { "off" },
             if depth.angle_weight { "on" } else { "off" }
         );
     }
@@ -423,6 +448,8 @@ fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruct
                 "max_disparity_px": depth.max_disparity,
                 "occlusion_mask": depth.occlusion_mask,
                 "occlusion_weight": depth.occlusion_weight,
+                "confidence_mask": depth.confidence_mask,
+                "confidence_weight": depth.confidence_weight,
                 "angle_weight": depth.angle_weight,
             },
             "ms_per_frame": {

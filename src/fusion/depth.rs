@@ -26,6 +26,12 @@
 use crate::error::{Error, Result};
 use crate::fusion::camera::Intrinsics;
 
+/// The confidence threshold of a stereo reconstruction ([`DepthParams::stereo`],
+/// [`crate::fusion::ReconstructionParams::for_stereo`]): pixels whose confidence is under it are
+/// not fused. Chosen on rendered rooms that neither the experiment nor the training used
+/// (docs/reconstruction.md, "The confidence in `reconstruct`").
+pub const STEREO_CONFIDENCE_MASK: f32 = 0.6;
+
 /// How disparity becomes depth and weight (see the module documentation).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DepthParams {
@@ -65,6 +71,12 @@ impl DepthParams {
             confidence_mask: None,
             confidence_weight: false,
         }
+    }
+
+    /// [`DepthParams::new`] with the network's confidence as a mask (under
+    /// [`STEREO_CONFIDENCE_MASK`]) and a weight: what a stereo reconstruction fuses by default.
+    pub fn stereo(baseline: f64, depth_min: f32, depth_max: f32, max_disparity: f32) -> DepthParams {
+        DepthParams { confidence_mask: Some(STEREO_CONFIDENCE_MASK), confidence_weight: true, ..DepthParams::new(baseline, depth_min, depth_max, max_disparity) }
     }
 
     /// Whether the occlusion map is read.

@@ -89,13 +89,14 @@ impl ReconstructionParams {
     /// The paper's system for `engine`'s answers on a stereo rig `camera` (baseline, doffs):
     /// disparities up to 95 % of the network's `maxdisp` at its scale (where the soft-argmax is
     /// not truncated), over the volume's depth range; when the model has a refinement (and so an
-    /// occlusion map) the occlusion mask (probability over 0.5) and both weights
-    /// ([`DepthParams::new`]), else the view-angle weight alone; the tracker's photometric term on
+    /// occlusion map) the occlusion mask (probability over 0.5) and both weights, else the
+    /// view-angle weight alone; the network's confidence as a mask and a weight
+    /// ([`DepthParams::stereo`]: not in the paper); the tracker's photometric term on
     /// ([`crate::fusion::icp::STEREO_PHOTOMETRIC_WEIGHT`]: stereo depth's smooth errors let ICP
     /// slide). Then as [`ReconstructionParams::new`].
     pub fn for_stereo(tsdf: TsdfParams, engine: &Engine, camera: &StereoCamera) -> ReconstructionParams {
         let max_disparity = 0.95 * engine.config().maxdisp as f32 / engine.scale();
-        let mut depth = DepthParams { doffs: camera.doffs, ..DepthParams::new(camera.baseline, tsdf.depth_min, tsdf.depth_max, max_disparity) };
+        let mut depth = DepthParams { doffs: camera.doffs, ..DepthParams::stereo(camera.baseline, tsdf.depth_min, tsdf.depth_max, max_disparity) };
         if !engine.config().refinement {
             depth.occlusion_mask = None;
             depth.occlusion_weight = false;
