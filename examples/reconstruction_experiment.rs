@@ -382,10 +382,10 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
                 occlusion_mask: c.mask.then_some(0.5),
                 occlusion_weight: c.occlusion_weight,
                 angle_weight: c.angle_weight,
-                // the left-right check is a confidence mask (below): its pixels are fused as the
-                // check says and tracked as every other pixel
-                confidence_mask: (c.confidence || c.lr).then_some(if c.confidence { a.confidence_mask } else { 0.5 }),
+                confidence_mask: c.confidence.then_some(a.confidence_mask),
                 confidence_weight: c.confidence,
+                // the refined disparity against d3's right view, on the device
+                lr_check: c.lr.then_some(a.lr_check),
             };
             let mut params = ReconstructionParams { constant_velocity: a.constant_velocity, ..ReconstructionParams::new(tsdf, depth) };
             params.icp.angle_gate_deg = a.angle_gate.unwrap_or(params.icp.angle_gate_deg);
@@ -399,15 +399,9 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
             for (i, f) in frames.iter().enumerate() {
                 let pose = (!tracked || i == 0).then_some(f.pose);
                 let occlusion = depth.uses_occlusion().then_some(f.occlusion.as_slice());
-                // the left-right check: the pixels whose views disagree get confidence 0, under
-                // the mask's threshold, so they are not fused (the others keep the network's
-                // confidence with --confidence, 1 without)
-                let checked: Option<Vec<f32>> = c.lr.then(|| {
-                    let off = drnet_wgpu::metrics::lr_discrepancy(&f.refined, &f.d3_right, k.width as usize);
-                    off.iter().enumerate().map(|(i, &e)| if e <= a.lr_check { if c.confidence { f.confidence[i] } else { 1.0 } } else { 0.0 }).collect()
-                });
-                let confidence = checked.as_deref().or(depth.uses_confidence().then_some(f.confidence.as_slice()));
-                let net = |disparity| NetworkMaps { disparity, occlusion, confidence };
+                let confidence = depth.uses_confidence().then_some(f.confidence.as_slice());
+                let disparity_right = depth.uses_right().then_some(f.d3_right.as_slice());
+                let net = |disparity| NetworkMaps { disparity, occlusion, confidence, disparity_right };
                 match c.source {
                     Source::GtDepth => rec.add_depth_frame(&f.gt_depth, Some(&f.rgb), f.timestamp, pose)?,
                     Source::Refined => rec.add_disparity_frame(net(&f.refined), Some(&f.rgb), f.timestamp, pose)?,

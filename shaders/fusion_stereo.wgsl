@@ -1,8 +1,9 @@
 // Depth and fusion weights from a stereo network's output (src/fusion/stereo.rs), on the device:
 // `depth` turns the left disparity into depth z = fx B / (d + doffs), 0 where the pixel is not
 // fused (disparity not finite, <= 0 or over the maximum, depth out of range, occluded, not
-// confident), and the tracker's depth: the same before the occlusion and confidence masks (the
-// tracker aligns every depth in range; its gates reject the outliers);
+// confident, failing the left-right check), and the tracker's depth: the same before the
+// occlusion, confidence and left-right masks (the tracker aligns every depth in range; its gates
+// reject the outliers);
 // `weight` gives each fused pixel its update weight, the product of the switched-on terms:
 // 1 - occlusion probability, the network's confidence, and the cosine between the depth map's normal (a normal map made
 // from it, the tracker's: KinectFusion's normals of the bilateral-filtered depth) and the ray;
@@ -22,6 +23,7 @@
 @group(0) @binding(8) var normals: texture_3d<f32>;
 @group(0) @binding(9) var<storage, read> confidence: array<f32>;
 @group(0) @binding(10) var<storage, read_write> track_out: array<f32>;
+@group(0) @binding(11) var<storage, read> disparity_right: array<f32>;
 
 fn finite(x: f32) -> bool {
     return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
@@ -29,6 +31,22 @@ fn finite(x: f32) -> bool {
 
 fn has(flag: u32) -> bool {
     return (p.size.z & flag) != 0u;
+}
+
+// The left-right check of left pixel (x, y) with disparity d: its match xr = x - d lies in
+// [0, w - 1] and the right view's disparity there (linear along the row) is within the threshold.
+fn lr_consistent(x: u32, y: u32, d: f32) -> bool {
+    let w = p.size.x;
+    let xr = f32(x) - d;
+    if (!(xr >= 0.0 && xr <= f32(w - 1u))) {
+        return false;
+    }
+    let x0 = u32(floor(xr));
+    let x1 = min(x0 + 1u, w - 1u);
+    let t = xr - f32(x0);
+    let row = y * w;
+    let v = disparity_right[row + x0] * (1.0 - t) + disparity_right[row + x1] * t;
+    return abs(d - v) <= p.range.w;
 }
 
 @compute @workgroup_size(8, 8, 1)
@@ -57,6 +75,9 @@ fn depth(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (!(finite(c) && c >= p.range.z)) {
             z = 0.0;
         }
+    }
+    if (has(F_LR_CHECK) && !lr_consistent(gid.x, gid.y, d)) {
+        z = 0.0;
     }
     depth_out[i] = z;
 }

@@ -86,8 +86,16 @@ fn reconstruct_turns_a_stereo_video_into_a_mesh_near_the_scene() {
         (0..3).map(|i| image::open(dir.join("depth").join(format!("{i:06}.png"))).unwrap().to_luma16().pixels().filter(|g| g.0[0] > 0).count()).sum()
     };
     let (masked, all) = (fused(&out), fused(&plain));
-    println!("fused pixels: {masked} with the confidence mask, {all} without");
+    // the left-right check masks more
+    let (lr, lr_json) = (d.join("lr"), d.join("lr.json"));
+    let o = run(&[&"reconstruct", &seq, &"--voxel", &"0.02", &"--out", &lr, &"--save-depth", &"--json", &lr_json, &"--lr-check", &"1"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&lr_json).unwrap()).unwrap();
+    assert_eq!(j["params"]["lr_check_px"].as_f64(), Some(1.0), "{j}");
+    let checked = fused(&lr);
+    println!("fused pixels: {masked} with the confidence mask, {all} without, {checked} with the left-right check too");
     assert!(masked < all, "the confidence mask fused {masked} pixels, none fewer than the {all} without it");
+    assert!(checked < masked, "the left-right check fused {checked} pixels, none fewer than the {masked} without it");
 }
 
 /// A TUM RGB-D folder (exact depth) tracked with --rgbd: the trajectory to the exact one within
@@ -163,5 +171,6 @@ fn reconstruct_bad_input_is_one_error_line() {
     fails(&run(&[&"reconstruct", &seq, &"--confidence-threshold", &"1.5"]), 2, "--confidence-threshold");
     fails(&run(&[&"reconstruct", &seq, &"--confidence-threshold", &"0.3", &"--no-confidence-mask"]), 2, "--no-confidence-mask");
     fails(&run(&[&"reconstruct", &seq, &"--rgbd", &"--no-confidence-weight"]), 2, "--rgbd");
+    fails(&run(&[&"reconstruct", &seq, &"--lr-check=-1"]), 2, "--lr-check");
     fails(&run(&[&"reconstruct", &seq, &"--voxel", &"0"]), 2, "voxel");
 }

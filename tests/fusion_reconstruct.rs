@@ -15,7 +15,7 @@ use drnet_synthetic::{default_intrinsics, look_at, room_path, room_scene, write_
 use drnet_wgpu::fusion::icp::{pose_distance, TrackFailure};
 use drnet_wgpu::fusion::rgbd::RgbdOptions;
 use drnet_wgpu::fusion::trajectory::{ate, DEFAULT_MAX_DT};
-use drnet_wgpu::fusion::{Input, InputFrame, Poses, Reconstruction, ReconstructionParams, TsdfParams};
+use drnet_wgpu::fusion::{Input, InputFrame, NetworkMaps, Poses, Reconstruction, ReconstructionParams, TsdfParams};
 use drnet_wgpu::{Engine, Gpu, InferOptions};
 
 mod common;
@@ -57,8 +57,9 @@ fn a_stereo_frame_on_the_device_equals_the_host_path() {
     let k = default_intrinsics(64, 48);
     let pose = room_path(0.1).pose(0.0).unwrap();
     let frame = room_scene().render_stereo(&k, 0.2, &pose, &StereoRender::default(), 0);
-    // every rule on, the confidence's too: the network writes disparity, occlusion and confidence
-    let depth = DepthParams { confidence_mask: Some(0.2), confidence_weight: true, ..DepthParams::new(0.2, 0.05, 50.0, 30.0) };
+    // every rule on, the confidence's and the left-right check's too: the network writes
+    // disparity, occlusion, confidence and the right view's disparity
+    let depth = DepthParams { confidence_mask: Some(0.2), confidence_weight: true, lr_check: Some(2.0), ..DepthParams::new(0.2, 0.05, 50.0, 30.0) };
     let mut rec = Reconstruction::new(gpu.clone(), &k, ReconstructionParams::new(tsdf(0.05), depth)).unwrap();
     let tex = PairTextures::new(&gpu, k.width, k.height);
     tex.write(&gpu, &frame.left.color, &frame.right).unwrap();
@@ -66,8 +67,9 @@ fn a_stereo_frame_on_the_device_equals_the_host_path() {
     let out = rec.add_stereo_frame(&engine, &tex.left_view, &tex.right_view, 0.0, Some(pose)).unwrap();
     let got_d = rec.stereo().read_f32(&rec.stereo().depth).unwrap();
     let got_w = rec.stereo().read_f32(&rec.stereo().weight).unwrap();
-    let host = engine.infer(&frame.left.color, &frame.right, &InferOptions { confidence: true, ..Default::default() }).unwrap();
-    let want_d = sref::depth(&host.disparity, host.occlusion.as_deref(), host.confidence.as_deref(), &k, &depth);
+    let host = engine.infer(&frame.left.color, &frame.right, &InferOptions { confidence: true, right_disparity: true, ..Default::default() }).unwrap();
+    let maps = NetworkMaps { disparity: &host.disparity, occlusion: host.occlusion.as_deref(), confidence: host.confidence.as_deref(), disparity_right: host.disparity_right.as_deref() };
+    let want_d = sref::depth(&maps, &k, &depth);
     // the view-angle weight's normals: the tracker's normal map of this depth (its pyramid's
     // agreement with the reference is tests/fusion_tracking.rs's)
     let normals = rec.tracker().read_level(0).unwrap().2;
@@ -237,13 +239,13 @@ fn a_stereo_video_is_tracked_on_its_depth_before_the_masks() {
     for (i, sp) in poses.iter().take(3).enumerate() {
         let frame = room_scene().render_stereo(&k, baseline, &sp.pose, &StereoRender::default(), i as u64);
         let occlusion: Vec<f32> = (0..w * h).map(|p| if p % w < w * 6 / 10 && rng.gen_bool(0.9) { 0.9 } else { 0.1 }).collect();
-        let maps = drnet_wgpu::fusion::stereo::NetworkMaps { disparity: &frame.disparity.data, occlusion: Some(&occlusion), confidence: None };
+        let maps = NetworkMaps { disparity: &frame.disparity.data, occlusion: Some(&occlusion), ..Default::default() };
         let out = rec.add_disparity_frame(maps, Some(&frame.left.color.data), sp.timestamp, (i == 0).then_some(sp.pose)).unwrap();
         let fused_depth = rec.stereo().read_f32(&rec.stereo().depth).unwrap();
-        let want_fused = sref::depth(&frame.disparity.data, Some(&occlusion), None, &k, &depth);
+        let want_fused = sref::depth(&maps, &k, &depth);
         assert!(fused_depth.iter().zip(&want_fused).all(|(a, b)| (*a > 0.0) == (*b > 0.0)), "frame {i}: the fused pixels are the masked rule's");
         let fused = want_fused.iter().filter(|&&z| z > 0.0).count();
-        let unmasked = sref::depth(&frame.disparity.data, None, None, &k, &DepthParams { occlusion_mask: None, ..depth }).iter().filter(|&&z| z > 0.0).count();
+        let unmasked = sref::depth(&maps, &k, &DepthParams { occlusion_mask: None, ..depth }).iter().filter(|&&z| z > 0.0).count();
         if i == 0 {
             continue;
         }

@@ -1,6 +1,7 @@
-//! The stereo depth kernels (`fusion::stereo`): depth from disparity and the fusion weights from
-//! the occlusion probability and the view angle, on the GPU against the CPU reference for every
-//! combination of the switches, on seeded disparities with every kind of invalid value, plus
+//! The stereo depth kernels (`fusion::stereo`): depth from disparity, its masks (occlusion,
+//! confidence, left-right check) and the fusion weights from the occlusion probability, the
+//! confidence and the view angle, on the GPU against the CPU reference for every combination of
+//! the switches, on seeded disparities with every kind of invalid value, plus
 //! hand-computed cases. `cargo test --release --test fusion_stereo -- --nocapture` prints the
 //! measured errors.
 
@@ -32,23 +33,34 @@ fn k() -> Intrinsics {
 /// A smooth disparity field (a tilted plane plus a bump, 5-60 px) with seeded noise, 4 % of the
 /// pixels invalid (NaN, inf, 0, negative, over the maximum), and an occlusion map in [0, 1] with
 /// values either side of the threshold and 1 % NaN.
-/// A disparity map (with bad values), an occlusion map and a confidence map (a few NaN each).
-fn seeded(seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+/// A disparity map (with bad values), an occlusion map, a confidence map (a few NaN each) and
+/// the right view's disparity: the same field seen from the right (`dR(x - d) = d`), with
+/// seeded noise, 10 % of its pixels off by 0.5-3 px and 1 % NaN.
+fn seeded(seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
     let k = k();
     let mut rng = SmallRng::seed_from_u64(seed);
     let bad = [f32::NAN, f32::INFINITY, 0.0, -3.0, 200.0];
-    let (mut d, mut o, mut c) = (Vec::new(), Vec::new(), Vec::new());
+    let field = |x: f32, y: f32| {
+        let (fx, fy) = (x / k.width as f32, y / k.height as f32);
+        5.0 + 30.0 * fx + 10.0 * fy + 25.0 * (-((fx - 0.6).powi(2) + (fy - 0.4).powi(2)) * 30.0).exp()
+    };
+    let (mut d, mut o, mut c, mut r) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for y in 0..k.height {
         for x in 0..k.width {
-            let (fx, fy) = (x as f32 / k.width as f32, y as f32 / k.height as f32);
-            let bump = 25.0 * (-((fx - 0.6).powi(2) + (fy - 0.4).powi(2)) * 30.0).exp();
-            let v = 5.0 + 30.0 * fx + 10.0 * fy + bump + rng.gen_range(-0.3f32..0.3);
+            let v = field(x as f32, y as f32) + rng.gen_range(-0.3f32..0.3);
             d.push(if rng.gen_bool(0.04) { bad[rng.gen_range(0..bad.len())] } else { v });
             o.push(if rng.gen_bool(0.01) { f32::NAN } else { rng.gen_range(0.0f32..1.0).powi(3) });
             c.push(if rng.gen_bool(0.01) { f32::NAN } else { rng.gen_range(0.0f32..1.0).sqrt() });
+            // the right pixel x sees the left pixel x + dR: dR = field(x + dR), a contraction
+            let mut dr = field(x as f32, y as f32);
+            for _ in 0..8 {
+                dr = field(x as f32 + dr, y as f32);
+            }
+            let off = if rng.gen_bool(0.1) { rng.gen_range(0.5f32..3.0) * if rng.gen_bool(0.5) { 1.0 } else { -1.0 } } else { 0.0 };
+            r.push(if rng.gen_bool(0.01) { f32::NAN } else { dr + off + rng.gen_range(-0.2f32..0.2) });
         }
     }
-    (d, o, c)
+    (d, o, c, r)
 }
 
 fn params(mask: bool, occ_w: bool, angle_w: bool) -> DepthParams {
@@ -63,11 +75,12 @@ fn params(mask: bool, occ_w: bool, angle_w: bool) -> DepthParams {
         angle_weight: angle_w,
         confidence_mask: None,
         confidence_weight: false,
+        lr_check: None,
     }
 }
 
-/// Every combination of the five switches (occlusion mask and weight, view-angle weight,
-/// confidence mask and weight), GPU against the reference: every output written (poisoned
+/// Every combination of the six switches (occlusion mask and weight, view-angle weight,
+/// confidence mask and weight, left-right check), GPU against the reference: every output written (poisoned
 /// first), the fused set identical, the tracker's depth the depth before the masks, depth to 2 ulp (one division, which Vulkan allows 2.5 ulp),
 /// weights to 1e-5 (a product of the terms, a cosine whose square root and division are each
 /// within a few ulp). The view-angle weight's normals are the tracker's normal map of the depth
@@ -76,12 +89,19 @@ fn params(mask: bool, occ_w: bool, angle_w: bool) -> DepthParams {
 fn depth_and_weight_kernels_match_the_reference() {
     let gpu = device();
     let k = k();
-    let (disp, occ, conf) = seeded(5);
+    let (disp, occ, conf, right) = seeded(5);
     let sd = StereoDepth::new(gpu.clone(), &k).unwrap();
     let mut tracker = Tracker::new(gpu, &k, IcpParams { depth_min: 0.5, depth_max: 5.0, ..IcpParams::default() }).unwrap();
-    sd.upload(NetworkMaps { disparity: &disp, occlusion: Some(&occ), confidence: Some(&conf) }).unwrap();
-    for combo in 0..32 {
-        let p = DepthParams { confidence_mask: (combo & 8 != 0).then_some(0.4), confidence_weight: combo & 16 != 0, ..params(combo & 1 != 0, combo & 2 != 0, combo & 4 != 0) };
+    let maps = NetworkMaps { disparity: &disp, occlusion: Some(&occ), confidence: Some(&conf), disparity_right: Some(&right) };
+    sd.upload(maps).unwrap();
+    let mut lr_dropped = 0;
+    for combo in 0..64 {
+        let p = DepthParams {
+            confidence_mask: (combo & 8 != 0).then_some(0.4),
+            confidence_weight: combo & 16 != 0,
+            lr_check: (combo & 32 != 0).then_some(1.0),
+            ..params(combo & 1 != 0, combo & 2 != 0, combo & 4 != 0)
+        };
         sd.poison();
         sd.run_depth(&p, None).unwrap();
         tracker.set_frame_device(&sd.depth).unwrap();
@@ -90,9 +110,20 @@ fn depth_and_weight_kernels_match_the_reference() {
         let got_w = sd.read_f32(&sd.weight).unwrap();
         let got_t = sd.read_f32(&sd.track_depth).unwrap();
         let normals = tracker.read_level(0).unwrap().2;
-        let want_d = sref::depth(&disp, Some(&occ), Some(&conf), &k, &p);
+        let want_d = sref::depth(&maps, &k, &p);
         // the tracker's depth: the same rule with the masks off
-        let want_t = sref::depth(&disp, None, None, &k, &DepthParams { occlusion_mask: None, confidence_mask: None, ..p });
+        let want_t = sref::depth(&maps, &k, &DepthParams { occlusion_mask: None, confidence_mask: None, lr_check: None, ..p });
+        if combo == 32 {
+            // the check alone: what it drops is what metrics::lr_discrepancy (f64) says, but
+            // for pixels within f32 rounding of the threshold
+            let e = drnet_wgpu::metrics::lr_discrepancy(&disp, &right, k.width as usize);
+            for i in 0..disp.len() {
+                if want_t[i] > 0.0 && (e[i] - 1.0).abs() > 1e-4 {
+                    assert_eq!(want_d[i] > 0.0, e[i] <= 1.0, "pixel {i}: discrepancy {}", e[i]);
+                }
+                lr_dropped += (want_t[i] > 0.0 && want_d[i] == 0.0) as usize;
+            }
+        }
         let mut masked_tracked = 0;
         for i in 0..disp.len() {
             assert!(got_t[i].is_finite(), "combo {combo} pixel {i}: tracking depth not written");
@@ -101,8 +132,7 @@ fn depth_and_weight_kernels_match_the_reference() {
             assert!(want_d[i] == 0.0 || got_t[i] == got_d[i], "combo {combo} pixel {i}: a fused pixel's tracking depth is its depth");
             masked_tracked += (want_d[i] == 0.0 && want_t[i] > 0.0) as usize;
         }
-        let masks = p.occlusion_mask.is_some() || p.confidence_mask.is_some();
-        assert_eq!(masked_tracked > 0, masks, "combo {combo}: {masked_tracked} pixels masked from fusion but tracked");
+        assert_eq!(masked_tracked > 0, p.masks(), "combo {combo}: {masked_tracked} pixels masked from fusion but tracked");
         let want_w = sref::weight(&want_d, Some(&normals), Some(&occ), Some(&conf), &k, &p);
         let (mut ed, mut ew, mut fused, mut weighted_below_1) = (0.0f32, 0.0f32, 0, 0);
         for i in 0..disp.len() {
@@ -116,12 +146,50 @@ fn depth_and_weight_kernels_match_the_reference() {
             ew = ew.max((got_w[i] - want_w[i]).abs());
             weighted_below_1 += (want_w[i] > 0.0 && want_w[i] < 0.999) as usize;
         }
-        println!("switches {combo:05b}: {fused} fused, {weighted_below_1} weighted under 1; depth {ed:.2e} relative, weight {ew:.2e}");
+        println!("switches {combo:06b}: {fused} fused, {weighted_below_1} weighted under 1; depth {ed:.2e} relative, weight {ew:.2e}");
         assert!(fused > disp.len() / 4, "combo {combo}: only {fused} fused");
         assert!(ed <= 2.5e-7, "combo {combo}: depth {ed}");
         assert!(ew < 1e-5, "combo {combo}: weight {ew}");
         assert_eq!(weighted_below_1 > 0, combo & 22 != 0, "combo {combo}: a weight term on must weight");
     }
+    println!("the left-right check alone dropped {lr_dropped} of {} pixels", disp.len());
+    assert!(lr_dropped > disp.len() / 20, "the left-right check dropped only {lr_dropped} pixels");
+}
+
+/// The left-right check, hand-computed on one row: the match `x - d` sampled linearly in the
+/// right view, within the threshold, outside `[0, w - 1]` or not finite dropped.
+#[test]
+fn lr_check_hand_computed() {
+    let k = Intrinsics { fx: 500.0, fy: 500.0, cx: 3.0, cy: 0.0, width: 8, height: 1 };
+    let p = DepthParams { lr_check: Some(1.0), max_disparity: 200.0, depth_min: 0.0, depth_max: 1e6, ..params(false, false, false) };
+    // right view: 10 at x 0-3, 14 at x 4-7
+    let right = [10.0f32, 10.0, 10.0, 10.0, 14.0, 14.0, 14.0, 14.0];
+    let disp = [
+        10.0f32, // x 0: match -10, outside
+        1.0,     // x 1: match 0: dR 10, off by 9
+        2.5,     // x 2: match -0.5, outside
+        2.0,     // x 3: match 1: 10 against 2
+        0.5,     // x 4: match 3.5: 12 against 0.5
+        f32::NAN,
+        2.0,     // x 6: match 4: 14 against 2
+        6.5,     // x 7: match 0.5: 10 against 6.5
+    ];
+    let z = |p: &DepthParams, d: &[f32], r: &[f32]| sref::depth(&NetworkMaps { disparity: d, disparity_right: Some(r), ..Default::default() }, &k, p);
+    assert!(z(&p, &disp, &right).iter().all(|&v| v == 0.0), "{:?}", z(&p, &disp, &right));
+    // a right view that agrees in part
+    let right = [0.0f32, 0.0, 1.0, 2.0, 3.0, 4.0, 3.0, 4.0];
+    // x 5, d 3: match 2, dR 1 (off 2, dropped); x 6, d 3: match 3, dR 2 (off 1, kept); x 7, d 3.5:
+    // match 3.5, dR 2.5 (off 1, kept); x 4, d 2.9: match 1.1, dR 0.1 (off 2.8, dropped)
+    let disp = [f32::INFINITY, -1.0, 0.0, 0.0, 2.9, 3.0, 3.0, 3.5];
+    let got = z(&p, &disp, &right);
+    let kept: Vec<bool> = got.iter().map(|&v| v > 0.0).collect();
+    assert_eq!(kept, [false, false, false, false, false, false, true, true], "{got:?}");
+    // with a threshold of 2 the pixel off by 2 is kept too; no right view: every pixel dropped
+    assert!(z(&DepthParams { lr_check: Some(2.0), ..p }, &disp, &right)[5] > 0.0);
+    assert!(sref::depth(&NetworkMaps { disparity: &disp, ..Default::default() }, &k, &p).iter().all(|&v| v == 0.0));
+    // a negative or non-finite threshold is refused
+    assert!(DepthParams { lr_check: Some(-1.0), ..p }.validate().is_err());
+    assert!(DepthParams { lr_check: Some(f32::NAN), ..p }.validate().is_err());
 }
 
 /// The confidence's rules, hand-computed: the mask drops a pixel under its threshold or not
@@ -132,7 +200,7 @@ fn confidence_mask_and_weight_hand_computed() {
     let p = DepthParams { confidence_mask: Some(0.5), confidence_weight: true, ..params(false, false, false) };
     let disp = [25.0f32; 4];
     let conf = [0.9f32, 0.4, f32::NAN, 1.5];
-    let z = sref::depth(&disp, None, Some(&conf), &k, &p);
+    let z = sref::depth(&NetworkMaps { disparity: &disp, confidence: Some(&conf), ..Default::default() }, &k, &p);
     assert!(z[0] > 0.0 && z[1] == 0.0 && z[2] == 0.0 && z[3] > 0.0, "{z:?}");
     let w = sref::weight(&[2.0; 4], None, None, Some(&conf), &k, &DepthParams { confidence_mask: None, ..p });
     assert_eq!(w, [0.9, 0.4, 0.0, 1.0]);
@@ -146,18 +214,18 @@ fn confidence_mask_and_weight_hand_computed() {
 #[test]
 fn hand_computed_cases() {
     let k = Intrinsics { fx: 500.0, fy: 500.0, cx: 2.0, cy: 2.0, width: 5, height: 5 };
-    let p = DepthParams { baseline: 0.1, doffs: 0.0, depth_min: 0.5, depth_max: 4.0, max_disparity: 80.0, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true, confidence_mask: None, confidence_weight: false };
+    let p = DepthParams { baseline: 0.1, doffs: 0.0, depth_min: 0.5, depth_max: 4.0, max_disparity: 80.0, occlusion_mask: Some(0.5), occlusion_weight: true, angle_weight: true, confidence_mask: None, confidence_weight: false, lr_check: None };
     // 25 px -> 2 m; 10 px -> 5 m (over the range); 90 px over the maximum; 0.6 occluded
     let mut disp = vec![25.0f32; 25];
     let mut occ = vec![0.2f32; 25];
     disp[0] = 10.0;
     disp[1] = 90.0;
     occ[2] = 0.6;
-    let z = sref::depth(&disp, Some(&occ), None, &k, &p);
+    let z = sref::depth(&NetworkMaps { disparity: &disp, occlusion: Some(&occ), ..Default::default() }, &k, &p);
     assert_eq!(z[12], 2.0);
     assert_eq!(&z[..3], &[0.0, 0.0, 0.0]);
     let p_doffs = DepthParams { doffs: 25.0, ..p };
-    assert_eq!(sref::depth(&[25.0], Some(&[0.0]), None, &Intrinsics { width: 1, height: 1, ..k }, &p_doffs)[0], 1.0);
+    assert_eq!(sref::depth(&NetworkMaps { disparity: &[25.0], occlusion: Some(&[0.0]), ..Default::default() }, &Intrinsics { width: 1, height: 1, ..k }, &p_doffs)[0], 1.0);
     // a fronto-parallel plane: the centre pixel's ray is the normal: weight (1 - 0.2) * 1
     let flat = vec![2.0f32; 25];
     let facing = vec![[0.0, 0.0, -1.0, 1.0]; 25];
@@ -185,6 +253,8 @@ fn bad_input_is_an_error() {
     let gpu = device();
     let sd = StereoDepth::new(gpu, &k()).unwrap();
     assert!(sd.upload(NetworkMaps { disparity: &[1.0; 10], ..Default::default() }).is_err());
+    let n = (k().width * k().height) as usize;
+    assert!(sd.upload(NetworkMaps { disparity: &vec![1.0; n], disparity_right: Some(&[1.0; 10]), ..Default::default() }).is_err());
     assert!(sd.upload_color(&[0.5; 10]).is_err());
     let bad = DepthParams { baseline: -0.1, ..params(true, true, true) };
     assert!(sd.run_depth(&bad, None).is_err());
@@ -210,8 +280,8 @@ fn colour_is_packed_as_the_volume_packs_it() {
     let pair = PairTextures::new(&gpu, k.width, k.height);
     pair.write(&gpu, &image, &image).unwrap();
     let sd = StereoDepth::new(gpu, &k).unwrap();
-    let (disp, occ, _) = seeded(1);
-    sd.upload(NetworkMaps { disparity: &disp, occlusion: Some(&occ), confidence: None }).unwrap();
+    let (disp, occ, _, _) = seeded(1);
+    sd.upload(NetworkMaps { disparity: &disp, occlusion: Some(&occ), ..Default::default() }).unwrap();
     sd.poison();
     sd.run_depth(&params(true, true, true), Some(&pair.left_view)).unwrap();
     let got = sd.read(&sd.color).unwrap();

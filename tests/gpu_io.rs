@@ -69,19 +69,21 @@ fn textures_in_buffers_out_equals_host_path() {
         gpu.queue.write_buffer(&b, 0, bytemuck::cast_slice(&vec![f32::NAN; (w * h) as usize]));
         b
     };
-    let (disp, occ, conf) = (buffer("disparity"), buffer("occlusion"), buffer("confidence"));
+    let (disp, occ, conf, right) = (buffer("disparity"), buffer("occlusion"), buffer("confidence"), buffer("right disparity"));
     let view = |t: &wgpu::Texture| t.create_view(&Default::default());
-    let only = |d| OutputBuffers { disparity: d, occlusion: None, confidence: None };
-    engine.infer_gpu(&view(&lt), &view(&rt), w, h, OutputBuffers { disparity: &disp, occlusion: Some(&occ), confidence: Some(&conf) }).unwrap();
-    let (gd, go, gc) = (read(&gpu, &disp), read(&gpu, &occ), read(&gpu, &conf));
+    let only = |d| OutputBuffers { disparity: d, occlusion: None, confidence: None, disparity_right: None };
+    let all = OutputBuffers { disparity: &disp, occlusion: Some(&occ), confidence: Some(&conf), disparity_right: Some(&right) };
+    engine.infer_gpu(&view(&lt), &view(&rt), w, h, all).unwrap();
+    let (gd, go, gc, gr) = (read(&gpu, &disp), read(&gpu, &occ), read(&gpu, &conf), read(&gpu, &right));
     let (li, ri) = (RgbImage::from_rgb8(w as usize, h as usize, &l8).unwrap(), RgbImage::from_rgb8(w as usize, h as usize, &r8).unwrap());
-    let host = engine.infer(&li, &ri, &InferOptions { confidence: true, ..Default::default() }).unwrap();
+    let host = engine.infer(&li, &ri, &InferOptions { confidence: true, right_disparity: true, ..Default::default() }).unwrap();
     // the sampler's unorm8 -> float conversion may differ from byte / 255 in the last bit,
     // and the network amplifies that: outputs agree within the bound the network has
     // against PyTorch
     assert_close("disparity", &gd, &host.disparity, 1e-4);
     assert_close("occlusion", &go, host.occlusion.as_ref().unwrap(), 1e-4);
     assert_close("confidence", &gc, host.confidence.as_ref().unwrap(), 1e-4);
+    assert_close("right disparity", &gr, host.disparity_right.as_ref().unwrap(), 1e-4);
     // with the post-processing (sub-pixel refinement, median filter) the texture path
     // processes too
     let f = drnet_wgpu::ops::median::MedianFilter::new(5).unwrap();

@@ -124,6 +124,7 @@ class Reconstruction:
         confidence_threshold: Optional[float] = None,  # None: 0.6 (drnet_wgpu::fusion::depth::STEREO_CONFIDENCE_MASK)
         confidence_mask: bool = True,
         confidence_weight: bool = True,
+        lr_check: Optional[float] = None,  # px: the left-right check (off by default)
         color: bool = True,
         constant_velocity: bool = False,
         model_level: int = 1,

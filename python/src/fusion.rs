@@ -418,7 +418,7 @@ impl PyReconstruction {
     #[new]
     #[pyo3(signature = (intrinsics, shape, baseline=None, engine=None, voxel=0.01, truncation=None, blocks=65536, depth_min=0.1, depth_max=4.0,
                         weight_cap=64.0, doffs=0.0, max_disparity=None, occlusion_threshold=0.5, occlusion_mask=true, occlusion_weight=true,
-                        angle_weight=true, confidence_threshold=None, confidence_mask=true, confidence_weight=true, color=true,
+                        angle_weight=true, confidence_threshold=None, confidence_mask=true, confidence_weight=true, lr_check=None, color=true,
                         constant_velocity=false, model_level=1))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -442,6 +442,7 @@ impl PyReconstruction {
         confidence_threshold: Option<f32>,
         confidence_mask: bool,
         confidence_weight: bool,
+        lr_check: Option<f32>,
         color: bool,
         constant_velocity: bool,
         model_level: usize,
@@ -470,6 +471,7 @@ impl PyReconstruction {
                 d.angle_weight = angle_weight;
                 d.confidence_mask = d.confidence_mask.filter(|_| confidence_mask).map(|t| confidence_threshold.unwrap_or(t));
                 d.confidence_weight &= confidence_weight;
+                d.lr_check = lr_check;
                 d.validate().map_err(|e| value_error(e.to_string()))?;
                 (p, e.gpu().clone())
             }

@@ -155,6 +155,8 @@ def test_reconstruct_stereo_as_the_command_line(cli, synth_stereo, tmp_path):
         dw.Reconstruction(seq.intrinsics, seq.shape, engine=dw.Engine(scale=1.0))
     with pytest.raises(ValueError, match="confidence_threshold"):
         dw.Reconstruction(seq.intrinsics, seq.shape, baseline=seq.baseline, engine=dw.Engine(scale=1.0), confidence_threshold=1.5)
+    with pytest.raises(ValueError, match="left-right"):
+        dw.Reconstruction(seq.intrinsics, seq.shape, baseline=seq.baseline, engine=dw.Engine(scale=1.0), lr_check=-1.0)
 
 
 def test_bad_fusion_input_raises_value_error(synth_rgbd):

@@ -115,6 +115,11 @@ pub struct Args {
     /// Do not weight by the confidence
     #[arg(long)]
     pub no_confidence_weight: bool,
+    /// The left-right check: pixels whose right-view disparity (the network's own, at the
+    /// match x - d) differs from theirs by more than this (px), or that have no match, are not
+    /// fused [default: off]
+    #[arg(long, value_name = "PX")]
+    pub lr_check: Option<f32>,
     /// Depth PNG units per metre (--rgbd), instead of the camera file's
     #[arg(long, value_name = "S")]
     pub depth_scale: Option<f64>,
@@ -175,6 +180,7 @@ impl Args {
             depth.angle_weight &= !self.no_angle_weight;
             depth.confidence_mask = depth.confidence_mask.filter(|_| !self.no_confidence_mask).map(|t| self.confidence_threshold.unwrap_or(t));
             depth.confidence_weight &= !self.no_confidence_weight;
+            depth.lr_check = self.lr_check;
         }
         Ok(params)
     }
@@ -193,13 +199,16 @@ impl Args {
                 return Err(CliError::usage("--confidence-threshold sets the mask that --no-confidence-mask turns off: give one of them"));
             }
         }
+        if self.lr_check.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
+            return Err(CliError::usage("--lr-check must be a number of pixels >= 0"));
+        }
         if self.max_disparity.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
             return Err(CliError::usage("--max-disparity must be a positive number of pixels"));
         }
         let network_flags = self.no_occlusion_mask || self.no_occlusion_weight || self.no_angle_weight || self.max_disparity.is_some()
-            || self.confidence_threshold.is_some() || self.no_confidence_mask || self.no_confidence_weight;
+            || self.confidence_threshold.is_some() || self.no_confidence_mask || self.no_confidence_weight || self.lr_check.is_some();
         if self.rgbd && network_flags {
-            return Err(CliError::usage("--rgbd fuses the camera's depth: the network's flags (--max-disparity, --no-occlusion-*, --no-angle-weight, --confidence-threshold, --no-confidence-*) do not apply"));
+            return Err(CliError::usage("--rgbd fuses the camera's depth: the network's flags (--max-disparity, --no-occlusion-*, --no-angle-weight, --confidence-threshold, --no-confidence-*, --lr-check) do not apply"));
         }
         if !self.rgbd && self.depth_scale.is_some() {
             return Err(CliError::usage("--depth-scale is for --rgbd sequences"));
@@ -339,7 +348,7 @@ fn print_setup(input: &Input, picked: usize, params: &ReconstructionParams, gpu:
     say!("sequence: {} ({} frames, using {picked}; {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1})", input.root().display(), input.len(), k.width, k.height, k.fx, k.fy, k.cx, k.cy);
     if let Some(camera) = input.stereo_camera() {
         say!(
-            "stereo: baseline {} m, doffs {} px; fused: disparity up to {:.1} px, depth {}-{} m, occlusion mask {}, confidence mask {}, weights: occlusion {}, confidence {}, view angle {}",
+            "stereo: baseline {} m, doffs {} px; fused: disparity up to {:.1} px, depth {}-{} m, occlusion mask {}, confidence mask {}, left-right check {}, weights: occlusion {}, confidence {}, view angle {}",
             camera.baseline,
             camera.doffs,
             depth.max_disparity,
@@ -347,6 +356,7 @@ fn print_setup(input: &Input, picked: usize, params: &ReconstructionParams, gpu:
             tsdf.depth_max,
             depth.occlusion_mask.map_or("off".to_string(), |t| format!("> {t}")),
             depth.confidence_mask.map_or("off".to_string(), |t| format!("< {t}")),
+            depth.lr_check.map_or("off".to_string(), |t| format!("> {t} px")),
             if depth.occlusion_weight { "on" } else { "off" },
             if depth.confidence_weight { "on" } else { "off" },
             if depth.angle_weight { "on" } else { "off" }
@@ -450,6 +460,7 @@ fn write_results(args: &Args, input: &Input, picked: &[usize], rec: &Reconstruct
                 "occlusion_weight": depth.occlusion_weight,
                 "confidence_mask": depth.confidence_mask,
                 "confidence_weight": depth.confidence_weight,
+                "lr_check_px": depth.lr_check,
                 "angle_weight": depth.angle_weight,
             },
             "ms_per_frame": {

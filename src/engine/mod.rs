@@ -63,6 +63,9 @@ pub struct OutputBuffers<'a> {
     pub occlusion: Option<&'a wgpu::Buffer>,
     /// The confidence of the disparity ([`Output::confidence`]).
     pub confidence: Option<&'a wgpu::Buffer>,
+    /// The right view's disparity ([`Output::disparity_right`]: d3's right channel), for a
+    /// left-right check.
+    pub disparity_right: Option<&'a wgpu::Buffer>,
 }
 
 /// Results at the input size, row-major H x W.
@@ -481,12 +484,13 @@ impl Engine {
             let disp_out = CropOutput::from_buffer(out.disparity.clone(), 1, h, w)?;
             let maps = (c.post_maps.0.as_ref(), c.post_maps.1.as_ref());
             let mut crops = answer_ops(gpu, g, self.post, maps, crop_from(c.fit, w, true), &disp_out)?;
-            for (name, buffer) in [(GraphOutput::Occlusion, out.occlusion), (GraphOutput::Confidence, out.confidence)] {
+            // (output, its channel: the left view's unless said, whether its values are disparities)
+            let maps = [(GraphOutput::Occlusion, out.occlusion, 0, false), (GraphOutput::Confidence, out.confidence, 0, false), (GraphOutput::Disp3, out.disparity_right, 1, true)];
+            for (name, buffer, channel, is_disparity) in maps {
                 if let Some(b) = buffer {
                     let into = CropOutput::from_buffer(b.clone(), 1, h, w)?;
                     let t = g.output(name).ok_or_else(|| Error::Gpu(format!("graph has no {name} output")))?;
-                    // the left view's channel (the confidence has both views')
-                    crops.push(img_ops::crop(gpu, Chans::channel(t, 0)?, crop_from(c.fit, w, false), &into)?);
+                    crops.push(img_ops::crop(gpu, Chans::channel(t, channel)?, crop_from(c.fit, w, is_disparity), &into)?);
                 }
             }
             self.submit(g, &upload, &crops)

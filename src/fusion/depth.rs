@@ -8,8 +8,14 @@
 //! [`DepthParams::max_disparity`] (what the network can answer: its `maxdisp` at the network's
 //! scale, less a margin where the soft-argmax is truncated), when `z` is outside the depth
 //! range, with [`DepthParams::occlusion_mask`] when the occlusion probability is over the
-//! threshold (or not finite), or with [`DepthParams::confidence_mask`] when the network's
-//! confidence ([`crate::engine::Output::confidence`]) is under its threshold (or not finite).
+//! threshold (or not finite), with [`DepthParams::confidence_mask`] when the network's
+//! confidence ([`crate::engine::Output::confidence`]) is under its threshold (or not finite), or
+//! with [`DepthParams::lr_check`] when the left-right check fails: the right view's disparity
+//! `dR` (d3's right channel, [`crate::engine::Output::disparity_right`]) at the pixel's match
+//! `xr = x - d`, sampled linearly along the row, differs from `d` by more than the threshold,
+//! or the match falls outside `[0, w - 1]` (`metrics::lr_discrepancy`'s rule, in f32:
+//! `x0 = floor(xr)`, `x1 = min(x0 + 1, w - 1)`, `t = xr - x0`, `|d - (dR[x0] (1 - t) + dR[x1] t)|`).
+//! The masks keep pixels out of the model; the tracker still aligns them.
 //!
 //! **Weight** of a fused pixel: the product of the terms switched on, 1 with none:
 //! * occlusion ([`DepthParams::occlusion_weight`]): `1 - clamp(p, 0, 1)`;
@@ -54,6 +60,9 @@ pub struct DepthParams {
     pub confidence_mask: Option<f32>,
     /// Weight by the confidence. Not in the paper.
     pub confidence_weight: bool,
+    /// Pixels whose left-right discrepancy is over this (px), or that have no match, are not
+    /// fused (`None`: no check). Not in the paper.
+    pub lr_check: Option<f32>,
 }
 
 impl DepthParams {
@@ -70,6 +79,7 @@ impl DepthParams {
             angle_weight: true,
             confidence_mask: None,
             confidence_weight: false,
+            lr_check: None,
         }
     }
 
@@ -77,6 +87,17 @@ impl DepthParams {
     /// [`STEREO_CONFIDENCE_MASK`]) and a weight: what a stereo reconstruction fuses by default.
     pub fn stereo(baseline: f64, depth_min: f32, depth_max: f32, max_disparity: f32) -> DepthParams {
         DepthParams { confidence_mask: Some(STEREO_CONFIDENCE_MASK), confidence_weight: true, ..DepthParams::new(baseline, depth_min, depth_max, max_disparity) }
+    }
+
+    /// Whether a mask keeps pixels in range out of the fused depth (occlusion, confidence,
+    /// left-right check): the tracker's depth then differs from it.
+    pub fn masks(&self) -> bool {
+        self.occlusion_mask.is_some() || self.confidence_mask.is_some() || self.lr_check.is_some()
+    }
+
+    /// Whether the right view's disparity is read (the left-right check).
+    pub fn uses_right(&self) -> bool {
+        self.lr_check.is_some()
     }
 
     /// Whether the occlusion map is read.
@@ -101,10 +122,11 @@ impl DepthParams {
             && p.max_disparity.is_finite()
             && p.max_disparity > 0.0
             && p.occlusion_mask.is_none_or(|t| (0.0..=1.0).contains(&t))
-            && p.confidence_mask.is_none_or(|t| (0.0..=1.0).contains(&t));
+            && p.confidence_mask.is_none_or(|t| (0.0..=1.0).contains(&t))
+            && p.lr_check.is_none_or(|t| t.is_finite() && t >= 0.0);
         if !ok {
             return Err(Error::InvalidArgument(format!(
-                "stereo depth parameters {p:?}: need a positive baseline, a finite doffs, 0 <= depth min < depth max, a positive maximum disparity and occlusion and confidence thresholds in [0, 1]"
+                "stereo depth parameters {p:?}: need a positive baseline, a finite doffs, 0 <= depth min < depth max, a positive maximum disparity, occlusion and confidence thresholds in [0, 1] and a left-right threshold >= 0 px"
             )));
         }
         Ok(())

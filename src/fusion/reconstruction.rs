@@ -416,6 +416,9 @@ impl Reconstruction {
         if self.params.depth.uses_confidence() && maps.confidence.is_none() {
             return Err(Error::InvalidArgument("reconstruction: the confidence mask or weight is on but the frame has no confidence map".into()));
         }
+        if self.params.depth.uses_right() && maps.disparity_right.is_none() {
+            return Err(Error::InvalidArgument("reconstruction: the left-right check is on but the frame has no right-view disparity".into()));
+        }
         self.tracker.set_intensity(rgb)?;
         let mut ms = StageMs::default();
         let t = Instant::now();
@@ -463,7 +466,7 @@ impl Reconstruction {
             self.tracker.set_frame_device(&self.stereo.depth)?;
             // the tracker's depth is this one where no mask is on
             let d = &self.params.depth;
-            self.pyramid_ready = d.occlusion_mask.is_none() && d.confidence_mask.is_none();
+            self.pyramid_ready = !d.masks();
             self.stereo.run_weight(&self.params.depth, Some(self.tracker.normal_map()))?;
         } else {
             self.stereo.run_weight(&self.params.depth, None)?;

@@ -24,6 +24,7 @@ mod consts {
         F_ANGLE_WEIGHT: u32 = 4,
         F_CONFIDENCE_MASK: u32 = 8,
         F_CONFIDENCE_WEIGHT: u32 = 16,
+        F_LR_CHECK: u32 = 32,
     }
 }
 use consts::*;
@@ -35,7 +36,7 @@ wgsl_struct! {
         intr: [f32; 4],
         /// fx * baseline, doffs, max disparity, occlusion threshold
         stereo: [f32; 4],
-        /// depth min, depth max, confidence threshold, 0
+        /// depth min, depth max, confidence threshold, left-right threshold
         range: [f32; 4],
         /// width, height, flags (F_*), 0
         size: [u32; 4],
@@ -67,6 +68,9 @@ fn flags(p: &DepthParams) -> u32 {
     if p.confidence_weight {
         f |= F_CONFIDENCE_WEIGHT;
     }
+    if p.lr_check.is_some() {
+        f |= F_LR_CHECK;
+    }
     f
 }
 
@@ -76,23 +80,24 @@ fn uniforms(p: &DepthParams, k: &Intrinsics) -> Params {
     Params {
         intr: [c.fx, c.fy, c.cx, c.cy],
         stereo: [p.focal_baseline(k), p.doffs as f32, p.max_disparity, p.occlusion_mask.unwrap_or(1.0)],
-        range: [p.depth_min, p.depth_max, p.confidence_mask.unwrap_or(0.0), 0.0],
+        range: [p.depth_min, p.depth_max, p.confidence_mask.unwrap_or(0.0), p.lr_check.unwrap_or(f32::INFINITY)],
         size: [k.width, k.height, flags(p), 0],
     }
 }
 
 /// A stereo network's answer for one frame, on the host (`width * height` values each,
-/// row-major): the left disparity, and the occlusion probability and the confidence where the
-/// depth rule reads them.
+/// row-major): the left disparity, and the occlusion probability, the confidence and the right
+/// view's disparity where the depth rule reads them.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct NetworkMaps<'a> {
     pub disparity: &'a [f32],
     pub occlusion: Option<&'a [f32]>,
     pub confidence: Option<&'a [f32]>,
+    pub disparity_right: Option<&'a [f32]>,
 }
 
 /// The device buffers of one frame size: the network's outputs in (disparity, occlusion,
-/// confidence) and
+/// confidence, right disparity) and
 /// the volume's frame out (depth, weight, colour), and the kernels between them.
 pub struct StereoDepth {
     gpu: Arc<Gpu>,
@@ -104,6 +109,8 @@ pub struct StereoDepth {
     pub occlusion: wgpu::Buffer,
     /// f32 confidence of the disparity, `width * height` ([`crate::engine::Output::confidence`]).
     pub confidence: wgpu::Buffer,
+    /// f32 right-view disparity, `width * height` ([`crate::engine::Output::disparity_right`]).
+    pub disparity_right: wgpu::Buffer,
     /// f32 depth (metres, 0: not fused), for [`DeviceFrame::depth`].
     pub depth: wgpu::Buffer,
     /// f32 depth before the occlusion and confidence masks (0 only where out of range), which
@@ -128,6 +135,7 @@ impl StereoDepth {
             disparity: storage("stereo disparity"),
             occlusion: storage("stereo occlusion"),
             confidence: storage("stereo confidence"),
+            disparity_right: storage("stereo right disparity"),
             depth: storage("stereo depth"),
             track_depth: storage("stereo tracking depth"),
             weight: storage("stereo weight"),
@@ -144,21 +152,31 @@ impl StereoDepth {
 
     /// Device memory of the buffers.
     pub fn bytes(&self) -> u64 {
-        7 * 4 * self.k.width as u64 * self.k.height as u64
+        8 * 4 * self.k.width as u64 * self.k.height as u64
     }
 
     /// Writes a host answer of the network into the input buffers.
     pub fn upload(&self, maps: NetworkMaps<'_>) -> Result<()> {
         let n = (self.k.width * self.k.height) as usize;
-        let NetworkMaps { disparity, occlusion, confidence } = maps;
-        if disparity.len() != n || occlusion.is_some_and(|o| o.len() != n) || confidence.is_some_and(|c| c.len() != n) {
+        let NetworkMaps { disparity, occlusion, confidence, disparity_right } = maps;
+        let bad = |m: Option<&[f32]>| m.is_some_and(|m| m.len() != n);
+        if disparity.len() != n || bad(occlusion) || bad(confidence) || bad(disparity_right) {
+            let len = |m: Option<&[f32]>| m.map(|m| m.len());
             return Err(Error::shape(
                 "stereo depth",
-                format!("{} disparities, {:?} occlusion and {:?} confidence values for a {}x{} frame", disparity.len(), occlusion.map(|o| o.len()), confidence.map(|c| c.len()), self.k.width, self.k.height),
+                format!(
+                    "{} disparities, {:?} occlusion, {:?} confidence and {:?} right-view values for a {}x{} frame",
+                    disparity.len(),
+                    len(occlusion),
+                    len(confidence),
+                    len(disparity_right),
+                    self.k.width,
+                    self.k.height
+                ),
             ));
         }
         self.gpu.queue.write_buffer(&self.disparity, 0, bytemuck::cast_slice(disparity));
-        for (buffer, values) in [(&self.occlusion, occlusion), (&self.confidence, confidence)] {
+        for (buffer, values) in [(&self.occlusion, occlusion), (&self.confidence, confidence), (&self.disparity_right, disparity_right)] {
             if let Some(v) = values {
                 self.gpu.queue.write_buffer(buffer, 0, bytemuck::cast_slice(v));
             }
@@ -167,12 +185,14 @@ impl StereoDepth {
     }
 
     /// Where [`crate::Engine::infer_gpu`] writes the network's answer for these kernels: the
-    /// disparity, and the occlusion and the confidence when `depth` reads them.
+    /// disparity, and the occlusion, the confidence and the right view's disparity when `depth`
+    /// reads them.
     pub fn output_buffers(&self, depth: &DepthParams) -> OutputBuffers<'_> {
         OutputBuffers {
             disparity: &self.disparity,
             occlusion: depth.uses_occlusion().then_some(&self.occlusion),
             confidence: depth.uses_confidence().then_some(&self.confidence),
+            disparity_right: depth.uses_right().then_some(&self.disparity_right),
         }
     }
 
@@ -200,6 +220,7 @@ impl StereoDepth {
             ("disparity", self.disparity.as_entire_binding()),
             ("occlusion", self.occlusion.as_entire_binding()),
             ("confidence", self.confidence.as_entire_binding()),
+            ("disparity_right", self.disparity_right.as_entire_binding()),
             ("depth_out", self.depth.as_entire_binding()),
             ("track_out", self.track_depth.as_entire_binding()),
         ])?;

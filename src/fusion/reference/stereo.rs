@@ -3,10 +3,27 @@
 
 use crate::fusion::camera::{Camera32, Intrinsics};
 use crate::fusion::depth::DepthParams;
+use crate::fusion::stereo::NetworkMaps;
 
-/// Depth from disparity (see the module documentation); `occlusion` and `confidence` are read
-/// only with their masks.
-pub fn depth(disparity: &[f32], occlusion: Option<&[f32]>, confidence: Option<&[f32]>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
+/// The left-right check of pixel `i` with disparity `d` in rows of `w` (the rule:
+/// [`crate::fusion::depth`]; `metrics::lr_discrepancy`'s in f32).
+fn lr_consistent(right: &[f32], w: usize, i: usize, d: f32, threshold: f32) -> bool {
+    let xr = (i % w) as f32 - d;
+    if !(xr >= 0.0 && xr <= (w - 1) as f32) {
+        return false;
+    }
+    let x0 = xr.floor() as usize;
+    let x1 = (x0 + 1).min(w - 1);
+    let t = xr - x0 as f32;
+    let row = i - i % w;
+    let v = right[row + x0] * (1.0 - t) + right[row + x1] * t;
+    (d - v).abs() <= threshold
+}
+
+/// Depth from disparity (see the module documentation); the occlusion, the confidence and the
+/// right view's disparity are read only with their masks (absent: every pixel masked).
+pub fn depth(maps: &NetworkMaps<'_>, k: &Intrinsics, p: &DepthParams) -> Vec<f32> {
+    let NetworkMaps { disparity, occlusion, confidence, disparity_right } = *maps;
     let (fb, doffs, maxd, thr) = (p.focal_baseline(k), p.doffs as f32, p.max_disparity, p.occlusion_mask.unwrap_or(1.0));
     disparity
         .iter()
@@ -28,6 +45,11 @@ pub fn depth(disparity: &[f32], occlusion: Option<&[f32]>, confidence: Option<&[
             if let Some(t) = p.confidence_mask {
                 let c = confidence.map_or(f32::NAN, |c| c[i]);
                 if !(c.is_finite() && c >= t) {
+                    z = 0.0;
+                }
+            }
+            if let Some(t) = p.lr_check {
+                if !disparity_right.is_some_and(|r| lr_consistent(r, k.width as usize, i, d, t)) {
                     z = 0.0;
                 }
             }
