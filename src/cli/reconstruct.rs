@@ -23,9 +23,11 @@ Turns a rectified stereo video into a 3D model as the paper's system does: per f
 refined disparity and occlusion map become depth (z = fx B / (d + doffs)) and fusion weights
 (1 - occlusion probability, times the network's confidence, times the cosine between the depth
 map's normal and the ray; occluded or low-confidence pixels, over the network's maximum disparity
-or outside the depth range are not fused), all on the GPU; the camera is tracked by KinectFusion's point-to-plane ICP against the model raycast from the
-previous pose (3-level pyramid, 10/5/4 iterations at most, the finest level stopping once converged,
-distance and normal-angle gates; the model raycast at half the frame's resolution, --model-level);
+or outside the depth range are not fused; with --lr-check also those failing the left-right
+check), all on the GPU; the camera is tracked by KinectFusion's point-to-plane ICP against the
+model raycast from the previous pose (3-level pyramid, 10/5/4 iterations at most, the finest level
+stopping once converged, distance and normal-angle gates; the model raycast at half the frame's
+resolution, --model-level);
 the frame is fused into a sparse TSDF volume. A frame that fails to track is reported and skipped.
 
 The SEQUENCE folder holds left/ and right/ (PNG or JPEG, paired by file name), camera.txt (fx fy cx

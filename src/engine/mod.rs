@@ -485,8 +485,8 @@ impl Engine {
             let maps = (c.post_maps.0.as_ref(), c.post_maps.1.as_ref());
             let mut crops = answer_ops(gpu, g, self.post, maps, crop_from(c.fit, w, true), &disp_out)?;
             // (output, its channel: the left view's unless said, whether its values are disparities)
-            let maps = [(GraphOutput::Occlusion, out.occlusion, 0, false), (GraphOutput::Confidence, out.confidence, 0, false), (GraphOutput::Disp3, out.disparity_right, 1, true)];
-            for (name, buffer, channel, is_disparity) in maps {
+            let extra = [(GraphOutput::Occlusion, out.occlusion, 0, false), (GraphOutput::Confidence, out.confidence, 0, false), (GraphOutput::Disp3, out.disparity_right, 1, true)];
+            for (name, buffer, channel, is_disparity) in extra {
                 if let Some(b) = buffer {
                     let into = CropOutput::from_buffer(b.clone(), 1, h, w)?;
                     let t = g.output(name).ok_or_else(|| Error::Gpu(format!("graph has no {name} output")))?;

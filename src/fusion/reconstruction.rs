@@ -10,10 +10,11 @@
 //!
 //! Per frame, on the device and without a readback of the images: the network's disparity and
 //! occlusion into depth and weights ([`super::stereo`]), tracking ([`super::tracking`]; a stereo
-//! frame's depth before the occlusion and confidence masks, `StereoDepth::track_depth`, which keep
-//! pixels out of the model only) against the model raycast from the previous fused pose, integration ([`super::Volume`]), the raycast
-//! from the new pose (the next frame's model maps, and the preview). The first frame defines the
-//! world (its pose is the given one, or the identity). A frame that fails to track is reported
+//! frame's depth before the occlusion, confidence and left-right masks,
+//! `StereoDepth::track_depth`, which keep pixels out of the model only) against the model raycast
+//! from the previous fused pose, integration ([`super::Volume`]), the raycast from the new pose
+//! (the next frame's model maps, and the preview). The first frame defines the world (its pose
+//! is the given one, or the identity). A frame that fails to track is reported
 //! ([`FrameOutcome::tracking`]) and skipped: nothing of it reaches the volume, and the next frame
 //! is tracked against the same model from the last good pose.
 //!

@@ -113,8 +113,9 @@ pub struct StereoDepth {
     pub disparity_right: wgpu::Buffer,
     /// f32 depth (metres, 0: not fused), for [`DeviceFrame::depth`].
     pub depth: wgpu::Buffer,
-    /// f32 depth before the occlusion and confidence masks (0 only where out of range), which
-    /// the tracker aligns: the masks keep pixels out of the model, not out of the alignment.
+    /// f32 depth before the occlusion, confidence and left-right masks (0 only where out of
+    /// range), which the tracker aligns: the masks keep pixels out of the model, not out of the
+    /// alignment.
     pub track_depth: wgpu::Buffer,
     /// f32 update weight (0: not fused).
     pub weight: wgpu::Buffer,
