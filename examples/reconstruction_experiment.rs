@@ -20,8 +20,8 @@
 //! disparity, the occlusion, d3 of both views and the confidence in one pass); its outputs are
 //! kept in OUT/network/ and reused on a second run. `--confidence-mask T` and `--lr-check PX`
 //! set (f)-(g)'s thresholds (chosen on room seed 101: docs/usage.md). Writes OUT/results.md
-//! (the tables), OUT/results.json, OUT/meshes/*.ply, the
-//! shaded raycasts OUT/previews/*.png and OUT/meshes.png (a 3 x 2 panel: exact depth, paper,
+//! (the tables), OUT/results.json, OUT/meshes/*.ply, the tracked runs' trajectories
+//! OUT/meshes/*-icp.txt (TUM format), the shaded raycasts OUT/previews/*.png and OUT/meshes.png (a 3 x 2 panel: exact depth, paper,
 //! no weights / d3, SGBM, ICP paper).
 
 use std::path::{Path, PathBuf};
@@ -420,6 +420,9 @@ fn run(a: &Args) -> drnet_wgpu::Result<()> {
             let d = p2p(&mesh);
             let (p2p_median_m, p2p_p90_m) = (d[d.len() / 2], d[d.len() * 9 / 10]);
             let traj = rec.trajectory();
+            if tracked {
+                drnet_wgpu::fusion::trajectory::write_tum(out.join("meshes").join(format!("{tag}.txt")), &traj)?;
+            }
             let gt_traj: Vec<_> = seq.ground_truth().into_iter().take(n).collect();
             let ate = if tracked && traj.len() >= 3 { Some(ate(&traj, &gt_traj, 0.005)?) } else { None };
             let skipped = rec.frames().iter().filter(|f| f.failure().is_some()).count();
