@@ -21,8 +21,8 @@
 //! kept in OUT/network/ and reused on a second run. `--confidence-mask T` and `--lr-check PX`
 //! set (f)-(g)'s thresholds (chosen on room seed 101: docs/usage.md). Writes OUT/results.md
 //! (the tables), OUT/results.json, OUT/meshes/*.ply, the tracked runs' trajectories
-//! OUT/meshes/*-icp.txt (TUM format), the shaded raycasts OUT/previews/*.png and OUT/meshes.png (a 3 x 2 panel: exact depth, paper,
-//! no weights / d3, SGBM, ICP paper).
+//! OUT/meshes/*-icp.txt (TUM format), the shaded raycasts OUT/previews/*.png and OUT/meshes.png
+//! (a 3 x 2 panel: exact depth, paper, no weights / d3, SGBM, ICP paper).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
